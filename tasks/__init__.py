@@ -1,0 +1,1 @@
+"""Isaac-Gym-style NBV tasks and their registry. Imported as ``gennbv_warp.tasks``."""
