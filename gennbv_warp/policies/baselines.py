@@ -1,0 +1,280 @@
+"""The paper's rule-based baselines (Appendix B): ``random``, ``random_hemisphere`` and ``uniform_hemisphere``.
+
+Each is a batched torch pose generator behind the :class:`~gennbv_warp.policies.base.NBVPolicy` interface: ``act``
+returns world poses [N, 5] (x, y, z metres; pitch, yaw radians) for all envs at once.
+
+- ``random``: positions uniform in the pose box, pitch uniform in [-pi/2, pi/2], yaw uniform in [-pi, pi). Positions
+  whose collision sphere touches the mesh, that lie below the collision radius, or whose straight path from the
+  current pose crosses the mesh are resampled (bounded, batched retries).
+- ``random_hemisphere``: area-uniform points on a hemisphere of radius 9 m centred on the scene's ground centre (the
+  scene origin moved by the env transform), elevation limited to [10, 80] degrees so that the camera stays off the
+  ground, heading at the centre.
+- ``uniform_hemisphere``: the same hemisphere, evenly spaced: 5 rings x 6 azimuths for 30 views, 4 x 5 for 20 (in
+  general ``round(sqrt(5 V / 6))`` rings). Rings are evenly spaced in elevation and visited from the highest down:
+  the episode starts top-down above the centre, so going to the top ring first keeps the first move above the roof,
+  whereas a first move to the low ring cuts diagonally through the roof of a wide house. Each ring is walked in the
+  opposite direction to the previous one and offset by half an azimuth step, so a ring change is a short move along
+  the sphere rather than a jump across it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import warp as wp
+
+from gennbv_warp.kernels import queries
+
+HEMISPHERE_RADIUS = 9.0  # metres (paper, Appendix B: larger than the tallest test building)
+ELEVATION_RANGE = (math.radians(10.0), math.radians(80.0))
+LAYOUTS = {30: (5, 6), 20: (4, 5)}  # views -> (rings, azimuths per ring), paper Appendix B
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# Geometry helpers (pure torch, batched)
+
+
+def look_at(position: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(pitch [...], yaw [...]) radians that point the optical axis from ``position`` [..., 3] at ``target`` [..., 3]."""
+    d = target - position
+    yaw = torch.atan2(d[..., 1], d[..., 0])
+    pitch = torch.atan2(d[..., 2], torch.linalg.norm(d[..., :2], dim=-1))
+    return pitch, yaw
+
+
+def hemisphere_poses(center: torch.Tensor, radius: float, elevation: torch.Tensor, azimuth: torch.Tensor):
+    """Poses [..., 5] on the sphere of ``radius`` metres around ``center`` [..., 3] at ``elevation`` / ``azimuth``
+    [...] (radians), each looking at the centre: pitch = -elevation, yaw = azimuth + pi (wrapped to [-pi, pi))."""
+    ce = torch.cos(elevation)
+    offset = torch.stack([ce * torch.cos(azimuth), ce * torch.sin(azimuth), torch.sin(elevation)], -1)
+    pos = center + radius * offset
+    yaw = torch.remainder(azimuth + math.pi, 2 * math.pi)
+    yaw = torch.where(yaw >= math.pi, yaw - 2 * math.pi, yaw)
+    return torch.cat([pos, (-elevation).unsqueeze(-1), yaw.unsqueeze(-1)], -1)
+
+
+def uniform_hemisphere_layout(views: int) -> tuple[int, int]:
+    """(rings, azimuths per ring) for a budget of ``views``: the paper's 5 x 6 for 30 and 4 x 5 for 20, otherwise
+    ``round(sqrt(5 V / 6))`` rings of ``ceil(V / rings)`` azimuths (the last ring may be cut short)."""
+    if views in LAYOUTS:
+        return LAYOUTS[views]
+    rings = max(1, round(math.sqrt(5 * views / 6)))
+    return rings, math.ceil(views / rings)
+
+
+def uniform_hemisphere_schedule(views: int, elevation_range=ELEVATION_RANGE) -> tuple[torch.Tensor, torch.Tensor]:
+    """(elevation [V], azimuth [V]) radians of the ``uniform_hemisphere`` views in visiting order: rings from the
+    highest elevation down, alternating direction, every other ring offset by half an azimuth step."""
+    rings, per_ring = uniform_hemisphere_layout(views)
+    lo, hi = elevation_range
+    elev = torch.linspace(hi, lo, rings, dtype=torch.float64) if rings > 1 else torch.tensor([hi], dtype=torch.float64)
+    step = 2 * math.pi / per_ring
+    el, az = [], []
+    for r in range(rings):
+        a = torch.arange(per_ring, dtype=torch.float64) * step + (step / 2 if r % 2 else 0.0)
+        if r % 2:
+            a = a.flip(0)
+        el.append(elev[r].expand(per_ring))
+        az.append(a)
+    el, az = torch.cat(el)[:views], torch.cat(az)[:views]
+    return el.float(), az.float()
+
+
+def pose_box(env) -> tuple[torch.Tensor, torch.Tensor]:
+    """(lo [3], hi [3]) metres: the position box of the task's action space, on ``env.device``."""
+    cfg = env.sim.cfg
+    lo = torch.as_tensor(cfg.pose_lo, dtype=torch.float32, device=env.sim.poses.device)[:3]
+    hi = torch.as_tensor(cfg.pose_hi, dtype=torch.float32, device=env.sim.poses.device)[:3]
+    return lo, hi
+
+
+def sample_box_poses(lo: torch.Tensor, hi: torch.Tensor, n: int, generator: torch.Generator) -> torch.Tensor:
+    """[n, 5] poses: positions uniform in [lo, hi] (metres), pitch uniform in [-pi/2, pi/2], yaw in [-pi, pi)."""
+    u = torch.rand(n, 5, generator=generator, device=lo.device)
+    pos = lo + u[:, :3] * (hi - lo)
+    pitch = (u[:, 3] - 0.5) * math.pi
+    yaw = (u[:, 4] * 2 - 1) * math.pi
+    return torch.cat([pos, pitch[:, None], yaw[:, None]], 1)
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# Collision-free sampling
+
+
+class CollisionQuery:
+    """Batched "does this move collide?" against each env's scene mesh (``kernels/queries.move_collides``).
+
+    Args:
+        mesh_ids: [S] uint64 warp mesh ids, one per scene (scene frame).
+        env_scene: [N] int scene index per env; env_t [N, 3] metres; env_yaw [N] radians; env_scale [N].
+        radius: the collision sphere radius, metres.
+    """
+
+    def __init__(self, mesh_ids: wp.array, env_scene, env_t, env_yaw, env_scale, radius: float, device: str):
+        self.device = wp.get_device(device)
+        self.mesh_ids = mesh_ids
+        self.radius = float(radius)
+        self._torch_device = wp.device_to_torch(self.device)
+        dev = self._torch_device
+        self.env_scene = wp.from_torch(torch.as_tensor(env_scene, device=dev).to(torch.int32).contiguous())
+        self.env_t = wp.from_torch(torch.as_tensor(env_t, device=dev).float().reshape(-1, 3).contiguous(),
+                                   dtype=wp.vec3)
+        self.env_yaw = wp.from_torch(torch.as_tensor(env_yaw, device=dev).float().reshape(-1).contiguous())
+        self.env_scale = wp.from_torch(torch.as_tensor(env_scale, device=dev).float().reshape(-1).contiguous())
+        self._out: dict[int, torch.Tensor] = {}
+
+    @classmethod
+    def from_sim(cls, sim) -> "CollisionQuery":
+        """Reads the scene meshes, env scene ids and env transforms of a :class:`~gennbv_warp.simulator.Simulator`."""
+        t, yaw, scale = env_transforms(sim)
+        return cls(sim_mesh_ids(sim), sim.scene_ids, t, yaw, scale, sim.cfg.collision_radius, sim.device)
+
+    def __call__(self, start: torch.Tensor, end: torch.Tensor, env_ids: torch.Tensor) -> torch.Tensor:
+        """bool [M]: the move ``start`` [M, 3] -> ``end`` [M, 3] (world metres) of env ``env_ids`` [M] collides, i.e. a
+        sphere of ``radius`` at ``end`` touches the mesh or the straight segment crosses it."""
+        m = len(env_ids)
+        out = self._out.get(m)
+        if out is None:
+            out = self._out[m] = torch.zeros(m, dtype=torch.int32, device=self._torch_device)
+        wp.launch(
+            queries.move_collides,
+            dim=m,
+            inputs=[
+                self.mesh_ids, self.env_scene, self.env_t, self.env_yaw, self.env_scale,
+                wp.from_torch(env_ids.to(torch.int32).contiguous()),
+                wp.from_torch(start.float().contiguous(), dtype=wp.vec3),
+                wp.from_torch(end.float().contiguous(), dtype=wp.vec3),
+                self.radius,
+            ],
+            outputs=[wp.from_torch(out)],
+            device=self.device,
+        )
+        return out.bool()
+
+
+def sample_free_poses(query: CollisionQuery, lo, hi, current: torch.Tensor, env_ids: torch.Tensor,
+                      generator: torch.Generator, retries: int = 32) -> torch.Tensor:
+    """[M, 5] ``random`` poses in the box [lo, hi] for envs ``env_ids`` [M] currently at ``current`` [M, 5]; the ones
+    whose move would collide (or that lie below the collision radius) are resampled, all at once, up to ``retries``
+    rounds (after that the last sample stands and the simulator rejects it)."""
+    m = len(env_ids)
+    poses = sample_box_poses(lo, hi, m, generator)
+    for _ in range(retries):
+        bad = query(current[:, :3], poses[:, :3], env_ids) | (poses[:, 2] < query.radius)
+        if not bool(bad.any()):
+            break
+        poses = torch.where(bad[:, None], sample_box_poses(lo, hi, m, generator), poses)
+    return poses
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# Simulator accessors (the env transforms and the scene meshes of a Simulator)
+
+
+def env_transforms(sim) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(translation [N, 3] metres, yaw [N] radians, scale [N]) of every env of ``sim``."""
+    return sim.env_translation, sim.env_yaw, sim.env_scale
+
+
+def sim_mesh_ids(sim) -> wp.array:
+    """[S] uint64 warp mesh ids of ``sim``'s scenes."""
+    return sim.pool.mesh_ids
+
+
+def scene_centers(sim) -> torch.Tensor:
+    """[N, 3] world position of each env's scene origin (the centre of its footprint on the ground)."""
+    t, _, _ = env_transforms(sim)
+    return t.float()
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# Policies
+
+
+class _Seeded:
+    def __init__(self, seed: int = 0):
+        self.seed = int(seed)
+        self.generator: torch.Generator | None = None
+
+    def _gen(self, device) -> torch.Generator:
+        device = torch.device(device)
+        if self.generator is None or self.generator.device != device:
+            self.generator = torch.Generator(device=device)
+            self.generator.manual_seed(self.seed)
+        return self.generator
+
+
+class RandomPolicy(_Seeded):
+    """``random``: collision-free uniform poses in the 5D box (see the module docstring)."""
+
+    name = "random"
+
+    def __init__(self, seed: int = 0, retries: int = 32):
+        super().__init__(seed)
+        self.retries = retries
+        self.query: CollisionQuery | None = None
+
+    def reset(self, env) -> None:
+        self.query = CollisionQuery.from_sim(env.sim)
+        self.lo, self.hi = pose_box(env)
+        self._env_ids = torch.arange(env.sim.num_envs, device=env.sim.poses.device)
+        self._gen(env.sim.poses.device)
+
+    def act(self, env, obs) -> torch.Tensor:
+        return sample_free_poses(self.query, self.lo, self.hi, env.sim.poses, self._env_ids, self.generator,
+                                 self.retries)
+
+
+class RandomHemispherePolicy(_Seeded):
+    """``random_hemisphere``: area-uniform points on the band ``elevation_range`` of the hemisphere of ``radius``
+    metres around each env's scene centre, heading at the centre."""
+
+    name = "random_hemisphere"
+
+    def __init__(self, seed: int = 0, radius: float = HEMISPHERE_RADIUS, elevation_range=ELEVATION_RANGE):
+        super().__init__(seed)
+        self.radius = float(radius)
+        self.elevation_range = elevation_range
+
+    def reset(self, env) -> None:
+        self.center = scene_centers(env.sim)
+        self._gen(self.center.device)
+
+    def act(self, env, obs) -> torch.Tensor:
+        n = len(self.center)
+        u = torch.rand(n, 2, generator=self.generator, device=self.center.device)
+        s_lo, s_hi = (math.sin(e) for e in self.elevation_range)
+        elevation = torch.asin(s_lo + u[:, 0] * (s_hi - s_lo))  # uniform in area on the band
+        azimuth = (u[:, 1] * 2 - 1) * math.pi
+        return hemisphere_poses(self.center, self.radius, elevation, azimuth)
+
+
+class UniformHemispherePolicy:
+    """``uniform_hemisphere``: the fixed evenly spaced schedule of :func:`uniform_hemisphere_schedule` for ``views``
+    views (default: the task's ``eval_views``), the same for every env, around each env's scene centre. Past the
+    budget it starts the schedule again."""
+
+    name = "uniform_hemisphere"
+
+    def __init__(self, views: int | None = None, radius: float = HEMISPHERE_RADIUS, elevation_range=ELEVATION_RANGE,
+                 seed: int = 0):
+        self.views = views
+        self.radius = float(radius)
+        self.elevation_range = elevation_range
+
+    def reset(self, env) -> None:
+        views = self.views or getattr(env, "eval_views", None) or getattr(env.cfg, "eval_views", None)
+        if not views:
+            raise ValueError("uniform_hemisphere needs the view budget: pass views= or use an eval task (eval_views)")
+        self.center = scene_centers(env.sim)
+        el, az = uniform_hemisphere_schedule(int(views), self.elevation_range)
+        self.schedule = hemisphere_poses(torch.zeros(3), self.radius, el, az).to(self.center.device)  # [V, 5]
+        self.step = 0
+
+    def act(self, env, obs) -> torch.Tensor:
+        pose = self.schedule[self.step % len(self.schedule)]
+        self.step += 1
+        out = pose.expand(len(self.center), 5).clone()
+        out[:, :3] += self.center
+        return out

@@ -1,0 +1,64 @@
+"""``greedy`` (beyond the paper): one-step lookahead with the batched simulator, an upper reference for learned policies.
+
+At every step each env samples K candidate poses in the pose box (collision-free, as ``random``), a second
+:class:`~gennbv_warp.simulator.Simulator` with N x K envs (coarser images, the same grid) copies the state of each
+env into its K candidate envs (``load_state``), takes one step to all candidates at once, and the env moves to the
+candidate with the largest coverage gain (ties: the first).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+
+from .baselines import CollisionQuery, _Seeded, pose_box, sample_free_poses
+
+
+class GreedyPolicy(_Seeded):
+    """Picks, per env, the best of ``candidates`` sampled views by one-step coverage (CR) gain.
+
+    Args:
+        candidates: K, candidates per env and step (default 64).
+        res: image resolution of the scoring simulator (pixels, default 32); its grid cfg is the main one's.
+        seed: seeds the candidate sampler.
+    """
+
+    name = "greedy"
+
+    def __init__(self, candidates: int = 64, res: int = 32, seed: int = 0, retries: int = 32):
+        super().__init__(seed)
+        self.candidates = int(candidates)
+        self.res = int(res)
+        self.retries = retries
+        self.scorer = None
+        self._scorer_key = None
+
+    def reset(self, env) -> None:
+        from gennbv_warp.simulator import Simulator
+
+        sim = env.sim
+        n, k = sim.num_envs, self.candidates
+        dev = sim.poses.device
+        key = (id(sim), n, k)
+        if self._scorer_key != key:  # built once per main simulator
+            cfg = dataclasses.replace(sim.cfg, res=self.res)
+            self.scorer = Simulator(sim.scenes, n * k, cfg=cfg, device=sim.device)
+            self._scorer_key = key
+        self.query = CollisionQuery.from_sim(sim)
+        self.lo, self.hi = pose_box(env)
+        self._src = torch.arange(n, device=dev).repeat_interleave(k)
+        self._rows = torch.arange(n, device=dev)
+        self._gen(dev)
+
+    @torch.no_grad()
+    def act(self, env, obs) -> torch.Tensor:
+        sim, n, k = env.sim, env.sim.num_envs, self.candidates
+        current = sim.poses[self._src]
+        cand = sample_free_poses(self.query, self.lo, self.hi, current, self._src, self.generator, self.retries)
+        self.scorer.load_state(sim, self._src)
+        self.scorer.step(cand)
+        gain = (self.scorer.coverage - sim.coverage[self._src]).view(n, k)
+        gain = torch.where(self.scorer.collided.view(n, k).bool(), torch.full_like(gain, -1.0), gain)
+        best = gain.argmax(1)
+        return cand.view(n, k, 5)[self._rows, best]

@@ -1,0 +1,180 @@
+"""Baselines: shapes, hemisphere radius and heading, the uniform layouts, random poses in the box and collision-free."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+import warp as wp
+
+from gennbv_warp.policies import baselines as B
+
+
+def forward(poses: torch.Tensor) -> torch.Tensor:
+    p, y = poses[..., 3], poses[..., 4]
+    return torch.stack([torch.cos(p) * torch.cos(y), torch.cos(p) * torch.sin(y), torch.sin(p)], -1)
+
+
+def test_look_at_points_axis_at_target():
+    g = torch.Generator().manual_seed(0)
+    pos, tgt = torch.randn(50, 3, generator=g) * 5, torch.randn(50, 3, generator=g)
+    pitch, yaw = B.look_at(pos, tgt)
+    d = tgt - pos
+    f = forward(torch.stack([pos[:, 0], pos[:, 1], pos[:, 2], pitch, yaw], -1))
+    torch.testing.assert_close(f * d.norm(dim=-1, keepdim=True), d, atol=1e-4, rtol=1e-4)
+
+
+@pytest.mark.parametrize("views,rings,per_ring", [(30, 5, 6), (20, 4, 5)])
+def test_uniform_layout_and_heading(views, rings, per_ring):
+    assert B.uniform_hemisphere_layout(views) == (rings, per_ring)
+    el, az = B.uniform_hemisphere_schedule(views)
+    assert el.shape == az.shape == (views,)
+    center = torch.tensor([1.0, -2.0, 0.0])
+    poses = B.hemisphere_poses(center, 9.0, el, az)
+    assert poses.shape == (views, 5)
+    # every position is 9 m from the centre and above the ground, and its optical axis goes through the centre
+    torch.testing.assert_close((poses[:, :3] - center).norm(dim=-1), torch.full((views,), 9.0), atol=1e-4, rtol=0)
+    assert bool((poses[:, 2] > 1.0).all())
+    torch.testing.assert_close(poses[:, :3] + 9.0 * forward(poses), center.expand(views, 3), atol=1e-4, rtol=0)
+    # `rings` distinct heights, evenly spaced in elevation, visited from the top down
+    heights = torch.unique(torch.round(poses[:, 2] * 1e4) / 1e4)
+    assert len(heights) == rings
+    el_rings = el.view(rings, per_ring)
+    assert bool((el_rings == el_rings[:, :1]).all())
+    steps = el_rings[:-1, 0] - el_rings[1:, 0]
+    assert bool((steps > 0).all()) and torch.allclose(steps, steps[0].expand_as(steps), atol=1e-5)
+    # `per_ring` azimuths per ring, evenly spaced (sorted gaps all 2 pi / per_ring)
+    for r in range(rings):
+        a = torch.sort(torch.remainder(az.view(rings, per_ring)[r].double(), 2 * math.pi)).values
+        gaps = torch.diff(torch.cat([a, a[:1] + 2 * math.pi]))
+        torch.testing.assert_close(gaps, torch.full_like(gaps, 2 * math.pi / per_ring), atol=1e-5, rtol=0)
+    # all views distinct
+    assert len(torch.unique(torch.round(poses[:, :3] * 1e3), dim=0)) == views
+
+
+def test_generic_layout_covers_budget():
+    for v in (1, 7, 12, 50):
+        rings, per_ring = B.uniform_hemisphere_layout(v)
+        assert rings * per_ring >= v
+        assert B.uniform_hemisphere_schedule(v)[0].shape == (v,)
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# random: in the box and collision-free, checked with trimesh
+
+
+@pytest.fixture(scope="module")
+def block_scene():
+    """Two scenes (a 6 x 6 x 5 m block and a 3 x 8 x 7 m slab), as scene-frame warp meshes, and their trimeshes."""
+    meshes = [trimesh.creation.box(extents=(6, 6, 5)), trimesh.creation.box(extents=(3, 8, 7))]
+    for m in meshes:
+        m.apply_translation((0, 0, m.extents[2] / 2))
+    wp_meshes = [wp.Mesh(points=wp.array(np.asarray(m.vertices, np.float32), dtype=wp.vec3, device="cpu"),
+                         indices=wp.array(np.asarray(m.faces, np.int32).reshape(-1), dtype=wp.int32, device="cpu"))
+                 for m in meshes]
+    ids = wp.array([m.id for m in wp_meshes], dtype=wp.uint64, device="cpu")
+    return meshes, wp_meshes, ids
+
+
+def segment_crosses(mesh: trimesh.Trimesh, a: np.ndarray, b: np.ndarray) -> bool:
+    d = b - a
+    length = np.linalg.norm(d)
+    if length < 1e-9:
+        return False
+    locs, _, _ = mesh.ray.intersects_location(a[None], (d / length)[None])
+    return bool(len(locs)) and bool((np.linalg.norm(locs - a, axis=1) <= length).any())
+
+
+def test_random_poses_in_box_and_collision_free(block_scene):
+    meshes, _, ids = block_scene
+    n = 64
+    env_scene = torch.arange(n) % 2
+    # env transforms: envs 0..31 identity, 32..63 moved by (2, -1, 0), yawed 30 deg, scaled 1.2
+    t = torch.zeros(n, 3)
+    yaw, scale = torch.zeros(n), torch.ones(n)
+    t[32:] = torch.tensor([2.0, -1.0, 0.0])
+    yaw[32:], scale[32:] = math.radians(30), 1.2
+    radius = 0.5
+    q = B.CollisionQuery(ids, env_scene, t, yaw, scale, radius, "cpu")
+    lo, hi = torch.tensor([-10.0, -10.0, 0.5]), torch.tensor([10.0, 10.0, 10.0])
+    current = torch.zeros(n, 5)
+    current[:, 2] = 9.5  # above both buildings
+    gen = torch.Generator().manual_seed(3)
+    rounds = []
+    for _ in range(3):
+        poses = B.sample_free_poses(q, lo, hi, current, torch.arange(n), gen)
+        assert poses.shape == (n, 5) and poses.dtype == torch.float32
+        assert bool(((poses[:, :3] >= lo) & (poses[:, :3] <= hi)).all())
+        assert bool((poses[:, 3].abs() <= math.pi / 2).all()) and bool((poses[:, 4].abs() <= math.pi).all())
+        for e in range(n):
+            m = meshes[int(env_scene[e])].copy()
+            c, s = math.cos(float(yaw[e])), math.sin(float(yaw[e]))
+            tf = np.eye(4)
+            tf[:3, :3] = float(scale[e]) * np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+            tf[:3, 3] = t[e].numpy()
+            m.apply_transform(tf)
+            p = poses[e, :3].double().numpy()
+            _, dist, _ = trimesh.proximity.closest_point(m, p[None])
+            assert dist[0] > radius - 1e-3, (e, p, dist)
+            assert not m.contains(p[None])[0]
+            assert not segment_crosses(m, current[e, :3].double().numpy(), p)
+        rounds.append(poses)
+        current = poses
+    # fresh samples each step
+    assert not torch.allclose(rounds[0], rounds[1])
+
+
+def test_collision_query_flags_known_moves(block_scene):
+    _, _, ids = block_scene
+    q = B.CollisionQuery(ids, torch.zeros(1), torch.zeros(1, 3), torch.zeros(1), torch.ones(1), 0.5, "cpu")
+    start = torch.tensor([[0.0, 0, 9], [0.0, 0, 9], [8.0, 0, 1], [0.0, 0, 9]])
+    end = torch.tensor([[8.0, 0, 1], [0.0, 0, 5.3], [-8.0, 0, 1], [3.2, 0, 2]])
+    # free; sphere touches the roof (z = 5); segment through the block; sphere touches the wall (x = 3)
+    assert q(start, end, torch.zeros(4, dtype=torch.long)).tolist() == [False, True, True, True]
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# policies behind the NBVPolicy interface, on a minimal stand-in env
+
+
+class _Env:
+    """The parts of a task the baselines read: sim.cfg (box, radius), poses, scene ids, env transforms, meshes."""
+
+    def __init__(self, n, ids, t):
+        from types import SimpleNamespace
+
+        cfg = SimpleNamespace(pose_lo=[-10.0, -10.0, 0.5, -math.pi / 2, -math.pi],
+                              pose_hi=[10.0, 10.0, 10.0, math.pi / 2, math.pi], collision_radius=0.5)
+        self.sim = SimpleNamespace(cfg=cfg, num_envs=n, device="cpu", poses=torch.zeros(n, 5),
+                                   scene_ids=torch.zeros(n, dtype=torch.int32), env_translation=t,
+                                   env_yaw=torch.zeros(n), env_scale=torch.ones(n),
+                                   pool=SimpleNamespace(mesh_ids=ids))
+        self.sim.poses[:, 2] = 9.5
+        self.cfg = SimpleNamespace(eval_views=30)
+        self.device = "cpu"
+
+
+def test_policies_share_interface_and_are_seeded(block_scene):
+    from gennbv_warp.policies import NBVPolicy, make_policy
+
+    _, _, ids = block_scene
+    t = torch.tensor([[0.0, 0.0, 0.0], [1.0, 2.0, 0.0], [0.0, 0.0, 0.0]])
+    for name in ("random", "random_hemisphere", "uniform_hemisphere"):
+        outs = []
+        for _ in range(2):
+            env = _Env(3, ids, t)
+            pol = make_policy(name, seed=7)
+            assert isinstance(pol, NBVPolicy) and pol.name == name
+            pol.reset(env)
+            outs.append(torch.stack([pol.act(env, None) for _ in range(4)]))
+        assert outs[0].shape == (4, 3, 5)
+        torch.testing.assert_close(outs[0], outs[1])  # same seed, same poses
+        if name != "random":
+            poses = outs[0].reshape(-1, 5)
+            center = t.repeat(4, 1)
+            torch.testing.assert_close((poses[:, :3] - center).norm(dim=-1), torch.full((12,), 9.0), atol=1e-4,
+                                       rtol=0)
+            torch.testing.assert_close(poses[:, :3] + 9.0 * forward(poses), center, atol=1e-4, rtol=0)
+    with pytest.raises(ValueError, match="unknown policy"):
+        make_policy("nope")
