@@ -1,0 +1,252 @@
+"""GenNBV's multi-source actor-critic as an rsl-rl model, and its exportable policy.
+
+The observation groups of a model are encoded by shape, each into an ``embed_dim`` (256) vector:
+
+- ``grid``   [B, C, R, R, R] (occupancy + voxel xyz): Conv3d x2 -> Linear(Flatten) (the paper's f^G),
+- ``frames`` [B, K, H, W] (grey frames):            Conv2d x2 -> Linear(Flatten) (f^S),
+- ``poses``  [B, T, D] (pose history) or [B, D]:    MLP on the flattened history (the action embedding s^A).
+
+The embeddings are concatenated and fused by a Linear into the 256-d state embedding s_t, which feeds the head MLP
+(3 linear layers): the actor's head gives the mean of a Gaussian over the 5 actions (rsl-rl's
+``GaussianDistribution`` with a learned log-std), the critic's the value. Only the groups present in the observations
+get an encoder, so the paper's Table 3 ablations are the same class with fewer groups.
+
+``MultiSourceModel`` follows rsl-rl 5.5's model interface (``MLPModel``), so ``OnPolicyRunner`` + ``PPO`` build it
+from ``{"class_name": "gennbv_warp.policies.model:MultiSourceModel", ...}``. rsl-rl's own export wrappers only copy
+``obs_normalizer`` + ``mlp`` and would silently drop the encoders; ``as_jit`` / ``as_onnx`` here return
+``ExportablePolicy`` (encoders + fusion + actor mean), so ``OnPolicyRunner.export_policy_to_jit/onnx`` and
+``export_policy`` below export the whole network.
+"""
+
+import copy
+import os
+from typing import List
+
+import torch
+import torch.nn as nn
+from rsl_rl.models import MLPModel
+from rsl_rl.modules import MLP
+from rsl_rl.utils import resolve_nn_activation
+from tensordict import TensorDict
+
+MODEL_CLASS = "gennbv_warp.policies.model:MultiSourceModel"
+
+
+def _out_dim(module: nn.Module, shape: tuple[int, ...]) -> int:
+    """Flattened output size of ``module`` for one input of ``shape`` (no batch)."""
+    with torch.no_grad():
+        return int(module(torch.zeros(1, *shape)).flatten(1).shape[1])
+
+
+class GridEncoder(nn.Module):
+    """f^G: Conv3d(k3, s2) x2 -> Flatten -> Linear -> embed. Input [B, C, R, R, R] (any float dtype)."""
+
+    def __init__(self, shape: tuple[int, ...], channels=(16, 32), embed_dim: int = 256, activation: str = "elu"):
+        super().__init__()
+        c0, c1 = channels
+        self.conv = nn.Sequential(
+            nn.Conv3d(shape[0], c0, kernel_size=3, stride=2, padding=1),
+            resolve_nn_activation(activation),
+            nn.Conv3d(c0, c1, kernel_size=3, stride=2, padding=1),
+            resolve_nn_activation(activation),
+            nn.Flatten(1),
+        )
+        self.linear = nn.Sequential(nn.Linear(_out_dim(self.conv, shape), embed_dim), resolve_nn_activation(activation))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.linear(self.conv(x.float()))
+
+
+class FrameEncoder(nn.Module):
+    """f^S: Conv2d(k8, s4) -> Conv2d(k4, s2) -> Flatten -> Linear -> embed. Input [B, K, H, W] grey frames."""
+
+    def __init__(self, shape: tuple[int, ...], channels=(16, 32), embed_dim: int = 256, activation: str = "elu"):
+        super().__init__()
+        c0, c1 = channels
+        self.conv = nn.Sequential(
+            nn.Conv2d(shape[0], c0, kernel_size=8, stride=4, padding=2),
+            resolve_nn_activation(activation),
+            nn.Conv2d(c0, c1, kernel_size=4, stride=2, padding=1),
+            resolve_nn_activation(activation),
+            nn.Flatten(1),
+        )
+        self.linear = nn.Sequential(nn.Linear(_out_dim(self.conv, shape), embed_dim), resolve_nn_activation(activation))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.linear(self.conv(x.float()))
+
+
+class VectorEncoder(nn.Module):
+    """s^A: MLP on the flattened pose history. Input [B, T, D] or [B, D]."""
+
+    def __init__(self, shape: tuple[int, ...], hidden_dims=(256,), embed_dim: int = 256, activation: str = "elu"):
+        super().__init__()
+        numel = 1
+        for s in shape:
+            numel *= int(s)
+        self.flatten = nn.Flatten(1)
+        self.mlp = MLP(numel, embed_dim, list(hidden_dims), activation, last_activation=activation)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.mlp(self.flatten(x.float()))
+
+
+def make_encoder(shape: tuple[int, ...], embed_dim: int, activation: str, grid_channels, frame_channels,
+                 pose_hidden_dims) -> nn.Module:
+    """The encoder for an observation group of per-sample ``shape``: 4-D -> grid, 3-D image-like -> frames."""
+    if len(shape) == 4:
+        return GridEncoder(shape, grid_channels, embed_dim, activation)
+    if len(shape) == 3 and shape[1] >= 8 and shape[2] >= 8:
+        return FrameEncoder(shape, frame_channels, embed_dim, activation)
+    if len(shape) in (1, 2, 3):
+        return VectorEncoder(shape, pose_hidden_dims, embed_dim, activation)
+    raise ValueError(f"No encoder for an observation of shape {list(shape)} (expected [C,R,R,R], [K,H,W] or [T,D]).")
+
+
+class MultiSourceModel(MLPModel):
+    """rsl-rl model: one encoder per observation group -> fused 256-d state embedding -> head MLP (-> distribution).
+
+    Args (besides rsl-rl's ``obs, obs_groups, obs_set, output_dim, hidden_dims, activation, distribution_cfg``):
+        embed_dim: size of each source embedding and of the fused state embedding (256, as in the paper).
+        grid_channels / frame_channels: channels of the two conv layers of f^G / f^S.
+        pose_hidden_dims: hidden layers of the pose-history MLP.
+        cnns: encoders to share (rsl-rl's ``share_cnn_encoders`` passes the actor's ``cnns`` to the critic).
+        obs_normalization: not supported (the grid and frames are already in [0, 1] / [-1, 1]).
+    """
+
+    def __init__(
+        self,
+        obs: TensorDict,
+        obs_groups: dict[str, list[str]],
+        obs_set: str,
+        output_dim: int,
+        hidden_dims: tuple[int, ...] | list[int] = (256, 256),
+        activation: str = "elu",
+        obs_normalization: bool = False,
+        distribution_cfg: dict | None = None,
+        embed_dim: int = 256,
+        grid_channels: tuple[int, int] | list[int] = (16, 32),
+        frame_channels: tuple[int, int] | list[int] = (16, 32),
+        pose_hidden_dims: tuple[int, ...] | list[int] = (256,),
+        cnns: nn.ModuleDict | None = None,
+    ) -> None:
+        if obs_normalization:
+            raise ValueError("MultiSourceModel does not normalize observations; set obs_normalization=False.")
+        self.embed_dim = int(embed_dim)
+        super().__init__(obs, obs_groups, obs_set, output_dim, hidden_dims, activation, False, distribution_cfg)
+        if cnns is not None:
+            if set(cnns.keys()) != set(self.obs_groups):
+                raise ValueError(f"Shared encoders {sorted(cnns.keys())} do not match groups {self.obs_groups}.")
+            self.cnns = cnns
+        else:
+            self.cnns = nn.ModuleDict(
+                {
+                    g: make_encoder(self.obs_shapes[g], self.embed_dim, activation, tuple(grid_channels),
+                                    tuple(frame_channels), tuple(pose_hidden_dims))
+                    for g in self.obs_groups
+                }
+            )
+        self.fuse = nn.Sequential(
+            nn.Linear(len(self.obs_groups) * self.embed_dim, self.embed_dim), resolve_nn_activation(activation)
+        )
+
+    def _get_obs_dim(self, obs: TensorDict, obs_groups: dict[str, list[str]], obs_set: str) -> tuple[list[str], int]:
+        groups = list(obs_groups[obs_set])
+        if not groups:
+            raise ValueError(f"Observation set '{obs_set}' has no groups.")
+        self.obs_shapes = {g: tuple(int(s) for s in obs[g].shape[1:]) for g in groups}
+        return groups, sum(int(torch.Size(s).numel()) for s in self.obs_shapes.values())
+
+    def _get_latent_dim(self) -> int:
+        return self.embed_dim
+
+    def get_latent(self, obs: TensorDict, masks=None, hidden_state=None) -> torch.Tensor:
+        """The fused state embedding s_t [B, embed_dim]."""
+        return self.fuse(torch.cat([self.cnns[g](obs[g]) for g in self.obs_groups], dim=-1))
+
+    def as_jit(self) -> nn.Module:
+        return ExportablePolicy(self)
+
+    def as_onnx(self, verbose: bool = False) -> nn.Module:
+        return OnnxPolicy(self)
+
+
+class ExportablePolicy(nn.Module):
+    """The deterministic policy with its encoders: ``forward([obs[g] for g in input_names]) -> actions [B, A]``.
+
+    TorchScript-able (``torch.jit.script``); the inputs are a list ordered as ``input_names``.
+    """
+
+    input_names: List[str]
+    input_shapes: List[List[int]]
+
+    def __init__(self, model: MultiSourceModel) -> None:
+        super().__init__()
+        self.input_names = list(model.obs_groups)
+        self.input_shapes = [list(model.obs_shapes[g]) for g in model.obs_groups]
+        self.encoders = nn.ModuleList([copy.deepcopy(model.cnns[g]) for g in model.obs_groups])
+        self.fuse = copy.deepcopy(model.fuse)
+        self.mlp = copy.deepcopy(model.mlp)
+        if model.distribution is not None:
+            self.deterministic_output = model.distribution.as_deterministic_output_module()
+        else:
+            self.deterministic_output = nn.Identity()
+
+    def forward(self, obs: list[torch.Tensor]) -> torch.Tensor:
+        latents: list[torch.Tensor] = []
+        i = 0
+        for encoder in self.encoders:
+            latents.append(encoder(obs[i]))
+            i += 1
+        return self.deterministic_output(self.mlp(self.fuse(torch.cat(latents, dim=-1))))
+
+    @torch.jit.export
+    def reset(self) -> None:
+        """No recurrent state (kept for rsl-rl's export interface)."""
+
+
+class OnnxPolicy(nn.Module):
+    """``ExportablePolicy`` with one positional input per observation group, for ``torch.onnx.export``."""
+
+    def __init__(self, model: MultiSourceModel) -> None:
+        super().__init__()
+        self.policy = ExportablePolicy(model)
+        self.input_names = list(self.policy.input_names)
+        self.output_names = ["actions"]
+
+    def forward(self, *obs: torch.Tensor) -> torch.Tensor:
+        return self.policy(list(obs))
+
+    def get_dummy_inputs(self) -> tuple[torch.Tensor, ...]:
+        return tuple(torch.zeros(2, *s) for s in self.policy.input_shapes)
+
+
+def export_policy(model: MultiSourceModel, directory: str, jit_name: str = "policy.pt",
+                  onnx_name: str | None = "policy.onnx") -> dict[str, str]:
+    """Write the deterministic policy with its encoders as TorchScript (and ONNX, opset 18, dynamic batch).
+
+    Returns {"jit": path, "onnx": path}. The TorchScript module takes a list of tensors in ``input_names`` order;
+    the ONNX graph has one input per observation group, named after it, and the output ``actions``.
+    """
+    os.makedirs(directory, exist_ok=True)
+    paths = {}
+    policy = ExportablePolicy(model).to("cpu").eval()
+    paths["jit"] = os.path.join(directory, jit_name)
+    torch.jit.script(policy).save(paths["jit"])
+    if onnx_name is not None:
+        onnx_model = OnnxPolicy(model).to("cpu").eval()
+        paths["onnx"] = os.path.join(directory, onnx_name)
+        batch = torch.export.Dim("batch", min=1)
+        torch.onnx.export(
+            onnx_model,
+            onnx_model.get_dummy_inputs(),
+            paths["onnx"],
+            input_names=onnx_model.input_names,
+            output_names=onnx_model.output_names,
+            opset_version=18,
+            dynamo=True,
+            verbose=False,
+            external_data=False,
+            dynamic_shapes=(tuple({0: batch} for _ in onnx_model.input_names),),
+        )
+    return paths
