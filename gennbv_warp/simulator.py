@@ -1,0 +1,406 @@
+"""Simulator: N environments sensing and mapping at once (ray cast, log-odds grid, coverage, collision).
+
+Every buffer is allocated in ``__init__`` and a step is a fixed list of recorded Warp launches over all envs (on CUDA
+optionally replayed as one graph): collide -> cast -> [downsample] -> integrate -> update_cells -> update_envs.
+Frames, units and the views are specified in docs/architecture.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Sequence
+
+import numpy as np
+import torch
+import warp as wp
+
+from .kernels import camera, collision, coverage, occupancy
+from .pool import ScenePool
+from .scenes import Scene
+
+
+@dataclass
+class SimCfg:
+    """Sensing and mapping configuration. Metres, radians (except ``fov_deg``)."""
+
+    res: int = 64  # camera image is res x res
+    fov_deg: float = 90.0  # vertical field of view
+    far: float = 40.0  # depth of a miss; hits beyond are misses
+    obs_res: int = 64  # frames (policy input) are obs_res x obs_res box-filtered grey images
+    num_frames: int = 2  # K frames kept, slot 0 the newest
+    grid_res: int = 20  # R cells per axis
+    grid_lo: tuple = (-10.0, -10.0, 0.0)
+    grid_hi: tuple = (10.0, 10.0, 10.0)
+    logodds_unit: float = 0.05  # nats per int32 log-odds unit
+    c_free: int = -1  # added to each cell a ray passes before its end cell
+    c_occ: int = 20  # added to the end cell (the paper's ratio 20)
+    l_min: int = -100
+    l_max: int = 100
+    occ_threshold: float = 0.5  # occupied: probability > threshold
+    integrate_misses: bool = True  # a miss marks free cells until it leaves the grid
+    integrate_res: int | None = None  # None: integrate every pixel; else a strided integrate_res^2 subset
+    collision_radius: float = 0.5
+    collision_substep: float = 0.5  # sphere-tracing floor step, in radii
+    pose_lo: tuple = (-10.0, -10.0, 0.0)  # leaving [pose_lo, pose_hi] or z < radius collides
+    pose_hi: tuple = (10.0, 10.0, 10.0)
+    reject_colliding: bool = False  # True: a colliding env stays at its previous pose and renders from there
+    initial_pose: tuple = (0.0, 0.0, 9.5, -math.pi / 2, 0.0)  # top-down above the centre
+    light_pos: tuple = (20.0, 10.0, 30.0)
+    ambient: float = 0.15
+    use_graph: bool = True  # on CUDA, replay the step as a captured graph
+
+    def validate(self) -> None:
+        if self.res < 1 or self.obs_res < 1 or self.grid_res < 1 or self.num_frames < 1:
+            raise ValueError("res, obs_res, grid_res and num_frames must be >= 1")
+        if not 0.0 < self.fov_deg < 180.0:
+            raise ValueError(f"fov_deg must be in (0, 180), got {self.fov_deg}")
+        if self.integrate_res is not None and not 1 <= self.integrate_res <= self.res:
+            raise ValueError(f"integrate_res must be in [1, res={self.res}] or None, got {self.integrate_res}")
+        if not 0.0 < self.occ_threshold < 1.0:
+            raise ValueError(f"occ_threshold must be in (0, 1), got {self.occ_threshold}")
+        if self.l_min > 0 or self.l_max < 0:
+            raise ValueError("need l_min <= 0 <= l_max")
+        if any(h <= l for l, h in zip(self.grid_lo, self.grid_hi)):
+            raise ValueError(f"grid_hi {self.grid_hi} must exceed grid_lo {self.grid_lo}")
+        if self.collision_radius <= 0.0 or not 0.0 < self.collision_substep <= 1.0:
+            raise ValueError("collision_radius must be > 0 and collision_substep in (0, 1]")
+
+
+def _vec3(t) -> wp.vec3:
+    return wp.vec3(*[float(x) for x in t])
+
+
+class Simulator:
+    """N environments, each a placed scene of the pool with its own camera, frames, grid and coverage.
+
+    Args:
+        scenes: the scenes (uploaded once), or a ``ScenePool`` to share with another simulator.
+        num_envs: N.
+        cfg: ``SimCfg``.
+        device: Warp device ("cpu", "cuda", "cuda:0").
+
+    Attributes are zero-copy torch views on ``self.device`` (see docs/architecture.md): ``poses``, ``depth``,
+    ``gray``, ``frames``, ``log_odds``, ``coverage``, ``surface_coverage``, ``collided``, ``scene_ids``. The derived
+    views ``hits``, ``voxel_class``, ``occupancy_prob`` and ``gt_mask`` are allocated on first access (their memory
+    is only spent if used) and kept current by every later ``reset``/``step``.
+    """
+
+    def __init__(self, scenes: Sequence[Scene] | ScenePool, num_envs: int, cfg: SimCfg | None = None,
+                 device: str = "cpu"):
+        self.cfg = cfg = SimCfg() if cfg is None else cfg
+        cfg.validate()
+        if num_envs < 1:
+            raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+        self.device = wp.get_device(device)
+        if isinstance(scenes, ScenePool):
+            if scenes.device != self.device:
+                raise ValueError(f"ScenePool is on {scenes.device}, simulator on {self.device}")
+            self.pool = scenes
+        else:
+            self.pool = ScenePool(scenes, self.device)
+        self.num_envs = n = int(num_envs)
+        self.torch_device = torch.device(wp.device_to_torch(self.device))
+        self._cuda = self.device.is_cuda
+        self._chunks = 64 if self._cuda else 4
+
+        r, h, o, k, gr = cfg.res, cfg.res, cfg.obs_res, cfg.num_frames, cfg.grid_res
+        self._gray_in_frames = cfg.res == cfg.obs_res
+        self._tan_half = math.tan(math.radians(cfg.fov_deg) / 2.0)
+        self._rays_res = cfg.integrate_res or cfg.res
+        self._grid_lo = _vec3(cfg.grid_lo)
+        self._cell = _vec3((np.asarray(cfg.grid_hi, np.float64) - np.asarray(cfg.grid_lo, np.float64)) / gr)
+        p = cfg.occ_threshold
+        self._l_occ = int(math.floor(math.log(p / (1.0 - p)) / cfg.logodds_unit + 1e-9))
+
+        self._per_env: dict[str, wp.array] = {}
+        f32, i32 = wp.float32, wp.int32
+        self._poses = self._alloc("poses", (5,), f32)
+        self._target = self._alloc("target", (5,), f32)
+        self._scene_ids = self._alloc("scene_ids", (), i32)
+        self._env_yaw = self._alloc("env_yaw", (), f32)
+        self._env_trans = self._alloc("env_trans", (), wp.vec3)
+        self._env_scale = self._alloc("env_scale", (), f32)
+        self._depth = self._alloc("depth", (h, r), f32)
+        self._frames = self._alloc("frames", (k, o, o), f32)
+        self._gray = self._alloc("gray", (h, r), f32) if not self._gray_in_frames else None
+        self._log_odds = self._alloc("log_odds", (gr, gr, gr), i32)
+        self._gt_bits = self._alloc("gt_bits", ((gr**3 + 31) // 32,), i32)
+        self._seen_bits = self._alloc("seen_bits", ((self.pool.max_fine + 31) // 32 or 1,), i32)
+        self._gt_count = self._alloc("gt_count", (), i32)
+        self._seen_count = self._alloc("seen_count", (), i32)
+        self._occ_count = self._alloc("occ_count", (), i32)
+        self._coverage = self._alloc("coverage", (), f32)
+        self._surface_coverage = self._alloc("surface_coverage", (), f32)
+        self._collided = self._alloc("collided", (), i32)
+        self._mask = self._alloc("mask", (), i32)
+        self._ones = self._alloc("ones", (), i32)
+        self._ones.fill_(1)
+        self._scene_ids.assign(np.arange(n, dtype=np.int32) % len(self.pool))
+        self._env_scale.fill_(1.0)
+        # flattened [N, M] views for the per-env clears and counts
+        self._log_odds_2d = self._log_odds.reshape((n, gr**3))
+        self._frames_2d = self._frames.reshape((n, k * o * o))
+        self._dummy3 = wp.zeros((1, 1, 1), dtype=f32, device=self.device)
+        self._dummy4 = wp.zeros((1, 1, 1, 1), dtype=f32, device=self.device)
+        self._dummy_hits = wp.zeros((1, 1, 1), dtype=wp.vec3, device=self.device)
+        self._dummy_i2 = wp.zeros((1, 1), dtype=i32, device=self.device)
+        self._dummy_f2 = wp.zeros((1, 1), dtype=f32, device=self.device)
+        self._hits = self._voxel_class = self._occupancy_prob = self._gt_mask = None
+        self._hits_t = self._voxel_class_t = self._occupancy_prob_t = self._gt_mask_t = None
+
+        t = wp.to_torch
+        self.poses = t(self._poses)
+        self._target_t = t(self._target)
+        self.scene_ids = t(self._scene_ids)
+        self.env_yaw = t(self._env_yaw)
+        self.env_translation = t(self._env_trans)
+        self.env_scale = t(self._env_scale)
+        self.depth = t(self._depth)
+        self.frames = t(self._frames)
+        self.gray = self.frames[:, 0] if self._gray_in_frames else t(self._gray)
+        self.log_odds = t(self._log_odds)
+        self.coverage = t(self._coverage)
+        self.surface_coverage = t(self._surface_coverage)
+        self.collided = t(self._collided)
+        self._mask_t = t(self._mask)
+        self._all_ids = torch.arange(n, device=self.torch_device)
+        self._initial_pose = torch.tensor(cfg.initial_pose, dtype=torch.float32, device=self.torch_device)
+
+        self._graph = None
+        self._build_commands()
+        self.reset()
+
+    # ------------------------------------------------------------------ buffers and launches
+    def _alloc(self, name: str, shape: tuple, dtype) -> wp.array:
+        a = wp.zeros((self.num_envs, *shape), dtype=dtype, device=self.device)
+        self._per_env[name] = a
+        return a
+
+    def bytes_per_env(self) -> float:
+        """Device bytes of all per-env buffers allocated so far, divided by N (the pool is shared, not counted)."""
+        return sum(a.capacity for a in self._per_env.values()) / self.num_envs
+
+    def _launch(self, kernel, dim, inputs):
+        return wp.launch(kernel, dim=dim, inputs=inputs, device=self.device, record_cmd=True)
+
+    def _render_commands(self, active: wp.array) -> list:
+        """(name, Launch) of cast, downsample, integrate, update_cells, update_envs for the envs in ``active``."""
+        cfg, n, pool = self.cfg, self.num_envs, self.pool
+        res = cfg.res
+        cmds = [
+            ("cast", self._launch(camera.cast, (n, res, res), [
+                active, self._poses, self._scene_ids, self._env_yaw, self._env_trans, self._env_scale,
+                pool.mesh_ids, pool.face_albedo, pool.face_offset, pool.fine_keys, pool.fine_offset,
+                pool.fine_origin, pool.fine_dims, pool.fine_size, self._tan_half, float(cfg.far),
+                _vec3(cfg.light_pos), float(cfg.ambient), int(self._gray_in_frames), int(self._hits is not None),
+                self._depth, self._gray if self._gray is not None else self._dummy3,
+                self._frames, self._hits if self._hits is not None else self._dummy_hits,
+                self._seen_bits, self._seen_count])),
+        ]
+        if not self._gray_in_frames:
+            cmds.append(("downsample", self._launch(camera.downsample, (n, cfg.obs_res, cfg.obs_res),
+                                                    [active, self._gray, self._frames])))
+        rr = self._rays_res
+        cmds.append(("integrate", self._launch(occupancy.integrate, (n, rr, rr), [
+            active, self._poses, self._depth, rr, self._tan_half, float(cfg.far), int(cfg.integrate_misses),
+            self._grid_lo, self._cell, int(cfg.c_free), int(cfg.c_occ), self._log_odds])))
+        cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
+            active, self._log_odds_2d, self._gt_bits, int(cfg.l_min), int(cfg.l_max), self._l_occ, self._chunks,
+            int(self._voxel_class is not None), int(self._occupancy_prob is not None), float(cfg.logodds_unit),
+            self._occ_count,
+            self._voxel_class.reshape((n, -1)) if self._voxel_class is not None else self._dummy_i2,
+            self._occupancy_prob.reshape((n, -1)) if self._occupancy_prob is not None else self._dummy_f2])))
+        cmds.append(("update_envs", self._launch(coverage.update_envs, n, [
+            active, self._scene_ids, pool.fine_offset, self._gt_count, self._seen_count, self._occ_count,
+            self._coverage, self._surface_coverage])))
+        return cmds
+
+    def _build_commands(self) -> None:
+        cfg, n, pool = self.cfg, self.num_envs, self.pool
+        self._step_cmds = [("collide", self._launch(collision.collide, n, [
+            self._ones, self._target, self._scene_ids, self._env_yaw, self._env_trans, self._env_scale,
+            pool.mesh_ids, float(cfg.collision_radius), float(cfg.collision_substep), _vec3(cfg.pose_lo),
+            _vec3(cfg.pose_hi), int(cfg.reject_colliding), self._poses, self._collided]))]
+        self._step_cmds += self._render_commands(self._ones)
+        m = self._mask
+        gr = cfg.grid_res
+        self._reset_cmds = [
+            ("clear_envs", self._launch(coverage.clear_envs, n, [
+                m, self._gt_count, self._seen_count, self._occ_count, self._collided, self._coverage,
+                self._surface_coverage])),
+            ("clear_grid", self._launch(occupancy.clear_grid, self._log_odds_2d.shape, [m, self._log_odds_2d])),
+            ("clear_gt", self._launch(coverage.clear_bits, self._gt_bits.shape, [m, self._gt_bits])),
+            ("clear_seen", self._launch(coverage.clear_bits, self._seen_bits.shape, [m, self._seen_bits])),
+            ("clear_frames", self._launch(camera.clear_frames, self._frames_2d.shape, [m, self._frames_2d])),
+            ("mark_gt", self._launch(coverage.mark_gt, (n, 4 * self._chunks), [
+                m, self._scene_ids, self._env_yaw, self._env_trans, self._env_scale, pool.surf_points,
+                pool.surf_offset, self._grid_lo, self._cell, gr, 4 * self._chunks, self._gt_bits, self._gt_count])),
+        ]
+        self._reset_cmds += self._render_commands(m)
+        self._derived_cmds = []
+        if self._gt_mask is not None:
+            self._derived_cmds.append(("gt_mask", self._launch(coverage.bits_to_mask, (n, gr**3), [
+                self._gt_bits, self._gt_mask.reshape((n, gr**3))])))
+        if self._graph is not None or (self._cuda and cfg.use_graph):
+            self.capture_graph()
+
+    def capture_graph(self) -> None:
+        """Capture the step's launches as one graph (``wp.ScopedCapture``) replayed by ``step``. Called
+        automatically on CUDA when ``cfg.use_graph``; on CPU it is optional (Warp replays CPU graphs too)."""
+        with wp.ScopedCapture(device=self.device, force_module_load=False) as cap:
+            for _, cmd in self._step_cmds:
+                cmd.launch()
+        self._graph = cap.graph
+
+    def release_graph(self) -> None:
+        """Go back to launching the step's kernels one by one."""
+        self._graph = None
+
+    # ------------------------------------------------------------------ derived views
+    def _materialize(self, name: str, shape: tuple, dtype) -> wp.array:
+        a = self._alloc(name, shape, dtype)
+        setattr(self, "_" + name, a)
+        self._build_commands()
+        self._refresh_derived()
+        return a
+
+    def _refresh_derived(self) -> None:
+        """Recompute the derived views from the current state (after they appear or after load_state)."""
+        n = self.num_envs
+        if self._hits is not None:
+            wp.launch(camera.backproject, self._depth.shape, [self._poses, self._depth, self._tan_half, self._hits],
+                      device=self.device)
+        if self._voxel_class is not None or self._occupancy_prob is not None:
+            for name, cmd in self._step_cmds:
+                if name in ("update_cells", "update_envs"):
+                    cmd.launch()
+        for _, cmd in self._derived_cmds:
+            cmd.launch()
+        del n
+
+    @property
+    def hits(self) -> torch.Tensor:
+        """[N, H, W, 3] f32 world points of the pixels (the scanned points where depth < far)."""
+        if self._hits is None:
+            self._materialize("hits", (self.cfg.res, self.cfg.res), wp.vec3)
+            self._hits_t = wp.to_torch(self._hits)
+        return self._hits_t
+
+    @property
+    def voxel_class(self) -> torch.Tensor:
+        """[N, R, R, R] i32: 0 unknown, 1 free, 2 occupied."""
+        if self._voxel_class is None:
+            g = self.cfg.grid_res
+            self._materialize("voxel_class", (g, g, g), wp.int32)
+            self._voxel_class_t = wp.to_torch(self._voxel_class)
+        return self._voxel_class_t
+
+    @property
+    def occupancy_prob(self) -> torch.Tensor:
+        """[N, R, R, R] f32: sigmoid(log_odds * logodds_unit)."""
+        if self._occupancy_prob is None:
+            g = self.cfg.grid_res
+            self._materialize("occupancy_prob", (g, g, g), wp.float32)
+            self._occupancy_prob_t = wp.to_torch(self._occupancy_prob)
+        return self._occupancy_prob_t
+
+    @property
+    def gt_mask(self) -> torch.Tensor:
+        """[N, R, R, R] i32: 1 on ground-truth surface cells."""
+        if self._gt_mask is None:
+            g = self.cfg.grid_res
+            self._materialize("gt_mask", (g, g, g), wp.int32)
+            self._gt_mask_t = wp.to_torch(self._gt_mask)
+        return self._gt_mask_t
+
+    @property
+    def gt_count(self) -> torch.Tensor:
+        """[N] i32 number of ground-truth cells per env."""
+        return wp.to_torch(self._gt_count)
+
+    @property
+    def scenes(self) -> list[Scene]:
+        return self.pool.scenes
+
+    def seen_fine_voxels(self, env: int) -> np.ndarray:
+        """Sorted fine voxel keys (of the env's scene lattice) hit since the env's reset. Host copy, for inspection."""
+        bits = self._seen_bits.numpy()[env].view(np.uint32)
+        idx = np.nonzero((bits[:, None] >> np.arange(32, dtype=np.uint32)) & 1)
+        k = idx[0] * 32 + idx[1]
+        s = int(self._scene_ids.numpy()[env])
+        keys = np.asarray(self.pool.scenes[s].fine_voxels, np.int64)
+        return keys[np.sort(k[k < len(keys)])]
+
+    # ------------------------------------------------------------------ reset / step
+    def _ids(self, env_ids) -> torch.Tensor:
+        if env_ids is None:
+            return self._all_ids
+        ids = torch.as_tensor(env_ids, device=self.torch_device)
+        if ids.dtype == torch.bool:
+            ids = ids.nonzero().flatten()
+        return ids.long().flatten()
+
+    def _per_env_values(self, value, ids, default, dtype, width=None) -> torch.Tensor:
+        shape = (len(ids),) if width is None else (len(ids), width)
+        if value is None:
+            v = torch.as_tensor(default, dtype=dtype, device=self.torch_device)
+        else:
+            v = torch.as_tensor(value, dtype=dtype, device=self.torch_device)
+        return v.expand(shape) if v.shape != shape else v
+
+    def reset(self, env_ids=None, scene_ids=None, yaw=None, scale=None, poses=None, translation=None) -> None:
+        """Start new episodes in ``env_ids`` (long tensor, None = all): clear grid, frames, seen flags and coverage;
+        set the scene index (default: keep), yaw [rad] (default 0), scale (default 1), translation [3] (default 0),
+        compute the ground-truth cells, set the pose [5] (default ``cfg.initial_pose``) and render + integrate the
+        first view. Values broadcast over the envs."""
+        ids = self._ids(env_ids)
+        if ids.numel() == 0:
+            return
+        if scene_ids is not None:
+            sid = self._per_env_values(scene_ids, ids, 0, torch.int32)
+            if int(sid.min()) < 0 or int(sid.max()) >= len(self.pool):
+                raise ValueError(f"scene_ids must be in [0, {len(self.pool)})")
+            self.scene_ids[ids] = sid
+        self.env_yaw[ids] = self._per_env_values(yaw, ids, 0.0, torch.float32)
+        self.env_scale[ids] = self._per_env_values(scale, ids, 1.0, torch.float32)
+        self.env_translation[ids] = self._per_env_values(translation, ids, [0.0, 0.0, 0.0], torch.float32, 3)
+        self.poses[ids] = self._per_env_values(poses, ids, self._initial_pose, torch.float32, 5)
+        self._mask_t.zero_()
+        self._mask_t[ids] = 1
+        for _, cmd in self._reset_cmds:
+            cmd.launch()
+        for _, cmd in self._derived_cmds:
+            cmd.launch()
+
+    def step(self, poses: torch.Tensor) -> None:
+        """Move every env to ``poses`` [N, 5] (collision-checked), then cast, integrate, update coverage and the
+        frames. Launches only: no allocation, no host sync."""
+        if tuple(poses.shape) != (self.num_envs, 5):
+            raise ValueError(f"poses must be [{self.num_envs}, 5], got {tuple(poses.shape)}")
+        self._target_t.copy_(poses)
+        if self._graph is not None:
+            wp.capture_launch(self._graph)
+        else:
+            for _, cmd in self._step_cmds:
+                cmd.launch()
+
+    def load_state(self, src: Simulator, src_env_ids) -> None:
+        """Copy the per-env state (scene, transform, pose, grid, ground truth, seen flags, coverage, frames) of
+        ``src``'s envs ``src_env_ids`` (len == self.num_envs) into this simulator's envs."""
+        ids = self._ids(src_env_ids)
+        if ids.numel() != self.num_envs:
+            raise ValueError(f"need {self.num_envs} source env ids, got {ids.numel()}")
+        if src.pool is not self.pool and [s.name for s in src.pool.scenes] != [s.name for s in self.pool.scenes]:
+            raise ValueError("load_state needs simulators over the same scenes (share the ScenePool)")
+        keys = ("res", "obs_res", "num_frames", "grid_res", "grid_lo", "grid_hi")
+        if any(getattr(self.cfg, k) != getattr(src.cfg, k) for k in keys):
+            raise ValueError(f"load_state needs equal {keys} in both configs")
+        ids = ids.to(src.torch_device)
+        for name in ("poses", "scene_ids", "env_yaw", "env_trans", "env_scale", "depth", "frames", "gray",
+                     "log_odds", "gt_bits", "seen_bits", "gt_count", "seen_count", "coverage", "surface_coverage",
+                     "collided"):
+            if name in self._per_env:
+                dst = wp.to_torch(self._per_env[name])
+                dst.copy_(wp.to_torch(src._per_env[name])[ids])
+        self._refresh_derived()

@@ -1,0 +1,230 @@
+"""Pinhole camera: ray generation, batched ray casting into per-env placed meshes, frame downsampling.
+
+Frames (docs/architecture.md): a pose is (x, y, z, pitch, yaw); forward f = (cos p cos y, cos p sin y, sin p), right
+r = (sin y, -cos y, 0), up u = r x f. The pixel (i, j) ray is d = f + a r + b u with d . f = 1, so a hit at ray
+parameter t has depth t (metres along the optical axis). Env n places its scene with world = t_n + s_n Rz(yaw_n) p;
+rays are moved into the scene frame, where a direction Rz(-yaw) d / s keeps the ray parameter equal to the depth.
+"""
+
+import warp as wp
+
+
+@wp.func
+def camera_position(poses: wp.array2d(dtype=wp.float32), n: int):
+    return wp.vec3(poses[n, 0], poses[n, 1], poses[n, 2])
+
+
+@wp.func
+def camera_forward(pitch: float, yaw: float):
+    cp = wp.cos(pitch)
+    return wp.vec3(cp * wp.cos(yaw), cp * wp.sin(yaw), wp.sin(pitch))
+
+
+@wp.func
+def pixel_ray(pitch: float, yaw: float, i: int, j: int, h: int, w: int, tan_half: float):
+    """World direction of pixel (row i, col j) of an h x w image, scaled so that dot(d, forward) == 1."""
+    f = camera_forward(pitch, yaw)
+    r = wp.vec3(wp.sin(yaw), -wp.cos(yaw), 0.0)
+    u = wp.cross(r, f)
+    a = ((float(j) + 0.5) / float(w) * 2.0 - 1.0) * tan_half * (float(w) / float(h))
+    b = (1.0 - (float(i) + 0.5) / float(h) * 2.0) * tan_half
+    return f + a * r + b * u
+
+
+@wp.func
+def to_scene_point(p: wp.vec3, yaw: float, t: wp.vec3, s: float):
+    """World point -> scene frame: Rz(-yaw) (p - t) / s."""
+    q = p - t
+    c = wp.cos(yaw)
+    sn = wp.sin(yaw)
+    return wp.vec3(c * q[0] + sn * q[1], -sn * q[0] + c * q[1], q[2]) / s
+
+
+@wp.func
+def to_scene_dir(d: wp.vec3, yaw: float, s: float):
+    """World direction -> scene frame, keeping the ray parameter: Rz(-yaw) d / s."""
+    c = wp.cos(yaw)
+    sn = wp.sin(yaw)
+    return wp.vec3(c * d[0] + sn * d[1], -sn * d[0] + c * d[1], d[2]) / s
+
+
+@wp.func
+def fine_voxel_index(
+    p: wp.vec3,
+    scene: int,
+    fine_keys: wp.array(dtype=wp.int32),
+    fine_offset: wp.array(dtype=wp.int32),
+    fine_origin: wp.array(dtype=wp.vec3),
+    fine_dims: wp.array(dtype=wp.vec3i),
+    fine_size: wp.array(dtype=wp.float32),
+):
+    """Index (within the scene's sorted key range) of the fine ground-truth voxel holding scene point p, or -1."""
+    g = (p - fine_origin[scene]) / fine_size[scene]
+    dims = fine_dims[scene]
+    ix = int(wp.floor(g[0]))
+    iy = int(wp.floor(g[1]))
+    iz = int(wp.floor(g[2]))
+    if ix < 0 or iy < 0 or iz < 0 or ix >= dims[0] or iy >= dims[1] or iz >= dims[2]:
+        return -1
+    key = ix + dims[0] * (iy + dims[1] * iz)
+    lo = fine_offset[scene]
+    hi = fine_offset[scene + 1]
+    # lower bound of key in [lo, hi)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if fine_keys[mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    if lo < fine_offset[scene + 1]:
+        if fine_keys[lo] == key:
+            return lo - fine_offset[scene]
+    return -1
+
+
+@wp.kernel
+def cast(
+    active: wp.array(dtype=wp.int32),
+    poses: wp.array2d(dtype=wp.float32),
+    scene_ids: wp.array(dtype=wp.int32),
+    env_yaw: wp.array(dtype=wp.float32),
+    env_trans: wp.array(dtype=wp.vec3),
+    env_scale: wp.array(dtype=wp.float32),
+    mesh_ids: wp.array(dtype=wp.uint64),
+    face_albedo: wp.array(dtype=wp.float32),
+    face_offset: wp.array(dtype=wp.int32),
+    fine_keys: wp.array(dtype=wp.int32),
+    fine_offset: wp.array(dtype=wp.int32),
+    fine_origin: wp.array(dtype=wp.vec3),
+    fine_dims: wp.array(dtype=wp.vec3i),
+    fine_size: wp.array(dtype=wp.float32),
+    tan_half: float,
+    far: float,
+    light_pos: wp.vec3,
+    ambient: float,
+    gray_in_frames: int,
+    write_hits: int,
+    depth: wp.array3d(dtype=wp.float32),
+    gray: wp.array3d(dtype=wp.float32),
+    frames: wp.array4d(dtype=wp.float32),
+    hits: wp.array3d(dtype=wp.vec3),
+    seen_bits: wp.array2d(dtype=wp.int32),
+    seen_count: wp.array(dtype=wp.int32),
+):
+    """One thread per (env, row, col). Writes depth [N,H,W] (far on a miss) and the grey value (Lambert x albedo, 0 on
+    a miss) either into gray [N,H,W] or, when gray_in_frames (res == obs_res), straight into frames[:, 0] after
+    shifting this pixel's frame ring. Marks the fine surface voxel of each hit in seen_bits and counts new ones."""
+    n, i, j = wp.tid()
+    if active[n] == 0:
+        return
+    h = depth.shape[1]
+    w = depth.shape[2]
+    yaw_c = poses[n, 4]
+    d = pixel_ray(poses[n, 3], yaw_c, i, j, h, w, tan_half)
+    sc = scene_ids[n]
+    ey = env_yaw[n]
+    es = env_scale[n]
+    et = env_trans[n]
+    o_s = to_scene_point(camera_position(poses, n), ey, et, es)
+    d_s = to_scene_dir(d, ey, es)
+    q = wp.mesh_query_ray(mesh_ids[sc], o_s, d_s, far)
+    z = far
+    g = float(0.0)
+    if q.result:
+        z = q.t
+        p_s = o_s + q.t * d_s
+        nrm = q.normal
+        if wp.dot(nrm, d_s) > 0.0:
+            nrm = -nrm
+        l_s = to_scene_point(light_pos, ey, et, es)
+        lam = wp.max(wp.dot(nrm, wp.normalize(l_s - p_s)), 0.0)
+        g = wp.clamp(face_albedo[face_offset[sc] + q.face] * (ambient + (1.0 - ambient) * lam), 0.0, 1.0)
+        k = fine_voxel_index(p_s, sc, fine_keys, fine_offset, fine_origin, fine_dims, fine_size)
+        if k >= 0:
+            word = k >> 5
+            bit = int(1) << (k & 31)
+            if (seen_bits[n, word] & bit) == 0:
+                old = wp.atomic_or(seen_bits, n, word, bit)
+                if (old & bit) == 0:
+                    wp.atomic_add(seen_count, n, 1)
+    depth[n, i, j] = z
+    if gray_in_frames != 0:
+        for kk in range(frames.shape[1] - 1, 0, -1):
+            frames[n, kk, i, j] = frames[n, kk - 1, i, j]
+        frames[n, 0, i, j] = g
+    else:
+        gray[n, i, j] = g
+    if write_hits != 0:
+        hits[n, i, j] = camera_position(poses, n) + z * d
+
+
+@wp.kernel
+def cast_depth(
+    poses: wp.array2d(dtype=wp.float32),
+    scene_ids: wp.array(dtype=wp.int32),
+    env_yaw: wp.array(dtype=wp.float32),
+    env_trans: wp.array(dtype=wp.vec3),
+    env_scale: wp.array(dtype=wp.float32),
+    mesh_ids: wp.array(dtype=wp.uint64),
+    tan_half: float,
+    far: float,
+    depth: wp.array3d(dtype=wp.float32),
+):
+    """The bare ray cast (depth only) of the same rays as ``cast``: the benchmark's yardstick."""
+    n, i, j = wp.tid()
+    d = pixel_ray(poses[n, 3], poses[n, 4], i, j, depth.shape[1], depth.shape[2], tan_half)
+    o_s = to_scene_point(camera_position(poses, n), env_yaw[n], env_trans[n], env_scale[n])
+    q = wp.mesh_query_ray(mesh_ids[scene_ids[n]], o_s, to_scene_dir(d, env_yaw[n], env_scale[n]), far)
+    z = far
+    if q.result:
+        z = q.t
+    depth[n, i, j] = z
+
+
+@wp.kernel
+def downsample(
+    active: wp.array(dtype=wp.int32),
+    gray: wp.array3d(dtype=wp.float32),
+    frames: wp.array4d(dtype=wp.float32),
+):
+    """One thread per (env, obs row, obs col): shift the frame ring (slot k <- k-1) and write the box average of the
+    full-resolution grey image over this output pixel's footprint into slot 0."""
+    n, i, j = wp.tid()
+    if active[n] == 0:
+        return
+    h = gray.shape[1]
+    w = gray.shape[2]
+    oh = frames.shape[2]
+    ow = frames.shape[3]
+    r0 = (i * h) // oh
+    r1 = wp.max(((i + 1) * h) // oh, r0 + 1)
+    c0 = (j * w) // ow
+    c1 = wp.max(((j + 1) * w) // ow, c0 + 1)
+    acc = float(0.0)
+    for r in range(r0, r1):
+        for c in range(c0, c1):
+            acc += gray[n, r, c]
+    for kk in range(frames.shape[1] - 1, 0, -1):
+        frames[n, kk, i, j] = frames[n, kk - 1, i, j]
+    frames[n, 0, i, j] = acc / float((r1 - r0) * (c1 - c0))
+
+
+@wp.kernel
+def backproject(
+    poses: wp.array2d(dtype=wp.float32),
+    depth: wp.array3d(dtype=wp.float32),
+    tan_half: float,
+    hits: wp.array3d(dtype=wp.vec3),
+):
+    """World points camera + depth * d of every pixel (meaningful where depth < far)."""
+    n, i, j = wp.tid()
+    d = pixel_ray(poses[n, 3], poses[n, 4], i, j, depth.shape[1], depth.shape[2], tan_half)
+    hits[n, i, j] = camera_position(poses, n) + depth[n, i, j] * d
+
+
+@wp.kernel
+def clear_frames(active: wp.array(dtype=wp.int32), frames: wp.array2d(dtype=wp.float32)):
+    """Zero the frame ring of masked envs; frames viewed as [N, K*obs*obs]."""
+    n, m = wp.tid()
+    if active[n] != 0:
+        frames[n, m] = 0.0

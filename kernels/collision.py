@@ -1,0 +1,82 @@
+"""Collision of a camera move: a sphere of radius r swept from the previous position to the new one.
+
+Against the mesh (in the env's scene frame, radius r / s): the centre line is ray-cast (thin walls), then the sphere
+is sphere-traced along the segment with closest-point queries: from a point at distance D from the mesh the next
+max(D - r, h) metres are provably clear when the step is D - r; the floor h = substep * r bounds the query count.
+Any approach closer than r * sqrt(1 - substep^2 / 4) is found (0.968 r for substep 0.5); nothing farther than r is
+reported. Leaving the pose box [pose_lo, pose_hi] or ending below z = r (the ground) also collides.
+"""
+
+import warp as wp
+
+from .camera import to_scene_point
+
+
+@wp.func
+def sphere_sweep_hits(mesh: wp.uint64, a: wp.vec3, b: wp.vec3, r: float, h: float):
+    """1 if a sphere of radius r moved from a to b (mesh frame) touches the mesh, else 0."""
+    seg = b - a
+    length = wp.length(seg)
+    dirn = wp.vec3(0.0, 0.0, 0.0)
+    if length > 0.0:
+        dirn = seg / length
+        ray = wp.mesh_query_ray(mesh, a, dirn, length)
+        if ray.result:
+            return 1
+    t = float(0.0)
+    for _it in range(int(length / h) + 3):
+        p = a + t * dirn
+        q = wp.mesh_query_point_no_sign(mesh, p, length - t + r)
+        if not q.result:
+            return 0
+        dist = wp.length(wp.mesh_eval_position(mesh, q.face, q.u, q.v) - p)
+        if dist < r:
+            return 1
+        if t >= length:
+            return 0
+        t = wp.min(t + wp.max(dist - r, h), length)
+    return 0
+
+
+@wp.kernel
+def collide(
+    active: wp.array(dtype=wp.int32),
+    target: wp.array2d(dtype=wp.float32),
+    scene_ids: wp.array(dtype=wp.int32),
+    env_yaw: wp.array(dtype=wp.float32),
+    env_trans: wp.array(dtype=wp.vec3),
+    env_scale: wp.array(dtype=wp.float32),
+    mesh_ids: wp.array(dtype=wp.uint64),
+    radius: float,
+    substep: float,
+    pose_lo: wp.vec3,
+    pose_hi: wp.vec3,
+    reject: int,
+    poses: wp.array2d(dtype=wp.float32),
+    collided: wp.array(dtype=wp.int32),
+):
+    """dim N: collided[n] = 1 if the move poses[n] -> target[n] collides; then poses[n] = target[n], unless it
+    collided and reject != 0 (the camera stays)."""
+    n = wp.tid()
+    if active[n] == 0:
+        return
+    a = wp.vec3(poses[n, 0], poses[n, 1], poses[n, 2])
+    b = wp.vec3(target[n, 0], target[n, 1], target[n, 2])
+    hit = int(0)
+    for k in range(3):
+        if b[k] < pose_lo[k] or b[k] > pose_hi[k]:
+            hit = 1
+    if b[2] < radius:
+        hit = 1
+    if hit == 0:
+        ey = env_yaw[n]
+        es = env_scale[n]
+        et = env_trans[n]
+        rs = radius / es
+        hit = sphere_sweep_hits(
+            mesh_ids[scene_ids[n]], to_scene_point(a, ey, et, es), to_scene_point(b, ey, et, es), rs, substep * rs
+        )
+    collided[n] = hit
+    if hit == 0 or reject == 0:
+        for k in range(5):
+            poses[n, k] = target[n, k]

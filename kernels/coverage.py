@@ -1,0 +1,165 @@
+"""Ground truth and coverage: ground-truth cells at reset, clamp + classify + coverage count after each update.
+
+Bit sets are int32 words: bit b of word w is element 32 w + b. Per-env counts use launches of dim (N, chunks), each
+thread looping over a strided share of its env's elements, so no counter sees more than ``chunks`` atomic adds.
+"""
+
+import warp as wp
+
+
+@wp.func
+def set_bit(bits: wp.array2d(dtype=wp.int32), n: int, k: int, count: wp.array(dtype=wp.int32)):
+    """Set bit k of env n; count it in count[n] if it was not set yet."""
+    word = k >> 5
+    bit = int(1) << (k & 31)
+    if (bits[n, word] & bit) == 0:
+        old = wp.atomic_or(bits, n, word, bit)
+        if (old & bit) == 0:
+            wp.atomic_add(count, n, 1)
+
+
+@wp.kernel
+def mark_gt(
+    active: wp.array(dtype=wp.int32),
+    scene_ids: wp.array(dtype=wp.int32),
+    env_yaw: wp.array(dtype=wp.float32),
+    env_trans: wp.array(dtype=wp.vec3),
+    env_scale: wp.array(dtype=wp.float32),
+    surf_points: wp.array(dtype=wp.vec3),
+    surf_offset: wp.array(dtype=wp.int32),
+    grid_lo: wp.vec3,
+    cell_size: wp.vec3,
+    res: int,
+    chunks: int,
+    gt_bits: wp.array2d(dtype=wp.int32),
+    gt_count: wp.array(dtype=wp.int32),
+):
+    """dim (N, chunks): mark the grid cells holding the env's scene surface points, placed by its transform
+    world = t + s Rz(yaw) p; gt_count[n] counts the distinct cells (zero on entry)."""
+    n, c = wp.tid()
+    if active[n] == 0:
+        return
+    sc = scene_ids[n]
+    cy = wp.cos(env_yaw[n])
+    sy = wp.sin(env_yaw[n])
+    s = env_scale[n]
+    t = env_trans[n]
+    for p in range(surf_offset[sc] + c, surf_offset[sc + 1], chunks):
+        q = surf_points[p]
+        x = t + s * wp.vec3(cy * q[0] - sy * q[1], sy * q[0] + cy * q[1], q[2])
+        g = wp.cw_div(x - grid_lo, cell_size)
+        ix = int(wp.floor(g[0]))
+        iy = int(wp.floor(g[1]))
+        iz = int(wp.floor(g[2]))
+        if ix >= 0 and iy >= 0 and iz >= 0 and ix < res and iy < res and iz < res:
+            set_bit(gt_bits, n, ix + res * (iy + res * iz), gt_count)
+
+
+@wp.kernel
+def update_cells(
+    active: wp.array(dtype=wp.int32),
+    log_odds: wp.array2d(dtype=wp.int32),
+    gt_bits: wp.array2d(dtype=wp.int32),
+    l_min: int,
+    l_max: int,
+    l_occ: int,
+    chunks: int,
+    write_class: int,
+    write_prob: int,
+    logodds_unit: float,
+    occ_count: wp.array(dtype=wp.int32),
+    voxel_class: wp.array2d(dtype=wp.int32),
+    occupancy_prob: wp.array2d(dtype=wp.float32),
+):
+    """dim (N, chunks), grid viewed as [N, R^3]: clamp the log-odds to [l_min, l_max]; count occupied (L > l_occ)
+    ground-truth cells into occ_count[n] (zero on entry); optionally write the class (0 unknown, 1 free, 2 occupied)
+    and sigmoid(L * logodds_unit)."""
+    n, c = wp.tid()
+    if active[n] == 0:
+        return
+    cnt = int(0)
+    for m in range(c, log_odds.shape[1], chunks):
+        v = log_odds[n, m]
+        lv = wp.clamp(v, l_min, l_max)
+        if lv != v:
+            log_odds[n, m] = lv
+        if lv > l_occ:
+            if (gt_bits[n, m >> 5] & (int(1) << (m & 31))) != 0:
+                cnt += 1
+        if write_class != 0:
+            cls = int(0)
+            if lv > l_occ:
+                cls = 2
+            elif lv != 0:
+                cls = 1
+            voxel_class[n, m] = cls
+        if write_prob != 0:
+            occupancy_prob[n, m] = 1.0 / (1.0 + wp.exp(-float(lv) * logodds_unit))
+    if cnt > 0:
+        wp.atomic_add(occ_count, n, cnt)
+
+
+@wp.kernel
+def update_envs(
+    active: wp.array(dtype=wp.int32),
+    scene_ids: wp.array(dtype=wp.int32),
+    fine_offset: wp.array(dtype=wp.int32),
+    gt_count: wp.array(dtype=wp.int32),
+    seen_count: wp.array(dtype=wp.int32),
+    occ_count: wp.array(dtype=wp.int32),
+    coverage: wp.array(dtype=wp.float32),
+    surface_coverage: wp.array(dtype=wp.float32),
+):
+    """dim N: coverage = occupied ground-truth cells / ground-truth cells (the paper's CR); surface coverage = seen
+    fine voxels / fine voxels of the scene. Zeroes occ_count for the next update."""
+    n = wp.tid()
+    if active[n] == 0:
+        return
+    g = gt_count[n]
+    cov = float(0.0)
+    if g > 0:
+        cov = float(occ_count[n]) / float(g)
+    coverage[n] = cov
+    occ_count[n] = 0
+    sc = scene_ids[n]
+    nf = fine_offset[sc + 1] - fine_offset[sc]
+    sf = float(0.0)
+    if nf > 0:
+        sf = float(seen_count[n]) / float(nf)
+    surface_coverage[n] = sf
+
+
+@wp.kernel
+def clear_bits(active: wp.array(dtype=wp.int32), bits: wp.array2d(dtype=wp.int32)):
+    """Zero row n of a per-env bit set (or any int32 [N, M] buffer) for masked envs."""
+    n, m = wp.tid()
+    if active[n] != 0:
+        bits[n, m] = 0
+
+
+@wp.kernel
+def bits_to_mask(bits: wp.array2d(dtype=wp.int32), mask: wp.array2d(dtype=wp.int32)):
+    """Expand a per-env bit set to an int32 0/1 mask [N, M]."""
+    n, m = wp.tid()
+    mask[n, m] = (bits[n, m >> 5] >> (m & 31)) & 1
+
+
+@wp.kernel
+def clear_envs(
+    active: wp.array(dtype=wp.int32),
+    gt_count: wp.array(dtype=wp.int32),
+    seen_count: wp.array(dtype=wp.int32),
+    occ_count: wp.array(dtype=wp.int32),
+    collided: wp.array(dtype=wp.int32),
+    coverage: wp.array(dtype=wp.float32),
+    surface_coverage: wp.array(dtype=wp.float32),
+):
+    """dim N: zero the per-env counters and ratios of masked envs."""
+    n = wp.tid()
+    if active[n] != 0:
+        gt_count[n] = 0
+        seen_count[n] = 0
+        occ_count[n] = 0
+        collided[n] = 0
+        coverage[n] = 0.0
+        surface_coverage[n] = 0.0
