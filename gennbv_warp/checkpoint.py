@@ -1,0 +1,195 @@
+"""Checkpoints: atomic writes, safe loads (``weights_only=True``), run/checkpoint lookup and clear mismatch errors.
+
+A checkpoint is rsl-rl's dict (``actor_state_dict``, ``critic_state_dict``, ``optimizer_state_dict``, ``iter``,
+``infos``) where ``infos`` is written by the training runner and holds only plain data, so that it loads with
+``torch.load(weights_only=True)``:
+
+    {"format": 1, "task": str, "task_cfg": dict, "train_cfg": dict, "obs_shapes": {group: [dims]},
+     "obs_dtypes": {group: str}, "num_actions": int, "version": str}
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import re
+import tempfile
+import warnings
+
+import torch
+
+FORMAT = 1
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint that cannot be found, read or used."""
+
+
+class CheckpointMismatchError(CheckpointError):
+    """A checkpoint whose observations or model do not match the current configuration."""
+
+
+def save_checkpoint(path: str | os.PathLike, state: dict) -> None:
+    """Write ``state`` with ``torch.save`` atomically: a temporary file in the same folder, then ``os.replace``."""
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp_" + os.path.basename(path) + ".", dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            torch.save(state, f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device | None = "cpu",
+                    allow_unsafe: bool = False) -> dict:
+    """Load a checkpoint with ``torch.load(weights_only=True)``.
+
+    A file that needs arbitrary unpickling (e.g. one written by another tool) raises ``CheckpointError`` unless
+    ``allow_unsafe`` is set, in which case it is loaded with ``weights_only=False`` and a warning (only for files you
+    trust).
+    """
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise CheckpointError(f"Checkpoint not found: {path}")
+    try:
+        data = torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as err:
+        if not allow_unsafe:
+            raise CheckpointError(
+                f"Checkpoint {path} holds objects that torch.load(weights_only=True) refuses ({err}). "
+                "If you trust the file, load it with allow_unsafe=True."
+            ) from err
+        warnings.warn(f"Loading {path} with weights_only=False (trusted file).", stacklevel=2)
+        data = torch.load(path, map_location=map_location, weights_only=False)
+    except (RuntimeError, EOFError, OSError) as err:
+        raise CheckpointError(f"Checkpoint {path} could not be read: {err}") from err
+    if not isinstance(data, dict) or "actor_state_dict" not in data:
+        raise CheckpointError(f"{path} is not an rsl-rl checkpoint (no 'actor_state_dict').")
+    return data
+
+
+def checkpoint_infos(data: dict, path: str = "") -> dict:
+    """The ``infos`` of a loaded checkpoint, checked for the fields this package writes."""
+    infos = data.get("infos")
+    if not isinstance(infos, dict) or "obs_shapes" not in infos or "task_cfg" not in infos:
+        raise CheckpointError(
+            f"Checkpoint {path} has no gennbv-warp infos (task, task_cfg, obs_shapes); it was not written by "
+            "train.py of this package."
+        )
+    return infos
+
+
+_MODEL_KEYS = ("class_name", "hidden_dims", "activation", "embed_dim", "grid_channels", "frame_channels",
+               "pose_hidden_dims")
+
+# Which task cfg fields make each observation group's shape, for the hints of a mismatch error.
+_SHAPE_HINTS = {
+    "grid": "sim.grid_res, observations.use_grid",
+    "frames": "sim.num_frames, sim.obs_res, observations.use_frames",
+    "poses": "observations.pose_history (default env.max_episode_length + 1), observations.use_poses",
+}
+
+
+def compatibility_problems(saved: dict, current: dict) -> list[str]:
+    """Differences between two infos dicts that make a checkpoint unusable: observation groups and shapes, the
+    number of actions, and the actor/critic architecture. Returns human-readable lines (empty: compatible)."""
+    problems = []
+    s_shapes, c_shapes = saved.get("obs_shapes", {}), current.get("obs_shapes", {})
+    if set(s_shapes) != set(c_shapes):
+        problems.append(f"observation groups: checkpoint {sorted(s_shapes)} vs now {sorted(c_shapes)} "
+                        "(observations.use_grid / use_frames / use_poses)")
+    for g in sorted(set(s_shapes) & set(c_shapes)):
+        if list(s_shapes[g]) != list(c_shapes[g]):
+            problems.append(f"observation '{g}' shape: checkpoint {list(s_shapes[g])} vs now {list(c_shapes[g])} "
+                            f"(set by {_SHAPE_HINTS.get(g, 'the task cfg')})")
+    if saved.get("num_actions") != current.get("num_actions"):
+        problems.append(f"num_actions: checkpoint {saved.get('num_actions')} vs now {current.get('num_actions')}")
+    for part in ("actor", "critic"):
+        s_cfg = saved.get("train_cfg", {}).get(part, {})
+        c_cfg = current.get("train_cfg", {}).get(part, {})
+        for key in _MODEL_KEYS:
+            if _plain(s_cfg.get(key)) != _plain(c_cfg.get(key)):
+                problems.append(f"{part}.{key}: checkpoint {s_cfg.get(key)!r} vs now {c_cfg.get(key)!r}")
+    return problems
+
+
+def check_compatible(saved: dict, current: dict, path: str = "") -> None:
+    """Raise ``CheckpointMismatchError`` listing every difference found by ``compatibility_problems``."""
+    problems = compatibility_problems(saved, current)
+    if problems:
+        raise CheckpointMismatchError(
+            f"Checkpoint {path} does not match the current configuration:\n  - " + "\n  - ".join(problems)
+            + "\nUse the settings the checkpoint was trained with (its run folder has config.yaml), or start a new run."
+        )
+
+
+def check_state_dict(module: torch.nn.Module, state_dict: dict, what: str, path: str = "") -> None:
+    """Raise ``CheckpointMismatchError`` naming the missing / unexpected / misshapen keys if ``state_dict`` does not
+    load strictly into ``module``."""
+    own = module.state_dict()
+    missing = sorted(set(own) - set(state_dict))
+    unexpected = sorted(set(state_dict) - set(own))
+    shapes = [f"{k}: checkpoint {list(state_dict[k].shape)} vs model {list(own[k].shape)}"
+              for k in sorted(set(own) & set(state_dict)) if tuple(own[k].shape) != tuple(state_dict[k].shape)]
+    if missing or unexpected or shapes:
+        lines = ([f"missing: {', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''}"] if missing else []) + (
+            [f"unexpected: {', '.join(unexpected[:8])}{' ...' if len(unexpected) > 8 else ''}"] if unexpected else []
+        ) + shapes[:8]
+        raise CheckpointMismatchError(f"The {what} weights in {path} do not fit the model:\n  - " + "\n  - ".join(lines))
+
+
+def _plain(value):
+    """Tuples and lists compare equal (YAML/JSON round trips turn tuples into lists)."""
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+_MODEL_RE = re.compile(r"^model_(\d+)\.pt$")
+
+
+def find_checkpoint(log_root: str, experiment: str, load_run: str | int = -1, checkpoint: int | str = -1) -> str:
+    """legged_gym's lookup: ``<log_root>/<experiment>/<load_run>/model_<checkpoint>.pt``.
+
+    ``load_run = -1`` takes the newest run folder (names start with the date, so they sort by time) that holds a
+    model; a path to a folder or a ``.pt`` file is used as is. ``checkpoint = -1`` takes the highest iteration.
+    """
+    load_run, checkpoint = str(load_run), int(checkpoint)
+    if load_run.endswith(".pt"):
+        if not os.path.isfile(load_run):
+            raise CheckpointError(f"Checkpoint not found: {load_run}")
+        return load_run
+    root = os.path.join(log_root, experiment)
+    if os.path.isdir(load_run):
+        run_dir = load_run
+    elif load_run == "-1":
+        runs = sorted(d for d in os.listdir(root) if _models(os.path.join(root, d))) if os.path.isdir(root) else []
+        if not runs:
+            raise CheckpointError(f"No run with a model_<it>.pt under {root} to resume from.")
+        run_dir = os.path.join(root, runs[-1])
+    else:
+        run_dir = os.path.join(root, load_run)
+        if not os.path.isdir(run_dir):
+            raise CheckpointError(f"Run folder not found: {run_dir}")
+    models = _models(run_dir)
+    if not models:
+        raise CheckpointError(f"No model_<it>.pt in {run_dir}.")
+    it = max(models) if checkpoint == -1 else checkpoint
+    if it not in models:
+        raise CheckpointError(f"No model_{it}.pt in {run_dir} (available: {sorted(models)}).")
+    return os.path.join(run_dir, f"model_{it}.pt")
+
+
+def _models(run_dir: str) -> set[int]:
+    if not os.path.isdir(run_dir):
+        return set()
+    return {int(m.group(1)) for m in map(_MODEL_RE.match, os.listdir(run_dir)) if m}

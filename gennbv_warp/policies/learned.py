@@ -1,0 +1,75 @@
+"""The learned NBV policy: a trained ``MultiSourceModel`` actor from a train.py checkpoint, acting with its mean."""
+
+from __future__ import annotations
+
+import torch
+from rsl_rl.utils import resolve_class
+from tensordict import TensorDict
+
+from gennbv_warp.checkpoint import (
+    CheckpointMismatchError,
+    check_state_dict,
+    checkpoint_infos,
+    compatibility_problems,
+    load_checkpoint,
+)
+
+_DTYPES = {"float32": torch.float32, "float16": torch.float16, "bfloat16": torch.bfloat16}
+
+
+class LearnedPolicy:
+    """``NBVPolicy`` over a trained actor: ``act`` returns ``env.actions_to_poses(mean action)``.
+
+    Attributes:
+        model: the actor (``MultiSourceModel``), in eval mode on ``device``.
+        task_name: the registry name the checkpoint was trained on.
+        task_cfg: the task cfg it was trained with (nested dict). Build the evaluation task from it so that the
+            observations match: ``make_task(policy.task_name, scenes=..., eval_views=V, cfg=policy.task_cfg)``.
+        obs_shapes: {group: per-env shape} the actor expects.
+    """
+
+    name = "learned"
+
+    def __init__(self, model: torch.nn.Module, infos: dict, device: str = "cpu", path: str = "") -> None:
+        self.model = model.to(device).eval()
+        self.infos = infos
+        self.task_name = infos.get("task", "nbv_houses")
+        self.task_cfg = infos["task_cfg"]
+        self.obs_shapes = {k: list(v) for k, v in infos["obs_shapes"].items()}
+        self.device = device
+        self.path = path
+
+    @classmethod
+    def from_checkpoint(cls, path: str, device: str = "cpu") -> LearnedPolicy:
+        """Rebuild the actor from a checkpoint written by train.py (loaded with ``weights_only=True``)."""
+        data = load_checkpoint(path, map_location=device)
+        infos = checkpoint_infos(data, path)
+        dtypes = infos.get("obs_dtypes", {})
+        obs = TensorDict(
+            {g: torch.zeros(1, *shape, dtype=_DTYPES.get(dtypes.get(g, "float32"), torch.float32))
+             for g, shape in infos["obs_shapes"].items()},
+            batch_size=[1],
+        )
+        train_cfg = infos["train_cfg"]
+        model_class, model_cfg = resolve_class(train_cfg["actor"])
+        model = model_class(obs, train_cfg["obs_groups"], "actor", int(infos["num_actions"]), **model_cfg)
+        check_state_dict(model, data["actor_state_dict"], "actor", path)
+        model.load_state_dict(data["actor_state_dict"], strict=True)
+        return cls(model, infos, device, path)
+
+    def reset(self, env) -> None:
+        """Check that ``env``'s observations are the ones the actor was trained on."""
+        current = {"obs_shapes": {k: list(v.shape[1:]) for k, v in env.get_observations().items()},
+                   "num_actions": env.num_actions}
+        saved = {"obs_shapes": self.obs_shapes, "num_actions": int(self.infos["num_actions"])}
+        problems = compatibility_problems(saved, current)
+        if problems:
+            raise CheckpointMismatchError(
+                f"The task does not give the observations policy {self.path} was trained on:\n  - "
+                + "\n  - ".join(problems) + "\nBuild the task with cfg=policy.task_cfg.")
+
+    @torch.inference_mode()
+    def act(self, env, obs: TensorDict) -> torch.Tensor:
+        """Poses [N, 5] (world; metres, radians) from the actor's mean action."""
+        actions = self.model(obs.to(self.device))
+        return env.actions_to_poses(actions.to(env.device))

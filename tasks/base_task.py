@@ -1,0 +1,130 @@
+"""The base task in legged_gym's manner, implementing rsl-rl's ``VecEnv``.
+
+A subclass supplies the physics (here: the sensing simulator) and the named reward terms ``_reward_<name>``; this
+class owns the generic buffers and the step order:
+
+    step(actions): pre_physics_step(actions) -> physics_step() -> post_physics_step()
+    post_physics_step: episode_length_buf += 1 -> check_termination() -> compute_reward() -> post_reward_step()
+                       -> reset_idx(done envs, when auto_reset) -> compute_observations()
+
+The reward is the sum of the ``_reward_<name>`` terms whose scale in ``cfg.rewards.scales`` is non-zero, each term
+times its scale; every term's per-episode sum is logged at reset as ``extras["log"]["Episode_Reward/<name>"]``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+
+class BaseTask(VecEnv):
+    """Generic buffers, auto-reset and reward-term bookkeeping of a batched task.
+
+    Attributes (all [N] on ``device``): ``rew_buf`` float, ``reset_buf`` bool (the dones), ``time_out_buf`` bool,
+    ``episode_length_buf`` long (re-read every step: rsl-rl's runner may replace it). ``extras`` holds
+    ``time_outs`` and ``log`` (a new dict every step, as rsl-rl's logger keeps one reference per step).
+    """
+
+    auto_reset: bool = True
+
+    def __init__(self, cfg, num_envs: int, num_actions: int, max_episode_length: int, device: str = "cpu") -> None:
+        self.cfg = cfg
+        self.device = device
+        self.num_envs = int(num_envs)
+        self.num_actions = int(num_actions)
+        self.max_episode_length = int(max_episode_length)
+        n = self.num_envs
+        self.rew_buf = torch.zeros(n, dtype=torch.float32, device=device)
+        self.reset_buf = torch.zeros(n, dtype=torch.bool, device=device)
+        self.time_out_buf = torch.zeros(n, dtype=torch.bool, device=device)
+        self.episode_length_buf = torch.zeros(n, dtype=torch.long, device=device)
+        self.extras: dict = {"time_outs": self.time_out_buf, "log": {}}
+        self._prepare_reward_function()
+
+    # --- reward terms ------------------------------------------------------------------------------------------------
+    def _prepare_reward_function(self) -> None:
+        """Collect the ``_reward_<name>`` methods of the non-zero scales of ``cfg.rewards.scales``."""
+        scales = self.cfg.rewards.scales
+        names = [f.name for f in dataclasses.fields(scales)] if dataclasses.is_dataclass(scales) else list(scales)
+        self.reward_names, self.reward_scales, self.reward_functions = [], [], []
+        for name in names:
+            scale = float(getattr(scales, name) if dataclasses.is_dataclass(scales) else scales[name])
+            if scale == 0.0:
+                continue
+            fn = getattr(self, "_reward_" + name, None)
+            if fn is None:
+                raise AttributeError(f"Reward scale '{name}' is non-zero but {type(self).__name__} has no "
+                                     f"_reward_{name}() method.")
+            self.reward_names.append(name)
+            self.reward_scales.append(scale)
+            self.reward_functions.append(fn)
+        self.episode_sums = {
+            name: torch.zeros(self.num_envs, dtype=torch.float32, device=self.device) for name in self.reward_names
+        }
+
+    def compute_reward(self) -> None:
+        """rew_buf = sum over terms of scale x _reward_<name>(); per-episode sums accumulate per term."""
+        self.rew_buf.zero_()
+        for name, scale, fn in zip(self.reward_names, self.reward_scales, self.reward_functions):
+            rew = fn() * scale
+            self.rew_buf += rew
+            self.episode_sums[name] += rew
+
+    def _log_episode_rewards(self, env_ids: torch.Tensor) -> None:
+        """Log the finished episodes' per-term sums and clear them for ``env_ids``."""
+        for name in self.reward_names:
+            self.extras["log"]["Episode_Reward/" + name] = self.episode_sums[name][env_ids].clone()
+            self.episode_sums[name][env_ids] = 0.0
+
+    # --- the step ----------------------------------------------------------------------------------------------------
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        """Apply ``actions`` [N, num_actions]; returns (obs, rewards [N], dones [N] bool, extras)."""
+        self.extras["log"] = {}
+        self.pre_physics_step(actions)
+        self.physics_step()
+        self.post_physics_step()
+        return self.get_observations(), self.rew_buf, self.reset_buf, self.extras
+
+    def post_physics_step(self) -> None:
+        self.episode_length_buf += 1
+        self.check_termination()
+        self.compute_reward()
+        self.post_reward_step()
+        if self.auto_reset:
+            env_ids = self.reset_buf.nonzero(as_tuple=False).flatten()
+            if len(env_ids) > 0:
+                self.reset_idx(env_ids)
+        self.compute_observations()
+        self.extras["time_outs"] = self.time_out_buf
+
+    def reset(self) -> TensorDict:
+        """Reset every env and return the first observations."""
+        self.reset_idx(torch.arange(self.num_envs, device=self.device), log=False)
+        self.compute_observations()
+        return self.get_observations()
+
+    # --- to implement ------------------------------------------------------------------------------------------------
+    def pre_physics_step(self, actions: torch.Tensor) -> None:
+        raise NotImplementedError
+
+    def physics_step(self) -> None:
+        raise NotImplementedError
+
+    def check_termination(self) -> None:
+        """Set ``reset_buf`` and ``time_out_buf``."""
+        raise NotImplementedError
+
+    def post_reward_step(self) -> None:
+        """Bookkeeping after the rewards and before the resets (episode statistics)."""
+
+    def reset_idx(self, env_ids: torch.Tensor, log: bool = True) -> None:
+        raise NotImplementedError
+
+    def compute_observations(self) -> None:
+        raise NotImplementedError
+
+    def get_observations(self) -> TensorDict:
+        raise NotImplementedError

@@ -1,0 +1,251 @@
+"""Task and training configuration: legged_gym-style nested dataclasses, with dict / dotted-key overrides.
+
+``NBVTaskCfg`` has the sections ``env``, ``sim`` (the ``SimCfg`` of the simulator), ``actions``, ``observations``,
+``rewards`` (with ``scales``), ``domain_rand`` and ``scenes``. ``RunnerCfg`` holds rsl-rl's runner, PPO and model
+settings and turns them into the dict ``OnPolicyRunner`` takes. Every length is in metres, every angle in radians.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+from dataclasses import dataclass, field
+
+import yaml
+
+from gennbv_warp.policies.model import MODEL_CLASS
+from gennbv_warp.simulator import SimCfg
+
+
+@dataclass
+class EnvCfg:
+    num_envs: int = 4096
+    max_episode_length: int = 100  # views chosen per training episode (after the fixed first view)
+    send_timeouts: bool = True  # extras["time_outs"] so PPO bootstraps truncated episodes
+    eval_views: int | None = None  # set by make_task(eval_views=V): evaluation mode (see NBVTask)
+    seed: int = 0  # seed of the task's own generator (scene choice, domain randomization)
+
+
+@dataclass
+class ActionsCfg:
+    """Absolute 5D pose actions in [-1, 1], mapped linearly into the box below.
+
+    ``pos_lo`` / ``pos_hi`` None: the simulator's pose box (``sim.pose_lo/hi``, 20 x 20 x 10 m) shrunk by
+    ``sim.collision_radius + margin`` so that an in-range action never collides with the box or the ground.
+    """
+
+    pos_lo: tuple[float, float, float] | None = None
+    pos_hi: tuple[float, float, float] | None = None
+    margin: float = 0.05
+    pitch_range: tuple[float, float] = (-math.pi / 2, math.pi / 2)
+    yaw_range: tuple[float, float] = (-math.pi, math.pi)  # the whole circle
+    # Discrete variant (GenNBV's released code): actions are snapped to the nearest of bins_per_dim values per
+    # dimension (x, y, z, pitch, yaw). Positions and pitch include both ends; yaw bins are spaced 2 pi / bins.
+    discrete: bool = False
+    bins_per_dim: tuple[int, int, int, int, int] = (10, 10, 10, 7, 12)
+
+
+@dataclass
+class ObservationsCfg:
+    use_grid: bool = True  # grid [N, 4, R, R, R]: occupancy probability + voxel-centre xyz in [-1, 1]
+    use_frames: bool = True  # frames [N, K, 64, 64]: the last K grey frames
+    use_poses: bool = True  # poses [N, T, 6]: normalised pose history + valid flag, zero-padded
+    pose_history: int | None = None  # T; None: env.max_episode_length + 1 (every pose of a training episode)
+    grid_dtype: str = "float32"  # "float16" / "bfloat16" halve the grid's rollout memory
+
+
+@dataclass
+class RewardScales:
+    """A term ``_reward_<name>`` of the task is used when its scale here is non-zero (legged_gym's rule)."""
+
+    coverage: float = 10.0  # x coverage increase (coverage in [0, 1])
+    collision: float = -2.0  # x 1 on a colliding move (training also ends the episode)
+    step: float = -0.05  # x 1 per step after step_penalty_after
+    completion: float = 5.0  # x 1 when coverage >= completion_coverage (training also ends the episode)
+
+
+@dataclass
+class RewardsCfg:
+    scales: RewardScales = field(default_factory=RewardScales)
+    step_penalty_after: int = 30
+    completion_coverage: float = 0.99
+    terminate_on_collision: bool = True
+    terminate_on_completion: bool = True
+
+
+@dataclass
+class DomainRandCfg:
+    """Per-env randomization at every reset (training only)."""
+
+    randomize_scene: bool = True  # a scene index drawn uniformly from the pool
+    randomize_yaw: bool = True
+    yaw_range: tuple[float, float] = (-math.pi, math.pi)
+    randomize_scale: bool = True
+    scale_range: tuple[float, float] = (0.9, 1.0)
+
+
+@dataclass
+class ScenesCfg:
+    spec: str | None = "houses-train"  # a split name, a folder or a file (gennbv_warp.scenes.load_scenes)
+    count: int | None = None  # None: the split's default count / every file
+
+
+@dataclass
+class NBVTaskCfg:
+    env: EnvCfg = field(default_factory=EnvCfg)
+    sim: SimCfg = field(default_factory=SimCfg)
+    actions: ActionsCfg = field(default_factory=ActionsCfg)
+    observations: ObservationsCfg = field(default_factory=ObservationsCfg)
+    rewards: RewardsCfg = field(default_factory=RewardsCfg)
+    domain_rand: DomainRandCfg = field(default_factory=DomainRandCfg)
+    scenes: ScenesCfg = field(default_factory=ScenesCfg)
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Training (rsl-rl)
+
+
+@dataclass
+class AlgorithmCfg:
+    """rsl-rl PPO arguments (rsl_rl.algorithms.PPO)."""
+
+    class_name: str = "PPO"
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    clip_param: float = 0.2
+    gamma: float = 0.99
+    lam: float = 0.95
+    value_loss_coef: float = 1.0
+    entropy_coef: float = 0.005
+    learning_rate: float = 3e-4
+    max_grad_norm: float = 1.0
+    optimizer: str = "adam"
+    use_clipped_value_loss: bool = True
+    schedule: str = "adaptive"
+    desired_kl: float = 0.01
+    share_cnn_encoders: bool = False  # one set of encoders for actor and critic (rsl-rl's option)
+
+
+@dataclass
+class PolicyCfg:
+    """``MultiSourceModel`` arguments, shared by the actor and the critic; the actor adds the Gaussian."""
+
+    class_name: str = MODEL_CLASS
+    hidden_dims: tuple[int, ...] = (256, 256)  # head MLP: 3 linear layers
+    activation: str = "elu"
+    embed_dim: int = 256
+    grid_channels: tuple[int, int] = (16, 32)
+    frame_channels: tuple[int, int] = (16, 32)
+    pose_hidden_dims: tuple[int, ...] = (256,)
+    init_std: float = 0.5  # of the Gaussian over the actions in [-1, 1]
+    std_type: str = "log"  # learned log-std
+
+
+@dataclass
+class RunnerCfg:
+    num_steps_per_env: int = 24
+    max_iterations: int = 1500
+    save_interval: int = 50
+    experiment_name: str = "nbv_houses"
+    run_name: str = ""
+    logger: str = "tensorboard"  # or "wandb"
+    wandb_project: str = "gennbv_warp"
+    check_for_nan: bool = True
+    algorithm: AlgorithmCfg = field(default_factory=AlgorithmCfg)
+    policy: PolicyCfg = field(default_factory=PolicyCfg)
+
+    def to_rsl(self, obs_groups: list[str]) -> dict:
+        """The ``train_cfg`` dict of rsl-rl's ``OnPolicyRunner``: actor and critic see the same groups."""
+        model = cfg_to_dict(self.policy)
+        init_std, std_type = model.pop("init_std"), model.pop("std_type")
+        actor = dict(model, distribution_cfg={"class_name": "GaussianDistribution", "init_std": init_std,
+                                              "std_type": std_type})
+        logger = self.logger
+        if logger == "wandb":
+            logger = {"class_name": "WandbLogWriter", "project_name": self.wandb_project}
+        return {
+            "num_steps_per_env": self.num_steps_per_env,
+            "save_interval": self.save_interval,
+            "experiment_name": self.experiment_name,
+            "run_name": self.run_name,
+            "logger": logger,
+            "check_for_nan": self.check_for_nan,
+            "obs_groups": {"actor": list(obs_groups), "critic": list(obs_groups)},
+            "algorithm": cfg_to_dict(self.algorithm),
+            "actor": actor,
+            "critic": dict(model),
+        }
+
+
+# ---------------------------------------------------------------------------------------------------------------------
+# Dict conversion and overrides
+
+
+def cfg_to_dict(cfg) -> dict:
+    """A dataclass cfg as nested plain dicts (tuples become lists, so the dict is YAML/JSON-safe)."""
+    return _listify(dataclasses.asdict(cfg))
+
+
+def _listify(value):
+    if isinstance(value, dict):
+        return {k: _listify(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_listify(v) for v in value]
+    return value
+
+
+def update_cfg(cfg, overrides: dict, prefix: str = ""):
+    """Apply nested ``overrides`` ({"sim": {"res": 32}, ...}) to the dataclass ``cfg`` in place and return it.
+
+    Unknown keys raise ``KeyError`` naming the full dotted key; values are coerced to the field's current type
+    (lists to tuples, ints to floats, YAML strings like "16", "true", "[1, 2]" parsed).
+    """
+    names = {f.name for f in dataclasses.fields(cfg)}
+    for key, value in overrides.items():
+        if key not in names:
+            raise KeyError(f"Unknown config key '{prefix}{key}'; valid keys here: {sorted(names)}")
+        current = getattr(cfg, key)
+        if dataclasses.is_dataclass(current):
+            if dataclasses.is_dataclass(value):
+                value = dataclasses.asdict(value)
+            if not isinstance(value, dict):
+                raise TypeError(f"Config key '{prefix}{key}' is a section; give a dict, not {value!r}")
+            update_cfg(current, value, f"{prefix}{key}.")
+        else:
+            setattr(cfg, key, _coerce(value, current, f"{prefix}{key}"))
+    return cfg
+
+
+def set_by_path(cfg, dotted: str, value) -> None:
+    """``set_by_path(cfg, "sim.res", "16")``: one override by dotted key (the value may be a YAML string)."""
+    parts = dotted.split(".")
+    nested = value
+    for part in reversed(parts):
+        nested = {part: nested}
+    update_cfg(cfg, nested)
+
+
+def cfg_from_dict(cls, data: dict):
+    """Build the dataclass ``cls`` from a (possibly partial) nested dict, e.g. a checkpoint's saved task cfg."""
+    return update_cfg(cls(), copy.deepcopy(data))
+
+
+def _coerce(value, current, key: str):
+    if isinstance(value, str) and not isinstance(current, str):
+        value = yaml.safe_load(value)
+    if current is None or value is None:
+        return tuple(value) if isinstance(value, list) else value
+    if isinstance(current, bool):
+        if not isinstance(value, bool):
+            raise TypeError(f"Config key '{key}' expects true/false, got {value!r}")
+        return value
+    if isinstance(current, (int, float)) and not isinstance(current, bool):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise TypeError(f"Config key '{key}' expects a number, got {value!r}")
+        return float(value) if isinstance(current, float) else int(value)
+    if isinstance(current, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise TypeError(f"Config key '{key}' expects a list, got {value!r}")
+        return tuple(value)
+    return value

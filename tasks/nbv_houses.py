@@ -1,0 +1,287 @@
+"""The NBV task: a drone camera picks absolute 5D poses so that a building is scanned in few views (GenNBV, Sec. 3).
+
+One env-step: sanitize the actions [N, 5] in [-1, 1] (counted) -> (discrete variant: snap to bins) -> map into the
+pose box -> ``Simulator.step`` -> terminations, named rewards, episode statistics -> auto-reset of finished envs
+(a new scene from the pool, a random yaw and scale) -> observations.
+
+Observations (a ``TensorDict`` with batch size [N]; each source can be switched off in ``cfg.observations``):
+    grid   [N, 4, R, R, R]  channel 0 the occupancy probability (``sim.occupancy_prob``), 1-3 the voxel-centre
+                            x, y, z normalised to [-1, 1] (constant); indexed [n, c, k, j, i] (z, y, x).
+    frames [N, K, 64, 64]   the last K grey frames (``sim.frames``), slot 0 the newest.
+    poses  [N, T, 6]        the poses of the episode so far in action units ([-1, 1], ``poses_to_actions``) plus a
+                            valid flag, in visiting order, zero-padded to T (= max_episode_length + 1 by default;
+                            longer episodes keep overwriting the last slot).
+The task keeps two observation buffers and alternates between them, so the TensorDict returned by a step stays valid
+until the step after next (rsl-rl stores a reference to the previous observation while the env steps); ``clone()``
+it to keep it longer.
+
+Evaluation mode (``cfg.env.eval_views = V``, set by ``make_task(..., eval_views=V)``): episodes of exactly V views,
+no auto-reset and no time-outs (``dones`` turns on at V), no domain randomization, env ``i`` gets scene
+``i % len(scenes)``, and a colliding move is rejected by the simulator (the camera stays) and counted instead of
+ending the episode.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDict
+
+from gennbv_warp.simulator import Simulator
+
+from .base_task import BaseTask
+from .config import NBVTaskCfg
+
+_DTYPES = {"float32": torch.float32, "float16": torch.float16, "bfloat16": torch.bfloat16}
+
+
+class NBVTask(BaseTask):
+    """The NBV task over a list of ``Scene`` (rsl-rl ``VecEnv``). ``env.sim`` is the ``Simulator``."""
+
+    def __init__(self, cfg: NBVTaskCfg, scenes, device: str = "cpu") -> None:
+        if not scenes:
+            raise ValueError("NBVTask needs at least one scene.")
+        self.eval_mode = cfg.env.eval_views is not None
+        if self.eval_mode:
+            if int(cfg.env.eval_views) < 1:
+                raise ValueError(f"eval_views must be >= 1, got {cfg.env.eval_views}")
+            cfg.sim.reject_colliding = True
+            cfg.rewards.terminate_on_collision = False
+            cfg.rewards.terminate_on_completion = False
+            cfg.domain_rand.randomize_scene = False
+            cfg.domain_rand.randomize_yaw = False
+            cfg.domain_rand.randomize_scale = False
+        self.auto_reset = not self.eval_mode
+        self.scenes = list(scenes)
+        num_envs = int(cfg.env.num_envs)
+        max_len = int(cfg.env.eval_views) if self.eval_mode else int(cfg.env.max_episode_length)
+        self.sim = Simulator(self.scenes, num_envs, cfg.sim, device=device)
+        super().__init__(cfg, num_envs, 5, max_len, device)
+        self.generator = torch.Generator(device=device)
+        self.generator.manual_seed(int(cfg.env.seed))
+        self._init_action_space()
+        self._init_buffers()
+        self.reset()
+
+    # --- actions -----------------------------------------------------------------------------------------------------
+    def _init_action_space(self) -> None:
+        a, s = self.cfg.actions, self.cfg.sim
+        shrink = float(s.collision_radius) + float(a.margin)
+        lo = list(a.pos_lo) if a.pos_lo is not None else [float(v) + shrink for v in s.pose_lo]
+        hi = list(a.pos_hi) if a.pos_hi is not None else [float(v) - shrink for v in s.pose_hi]
+        lo += [float(a.pitch_range[0]), float(a.yaw_range[0])]
+        hi += [float(a.pitch_range[1]), float(a.yaw_range[1])]
+        if any(h <= l for l, h in zip(lo, hi)):
+            raise ValueError(f"Empty action box: lo {lo}, hi {hi}")
+        dev = self.device
+        self.action_lo = torch.tensor(lo, dtype=torch.float32, device=dev)
+        self.action_hi = torch.tensor(hi, dtype=torch.float32, device=dev)
+        self.yaw_circular = abs((hi[4] - lo[4]) - 2 * math.pi) < 1e-6
+        bins = [int(b) for b in a.bins_per_dim]
+        if a.discrete and (len(bins) != 5 or min(bins) < 2):
+            raise ValueError(f"actions.bins_per_dim needs 5 values >= 2, got {a.bins_per_dim}")
+        self.action_bins = torch.tensor(bins, dtype=torch.float32, device=dev)
+        self.action_circular = torch.tensor([False] * 4 + [self.yaw_circular], device=dev)
+
+    def actions_to_poses(self, actions: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
+        """Actions [N, 5] in [-1, 1] (clamped) -> poses [N, 5] (x, y, z metres; pitch, yaw radians) in the box.
+
+        With ``cfg.actions.discrete`` the actions are first snapped to the nearest bin per dimension."""
+        a = actions.clamp(-1.0, 1.0)
+        if self.cfg.actions.discrete:
+            a = self.snap_actions(a)
+        poses = self.action_lo + (a + 1.0) * 0.5 * (self.action_hi - self.action_lo)
+        if out is None:
+            return poses
+        return out.copy_(poses)
+
+    def poses_to_actions(self, poses: torch.Tensor) -> torch.Tensor:
+        """Poses [N, 5] -> actions [N, 5] in [-1, 1] (the inverse of ``actions_to_poses``; yaw wrapped onto the
+        circle when the yaw range is the whole circle, everything else clamped into the box)."""
+        p = poses
+        if self.yaw_circular:
+            lo = self.action_lo[4]
+            yaw = lo + torch.remainder(p[..., 4] - lo, 2 * math.pi)
+            p = torch.cat([p[..., :4], yaw.unsqueeze(-1)], dim=-1)
+        a = (p - self.action_lo) / (self.action_hi - self.action_lo) * 2.0 - 1.0
+        return a.clamp(-1.0, 1.0)
+
+    def snap_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        """The discrete variant: each action dimension snapped to the nearest of ``bins_per_dim`` values.
+
+        Linear dimensions use ``b`` values from -1 to 1 inclusive; a full-circle yaw uses ``b`` values spaced
+        2 / b apart starting at -1 (so -1 and +1, the same heading, are one bin)."""
+        u = (actions.clamp(-1.0, 1.0) + 1.0) * 0.5
+        b = self.action_bins
+        linear = torch.round(u * (b - 1.0)) / (b - 1.0)
+        circular = torch.remainder(torch.round(u * b), b) / b
+        return torch.where(self.action_circular, circular, linear) * 2.0 - 1.0
+
+    def sanitize_actions(self, actions: torch.Tensor) -> torch.Tensor:
+        """Write finite, in-range actions into ``self.actions``: NaN entries take the current pose's value (the
+        camera stays on that axis), +-inf and out-of-range entries are clamped to +-1. Counted in the step's log."""
+        actions = actions.to(device=self.device, dtype=torch.float32)
+        nan = torch.isnan(actions)
+        finite = torch.isfinite(actions)
+        log = self.extras["log"]
+        log["Actions/nonfinite_envs"] = (~finite).any(dim=-1).float().sum()
+        log["Actions/out_of_range"] = ((actions.abs() > 1.0) & finite).float().mean()
+        self.nonfinite_actions_total += (~finite).any(dim=-1).sum()
+        current = self.poses_to_actions(self.sim.poses)
+        self.actions.copy_(torch.where(nan, current, actions).clamp(-1.0, 1.0))
+        return self.actions
+
+    # --- buffers -----------------------------------------------------------------------------------------------------
+    def _init_buffers(self) -> None:
+        n, dev, o = self.num_envs, self.device, self.cfg.observations
+        self.actions = torch.zeros(n, 5, dtype=torch.float32, device=dev)
+        self.target_poses = torch.zeros(n, 5, dtype=torch.float32, device=dev)
+        self.prev_coverage = torch.zeros(n, dtype=torch.float32, device=dev)
+        self.coverage_sum = torch.zeros(n, dtype=torch.float32, device=dev)
+        # views taken this episode: the task's own counter, as the runner may start episode_length_buf at random values
+        self.episode_steps = torch.zeros(n, dtype=torch.long, device=dev)
+        self.collision_count = torch.zeros(n, dtype=torch.float32, device=dev)
+        self.nonfinite_actions_total = torch.zeros((), dtype=torch.long, device=dev)
+        self.env_index = torch.arange(n, device=dev)
+        self.pose_history_length = int(o.pose_history or (int(self.cfg.env.max_episode_length) + 1))
+        self.pose_history = torch.zeros(n, self.pose_history_length, 6, dtype=torch.float32, device=dev)
+        if o.grid_dtype not in _DTYPES:
+            raise ValueError(f"observations.grid_dtype must be one of {sorted(_DTYPES)}, got {o.grid_dtype!r}")
+        if not (o.use_grid or o.use_frames or o.use_poses):
+            raise ValueError("At least one of observations.use_grid / use_frames / use_poses must be on.")
+        r = int(self.cfg.sim.grid_res)
+        centres = (torch.arange(r, dtype=torch.float32, device=dev) + 0.5) / r * 2.0 - 1.0
+        zz, yy, xx = torch.meshgrid(centres, centres, centres, indexing="ij")
+        xyz = torch.stack([xx, yy, zz])  # [3, R, R, R] in [n, k, j, i] order
+        self._obs_bufs = []
+        for _ in range(2):
+            groups = {}
+            if o.use_grid:
+                grid = torch.zeros(n, 4, r, r, r, dtype=_DTYPES[o.grid_dtype], device=dev)
+                grid[:, 1:] = xyz
+                groups["grid"] = grid
+            if o.use_frames:
+                groups["frames"] = torch.zeros_like(self.sim.frames)
+            if o.use_poses:
+                groups["poses"] = torch.zeros_like(self.pose_history)
+            self._obs_bufs.append(TensorDict(groups, batch_size=[n], device=dev))
+        self._obs_index = 0
+        self.obs_groups = list(self._obs_bufs[0].keys())
+
+    # --- step --------------------------------------------------------------------------------------------------------
+    def pre_physics_step(self, actions: torch.Tensor) -> None:
+        self.sanitize_actions(actions)
+        self.actions_to_poses(self.actions, out=self.target_poses)
+
+    def physics_step(self) -> None:
+        self.sim.step(self.target_poses)
+
+    def check_termination(self) -> None:
+        r = self.cfg.rewards
+        collided = self.sim.collided.bool()
+        completed = self.sim.coverage >= r.completion_coverage
+        time_out = self.episode_length_buf >= self.max_episode_length
+        if self.eval_mode:
+            self.reset_buf.copy_(time_out)
+            self.time_out_buf.zero_()
+            return
+        terminated = torch.zeros_like(self.reset_buf)
+        if r.terminate_on_collision:
+            terminated |= collided
+        if r.terminate_on_completion:
+            terminated |= completed
+        self.reset_buf.copy_(terminated | time_out)
+        if self.cfg.env.send_timeouts:
+            self.time_out_buf.copy_(time_out & ~terminated)
+        else:
+            self.time_out_buf.zero_()
+
+    def post_reward_step(self) -> None:
+        cov = self.sim.coverage
+        self.coverage_sum += cov
+        self.episode_steps += 1
+        self.collision_count += self.sim.collided.float()
+        self.prev_coverage.copy_(cov)
+        slot = self.episode_steps.clamp(max=self.pose_history_length - 1)
+        self.pose_history[self.env_index, slot] = self._pose_features(self.sim.poses)
+        self.extras["log"]["Coverage/step_mean"] = cov.mean()
+
+    def _pose_features(self, poses: torch.Tensor) -> torch.Tensor:
+        """[M, 5] poses -> [M, 6]: action-space pose + valid flag 1."""
+        return torch.cat([self.poses_to_actions(poses), torch.ones_like(poses[:, :1])], dim=-1)
+
+    # --- reset -------------------------------------------------------------------------------------------------------
+    def reset_idx(self, env_ids: torch.Tensor, log: bool = True) -> None:
+        """Start new episodes for ``env_ids``: log the finished ones, draw scene / yaw / scale, reset the simulator
+        (which renders and integrates the fixed first view, top-down above the centre) and clear the histories."""
+        if len(env_ids) == 0:
+            return
+        env_ids = env_ids.to(device=self.device, dtype=torch.long)
+        if log:
+            self._log_episodes(env_ids)
+        m, dr, g = len(env_ids), self.cfg.domain_rand, self.generator
+        if dr.randomize_scene:
+            scene_ids = torch.randint(0, len(self.scenes), (m,), generator=g, device=self.device)
+        else:
+            scene_ids = env_ids % len(self.scenes)
+        yaw = torch.zeros(m, device=self.device)
+        if dr.randomize_yaw:
+            yaw = dr.yaw_range[0] + torch.rand(m, generator=g, device=self.device) * (dr.yaw_range[1] - dr.yaw_range[0])
+        scale = torch.ones(m, device=self.device)
+        if dr.randomize_scale:
+            scale = dr.scale_range[0] + torch.rand(m, generator=g, device=self.device) * (
+                dr.scale_range[1] - dr.scale_range[0])
+        self.sim.reset(env_ids, scene_ids=scene_ids.to(torch.int32), yaw=yaw, scale=scale)
+        self.episode_length_buf[env_ids] = 0
+        self.coverage_sum[env_ids] = 0.0
+        self.episode_steps[env_ids] = 0
+        self.collision_count[env_ids] = 0.0
+        self.prev_coverage[env_ids] = self.sim.coverage[env_ids]
+        self.pose_history[env_ids] = 0.0
+        self.pose_history[env_ids, 0] = self._pose_features(self.sim.poses[env_ids])
+        for name in self.reward_names:
+            self.episode_sums[name][env_ids] = 0.0
+
+    def _log_episodes(self, env_ids: torch.Tensor) -> None:
+        """Per finished episode: final coverage, AUC (mean coverage over its steps), collisions, length, and the
+        reward terms' sums. rsl-rl averages each key over all episodes that ended during the iteration."""
+        length = self.episode_steps[env_ids].clamp(min=1).float()
+        log = self.extras["log"]
+        log["Episode/coverage"] = self.sim.coverage[env_ids].clone()
+        log["Episode/surface_coverage"] = self.sim.surface_coverage[env_ids].clone()
+        log["Episode/auc"] = self.coverage_sum[env_ids] / length
+        log["Episode/collisions"] = self.collision_count[env_ids].clone()
+        log["Episode/length"] = length
+        self._log_episode_rewards(env_ids)
+
+    # --- observations ------------------------------------------------------------------------------------------------
+    def compute_observations(self) -> None:
+        self._obs_index ^= 1
+        obs = self._obs_bufs[self._obs_index]
+        if "grid" in obs.keys():
+            obs["grid"][:, 0].copy_(self.sim.occupancy_prob)
+        if "frames" in obs.keys():
+            obs["frames"].copy_(self.sim.frames)
+        if "poses" in obs.keys():
+            obs["poses"].copy_(self.pose_history)
+
+    def get_observations(self) -> TensorDict:
+        return self._obs_bufs[self._obs_index]
+
+    # --- reward terms (used when their scale in cfg.rewards.scales is non-zero) ---------------------------------------
+    def _reward_coverage(self) -> torch.Tensor:
+        """Coverage increase of this step (the paper's r^CR)."""
+        return self.sim.coverage - self.prev_coverage
+
+    def _reward_collision(self) -> torch.Tensor:
+        """1 on a colliding move (mesh, box or ground)."""
+        return self.sim.collided.float()
+
+    def _reward_step(self) -> torch.Tensor:
+        """1 for every step past ``rewards.step_penalty_after`` (path efficiency)."""
+        return (self.episode_steps > self.cfg.rewards.step_penalty_after).float()
+
+    def _reward_completion(self) -> torch.Tensor:
+        """1 when the coverage reaches ``rewards.completion_coverage``."""
+        return (self.sim.coverage >= self.cfg.rewards.completion_coverage).float()

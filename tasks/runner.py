@@ -1,0 +1,161 @@
+"""rsl-rl glue: ``NBVOnPolicyRunner``, a small documented subclass of rsl-rl 5.5's ``OnPolicyRunner``.
+
+What it changes, and why (nothing in rsl-rl is patched):
+- ``save``: atomic (temp file + rename) via ``gennbv_warp.checkpoint``, with ``infos`` holding the task name, the task
+  and train cfgs and the observation shapes (plain data, so the file loads with ``weights_only=True``).
+- ``load``: ``weights_only=True``; a checkpoint whose observations or model differ from the current ones raises
+  ``CheckpointMismatchError`` listing the differences. It loads the actor, critic and optimizer (and the adaptive
+  learning rate) and continues the iteration count at the saved iteration + 1 (rsl-rl's own ``load`` would repeat
+  the saved iteration number).
+- ``_configure_multi_gpu``: on CUDA it is rsl-rl's (NCCL, ``device == cuda:<LOCAL_RANK>``). rsl-rl hard-codes NCCL and
+  ``torch.cuda.set_device``, so CPU processes (torchrun with ``--device cpu``) would be refused; here they get the
+  same rank / world-size setup over the gloo backend. PPO's gradient all-reduce, parameter broadcast and KL/lr sync
+  are plain ``torch.distributed`` calls and work over gloo unchanged.
+- The logger: rsl-rl's (TensorBoard / W&B writers, the same scalars), plus one compact line per iteration with
+  env-steps/s, mean final coverage, mean episode AUC, mean episode reward and collisions per episode. rsl-rl's long
+  per-iteration block is printed too when ``verbose_log`` is set.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import io
+import math
+import os
+import statistics
+
+import torch
+from rsl_rl.runners import OnPolicyRunner
+from rsl_rl.utils.logger import Logger
+
+import gennbv_warp
+from gennbv_warp.checkpoint import (
+    FORMAT,
+    CheckpointError,
+    check_compatible,
+    check_state_dict,
+    checkpoint_infos,
+    load_checkpoint,
+    save_checkpoint,
+)
+
+from .config import cfg_to_dict
+
+
+class NBVLogger(Logger):
+    """rsl-rl's logger with one compact line per iteration (rank 0, when a log folder is set)."""
+
+    verbose: bool = False
+
+    def log(self, it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
+            rnd_weight, print_minimal=False, width=80, pad=40) -> None:
+        if self.writer is None:
+            return
+        means = {k: self.extras_mean(k) for k in ("Episode/coverage", "Episode/auc", "Episode/collisions")}
+        steps = self.cfg["num_steps_per_env"] * self.num_envs * self.gpu_world_size
+        fps = steps / max(collect_time + learn_time, 1e-9)
+        reward = statistics.mean(self.rewbuffer) if len(self.rewbuffer) else math.nan
+        if self.verbose:
+            super().log(it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
+                        rnd_weight, print_minimal, width, pad)
+        else:
+            with contextlib.redirect_stdout(io.StringIO()):
+                super().log(it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
+                            rnd_weight, print_minimal, width, pad)
+        print(
+            f"[it {it + 1}/{total_it}] {fps:,.0f} env-steps/s | coverage {means['Episode/coverage']:.3f} | "
+            f"AUC {means['Episode/auc']:.3f} | reward {reward:.2f} | collisions/ep {means['Episode/collisions']:.2f}"
+            f" | lr {learning_rate:.1e} | {collect_time + learn_time:.1f} s",
+            flush=True,
+        )
+
+    def extras_mean(self, key: str) -> float:
+        """Mean of ``key`` over every value logged during this iteration (NaN when no episode ended)."""
+        values = [torch.as_tensor(e[key], dtype=torch.float32).flatten().cpu() for e in self.ep_extras if key in e]
+        values = torch.cat(values) if values else torch.zeros(0)
+        return float(values.mean()) if values.numel() else math.nan
+
+
+class NBVOnPolicyRunner(OnPolicyRunner):
+    """``OnPolicyRunner`` with atomic/safe checkpoints, the gloo CPU multi-process path and the compact log line."""
+
+    def __init__(self, env, train_cfg: dict, log_dir: str | None = None, device: str = "cpu", task_name: str = "",
+                 verbose_log: bool = False) -> None:
+        super().__init__(env, train_cfg, log_dir, device)
+        self.task_name = task_name
+        self.logger = NBVLogger(
+            log_dir=log_dir,
+            cfg=self.cfg,
+            env_cfg=self.env.cfg,
+            num_envs=self.env.num_envs,
+            is_distributed=self.is_distributed,
+            gpu_world_size=self.gpu_world_size,
+            gpu_global_rank=self.gpu_global_rank,
+            device=self.device,
+        )
+        self.logger.verbose = verbose_log
+
+    # --- checkpoints -------------------------------------------------------------------------------------------------
+    def checkpoint_infos(self) -> dict:
+        """What a checkpoint records besides the weights (plain data only)."""
+        obs = self.env.get_observations()
+        return {
+            "format": FORMAT,
+            "task": self.task_name,
+            "task_cfg": cfg_to_dict(self.env.cfg),
+            "train_cfg": _plain(copy.deepcopy(self.cfg)),
+            "obs_shapes": {k: list(v.shape[1:]) for k, v in obs.items()},
+            "obs_dtypes": {k: str(v.dtype).replace("torch.", "") for k, v in obs.items()},
+            "num_actions": int(self.env.num_actions),
+            "version": gennbv_warp.__version__,
+        }
+
+    def save(self, path: str, infos: dict | None = None) -> None:
+        saved = self.alg.save()
+        saved["iter"] = self.current_learning_iteration
+        saved["infos"] = {**self.checkpoint_infos(), **(infos or {})}
+        save_checkpoint(path, saved)
+        self.logger.save_model(path, self.current_learning_iteration)
+
+    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None):
+        data = load_checkpoint(path, map_location=map_location or self.device)
+        infos = checkpoint_infos(data, path)
+        check_compatible(infos, self.checkpoint_infos(), path)
+        check_state_dict(self.alg.get_policy(), data["actor_state_dict"], "actor", path)
+        check_state_dict(self.alg._raw_critic, data["critic_state_dict"], "critic", path)
+        try:
+            load_iteration = self.alg.load(data, load_cfg, strict)
+        except (RuntimeError, ValueError, KeyError) as err:
+            raise CheckpointError(f"Could not restore the training state from {path}: {err}") from err
+        if load_iteration:
+            self.current_learning_iteration = int(data["iter"]) + 1
+        return infos
+
+    # --- multi-process -----------------------------------------------------------------------------------------------
+    def _configure_multi_gpu(self) -> None:
+        world_size = int(os.getenv("WORLD_SIZE", "1"))
+        if world_size <= 1 or torch.device(self.device).type == "cuda":
+            super()._configure_multi_gpu()
+            return
+        # CPU processes: rsl-rl's rank bookkeeping over gloo (its own version requires cuda:<LOCAL_RANK> and NCCL).
+        self.gpu_world_size = world_size
+        self.is_distributed = True
+        self.gpu_local_rank = int(os.getenv("LOCAL_RANK", "0"))
+        self.gpu_global_rank = int(os.getenv("RANK", "0"))
+        self.cfg["multi_gpu"] = {
+            "global_rank": self.gpu_global_rank,
+            "local_rank": self.gpu_local_rank,
+            "world_size": self.gpu_world_size,
+        }
+        if not torch.distributed.is_initialized():
+            torch.distributed.init_process_group(backend="gloo", rank=self.gpu_global_rank, world_size=world_size)
+
+
+def _plain(value):
+    """Tuples to lists, everything else as is (for a YAML/JSON-safe, weights_only-safe copy of a cfg dict)."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value

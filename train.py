@@ -1,0 +1,171 @@
+#!/usr/bin/env python
+"""Train a GenNBV policy with rsl-rl PPO, legged_gym style.
+
+    python train.py [--task nbv_houses] [--num_envs N] [--max_iterations I] [--seed S] [--device cuda|cpu]
+                    [--resume [--load_run RUN] [--checkpoint IT]] [--experiment_name E] [--run_name R]
+                    [--log_root logs] [--logger tensorboard|wandb] [--scenes SPLIT_OR_DIR] [--num_scenes K]
+                    [--set KEY=VALUE ...] [--export] [--verbose_log]
+
+Writes ``<log_root>/<experiment>/<date>_<run>/``: ``model_<it>.pt`` checkpoints (atomic), ``config.yaml`` (the
+resolved task and training config) and TensorBoard events; prints one line per iteration. ``--set`` overrides any
+config value by dotted key: task sections (``env. sim. actions. observations. rewards. domain_rand. scenes.``) or
+the runner (``num_steps_per_env``, ``save_interval``, ``algorithm.<PPO arg>``, ``policy.<model arg>``).
+
+Multi-GPU: ``torchrun --nproc_per_node=K train.py ...`` runs rsl-rl's multi-GPU path, every rank with its own envs
+on ``cuda:<LOCAL_RANK>`` (NCCL); with ``--device cpu`` the ranks are CPU processes over gloo.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import random
+import sys
+
+import numpy as np
+import torch
+import yaml
+
+from gennbv_warp.policies.model import export_policy
+from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, set_by_path, task_names
+from gennbv_warp.tasks.config import cfg_to_dict
+from gennbv_warp.tasks.runner import NBVOnPolicyRunner
+
+TASK_SECTIONS = ("env", "sim", "actions", "observations", "rewards", "domain_rand", "scenes")
+CPU_DEFAULTS = {"num_envs": 16, "max_iterations": 50, "num_scenes": 64}
+CUDA_DEFAULTS = {"num_envs": 4096, "max_iterations": 1500, "num_scenes": None}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--task", default="nbv_houses", choices=task_names())
+    p.add_argument("--num_envs", type=int, help="parallel envs per process (default 4096 on CUDA, 16 on CPU)")
+    p.add_argument("--max_iterations", type=int, help="PPO iterations to run (default 1500 on CUDA, 50 on CPU)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--device", help="cuda, cuda:<i> or cpu (default: cuda if available, else cpu)")
+    p.add_argument("--headless", action="store_true", help="accepted for legged_gym compatibility (never renders)")
+    p.add_argument("--resume", action="store_true", help="continue from a checkpoint (iterations and optimizer)")
+    p.add_argument("--load_run", default="-1", help="run folder name or path to resume (-1: the newest)")
+    p.add_argument("--checkpoint", type=int, default=-1, help="iteration to resume (-1: the last saved)")
+    p.add_argument("--experiment_name", help="default: the task name")
+    p.add_argument("--run_name", default="")
+    p.add_argument("--log_root", default="logs")
+    p.add_argument("--logger", choices=["tensorboard", "wandb"], default="tensorboard")
+    p.add_argument("--scenes", help="a split name or a mesh folder (nbv_mesh_folder needs one)")
+    p.add_argument("--num_scenes", type=int, help="scenes in the pool (default: 64 on CPU, the split's on CUDA)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="config override by dotted key, e.g. sim.res=32 or algorithm.learning_rate=1e-3")
+    p.add_argument("--export", action="store_true", help="write exported/policy.pt (TorchScript) and policy.onnx")
+    p.add_argument("--verbose_log", action="store_true", help="also print rsl-rl's per-iteration block")
+    return p
+
+
+def resolve_device(requested: str | None, local_rank: int, world_size: int) -> str:
+    device = requested or ("cuda" if torch.cuda.is_available() else "cpu")
+    if device.startswith("cuda"):
+        if not torch.cuda.is_available():
+            raise SystemExit(f"--device {device}: CUDA is not available here; use --device cpu.")
+        if world_size > 1:
+            return f"cuda:{local_rank}"
+        return "cuda:0" if device == "cuda" else device
+    return device
+
+
+def main(argv: list[str] | None = None) -> str | None:
+    """Run training; returns the run's log folder (None on ranks other than 0)."""
+    args = build_parser().parse_args(argv)
+    world_size = int(os.getenv("WORLD_SIZE", "1"))
+    rank, local_rank = int(os.getenv("RANK", "0")), int(os.getenv("LOCAL_RANK", "0"))
+    device = resolve_device(args.device, local_rank, world_size)
+    on_cpu = device == "cpu"
+    defaults = CPU_DEFAULTS if on_cpu else CUDA_DEFAULTS
+    say = print if rank == 0 else (lambda *a, **k: None)
+
+    # --- configuration
+    task_cfg = get_task_cfg(args.task)
+    runner_cfg = RunnerCfg(experiment_name=args.experiment_name or args.task, run_name=args.run_name,
+                           logger=args.logger)
+    runner_cfg.max_iterations = args.max_iterations or defaults["max_iterations"]
+    task_cfg.env.num_envs = args.num_envs or defaults["num_envs"]
+    if on_cpu and args.num_envs is None:
+        say(f"Running on CPU: {task_cfg.env.num_envs} envs and {runner_cfg.max_iterations} iterations by default "
+            f"(4096 and 1500 on CUDA); pass --num_envs / --max_iterations to change.")
+    if args.scenes:
+        task_cfg.scenes.spec = args.scenes
+    if args.num_scenes is not None:
+        task_cfg.scenes.count = args.num_scenes
+    elif task_cfg.scenes.count is None and defaults["num_scenes"] and task_cfg.scenes.spec == "houses-train":
+        task_cfg.scenes.count = defaults["num_scenes"]
+    task_cfg.env.seed = args.seed + rank
+    for item in args.overrides:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--set expects KEY=VALUE, got {item!r}")
+        target = task_cfg if key.split(".")[0] in TASK_SECTIONS else runner_cfg
+        try:
+            set_by_path(target, key, value)
+        except (KeyError, TypeError) as err:
+            raise SystemExit(f"--set {item}: {err}") from err
+    if task_cfg.scenes.spec is None:
+        raise SystemExit(f"Task '{args.task}' needs --scenes DIR (a folder of meshes).")
+
+    random.seed(args.seed + rank)
+    np.random.seed(args.seed + rank)
+    torch.manual_seed(args.seed + rank)
+
+    resume_path = None
+    if args.resume:
+        from gennbv_warp.checkpoint import find_checkpoint
+
+        resume_path = find_checkpoint(args.log_root, runner_cfg.experiment_name, args.load_run, args.checkpoint)
+        say(f"Resuming from {resume_path}")
+
+    # --- env, log folder, runner
+    say(f"Task {args.task} on {device}: {task_cfg.env.num_envs} envs"
+        f"{f' per rank x {world_size} ranks' if world_size > 1 else ''}, scenes {task_cfg.scenes.spec}"
+        f"{f' (count {task_cfg.scenes.count})' if task_cfg.scenes.count else ''}")
+    env = make_task(args.task, device=device, cfg=task_cfg)
+    log_dir = None
+    if rank == 0:
+        stamp = datetime.datetime.now().strftime("%Y-%m-%d_%H-%M-%S") + (f"_{args.run_name}" if args.run_name else "")
+        log_dir = base = os.path.join(args.log_root, runner_cfg.experiment_name, stamp)
+        suffix = 1
+        while os.path.exists(log_dir):
+            log_dir, suffix = f"{base}_{suffix}", suffix + 1
+        os.makedirs(log_dir)
+    train_cfg = runner_cfg.to_rsl(env.obs_groups)
+    runner = NBVOnPolicyRunner(env, train_cfg, log_dir, device=device, task_name=args.task,
+                               verbose_log=args.verbose_log)
+    runner.add_git_repo_to_log(os.path.abspath(__file__))
+    if resume_path is not None:
+        runner.load(resume_path)
+        say(f"Continuing at iteration {runner.current_learning_iteration}")
+    if log_dir is not None:
+        resolved = {
+            "task": args.task,
+            "task_cfg": cfg_to_dict(env.cfg),
+            "runner_cfg": cfg_to_dict(runner_cfg),
+            "train_cfg": runner.checkpoint_infos()["train_cfg"],
+            "args": vars(args),
+            "device": device,
+            "world_size": world_size,
+            "resumed_from": resume_path,
+            "num_scenes": len(env.scenes),
+            "command": " ".join(sys.argv if argv is None else ["train.py", *argv]),
+        }
+        with open(os.path.join(log_dir, "config.yaml"), "w") as f:
+            yaml.safe_dump(resolved, f, sort_keys=False)
+        say(f"Logging to {log_dir}")
+
+    runner.learn(num_learning_iterations=runner_cfg.max_iterations, init_at_random_ep_len=resume_path is None)
+    if log_dir is not None and args.export:
+        paths = export_policy(runner.alg.get_policy(), os.path.join(log_dir, "exported"))
+        say(f"Exported {paths['jit']} and {paths['onnx']}")
+    if world_size > 1 and torch.distributed.is_initialized():
+        torch.distributed.destroy_process_group()
+    return log_dir
+
+
+if __name__ == "__main__":
+    main()
