@@ -96,8 +96,9 @@ def test_random_poses_in_box_and_collision_free(block_scene):
     t[32:] = torch.tensor([2.0, -1.0, 0.0])
     yaw[32:], scale[32:] = math.radians(30), 1.2
     radius = 0.5
-    q = B.CollisionQuery(ids, env_scene, t, yaw, scale, radius, "cpu")
-    lo, hi = torch.tensor([-10.0, -10.0, 0.5]), torch.tensor([10.0, 10.0, 10.0])
+    q = B.CollisionQuery(ids, env_scene, t, yaw, scale, radius, "cpu", pose_lo=(-10, -10, 0), pose_hi=(10, 10, 10))
+    lo = torch.tensor([-9.5, -9.5, 0.55, -math.pi / 2, -math.pi])
+    hi = torch.tensor([9.5, 9.5, 9.45, math.pi / 2, math.pi])
     current = torch.zeros(n, 5)
     current[:, 2] = 9.5  # above both buildings
     gen = torch.Generator().manual_seed(3)
@@ -105,8 +106,7 @@ def test_random_poses_in_box_and_collision_free(block_scene):
     for _ in range(3):
         poses = B.sample_free_poses(q, lo, hi, current, torch.arange(n), gen)
         assert poses.shape == (n, 5) and poses.dtype == torch.float32
-        assert bool(((poses[:, :3] >= lo) & (poses[:, :3] <= hi)).all())
-        assert bool((poses[:, 3].abs() <= math.pi / 2).all()) and bool((poses[:, 4].abs() <= math.pi).all())
+        assert bool(((poses >= lo) & (poses <= hi)).all())
         for e in range(n):
             m = meshes[int(env_scene[e])].copy()
             c, s = math.cos(float(yaw[e])), math.sin(float(yaw[e]))
@@ -128,53 +128,66 @@ def test_random_poses_in_box_and_collision_free(block_scene):
 def test_collision_query_flags_known_moves(block_scene):
     _, _, ids = block_scene
     q = B.CollisionQuery(ids, torch.zeros(1), torch.zeros(1, 3), torch.zeros(1), torch.ones(1), 0.5, "cpu")
-    start = torch.tensor([[0.0, 0, 9], [0.0, 0, 9], [8.0, 0, 1], [0.0, 0, 9]])
-    end = torch.tensor([[8.0, 0, 1], [0.0, 0, 5.3], [-8.0, 0, 1], [3.2, 0, 2]])
-    # free; sphere touches the roof (z = 5); segment through the block; sphere touches the wall (x = 3)
-    assert q(start, end, torch.zeros(4, dtype=torch.long)).tolist() == [False, True, True, True]
+    q = B.CollisionQuery(ids, torch.zeros(1), torch.zeros(1, 3), torch.zeros(1), torch.ones(1), 0.5, "cpu",
+                         pose_lo=(-10, -10, 0), pose_hi=(10, 10, 10))
+    start = torch.tensor([[0.0, 0, 9], [0.0, 0, 9], [8.0, 0, 1], [0.0, 0, 9], [8.0, 0, 1], [8.0, 0, 1], [8.0, 0, 1]])
+    end = torch.tensor([[8.0, 0, 1], [0.0, 0, 5.3], [-8.0, 0, 1], [3.2, 0, 2], [8.0, 9.0, 1], [8.0, 11.0, 1],
+                        [8.0, 0, 0.3]])
+    # free; sphere touches the roof (z = 5); segment through the block; sphere touches the wall (x = 3);
+    # free along the wall; out of the box; below the radius (ground)
+    assert q(start, end, torch.zeros(7, dtype=torch.long)).tolist() == [False, True, True, True, False, True, True]
 
 
 # ----------------------------------------------------------------------------------------------------------------------
 # policies behind the NBVPolicy interface, on a minimal stand-in env
 
 
-class _Env:
-    """The parts of a task the baselines read: sim.cfg (box, radius), poses, scene ids, env transforms, meshes."""
+@pytest.fixture(scope="module")
+def block_task():
+    """An eval task (3 envs, 16 px) over the two block scenes of ``block_scene``."""
+    from gennbv_warp.scenes import scene_from_trimesh
+    from gennbv_warp.tasks import make_task
 
-    def __init__(self, n, ids, t):
-        from types import SimpleNamespace
-
-        cfg = SimpleNamespace(pose_lo=[-10.0, -10.0, 0.5, -math.pi / 2, -math.pi],
-                              pose_hi=[10.0, 10.0, 10.0, math.pi / 2, math.pi], collision_radius=0.5)
-        self.sim = SimpleNamespace(cfg=cfg, num_envs=n, device="cpu", poses=torch.zeros(n, 5),
-                                   scene_ids=torch.zeros(n, dtype=torch.int32), env_translation=t,
-                                   env_yaw=torch.zeros(n), env_scale=torch.ones(n),
-                                   pool=SimpleNamespace(mesh_ids=ids))
-        self.sim.poses[:, 2] = 9.5
-        self.cfg = SimpleNamespace(eval_views=30)
-        self.device = "cpu"
+    meshes = [trimesh.creation.box(extents=(6, 6, 5)), trimesh.creation.box(extents=(3, 8, 7))]
+    for m in meshes:
+        m.apply_translation((0, 0, m.extents[2] / 2))
+    scenes = [scene_from_trimesh(m, f"block{i}", num_samples=2000) for i, m in enumerate(meshes)]
+    return make_task("nbv_houses", num_envs=3, scenes=scenes, eval_views=30, device="cpu",
+                     sim={"res": 16, "obs_res": 16})
 
 
-def test_policies_share_interface_and_are_seeded(block_scene):
+def test_policies_share_interface_and_are_seeded(block_task):
     from gennbv_warp.policies import NBVPolicy, make_policy
 
-    _, _, ids = block_scene
-    t = torch.tensor([[0.0, 0.0, 0.0], [1.0, 2.0, 0.0], [0.0, 0.0, 0.0]])
+    env = block_task
+    center = torch.zeros(3, 3)  # eval: no randomization, every scene origin at the world origin
     for name in ("random", "random_hemisphere", "uniform_hemisphere"):
         outs = []
         for _ in range(2):
-            env = _Env(3, ids, t)
+            obs = env.reset()
             pol = make_policy(name, seed=7)
             assert isinstance(pol, NBVPolicy) and pol.name == name
             pol.reset(env)
-            outs.append(torch.stack([pol.act(env, None) for _ in range(4)]))
+            steps = []
+            for _ in range(4):
+                poses = pol.act(env, obs)
+                steps.append(poses.clone())
+                obs, _, _, _ = env.step(env.poses_to_actions(poses))
+                # every baseline pose is reachable by an action and never rejected by the simulator
+                got = env.sim.poses
+                torch.testing.assert_close(got[:, :4], poses[:, :4], atol=1e-4, rtol=0)
+                dyaw = torch.remainder(got[:, 4] - poses[:, 4] + math.pi, 2 * math.pi) - math.pi
+                assert float(dyaw.abs().max()) < 1e-4
+                assert int(env.sim.collided.sum()) == 0
+            outs.append(torch.stack(steps))
         assert outs[0].shape == (4, 3, 5)
         torch.testing.assert_close(outs[0], outs[1])  # same seed, same poses
         if name != "random":
             poses = outs[0].reshape(-1, 5)
-            center = t.repeat(4, 1)
-            torch.testing.assert_close((poses[:, :3] - center).norm(dim=-1), torch.full((12,), 9.0), atol=1e-4,
-                                       rtol=0)
-            torch.testing.assert_close(poses[:, :3] + 9.0 * forward(poses), center, atol=1e-4, rtol=0)
+            c = center.repeat(4, 1)
+            torch.testing.assert_close((poses[:, :3] - c).norm(dim=-1), torch.full((12,), 9.0), atol=1e-4, rtol=0)
+            torch.testing.assert_close(poses[:, :3] + 9.0 * forward(poses), c, atol=1e-4, rtol=0)
+        if name == "uniform_hemisphere":  # the first ring is the highest: 6 views at 80 degrees elevation
+            assert torch.allclose(outs[0][:, 0, 2], torch.full((4,), 9.0 * math.sin(math.radians(80))), atol=1e-4)
     with pytest.raises(ValueError, match="unknown policy"):
         make_policy("nope")

@@ -3,12 +3,14 @@
 Each is a batched torch pose generator behind the :class:`~gennbv_warp.policies.base.NBVPolicy` interface: ``act``
 returns world poses [N, 5] (x, y, z metres; pitch, yaw radians) for all envs at once.
 
-- ``random``: positions uniform in the pose box, pitch uniform in [-pi/2, pi/2], yaw uniform in [-pi, pi). Positions
-  whose collision sphere touches the mesh, that lie below the collision radius, or whose straight path from the
-  current pose crosses the mesh are resampled (bounded, batched retries).
+- ``random``: poses uniform in the task's 5D action box (positions in the pose box shrunk by the collision radius,
+  pitch in [-pi/2, pi/2], yaw the whole circle). Poses whose move from the current pose would collide (the
+  simulator's test: the collision sphere swept along the straight segment touches the mesh; this includes an end
+  sphere intersecting the mesh and a segment crossing it) are resampled, in bounded, batched retries.
 - ``random_hemisphere``: area-uniform points on a hemisphere of radius 9 m centred on the scene's ground centre (the
   scene origin moved by the env transform), elevation limited to [10, 80] degrees so that the camera stays off the
-  ground, heading at the centre.
+  ground, heading at the centre. Points whose straight path from the current pose would cut through the building
+  are redrawn, as for ``random`` (the paper's simulator teleports; ours sweeps the camera along the path).
 - ``uniform_hemisphere``: the same hemisphere, evenly spaced: 5 rings x 6 azimuths for 30 views, 4 x 5 for 20 (in
   general ``round(sqrt(5 V / 6))`` rings). Rings are evenly spaced in elevation and visited from the highest down:
   the episode starts top-down above the centre, so going to the top ring first keeps the first move above the roof,
@@ -82,20 +84,16 @@ def uniform_hemisphere_schedule(views: int, elevation_range=ELEVATION_RANGE) -> 
 
 
 def pose_box(env) -> tuple[torch.Tensor, torch.Tensor]:
-    """(lo [3], hi [3]) metres: the position box of the task's action space, on ``env.device``."""
-    cfg = env.sim.cfg
-    lo = torch.as_tensor(cfg.pose_lo, dtype=torch.float32, device=env.sim.poses.device)[:3]
-    hi = torch.as_tensor(cfg.pose_hi, dtype=torch.float32, device=env.sim.poses.device)[:3]
-    return lo, hi
+    """(lo [5], hi [5]): the task's action box in pose units (x, y, z metres; pitch, yaw radians), i.e. the poses
+    that actions in [-1, 1] map to (``env.action_lo/hi``: the simulator's pose box shrunk by the collision radius
+    plus a margin, pitch in [-pi/2, pi/2], yaw the whole circle)."""
+    return env.action_lo.float(), env.action_hi.float()
 
 
 def sample_box_poses(lo: torch.Tensor, hi: torch.Tensor, n: int, generator: torch.Generator) -> torch.Tensor:
-    """[n, 5] poses: positions uniform in [lo, hi] (metres), pitch uniform in [-pi/2, pi/2], yaw in [-pi, pi)."""
+    """[n, 5] poses uniform in the 5D box [lo, hi] (positions metres, pitch and yaw radians)."""
     u = torch.rand(n, 5, generator=generator, device=lo.device)
-    pos = lo + u[:, :3] * (hi - lo)
-    pitch = (u[:, 3] - 0.5) * math.pi
-    yaw = (u[:, 4] * 2 - 1) * math.pi
-    return torch.cat([pos, pitch[:, None], yaw[:, None]], 1)
+    return lo + u * (hi - lo)
 
 
 # ----------------------------------------------------------------------------------------------------------------------
@@ -108,13 +106,18 @@ class CollisionQuery:
     Args:
         mesh_ids: [S] uint64 warp mesh ids, one per scene (scene frame).
         env_scene: [N] int scene index per env; env_t [N, 3] metres; env_yaw [N] radians; env_scale [N].
-        radius: the collision sphere radius, metres.
+        radius: the collision sphere radius, metres; substep: the sphere-tracing floor step in radii.
+        pose_lo, pose_hi: [3] the position box; leaving it collides, as ending below z = radius does.
     """
 
-    def __init__(self, mesh_ids: wp.array, env_scene, env_t, env_yaw, env_scale, radius: float, device: str):
+    def __init__(self, mesh_ids: wp.array, env_scene, env_t, env_yaw, env_scale, radius: float, device,
+                 substep: float = 0.5, pose_lo=(-1e9, -1e9, -1e9), pose_hi=(1e9, 1e9, 1e9)):
         self.device = wp.get_device(device)
         self.mesh_ids = mesh_ids
         self.radius = float(radius)
+        self.substep = float(substep)
+        self.pose_lo = wp.vec3(*[float(v) for v in pose_lo[:3]])
+        self.pose_hi = wp.vec3(*[float(v) for v in pose_hi[:3]])
         self._torch_device = wp.device_to_torch(self.device)
         dev = self._torch_device
         self.env_scene = wp.from_torch(torch.as_tensor(env_scene, device=dev).to(torch.int32).contiguous())
@@ -128,11 +131,14 @@ class CollisionQuery:
     def from_sim(cls, sim) -> "CollisionQuery":
         """Reads the scene meshes, env scene ids and env transforms of a :class:`~gennbv_warp.simulator.Simulator`."""
         t, yaw, scale = env_transforms(sim)
-        return cls(sim_mesh_ids(sim), sim.scene_ids, t, yaw, scale, sim.cfg.collision_radius, sim.device)
+        c = sim.cfg
+        return cls(sim_mesh_ids(sim), sim.scene_ids, t, yaw, scale, c.collision_radius, sim.device,
+                   substep=c.collision_substep, pose_lo=c.pose_lo, pose_hi=c.pose_hi)
 
     def __call__(self, start: torch.Tensor, end: torch.Tensor, env_ids: torch.Tensor) -> torch.Tensor:
-        """bool [M]: the move ``start`` [M, 3] -> ``end`` [M, 3] (world metres) of env ``env_ids`` [M] collides, i.e. a
-        sphere of ``radius`` at ``end`` touches the mesh or the straight segment crosses it."""
+        """bool [M]: the move ``start`` [M, 3] -> ``end`` [M, 3] (world metres) of env ``env_ids`` [M] collides: the
+        simulator's own test (the sphere of ``radius`` swept along the segment touches the mesh, or ``end`` leaves
+        the box or lies below z = radius)."""
         m = len(env_ids)
         out = self._out.get(m)
         if out is None:
@@ -145,7 +151,7 @@ class CollisionQuery:
                 wp.from_torch(env_ids.to(torch.int32).contiguous()),
                 wp.from_torch(start.float().contiguous(), dtype=wp.vec3),
                 wp.from_torch(end.float().contiguous(), dtype=wp.vec3),
-                self.radius,
+                self.radius, self.substep, self.pose_lo, self.pose_hi,
             ],
             outputs=[wp.from_torch(out)],
             device=self.device,
@@ -155,13 +161,13 @@ class CollisionQuery:
 
 def sample_free_poses(query: CollisionQuery, lo, hi, current: torch.Tensor, env_ids: torch.Tensor,
                       generator: torch.Generator, retries: int = 32) -> torch.Tensor:
-    """[M, 5] ``random`` poses in the box [lo, hi] for envs ``env_ids`` [M] currently at ``current`` [M, 5]; the ones
-    whose move would collide (or that lie below the collision radius) are resampled, all at once, up to ``retries``
-    rounds (after that the last sample stands and the simulator rejects it)."""
+    """[M, 5] ``random`` poses in the 5D box [lo, hi] for envs ``env_ids`` [M] currently at ``current`` [M, 5]; the
+    ones whose move would collide are resampled, all at once, up to ``retries`` rounds (after that the last sample
+    stands and the simulator rejects it)."""
     m = len(env_ids)
     poses = sample_box_poses(lo, hi, m, generator)
     for _ in range(retries):
-        bad = query(current[:, :3], poses[:, :3], env_ids) | (poses[:, 2] < query.radius)
+        bad = query(current[:, :3], poses[:, :3], env_ids)
         if not bool(bad.any()):
             break
         poses = torch.where(bad[:, None], sample_box_poses(lo, hi, m, generator), poses)
@@ -228,26 +234,42 @@ class RandomPolicy(_Seeded):
 
 class RandomHemispherePolicy(_Seeded):
     """``random_hemisphere``: area-uniform points on the band ``elevation_range`` of the hemisphere of ``radius``
-    metres around each env's scene centre, heading at the centre."""
+    metres around each env's scene centre, heading at the centre. The simulator sweeps the camera along the straight
+    path between views, so a random jump across the hemisphere can cut through the building; such samples are
+    redrawn (on the hemisphere) like ``random``'s, in bounded batched retries."""
 
     name = "random_hemisphere"
 
-    def __init__(self, seed: int = 0, radius: float = HEMISPHERE_RADIUS, elevation_range=ELEVATION_RANGE):
+    def __init__(self, seed: int = 0, radius: float = HEMISPHERE_RADIUS, elevation_range=ELEVATION_RANGE,
+                 retries: int = 32):
         super().__init__(seed)
         self.radius = float(radius)
         self.elevation_range = elevation_range
+        self.retries = retries
 
     def reset(self, env) -> None:
         self.center = scene_centers(env.sim)
+        self.query = CollisionQuery.from_sim(env.sim)
+        self._env_ids = torch.arange(len(self.center), device=self.center.device)
         self._gen(self.center.device)
 
-    def act(self, env, obs) -> torch.Tensor:
+    def _sample(self) -> torch.Tensor:
         n = len(self.center)
         u = torch.rand(n, 2, generator=self.generator, device=self.center.device)
         s_lo, s_hi = (math.sin(e) for e in self.elevation_range)
         elevation = torch.asin(s_lo + u[:, 0] * (s_hi - s_lo))  # uniform in area on the band
         azimuth = (u[:, 1] * 2 - 1) * math.pi
         return hemisphere_poses(self.center, self.radius, elevation, azimuth)
+
+    def act(self, env, obs) -> torch.Tensor:
+        poses = self._sample()
+        current = env.sim.poses[:, :3]
+        for _ in range(self.retries):
+            bad = self.query(current, poses[:, :3], self._env_ids)
+            if not bool(bad.any()):
+                break
+            poses = torch.where(bad[:, None], self._sample(), poses)
+        return poses
 
 
 class UniformHemispherePolicy:
@@ -264,7 +286,7 @@ class UniformHemispherePolicy:
         self.elevation_range = elevation_range
 
     def reset(self, env) -> None:
-        views = self.views or getattr(env, "eval_views", None) or getattr(env.cfg, "eval_views", None)
+        views = self.views or env.cfg.env.eval_views
         if not views:
             raise ValueError("uniform_hemisphere needs the view budget: pass views= or use an eval task (eval_views)")
         self.center = scene_centers(env.sim)
