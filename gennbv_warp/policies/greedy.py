@@ -1,9 +1,10 @@
 """``greedy`` (beyond the paper): one-step lookahead with the batched simulator, an upper reference for learned policies.
 
-At every step each env samples K candidate poses in the pose box (collision-free, as ``random``), a second
-:class:`~gennbv_warp.simulator.Simulator` with N x K envs (coarser images, the same grid) copies the state of each
-env into its K candidate envs (``load_state``), takes one step to all candidates at once, and the env moves to the
-candidate with the largest coverage gain (ties: the first).
+At every step each env samples K candidate poses in the action box (collision-free, as ``random``), a second
+:class:`~gennbv_warp.simulator.Simulator` with N x K envs over the same ``ScenePool`` copies the state of each env into
+its K candidate envs (``load_state``), takes one step to all candidates at once, and the env moves to the candidate
+with the largest coverage (CR) gain (ties: the first). The scorer renders coarser images (``res``, 32 px by default)
+with the main grid, frame and collision settings, so a gain is a slightly lower estimate of the main simulator's.
 """
 
 from __future__ import annotations
@@ -20,19 +21,19 @@ class GreedyPolicy(_Seeded):
 
     Args:
         candidates: K, candidates per env and step (default 64).
-        res: image resolution of the scoring simulator (pixels, default 32); its grid cfg is the main one's.
+        res: image resolution of the scoring simulator, pixels (None: the main one's).
         seed: seeds the candidate sampler.
     """
 
     name = "greedy"
 
-    def __init__(self, candidates: int = 64, res: int = 32, seed: int = 0, retries: int = 32):
+    def __init__(self, candidates: int = 64, res: int | None = 32, seed: int = 0, retries: int = 32):
         super().__init__(seed)
         self.candidates = int(candidates)
-        self.res = int(res)
+        self.res = res
         self.retries = retries
         self.scorer = None
-        self._scorer_key = None
+        self._scorer_for = None  # (main simulator, K) the scorer was built for
 
     def reset(self, env) -> None:
         from gennbv_warp.simulator import Simulator
@@ -40,11 +41,12 @@ class GreedyPolicy(_Seeded):
         sim = env.sim
         n, k = sim.num_envs, self.candidates
         dev = sim.poses.device
-        key = (id(sim), n, k)
-        if self._scorer_key != key:  # built once per main simulator
-            cfg = dataclasses.replace(sim.cfg, res=self.res)
-            self.scorer = Simulator(sim.scenes, n * k, cfg=cfg, device=sim.device)
-            self._scorer_key = key
+        if self._scorer_for is None or self._scorer_for[0] is not sim or self._scorer_for[1] != k:  # once per sim
+            res = sim.cfg.res if self.res is None else min(int(self.res), sim.cfg.res)
+            ir = sim.cfg.integrate_res if sim.cfg.integrate_res is None else min(sim.cfg.integrate_res, res)
+            cfg = dataclasses.replace(sim.cfg, res=res, integrate_res=ir)
+            self.scorer = Simulator(sim.pool, n * k, cfg=cfg, device=sim.device)
+            self._scorer_for = (sim, k)
         self.query = CollisionQuery.from_sim(sim)
         self.lo, self.hi = pose_box(env)
         self._src = torch.arange(n, device=dev).repeat_interleave(k)

@@ -1,0 +1,152 @@
+"""Rerun recordings of NBV episodes (rerun-sdk >= 0.41).
+
+One recording holds, for each recorded env ``n`` (only those asked for, to keep it cheap), on the timeline ``view``
+(0 is the fixed reset view, then one step per chosen view):
+
+| entity | archetype | content |
+| --- | --- | --- |
+| ``env_n/mesh`` | Mesh3D (static) | the scene mesh in the world, faces coloured by albedo |
+| ``env_n/camera`` | Transform3D + Pinhole | the camera pose and intrinsics (the frustum) |
+| ``env_n/camera/depth`` | DepthImage | depth along the optical axis, metres (misses are 0, i.e. invalid) |
+| ``env_n/camera/gray`` | Image | the grayscale image |
+| ``env_n/trajectory`` | LineStrips3D | camera positions so far |
+| ``env_n/occupancy/occupied`` | Boxes3D | occupied grid cells (orange) |
+| ``env_n/occupancy/free`` | Boxes3D | free grid cells (translucent blue) |
+| ``env_n/scan`` | Points3D | the accumulated scanned points (world, voxel-downsampled) |
+| ``curves/env_n/coverage`` | Scalars | coverage ratio (CR) |
+| ``curves/env_n/surface_coverage`` | Scalars | fine surface coverage |
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import rerun as rr
+import torch
+
+from gennbv_warp.metrics import ScanAccumulator
+
+TIMELINE = "view"
+OCCUPIED_RGBA = (255, 140, 30, 255)
+FREE_RGBA = (80, 160, 255, 40)
+
+
+def camera_axes(pose: np.ndarray) -> np.ndarray:
+    """[3, 3] rotation whose columns are the camera's right, down and forward axes in the world (rerun's RDF
+    convention) for a pose (x, y, z, pitch, yaw)."""
+    p, y = float(pose[3]), float(pose[4])
+    f = np.array([math.cos(p) * math.cos(y), math.cos(p) * math.sin(y), math.sin(p)])
+    r = np.array([math.sin(y), -math.cos(y), 0.0])
+    u = np.cross(r, f)
+    return np.stack([r, -u, f], axis=1)
+
+
+def _transform_vertices(v: np.ndarray, t: np.ndarray, yaw: float, scale: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return (t + scale * v.astype(np.float64) @ rz.T).astype(np.float32)
+
+
+def _vec3(x) -> np.ndarray:
+    return np.broadcast_to(np.asarray(x, np.float64), (3,)).copy()
+
+
+class ReplayRecorder:
+    """Logs the envs ``env_ids`` of a :class:`~gennbv_warp.simulator.Simulator` to rerun.
+
+    Args:
+        sim: the simulator (read only: poses, depth, gray, hits, voxel_class, coverage, surface_coverage).
+        scenes: the scenes the simulator was built with (indexed by ``sim.scene_ids``).
+        env_ids: envs to record (default: the first).
+        path: write an ``.rrd`` file there; ``spawn``: open the rerun viewer instead.
+        scan_voxel: voxel edge (metres) of the recorded scanned cloud.
+        free_voxels: log free cells too (can be many on fine grids).
+    """
+
+    def __init__(self, sim, scenes: Sequence, env_ids: Sequence[int] = (0,), path: str | None = None,
+                 spawn: bool = False, scan_voxel: float = 0.1, free_voxels: bool = True,
+                 application_id: str = "gennbv_warp"):
+        from gennbv_warp.policies.baselines import env_transforms
+
+        if path is None and not spawn:
+            raise ValueError("ReplayRecorder needs a path (.rrd) or spawn=True")
+        self.sim, self.scenes = sim, scenes
+        self.env_ids = [int(e) for e in env_ids]
+        bad = [e for e in self.env_ids if not 0 <= e < sim.num_envs]
+        if bad:
+            raise ValueError(f"record_envs {bad} out of range: the simulator has {sim.num_envs} envs")
+        self.free_voxels = free_voxels
+        self.rec = rr.RecordingStream(application_id)
+        if path is not None:
+            self.rec.save(path)
+        else:
+            self.rec.spawn()
+        cfg = sim.cfg
+        self.res, self.far = int(cfg.res), float(cfg.far)
+        self.fov = math.radians(float(cfg.fov_deg))
+        self.grid_lo, self.grid_hi = _vec3(cfg.grid_lo), _vec3(cfg.grid_hi)
+        self.grid_res = int(cfg.grid_res)
+        self.cell = (self.grid_hi - self.grid_lo) / self.grid_res
+        t, yaw, scale = (x.detach().cpu().numpy().astype(np.float64) for x in env_transforms(sim))
+        self._t, self._yaw, self._scale = t, yaw, scale
+        sel = self.env_ids
+        self.scan = ScanAccumulator(np.zeros((len(sel), 3)), np.zeros(len(sel)), np.ones(len(sel)), voxel=scan_voxel)
+        self.trajectory: list[list[np.ndarray]] = [[] for _ in sel]
+        self._log_meshes()
+
+    def _log_meshes(self) -> None:
+        scene_ids = self.sim.scene_ids.detach().cpu().numpy()
+        for n in self.env_ids:
+            sc = self.scenes[int(scene_ids[n])]
+            v = _transform_vertices(sc.vertices, self._t[n], float(self._yaw[n]), float(self._scale[n]))
+            tri = v[np.asarray(sc.faces).reshape(-1)]  # unshared vertices, so faces keep their own albedo
+            grey = np.repeat(np.clip(np.asarray(sc.face_albedo) * 255.0, 0, 255).astype(np.uint8), 3)
+            colors = np.repeat(grey[:, None], 3, axis=1)
+            self.rec.log(f"env_{n}/mesh", rr.Mesh3D(vertex_positions=tri,
+                                                     triangle_indices=np.arange(len(tri), dtype=np.uint32).reshape(-1, 3),
+                                                     vertex_colors=colors), static=True)
+
+    def _cells(self, mask: torch.Tensor):
+        kji = torch.nonzero(mask).cpu().numpy()
+        centres = self.grid_lo + (kji[:, ::-1] + 0.5) * self.cell
+        return centres.astype(np.float32)
+
+    def log_view(self, view: int) -> None:
+        """Log the current state of the recorded envs at ``view`` on the ``view`` timeline."""
+        sim, ids = self.sim, torch.as_tensor(self.env_ids, device=self.sim.depth.device)
+        poses = sim.poses[ids].detach().cpu().numpy()
+        depth = sim.depth[ids]
+        valid = depth < self.far
+        self.scan.add(sim.hits[ids], valid)
+        depth_np = torch.where(valid, depth, torch.zeros_like(depth)).cpu().numpy()
+        gray = (sim.gray[ids].clamp(0, 1) * 255).to(torch.uint8).cpu().numpy()
+        vclass = sim.voxel_class[ids]
+        cov = sim.coverage[ids].cpu().numpy()
+        scov = sim.surface_coverage[ids].cpu().numpy()
+        self.rec.set_time(TIMELINE, sequence=int(view))
+        for k, n in enumerate(self.env_ids):
+            root = f"env_{n}"
+            pos = poses[k, :3]
+            self.trajectory[k].append(pos.copy())
+            self.rec.log(f"{root}/camera", rr.Transform3D(translation=pos, mat3x3=camera_axes(poses[k])))
+            self.rec.log(f"{root}/camera", rr.Pinhole(fov_y=self.fov, aspect_ratio=1.0, resolution=[self.res, self.res],
+                                                      camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=1.0))
+            self.rec.log(f"{root}/camera/depth", rr.DepthImage(depth_np[k], meter=1.0))
+            self.rec.log(f"{root}/camera/gray", rr.Image(gray[k], color_model="L"))
+            self.rec.log(f"{root}/trajectory", rr.LineStrips3D([np.stack(self.trajectory[k])]))
+            occ = self._cells(vclass[k] == 2)
+            self.rec.log(f"{root}/occupancy/occupied", rr.Boxes3D(centers=occ, half_sizes=np.broadcast_to(
+                self.cell / 2, occ.shape), colors=OCCUPIED_RGBA))
+            if self.free_voxels:
+                free = self._cells(vclass[k] == 1)
+                self.rec.log(f"{root}/occupancy/free", rr.Boxes3D(centers=free, half_sizes=np.broadcast_to(
+                    self.cell / 2, free.shape), colors=FREE_RGBA))
+            self.rec.log(f"{root}/scan", rr.Points3D(self.scan.points(k).astype(np.float32), radii=0.03))
+            self.rec.log(f"curves/{root}/coverage", rr.Scalars(float(cov[k])))
+            self.rec.log(f"curves/{root}/surface_coverage", rr.Scalars(float(scov[k])))
+
+    def close(self) -> None:
+        """Flush everything to the file or viewer."""
+        self.rec.flush()
