@@ -267,7 +267,6 @@ class Simulator:
 
     def _refresh_derived(self) -> None:
         """Recompute the derived views from the current state (after they appear or after load_state)."""
-        n = self.num_envs
         if self._hits is not None:
             wp.launch(camera.backproject, self._depth.shape, [self._poses, self._depth, self._tan_half, self._hits],
                       device=self.device)
@@ -277,7 +276,6 @@ class Simulator:
                     cmd.launch()
         for _, cmd in self._derived_cmds:
             cmd.launch()
-        del n
 
     @property
     def hits(self) -> torch.Tensor:
@@ -386,21 +384,26 @@ class Simulator:
                 cmd.launch()
 
     def load_state(self, src: Simulator, src_env_ids) -> None:
-        """Copy the per-env state (scene, transform, pose, grid, ground truth, seen flags, coverage, frames) of
-        ``src``'s envs ``src_env_ids`` (len == self.num_envs) into this simulator's envs."""
+        """Copy the per-env state (scene, transform, pose, grid, ground truth, seen flags, coverage, frames; depth and
+        gray too when both have the same ``res``) of ``src``'s envs ``src_env_ids`` (len == self.num_envs) into this
+        simulator's envs. Both must hold the same scenes and equal obs_res, num_frames and grid config."""
         ids = self._ids(src_env_ids)
         if ids.numel() != self.num_envs:
             raise ValueError(f"need {self.num_envs} source env ids, got {ids.numel()}")
         if src.pool is not self.pool and [s.name for s in src.pool.scenes] != [s.name for s in self.pool.scenes]:
             raise ValueError("load_state needs simulators over the same scenes (share the ScenePool)")
-        keys = ("res", "obs_res", "num_frames", "grid_res", "grid_lo", "grid_hi")
-        if any(getattr(self.cfg, k) != getattr(src.cfg, k) for k in keys):
+        keys = ("obs_res", "num_frames", "grid_res", "grid_lo", "grid_hi")
+        if any(tuple(np.atleast_1d(getattr(self.cfg, k))) != tuple(np.atleast_1d(getattr(src.cfg, k))) for k in keys):
             raise ValueError(f"load_state needs equal {keys} in both configs")
+        if self._seen_bits.shape[1] != src._seen_bits.shape[1]:
+            raise ValueError("load_state needs simulators over the same scenes (share the ScenePool)")
         ids = ids.to(src.torch_device)
-        for name in ("poses", "scene_ids", "env_yaw", "env_trans", "env_scale", "depth", "frames", "gray",
-                     "log_odds", "gt_bits", "seen_bits", "gt_count", "seen_count", "coverage", "surface_coverage",
-                     "collided"):
-            if name in self._per_env:
+        names = ["poses", "scene_ids", "env_yaw", "env_trans", "env_scale", "frames", "log_odds", "gt_bits",
+                 "seen_bits", "gt_count", "seen_count", "coverage", "surface_coverage", "collided"]
+        if self.cfg.res == src.cfg.res:  # the images only when they have the same size
+            names += ["depth", "gray"]
+        for name in names:
+            if name in self._per_env and name in src._per_env:
                 dst = wp.to_torch(self._per_env[name])
                 dst.copy_(wp.to_torch(src._per_env[name])[ids])
         self._refresh_derived()

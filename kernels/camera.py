@@ -49,6 +49,30 @@ def to_scene_dir(d: wp.vec3, yaw: float, s: float):
 
 
 @wp.func
+def sorted_find(keys: wp.array(dtype=wp.int32), lo: int, hi: int, key: int):
+    """Index of key in the sorted range keys[lo:hi], or -1 (binary search)."""
+    a = lo
+    b = hi
+    while a < b:
+        mid = (a + b) // 2
+        if keys[mid] < key:
+            a = mid + 1
+        else:
+            b = mid
+    if a < hi:
+        if keys[a] == key:
+            return a
+    return -1
+
+
+@wp.func
+def fine_key(c: wp.vec3i, dims: wp.vec3i):
+    if c[0] < 0 or c[1] < 0 or c[2] < 0 or c[0] >= dims[0] or c[1] >= dims[1] or c[2] >= dims[2]:
+        return -1
+    return c[0] + dims[0] * (c[1] + dims[1] * c[2])
+
+
+@wp.func
 def fine_voxel_index(
     p: wp.vec3,
     scene: int,
@@ -58,27 +82,43 @@ def fine_voxel_index(
     fine_dims: wp.array(dtype=wp.vec3i),
     fine_size: wp.array(dtype=wp.float32),
 ):
-    """Index (within the scene's sorted key range) of the fine ground-truth voxel holding scene point p, or -1."""
+    """Index (within the scene's sorted key range) of the fine ground-truth voxel holding scene point p, or -1.
+    A point within 1e-3 voxel of a voxel face also finds the voxel across it (axis-aligned faces of the mesh lie
+    on voxel faces, where float rounding decides the side)."""
     g = (p - fine_origin[scene]) / fine_size[scene]
     dims = fine_dims[scene]
-    ix = int(wp.floor(g[0]))
-    iy = int(wp.floor(g[1]))
-    iz = int(wp.floor(g[2]))
-    if ix < 0 or iy < 0 or iz < 0 or ix >= dims[0] or iy >= dims[1] or iz >= dims[2]:
-        return -1
-    key = ix + dims[0] * (iy + dims[1] * iz)
+    c = wp.vec3i(int(wp.floor(g[0])), int(wp.floor(g[1])), int(wp.floor(g[2])))
     lo = fine_offset[scene]
     hi = fine_offset[scene + 1]
-    # lower bound of key in [lo, hi)
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if fine_keys[mid] < key:
-            lo = mid + 1
+    k = fine_key(c, dims)
+    if k >= 0:
+        f = sorted_find(fine_keys, lo, hi, k)
+        if f >= 0:
+            return f - lo
+    eps = 1.0e-3
+    flip = wp.vec3i(0, 0, 0)
+    for a in range(3):
+        fr = g[a] - float(c[a])
+        if fr < eps:
+            flip[a] = -1
+        elif fr > 1.0 - eps:
+            flip[a] = 1
+    if flip[0] == 0 and flip[1] == 0 and flip[2] == 0:
+        return -1
+    # the neighbours across each near face, then across all of them
+    for a in range(4):
+        q = c
+        if a < 3:
+            if flip[a] == 0:
+                continue
+            q[a] = q[a] + flip[a]
         else:
-            hi = mid
-    if lo < fine_offset[scene + 1]:
-        if fine_keys[lo] == key:
-            return lo - fine_offset[scene]
+            q = c + flip
+        k = fine_key(q, dims)
+        if k >= 0:
+            f = sorted_find(fine_keys, lo, hi, k)
+            if f >= 0:
+                return f - lo
     return -1
 
 

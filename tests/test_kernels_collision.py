@@ -1,0 +1,115 @@
+"""Swept-sphere collision: constructed cases (through a wall, grazing, clear, box exit, ground) and random moves
+against a brute-force segment-to-mesh distance from trimesh."""
+
+import math
+
+import numpy as np
+import torch
+import trimesh
+
+from gennbv_warp.scenes import scene_from_trimesh
+from gennbv_warp.simulator import SimCfg, Simulator
+
+R = 0.5
+
+
+def wall_mesh():
+    """A 0.1 m thick wall, x in [-0.05, 0.05], y in [-3, 3], z in [0, 6]."""
+    w = trimesh.creation.box(extents=(0.1, 6.0, 6.0))
+    w.apply_translation((0.0, 0.0, 3.0))
+    return w
+
+
+def make_sim(n, reject=False, substep=0.5):
+    cfg = SimCfg(res=8, obs_res=8, collision_radius=R, collision_substep=substep, reject_colliding=reject,
+                 pose_lo=(-10.0, -10.0, 0.0), pose_hi=(10.0, 10.0, 10.0))
+    return Simulator([scene_from_trimesh(wall_mesh(), "wall", num_samples=2000)], n, cfg)
+
+
+def to_world(p, yaw, t, s):
+    c, sn = math.cos(yaw), math.sin(yaw)
+    return np.asarray(t) + s * np.array([c * p[0] - sn * p[1], sn * p[0] + c * p[1], p[2]])
+
+
+def move(sim, start, end, **reset):
+    """Reset every env at ``start`` [N, 3] then step to ``end`` [N, 3]; returns collided [N] and the poses."""
+    n = sim.num_envs
+    look = np.tile([-0.3, 0.0], (n, 1))
+    sim.reset(poses=np.c_[start, look], **reset)
+    sim.step(torch.as_tensor(np.c_[end, look], dtype=torch.float32))
+    return sim.collided.numpy().copy(), sim.poses.numpy()[:, :3].copy()
+
+
+def test_constructed_cases():
+    # (start, end, collides): the wall's end face is the plane y = 3, its side faces x = +-0.05
+    cases = [
+        ((-3.0, 0.0, 3.0), (3.0, 0.0, 3.0), 1),  # straight through the wall, both ends clear
+        ((-3.0, 3.0 + 0.8 * R, 3.0), (3.0, 3.0 + 0.8 * R, 3.0), 1),  # grazing the end face at 0.8 r
+        ((-3.0, 3.0 + 0.95 * R, 3.0), (3.0, 3.0 + 0.95 * R, 3.0), 1),  # grazing at 0.95 r
+        ((-3.0, 3.0 + 1.05 * R, 3.0), (3.0, 3.0 + 1.05 * R, 3.0), 0),  # passing at 1.05 r: clear
+        ((0.05 + 1.2 * R, -2.0, 3.0), (0.05 + 1.2 * R, 2.0, 5.0), 0),  # along the side face at 1.2 r
+        ((0.05 + 0.9 * R, -2.0, 3.0), (0.05 + 0.9 * R, 2.0, 5.0), 1),  # along the side face at 0.9 r
+        ((-3.0, 5.0, 3.0), (-6.0, 8.0, 9.0), 0),  # clear
+        ((-3.0, 5.0, 3.0), (-3.0, 5.0, 3.0), 0),  # no move
+        ((-3.0, 5.0, 3.0), (-11.0, 5.0, 3.0), 1),  # leaves the pose box
+        ((-3.0, 5.0, 3.0), (-3.0, 5.0, 10.5), 1),  # leaves the pose box at the top
+        ((-3.0, 5.0, 3.0), (-3.0, 5.0, 0.4), 1),  # below the radius above the ground
+        ((-3.0, 5.0, 3.0), (-3.0, 5.0, 0.6), 0),  # just above it
+    ]
+    start = np.array([c[0] for c in cases])
+    end = np.array([c[1] for c in cases])
+    want = np.array([c[2] for c in cases])
+    sim = make_sim(len(cases))
+    got, poses = move(sim, start, end)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_allclose(poses, end, atol=1e-6)  # not rejected: every env moved
+    sim = make_sim(len(cases), reject=True)
+    got, poses = move(sim, start, end)
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_allclose(poses, np.where(want[:, None] == 1, start, end), atol=1e-6)
+    # the rejected envs render from where they stayed
+    fresh = make_sim(len(cases))
+    fresh.reset(poses=sim.poses)
+    assert torch.equal(sim.depth, fresh.depth)
+
+
+def test_scaled_and_rotated_envs():
+    """The same grazing cases with the wall placed by yaw / translation / scale: distances are world metres."""
+    yaw, t, s = 0.7, (1.5, -2.0, 0.0), 1.7
+    offsets = [0.8, 0.95, 1.05, 1.3]
+    want = np.array([1, 1, 0, 0])
+    start, end = [], []
+    for off in offsets:
+        # scene-frame segment beside the end face at world distance off * R
+        y = 3.0 + off * R / s
+        start.append(to_world((-2.0, y, 2.0), yaw, t, s))
+        end.append(to_world((2.0, y, 2.0), yaw, t, s))
+    sim = make_sim(len(offsets))
+    got, _ = move(sim, np.array(start), np.array(end), yaw=yaw, translation=t, scale=s)
+    np.testing.assert_array_equal(got, want)
+
+
+def test_random_moves_against_brute_force_distance():
+    rng = np.random.default_rng(4)
+    mesh = trimesh.util.concatenate([wall_mesh(), trimesh.creation.icosphere(subdivisions=2, radius=1.5)
+                                     .apply_translation((3.0, 1.0, 3.0))])
+    n = 200
+    start = rng.uniform((-4, -4, 1), (5, 4, 6), (n, 3))
+    end = start + rng.normal(0, 2.5, (n, 3))
+    end[:, 2] = np.clip(end[:, 2], 1.0, 9.0)
+    end[:, :2] = np.clip(end[:, :2], -9.5, 9.5)
+    # brute force: min distance from 400 points along each segment to the mesh
+    tt = np.linspace(0, 1, 400)
+    pts = (start[:, None] + tt[None, :, None] * (end - start)[:, None]).reshape(-1, 3)
+    _, dist, _ = trimesh.proximity.closest_point(mesh, pts)
+    dmin = dist.reshape(n, -1).min(1)
+    step = np.linalg.norm(end - start, axis=1) / 399  # sampling error bound of dmin
+    start_clear = dist.reshape(n, -1)[:, 0] > R
+    cfg = SimCfg(res=8, obs_res=8, collision_radius=R)
+    sim = Simulator([scene_from_trimesh(mesh, "wall+ball", num_samples=2000)], n, cfg)
+    got, _ = move(sim, start, end)
+    sure_hit = (dmin < 0.95 * R) & start_clear
+    sure_clear = (dmin - step > 1.001 * R) & start_clear
+    assert sure_hit.sum() > 10 and sure_clear.sum() > 10
+    np.testing.assert_array_equal(got[sure_hit], 1)
+    np.testing.assert_array_equal(got[sure_clear], 0)

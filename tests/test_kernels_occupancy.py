@@ -1,0 +1,169 @@
+"""DDA cell sets against a brute-force segment-box test; log-odds sums and classes against a numpy replay."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+import warp as wp
+
+from gennbv_warp.kernels import camera, occupancy
+from gennbv_warp.scenes import scene_from_trimesh
+from gennbv_warp.simulator import SimCfg, Simulator
+
+LO = np.array([-10.0, -10.0, 0.0])
+HI = np.array([10.0, 10.0, 10.0])
+TOL = 1e-4  # metres of overlap below which a cell counts as only touched (edge, corner, start face)
+
+
+def run_trace(origins, dirs, t_end, is_hit, res, lo=LO, hi=HI):
+    m = len(origins)
+    out_cells = wp.zeros((m, 4 * res), dtype=wp.int32)
+    out_end = wp.zeros((m, 4 * res), dtype=wp.int32)
+    count = wp.zeros(m, dtype=wp.int32)
+    cs = (hi - lo) / res
+    wp.launch(occupancy.trace, m, [
+        wp.array(np.asarray(origins, np.float32), dtype=wp.vec3), wp.array(np.asarray(dirs, np.float32), dtype=wp.vec3),
+        wp.array(np.asarray(t_end, np.float32)), wp.array(np.asarray(is_hit, np.int32)),
+        wp.vec3(*lo), wp.vec3(*cs), res, out_cells, out_end, count])
+    c, e, k = out_cells.numpy(), out_end.numpy(), count.numpy()
+    return [(c[r, :k[r]], e[r, :k[r]]) for r in range(m)]
+
+
+def brute_force(o, d, t1, res, lo=LO, hi=HI):
+    """{cell: overlap length in metres} of the segment o + t d, t in [0, t1], with every cell box (slab test)."""
+    o, d = np.asarray(o, np.float64), np.asarray(d, np.float64)
+    cs = (hi - lo) / res
+    idx = np.stack(np.meshgrid(*[np.arange(res)] * 3, indexing="ij"), -1).reshape(-1, 3)  # (i, j, k)
+    bmin, bmax = lo + idx * cs, lo + (idx + 1) * cs
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ta, tb = (bmin - o) / d, (bmax - o) / d
+    t_lo = np.where(d == 0, np.where((o >= bmin) & (o <= bmax), -np.inf, np.inf), np.minimum(ta, tb))
+    t_hi = np.where(d == 0, np.where((o >= bmin) & (o <= bmax), np.inf, -np.inf), np.maximum(ta, tb))
+    a = np.maximum(t_lo.max(1), 0.0)
+    b = np.minimum(t_hi.min(1), t1)
+    length = (b - a) * np.linalg.norm(d)
+    lin = idx[:, 0] + res * (idx[:, 1] + res * idx[:, 2])
+    return dict(zip(lin.tolist(), length.tolist()))
+
+
+def test_dda_cells_match_brute_force():
+    rng = np.random.default_rng(1)
+    m, res = 400, 8
+    origins = rng.uniform(LO - 4, HI + 4, (m, 3))
+    ends = rng.uniform(LO - 4, HI + 4, (m, 3))
+    # some rays start inside, some end inside, a few axis-parallel ones
+    origins[:150] = rng.uniform(LO, HI, (150, 3))
+    ends[100:250] = rng.uniform(LO, HI, (150, 3))
+    ends[250:270, 1:] = origins[250:270, 1:]
+    is_hit = rng.integers(0, 2, m)
+    origins, ends = origins.astype(np.float32), ends.astype(np.float32)
+    dirs = ends - origins
+    traced = run_trace(origins, dirs, np.ones(m), is_hit, res)
+    nonempty = 0
+    for r in range(m):
+        cells, is_end = traced[r]
+        ref = brute_force(origins[r], dirs[r], 1.0, res)
+        strict = {c for c, v in ref.items() if v > TOL}
+        loose = {c for c, v in ref.items() if v > -TOL}
+        got = set(cells.tolist())
+        assert len(got) == len(cells), f"ray {r}: a cell visited twice"
+        assert strict <= got <= loose, f"ray {r}: missing {strict - got}, extra {got - loose}"
+        # consecutive cells share a face
+        ijk = np.stack([cells % res, (cells // res) % res, cells // res**2], 1)
+        assert np.all(np.abs(np.diff(ijk, axis=0)).sum(1) == 1)
+        end_inside = bool(np.all(ends[r] >= LO) and np.all(ends[r] <= HI))
+        n_end = int(is_end.sum())
+        assert n_end == (1 if is_hit[r] and end_inside and len(cells) else 0)
+        if n_end:
+            assert is_end[-1] == 1
+            e = np.floor((ends[r].astype(np.float64) - LO) / ((HI - LO) / res)).astype(int)
+            g = (ends[r] - LO) / ((HI - LO) / res)
+            if np.all(np.abs(g - np.round(g)) > 1e-4):  # not on a cell boundary: the end cell is unambiguous
+                assert cells[-1] == e[0] + res * (e[1] + res * e[2])
+        nonempty += len(cells) > 0
+    assert nonempty > m // 2
+
+
+def scenes():
+    a = trimesh.creation.box(extents=(6.0, 4.0, 3.0))
+    a.apply_translation((0.0, 0.0, 1.5))
+    b = trimesh.creation.icosphere(subdivisions=2, radius=2.0)
+    b.apply_translation((0.5, 0.0, 2.0))
+    return [scene_from_trimesh(a, "box", num_samples=3000), scene_from_trimesh(b, "ball", num_samples=3000)]
+
+
+@wp.kernel
+def pixel_segments(
+    poses: wp.array2d(dtype=wp.float32),
+    depth: wp.array3d(dtype=wp.float32),
+    rays_res: int,
+    tan_half: float,
+    origins: wp.array3d(dtype=wp.vec3),
+    dirs: wp.array3d(dtype=wp.vec3),
+    t_end: wp.array3d(dtype=wp.float32),
+):
+    """The integrate kernel's segments (same pixel subset and ray math), for the replay."""
+    n, a, b = wp.tid()
+    h = depth.shape[1]
+    i = ((2 * a + 1) * h) // (2 * rays_res)
+    j = ((2 * b + 1) * depth.shape[2]) // (2 * rays_res)
+    origins[n, a, b] = camera.camera_position(poses, n)
+    dirs[n, a, b] = camera.pixel_ray(poses[n, 3], poses[n, 4], i, j, h, depth.shape[2], tan_half)
+    t_end[n, a, b] = depth[n, i, j]
+
+
+def replay(sim, grid, rr):
+    """One step of the numpy reference: add c_free / c_occ over the traced cell lists, then clamp."""
+    cfg, n = sim.cfg, sim.num_envs
+    o = wp.zeros((n, rr, rr), dtype=wp.vec3)
+    d = wp.zeros((n, rr, rr), dtype=wp.vec3)
+    t = wp.zeros((n, rr, rr), dtype=wp.float32)
+    wp.launch(pixel_segments, (n, rr, rr), [wp.from_torch(sim.poses), wp.from_torch(sim.depth), rr,
+                                            math.tan(math.radians(cfg.fov_deg) / 2), o, d, t])
+    o, d, t = o.numpy().reshape(n, -1, 3), d.numpy().reshape(n, -1, 3), t.numpy().reshape(n, -1)
+    for e in range(n):
+        hit = t[e] < cfg.far
+        keep = hit | cfg.integrate_misses
+        traced = run_trace(o[e][keep], d[e][keep], t[e][keep], hit[keep], cfg.grid_res,
+                           np.asarray(cfg.grid_lo, np.float64), np.asarray(cfg.grid_hi, np.float64))
+        for cells, is_end in traced:
+            for c, end in zip(cells, is_end):
+                grid[e, c] += cfg.c_occ if end else cfg.c_free
+    np.clip(grid, cfg.l_min, cfg.l_max, out=grid)
+
+
+def classes(grid, cfg):
+    lp = np.log(cfg.occ_threshold / (1 - cfg.occ_threshold))
+    occ = grid * cfg.logodds_unit > lp + 1e-12
+    return np.where(occ, 2, np.where(grid != 0, 1, 0))
+
+
+@pytest.mark.parametrize("integrate_res,integrate_misses,grid_res,c_free", [(None, True, 12, -1), (8, False, 10, -3)])
+def test_log_odds_match_numpy_replay(integrate_res, integrate_misses, grid_res, c_free):
+    cfg = SimCfg(res=16, obs_res=16, grid_res=grid_res, integrate_res=integrate_res, integrate_misses=integrate_misses,
+                 c_free=c_free, c_occ=20, l_min=-30, l_max=45, grid_lo=(-8.0, -8.0, 0.0), grid_hi=(8.0, 8.0, 9.0))
+    sim = Simulator(scenes(), 2, cfg)
+    rr = integrate_res or cfg.res
+    rng = np.random.default_rng(2)
+    grid = np.zeros((2, grid_res**3), np.int64)
+    poses0 = torch.tensor([[6.0, 1.0, 5.0, -0.6, math.pi], [-1.0, -6.5, 4.0, -0.4, math.pi / 2]])
+    sim.reset(yaw=[0.3, -1.0], scale=[1.0, 1.3], poses=poses0)
+    replay(sim, grid, rr)
+    for _ in range(4):
+        ang = rng.uniform(-math.pi, math.pi, 2)
+        cam = np.c_[6.5 * np.cos(ang), 6.5 * np.sin(ang), rng.uniform(2, 8, 2)]
+        poses = np.c_[cam, -np.arctan2(cam[:, 2] - 1.5, 6.5) + rng.uniform(-0.2, 0.2, 2), ang + math.pi]
+        sim.step(torch.as_tensor(poses, dtype=torch.float32))
+        replay(sim, grid, rr)
+    got = sim.log_odds.numpy().reshape(2, -1)
+    # the replay indexes cells i + R (j + R k); the view is [n, k, j, i] of the same linear order
+    np.testing.assert_array_equal(got, grid)
+    np.testing.assert_array_equal(sim.voxel_class.numpy().reshape(2, -1), classes(grid, cfg))
+    prob = 1 / (1 + np.exp(-grid * cfg.logodds_unit))
+    np.testing.assert_allclose(sim.occupancy_prob.numpy().reshape(2, -1), prob, rtol=1e-5)
+    assert (grid == cfg.l_min).any() and (grid == cfg.l_max).any(), "the clamp should be exercised"
+    # the indexing convention: linear cell i + R (j + R k) is view element [n, k, j, i]
+    i, j, k = 3, 5, 7
+    assert sim.log_odds[0, k, j, i] == grid[0, i + grid_res * (j + grid_res * k)]

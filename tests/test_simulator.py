@@ -1,0 +1,147 @@
+"""Simulator: N envs on different scenes equal N single-env runs; load_state; graph replay; buffers and errors."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from gennbv_warp.pool import ScenePool
+from gennbv_warp.scenes import scene_from_trimesh
+from gennbv_warp.simulator import SimCfg, Simulator
+
+N = 4
+STATE = ("poses", "depth", "gray", "frames", "log_odds", "coverage", "surface_coverage", "collided", "scene_ids")
+
+
+def make_scenes():
+    a = trimesh.creation.box(extents=(6.0, 4.0, 3.0)).apply_translation((0.0, 0.0, 1.5))
+    b = trimesh.creation.icosphere(subdivisions=2, radius=2.5).apply_translation((0.0, 0.0, 2.5))
+    c1 = trimesh.creation.box(extents=(4.0, 4.0, 2.0)).apply_translation((0.0, 0.0, 1.0))
+    c2 = trimesh.creation.box(extents=(1.0, 2.0, 4.0)).apply_translation((1.0, 0.5, 2.0))
+    meshes = [a, b, trimesh.util.concatenate([c1, c2])]
+    return [scene_from_trimesh(m, f"s{i}", num_samples=4000) for i, m in enumerate(meshes)]
+
+
+def orbit(k):
+    """[N, 5] poses on a circle around the origin looking at it; step k of a trajectory."""
+    ang = np.linspace(0, 2 * math.pi, N, endpoint=False) + 0.9 * k
+    z = 2.0 + 1.5 * ((np.arange(N) + k) % 3)
+    cam = np.c_[7 * np.cos(ang), 7 * np.sin(ang), z]
+    return torch.as_tensor(np.c_[cam, -np.arctan2(z - 1.5, 7.0), ang + math.pi], dtype=torch.float32)
+
+
+RESET = dict(scene_ids=[0, 1, 2, 1], yaw=[0.0, 0.5, -2.0, 1.0], scale=[1.0, 1.3, 0.8, 1.0],
+             translation=[[0.0, 0.0, 0.0], [1.0, -0.5, 0.0], [-0.7, 0.2, 0.0], [0.0, 1.5, 0.0]])
+
+
+@pytest.fixture(scope="module")
+def pool():
+    return ScenePool(make_scenes())
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return SimCfg(res=20, obs_res=10, grid_res=12, num_frames=3)
+
+
+def state(sim, envs=slice(None)):
+    return {k: getattr(sim, k)[envs].clone() for k in STATE}
+
+
+def test_batched_equals_single_env_runs(pool, cfg):
+    sim = Simulator(pool, N, cfg)
+    sim.reset(**RESET)
+    singles = []
+    for e in range(N):
+        s = Simulator(pool, 1, cfg)
+        s.reset(**{k: [v[e]] for k, v in RESET.items()})
+        singles.append(s)
+    for k in range(3):
+        poses = orbit(k)
+        if k == 2:
+            poses[1, :3] = torch.tensor([0.5, 0.0, 2.0])  # env 1 flies into its ball: a collision
+        sim.step(poses)
+        for e, s in enumerate(singles):
+            s.step(poses[e:e + 1])
+    assert int(sim.collided[1]) == 1 and int(sim.collided.sum()) == 1
+    for e, s in enumerate(singles):
+        got, ref = state(sim, slice(e, e + 1)), state(s)
+        for key in STATE:
+            assert torch.equal(got[key], ref[key]), f"env {e}: {key} differs from the single-env run"
+    assert torch.all(sim.coverage > 0.1)
+
+
+def test_partial_reset_and_load_state(pool, cfg):
+    sim = Simulator(pool, N, cfg)
+    sim.reset(**RESET)
+    sim.step(orbit(0))
+    sim.step(orbit(1))
+    # a second simulator takes envs 3, 1, 1 and both make the same move
+    other = Simulator(pool, 3, SimCfg(res=12, obs_res=10, grid_res=12, num_frames=3))
+    other.load_state(sim, torch.tensor([3, 1, 1]))
+    for key in ("poses", "frames", "log_odds", "coverage", "surface_coverage", "scene_ids"):
+        assert torch.equal(getattr(other, key), getattr(sim, key)[[3, 1, 1]]), key
+    assert torch.equal(other.gt_mask, sim.gt_mask[[3, 1, 1]])
+    # partial reset: env 2 starts over on scene 0, the others keep their state
+    before = state(sim)
+    sim.reset(env_ids=torch.tensor([2]), scene_ids=[0])
+    after = state(sim)
+    for key in STATE:
+        assert torch.equal(after[key][[0, 1, 3]], before[key][[0, 1, 3]]), key
+    fresh = Simulator(pool, 1, cfg)
+    fresh.reset(scene_ids=[0])
+    for key in STATE:
+        assert torch.equal(after[key][2:3], state(fresh)[key]), key
+
+
+def test_graph_replay_equals_launches(pool, cfg):
+    a = Simulator(pool, N, cfg)
+    b = Simulator(pool, N, cfg)
+    a.reset(**RESET)
+    b.reset(**RESET)
+    b.capture_graph()
+    for k in range(2):
+        a.step(orbit(k))
+        b.step(orbit(k))
+    sa, sb = state(a), state(b)
+    for key in STATE:
+        assert torch.equal(sa[key], sb[key]), key
+    # a derived view that appears after capture is kept current too
+    prob = b.occupancy_prob
+    b.step(orbit(2))
+    a.step(orbit(2))
+    assert torch.equal(prob, a.occupancy_prob)
+
+
+def test_buffers_views_and_memory(pool):
+    cfg = SimCfg()  # the default config: 64^2 images and frames, K = 2, 20^3 grid
+    sim = Simulator(pool, 2, cfg)
+    assert sim.depth.shape == (2, 64, 64) and sim.gray.shape == (2, 64, 64)
+    assert sim.frames.shape == (2, 2, 64, 64) and sim.log_odds.shape == (2, 20, 20, 20)
+    assert sim.log_odds.dtype == torch.int32 and sim.coverage.shape == (2,)
+    # zero-copy: the views alias the warp buffers
+    assert sim.gray.data_ptr() == sim.frames.data_ptr()
+    fine_words = (pool.max_fine + 31) // 32
+    expected = 4 * (64 * 64 + 2 * 64 * 64 + 20**3 + (20**3 + 31) // 32 + fine_words)  # depth, frames, grid, bits
+    expected += 4 * (5 + 5 + 1 + 1 + 3 + 1 + 3 + 2 + 1 + 2)  # poses, target, transform, counts, ratios, flags
+    assert sim.bytes_per_env() == expected
+    assert sim.bytes_per_env() < 100_000
+    _ = sim.hits
+    assert sim.bytes_per_env() == expected + 64 * 64 * 12
+    assert torch.allclose(sim.poses, torch.tensor(cfg.initial_pose).expand(2, 5))
+    assert float(sim.hits[0, 32, 32, 2]) == pytest.approx(float(sim.poses[0, 2]) - float(sim.depth[0, 32, 32]),
+                                                          abs=1e-3)
+
+
+def test_errors(pool):
+    with pytest.raises(ValueError):
+        SimCfg(integrate_res=100, res=64).validate()
+    sim = Simulator(pool, 2, SimCfg(res=8, obs_res=8))
+    with pytest.raises(ValueError):
+        sim.step(torch.zeros(3, 5))
+    with pytest.raises(ValueError):
+        sim.reset(scene_ids=[5, 0])
+    with pytest.raises(ValueError):
+        sim.load_state(sim, torch.tensor([0]))
