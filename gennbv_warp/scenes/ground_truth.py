@@ -2,16 +2,62 @@
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 import trimesh
 
 from .scene import Scene
 
 
-def sample_surface(mesh: trimesh.Trimesh, count: int = 100_000, seed: int = 0) -> np.ndarray:
-    """[count, 3] float32 area-weighted samples on ``mesh`` (seeded)."""
-    points, _ = trimesh.sample.sample_surface(mesh, count, seed=seed)
-    return np.asarray(points, dtype=np.float32)
+def base_faces(mesh: trimesh.Trimesh) -> np.ndarray:
+    """[F] bool: faces lying in the lowest horizontal plane of the mesh (the ground at z = 0 once fitted), which no
+    camera above the ground can see."""
+    v = np.asarray(mesh.vertices, np.float64)
+    zmin = v[:, 2].min()
+    tol = 1e-6 * max(float(np.ptp(v, axis=0).max()), 1e-9)
+    return np.all(v[np.asarray(mesh.faces)][:, :, 2] <= zmin + tol, axis=1)
+
+
+def sample_surface(
+    mesh: trimesh.Trimesh,
+    count: int = 100_000,
+    seed: int = 0,
+    drop_base: bool = False,
+    reject: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    return_index: bool = False,
+):
+    """[count, 3] float32 area-weighted samples on ``mesh`` (seeded, deterministic).
+
+    ``drop_base`` leaves out the faces of ``base_faces``; ``reject(points [P, 3], face_index [P]) -> [P] bool`` drops
+    samples (e.g. buried inside another body) and more are drawn until ``count`` remain. With ``return_index`` the
+    face index [count] of each sample is returned too.
+    """
+    weight = np.asarray(mesh.area_faces, np.float64).copy()
+    if drop_base:
+        base = base_faces(mesh)
+        if not base.all():
+            weight[base] = 0.0
+    pts, idx = [], []
+    have, want, rnd = 0, count, 0
+    while have < count:
+        if rnd >= 50:
+            raise ValueError(f"sample_surface: could not draw {count} samples ({have} kept after {rnd} rounds)")
+        sub = int(np.random.SeedSequence([int(seed), rnd]).generate_state(1)[0])
+        p, fi = trimesh.sample.sample_surface(mesh, int(want), face_weight=weight, seed=sub)
+        if reject is not None:
+            keep = ~np.asarray(reject(p, fi), bool)
+            frac = max(keep.mean(), 0.02)
+            p, fi = p[keep], fi[keep]
+            want = int((count - have - len(p)) / frac * 1.1) + 64
+        pts.append(p)
+        idx.append(fi)
+        have += len(p)
+        rnd += 1
+    points = np.concatenate(pts)[:count].astype(np.float32)
+    if return_index:
+        return points, np.concatenate(idx)[:count].astype(np.int64)
+    return points
 
 
 def fine_lattice(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -43,11 +89,23 @@ def scene_from_trimesh(
     fine_voxel_size: float = 0.25,
     seed: int = 0,
     source: str = "",
+    drop_base: bool = True,
+    reject: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+    meta: dict | None = None,
 ) -> Scene:
-    """Build a Scene from a mesh that is already in the scene frame (metres, z-up). Albedo defaults to 0.7."""
+    """Build a Scene from a mesh that is already in the scene frame (metres, z-up). Albedo defaults to 0.7.
+
+    Ground truth: ``num_samples`` area-weighted surface samples (``drop_base``: none on the faces lying in the ground
+    plane, which no camera sees; ``reject``: see ``sample_surface``) and their fine voxels of edge
+    ``fine_voxel_size`` metres.
+    """
+    if num_samples <= 0 or not fine_voxel_size > 0:
+        raise ValueError(f"{name}: num_samples must be > 0 and fine_voxel_size > 0 (got {num_samples}, {fine_voxel_size})")
     faces = np.asarray(mesh.faces, dtype=np.int32)
     albedo = np.full(len(faces), 0.7, np.float32) if face_albedo is None else np.asarray(face_albedo, np.float32)
-    points = sample_surface(mesh, num_samples, seed)
+    if albedo.shape != (len(faces),):
+        raise ValueError(f"{name}: face_albedo has shape {albedo.shape}, expected ({len(faces)},)")
+    points = sample_surface(mesh, num_samples, seed, drop_base=drop_base, reject=reject)
     origin, dims, keys = fine_lattice(points, fine_voxel_size)
     return Scene(
         name=name,
@@ -60,4 +118,5 @@ def scene_from_trimesh(
         fine_dims=dims,
         fine_voxels=keys,
         source=source,
+        meta=dict(meta or {}),
     )

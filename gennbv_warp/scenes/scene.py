@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -23,6 +23,10 @@ class Scene:
         fine_dims: [3] int32, lattice size (nx, ny, nz).
         fine_voxels: [S] int64, sorted unique linear keys ``i + nx * (j + ny * k)`` of lattice voxels that hold surface.
         source: where it came from (a path, or ``procedural:<split>:<seed>``).
+        meta: free-form facts about the scene (generator spec, dataset layout fields, fitting scale), JSON-safe.
+
+    Ground truth leaves out the faces lying in the ground plane (z = 0), which no camera above the ground sees, and,
+    for procedural scenes, the pieces of surface buried inside another of the scene's closed bodies.
     """
 
     name: str
@@ -35,6 +39,7 @@ class Scene:
     fine_dims: np.ndarray
     fine_voxels: np.ndarray
     source: str = ""
+    meta: dict = field(default_factory=dict)
 
     @property
     def bounds(self) -> np.ndarray:

@@ -1,0 +1,139 @@
+"""Command line for the scene library: ``python -m gennbv_warp.scenes {preview,export,info}``.
+
+  preview  contact sheet PNG of N scenes from a split or a folder (what the policy trains on)
+  export   write scene meshes (.obj / .ply / .glb / .usd / .usda / .usdc) with their albedo
+  info     triangles, bodies, fitted and raw sizes and ground-truth counts per scene
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .ground_truth import grid_surface_voxels
+from .houses import DEFAULT_FIT
+from .loaders import EXPORT_FORMATS, SceneError, export_scene, load_scenes
+from .splits import SPLITS
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m gennbv_warp.scenes",
+        description="Preview, export and inspect gennbv-warp scenes: procedural splits "
+        f"({', '.join(SPLITS)}), a folder of meshes, or one mesh file.",
+    )
+    sub = p.add_subparsers(dest="cmd", required=True)
+
+    def common(sp: argparse.ArgumentParser, num: int) -> None:
+        sp.add_argument("spec", nargs="?", help="split name, folder or mesh file (default: --split)")
+        sp.add_argument("--split", default="houses-train", help="split name, folder or mesh file (default: %(default)s)")
+        sp.add_argument("--num", "-n", type=int, default=num, help="number of scenes (default: %(default)s)")
+        sp.add_argument("--fit", type=float, nargs=3, default=list(DEFAULT_FIT), metavar=("X", "Y", "Z"),
+                        help="target box in metres (default: 15 15 8)")
+        sp.add_argument("--no-fit", action="store_true", help="keep each mesh's own size (only recentre)")
+        sp.add_argument("--up", choices=("auto", "y", "z"), default="auto", help="up axis of mesh files")
+        sp.add_argument("--samples", type=int, default=100_000, help="ground-truth surface samples per scene")
+        sp.add_argument("--fine-voxel", type=float, default=0.25, help="fine ground-truth voxel edge, m (<= 0.25)")
+        sp.add_argument("--no-cache", action="store_true", help="do not read or write the scene cache")
+
+    pv = sub.add_parser("preview", help="render a contact sheet PNG")
+    common(pv, 16)
+    pv.add_argument("--out", "-o", default="scenes.png", help="PNG path (default: %(default)s)")
+    pv.add_argument("--cols", type=int, default=None, help="tiles per row")
+    pv.add_argument("--elev", type=float, default=28.0, help="view elevation, degrees")
+    pv.add_argument("--azim", type=float, default=-58.0, help="view azimuth, degrees")
+
+    ex = sub.add_parser("export", help="write meshes")
+    common(ex, 16)
+    ex.add_argument("--out", "-o", default="scenes_export", help="output folder (default: %(default)s)")
+    ex.add_argument("--format", "-f", default="obj", choices=[s[1:] for s in EXPORT_FORMATS])
+
+    inf = sub.add_parser("info", help="print triangles, sizes and ground-truth counts")
+    common(inf, 16)
+    inf.add_argument("--grid-res", type=int, default=20, help="coarse grid cells per axis over the fit box")
+    inf.add_argument("--json", action="store_true", help="one JSON object per scene instead of a table")
+    return p
+
+
+def _load(args) -> list:
+    return load_scenes(
+        args.spec or args.split,
+        count=args.num,
+        fit=None if args.no_fit else tuple(args.fit),
+        num_samples=args.samples,
+        fine_voxel_size=args.fine_voxel,
+        cache=not args.no_cache,
+        up=args.up,
+    )
+
+
+def _describe(meta: dict) -> str:
+    if meta.get("generator") == "house":
+        det = ",".join(k for k, v in meta.get("details", {}).items() if v)
+        return f"{meta['footprint']} {'/'.join(meta['roofs'])} {det}".strip()
+    if meta.get("generator") == "shape":
+        return meta["kind"]
+    return meta.get("dataset", "")
+
+
+def _info(scenes: list, args) -> None:
+    fit = np.array([50.0, 50.0, 50.0]) if args.no_fit else np.array(args.fit)
+    lo, hi = np.array([-fit[0] / 2, -fit[1] / 2, 0.0]), np.array([fit[0] / 2, fit[1] / 2, fit[2]])
+    rows = []
+    for s in scenes:
+        ext = np.ptp(s.vertices, axis=0)
+        grid = len(grid_surface_voxels(s.surface_points, lo, hi, args.grid_res))
+        rows.append({
+            "name": s.name, "triangles": s.num_triangles, "bodies": s.meta.get("bodies"),
+            "size_m": [round(float(e), 2) for e in ext],
+            "raw_size_m": s.meta.get("raw_size_m") or s.meta.get("raw_size"),
+            "samples": len(s.surface_points), "fine_voxels": len(s.fine_voxels), "fine_voxel_m": s.fine_voxel_size,
+            "grid_voxels": grid, "kind": _describe(s.meta), "source": s.source,
+        })
+    if args.json:
+        for r in rows:
+            print(json.dumps(r))
+        return
+    w = max(len(r["name"]) for r in rows)
+    print(f"{'name':<{w}}  {'tris':>6}  {'size x*y*z (m)':>17}  {'raw (m)':>17}  {'samples':>8}  "
+          f"{'fine vox':>8}  {f'grid {args.grid_res}^3':>9}  kind")
+    for r in rows:
+        raw = "x".join(f"{e:.1f}" for e in r["raw_size_m"]) if r["raw_size_m"] else "-"
+        print(f"{r['name']:<{w}}  {r['triangles']:>6}  {'x'.join(f'{e:.1f}' for e in r['size_m']):>17}  {raw:>17}  "
+              f"{r['samples']:>8}  {r['fine_voxels']:>8}  {r['grid_voxels']:>9}  {r['kind']}")
+    tris = np.array([r["triangles"] for r in rows])
+    print(f"{len(rows)} scenes: {tris.sum()} triangles (mean {tris.mean():.0f}), fine voxels of "
+          f"{rows[0]['fine_voxel_m']} m, grid over {fit[0]:g}x{fit[1]:g}x{fit[2]:g} m at {args.grid_res}^3")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        scenes = _load(args)
+    except (SceneError, ValueError, KeyError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if not scenes:
+        print("error: no scenes", file=sys.stderr)
+        return 2
+    if args.cmd == "preview":
+        from .preview import contact_sheet
+
+        out = contact_sheet(scenes, args.out, cols=args.cols, elev=args.elev, azim=args.azim)
+        print(f"wrote {out} ({len(scenes)} scenes)")
+    elif args.cmd == "export":
+        folder = Path(args.out)
+        for s in scenes:
+            export_scene(s, folder / f"{s.name.replace('/', '_')}.{args.format}")
+        print(f"wrote {len(scenes)} .{args.format} files to {folder}")
+    else:
+        _info(scenes, args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,162 @@
+"""On-disk cache of preprocessed scenes: one ``.npz`` per scene, keyed by a content hash.
+
+``<key>.npz`` holds a Scene; the key hashes the mesh bytes, albedo, ground-truth parameters, the ground-truth code
+and ``FORMAT_VERSION``. A small ``<source key>.ref`` maps a source (a file's bytes + fit + up, or a procedural
+generator + seed, with the code that builds it) to its content key, so reloads skip reading and generating too.
+The folder is ``$GENNBV_CACHE`` or ``~/.cache/gennbv_warp/scenes``; delete it to clear the cache.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import tempfile
+import warnings
+from pathlib import Path
+from typing import Callable, NamedTuple
+
+import numpy as np
+import trimesh
+
+from .scene import Scene
+
+FORMAT_VERSION = 1
+_ARRAYS = ("vertices", "faces", "face_albedo", "surface_points", "fine_origin", "fine_dims", "fine_voxels")
+_HERE = Path(__file__).resolve().parent
+_warned = False
+
+
+def cache_dir() -> Path:
+    """The cache folder: ``$GENNBV_CACHE`` or ``~/.cache/gennbv_warp/scenes``."""
+    return Path(os.environ.get("GENNBV_CACHE") or Path.home() / ".cache" / "gennbv_warp" / "scenes").expanduser()
+
+
+def code_hash(*modules: str) -> str:
+    """sha256 of the source files ``modules`` (names in this package), so code changes invalidate the cache."""
+    h = hashlib.sha256()
+    for m in modules:
+        h.update((_HERE / f"{m}.py").read_bytes())
+    return h.hexdigest()
+
+
+def _digest(*items) -> str:
+    h = hashlib.sha256()
+    for it in items:
+        if isinstance(it, np.ndarray):
+            h.update(str((it.dtype.str, it.shape)).encode())
+            h.update(np.ascontiguousarray(it).tobytes())
+        elif isinstance(it, bytes):
+            h.update(it)
+        else:
+            h.update(json.dumps(it, sort_keys=True, default=str).encode())
+        h.update(b"\x00")
+    return h.hexdigest()[:40]
+
+
+def content_key(vertices: np.ndarray, faces: np.ndarray, albedo: np.ndarray, gt_params: dict) -> str:
+    """Key of a scene: its mesh bytes (float32 vertices, int32 faces), albedo, ground-truth parameters, version."""
+    return _digest(
+        "scene", FORMAT_VERSION, code_hash("ground_truth", "parts"),
+        np.asarray(vertices, np.float32), np.asarray(faces, np.int32), np.asarray(albedo, np.float32), gt_params,
+    )
+
+
+def source_key(*items) -> str:
+    """Key of a source (anything hashable by ``_digest``: bytes, arrays, JSON-able values), with the version."""
+    return _digest("source", FORMAT_VERSION, *items)
+
+
+def load(key: str) -> Scene | None:
+    """The cached Scene for ``key``, or None (missing or unreadable)."""
+    path = cache_dir() / f"{key}.npz"
+    if not path.is_file():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in _ARRAYS}
+            text = json.loads(str(z["text"]))
+    except Exception:  # a truncated or foreign file is a miss
+        return None
+    return Scene(
+        name=text["name"], source=text["source"], meta=text["meta"],
+        fine_voxel_size=float(text["fine_voxel_size"]), **arrays,
+    )
+
+
+def save(key: str, scene: Scene) -> None:
+    """Write ``scene`` under ``key`` atomically; an unwritable cache folder gives one warning and no cache."""
+    global _warned
+    folder = cache_dir()
+    text = {"name": scene.name, "source": scene.source, "meta": scene.meta, "fine_voxel_size": scene.fine_voxel_size}
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, text=np.array(json.dumps(text)), **{k: getattr(scene, k) for k in _ARRAYS})
+        os.replace(tmp, folder / f"{key}.npz")
+    except OSError as e:
+        if not _warned:
+            warnings.warn(f"scene cache disabled: cannot write to {folder} ({e})", stacklevel=3)
+            _warned = True
+
+
+def lookup_source(skey: str) -> str | None:
+    """The content key remembered for source key ``skey``, or None."""
+    try:
+        return (cache_dir() / f"{skey}.ref").read_text().strip() or None
+    except OSError:
+        return None
+
+
+def remember_source(skey: str, key: str) -> None:
+    try:
+        folder = cache_dir()
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
+        with os.fdopen(fd, "w") as fh:
+            fh.write(key)
+        os.replace(tmp, folder / f"{skey}.ref")
+    except OSError:
+        pass
+
+
+class Built(NamedTuple):
+    """What a source builds before ground truth: the scene-frame mesh, albedo [F], meta, and an optional sample
+    rejection (see ``sample_surface``) with a tag that identifies it in the cache key."""
+
+    mesh: trimesh.Trimesh
+    albedo: np.ndarray
+    meta: dict
+    reject: Callable | None = None
+    reject_tag: str | None = None
+
+
+def get_or_build(skey: str | None, build: Callable[[], Built], gt_params: dict, name: str, source: str,
+                 use_cache: bool = True) -> tuple[Scene, bool]:
+    """Return (Scene, hit). ``build()`` is called on a miss of the source key; ground truth is computed only when
+    the content key misses too. The Scene gets ``name`` and ``source``."""
+    from .ground_truth import scene_from_trimesh
+
+    if use_cache and skey is not None:
+        key = lookup_source(skey)
+        scene = load(key) if key else None
+        if scene is not None:
+            return dataclasses.replace(scene, name=name, source=source), True
+    mesh, albedo, meta, reject, tag = build()
+    meta = json.loads(json.dumps(meta))  # the same JSON types on a miss as on a hit
+    params = dict(gt_params, reject=tag)
+    key = content_key(mesh.vertices, mesh.faces, albedo, params)
+    scene = load(key) if use_cache else None
+    hit = scene is not None
+    if scene is None:
+        scene = scene_from_trimesh(
+            mesh, name, albedo, num_samples=gt_params["num_samples"], fine_voxel_size=gt_params["fine_voxel_size"],
+            seed=gt_params["seed"], source=source, drop_base=gt_params["drop_base"], reject=reject, meta=meta,
+        )
+        if use_cache:
+            save(key, scene)
+    if use_cache and skey is not None:
+        remember_source(skey, key)
+    return dataclasses.replace(scene, name=name, source=source, meta=meta), hit

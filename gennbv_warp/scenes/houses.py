@@ -1,0 +1,535 @@
+"""Procedural houses: the built-in, seeded training and test scenes.
+
+A house is a set of closed, outward-facing convex bodies (wing boxes with window-gridded walls, roof solids,
+chimneys, dormers, porches on posts, towers with caps, balconies) that may interpenetrate: there is no boolean union,
+so the mesh is watertight per body (``mesh.split()`` gives closed bodies of positive volume) and winding-consistent
+as a whole. Windows and doors are albedo on wall cells, never extra geometry. Ground truth drops samples buried
+inside another body (``House.buried``), so only the visible outer surface counts.
+
+Raw houses have footprints of 6-18 m and heights of 4-14 m (the whole bounding box, overhangs and details included);
+``make_house`` then fits them uniformly into the target box (15 x 15 x 8 m by default), centred in x, y, base at z = 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+
+from .parts import Assembly, Part, assemble, box, hull, prism, ring, transform
+
+FOOTPRINTS = ("rectangle", "L", "T", "U", "courtyard")
+ROOFS = ("gable", "hip", "flat", "shed", "pyramid")
+DETAILS = ("chimney", "dormer", "porch", "tower", "balcony")
+FOOTPRINT_RANGE = (6.0, 18.0)  # metres, x and y extent of the raw house
+HEIGHT_RANGE = (4.0, 14.0)  # metres, z extent of the raw house
+DEFAULT_FIT = (15.0, 15.0, 8.0)
+
+_ROT90 = np.array([[0.0, -1.0], [1.0, 0.0]])
+
+
+@dataclass
+class Wing:
+    """One storeyed box: footprint [x0, x1] x [y0, y1] in the house frame; the ridge runs along x (axis 0) or y (1)."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+    axis: int
+    storeys: int
+    storey_h: float
+    roof: str
+
+    @property
+    def length(self) -> float:  # along the ridge (local u)
+        return self.x1 - self.x0 if self.axis == 0 else self.y1 - self.y0
+
+    @property
+    def depth(self) -> float:  # across the ridge (local v)
+        return self.y1 - self.y0 if self.axis == 0 else self.x1 - self.x0
+
+    @property
+    def eave(self) -> float:
+        return self.storeys * self.storey_h
+
+    def to_house(self, part: Part) -> Part:
+        """Move a part from wing-local (u, v, z) coordinates into the house frame."""
+        if self.axis == 0:
+            return transform(part, np.eye(2), (self.x0, self.y0, 0.0))
+        return transform(part, _ROT90, (self.x1, self.y0, 0.0))
+
+    def local_box_to_house(self, lo, hi) -> tuple[np.ndarray, np.ndarray]:
+        """House-frame AABB of a wing-local AABB."""
+        c = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]], np.float64)
+        c = c + (self.x0, self.y0) if self.axis == 0 else c @ _ROT90.T + (self.x1, self.y0)
+        return np.array([*c.min(0), lo[2]]), np.array([*c.max(0), hi[2]])
+
+
+@dataclass
+class HouseSpec:
+    """What a seed produced (for tests, ``info`` and the scene's ``meta``)."""
+
+    seed: int
+    footprint: str
+    wings: list[Wing]
+    details: dict[str, int] = field(default_factory=dict)
+    raw_size: tuple[float, float, float] = (0.0, 0.0, 0.0)  # metres, before fitting
+
+    @property
+    def roofs(self) -> list[str]:
+        return [w.roof for w in self.wings]
+
+    def as_meta(self) -> dict:
+        return {
+            "generator": "house",
+            "seed": self.seed,
+            "footprint": self.footprint,
+            "roofs": self.roofs,
+            "storeys": [w.storeys for w in self.wings],
+            "eaves_m": [round(w.eave, 3) for w in self.wings],
+            "details": dict(self.details),
+            "raw_size_m": [round(float(s), 3) for s in self.raw_size],
+        }
+
+
+@dataclass
+class House:
+    """A generated house, fitted: the mesh, per-face albedo [F], the parts it is made of and its spec."""
+
+    mesh: trimesh.Trimesh
+    albedo: np.ndarray
+    assembly: Assembly
+    spec: HouseSpec
+    scale: float  # fitted = scale * raw + shift
+
+    def buried(self, points: np.ndarray, face_index: np.ndarray) -> np.ndarray:
+        """[P] bool: samples (on faces ``face_index``) that lie inside another body, hence never visible."""
+        return self.assembly.buried(points, face_index)
+
+
+class _Palette:
+    def __init__(self, rng: np.random.Generator):
+        self.wall = rng.uniform(0.62, 0.9)
+        self.roof = rng.uniform(0.18, 0.45)
+        self.window = rng.uniform(0.06, 0.16)
+        self.door = rng.uniform(0.32, 0.5)
+        self.trim = rng.uniform(0.86, 0.97)
+        self.chimney = rng.uniform(0.35, 0.6)
+        self.deck = rng.uniform(0.5, 0.65)
+
+
+@dataclass
+class _Style:
+    bay: float  # bay width, metres
+    win_frac: float  # window width / bay width
+    sill: float
+    win_h: float
+    overhang: float
+    drop: float  # roof base below the eave
+    pitch: float  # rise / half-span of pitched roofs
+    shed_pitch: float
+
+
+def _wall_layout(length: float, style: _Style) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Split one wall side into bays (pier | window | pier). Returns (inner break fractions, column type per segment
+    (-1 pier, j window of bay j), bay centres [nb] in metres from the side start)."""
+    nb = max(1, int(round(length / style.bay)))
+    b = length / nb
+    if b < 1.4:
+        return np.zeros(0), np.array([-1]), np.array([length / 2])
+    pier = b * (1.0 - style.win_frac) / 2
+    pos, types = [], []
+    for j in range(nb):
+        pos += [j * b, j * b + pier, (j + 1) * b - pier]
+        types += [-1, j, -1]
+    return np.array(pos[1:]) / length, np.array(types), (np.arange(nb) + 0.5) * b
+
+
+def _levels(storeys: int, h: float, style: _Style, top: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Wall z levels and the (storey, kind) of each interval (kind 0 sill, 1 window, 2 lintel, 3 plain band)."""
+    top = storeys * h if top is None else top
+    z, rows = [0.0], []
+    k = 0
+    while z[-1] < top - 1e-9:
+        z0 = k * h
+        if z0 + style.sill + style.win_h + 0.2 <= top:
+            z += [z0 + style.sill, z0 + style.sill + style.win_h, min(z0 + h, top)]
+            rows += [(k, 0), (k, 1), (k, 2)]
+        else:
+            z += [top]
+            rows += [(k, 3)]
+        k += 1
+    return np.array(z), np.array(rows)
+
+
+def _side_frame(side: int, L: float, D: float):
+    """Wing-local (u, v) of a point at distance a along side ``side`` and n outward from it."""
+    if side == 0:
+        return lambda a, n: (a, -n)
+    if side == 1:
+        return lambda a, n: (L + n, a)
+    if side == 2:
+        return lambda a, n: (L - a, D + n)
+    return lambda a, n: (-n, D - a)
+
+
+def _side_box(side: int, L: float, D: float, a0, a1, n0, n1, z0, z1) -> tuple[np.ndarray, np.ndarray]:
+    f = _side_frame(side, L, D)
+    p = np.array([f(a0, n0), f(a1, n1)])
+    return np.array([*p.min(0), z0]), np.array([*p.max(0), z1])
+
+
+def _roof(kind: str, L: float, D: float, eave: float, style: _Style, pal: _Palette) -> tuple[Part, float, float]:
+    """Roof solid over the wing-local footprint [0, L] x [0, D]. Returns (part, top z, rise)."""
+    o = style.overhang
+    zb = eave - style.drop
+    u0, u1, v0, v1 = -o, L + o, -o, D + o
+    base = [[u0, v0, zb], [u1, v0, zb], [u1, v1, zb], [u0, v1, zb]]
+    half = D / 2 + o
+    if kind == "flat":
+        of = 0.5 * o
+        t = 0.3
+        p = box([-of, -of, eave - 0.1], [L + of, D + of, eave + t], pal.trim, "roof", top=pal.roof)
+        return p, eave + t, t
+    if kind == "shed":
+        t = 0.25
+        rise = t + style.shed_pitch * (D + 2 * o)
+        top = [[u0, v0, zb + t], [u1, v0, zb + t], [u1, v1, zb + rise], [u0, v1, zb + rise]]
+        return hull(base + top, "roof", side=pal.wall, up=pal.roof, down=pal.trim), zb + rise, rise
+    if kind == "gable":
+        rise = style.pitch * half
+        ridge = [[u0, D / 2, zb + rise], [u1, D / 2, zb + rise]]
+    elif kind == "hip":
+        rise = style.pitch * half
+        a, b = u0 + half, u1 - half
+        ridge = [[a, D / 2, zb + rise], [b, D / 2, zb + rise]] if b - a > 0.3 else [[L / 2, D / 2, zb + rise]]
+    else:  # pyramid
+        rise = style.pitch * (min(L, D) / 2 + o)
+        ridge = [[L / 2, D / 2, zb + rise]]
+    return hull(base + ridge, "roof", side=pal.wall, up=pal.roof, down=pal.trim), zb + rise, rise
+
+
+def _wing_parts(wing: Wing, style: _Style, pal: _Palette, wall: float, doors: list) -> tuple[list[Part], dict]:
+    """Walls and roof of one wing (house frame), plus its layout (side bays, roof top) for the details."""
+    L, D = wing.length, wing.depth
+    z, rows = _levels(wing.storeys, wing.storey_h, style)
+    layouts = [_wall_layout(s, style) for s in (L, D, L, D)]
+    pts, side_of = ring([[0, 0], [L, 0], [L, D], [0, D]], [lay[0] for lay in layouts])
+    col = np.concatenate([lay[1] for lay in layouts])
+    cell = np.full((len(pts), len(rows)), wall, np.float32)
+    win = (col[:, None] >= 0) & (rows[None, :, 1] == 1)
+    cell[win] = pal.window
+    for side, bay, storey in doors:  # doors (entrance, balcony doors): sill + window rows of one bay column
+        m = (side_of == side) & (col == bay)
+        r = (rows[:, 0] == storey) & (rows[:, 1] <= 1)
+        cell[np.ix_(m, r)] = pal.door
+    walls = prism(pts, z, cell, wall, wall, "wing")
+    roof, top, rise = _roof(wing.roof, L, D, wing.eave, style, pal)
+    return [wing.to_house(walls), wing.to_house(roof)], {"layouts": layouts, "top": top, "rise": rise}
+
+
+def _footprint(kind: str, rng: np.random.Generator) -> list[tuple[float, float, float, float]]:
+    """Wing rectangles (x0, y0, x1, y1); the first is the main wing along x, its front (y = 0) always free."""
+    u = rng.uniform
+
+    def end_offset() -> float:  # side wings never flush with the main wing's end walls (no coplanar faces)
+        return u(0.3, 0.8) if rng.random() < 0.4 else -u(0.3, 1.5)
+
+    if kind == "rectangle":
+        w = u(7.0, 16.0)
+        return [(0.0, 0.0, w, u(6.0, min(w, 11.0)))]
+    if kind == "courtyard":
+        w, d = u(13.0, 17.0), u(12.0, 16.0)
+        ts, tn, te, tw = (u(3.5, 4.5) for _ in range(4))
+        ee, ew = (rng.choice([-1, 1]) * u(0.3, 0.6) for _ in range(2))
+        ov = u(0.5, 1.2)
+        return [
+            (0.0, 0.0, w, ts),
+            (0.0, d - tn, w, d),
+            (w + ee - te, ts - ov, w + ee, d - tn + ov),
+            (-ew, ts - ov, -ew + tw, d - tn + ov),
+        ]
+    w, t = u(12.5, 16.0) if kind == "U" else u(9.0, 16.0), u(5.5, 8.0)
+    wings = [(0.0, 0.0, w, t)]
+    n_side = {"L": 1, "T": 1, "U": 2}[kind]
+    ws_max = {"L": 7.0, "T": min(7.0, 0.6 * w), "U": min(7.0, (w - 5.0) / 2)}[kind]
+    for k in range(n_side):
+        ws, ls, ov = u(3.5 if kind == "U" else 4.5, ws_max), u(3.0, 8.0), u(0.5, 1.5)
+        if kind == "T":
+            c = w * u(0.4, 0.6)
+            x0, x1 = c - ws / 2, c + ws / 2
+        elif k == 0:
+            x1 = w + end_offset()
+            x0 = x1 - ws
+        else:
+            x0 = -end_offset()
+            x1 = x0 + ws
+        wings.append((x0, t - ov, x1, t + ls))
+    return wings
+
+
+def _overlap(lo1, hi1, lo2, hi2, eps: float = 1e-6) -> bool:
+    return bool(np.all(lo1[:2] < hi2[:2] - eps) and np.all(lo2[:2] < hi1[:2] - eps))
+
+
+def _draw(rng: np.random.Generator, seed: int) -> tuple[list[Part], HouseSpec]:
+    """One attempt at a house in the raw (unfitted) house frame."""
+    u = rng.uniform
+    pal = _Palette(rng)
+    style = _Style(
+        bay=u(2.2, 3.4),
+        win_frac=u(0.35, 0.55),
+        sill=u(0.8, 1.0),
+        win_h=u(1.1, 1.45),
+        overhang=u(0.2, 0.6),
+        drop=0.12,
+        pitch=u(0.45, 1.0),
+        shed_pitch=u(0.15, 0.35),
+    )
+    kind = FOOTPRINTS[rng.choice(5, p=[0.2, 0.25, 0.2, 0.2, 0.15])]
+    rects = _footprint(kind, rng)
+    main_roof = ROOFS[rng.choice(5, p=[0.3, 0.25, 0.15, 0.15, 0.15])]
+    s0 = int(rng.choice([1, 2, 3], p=[0.3, 0.45, 0.25]))
+    h0 = u(2.8, 3.3)
+    style.win_h = min(style.win_h, h0 - 0.35 - style.sill)
+    wings = []
+    for k, (x0, y0, x1, y1) in enumerate(rects):
+        axis = 0 if (x1 - x0) >= (y1 - y0) else 1
+        if k == 0:
+            storeys, h, roof = s0, h0, main_roof
+        else:  # heights differ per wing: other storey count, or the same count with another storey height
+            if rng.random() < 0.65:
+                storeys = int(rng.choice([s for s in (1, 2, 3) if s != s0]))
+                h = h0 + u(-0.15, 0.15)
+            else:
+                storeys, h = s0, h0 + (u(0.3, 0.5) if h0 < 3.0 else -u(0.3, 0.5))
+            roof = main_roof if rng.random() < 0.7 else ROOFS[rng.integers(5)]
+        wings.append(Wing(x0, y0, x1, y1, axis, storeys, h, roof))
+    style.win_h = min(style.win_h, min(w.storey_h for w in wings) - 0.35 - style.sill)
+    main = wings[0]
+    details = {d: 0 for d in DETAILS}
+    L0, D0 = main.length, main.depth
+    front = _wall_layout(L0, style)
+    reserved: list[tuple[np.ndarray, np.ndarray]] = []  # house-frame boxes details must avoid
+    extra: list[Part] = []
+
+    # Tower at a front corner of the main wing.
+    tower = None
+    if rng.random() < 0.25:
+        r = u(1.2, 2.0)
+        cx = 0.0 if rng.random() < 0.5 else L0
+        tower = (cx, 0.0, r)
+        reserved.append((np.array([cx - r - 0.5, -r - 0.5, 0]), np.array([cx + r + 0.5, r + 0.5, 99])))
+
+    # Entrance door in a middle bay of the main front, and maybe a porch in front of it.
+    nb = len(front[2])
+    inner = [j for j in range(nb) if tower is None or abs(front[2][j] - tower[0]) > tower[2] + 1.6]
+    door_bay = int(rng.choice(inner)) if inner and len(front[1]) > 1 else -1
+    doors = {0: [(0, door_bay, 0)] if door_bay >= 0 else []}
+    door_top = style.sill + style.win_h
+    if door_bay >= 0 and rng.random() < 0.45:
+        ud = front[2][door_bay]
+        pw = min(u(2.4, 4.0), L0 - 1.0)
+        pd = u(1.4, 2.4)
+        ps = u(0.15, 0.25)
+        zr = door_top + 0.12
+        sl, sh = 0.12, u(0.12, 0.35)
+        a0, a1 = ud - pw / 2 - 0.1, ud + pw / 2 + 0.1
+        roof_pts = [[a, v, zr] for a in (a0, a1) for v in (-pd - 0.15, 0.12)]
+        roof_pts += [[a, -pd - 0.15, zr + sl] for a in (a0, a1)] + [[a, 0.12, zr + sl + sh] for a in (a0, a1)]
+        extra.append(hull(roof_pts, "porch", side=pal.trim, up=pal.roof, down=pal.trim))
+        deck = rng.random() < 0.6
+        z_post = 0.0
+        if deck:
+            dz = u(0.15, 0.3)
+            extra.append(box([a0 + 0.05, -pd - 0.05, 0.0], [a1 - 0.05, 0.05, dz], pal.deck, "porch"))
+            z_post = dz - 0.05
+        for a in (ud - pw / 2, ud + pw / 2 - ps):
+            extra.append(box([a, -pd, z_post], [a + ps, -pd + ps, zr + 0.03], pal.trim, "porch"))
+        reserved.append((np.array([a0 - 0.5, -pd - 0.5, 0]), np.array([a1 + 0.5, 0.5, 99])))
+        details["porch"] = 1
+
+    # Balconies on free sides of storeyed wings (their window becomes a door).
+    bal_plan = []
+    n_bal = int(rng.integers(1, 3))
+    if rng.random() < 0.35:
+        cands = []
+        for wi, w in enumerate(wings):
+            if w.storeys < 2:
+                continue
+            L, D = w.length, w.depth
+            for side, slen in enumerate((L, D, L, D)):
+                lo, hi = w.local_box_to_house(*_side_box(side, L, D, 0, slen, 0.05, 2.0, 0, 1))
+                if any(_overlap(lo, hi, *o.local_box_to_house([0, 0, 0], [o.length, o.depth, 1]))
+                       for oi, o in enumerate(wings) if oi != wi):
+                    continue
+                lay = _wall_layout(slen, style)
+                if len(lay[1]) == 1:
+                    continue
+                for j, c in enumerate(lay[2]):
+                    bw = slen / len(lay[2]) * style.win_frac + u(0.6, 1.2)
+                    for k in range(1, w.storeys):
+                        cands.append((wi, side, j, c, bw, k))
+        rng.shuffle(cands)
+        for wi, side, j, c, bw, k in cands:
+            if len(bal_plan) >= n_bal:
+                break
+            w = wings[wi]
+            bd = u(0.9, 1.4)
+            zf = k * w.storey_h
+            lo, hi = w.local_box_to_house(*_side_box(side, w.length, w.depth, c - bw / 2, c + bw / 2, -0.1, bd,
+                                                     zf - 0.18, zf + 1.0))
+            if any(_overlap(lo, hi, rl, rh) for rl, rh in reserved):
+                continue
+            reserved.append((lo - 0.3, hi + 0.3))
+            bal_plan.append((wi, side, j, c, bw, k, bd))
+            doors.setdefault(wi, []).append((side, j, k))
+    for wi, side, j, c, bw, k, bd in bal_plan:
+        w = wings[wi]
+        L, D, zf, t = w.length, w.depth, k * w.storey_h, 0.07
+        for a0, a1, n0, n1, z0, z1, alb in (
+            (c - bw / 2, c + bw / 2, -0.1, bd, zf - 0.18, zf, pal.trim),  # slab
+            (c - bw / 2, c + bw / 2, bd - t, bd, zf - 0.02, zf + 0.95, pal.trim),  # front rail
+            (c - bw / 2, c - bw / 2 + t, -0.05, bd - 0.02, zf - 0.02, zf + 0.95, pal.trim),  # side rails
+            (c + bw / 2 - t, c + bw / 2, -0.05, bd - 0.02, zf - 0.02, zf + 0.95, pal.trim),
+        ):
+            extra.append(w.to_house(box(*_side_box(side, L, D, a0, a1, n0, n1, z0, z1), alb, "balcony")))
+        details["balcony"] += 1
+
+    parts: list[Part] = []
+    info = []
+    for wi, w in enumerate(wings):
+        wall = float(np.clip(pal.wall + rng.normal(0, 0.03), 0.5, 0.95))
+        p, inf = _wing_parts(w, style, pal, wall, doors.get(wi, []))
+        parts += p
+        info.append(inf)
+
+    # Dormers on the front slope of a pitched main roof.
+    rise0 = info[0]["rise"]
+    if main.roof in ("gable", "hip") and rise0 > 1.6 and rng.random() < 0.4:
+        o = style.overhang
+        zb = main.eave - style.drop
+        half = D0 / 2 + o
+        ua, ub = 0.5, L0 - 0.5
+        if main.roof == "hip":
+            ua, ub = -o + half + 0.3, L0 + o - half - 0.3
+        if tower is not None:
+            ua, ub = (max(ua, tower[2] + 0.6), ub) if tower[0] == 0.0 else (ua, min(ub, L0 - tower[2] - 0.6))
+        wd = u(1.2, 1.8)
+        n = int(rng.integers(1, 4))
+        while n > 0 and (ub - ua) < n * (wd + 0.8):
+            n -= 1
+        vf = u(0.3, 0.8)
+        zf = zb + rise0 * (vf + o) / half
+        hd = u(1.0, 1.4)
+        cap = 0.5 * wd * u(0.6, 1.0)
+        if n > 0 and zf + hd + cap < zb + rise0 - 0.25:
+            for c in np.linspace(ua + (wd + 0.8) / 2, ub - (wd + 0.8) / 2, n) if n > 1 else [(ua + ub) / 2]:
+                pts, side_of = ring([[c - wd / 2, vf], [c + wd / 2, vf], [c + wd / 2, D0 / 2 - 0.1],
+                                     [c - wd / 2, D0 / 2 - 0.1]], [np.array([0.2, 0.8]), [], [], []])
+                z = [main.eave - 0.2, zf + 0.15, zf + hd - 0.25, zf + hd]
+                cell = np.full((len(pts), 3), pal.wall, np.float32)
+                cell[1, 1] = pal.window
+                parts.append(prism(pts, z, cell, pal.wall, pal.wall, "dormer"))
+                q = zf + hd - 0.05
+                cb = [[c + s * (wd / 2 + 0.12), v, q] for s in (-1, 1) for v in (vf - 0.15, D0 / 2 - 0.1)]
+                parts.append(hull(cb + [[c, v, q + cap] for v in (vf - 0.15, D0 / 2 - 0.1)], "dormer",
+                                  side=pal.wall, up=pal.roof, down=pal.trim))
+                details["dormer"] += 1
+
+    # Chimneys through a roof.
+    if rng.random() < 0.5:
+        for _ in range(1 if rng.random() < 0.8 else 2):
+            wi = 0 if rng.random() < 0.7 else int(rng.integers(len(wings)))
+            w = wings[wi]
+            a = u(0.5, 0.9)
+            uc = u(0.2, 0.8) * w.length
+            vc = u(0.55, 0.8) * w.depth
+            top = info[wi]["top"] + u(0.4, 1.0)
+            p = box([uc - a / 2, vc - a / 2, w.eave - 0.3], [uc + a / 2, vc + a / 2, top], pal.chimney, "chimney")
+            parts.append(w.to_house(p))
+            details["chimney"] += 1
+
+    # The tower: polygonal or round walls with windows, a pyramid or cone cap.
+    if tower is not None:
+        cx, cy, r = tower
+        n = int(rng.choice([4, 8, 12, 16]))
+        phase = np.pi / n
+        top = max(info[0]["top"], main.eave) + u(0.5, 2.0)
+        cap_h = u(1.5, 3.5)
+        ang = phase + 2 * np.pi * np.arange(n) / n
+        corners = np.column_stack([cx + r * np.cos(ang), cy + r * np.sin(ang)])
+        side_len = 2 * r * np.sin(np.pi / n)
+        brk = [np.array([0.3, 0.7]) if side_len >= 0.9 else np.zeros(0) for _ in range(n)]
+        pts, side_of = ring(corners, brk)
+        seg_in_side = np.concatenate([np.arange(len(b) + 1) for b in brk])
+        z, rows = _levels(int(np.ceil(top / main.storey_h)), main.storey_h, style, top=top)
+        tw = float(np.clip(pal.wall + rng.uniform(-0.08, 0.08), 0.45, 0.95))
+        cell = np.full((len(pts), len(rows)), tw, np.float32)
+        win = ((side_of % 2 == 0) & (seg_in_side == 1))[:, None] & (rows[None, :, 1] == 1)
+        cell[win] = pal.window
+        parts.append(prism(pts, z, cell, tw, tw, "tower"))
+        nc = n if n <= 8 else 2 * n  # round towers get a cone, polygonal ones a pyramid
+        ang_c = phase + 2 * np.pi * np.arange(nc) / nc
+        rc = r + u(0.2, 0.4)
+        base = np.column_stack([cx + rc * np.cos(ang_c), cy + rc * np.sin(ang_c), np.full(nc, top - 0.15)])
+        parts.append(hull(np.vstack([base, [[cx, cy, top + cap_h]]]), "tower_cap", side=pal.roof, up=pal.roof,
+                          down=pal.trim))
+        details["tower"] = 1
+
+    parts += extra
+    spec = HouseSpec(seed=seed, footprint=kind, wings=wings, details=details)
+    return parts, spec
+
+
+def _symmetry(rng: np.random.Generator, parts: list[Part]) -> list[Part]:
+    """Apply one of the 8 symmetries of the square to the whole house (keeps it rectilinear)."""
+    k = int(rng.integers(4))
+    c, s = np.round(np.cos(k * np.pi / 2)), np.round(np.sin(k * np.pi / 2))
+    rot = np.array([[c, -s], [s, c]])
+    mirror = bool(rng.random() < 0.5)
+    if mirror:
+        rot = rot @ np.diag([-1.0, 1.0])
+    return [transform(p, rot, (0.0, 0.0, 0.0), mirror=mirror) for p in parts]
+
+
+def fit_transform(vertices: np.ndarray, fit) -> tuple[float, np.ndarray]:
+    """Uniform scale s and shift t so that s * v + t fits inside the box ``fit`` (x, y, z extents, metres): the
+    largest extent/target ratio decides; x, y centred on the bounding-box centre, base at z = 0."""
+    lo, hi = vertices.min(0), vertices.max(0)
+    ext = hi - lo
+    s = 1.0 if fit is None else float(np.min(np.asarray(fit, np.float64) / np.maximum(ext, 1e-12)))
+    t = -s * np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
+    return s, t
+
+
+def build_house(seed: int, fit=DEFAULT_FIT) -> House:
+    """Generate house ``seed`` (deterministic) and fit it into ``fit`` (None: keep the raw size in metres)."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x484F555345]))
+    for _ in range(100):
+        parts, spec = _draw(rng, int(seed))
+        v = np.concatenate([p.vertices for p in parts])
+        ext = v.max(0) - v.min(0)
+        if (
+            FOOTPRINT_RANGE[0] <= ext[0] <= FOOTPRINT_RANGE[1]
+            and FOOTPRINT_RANGE[0] <= ext[1] <= FOOTPRINT_RANGE[1]
+            and HEIGHT_RANGE[0] <= ext[2] <= HEIGHT_RANGE[1]
+        ):
+            break
+    else:  # pragma: no cover - the ranges above are wide enough for the sampler
+        raise RuntimeError(f"house {seed}: no attempt fitted the size ranges")
+    parts = _symmetry(rng, parts)
+    v = np.concatenate([p.vertices for p in parts])
+    spec.raw_size = tuple(float(e) for e in (v.max(0) - v.min(0)))
+    s, t = fit_transform(v, fit)
+    parts = [Part(p.vertices * s + t, p.faces, p.albedo, p.label) for p in parts]
+    asm = assemble(parts)
+    return House(asm.mesh, asm.albedo, asm, spec, s)
+
+
+def make_house(seed: int, fit=DEFAULT_FIT) -> tuple[trimesh.Trimesh, np.ndarray]:
+    """House ``seed`` as (mesh, per-face albedo [F] float32 in [0, 1]), fitted into ``fit`` (metres, or None)."""
+    h = build_house(seed, fit)
+    return h.mesh, h.albedo

@@ -1,0 +1,95 @@
+"""Named splits of procedural scenes, with disjoint seed ranges, and the procedural scene builder."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from . import cache as _cache
+from .houses import DEFAULT_FIT, build_house
+from .scene import Scene
+from .shapes import build_shape
+
+
+@dataclass(frozen=True)
+class Split:
+    """A named split: scene ``i`` is generator seed ``seed_offset + i``, for ``0 <= i < max_count``."""
+
+    name: str
+    generator: str  # "house" or "shape"
+    seed_offset: int
+    default_count: int
+    max_count: int
+    description: str
+
+
+SPLITS: dict[str, Split] = {
+    s.name: s
+    for s in (
+        Split("houses-train", "house", 0, 512, 1_000_000, "procedural houses for training"),
+        Split("houses-test", "house", 1_000_000, 50, 1_000_000, "held-out procedural houses (disjoint seeds)"),
+        Split("shapes-test", "shape", 2_000_000, 20, 1_000_000,
+              "cross-domain non-house objects (stacked boxes, domes, arches, stepped towers, bridges)"),
+    )
+}
+
+
+def gt_params(num_samples: int = 100_000, fine_voxel_size: float = 0.25, seed: int = 0) -> dict:
+    """Validated ground-truth parameters (the part of the cache key that is not the mesh)."""
+    if int(num_samples) <= 0:
+        raise ValueError(f"num_samples must be > 0 (got {num_samples})")
+    if not 0.0 < float(fine_voxel_size) <= 0.25:
+        raise ValueError(f"fine_voxel_size must be in (0, 0.25] metres (got {fine_voxel_size})")
+    return {"num_samples": int(num_samples), "fine_voxel_size": float(fine_voxel_size), "seed": int(seed),
+            "drop_base": True}
+
+
+def split_seeds(split: str, count: int | None = None) -> np.ndarray:
+    """Generator seeds of the first ``count`` scenes of ``split`` (default: its default count)."""
+    if split not in SPLITS:
+        raise KeyError(f"unknown split {split!r} (known: {', '.join(SPLITS)})")
+    sp = SPLITS[split]
+    count = sp.default_count if count is None else int(count)
+    if not 0 <= count <= sp.max_count:
+        raise ValueError(f"{split}: count must be in [0, {sp.max_count}] (got {count})")
+    return sp.seed_offset + np.arange(count, dtype=np.int64)
+
+
+@lru_cache(maxsize=None)
+def _generator_code() -> str:
+    return _cache.code_hash("houses", "shapes", "parts")
+
+
+def procedural_source(split: str, index: int, fit=DEFAULT_FIT, gt: dict | None = None):
+    """(source key, build function, name, source string) of scene ``index`` of ``split``."""
+    sp = SPLITS[split]
+    if not 0 <= int(index) < sp.max_count:
+        raise ValueError(f"{split}: index must be in [0, {sp.max_count}) (got {index})")
+    seed = sp.seed_offset + int(index)
+    fit_t = None if fit is None else tuple(float(f) for f in fit)
+    gt = gt_params() if gt is None else gt
+
+    def build() -> _cache.Built:
+        obj = build_house(seed, fit_t) if sp.generator == "house" else build_shape(seed, fit_t)
+        ext = np.ptp(obj.mesh.vertices, axis=0)
+        meta = {**obj.spec.as_meta()} if sp.generator == "house" else obj.as_meta()
+        meta.update(split=split, index=int(index), fit=fit_t, scale=float(obj.scale),
+                    size_m=[round(float(e), 3) for e in ext], bodies=len(obj.assembly.labels))
+        tag = "buried:" + _cache.source_key(obj.assembly.face_offsets)
+        return _cache.Built(obj.mesh, obj.albedo, meta, obj.buried, tag)
+
+    skey = _cache.source_key("procedural", sp.generator, seed, fit_t, _generator_code(), gt)
+    return skey, build, f"{split}/{int(index):06d}", f"procedural:{split}:{seed}"
+
+
+def house_scene(seed: int, split: str = "houses-train", fit=DEFAULT_FIT, num_samples: int = 100_000,
+                fine_voxel_size: float = 0.25, gt_seed: int = 0, cache: bool = True) -> Scene:
+    """Scene ``seed`` of a procedural split (``seed`` is the index within the split: houses-test/000003 is generator
+    seed 1,000,003), with ground truth, through the disk cache."""
+    if split not in SPLITS:
+        raise KeyError(f"unknown split {split!r} (known: {', '.join(SPLITS)})")
+    gt = gt_params(num_samples, fine_voxel_size, gt_seed)
+    skey, build, name, source = procedural_source(split, seed, fit, gt)
+    return _cache.get_or_build(skey, build, gt, name, source, use_cache=cache)[0]
