@@ -191,3 +191,22 @@ def test_policies_share_interface_and_are_seeded(block_task):
             assert torch.allclose(outs[0][:, 0, 2], torch.full((4,), 9.0 * math.sin(math.radians(80))), atol=1e-4)
     with pytest.raises(ValueError, match="unknown policy"):
         make_policy("nope")
+
+
+def test_greedy_takes_best_candidate(block_task):
+    from gennbv_warp.policies import make_policy
+
+    env = block_task
+    obs = env.reset()
+    pol = make_policy("greedy", candidates=8, seed=1)
+    pol.reset(env)
+    k = 8
+    for _ in range(2):
+        before = env.sim.coverage.clone()
+        poses = pol.act(env, obs)
+        scored = pol.scorer.coverage.view(env.num_envs, k).clone()  # coverage after each candidate view
+        obs, _, _, _ = env.step(env.poses_to_actions(poses))
+        # the env reaches the best candidate's coverage (same renderer, same state), which is no worse than staying
+        torch.testing.assert_close(env.sim.coverage, scored.max(1).values, atol=1e-6, rtol=0)
+        assert bool((env.sim.coverage >= before - 1e-6).all())
+        assert int(env.sim.collided.sum()) == 0
