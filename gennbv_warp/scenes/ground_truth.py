@@ -61,8 +61,11 @@ def sample_surface(
 
 
 def fine_lattice(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Fine surface voxels of ``points`` [P, 3]: (origin [3] float32, dims [3] int32, sorted unique keys [S] int64)."""
-    origin = (points.min(0) - voxel).astype(np.float32)
+    """Fine surface voxels of ``points`` [P, 3]: (origin [3] float32, dims [3] int32, sorted unique keys [S] int64).
+
+    The lattice starts half a voxel below the points' minimum, so faces at the extremes (the ground, outer walls)
+    lie mid-voxel rather than on a voxel boundary; key of voxel (i, j, k) is ``i + nx * (j + ny * k)``."""
+    origin = (points.min(0) - 0.5 * voxel).astype(np.float32)
     ijk = np.floor((points - origin) / voxel).astype(np.int64)
     dims = (ijk.max(0) + 2).astype(np.int32)
     keys = ijk[:, 0] + dims[0] * (ijk[:, 1] + dims[1] * ijk[:, 2].astype(np.int64))

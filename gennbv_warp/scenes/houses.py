@@ -76,6 +76,7 @@ class HouseSpec:
     wings: list[Wing]
     details: dict[str, int] = field(default_factory=dict)
     raw_size: tuple[float, float, float] = (0.0, 0.0, 0.0)  # metres, before fitting
+    palette: dict[str, float] = field(default_factory=dict)  # albedo of wall (house base), roof, window, door, ...
 
     @property
     def roofs(self) -> list[str]:
@@ -91,6 +92,7 @@ class HouseSpec:
             "eaves_m": [round(w.eave, 3) for w in self.wings],
             "details": dict(self.details),
             "raw_size_m": [round(float(s), 3) for s in self.raw_size],
+            "palette": {k: round(float(v), 4) for k, v in self.palette.items()},
         }
 
 
@@ -480,7 +482,7 @@ def _draw(rng: np.random.Generator, seed: int) -> tuple[list[Part], HouseSpec]:
         details["tower"] = 1
 
     parts += extra
-    spec = HouseSpec(seed=seed, footprint=kind, wings=wings, details=details)
+    spec = HouseSpec(seed=seed, footprint=kind, wings=wings, details=details, palette=dict(vars(pal)))
     return parts, spec
 
 

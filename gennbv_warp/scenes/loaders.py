@@ -144,7 +144,8 @@ def _read_trimesh(path: Path) -> tuple[list[tuple[np.ndarray, np.ndarray, np.nda
         if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
             continue
         v = np.asarray(geom.vertices, np.float64)
-        v = v @ transform[:3, :3].T + transform[:3, 3]
+        with np.errstate(invalid="ignore", over="ignore"):  # NaN / inf are reported by read_mesh
+            v = v @ transform[:3, :3].T + transform[:3, 3]
         faces = np.asarray(geom.faces, np.int64)
         if np.linalg.det(transform[:3, :3]) < 0:
             faces = faces[:, ::-1]
@@ -189,7 +190,8 @@ def _read_usd(path: Path) -> tuple[list[tuple[np.ndarray, np.ndarray, np.ndarray
         if counts.sum() != len(idx) or (len(idx) and (idx.min() < 0 or idx.max() >= len(pts))):
             raise SceneError(f"{path}: mesh {prim.GetPath()} has invalid face vertex indices")
         m = np.asarray(xf.GetLocalToWorldTransform(prim), np.float64)  # row-vector convention: p' = p @ M
-        world = pts @ m[:3, :3] + m[3, :3]
+        with np.errstate(invalid="ignore", over="ignore"):  # NaN / inf are reported by read_mesh
+            world = pts @ m[:3, :3] + m[3, :3]
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
         ntri = np.maximum(counts - 2, 0)
         poly = np.repeat(np.arange(len(counts)), ntri)

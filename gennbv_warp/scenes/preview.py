@@ -81,7 +81,7 @@ def contact_sheet(scenes: list[Scene], out: str | os.PathLike, cols: int | None 
         size = "x".join(f"{e:.1f}" for e in np.ptp(s.vertices, axis=0))
         draw_scene(ax, s.vertices, s.faces, s.face_albedo, f"{s.name}\n{s.num_triangles} tris, {size} m",
                    elev=elev, azim=azim, max_faces=max_faces)
-    fig.subplots_adjust(left=0, right=1, bottom=0, top=0.95, wspace=0.02, hspace=0.12)
+    fig.subplots_adjust(left=0, right=1, bottom=0, top=1 - 0.12 / rows, wspace=0.02, hspace=0.12)
     out = os.fspath(out)
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     fig.savefig(out, facecolor="white")

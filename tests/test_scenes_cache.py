@@ -1,0 +1,109 @@
+"""Disk cache: hits return the same arrays without recomputing; keys follow content and ground-truth parameters."""
+
+import shutil
+
+import numpy as np
+import pytest
+import trimesh
+
+import gennbv_warp.scenes.cache as cache
+import gennbv_warp.scenes.ground_truth as ground_truth
+import gennbv_warp.scenes.loaders as loaders
+import gennbv_warp.scenes.splits as splits
+from gennbv_warp.scenes import house_scene, load_scenes
+
+ARRAYS = ("vertices", "faces", "face_albedo", "surface_points", "fine_origin", "fine_dims", "fine_voxels")
+
+
+@pytest.fixture
+def cache_dir(tmp_path, monkeypatch):
+    d = tmp_path / "cache"
+    monkeypatch.setenv("GENNBV_CACHE", str(d))
+    return d
+
+
+def _forbid(monkeypatch, *targets):
+    def boom(*a, **k):
+        raise AssertionError("recomputed on a cache hit")
+
+    for mod, name in targets:
+        monkeypatch.setattr(mod, name, boom)
+
+
+def _same(a, b):
+    assert a.name == b.name and a.source == b.source and a.meta == b.meta
+    assert a.fine_voxel_size == b.fine_voxel_size
+    for k in ARRAYS:
+        x, y = getattr(a, k), getattr(b, k)
+        assert x.dtype == y.dtype and np.array_equal(x, y), k
+
+
+def test_procedural_hit_without_recomputation(cache_dir, monkeypatch):
+    first = load_scenes("houses-test", count=3, num_samples=4000, progress=False)
+    assert len(list(cache_dir.glob("*.npz"))) == 3 and len(list(cache_dir.glob("*.ref"))) == 3
+    _forbid(monkeypatch, (ground_truth, "sample_surface"), (splits, "build_house"), (splits, "build_shape"))
+    again = load_scenes("houses-test", count=3, num_samples=4000, progress=False)
+    for a, b in zip(first, again):
+        _same(a, b)
+    _same(house_scene(1, "houses-test", num_samples=4000), first[1])
+
+
+def test_cached_equals_uncached(cache_dir):
+    cached = load_scenes("shapes-test", count=2, num_samples=3000, progress=False)
+    fresh = load_scenes("shapes-test", count=2, num_samples=3000, progress=False, cache=False)
+    for a, b in zip(cached, fresh):
+        _same(a, b)
+
+
+def test_gt_parameters_change_the_key(cache_dir):
+    a = house_scene(0, "houses-test", num_samples=3000)
+    b = house_scene(0, "houses-test", num_samples=3000, fine_voxel_size=0.2)
+    c = house_scene(0, "houses-test", num_samples=2000)
+    assert len(list(cache_dir.glob("*.npz"))) == 3
+    assert b.fine_voxel_size == 0.2 and len(c.surface_points) == 2000
+    assert np.array_equal(a.vertices, b.vertices) and not np.array_equal(a.fine_dims, b.fine_dims)
+    with pytest.raises(ValueError, match="fine_voxel_size"):
+        house_scene(0, "houses-test", fine_voxel_size=0.3)
+
+
+def test_file_hit_skips_reading_and_content_hit_skips_gt(cache_dir, tmp_path, monkeypatch):
+    src = tmp_path / "m" / "bunker.ply"
+    src.parent.mkdir()
+    trimesh.creation.box(extents=(5, 4, 3)).export(src)
+    (first,) = load_scenes(src, num_samples=3000, progress=False)
+    # the same bytes under another name: the file is read (new source) but the ground truth comes from the cache
+    copy = tmp_path / "m2" / "copy.ply"
+    copy.parent.mkdir()
+    shutil.copy(src, copy)
+    _forbid(monkeypatch, (ground_truth, "sample_surface"))
+    (dup,) = load_scenes(copy, num_samples=3000, progress=False)
+    assert dup.name == "copy" and np.array_equal(dup.surface_points, first.surface_points)
+    _forbid(monkeypatch, (loaders, "read_mesh"))
+    (again,) = load_scenes(src, num_samples=3000, progress=False)
+    _same(again, first)
+    # editing the file changes its key: read again
+    trimesh.creation.box(extents=(6, 4, 3)).export(src)
+    with pytest.raises(AssertionError, match="recomputed"):
+        load_scenes(src, num_samples=3000, progress=False)
+
+
+def test_corrupt_entry_is_a_miss(cache_dir):
+    a = house_scene(2, "houses-test", num_samples=2000)
+    for f in cache_dir.glob("*.npz"):
+        f.write_bytes(b"not an npz")
+    b = house_scene(2, "houses-test", num_samples=2000)
+    _same(a, b)
+
+
+def test_progress_bar_when_preprocessing(cache_dir, capsys):
+    load_scenes("houses-test", count=5, num_samples=1000)
+    assert "preprocessing houses-test" in capsys.readouterr().err
+    load_scenes("houses-test", count=5, num_samples=1000)  # all hits: no bar
+    assert "preprocessing" not in capsys.readouterr().err
+    load_scenes("houses-test", count=7, num_samples=1000)  # 2 misses: too few for a bar
+    assert "preprocessing" not in capsys.readouterr().err
+
+
+def test_cache_dir_default(monkeypatch):
+    monkeypatch.delenv("GENNBV_CACHE", raising=False)
+    assert str(cache.cache_dir()).endswith(".cache/gennbv_warp/scenes")

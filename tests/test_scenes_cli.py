@@ -1,0 +1,79 @@
+"""``python -m gennbv_warp.scenes {preview,export,info}`` (run in-process through ``main``)."""
+
+import json
+import subprocess
+import sys
+
+import matplotlib.image as mpimg
+import numpy as np
+import pytest
+
+from gennbv_warp.scenes import load_mesh, load_scenes
+from gennbv_warp.scenes.__main__ import main
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("GENNBV_CACHE", str(tmp_path / "cache"))
+
+
+def test_preview_writes_a_contact_sheet(tmp_path, capsys):
+    out = tmp_path / "sheet.png"
+    assert main(["preview", "--split", "houses-test", "--num", "4", "--samples", "2000", "--out", str(out)]) == 0
+    assert "wrote" in capsys.readouterr().out
+    img = mpimg.imread(out)
+    assert img.shape[0] > 300 and img.shape[1] > 300
+    grey = img[..., :3].mean(-1)
+    assert (grey < 0.5).mean() > 0.02  # shaded buildings drawn, not an empty white sheet
+    # tiles in a 2 x 2 grid: every quadrant has drawn pixels
+    h, w = grey.shape
+    for qi in range(2):
+        for qj in range(2):
+            assert (grey[qi * h // 2:(qi + 1) * h // 2, qj * w // 2:(qj + 1) * w // 2] < 0.9).mean() > 0.01
+
+
+def test_preview_of_a_folder(tmp_path):
+    folder = tmp_path / "meshes"
+    assert main(["export", "shapes-test", "-n", "2", "--samples", "1000", "-o", str(folder), "-f", "ply"]) == 0
+    out = tmp_path / "f.png"
+    assert main(["preview", str(folder), "--samples", "1000", "-o", str(out)]) == 0
+    assert out.stat().st_size > 1000
+
+
+def test_export_formats(tmp_path):
+    for fmt in ("obj", "usda"):
+        folder = tmp_path / fmt
+        assert main(["export", "--split", "houses-test", "-n", "2", "--samples", "1000", "-o", str(folder),
+                     "-f", fmt]) == 0
+        files = sorted(folder.iterdir())
+        assert [f.name for f in files] == [f"houses-test_00000{i}.{fmt}" for i in range(2)]
+        scenes = load_scenes("houses-test", count=2, num_samples=1000, progress=False)
+        mesh, _ = load_mesh(files[1])
+        assert len(mesh.faces) == scenes[1].num_triangles
+
+
+def test_info_table_and_json(capsys):
+    assert main(["info", "houses-test", "-n", "3", "--samples", "1500", "--json"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    scenes = load_scenes("houses-test", count=3, num_samples=1500, progress=False)
+    assert [r["name"] for r in rows] == [s.name for s in scenes]
+    for r, s in zip(rows, scenes):
+        assert r["triangles"] == s.num_triangles and r["samples"] == 1500
+        assert r["fine_voxels"] == len(s.fine_voxels)
+        np.testing.assert_allclose(r["size_m"], np.ptp(s.vertices, axis=0), atol=0.01)
+        assert max(np.array(r["size_m"]) / [15, 15, 8]) == pytest.approx(1.0, abs=1e-3)
+        assert all(6 - 1e-3 <= e <= 18 + 1e-3 for e in r["raw_size_m"][:2]) and 4 - 1e-3 <= r["raw_size_m"][2] <= 14.001
+    assert main(["info", "houses-test", "-n", "2", "--samples", "1500"]) == 0
+    text = capsys.readouterr().out
+    assert "houses-test/000001" in text and "2 scenes:" in text
+
+
+def test_errors_exit_2(tmp_path, capsys):
+    assert main(["info", str(tmp_path / "missing")]) == 2
+    assert "not a split name" in capsys.readouterr().err
+    assert main(["info", "houses-test", "--fine-voxel", "0.5"]) == 2
+
+
+def test_module_entry_point():
+    r = subprocess.run([sys.executable, "-m", "gennbv_warp.scenes", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "preview" in r.stdout and "export" in r.stdout and "info" in r.stdout
