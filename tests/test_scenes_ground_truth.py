@@ -36,6 +36,12 @@ def test_no_samples_on_the_ground_or_buried(house, house_scene_gt):
     plain = sample_surface(house.mesh, 2_000, seed=1).astype(np.float64)
     depth_plain = np.stack([trimesh.proximity.signed_distance(p, plain) for p in house.assembly.part_meshes()])
     assert (depth_plain.max(0) > 1e-2).mean() > 0.05
+    # Faces left out as a whole are inside another body: their centres are deep inside by trimesh's measure.
+    ex = house.assembly.burial.exclude
+    assert ex.any()
+    centres = house.mesh.triangles_center[ex]
+    inside = np.stack([trimesh.proximity.signed_distance(p, centres) for p in house.assembly.part_meshes()])
+    assert np.all(inside.max(0) > 0)
 
 
 def test_area_weighted_and_deterministic():

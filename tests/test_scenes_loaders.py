@@ -93,7 +93,8 @@ def test_fitting_box_centre_base_and_uniform_scale(tmp_path):
     i, j = rng.integers(0, len(m.vertices), (2, 50))
     d0 = np.linalg.norm(m.vertices[i] - m.vertices[j], axis=1)
     d1 = np.linalg.norm(mesh.vertices[i] - mesh.vertices[j], axis=1)
-    np.testing.assert_allclose(d1[d0 > 0] / d0[d0 > 0], np.min(FIT / np.ptp(m.vertices, axis=0)), rtol=1e-6)  # float32 PLY
+    scale = np.min(FIT / np.ptp(m.vertices, axis=0))
+    np.testing.assert_allclose(d1[d0 > 0] / d0[d0 > 0], scale, rtol=1e-6)  # PLY stores float32
     small, _ = load_mesh(tmp_path / "blob.ply", fit=(2.0, 2.0, 2.0), up="z")
     assert np.isclose(np.ptp(small.vertices, axis=0).max(), 2.0)
     raw, _ = load_mesh(tmp_path / "blob.ply", fit=None, up="z")  # no fit: size kept, recentred

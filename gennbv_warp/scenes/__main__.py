@@ -30,7 +30,8 @@ def _parser() -> argparse.ArgumentParser:
 
     def common(sp: argparse.ArgumentParser, num: int) -> None:
         sp.add_argument("spec", nargs="?", help="split name, folder or mesh file (default: --split)")
-        sp.add_argument("--split", default="houses-train", help="split name, folder or mesh file (default: %(default)s)")
+        sp.add_argument("--split", default="houses-train",
+                        help="split name, folder or mesh file (default: %(default)s)")
         sp.add_argument("--num", "-n", type=int, default=num, help="number of scenes (default: %(default)s)")
         sp.add_argument("--fit", type=float, nargs=3, default=list(DEFAULT_FIT), metavar=("X", "Y", "Z"),
                         help="target box in metres (default: 15 15 8)")

@@ -124,13 +124,14 @@ def remember_source(skey: str, key: str) -> None:
 
 class Built(NamedTuple):
     """What a source builds before ground truth: the scene-frame mesh, albedo [F], meta, and an optional sample
-    rejection (see ``sample_surface``) with a tag that identifies it in the cache key."""
+    rejection and excluded faces (see ``sample_surface``) with a tag that identifies them in the cache key."""
 
     mesh: trimesh.Trimesh
     albedo: np.ndarray
     meta: dict
     reject: Callable | None = None
     reject_tag: str | None = None
+    exclude_faces: np.ndarray | None = None
 
 
 def get_or_build(skey: str | None, build: Callable[[], Built], gt_params: dict, name: str, source: str,
@@ -144,7 +145,7 @@ def get_or_build(skey: str | None, build: Callable[[], Built], gt_params: dict, 
         scene = load(key) if key else None
         if scene is not None:
             return dataclasses.replace(scene, name=name, source=source), True
-    mesh, albedo, meta, reject, tag = build()
+    mesh, albedo, meta, reject, tag, exclude = build()
     meta = json.loads(json.dumps(meta))  # the same JSON types on a miss as on a hit
     params = dict(gt_params, reject=tag)
     key = content_key(mesh.vertices, mesh.faces, albedo, params)
@@ -154,6 +155,7 @@ def get_or_build(skey: str | None, build: Callable[[], Built], gt_params: dict, 
         scene = scene_from_trimesh(
             mesh, name, albedo, num_samples=gt_params["num_samples"], fine_voxel_size=gt_params["fine_voxel_size"],
             seed=gt_params["seed"], source=source, drop_base=gt_params["drop_base"], reject=reject, meta=meta,
+            exclude_faces=exclude,
         )
         if use_cache:
             save(key, scene)

@@ -26,18 +26,20 @@ def sample_surface(
     drop_base: bool = False,
     reject: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
     return_index: bool = False,
+    exclude_faces: np.ndarray | None = None,
 ):
     """[count, 3] float32 area-weighted samples on ``mesh`` (seeded, deterministic).
 
-    ``drop_base`` leaves out the faces of ``base_faces``; ``reject(points [P, 3], face_index [P]) -> [P] bool`` drops
-    samples (e.g. buried inside another body) and more are drawn until ``count`` remain. With ``return_index`` the
-    face index [count] of each sample is returned too.
+    ``drop_base`` leaves out the faces of ``base_faces`` and ``exclude_faces`` [F] bool any others;
+    ``reject(points [P, 3], face_index [P]) -> [P] bool`` drops samples (e.g. buried inside another body) and more
+    are drawn until ``count`` remain. With ``return_index`` the face index [count] of each sample is returned too.
     """
     weight = np.asarray(mesh.area_faces, np.float64).copy()
+    drop = np.zeros(len(weight), bool) if exclude_faces is None else np.asarray(exclude_faces, bool).copy()
     if drop_base:
-        base = base_faces(mesh)
-        if not base.all():
-            weight[base] = 0.0
+        drop |= base_faces(mesh)
+    if not drop.all():
+        weight[drop] = 0.0
     pts, idx = [], []
     have, want, rnd = 0, count, 0
     while have < count:
@@ -95,20 +97,21 @@ def scene_from_trimesh(
     drop_base: bool = True,
     reject: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
     meta: dict | None = None,
+    exclude_faces: np.ndarray | None = None,
 ) -> Scene:
     """Build a Scene from a mesh that is already in the scene frame (metres, z-up). Albedo defaults to 0.7.
 
     Ground truth: ``num_samples`` area-weighted surface samples (``drop_base``: none on the faces lying in the ground
-    plane, which no camera sees; ``reject``: see ``sample_surface``) and their fine voxels of edge
+    plane, which no camera sees; ``reject``, ``exclude_faces``: see ``sample_surface``) and their fine voxels of edge
     ``fine_voxel_size`` metres.
     """
     if num_samples <= 0 or not fine_voxel_size > 0:
-        raise ValueError(f"{name}: num_samples must be > 0 and fine_voxel_size > 0 (got {num_samples}, {fine_voxel_size})")
+        raise ValueError(f"{name}: num_samples and fine_voxel_size must be > 0 (got {num_samples}, {fine_voxel_size})")
     faces = np.asarray(mesh.faces, dtype=np.int32)
     albedo = np.full(len(faces), 0.7, np.float32) if face_albedo is None else np.asarray(face_albedo, np.float32)
     if albedo.shape != (len(faces),):
         raise ValueError(f"{name}: face_albedo has shape {albedo.shape}, expected ({len(faces)},)")
-    points = sample_surface(mesh, num_samples, seed, drop_base=drop_base, reject=reject)
+    points = sample_surface(mesh, num_samples, seed, drop_base=drop_base, reject=reject, exclude_faces=exclude_faces)
     origin, dims, keys = fine_lattice(points, fine_voxel_size)
     return Scene(
         name=name,

@@ -7,6 +7,7 @@ Each part keeps its half-spaces so that ground-truth samples buried inside anoth
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import trimesh
@@ -25,7 +26,9 @@ class Part:
 
 def ring(corners: np.ndarray, breaks: list[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Points around a convex polygon ``corners`` [n, 2] (counter-clockwise seen from +z), with side k split at the
-    fractions ``breaks[k]`` (sorted, strictly inside (0, 1)). Returns (points [M, 2], side index of each segment [M])."""
+    fractions ``breaks[k]`` (sorted, strictly inside (0, 1)).
+
+    Returns (points [M, 2], side index of each segment [M])."""
     corners = np.asarray(corners, np.float64)
     n = len(corners)
     pts, side = [], []
@@ -109,6 +112,50 @@ def transform(part: Part, rot2: np.ndarray, shift, mirror: bool = False) -> Part
     return Part(v, faces, part.albedo, part.label)
 
 
+class Burial:
+    """Which surface of an assembly lies strictly inside another (convex) part, hence is never visible.
+
+    ``exclude`` [F] marks faces whose three corners are inside one other part (the whole triangle is, by
+    convexity); ``__call__(points, face_index)`` tests samples of the other faces against the parts their
+    bounding boxes overlap. ``tol`` metres: a point must be that far inside every plane of the part.
+    """
+
+    def __init__(self, assembly: "Assembly", tol: float = 1e-5):
+        v, f, fo = assembly.mesh.vertices, assembly.mesh.faces, assembly.face_offsets
+        k_parts = len(assembly.labels)
+        owner = np.repeat(np.arange(k_parts), np.diff(fo))
+        pv = [v[np.unique(f[fo[k] : fo[k + 1]])] for k in range(k_parts)]
+        lo = np.array([p.min(0) for p in pv])
+        hi = np.array([p.max(0) for p in pv])
+        tri = v[f]
+        flo, fhi = tri.min(1), tri.max(1)
+        overlap = np.all((flo[:, None] < hi[None] - tol) & (fhi[:, None] > lo[None] + tol), axis=2)
+        overlap[np.arange(len(f)), owner] = False
+        self.tol = tol
+        self.planes = [halfspaces(p) if overlap[:, k].any() else None for k, p in enumerate(pv)]
+        exclude = np.zeros(len(f), bool)
+        for k in np.flatnonzero(overlap.any(0)):
+            faces_k = np.flatnonzero(overlap[:, k])
+            corners = tri[faces_k].reshape(-1, 3)
+            inside = self._inside(k, corners).reshape(-1, 3).all(1)
+            exclude[faces_k[inside]] = True
+        self.exclude = exclude
+        self.check = overlap & ~exclude[:, None]  # [F, K]: test samples of face f against part k
+
+    def _inside(self, k: int, points: np.ndarray) -> np.ndarray:
+        hs = self.planes[k]
+        return np.all(points @ hs[:, :3].T + hs[:, 3] < -self.tol, axis=1)
+
+    def __call__(self, points: np.ndarray, face_index: np.ndarray) -> np.ndarray:
+        """[P] bool: samples (on faces ``face_index``) strictly inside another part."""
+        buried = self.exclude[face_index].copy()
+        chk = self.check[face_index]
+        for k in np.flatnonzero(chk.any(0)):
+            idx = np.flatnonzero(chk[:, k] & ~buried)
+            buried[idx[self._inside(k, points[idx])]] = True
+        return buried
+
+
 @dataclass
 class Assembly:
     """Parts concatenated into one mesh (vertices are never merged across parts)."""
@@ -118,9 +165,13 @@ class Assembly:
     face_offsets: np.ndarray  # [K + 1] int64: part k owns faces face_offsets[k]:face_offsets[k+1]
     labels: list[str]
 
+    @cached_property
+    def burial(self) -> Burial:
+        return Burial(self)
+
     def buried(self, points: np.ndarray, face_index: np.ndarray) -> np.ndarray:
         """[P] bool: samples (on faces ``face_index``) lying inside another part, hence never visible."""
-        return buried_mask(points, face_index, self, tol=1e-5)
+        return self.burial(points, face_index)
 
     def part_meshes(self) -> list[trimesh.Trimesh]:
         """Each part as its own mesh (for tests and inspection)."""
@@ -142,30 +193,3 @@ def assemble(parts: list[Part]) -> Assembly:
     albedo = np.concatenate([p.albedo for p in parts]).astype(np.float32)
     mesh = trimesh.Trimesh(verts, faces, process=False)
     return Assembly(mesh, albedo, fo.astype(np.int64), [p.label for p in parts])
-
-
-def buried_mask(points: np.ndarray, face_index: np.ndarray, assembly: Assembly, tol: float = 1e-6) -> np.ndarray:
-    """[P] bool: True where a surface sample of part k (from ``face_index``) lies strictly inside another part
-    (more than ``tol`` metres inside every plane), i.e. on a hidden, interior piece of surface."""
-    owner = np.searchsorted(assembly.face_offsets, face_index, side="right") - 1
-    order = np.argsort(owner, kind="stable")
-    k_parts = len(assembly.labels)
-    seg = np.searchsorted(owner[order], np.arange(k_parts + 1))
-    v, f = assembly.mesh.vertices, assembly.mesh.faces
-    pv = [v[np.unique(f[assembly.face_offsets[k] : assembly.face_offsets[k + 1]])] for k in range(k_parts)]
-    lo = np.array([p.min(0) for p in pv])
-    hi = np.array([p.max(0) for p in pv])
-    touch = np.all((lo[:, None] < hi[None] + tol) & (lo[None] < hi[:, None] + tol), axis=2)
-    buried = np.zeros(len(points), bool)
-    for k in range(k_parts):
-        others = [j for j in np.flatnonzero(touch[k]) if j != k]
-        if not others:
-            continue
-        cand = np.concatenate([order[seg[j] : seg[j + 1]] for j in others])
-        cand = cand[np.all((points[cand] > lo[k] + tol) & (points[cand] < hi[k] - tol), axis=1)]
-        if len(cand) == 0:
-            continue
-        hs = halfspaces(pv[k])
-        d = points[cand] @ hs[:, :3].T + hs[:, 3]
-        buried[cand[np.all(d < -tol, axis=1)]] = True
-    return buried

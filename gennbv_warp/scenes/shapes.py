@@ -101,7 +101,8 @@ def _draw(kind: str, rng: np.random.Generator) -> list[Part]:
             rr, hh = u(0.6, 1.4), u(1.5, h + 2)
             x, y = (r + rr * 0.5) * np.cos(a), (r + rr * 0.5) * np.sin(a)
             parts.append(_banded(x, y, rr, 0, hh, 12, [grey(), grey()], rng))
-            parts.append(_cap(x, y, rr + 0.15, hh - 0.05, u(0.8, 2.0), 12, grey(), "cone" if rng.random() < 0.5 else "dome"))
+            cap = "cone" if rng.random() < 0.5 else "dome"
+            parts.append(_cap(x, y, rr + 0.15, hh - 0.05, u(0.8, 2.0), 12, grey(), cap))
     elif kind == "arch":
         span, thick, depth = u(4, 10), u(0.6, 1.2), u(1.0, 3.0)
         zs = u(2.0, 5.0)

@@ -78,7 +78,7 @@ def procedural_source(split: str, index: int, fit=DEFAULT_FIT, gt: dict | None =
         meta.update(split=split, index=int(index), fit=fit_t, scale=float(obj.scale),
                     size_m=[round(float(e), 3) for e in ext], bodies=len(obj.assembly.labels))
         tag = "buried:" + _cache.source_key(obj.assembly.face_offsets)
-        return _cache.Built(obj.mesh, obj.albedo, meta, obj.buried, tag)
+        return _cache.Built(obj.mesh, obj.albedo, meta, obj.buried, tag, obj.assembly.burial.exclude)
 
     skey = _cache.source_key("procedural", sp.generator, seed, fit_t, _generator_code(), gt)
     return skey, build, f"{split}/{int(index):06d}", f"procedural:{split}:{seed}"
