@@ -17,8 +17,13 @@ class ScenePool:
         meshes: list of ``wp.Mesh`` (kept alive here), ``mesh_ids`` [S] uint64.
         face_albedo: [sum F] f32, ``face_offset`` [S] i32 (first face of each scene).
         surf_points: [sum P] vec3 (scene frame), ``surf_offset`` [S + 1] i32.
-        fine_keys: [sum K] i32, each scene's sorted fine voxel keys, ``fine_offset`` [S + 1] i32.
-        fine_origin: [S] vec3, ``fine_dims`` [S] vec3i, ``fine_size`` [S] f32.
+        fine voxels (``Scene.fine_voxels``) as a brick map of 4^3-voxel bricks per scene: ``brick_table``
+            (dense over the scene's bricks, ``brick_dims`` [S] vec3i, from ``brick_table_offset`` [S]): -1 or the
+            ordinal of an occupied brick, whose ``brick_mask`` (u64, bit lx + 4 (ly + 4 lz)) and ``brick_base``
+            (i32, voxels in earlier bricks) sit at ``brick_offset`` [S] + ordinal. A voxel's index (its seen bit)
+            is brick_base + the set mask bits below it; ``fine_keys_ranked[s]`` (host) maps index -> key.
+        fine_offset: [S + 1] i32 (CSR counts of fine voxels), fine_origin: [S] vec3, fine_dims: [S] vec3i,
+            fine_size: [S] f32.
         max_fine: the largest fine voxel count of a scene (sizes the per-env seen bit sets).
     """
 
@@ -50,18 +55,26 @@ class ScenePool:
             dtype=wp.vec3,
             device=self.device,
         )
-        keys = []
+        # fine ground truth: a brick map per scene (4^3 voxels a brick) for O(1) hit -> voxel lookups
+        tables, masks, bases, ranked, bdims = [], [], [], [], []
         for s in scenes:
-            if int(np.prod(np.asarray(s.fine_dims, np.int64))) >= 2**31:
-                raise ValueError(f"scene {s.name!r}: fine lattice {tuple(s.fine_dims)} exceeds int32 keys")
-            k = np.asarray(s.fine_voxels, np.int64)
-            if k.size > 1 and np.any(np.diff(k) <= 0):
-                k = np.unique(k)
-            keys.append(k.astype(np.int32))
-        self.fine_counts = np.array([len(k) for k in keys], np.int64)
+            t, m, b, r, bd = brick_map(s.fine_voxels, s.fine_dims)
+            tables.append(t)
+            masks.append(m)
+            bases.append(b)
+            ranked.append(r)
+            bdims.append(bd)
+        self.fine_counts = np.array([len(r) for r in ranked], np.int64)
         self.max_fine = int(self.fine_counts.max())
+        self.fine_keys_ranked = ranked  # host: the fine voxel key of each seen-bit index, per scene
         self.fine_offset = self._i32(offsets(self.fine_counts))
-        self.fine_keys = self._i32(np.concatenate(keys) if self.max_fine > 0 else np.zeros(1, np.int32))
+        self.brick_table_offset = self._i32(offsets([len(t) for t in tables])[:-1])
+        self.brick_table = self._i32(np.concatenate(tables))
+        self.brick_offset = self._i32(offsets([len(m) for m in masks])[:-1])
+        self.brick_mask = wp.array(np.concatenate(masks + [np.zeros(1, np.uint64)]), dtype=wp.uint64,
+                                   device=self.device)
+        self.brick_base = self._i32(np.concatenate(bases + [np.zeros(1, np.int32)]))
+        self.brick_dims = wp.array(np.stack(bdims), dtype=wp.vec3i, device=self.device)
         self.fine_origin = wp.array(
             np.stack([np.asarray(s.fine_origin, np.float32) for s in scenes]), dtype=wp.vec3, device=self.device
         )
@@ -82,6 +95,31 @@ class ScenePool:
     @property
     def nbytes(self) -> int:
         """Device bytes of the concatenated arrays (not counting the BVHs)."""
-        arrays = [self.face_albedo, self.surf_points, self.fine_keys] + [m.points for m in self.meshes]
+        arrays = [self.face_albedo, self.surf_points, self.brick_table, self.brick_mask, self.brick_base]
+        arrays += [m.points for m in self.meshes]
         arrays += [m.indices for m in self.meshes]
         return int(sum(a.capacity for a in arrays))
+
+
+def brick_map(keys, dims, brick: int = 4):
+    """Brick map of the sorted fine voxel keys (``i + nx (j + ny k)``) of a lattice with ``dims``.
+
+    Returns (table [nb] i32: -1 or occupied-brick ordinal, masks [B] u64, bases [B] i32, keys in index order [K]
+    i64, brick dims [3] i32). Index order is (brick linear index, bit within the brick)."""
+    dims = np.asarray(dims, np.int64)
+    if int(np.prod(dims)) >= 2**31:
+        raise ValueError(f"fine lattice {tuple(dims)} exceeds int32 keys")
+    keys = np.unique(np.asarray(keys, np.int64))
+    i, j, k = keys % dims[0], (keys // dims[0]) % dims[1], keys // (dims[0] * dims[1])
+    bd = (dims + brick - 1) // brick
+    bl = i // brick + bd[0] * (j // brick + bd[1] * (k // brick))
+    bit = (i % brick + brick * (j % brick + brick * (k % brick))).astype(np.uint64)
+    order = np.lexsort((bit, bl))
+    keys, bl, bit = keys[order], bl[order], bit[order]
+    ub, first = np.unique(bl, return_index=True)
+    masks = np.bitwise_or.reduceat(np.left_shift(np.uint64(1), bit), first) if len(keys) else np.zeros(0, np.uint64)
+    counts = np.diff(np.append(first, len(keys)))
+    bases = (np.cumsum(counts) - counts).astype(np.int32)
+    table = np.full(int(np.prod(bd)), -1, np.int32)
+    table[ub] = np.arange(len(ub), dtype=np.int32)
+    return table, masks.astype(np.uint64), bases, keys, bd.astype(np.int32)

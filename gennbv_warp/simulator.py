@@ -1,7 +1,7 @@
 """Simulator: N environments sensing and mapping at once (ray cast, log-odds grid, coverage, collision).
 
 Every buffer is allocated in ``__init__`` and a step is a fixed list of recorded Warp launches over all envs (on CUDA
-optionally replayed as one graph): collide -> cast -> [downsample] -> integrate -> update_cells -> update_envs.
+optionally replayed as one graph): collide -> place_cameras -> cast -> [downsample] -> integrate -> update_cells -> update_envs.
 Frames, units and the views are specified in docs/architecture.md.
 """
 
@@ -121,6 +121,7 @@ class Simulator:
         self._env_yaw = self._alloc("env_yaw", (), f32)
         self._env_trans = self._alloc("env_trans", (), wp.vec3)
         self._env_scale = self._alloc("env_scale", (), f32)
+        self._cams = self._alloc("cams", (9,), wp.vec3)  # camera frames, see kernels.camera.place_cameras
         self._depth = self._alloc("depth", (h, r), f32)
         self._frames = self._alloc("frames", (k, o, o), f32)
         self._gray = self._alloc("gray", (h, r), f32) if not self._gray_in_frames else None
@@ -185,15 +186,19 @@ class Simulator:
         return wp.launch(kernel, dim=dim, inputs=inputs, device=self.device, record_cmd=True)
 
     def _render_commands(self, active: wp.array) -> list:
-        """(name, Launch) of cast, downsample, integrate, update_cells, update_envs for the envs in ``active``."""
+        """(name, Launch) of place_cameras, cast, downsample, integrate, update_cells, update_envs for the envs in
+        ``active``."""
         cfg, n, pool = self.cfg, self.num_envs, self.pool
         res = cfg.res
         cmds = [
+            ("place_cameras", self._launch(camera.place_cameras, n, [
+                active, self._poses, self._env_yaw, self._env_trans, self._env_scale, self._tan_half, 1.0,
+                _vec3(cfg.light_pos), self._cams])),
             ("cast", self._launch(camera.cast, (n, res, res), [
-                active, self._poses, self._scene_ids, self._env_yaw, self._env_trans, self._env_scale,
-                pool.mesh_ids, pool.face_albedo, pool.face_offset, pool.fine_keys, pool.fine_offset,
-                pool.fine_origin, pool.fine_dims, pool.fine_size, self._tan_half, float(cfg.far),
-                _vec3(cfg.light_pos), float(cfg.ambient), int(self._gray_in_frames), int(self._hits is not None),
+                active, self._cams, self._scene_ids, pool.mesh_ids, pool.face_albedo, pool.face_offset,
+                pool.fine_origin, pool.fine_size, pool.fine_dims, pool.brick_dims, pool.brick_table,
+                pool.brick_table_offset, pool.brick_mask, pool.brick_base, pool.brick_offset, float(cfg.far),
+                float(cfg.ambient), int(self._gray_in_frames), int(self._hits is not None),
                 self._depth, self._gray if self._gray is not None else self._dummy3,
                 self._frames, self._hits if self._hits is not None else self._dummy_hits,
                 self._seen_bits, self._seen_count])),
@@ -203,8 +208,8 @@ class Simulator:
                                                     [active, self._gray, self._frames])))
         rr = self._rays_res
         cmds.append(("integrate", self._launch(occupancy.integrate, (n, rr, rr), [
-            active, self._poses, self._depth, rr, self._tan_half, float(cfg.far), int(cfg.integrate_misses),
-            self._grid_lo, self._cell, int(cfg.c_free), int(cfg.c_occ), self._log_odds])))
+            active, self._cams, self._depth, rr, float(cfg.far), int(cfg.integrate_misses),
+            self._grid_lo, self._cell, int(cfg.grid_res), int(cfg.c_free), int(cfg.c_occ), self._log_odds_2d])))
         cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
             active, self._log_odds_2d, self._gt_bits, int(cfg.l_min), int(cfg.l_max), self._l_occ, self._chunks,
             int(self._voxel_class is not None), int(self._occupancy_prob is not None), float(cfg.logodds_unit),
@@ -268,8 +273,7 @@ class Simulator:
     def _refresh_derived(self) -> None:
         """Recompute the derived views from the current state (after they appear or after load_state)."""
         if self._hits is not None:
-            wp.launch(camera.backproject, self._depth.shape, [self._poses, self._depth, self._tan_half, self._hits],
-                      device=self.device)
+            wp.launch(camera.backproject, self._depth.shape, [self._cams, self._depth, self._hits], device=self.device)
         if self._voxel_class is not None or self._occupancy_prob is not None:
             for name, cmd in self._step_cmds:
                 if name in ("update_cells", "update_envs"):
@@ -326,9 +330,8 @@ class Simulator:
         bits = self._seen_bits.numpy()[env].view(np.uint32)
         idx = np.nonzero((bits[:, None] >> np.arange(32, dtype=np.uint32)) & 1)
         k = idx[0] * 32 + idx[1]
-        s = int(self._scene_ids.numpy()[env])
-        keys = np.asarray(self.pool.scenes[s].fine_voxels, np.int64)
-        return keys[np.sort(k[k < len(keys)])]
+        keys = self.pool.fine_keys_ranked[int(self._scene_ids.numpy()[env])]
+        return np.sort(keys[k[k < len(keys)]])
 
     # ------------------------------------------------------------------ reset / step
     def _ids(self, env_ids) -> torch.Tensor:
@@ -398,7 +401,7 @@ class Simulator:
         if self._seen_bits.shape[1] != src._seen_bits.shape[1]:
             raise ValueError("load_state needs simulators over the same scenes (share the ScenePool)")
         ids = ids.to(src.torch_device)
-        names = ["poses", "scene_ids", "env_yaw", "env_trans", "env_scale", "frames", "log_odds", "gt_bits",
+        names = ["poses", "scene_ids", "env_yaw", "env_trans", "env_scale", "cams", "frames", "log_odds", "gt_bits",
                  "seen_bits", "gt_count", "seen_count", "coverage", "surface_coverage", "collided"]
         if self.cfg.res == src.cfg.res:  # the images only when they have the same size
             names += ["depth", "gray"]

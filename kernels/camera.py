@@ -4,6 +4,8 @@ Frames (docs/architecture.md): a pose is (x, y, z, pitch, yaw); forward f = (cos
 r = (sin y, -cos y, 0), up u = r x f. The pixel (i, j) ray is d = f + a r + b u with d . f = 1, so a hit at ray
 parameter t has depth t (metres along the optical axis). Env n places its scene with world = t_n + s_n Rz(yaw_n) p;
 rays are moved into the scene frame, where a direction Rz(-yaw) d / s keeps the ray parameter equal to the depth.
+Per env, ``place_cameras`` stores the camera frame once per step (cams [N, 9] vec3, see there), so the per-pixel
+kernels need no trigonometry.
 """
 
 import warp as wp
@@ -18,17 +20,6 @@ def camera_position(poses: wp.array2d(dtype=wp.float32), n: int):
 def camera_forward(pitch: float, yaw: float):
     cp = wp.cos(pitch)
     return wp.vec3(cp * wp.cos(yaw), cp * wp.sin(yaw), wp.sin(pitch))
-
-
-@wp.func
-def pixel_ray(pitch: float, yaw: float, i: int, j: int, h: int, w: int, tan_half: float):
-    """World direction of pixel (row i, col j) of an h x w image, scaled so that dot(d, forward) == 1."""
-    f = camera_forward(pitch, yaw)
-    r = wp.vec3(wp.sin(yaw), -wp.cos(yaw), 0.0)
-    u = wp.cross(r, f)
-    a = ((float(j) + 0.5) / float(w) * 2.0 - 1.0) * tan_half * (float(w) / float(h))
-    b = (1.0 - (float(i) + 0.5) / float(h) * 2.0) * tan_half
-    return f + a * r + b * u
 
 
 @wp.func
@@ -48,53 +39,110 @@ def to_scene_dir(d: wp.vec3, yaw: float, s: float):
     return wp.vec3(c * d[0] + sn * d[1], -sn * d[0] + c * d[1], d[2]) / s
 
 
-@wp.func
-def sorted_find(keys: wp.array(dtype=wp.int32), lo: int, hi: int, key: int):
-    """Index of key in the sorted range keys[lo:hi], or -1 (binary search)."""
-    a = lo
-    b = hi
-    while a < b:
-        mid = (a + b) // 2
-        if keys[mid] < key:
-            a = mid + 1
-        else:
-            b = mid
-    if a < hi:
-        if keys[a] == key:
-            return a
-    return -1
+@wp.kernel
+def place_cameras(
+    active: wp.array(dtype=wp.int32),
+    poses: wp.array2d(dtype=wp.float32),
+    env_yaw: wp.array(dtype=wp.float32),
+    env_trans: wp.array(dtype=wp.vec3),
+    env_scale: wp.array(dtype=wp.float32),
+    tan_half: float,
+    aspect: float,
+    light_pos: wp.vec3,
+    cams: wp.array2d(dtype=wp.vec3),
+):
+    """dim N: the camera frame of each env, cams[n] = (o, f, r', u') in the world (rows 0-3), the same in the env's
+    scene frame (rows 4-7, directions divided by the scale) and the light in the scene frame (row 8); r' and u' are
+    r * tan_half * aspect and u * tan_half, so a pixel ray is f + a r' + b u' (see ``cam_ray``)."""
+    n = wp.tid()
+    if active[n] == 0:
+        return
+    o = camera_position(poses, n)
+    yaw = poses[n, 4]
+    f = camera_forward(poses[n, 3], yaw)
+    r = wp.vec3(wp.sin(yaw), -wp.cos(yaw), 0.0)
+    u = wp.cross(r, f) * tan_half
+    r = r * (tan_half * aspect)
+    ey = env_yaw[n]
+    es = env_scale[n]
+    et = env_trans[n]
+    cams[n, 0] = o
+    cams[n, 1] = f
+    cams[n, 2] = r
+    cams[n, 3] = u
+    cams[n, 4] = to_scene_point(o, ey, et, es)
+    cams[n, 5] = to_scene_dir(f, ey, es)
+    cams[n, 6] = to_scene_dir(r, ey, es)
+    cams[n, 7] = to_scene_dir(u, ey, es)
+    cams[n, 8] = to_scene_point(light_pos, ey, et, es)
 
 
 @wp.func
-def fine_key(c: wp.vec3i, dims: wp.vec3i):
+def cam_ray(cams: wp.array2d(dtype=wp.vec3), n: int, base: int, i: int, j: int, h: int, w: int):
+    """Direction of pixel (row i, col j) of an h x w image, d . f = 1; base 0: world frame, 4: scene frame."""
+    a = (float(j) + 0.5) / float(w) * 2.0 - 1.0
+    b = 1.0 - (float(i) + 0.5) / float(h) * 2.0
+    return cams[n, base + 1] + a * cams[n, base + 2] + b * cams[n, base + 3]
+
+
+@wp.func
+def popcount64(x: wp.uint64):
+    a = x - ((x >> wp.uint64(1)) & wp.uint64(0x5555555555555555))
+    b = (a & wp.uint64(0x3333333333333333)) + ((a >> wp.uint64(2)) & wp.uint64(0x3333333333333333))
+    c = (b + (b >> wp.uint64(4))) & wp.uint64(0x0F0F0F0F0F0F0F0F)
+    return int((c * wp.uint64(0x0101010101010101)) >> wp.uint64(56))
+
+
+@wp.func
+def brick_find(
+    c: wp.vec3i,
+    scene: int,
+    fine_dims: wp.array(dtype=wp.vec3i),
+    brick_dims: wp.array(dtype=wp.vec3i),
+    brick_table: wp.array(dtype=wp.int32),
+    brick_table_offset: wp.array(dtype=wp.int32),
+    brick_mask: wp.array(dtype=wp.uint64),
+    brick_base: wp.array(dtype=wp.int32),
+    brick_offset: wp.array(dtype=wp.int32),
+):
+    """Index of the fine ground-truth voxel c (lattice coordinates) of the scene, or -1 (see ScenePool)."""
+    dims = fine_dims[scene]
     if c[0] < 0 or c[1] < 0 or c[2] < 0 or c[0] >= dims[0] or c[1] >= dims[1] or c[2] >= dims[2]:
         return -1
-    return c[0] + dims[0] * (c[1] + dims[1] * c[2])
+    bd = brick_dims[scene]
+    b = brick_table[brick_table_offset[scene] + c[0] // 4 + bd[0] * (c[1] // 4 + bd[1] * (c[2] // 4))]
+    if b < 0:
+        return -1
+    bit = wp.uint64((c[0] % 4) + 4 * ((c[1] % 4) + 4 * (c[2] % 4)))
+    m = brick_mask[brick_offset[scene] + b]
+    if ((m >> bit) & wp.uint64(1)) == wp.uint64(0):
+        return -1
+    return brick_base[brick_offset[scene] + b] + popcount64(m & ((wp.uint64(1) << bit) - wp.uint64(1)))
 
 
 @wp.func
 def fine_voxel_index(
     p: wp.vec3,
     scene: int,
-    fine_keys: wp.array(dtype=wp.int32),
-    fine_offset: wp.array(dtype=wp.int32),
     fine_origin: wp.array(dtype=wp.vec3),
-    fine_dims: wp.array(dtype=wp.vec3i),
     fine_size: wp.array(dtype=wp.float32),
+    fine_dims: wp.array(dtype=wp.vec3i),
+    brick_dims: wp.array(dtype=wp.vec3i),
+    brick_table: wp.array(dtype=wp.int32),
+    brick_table_offset: wp.array(dtype=wp.int32),
+    brick_mask: wp.array(dtype=wp.uint64),
+    brick_base: wp.array(dtype=wp.int32),
+    brick_offset: wp.array(dtype=wp.int32),
 ):
-    """Index (within the scene's sorted key range) of the fine ground-truth voxel holding scene point p, or -1.
-    A point within 1e-3 voxel of a voxel face also finds the voxel across it (axis-aligned faces of the mesh lie
-    on voxel faces, where float rounding decides the side)."""
+    """Index of the fine ground-truth voxel holding scene point p, or -1. A point within 1e-3 voxel of a voxel
+    face also finds the voxel across it (axis-aligned faces of the mesh lie on voxel faces, where float rounding
+    decides the side): the voxel itself first, then across each near face, then across all of them."""
     g = (p - fine_origin[scene]) / fine_size[scene]
-    dims = fine_dims[scene]
     c = wp.vec3i(int(wp.floor(g[0])), int(wp.floor(g[1])), int(wp.floor(g[2])))
-    lo = fine_offset[scene]
-    hi = fine_offset[scene + 1]
-    k = fine_key(c, dims)
-    if k >= 0:
-        f = sorted_find(fine_keys, lo, hi, k)
-        if f >= 0:
-            return f - lo
+    f = brick_find(c, scene, fine_dims, brick_dims, brick_table, brick_table_offset, brick_mask, brick_base,
+                   brick_offset)
+    if f >= 0:
+        return f
     eps = 1.0e-3
     flip = wp.vec3i(0, 0, 0)
     for a in range(3):
@@ -105,7 +153,6 @@ def fine_voxel_index(
             flip[a] = 1
     if flip[0] == 0 and flip[1] == 0 and flip[2] == 0:
         return -1
-    # the neighbours across each near face, then across all of them
     for a in range(4):
         q = c
         if a < 3:
@@ -114,33 +161,31 @@ def fine_voxel_index(
             q[a] = q[a] + flip[a]
         else:
             q = c + flip
-        k = fine_key(q, dims)
-        if k >= 0:
-            f = sorted_find(fine_keys, lo, hi, k)
-            if f >= 0:
-                return f - lo
+        f = brick_find(q, scene, fine_dims, brick_dims, brick_table, brick_table_offset, brick_mask, brick_base,
+                       brick_offset)
+        if f >= 0:
+            return f
     return -1
 
 
 @wp.kernel
 def cast(
     active: wp.array(dtype=wp.int32),
-    poses: wp.array2d(dtype=wp.float32),
+    cams: wp.array2d(dtype=wp.vec3),
     scene_ids: wp.array(dtype=wp.int32),
-    env_yaw: wp.array(dtype=wp.float32),
-    env_trans: wp.array(dtype=wp.vec3),
-    env_scale: wp.array(dtype=wp.float32),
     mesh_ids: wp.array(dtype=wp.uint64),
     face_albedo: wp.array(dtype=wp.float32),
     face_offset: wp.array(dtype=wp.int32),
-    fine_keys: wp.array(dtype=wp.int32),
-    fine_offset: wp.array(dtype=wp.int32),
     fine_origin: wp.array(dtype=wp.vec3),
-    fine_dims: wp.array(dtype=wp.vec3i),
     fine_size: wp.array(dtype=wp.float32),
-    tan_half: float,
+    fine_dims: wp.array(dtype=wp.vec3i),
+    brick_dims: wp.array(dtype=wp.vec3i),
+    brick_table: wp.array(dtype=wp.int32),
+    brick_table_offset: wp.array(dtype=wp.int32),
+    brick_mask: wp.array(dtype=wp.uint64),
+    brick_base: wp.array(dtype=wp.int32),
+    brick_offset: wp.array(dtype=wp.int32),
     far: float,
-    light_pos: wp.vec3,
     ambient: float,
     gray_in_frames: int,
     write_hits: int,
@@ -159,14 +204,9 @@ def cast(
         return
     h = depth.shape[1]
     w = depth.shape[2]
-    yaw_c = poses[n, 4]
-    d = pixel_ray(poses[n, 3], yaw_c, i, j, h, w, tan_half)
     sc = scene_ids[n]
-    ey = env_yaw[n]
-    es = env_scale[n]
-    et = env_trans[n]
-    o_s = to_scene_point(camera_position(poses, n), ey, et, es)
-    d_s = to_scene_dir(d, ey, es)
+    o_s = cams[n, 4]
+    d_s = cam_ray(cams, n, 4, i, j, h, w)
     q = wp.mesh_query_ray(mesh_ids[sc], o_s, d_s, far)
     z = far
     g = float(0.0)
@@ -176,10 +216,10 @@ def cast(
         nrm = q.normal
         if wp.dot(nrm, d_s) > 0.0:
             nrm = -nrm
-        l_s = to_scene_point(light_pos, ey, et, es)
-        lam = wp.max(wp.dot(nrm, wp.normalize(l_s - p_s)), 0.0)
+        lam = wp.max(wp.dot(nrm, wp.normalize(cams[n, 8] - p_s)), 0.0)
         g = wp.clamp(face_albedo[face_offset[sc] + q.face] * (ambient + (1.0 - ambient) * lam), 0.0, 1.0)
-        k = fine_voxel_index(p_s, sc, fine_keys, fine_offset, fine_origin, fine_dims, fine_size)
+        k = fine_voxel_index(p_s, sc, fine_origin, fine_size, fine_dims, brick_dims, brick_table, brick_table_offset,
+                             brick_mask, brick_base, brick_offset)
         if k >= 0:
             word = k >> 5
             bit = int(1) << (k & 31)
@@ -195,26 +235,21 @@ def cast(
     else:
         gray[n, i, j] = g
     if write_hits != 0:
-        hits[n, i, j] = camera_position(poses, n) + z * d
+        hits[n, i, j] = cams[n, 0] + z * cam_ray(cams, n, 0, i, j, h, w)
 
 
 @wp.kernel
 def cast_depth(
-    poses: wp.array2d(dtype=wp.float32),
+    cams: wp.array2d(dtype=wp.vec3),
     scene_ids: wp.array(dtype=wp.int32),
-    env_yaw: wp.array(dtype=wp.float32),
-    env_trans: wp.array(dtype=wp.vec3),
-    env_scale: wp.array(dtype=wp.float32),
     mesh_ids: wp.array(dtype=wp.uint64),
-    tan_half: float,
     far: float,
     depth: wp.array3d(dtype=wp.float32),
 ):
     """The bare ray cast (depth only) of the same rays as ``cast``: the benchmark's yardstick."""
     n, i, j = wp.tid()
-    d = pixel_ray(poses[n, 3], poses[n, 4], i, j, depth.shape[1], depth.shape[2], tan_half)
-    o_s = to_scene_point(camera_position(poses, n), env_yaw[n], env_trans[n], env_scale[n])
-    q = wp.mesh_query_ray(mesh_ids[scene_ids[n]], o_s, to_scene_dir(d, env_yaw[n], env_scale[n]), far)
+    q = wp.mesh_query_ray(mesh_ids[scene_ids[n]], cams[n, 4], cam_ray(cams, n, 4, i, j, depth.shape[1],
+                                                                      depth.shape[2]), far)
     z = far
     if q.result:
         z = q.t
@@ -250,16 +285,10 @@ def downsample(
 
 
 @wp.kernel
-def backproject(
-    poses: wp.array2d(dtype=wp.float32),
-    depth: wp.array3d(dtype=wp.float32),
-    tan_half: float,
-    hits: wp.array3d(dtype=wp.vec3),
-):
+def backproject(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float32), hits: wp.array3d(dtype=wp.vec3)):
     """World points camera + depth * d of every pixel (meaningful where depth < far)."""
     n, i, j = wp.tid()
-    d = pixel_ray(poses[n, 3], poses[n, 4], i, j, depth.shape[1], depth.shape[2], tan_half)
-    hits[n, i, j] = camera_position(poses, n) + depth[n, i, j] * d
+    hits[n, i, j] = cams[n, 0] + depth[n, i, j] * cam_ray(cams, n, 0, i, j, depth.shape[1], depth.shape[2])
 
 
 @wp.kernel

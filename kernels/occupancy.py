@@ -8,7 +8,9 @@ corner, or a face it starts on while moving away) are not visited. Log-odds are 
 
 import warp as wp
 
-from .camera import camera_position, pixel_ray
+from .camera import cam_ray
+
+wp.set_module_options({"enable_backward": False})
 
 BIG = 1.0e30
 
@@ -85,58 +87,74 @@ def dda_begin(o: wp.vec3, d: wp.vec3, t_end: float, is_hit: int, lo: wp.vec3, cs
 
 
 @wp.func
-def dda_next_t(s: Dda):
-    return wp.min(wp.min(s.t_max[0], s.t_max[1]), s.t_max[2])
-
-
-@wp.func
-def dda_at_end(s: Dda):
-    """True if the current cell is the end cell: the segment ends before its next boundary."""
-    return s.has_end != 0 and dda_next_t(s) >= s.t_end
-
-
-@wp.func
-def dda_advance(s: Dda, res: int):
-    """Step into the next cell, or end the traversal when the segment leaves the grid."""
-    r = s
-    t = dda_next_t(s)
-    if t >= s.t_stop:
-        r.alive = 0
-        return r
-    a = int(2)
-    if s.t_max[0] <= s.t_max[1] and s.t_max[0] <= s.t_max[2]:
-        a = 0
-    elif s.t_max[1] <= s.t_max[2]:
-        a = 1
-    c = r.cell
-    c[a] = c[a] + s.step[a]
-    r.cell = c
-    tm = r.t_max
-    tm[a] = tm[a] + s.t_delta[a]
-    r.t_max = tm
-    if c[a] < 0 or c[a] >= res:
-        r.alive = 0
-    return r
+def walk(s: Dda, res: int, n: int, c_free: int, c_occ: int, log_odds: wp.array2d(dtype=wp.int32)):
+    """Run the traversal s of env n: c_free on every cell before the last, then c_occ (the segment ends in the
+    grid) or c_free (it leaves the grid or ends outside it) on the last. Each branch steps along the axis of the
+    nearest boundary (ties: x, then y) and stops at the boundary parameter t_stop."""
+    tx = s.t_max[0]
+    ty = s.t_max[1]
+    tz = s.t_max[2]
+    # cells left before leaving the grid along each axis
+    nx = wp.where(s.step[0] > 0, res - 1 - s.cell[0], s.cell[0])
+    ny = wp.where(s.step[1] > 0, res - 1 - s.cell[1], s.cell[1])
+    nz = wp.where(s.step[2] > 0, res - 1 - s.cell[2], s.cell[2])
+    jx = s.step[0]
+    jy = s.step[1] * res
+    jz = s.step[2] * res * res
+    t_last = s.t_stop
+    lin = s.cell[0] + res * (s.cell[1] + res * s.cell[2])
+    for _it in range(3 * res + 3):
+        if tx <= ty and tx <= tz:
+            if tx >= t_last:
+                break
+            wp.atomic_add(log_odds, n, lin, c_free)
+            tx += s.t_delta[0]
+            lin += jx
+            nx -= 1
+            if nx < 0:
+                return
+        elif ty <= tz:
+            if ty >= t_last:
+                break
+            wp.atomic_add(log_odds, n, lin, c_free)
+            ty += s.t_delta[1]
+            lin += jy
+            ny -= 1
+            if ny < 0:
+                return
+        else:
+            if tz >= t_last:
+                break
+            wp.atomic_add(log_odds, n, lin, c_free)
+            tz += s.t_delta[2]
+            lin += jz
+            nz -= 1
+            if nz < 0:
+                return
+    if s.has_end != 0:
+        wp.atomic_add(log_odds, n, lin, c_occ)
+    else:
+        wp.atomic_add(log_odds, n, lin, c_free)
 
 
 @wp.kernel
 def integrate(
     active: wp.array(dtype=wp.int32),
-    poses: wp.array2d(dtype=wp.float32),
+    cams: wp.array2d(dtype=wp.vec3),
     depth: wp.array3d(dtype=wp.float32),
     rays_res: int,
-    tan_half: float,
     far: float,
     integrate_misses: int,
     grid_lo: wp.vec3,
     cell_size: wp.vec3,
+    res: int,
     c_free: int,
     c_occ: int,
-    log_odds: wp.array4d(dtype=wp.int32),
+    log_odds: wp.array2d(dtype=wp.int32),
 ):
     """One thread per (env, a, b) of a rays_res x rays_res strided subset of the depth image's pixels (all pixels
     when rays_res == H): atomically add c_free / c_occ along the DDA from the camera to the back-projected point.
-    log_odds is [N, R, R, R] indexed [n, k, j, i]."""
+    log_odds is the grid viewed as [N, R^3] (linear cell i + R (j + R k)), R = res."""
     n, a, b = wp.tid()
     if active[n] == 0:
         return
@@ -150,19 +168,10 @@ def integrate(
         is_hit = 1
     elif integrate_misses == 0:
         return
-    res = log_odds.shape[1]
-    o = camera_position(poses, n)
-    d = pixel_ray(poses[n, 3], poses[n, 4], i, j, h, w, tan_half)
-    s = dda_begin(o, d, z, is_hit, grid_lo, cell_size, res)
-    for _it in range(3 * res + 3):
-        if s.alive == 0:
-            break
-        c = s.cell
-        if dda_at_end(s):
-            wp.atomic_add(log_odds, n, c[2], c[1], c[0], c_occ)
-            break
-        wp.atomic_add(log_odds, n, c[2], c[1], c[0], c_free)
-        s = dda_advance(s, res)
+    s = dda_begin(cams[n, 0], cam_ray(cams, n, 0, i, j, h, w), z, is_hit, grid_lo, cell_size, res)
+    if s.alive == 0:
+        return
+    walk(s, res, n, c_free, c_occ, log_odds)
 
 
 @wp.kernel
@@ -178,23 +187,66 @@ def trace(
     is_end: wp.array2d(dtype=wp.int32),
     count: wp.array(dtype=wp.int32),
 ):
-    """The cell list (linear i + R (j + R k)) the DDA visits for each segment, and which of them is the end cell.
-    cells / is_end are [M, max_cells]; for inspection and tests."""
+    """The cell list (linear i + R (j + R k)) the DDA visits for each segment o + t d, t in [0, t_end], and which
+    of them is the end cell (the same walk as ``integrate``). cells / is_end are [M, max_cells], is_end zero on
+    entry; for inspection and tests."""
     r = wp.tid()
     s = dda_begin(origins[r], dirs[r], t_end[r], is_hit[r], grid_lo, cell_size, res)
     m = int(0)
-    for _it in range(3 * res + 3):
-        if s.alive == 0 or m >= cells.shape[1]:
-            break
-        c = s.cell
-        cells[r, m] = c[0] + res * (c[1] + res * c[2])
-        if dda_at_end(s):
-            is_end[r, m] = 1
+    if s.alive != 0:
+        tx = s.t_max[0]
+        ty = s.t_max[1]
+        tz = s.t_max[2]
+        nx = wp.where(s.step[0] > 0, res - 1 - s.cell[0], s.cell[0])
+        ny = wp.where(s.step[1] > 0, res - 1 - s.cell[1], s.cell[1])
+        nz = wp.where(s.step[2] > 0, res - 1 - s.cell[2], s.cell[2])
+        jx = s.step[0]
+        jy = s.step[1] * res
+        jz = s.step[2] * res * res
+        t_last = s.t_stop
+        lin = s.cell[0] + res * (s.cell[1] + res * s.cell[2])
+        last = int(1)  # the loop ended at t_stop (not by leaving the grid): lin is the last cell
+        for _it in range(3 * res + 3):
+            if m >= cells.shape[1] - 1:
+                break
+            if tx <= ty and tx <= tz:
+                if tx >= t_last:
+                    break
+                tx += s.t_delta[0]
+                cells[r, m] = lin
+                m += 1
+                lin += jx
+                nx -= 1
+                if nx < 0:
+                    last = 0
+                    break
+            elif ty <= tz:
+                if ty >= t_last:
+                    break
+                ty += s.t_delta[1]
+                cells[r, m] = lin
+                m += 1
+                lin += jy
+                ny -= 1
+                if ny < 0:
+                    last = 0
+                    break
+            else:
+                if tz >= t_last:
+                    break
+                tz += s.t_delta[2]
+                cells[r, m] = lin
+                m += 1
+                lin += jz
+                nz -= 1
+                if nz < 0:
+                    last = 0
+                    break
+        if last != 0:
+            cells[r, m] = lin
+            if s.has_end != 0:
+                is_end[r, m] = 1
             m += 1
-            break
-        is_end[r, m] = 0
-        m += 1
-        s = dda_advance(s, res)
     count[r] = m
 
 

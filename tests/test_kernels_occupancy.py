@@ -96,10 +96,9 @@ def scenes():
 
 @wp.kernel
 def pixel_segments(
-    poses: wp.array2d(dtype=wp.float32),
+    cams: wp.array2d(dtype=wp.vec3),
     depth: wp.array3d(dtype=wp.float32),
     rays_res: int,
-    tan_half: float,
     origins: wp.array3d(dtype=wp.vec3),
     dirs: wp.array3d(dtype=wp.vec3),
     t_end: wp.array3d(dtype=wp.float32),
@@ -109,8 +108,8 @@ def pixel_segments(
     h = depth.shape[1]
     i = ((2 * a + 1) * h) // (2 * rays_res)
     j = ((2 * b + 1) * depth.shape[2]) // (2 * rays_res)
-    origins[n, a, b] = camera.camera_position(poses, n)
-    dirs[n, a, b] = camera.pixel_ray(poses[n, 3], poses[n, 4], i, j, h, depth.shape[2], tan_half)
+    origins[n, a, b] = cams[n, 0]
+    dirs[n, a, b] = camera.cam_ray(cams, n, 0, i, j, h, depth.shape[2])
     t_end[n, a, b] = depth[n, i, j]
 
 
@@ -120,8 +119,7 @@ def replay(sim, grid, rr):
     o = wp.zeros((n, rr, rr), dtype=wp.vec3)
     d = wp.zeros((n, rr, rr), dtype=wp.vec3)
     t = wp.zeros((n, rr, rr), dtype=wp.float32)
-    wp.launch(pixel_segments, (n, rr, rr), [wp.from_torch(sim.poses), wp.from_torch(sim.depth), rr,
-                                            math.tan(math.radians(cfg.fov_deg) / 2), o, d, t])
+    wp.launch(pixel_segments, (n, rr, rr), [sim._cams, wp.from_torch(sim.depth), rr, o, d, t])
     o, d, t = o.numpy().reshape(n, -1, 3), d.numpy().reshape(n, -1, 3), t.numpy().reshape(n, -1)
     for e in range(n):
         hit = t[e] < cfg.far

@@ -126,6 +126,7 @@ def test_buffers_views_and_memory(pool):
     fine_words = (pool.max_fine + 31) // 32
     expected = 4 * (64 * 64 + 2 * 64 * 64 + 20**3 + (20**3 + 31) // 32 + fine_words)  # depth, frames, grid, bits
     expected += 4 * (5 + 5 + 1 + 1 + 3 + 1 + 3 + 2 + 1 + 2)  # poses, target, transform, counts, ratios, flags
+    expected += 9 * 12  # camera frames
     assert sim.bytes_per_env() == expected
     assert sim.bytes_per_env() < 100_000
     _ = sim.hits

@@ -1,0 +1,278 @@
+"""Benchmark of the simulator step: per-kernel times, the whole step, and the yardstick (a bare ray cast and a bare
+per-ray atomic DDA over the same rays, same run, same device).
+
+    python -m gennbv_warp.bench [--device D] [--num_envs N] [--res R] [--json FILE] [--integrate_res r]
+                                [--grid_res G] [--graph/--no-graph] [--iters I] [--scenes S] [--primitives]
+
+Cameras sit 9-12 m from the scene centre, aimed at it. The step alternates between two such pose sets, so every
+step moves every camera (and the collision check sweeps a real move).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+import numpy as np
+import torch
+import warp as wp
+
+# before the kernel modules load: no greeting or per-module compile lines in the report
+if hasattr(wp, "LOG_WARNING"):
+    wp.config.log_level = wp.LOG_WARNING
+else:
+    wp.config.quiet = True
+
+from .kernels import camera, occupancy  # noqa: E402
+from .scenes import Scene, scene_from_trimesh  # noqa: E402
+from .simulator import SimCfg, Simulator  # noqa: E402
+
+
+def primitive_house(seed: int) -> Scene:
+    """A house-like stand-in from merged trimesh primitives (body, roof, wing, chimney, tank), ~10 k triangles."""
+    import trimesh
+
+    rng = np.random.default_rng(seed)
+    w, d, h = rng.uniform(7, 10), rng.uniform(5, 8), rng.uniform(3, 5)
+    body = trimesh.creation.box(extents=(w, d, h)).apply_translation((0, 0, h / 2))
+    roof = trimesh.creation.cylinder(radius=d / 2, height=w, sections=3)  # a triangular prism
+    roof.apply_transform(trimesh.transformations.rotation_matrix(math.pi / 2, (0, 1, 0)))
+    roof.apply_translation((0, 0, h + d / 4))
+    wing = trimesh.creation.box(extents=(w / 2, d / 2, h * 0.7)).apply_translation((w / 4, d * 0.7, h * 0.35))
+    chimney = trimesh.creation.box(extents=(0.6, 0.6, 2.0)).apply_translation((-w / 4, 0, h + d / 4 + 0.5))
+    tank = trimesh.creation.icosphere(subdivisions=4, radius=1.0).apply_translation((-w / 2 - 1.5, -d / 4, 1.0))
+    boxes = [body, roof, wing, chimney]
+    for _ in range(3):
+        boxes = [b.subdivide() for b in boxes]
+    mesh = trimesh.util.concatenate(boxes + [tank])
+    mesh.apply_translation((-mesh.bounds[:, :2].mean(0)[0], -mesh.bounds[:, :2].mean(0)[1], 0))
+    albedo = rng.uniform(0.3, 0.9, len(mesh.faces)).astype(np.float32)
+    return scene_from_trimesh(mesh, f"primitive-house-{seed}", face_albedo=albedo, source=f"bench:{seed}")
+
+
+def build_scenes(count: int, primitives: bool) -> tuple[list[Scene], str]:
+    if not primitives:
+        try:
+            from .scenes import house_scene
+        except ImportError:
+            house_scene = None
+        if house_scene is not None:
+            return [house_scene(i) for i in range(count)], "procedural houses"
+    return [primitive_house(i) for i in range(count)], "merged primitives"
+
+
+def aimed_poses(sim: Simulator, rng: np.random.Generator, dist=(9.0, 12.0)) -> torch.Tensor:
+    """[N, 5] cameras dist metres from each env's scene centre (placed by its transform), aimed at it."""
+    n = sim.num_envs
+    centres = np.stack([s.bounds.mean(0) for s in sim.scenes])[sim.scene_ids.cpu().numpy()]
+    centres = centres * sim.env_scale.cpu().numpy()[:, None] + sim.env_translation.cpu().numpy()
+    az = rng.uniform(-math.pi, math.pi, n)
+    el = rng.uniform(math.radians(10), math.radians(60), n)
+    r = rng.uniform(*dist, n)
+    cam = centres + r[:, None] * np.c_[np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
+    v = centres - cam
+    pitch = np.arctan2(v[:, 2], np.hypot(v[:, 0], v[:, 1]))
+    yaw = np.arctan2(v[:, 1], v[:, 0])
+    return torch.as_tensor(np.c_[cam, pitch, yaw], dtype=torch.float32, device=sim.torch_device)
+
+
+def _sync(device) -> None:
+    wp.synchronize_device(device)
+    if device.is_cuda:
+        torch.cuda.synchronize(wp.device_to_torch(device))
+
+
+def timed(fns: dict, device, iters: int, rounds: int = 3) -> dict:
+    """Milliseconds per call of each fn: the best of ``rounds`` rounds of ``iters`` calls (synchronized around each
+    round, after a warm-up call). Rounds interleave the fns, so load on a shared machine hits them alike."""
+    for fn in fns.values():
+        fn()
+    best = {k: float("inf") for k in fns}
+    for _ in range(rounds):
+        for k, fn in fns.items():
+            _sync(device)
+            t0 = time.perf_counter()
+            for _ in range(iters):
+                fn()
+            _sync(device)
+            best[k] = min(best[k], (time.perf_counter() - t0) * 1e3 / iters)
+    return best
+
+
+def coverage_delta(scenes, cfg: SimCfg, device: str, num_envs: int, views: int = 5, seed: int = 1) -> float:
+    """Mean |coverage(integrate_res) - coverage(every pixel)| over envs after ``views`` aimed views."""
+    sims = [Simulator(scenes, num_envs, cfg, device), Simulator(scenes, num_envs, SimCfg(**{**cfg.__dict__,
+                                                                                          "integrate_res": None}),
+                                                                device)]
+    rng = np.random.default_rng(seed)
+    for _ in range(views):
+        p = aimed_poses(sims[0], rng)
+        for s in sims:
+            s.step(p)
+    return float((sims[0].coverage - sims[1].coverage).abs().mean())
+
+
+def run(args) -> dict:
+    device = wp.get_device(args.device)
+    print(f"[bench] building {args.scenes} scenes ...", flush=True)
+    scenes, kind = build_scenes(args.scenes, args.primitives)
+    tris = [s.num_triangles for s in scenes]
+    cfg = SimCfg(res=args.res, grid_res=args.grid_res, integrate_res=args.integrate_res, use_graph=args.graph)
+    print(f"[bench] {kind}: {len(scenes)} scenes, {np.mean(tris):.0f} triangles on average; "
+          f"{args.num_envs} envs at {args.res}^2 on {device} ...", flush=True)
+    sim = Simulator(scenes, args.num_envs, cfg, str(device))
+    bytes_core = sim.bytes_per_env()
+    if args.obs_grid:
+        _ = sim.occupancy_prob  # the task's grid observation, assembled in the step
+    if not args.graph:
+        sim.release_graph()
+    rng = np.random.default_rng(0)
+    pa, pb = aimed_poses(sim, rng), aimed_poses(sim, rng)
+    sim.step(pb)
+    cams_b = wp.clone(sim._cams)
+    sim.step(pa)
+    cams_a = wp.clone(sim._cams)
+    hit_fraction = float((sim.depth < cfg.far).float().mean())
+
+    # the yardstick: a bare depth-only cast and a bare per-ray atomic DDA over the same rays (both pose sets)
+    n, r = args.num_envs, args.res
+    lo = wp.vec3(*cfg.grid_lo)
+    cell = wp.vec3(*((np.asarray(cfg.grid_hi) - np.asarray(cfg.grid_lo)) / cfg.grid_res))
+    grid = wp.zeros((n, cfg.grid_res**3), dtype=wp.int32, device=device)
+    casts, ddas = [], []
+    for cams in (cams_b, cams_a):
+        depth = wp.zeros((n, r, r), dtype=wp.float32, device=device)
+        casts.append(wp.launch(camera.cast_depth, (n, r, r), [cams, sim._scene_ids, sim.pool.mesh_ids,
+                                                              float(cfg.far), depth], device=device, record_cmd=True))
+        casts[-1].launch()
+        ddas.append(wp.launch(occupancy.integrate, (n, r, r), [sim._ones, cams, depth, r, float(cfg.far),
+                                                               int(cfg.integrate_misses), lo, cell, cfg.grid_res,
+                                                               int(cfg.c_free), int(cfg.c_occ), grid],
+                              device=device, record_cmd=True))
+
+    def two(cmds):
+        return lambda: [c.launch() for c in cmds]
+
+    # the whole step alternates between the two pose sets; each kernel runs on its own at pose set a (collide
+    # sweeps a -> b from a restored pose buffer: its time is less that of the restoring copy)
+    def two_steps():
+        sim.step(pb)
+        sim.step(pa)
+
+    print(f"[bench] timing ({args.iters} iterations, best of 3 rounds) ...", flush=True)
+    t = timed({"step": two_steps, "cast": two(casts), "dda": two(ddas)}, device, max(1, args.iters // 2))
+    step_ms, bare_cast_ms, bare_dda_ms = t["step"] / 2.0, t["cast"] / 2.0, t["dda"] / 2.0
+    cmds = dict(sim._step_cmds)
+    sim._target_t.copy_(pb)
+    pa_wp = wp.from_torch(pa.contiguous())
+
+    def collide():
+        wp.copy(sim._poses, pa_wp)
+        cmds["collide"].launch()
+
+    fns = {"restore": lambda: wp.copy(sim._poses, pa_wp), "collide": collide}
+    kernels = timed(fns, device, args.iters)
+    kernels["collide"] = max(kernels.pop("collide") - kernels.pop("restore"), 0.0)
+    wp.copy(sim._poses, pa_wp)
+    kernels.update(timed({k: c.launch for k, c in sim._step_cmds if k != "collide"}, device, args.iters))
+    del casts, ddas, grid
+
+    cov_delta = None
+    if args.integrate_res is not None and args.coverage_envs > 0:
+        print("[bench] coverage of the strided integration vs every pixel ...", flush=True)
+        cov_delta = coverage_delta(scenes, cfg, str(device), min(args.num_envs, args.coverage_envs))
+
+    rays = n * r * r
+    yardstick_ms = bare_cast_ms + bare_dda_ms
+    out = {
+        "device": str(device),
+        "device_name": device.name if device.is_cuda else "cpu",
+        "num_envs": n,
+        "res": r,
+        "obs_res": cfg.obs_res,
+        "grid_res": cfg.grid_res,
+        "integrate_res": args.integrate_res,
+        "graph": bool(sim._graph is not None),
+        "scenes": kind,
+        "num_scenes": len(scenes),
+        "mean_triangles": float(np.mean(tris)),
+        "hit_fraction": hit_fraction,
+        "kernels": kernels,
+        "step_ms": step_ms,
+        "bare_cast_ms": bare_cast_ms,
+        "bare_dda_ms": bare_dda_ms,
+        "step_to_cast_ratio": step_ms / bare_cast_ms,
+        "yardstick_env_steps_per_s": n / yardstick_ms * 1e3,
+        "step_to_yardstick_throughput": yardstick_ms / step_ms,
+        "rays_per_s": rays / step_ms * 1e3,
+        "env_steps_per_s": n / step_ms * 1e3,
+        "bytes_per_env": sim.bytes_per_env(),
+        "bytes_per_env_core": bytes_core,
+        "coverage_delta": cov_delta,
+    }
+    return out
+
+
+def report(out: dict) -> str:
+    n, r = out["num_envs"], out["res"]
+    lines = [f"gennbv-warp bench: {out['device_name']}, {n} envs, {r}^2 rays/env (integrate "
+             f"{out['integrate_res'] or r}^2), grid {out['grid_res']}^3, graph {'on' if out['graph'] else 'off'}, "
+             f"{out['scenes']} (~{out['mean_triangles']:.0f} tris), {100 * out['hit_fraction']:.0f}% rays hit",
+             f"{'kernel':<14}{'ms':>10}{'rays/s':>14}{'env-steps/s':>14}"]
+    rows = list(out["kernels"].items()) + [("STEP", out["step_ms"]), ("bare cast", out["bare_cast_ms"]),
+                                           ("bare DDA", out["bare_dda_ms"])]
+    for name, ms in rows:
+        rate = (f"{n * r * r / ms * 1e3:>14.3g}{n / ms * 1e3:>14.3g}" if ms > 0 else f"{'-':>14}{'-':>14}")
+        lines.append(f"{name:<14}{ms:>10.3f}{rate}")
+    lines.append(f"step / bare cast = {out['step_to_cast_ratio']:.2f}; step throughput = "
+                 f"{out['step_to_yardstick_throughput']:.2f} x the cast+DDA yardstick "
+                 f"({out['yardstick_env_steps_per_s']:.3g} env-steps/s)")
+    lines.append(f"memory: {out['bytes_per_env'] / 1024:.1f} KiB per env ({out['bytes_per_env']:.0f} B; core "
+                 f"state without derived views {out['bytes_per_env_core']:.0f} B)")
+    if out["coverage_delta"] is not None:
+        lines.append(f"coverage, integrate_res {out['integrate_res']} vs every pixel: mean |delta| = "
+                     f"{100 * out['coverage_delta']:.2f} points")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m gennbv_warp.bench", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--device", default="cuda" if wp.is_cuda_available() else "cpu")
+    ap.add_argument("--num_envs", type=int, default=None, help="default: 4096 on CUDA, 64 on CPU")
+    ap.add_argument("--res", type=int, default=64)
+    ap.add_argument("--integrate_res", type=int, default=None,
+                    help="integrate a strided integrate_res^2 subset of the rays (default: all up to 64^2, else 64)")
+    ap.add_argument("--grid_res", type=int, default=20)
+    ap.add_argument("--graph", action=argparse.BooleanOptionalAction, default=True, help="CUDA graph (CUDA only)")
+    ap.add_argument("--obs_grid", action=argparse.BooleanOptionalAction, default=True,
+                    help="assemble the grid observation (occupancy_prob) in the step, as the task does")
+    ap.add_argument("--iters", type=int, default=None, help="timed repetitions (default: 50 on CUDA, 5 on CPU)")
+    ap.add_argument("--scenes", type=int, default=4)
+    ap.add_argument("--primitives", action="store_true", help="merged trimesh primitives instead of houses")
+    ap.add_argument("--coverage_envs", type=int, default=256, help="envs for the integrate_res coverage check")
+    ap.add_argument("--json", default=None, help="write the results to this file")
+    args = ap.parse_args(argv)
+    wp.init()
+    cuda = wp.get_device(args.device).is_cuda
+    if args.num_envs is None:
+        args.num_envs = 4096 if cuda else 64
+    if args.iters is None:
+        args.iters = 50 if cuda else 4
+    if args.integrate_res is None and args.res > 64:
+        args.integrate_res = 64
+    if args.integrate_res is not None and args.integrate_res >= args.res:
+        args.integrate_res = None
+    out = run(args)
+    print(report(out))
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=2)
+        print(f"[bench] wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
