@@ -28,8 +28,10 @@ def test_look_at_points_axis_at_target():
 @pytest.mark.parametrize("views,rings,per_ring", [(30, 5, 6), (20, 4, 5)])
 def test_uniform_layout_and_heading(views, rings, per_ring):
     assert B.uniform_hemisphere_layout(views) == (rings, per_ring)
-    el, az = B.uniform_hemisphere_schedule(views)
+    el, az = B.uniform_hemisphere_schedule(views, top_first=True)
     assert el.shape == az.shape == (views,)
+    el_up, az_up = B.uniform_hemisphere_schedule(views, top_first=False)  # the same views, rings the other way up
+    assert torch.allclose(torch.sort(el_up).values, torch.sort(el).values)
     center = torch.tensor([1.0, -2.0, 0.0])
     poses = B.hemisphere_poses(center, 9.0, el, az)
     assert poses.shape == (views, 5)
@@ -187,8 +189,8 @@ def test_policies_share_interface_and_are_seeded(block_task):
             c = center.repeat(4, 1)
             torch.testing.assert_close((poses[:, :3] - c).norm(dim=-1), torch.full((12,), 9.0), atol=1e-4, rtol=0)
             torch.testing.assert_close(poses[:, :3] + 9.0 * forward(poses), c, atol=1e-4, rtol=0)
-        if name == "uniform_hemisphere":  # the first ring is the highest: 6 views at 80 degrees elevation
-            assert torch.allclose(outs[0][:, 0, 2], torch.full((4,), 9.0 * math.sin(math.radians(80))), atol=1e-4)
+        if name == "uniform_hemisphere":  # the first ring is the lowest: 10 degrees elevation
+            assert torch.allclose(pol.elevation[:6], torch.full((6,), math.radians(10.0)))
     with pytest.raises(ValueError, match="unknown policy"):
         make_policy("nope")
 
@@ -210,3 +212,32 @@ def test_greedy_takes_best_candidate(block_task):
         torch.testing.assert_close(env.sim.coverage, scored.max(1).values, atol=1e-6, rtol=0)
         assert bool((env.sim.coverage >= before - 1e-6).all())
         assert int(env.sim.collided.sum()) == 0
+
+
+def test_uniform_hemisphere_steers_clear_of_a_wide_building():
+    """A 17 x 17 x 3 m block reaches the low ring (8.86 m out at 10 degrees): the scheduled low views collide, the
+    collision-aware policy moves them up their meridian, stays on the hemisphere, and is never rejected."""
+    from gennbv_warp.policies import make_policy
+    from gennbv_warp.scenes import scene_from_trimesh
+    from gennbv_warp.tasks import make_task
+
+    m = trimesh.creation.box(extents=(17, 17, 3))
+    m.apply_translation((0, 0, 1.5))
+    env = make_task("nbv_houses", num_envs=1, scenes=[scene_from_trimesh(m, "wide", num_samples=2000)], eval_views=12,
+                    device="cpu", sim={"res": 16, "obs_res": 16})
+    collisions = {}
+    for avoid in (False, True):
+        obs = env.reset()
+        pol = make_policy("uniform_hemisphere", views=12, avoid_collisions=avoid)
+        pol.reset(env)
+        count, lifted = 0, 0
+        for v in range(12):
+            poses = pol.act(env, obs)
+            torch.testing.assert_close(poses[:, :3].norm(dim=-1), torch.full((1,), 9.0), atol=1e-4, rtol=0)
+            torch.testing.assert_close(poses[:, :3] + 9.0 * forward(poses), torch.zeros(1, 3), atol=1e-4, rtol=0)
+            lifted += int(poses[0, 2] > 9.0 * math.sin(float(pol.elevation[v])) + 1e-3)
+            obs, _, _, _ = env.step(env.poses_to_actions(poses))
+            count += int(env.sim.collided.sum())
+        collisions[avoid] = (count, lifted)
+    assert collisions[False][0] > 0  # the plain schedule runs into the block
+    assert collisions[True][0] == 0 and collisions[True][1] > 0

@@ -12,11 +12,19 @@ returns world poses [N, 5] (x, y, z metres; pitch, yaw radians) for all envs at 
   ground, heading at the centre. Points whose straight path from the current pose would cut through the building
   are redrawn, as for ``random`` (the paper's simulator teleports; ours sweeps the camera along the path).
 - ``uniform_hemisphere``: the same hemisphere, evenly spaced: 5 rings x 6 azimuths for 30 views, 4 x 5 for 20 (in
-  general ``round(sqrt(5 V / 6))`` rings). Rings are evenly spaced in elevation and visited from the highest down:
-  the episode starts top-down above the centre, so going to the top ring first keeps the first move above the roof,
-  whereas a first move to the low ring cuts diagonally through the roof of a wide house. Each ring is walked in the
-  opposite direction to the previous one and offset by half an azimuth step, so a ring change is a short move along
-  the sphere rather than a jump across it.
+  general ``round(sqrt(5 V / 6))`` rings), rings evenly spaced in elevation over [10, 80] degrees. Each ring is
+  walked in the opposite direction to the previous one and offset by half an azimuth step, so a ring change is a
+  short move along the sphere rather than a jump across it. Rings go from the lowest up by default
+  (``top_first=False``). Going top-down would avoid the one move that sweeps through the roof (the first, from the
+  top-down start to the low ring: it cuts the roof of half of houses-test), but the collision-aware move below
+  already handles that move, and the low rings see the walls, most of a house's surface, first: Mean AUC 71.4%
+  against 54.8% top-down on houses-test (FCR 77.2% against 79.6%, 1.4 against 1.2 rejected moves per episode).
+
+The paper's simulator teleports the camera; ours sweeps it along the straight path and rejects a colliding move (the
+view then adds nothing). The test houses (fitted into 15 x 15 x 8 m) reach the 9 m hemisphere near their roofs and
+corners, so the hemisphere baselines must steer clear: ``random_hemisphere`` redraws colliding samples and
+``uniform_hemisphere`` moves a colliding view along its meridian (``avoid_collisions``; off, 9.2 moves per episode
+are rejected on houses-test).
 """
 
 from __future__ import annotations
@@ -65,11 +73,15 @@ def uniform_hemisphere_layout(views: int) -> tuple[int, int]:
     return rings, math.ceil(views / rings)
 
 
-def uniform_hemisphere_schedule(views: int, elevation_range=ELEVATION_RANGE) -> tuple[torch.Tensor, torch.Tensor]:
+def uniform_hemisphere_schedule(views: int, elevation_range=ELEVATION_RANGE, top_first: bool = True
+                                ) -> tuple[torch.Tensor, torch.Tensor]:
     """(elevation [V], azimuth [V]) radians of the ``uniform_hemisphere`` views in visiting order: rings from the
-    highest elevation down, alternating direction, every other ring offset by half an azimuth step."""
+    highest elevation down (``top_first``, else from the lowest up), alternating direction, every other ring offset
+    by half an azimuth step."""
     rings, per_ring = uniform_hemisphere_layout(views)
     lo, hi = elevation_range
+    if not top_first:
+        lo, hi = hi, lo
     elev = torch.linspace(hi, lo, rings, dtype=torch.float64) if rings > 1 else torch.tensor([hi], dtype=torch.float64)
     step = 2 * math.pi / per_ring
     el, az = [], []
@@ -272,31 +284,68 @@ class RandomHemispherePolicy(_Seeded):
         return poses
 
 
+def _wrap(a: torch.Tensor) -> torch.Tensor:
+    return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
+
+
 class UniformHemispherePolicy:
     """``uniform_hemisphere``: the fixed evenly spaced schedule of :func:`uniform_hemisphere_schedule` for ``views``
     views (default: the task's ``eval_views``), the same for every env, around each env's scene centre. Past the
-    budget it starts the schedule again."""
+    budget it starts the schedule again.
+
+    With ``avoid_collisions`` (default), a scheduled view whose move would collide (the building reaches the
+    hemisphere there, or the straight path from the current pose cuts it) is replaced by the first free point, still
+    on the hemisphere and heading at the centre, of: its own meridian at the nearest elevations (steps of
+    ``avoid_step`` radians, higher first), then the meridian half-way (in azimuth) from the current position to it,
+    likewise. If none is free the scheduled view stands (and the simulator rejects it). The schedule advances
+    either way, so the episode keeps its V views."""
 
     name = "uniform_hemisphere"
 
     def __init__(self, views: int | None = None, radius: float = HEMISPHERE_RADIUS, elevation_range=ELEVATION_RANGE,
+                 top_first: bool = False, avoid_collisions: bool = True, avoid_step: float = math.radians(5.0),
                  seed: int = 0):
         self.views = views
         self.radius = float(radius)
         self.elevation_range = elevation_range
+        self.top_first = top_first
+        self.avoid_collisions = avoid_collisions
+        self.avoid_step = float(avoid_step)
+        self._top = math.radians(88.0)
 
     def reset(self, env) -> None:
         views = self.views or env.cfg.env.eval_views
         if not views:
             raise ValueError("uniform_hemisphere needs the view budget: pass views= or use an eval task (eval_views)")
         self.center = scene_centers(env.sim)
-        el, az = uniform_hemisphere_schedule(int(views), self.elevation_range)
-        self.schedule = hemisphere_poses(torch.zeros(3), self.radius, el, az).to(self.center.device)  # [V, 5]
+        el, az = uniform_hemisphere_schedule(int(views), self.elevation_range, self.top_first)
+        dev = self.center.device
+        self.elevation, self.azimuth = el.to(dev), az.to(dev)
         self.step = 0
+        if self.avoid_collisions:
+            self.query = CollisionQuery.from_sim(env.sim)
+            k = int(math.ceil((self._top - self.elevation_range[0]) / self.avoid_step))
+            offs = [0.0] + [sgn * j * self.avoid_step for j in range(1, k + 1) for sgn in (1.0, -1.0)]
+            self._offsets = torch.tensor(offs, dtype=torch.float32, device=dev)  # [C] elevation offsets, in order
+            self._env_ids = torch.arange(len(self.center), device=dev).repeat_interleave(2 * len(offs))
 
     def act(self, env, obs) -> torch.Tensor:
-        pose = self.schedule[self.step % len(self.schedule)]
+        v = self.step % len(self.elevation)
         self.step += 1
-        out = pose.expand(len(self.center), 5).clone()
-        out[:, :3] += self.center
-        return out
+        n = len(self.center)
+        if not self.avoid_collisions:
+            return hemisphere_poses(self.center, self.radius, self.elevation[v].expand(n), self.azimuth[v].expand(n))
+        c = len(self._offsets)
+        # candidate meridians: the scheduled azimuth, then half-way from the current azimuth (the short way round)
+        rel = env.sim.poses[:, :2] - self.center[:, :2]
+        az_now = torch.atan2(rel[:, 1], rel[:, 0])
+        az_half = _wrap(az_now + 0.5 * _wrap(self.azimuth[v] - az_now))
+        az = torch.stack([self.azimuth[v].expand(n), az_half], 1)[:, :, None].expand(n, 2, c)  # [N, 2, C]
+        el = self.elevation[v] + self._offsets
+        valid = ((el >= self.elevation_range[0] - 1e-6) & (el <= self._top)).repeat(2)  # [2C]
+        el = el.clamp(self.elevation_range[0], self._top).expand(n, 2, c)
+        cand = hemisphere_poses(self.center[:, None, :], self.radius, el.reshape(n, 2 * c), az.reshape(n, 2 * c))
+        current = env.sim.poses[:, None, :3].expand(n, 2 * c, 3).reshape(-1, 3)
+        free = ~self.query(current, cand[..., :3].reshape(-1, 3), self._env_ids).view(n, 2 * c) & valid
+        first = torch.where(free.any(1), free.float().argmax(1), torch.zeros_like(free[:, 0], dtype=torch.long))
+        return cand[torch.arange(n, device=cand.device), first]
