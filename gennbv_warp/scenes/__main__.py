@@ -40,6 +40,8 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--samples", type=int, default=100_000, help="ground-truth surface samples per scene")
         sp.add_argument("--fine-voxel", type=float, default=0.25, help="fine ground-truth voxel edge, m (<= 0.25)")
         sp.add_argument("--no-cache", action="store_true", help="do not read or write the scene cache")
+        sp.add_argument("--workers", "-j", type=int, default=None,
+                        help="processes that preprocess cache misses (default: one per CPU above 8 misses, else 1)")
 
     pv = sub.add_parser("preview", help="render a contact sheet PNG")
     common(pv, 16)
@@ -69,6 +71,7 @@ def _load(args) -> list:
         fine_voxel_size=args.fine_voxel,
         cache=not args.no_cache,
         up=args.up,
+        workers=args.workers,
     )
 
 

@@ -8,6 +8,7 @@ import hashlib
 import os
 import re
 import warnings
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,7 @@ USD_FORMATS = (".usd", ".usda", ".usdc")
 SUPPORTED_FORMATS = TRIMESH_FORMATS + USD_FORMATS
 EXPORT_FORMATS = (".obj", ".ply", ".glb", ".usd", ".usda", ".usdc")
 DEFAULT_ALBEDO = 0.7
+PARALLEL_MIN = 8  # load_scenes(workers=None) uses processes above this many cache misses
 
 _HOUSES3K = re.compile(r"^BAT(\d+)_SET([A-Za-z]+)_HOUSE(\d+)(_WTR)?\.obj$", re.IGNORECASE)
 _OMNI_OBJ = re.compile(r"^(.+)_(\d+)$")
@@ -429,33 +431,88 @@ def _file_fingerprint(path: Path) -> list:
         raise SceneError(f"{path}: could not be read ({e.strerror or e})") from e
 
 
-def file_source(path: Path, name: str, fit, up: str, gt: dict):
-    """(source key, build function, name, source string) of one mesh file."""
+def build_file(path: Path, fit, up: str):
+    """Mesh, albedo and meta of one mesh file in the scene frame (before ground truth); top level, so that
+    ``functools.partial(build_file, ...)`` pickles into a process-pool worker."""
     from . import cache as _cache
 
-    layout = dataset_layout(path) or {}
+    mesh, albedo, info = read_mesh(path, up)
+    raw = np.ptp(mesh.vertices, axis=0) * (info["meters_per_unit"] if fit is None else 1.0)
+    if fit is None:
+        mesh = trimesh.Trimesh(np.asarray(mesh.vertices) * info["meters_per_unit"], mesh.faces, process=False)
+    mesh, scale = fit_mesh(mesh, fit)
+    meta = {
+        "path": str(path), "up": info["up"], "fit": fit, "scale": float(scale),
+        "raw_size": [round(float(e), 6) for e in raw],
+        "size_m": [round(float(e), 3) for e in np.ptp(mesh.vertices, axis=0)],
+        **{k: v for k, v in (dataset_layout(path) or {}).items() if k != "name"},
+    }
+    return _cache.Built(mesh, albedo, meta)
 
-    def build() -> "_cache.Built":
-        mesh, albedo, info = read_mesh(path, up)
-        raw = np.ptp(mesh.vertices, axis=0) * (info["meters_per_unit"] if fit is None else 1.0)
-        if fit is None:
-            mesh = trimesh.Trimesh(np.asarray(mesh.vertices) * info["meters_per_unit"], mesh.faces, process=False)
-        mesh, scale = fit_mesh(mesh, fit)
-        meta = {
-            "path": str(path), "up": info["up"], "fit": fit, "scale": float(scale),
-            "raw_size": [round(float(e), 6) for e in raw],
-            "size_m": [round(float(e), 3) for e in np.ptp(mesh.vertices, axis=0)],
-            **{k: v for k, v in layout.items() if k != "name"},
-        }
-        return _cache.Built(mesh, albedo, meta)
+
+def file_source(path: Path, name: str, fit, up: str, gt: dict):
+    """(source key, build function, name, source string) of one mesh file; the build function is a picklable
+    ``functools.partial``."""
+    from . import cache as _cache
 
     skey = _cache.source_key("file", _file_fingerprint(path), fit, up, _cache.code_hash("loaders"), gt)
-    return skey, build, name, str(path)
+    return skey, partial(build_file, Path(path), fit, up), name, str(path)
 
 
-def _run(items, gt: dict, use_cache: bool, progress: bool, label: str, skip_errors: bool):
+def preprocess(skey: str | None, build, name: str, source: str, gt: dict, use_cache: bool) -> Scene:
+    """One cache miss: build, ground truth, write to the cache (``cache.get_or_build``). Top level, so that a
+    "spawn" process pool can run it."""
+    from . import cache as _cache
+
+    return _cache.get_or_build(skey, build, gt, name, source, use_cache=use_cache)[0]
+
+
+def _num_workers(workers: int | None, misses: int) -> int:
+    if workers is None:
+        cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+        return min(cpus, misses) if misses > PARALLEL_MIN else 1
+    return max(1, min(int(workers), misses))
+
+
+def _run_pool(items, misses: list[int], gt: dict, use_cache: bool, workers: int, on_done) -> list[int]:
+    """Preprocess ``items[i]`` for ``i`` in ``misses`` in ``workers`` "spawn" processes, calling ``on_done(i, scene
+    or SceneError)`` as each finishes. Returns the indices left undone when no pool could start or it broke (a worker
+    died, or the main script re-ran without an ``if __name__ == "__main__"`` guard): those run in-process."""
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    left = set(misses)
+    try:  # "spawn": safe after CUDA or threads started in this process, and the same on every OS
+        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
+    except (OSError, ImportError, NotImplementedError, ValueError) as e:
+        warnings.warn(f"scene preprocessing runs in-process: no process pool ({type(e).__name__}: {e})", stacklevel=4)
+        return misses
+    try:
+        futures = {pool.submit(preprocess, *items[i], gt, use_cache): i for i in misses}
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in sorted(done, key=futures.get):
+                i = futures[fut]
+                try:
+                    res = fut.result()
+                except SceneError as e:
+                    res = e
+                left.discard(i)
+                on_done(i, res)
+    except (BrokenProcessPool, OSError, AssertionError) as e:  # AssertionError: a daemonic process has no children
+        warnings.warn(f"scene process pool failed ({type(e).__name__}: {e}); preprocessing {len(left)} scene(s) "
+                      "in-process", stacklevel=4)
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    return sorted(left)
+
+
+def _run(items, gt: dict, use_cache: bool, progress: bool, label: str, skip_errors: bool, workers: int | None = None):
     """Build the scenes of ``items`` (source key, build, name, source) in order: cache hits first, then the misses
-    under a progress bar. Returns (scenes, [(source, reason)] of skipped items)."""
+    under a progress bar, in ``workers`` processes (see ``load_scenes``). Returns (scenes, [(source, reason)] of
+    skipped items), both in the order of ``items`` whatever order the workers finish in."""
     from tqdm.auto import tqdm
 
     from . import cache as _cache
@@ -469,18 +526,31 @@ def _run(items, gt: dict, use_cache: bool, progress: bool, label: str, skip_erro
             out[i] = dataclasses.replace(scene, name=name, source=source)
         else:
             misses.append(i)
-    bad = []
-    bar = tqdm(total=len(misses), desc=f"preprocessing {label}", unit="scene", disable=not progress or len(misses) <= 3)
-    for i in misses:
-        skey, build, name, source = items[i]
-        try:
-            out[i] = _cache.get_or_build(skey, build, gt, name, source, use_cache=use_cache)[0]
-        except SceneError as e:
+    n = _num_workers(workers, len(misses))
+    errors: dict[int, SceneError] = {}
+    bar = tqdm(total=len(misses), desc=f"preprocessing {label}" + (f" ({n} processes)" if n > 1 else ""),
+               unit="scene", disable=not progress or len(misses) <= 3)
+
+    def done(i: int, res) -> None:
+        if isinstance(res, SceneError):
             if not skip_errors:
-                raise
-            bad.append((source, str(e)))
+                raise res
+            errors[i] = res
+        else:
+            out[i] = res
         bar.update(1)
-    bar.close()
+
+    try:
+        todo = _run_pool(items, misses, gt, use_cache, n, done) if n > 1 else misses
+        for i in todo:
+            try:
+                res = preprocess(*items[i], gt, use_cache)
+            except SceneError as e:
+                res = e
+            done(i, res)
+    finally:
+        bar.close()
+    bad = [(items[i][3], str(errors[i])) for i in sorted(errors)]
     return [s for s in out if s is not None], bad
 
 
@@ -494,6 +564,7 @@ def load_scenes(
     progress: bool = True,
     up: str = "auto",
     seed: int = 0,
+    workers: int | None = None,
 ) -> list[Scene]:
     """Preprocessed scenes (scene frame, albedo, ground truth) from a split name, a folder or a mesh file.
 
@@ -507,6 +578,10 @@ def load_scenes(
             (<= 0.25 m). seed: seed of the surface sampling.
         cache: use the disk cache (``$GENNBV_CACHE``). progress: tqdm bar when more than 3 scenes need preprocessing.
         up: "auto", "y" or "z" for files (see ``load_mesh``).
+        workers: processes that preprocess the cache misses ("spawn" start method, each writes its scenes to the
+            cache); None uses ``min(os.cpu_count(), misses)`` when more than 8 scenes miss the cache, else 1
+            (in-process). Results are identical to in-process ones; without a usable process pool (or when it
+            breaks: call from under ``if __name__ == "__main__":`` in scripts) the rest runs in-process.
 
     Returns scenes in a deterministic order with unique names. A folder skips unusable files with one warning that
     lists them, and raises SceneError only when none is usable.
@@ -517,17 +592,20 @@ def load_scenes(
     fit_t = _check_fit(fit)
     if count is not None and int(count) < 0:
         raise ValueError(f"count must be >= 0 (got {count})")
+    if workers is not None and int(workers) < 1:
+        raise ValueError(f"workers must be None or >= 1 (got {workers})")
     if isinstance(spec, str) and spec in SPLITS:
         n = len(split_seeds(spec, count))
         items = [procedural_source(spec, i, fit_t, gt) for i in range(n)]
-        return _run(items, gt, cache, progress, spec, skip_errors=False)[0]
+        return _run(items, gt, cache, progress, spec, skip_errors=False, workers=workers)[0]
     path = Path(spec).expanduser()
     if not path.exists():
         raise SceneError(f"{spec}: not a split name ({', '.join(SPLITS)}) and no such file or folder")
     if path.is_file():
         lay = dataset_layout(path)
         item = file_source(path, lay["name"] if lay else path.stem, fit_t, up, gt)
-        return _run([item], gt, cache, progress, path.name, skip_errors=False)[0][: count if count is not None else 1]
+        scenes = _run([item], gt, cache, progress, path.name, skip_errors=False, workers=workers)[0]
+        return scenes[: count if count is not None else 1]
     files = find_mesh_files(path)
     if not files:
         raise SceneError(f"{path}: no mesh files ({', '.join(SUPPORTED_FORMATS)}) in this folder or below")
@@ -542,7 +620,7 @@ def load_scenes(
                 items.append(file_source(files[i], names[i], fit_t, up, gt))
             except SceneError as e:
                 bad.append((str(files[i]), str(e)))
-        got, skipped = _run(items, gt, cache, progress, path.name, skip_errors=True)
+        got, skipped = _run(items, gt, cache, progress, path.name, skip_errors=True, workers=workers)
         scenes += got
         bad += skipped
         nxt = take.stop

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import lru_cache, partial
 
 import numpy as np
 
@@ -62,24 +62,30 @@ def _generator_code() -> str:
     return _cache.code_hash("houses", "shapes", "parts")
 
 
+def build_procedural(split: str, index: int, fit=DEFAULT_FIT) -> _cache.Built:
+    """Mesh, albedo, meta and burial of scene ``index`` of ``split`` (before ground truth); top level, so that
+    ``functools.partial(build_procedural, ...)`` pickles into a process-pool worker."""
+    sp = SPLITS[split]
+    seed = sp.seed_offset + int(index)
+    obj = build_house(seed, fit) if sp.generator == "house" else build_shape(seed, fit)
+    ext = np.ptp(obj.mesh.vertices, axis=0)
+    meta = {**obj.spec.as_meta()} if sp.generator == "house" else obj.as_meta()
+    meta.update(split=split, index=int(index), fit=fit, scale=float(obj.scale),
+                size_m=[round(float(e), 3) for e in ext], bodies=len(obj.assembly.labels))
+    tag = "buried:" + _cache.source_key(obj.assembly.face_offsets)
+    return _cache.Built(obj.mesh, obj.albedo, meta, obj.buried, tag, obj.assembly.burial.exclude)
+
+
 def procedural_source(split: str, index: int, fit=DEFAULT_FIT, gt: dict | None = None):
-    """(source key, build function, name, source string) of scene ``index`` of ``split``."""
+    """(source key, build function, name, source string) of scene ``index`` of ``split``; the build function is a
+    picklable ``functools.partial``."""
     sp = SPLITS[split]
     if not 0 <= int(index) < sp.max_count:
         raise ValueError(f"{split}: index must be in [0, {sp.max_count}) (got {index})")
     seed = sp.seed_offset + int(index)
     fit_t = None if fit is None else tuple(float(f) for f in fit)
     gt = gt_params() if gt is None else gt
-
-    def build() -> _cache.Built:
-        obj = build_house(seed, fit_t) if sp.generator == "house" else build_shape(seed, fit_t)
-        ext = np.ptp(obj.mesh.vertices, axis=0)
-        meta = {**obj.spec.as_meta()} if sp.generator == "house" else obj.as_meta()
-        meta.update(split=split, index=int(index), fit=fit_t, scale=float(obj.scale),
-                    size_m=[round(float(e), 3) for e in ext], bodies=len(obj.assembly.labels))
-        tag = "buried:" + _cache.source_key(obj.assembly.face_offsets)
-        return _cache.Built(obj.mesh, obj.albedo, meta, obj.buried, tag, obj.assembly.burial.exclude)
-
+    build = partial(build_procedural, split, int(index), fit_t)
     skey = _cache.source_key("procedural", sp.generator, seed, fit_t, _generator_code(), gt)
     return skey, build, f"{split}/{int(index):06d}", f"procedural:{split}:{seed}"
 
