@@ -1,0 +1,327 @@
+"""Batched evaluation of NBV policies with the paper's metrics: Mean AUC, FCR, accuracy (cm), plus surface coverage and
+collisions; the paper-style table, the JSON record and coverage-vs-views plots.
+
+Every (scene, episode) pair is one env of one simulator, so evaluating 50 scenes is one batched run. An episode is
+the fixed reset view (not counted) followed by exactly ``views`` views chosen by the policy; the coverage curve holds
+the coverage after each of them (see :mod:`gennbv_warp.metrics`). A colliding move is rejected by the eval task (the
+camera stays, the view adds nothing) and counted.
+
+Compare several policies on one set of scenes::
+
+    python -m gennbv_warp.evaluate --policies random random_hemisphere uniform_hemisphere greedy \\
+        --scenes houses-test --views 30 --out eval_out      # eval_out/<policy>.json, eval_out/curves.png
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from gennbv_warp import metrics
+
+METRIC_KEYS = ("auc", "final_coverage", "surface_coverage", "accuracy_cm", "collisions")
+
+
+@dataclass
+class EvalResult:
+    """Per-env results of one evaluation. N = scenes x episodes envs, env ``i`` holds scene ``env_scene[i]``.
+
+    Attributes:
+        curves: [N, V] coverage after each chosen view (fractions).
+        surface_coverage: [N] final fine surface coverage (fraction).
+        accuracy_cm: [N] chamfer accuracy, cm (NaN where nothing was scanned).
+        collisions: [N] rejected (colliding) moves per episode.
+        seconds: wall time of the episode loop (reset to last view, metrics included).
+    """
+
+    policy: str
+    checkpoint: str | None
+    views: int
+    scene_names: list[str]
+    env_scene: np.ndarray
+    curves: np.ndarray
+    surface_coverage: np.ndarray
+    accuracy_cm: np.ndarray
+    collisions: np.ndarray
+    seconds: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    def per_scene(self) -> list[dict]:
+        """One record per scene, each value the mean over that scene's episodes (NaN accuracies skipped)."""
+        out = []
+        for s, name in enumerate(self.scene_names):
+            m = self.env_scene == s
+            if not m.any():
+                continue
+            curve = self.curves[m].mean(0)
+            acc = self.accuracy_cm[m]
+            out.append({
+                "name": name,
+                "auc": float(metrics.mean_auc(self.curves[m]).mean()),
+                "final_coverage": float(metrics.final_coverage(self.curves[m]).mean()),
+                "surface_coverage": float(self.surface_coverage[m].mean()),
+                "accuracy_cm": float(np.nanmean(acc)) if np.isfinite(acc).any() else float("nan"),
+                "collisions": float(self.collisions[m].mean()),
+                "coverage_curve": [float(c) for c in curve],
+            })
+        return out
+
+    def mean(self, rows: Sequence[dict] | None = None) -> dict:
+        """The mean over scenes of the per-scene records (accuracy over the scenes where it is defined)."""
+        rows = self.per_scene() if rows is None else rows
+        out = {}
+        for k in METRIC_KEYS:
+            v = np.array([r[k] for r in rows], np.float64)
+            out[k] = float(np.nanmean(v)) if np.isfinite(v).any() else float("nan")
+        return out
+
+    def mean_curve(self) -> np.ndarray:
+        """[V] the coverage curve averaged over scenes (each scene weighted once)."""
+        return np.mean([r["coverage_curve"] for r in self.per_scene()], axis=0)
+
+    def to_json(self) -> dict:
+        """The ``--json`` record: ``{"policy", "checkpoint", "views", "scenes": [...], "mean": {...}}``; coverage values
+        are fractions, accuracy in cm (``null`` where nothing was scanned)."""
+        rows = self.per_scene()
+        return _nan_to_none({"policy": self.policy, "checkpoint": self.checkpoint, "views": self.views,
+                             "scenes": rows, "mean": self.mean(rows)})
+
+
+def _nan_to_none(x):
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _nan_to_none(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_nan_to_none(v) for v in x]
+    return x
+
+
+def _env_transforms(sim):
+    from gennbv_warp.policies.baselines import env_transforms
+
+    return env_transforms(sim)
+
+
+@torch.no_grad()
+def evaluate(env, policy, views: int | None = None, recorder=None, progress: bool = True,
+             accuracy_voxel: float = 0.05, checkpoint: str | None = None) -> EvalResult:
+    """Run one batched evaluation episode on every env of the eval task ``env`` (built with ``eval_views``).
+
+    Args:
+        env: an evaluation task (``make_task(..., eval_views=V)``); ``env.sim`` its simulator.
+        policy: an :class:`~gennbv_warp.policies.base.NBVPolicy`.
+        views: the view budget V (default: the task's ``eval_views``).
+        recorder: an optional :class:`~gennbv_warp.replay.ReplayRecorder` (logs view 0 = reset, then each view).
+        progress: show a tqdm bar over the views.
+        accuracy_voxel: voxel edge (metres) of the scanned cloud for the accuracy.
+    """
+    sim = env.sim
+    views = int(views or getattr(env, "eval_views", None) or env.cfg.eval_views)
+    scenes = list(sim.scenes)
+    n = sim.num_envs
+    start = time.perf_counter()
+    obs = env.reset()
+    policy.reset(env)
+    t, yaw, scale = _env_transforms(sim)
+    scan = metrics.ScanAccumulator(t, yaw, scale, voxel=accuracy_voxel)
+    far = float(sim.cfg.far)
+    scan.add(sim.hits, sim.depth < far)  # the reset view is part of the scan
+    if recorder is not None:
+        recorder.log_view(0)
+    curves = torch.zeros(n, views, dtype=torch.float32)
+    collisions = torch.zeros(n, dtype=torch.int64)
+    bar = tqdm(range(views), desc=f"{policy.name} ({n} envs)", unit="view", disable=not progress, leave=True)
+    for v in bar:
+        poses = policy.act(env, obs)
+        obs, _, _, _ = env.step(env.poses_to_actions(poses))
+        curves[:, v] = sim.coverage.detach().float().cpu()
+        collisions += sim.collided.detach().cpu().long()
+        scan.add(sim.hits, sim.depth < far)
+        if recorder is not None:
+            recorder.log_view(v + 1)
+        bar.set_postfix(coverage=f"{float(curves[:, v].mean()):.3f}")
+    bar.close()
+    env_scene = sim.scene_ids.detach().cpu().numpy().astype(np.int64)
+    accuracy = scan.accuracy_cm([sc.surface_points for sc in scenes], env_scene)
+    seconds = time.perf_counter() - start
+    return EvalResult(
+        policy=policy.name, checkpoint=checkpoint, views=views, scene_names=[sc.name for sc in scenes],
+        env_scene=env_scene, curves=curves.numpy().astype(np.float64),
+        surface_coverage=sim.surface_coverage.detach().cpu().numpy().astype(np.float64),
+        accuracy_cm=accuracy, collisions=collisions.numpy().astype(np.float64), seconds=seconds,
+    )
+
+
+def _pct(x: float) -> str:
+    return "NaN" if not math.isfinite(x) else f"{100 * x:6.2f}%"
+
+
+def _acc(x: float) -> str:
+    return "NaN (nothing scanned)" if not math.isfinite(x) else f"{x:7.2f}"
+
+
+def format_table(result: EvalResult, per_scene: bool = True) -> str:
+    """The paper-style table: one row per scene (means over episodes) and the mean over scenes."""
+    rows = result.per_scene()
+    width = max([len("mean")] + [len(r["name"]) for r in rows]) if per_scene else 4
+    head = f"{'scene':<{width}}  {'Mean AUC':>8}  {'FCR':>8}  {'surf.cov':>8}  {'Acc.(cm)':>8}  {'collisions':>10}"
+    lines = [f"{result.policy}" + (f" ({result.checkpoint})" if result.checkpoint else "")
+             + f", {result.views} views, {len(rows)} scenes x {len(result.env_scene) // max(len(rows), 1)} episodes",
+             head, "-" * len(head)]
+
+    def line(name, r):
+        return (f"{name:<{width}}  {_pct(r['auc']):>8}  {_pct(r['final_coverage']):>8}  "
+                f"{_pct(r['surface_coverage']):>8}  {_acc(r['accuracy_cm']):>8}  {r['collisions']:>10.2f}")
+
+    if per_scene:
+        lines += [line(r["name"], r) for r in rows]
+        lines.append("-" * len(head))
+    lines.append(line("mean", result.mean(rows)))
+    return "\n".join(lines)
+
+
+def format_comparison(results: Sequence[EvalResult]) -> str:
+    """One row per policy: the means over scenes, and the evaluation time."""
+    width = max(len(r.policy) for r in results)
+    head = (f"{'policy':<{width}}  {'Mean AUC':>8}  {'FCR':>8}  {'surf.cov':>8}  {'Acc.(cm)':>8}  "
+            f"{'collisions':>10}  {'time (s)':>8}")
+    lines = [head, "-" * len(head)]
+    for r in results:
+        m = r.mean()
+        lines.append(f"{r.policy:<{width}}  {_pct(m['auc']):>8}  {_pct(m['final_coverage']):>8}  "
+                     f"{_pct(m['surface_coverage']):>8}  {_acc(m['accuracy_cm']):>8}  {m['collisions']:>10.2f}  "
+                     f"{r.seconds:>8.1f}")
+    return "\n".join(lines)
+
+
+def write_json(result: EvalResult, path: str) -> None:
+    """Write :meth:`EvalResult.to_json` to ``path`` (creating its folder)."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w") as f:
+        json.dump(result.to_json(), f, indent=2)
+
+
+def load_curve(path: str) -> tuple[str, np.ndarray]:
+    """(label, mean coverage curve [V]) of a JSON written by :func:`write_json`."""
+    with open(path) as f:
+        d = json.load(f)
+    label = d["policy"] if not d.get("checkpoint") else f"{d['policy']} ({os.path.basename(d['checkpoint'])})"
+    return label, np.mean([s["coverage_curve"] for s in d["scenes"]], axis=0)
+
+
+def plot_curves(curves: Mapping[str, np.ndarray], path: str, title: str | None = None) -> None:
+    """Coverage-vs-views plot, one line per policy: ``curves`` maps a label to its mean curve [V] (fractions); the
+    legend gives each line's Mean AUC and FCR."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
+    for label, c in curves.items():
+        c = np.asarray(c, np.float64)
+        x = np.arange(1, len(c) + 1)
+        ax.plot(x, 100 * c, marker="o", markersize=2.5,
+                label=f"{label} (AUC {100 * c.mean():.1f}%, FCR {100 * c[-1]:.1f}%)")
+    ax.set_xlabel("views")
+    ax.set_ylabel("coverage ratio (%)")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    if title:
+        ax.set_title(title)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# Building the evaluation (shared by play.py and the multi-policy command line)
+
+
+def seed_everything(seed: int) -> None:
+    """Seed python, numpy and torch (policies seed their own generators from ``--seed`` too)."""
+    import random
+
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def build_eval_task(scenes, views: int, episodes: int = 1, task: str | None = None, device: str = "cpu",
+                    task_cfg=None):
+    """The eval task over ``scenes`` with ``len(scenes) * episodes`` envs (env i holds scene i % S).
+
+    ``task_cfg``: the task cfg saved with a checkpoint (its sim and observation settings are kept; only the eval
+    overrides apply)."""
+    from gennbv_warp.tasks import make_task
+
+    kw = {}
+    if task_cfg is not None:
+        kw["cfg"] = task_cfg
+    return make_task(task or "nbv_houses", num_envs=len(scenes) * episodes, device=device, scenes=scenes,
+                     eval_views=views, **kw)
+
+
+def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
+    from gennbv_warp.policies import BASELINES, make_policy
+    from gennbv_warp.scenes import load_scenes
+
+    p = argparse.ArgumentParser(prog="python -m gennbv_warp.evaluate", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--policies", nargs="+", default=list(BASELINES), choices=list(BASELINES))
+    p.add_argument("--checkpoint", nargs="*", default=[], help="learned checkpoints to evaluate too")
+    p.add_argument("--task", default=None, help="task registry key (default nbv_houses)")
+    p.add_argument("--scenes", default="houses-test", help="a split name or a folder of meshes")
+    p.add_argument("--num_scenes", type=int, default=None, help="use the first N scenes (default all)")
+    p.add_argument("--views", type=int, default=30)
+    p.add_argument("--episodes", type=int, default=1)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--greedy_candidates", type=int, default=64)
+    p.add_argument("--out", default="eval_out", help="folder for <policy>.json and curves.png")
+    p.add_argument("--per_scene", action="store_true", help="print the per-scene table of every policy")
+    args = p.parse_args(argv)
+
+    seed_everything(args.seed)
+    scenes = load_scenes(args.scenes, count=args.num_scenes)
+    results = []
+    env = None
+    for name in args.policies:
+        if env is None:
+            env = build_eval_task(scenes, args.views, args.episodes, args.task, args.device)
+        policy = make_policy(name, seed=args.seed, views=args.views, candidates=args.greedy_candidates)
+        r = evaluate(env, policy, args.views)
+        results.append(r)
+        write_json(r, os.path.join(args.out, f"{name}.json"))
+        if args.per_scene:
+            print(format_table(r))
+    for ckpt in args.checkpoint:
+        from gennbv_warp.policies.learned import LearnedPolicy
+
+        policy = LearnedPolicy.from_checkpoint(ckpt, args.device)
+        cenv = build_eval_task(scenes, args.views, args.episodes, args.task, args.device,
+                               task_cfg=getattr(policy, "task_cfg", None))
+        r = evaluate(cenv, policy, args.views, checkpoint=ckpt)
+        results.append(r)
+        write_json(r, os.path.join(args.out, f"{os.path.splitext(os.path.basename(ckpt))[0]}.json"))
+    print(format_comparison(results))
+    plot_curves({r.policy if not r.checkpoint else os.path.basename(r.checkpoint): r.mean_curve() for r in results},
+                os.path.join(args.out, "curves.png"), title=f"{args.scenes}, {args.views} views")
+    print(f"wrote {args.out}/*.json and {args.out}/curves.png")
+    return results
+
+
+if __name__ == "__main__":
+    main()

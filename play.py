@@ -1,0 +1,106 @@
+"""Evaluate an NBV policy (a checkpoint or a baseline) with the paper's metrics, batched over scenes.
+
+    python play.py --policy uniform_hemisphere                        # houses-test, 30 views, paper-style table
+    python play.py --checkpoint logs/nbv_houses/<run>/model_1500.pt --json eval.json --plot curves.png
+    python play.py --policy greedy --scenes path/to/meshes --views 20 --rrd episode.rrd --record_envs 0 3
+
+Every (scene, episode) pair is one env of one simulator. An episode is the fixed top-down first view (not counted)
+and then exactly ``--views`` views chosen by the policy; checkpoint policies act with their mean action.
+Metrics: Mean AUC (mean of the coverage curve), FCR (its last value), accuracy (chamfer distance in cm, see
+gennbv_warp/metrics.py), surface coverage and collisions (rejected moves) per episode.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    from gennbv_warp.policies import BASELINES
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    who = p.add_mutually_exclusive_group(required=True)
+    who.add_argument("--checkpoint", help="a train.py checkpoint (.pt); acts with the mean action")
+    who.add_argument("--policy", choices=list(BASELINES), help="a baseline")
+    p.add_argument("--task", default=None, help="task registry key (default: the checkpoint's task, or nbv_houses)")
+    p.add_argument("--scenes", default="houses-test", help="a split name (houses-test, shapes-test, ...) or a folder "
+                   "of meshes")
+    p.add_argument("--num_scenes", type=int, default=None, help="use the first N scenes (default: all of the split)")
+    p.add_argument("--views", type=int, default=30, help="view budget per episode (the paper: 30 houses, 20 omni)")
+    p.add_argument("--episodes", type=int, default=1, help="episodes per scene (run as scenes x episodes envs)")
+    p.add_argument("--device", default="cpu", help='warp/torch device: "cpu", "cuda", "cuda:0"')
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", default=None, metavar="FILE", help="write the per-scene and mean metrics there")
+    rec = p.add_mutually_exclusive_group()
+    rec.add_argument("--rrd", default=None, metavar="FILE", help="write a rerun recording there")
+    rec.add_argument("--spawn", action="store_true", help="open the rerun viewer and stream the recording")
+    p.add_argument("--record_envs", type=int, nargs="+", default=[0], help="envs logged to rerun")
+    p.add_argument("--plot", default=None, metavar="FILE.png", help="write the coverage-vs-views curve there")
+    p.add_argument("--compare", nargs="*", default=[], metavar="JSON",
+                   help="earlier --json outputs whose curves join this one in --plot")
+    p.add_argument("--greedy_candidates", type=int, default=64, help="K candidate views per step for --policy greedy")
+    p.add_argument("--accuracy_voxel", type=float, default=0.05, help="voxel (m) of the scanned cloud for accuracy")
+    p.add_argument("--no_progress", action="store_true", help="no progress bar")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> dict:
+    args = parse_args(argv)
+    if args.views < 1 or args.episodes < 1:
+        sys.exit("play.py: --views and --episodes must be >= 1")
+    t0 = time.perf_counter()
+
+    from gennbv_warp.evaluate import (build_eval_task, evaluate, format_table, load_curve, plot_curves,
+                                      seed_everything, write_json)
+    from gennbv_warp.policies import make_policy
+    from gennbv_warp.scenes import load_scenes
+
+    seed_everything(args.seed)
+    task_cfg, task = None, args.task
+    if args.checkpoint:
+        from gennbv_warp.policies.learned import LearnedPolicy
+
+        if not os.path.isfile(args.checkpoint):
+            sys.exit(f"play.py: no checkpoint at {args.checkpoint}")
+        policy = LearnedPolicy.from_checkpoint(args.checkpoint, args.device)
+        task_cfg, task = policy.task_cfg, args.task or policy.task_name
+    else:
+        policy = make_policy(args.policy, seed=args.seed, views=args.views, candidates=args.greedy_candidates)
+
+    scenes = load_scenes(args.scenes, count=args.num_scenes)
+    env = build_eval_task(scenes, args.views, args.episodes, task, args.device, task_cfg=task_cfg)
+    recorder = None
+    if args.rrd or args.spawn:
+        from gennbv_warp.replay import ReplayRecorder
+
+        recorder = ReplayRecorder(env.sim, scenes, env_ids=args.record_envs, path=args.rrd, spawn=args.spawn)
+    t_setup = time.perf_counter() - t0
+
+    result = evaluate(env, policy, args.views, recorder=recorder, progress=not args.no_progress,
+                      accuracy_voxel=args.accuracy_voxel, checkpoint=args.checkpoint)
+    if recorder is not None:
+        recorder.close()
+    print(format_table(result))
+    print(f"time: {t_setup:.1f} s setup (scenes, simulator), {result.seconds:.1f} s evaluation "
+          f"({env.num_envs} envs x {args.views} views)")
+
+    if args.json:
+        write_json(result, args.json)
+        print(f"wrote {args.json}")
+    if args.plot:
+        label = result.policy if not args.checkpoint else f"{result.policy} ({os.path.basename(args.checkpoint)})"
+        curves = dict(load_curve(p) for p in args.compare)
+        curves[label] = result.mean_curve()
+        plot_curves(curves, args.plot, title=f"{args.scenes}, {args.views} views")
+        print(f"wrote {args.plot}")
+    if args.rrd:
+        print(f"wrote {args.rrd} (open with: rerun {args.rrd})")
+    return result.to_json()
+
+
+if __name__ == "__main__":
+    main()

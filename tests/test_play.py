@@ -1,0 +1,105 @@
+"""play.py end to end on a folder of two meshes, 3 views: the JSON schema and its consistency, the plot, the replay,
+seeding, and a checkpoint policy (a 1-iteration train.py run)."""
+
+import json
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+import trimesh
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import play  # noqa: E402
+
+SCENE_KEYS = {"name", "auc", "final_coverage", "surface_coverage", "accuracy_cm", "collisions", "coverage_curve"}
+MEAN_KEYS = {"auc", "final_coverage", "surface_coverage", "accuracy_cm", "collisions"}
+SMALL = ["--views", "3", "--no_progress"]
+
+
+@pytest.fixture(scope="module")
+def mesh_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("meshes")
+    a = trimesh.creation.box(extents=(6, 6, 5))
+    a.apply_translation((0, 0, 2.5))
+    b = trimesh.creation.cylinder(radius=3.0, height=6.0, sections=24)
+    b.apply_translation((0, 0, 3.0))
+    a.export(d / "block.obj")
+    b.export(d / "tower.obj")
+    return str(d)
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory, monkeypatch):
+    monkeypatch.setenv("GENNBV_CACHE", str(tmp_path_factory.getbasetemp() / "scene_cache"))
+
+
+def check_schema(d, policy, views, num_scenes):
+    assert set(d) == {"policy", "checkpoint", "views", "scenes", "mean"}
+    assert d["policy"] == policy and d["views"] == views and len(d["scenes"]) == num_scenes
+    for s in d["scenes"]:
+        assert set(s) == SCENE_KEYS
+        curve = np.array(s["coverage_curve"])
+        assert curve.shape == (views,) and ((curve >= 0) & (curve <= 1)).all()
+        assert s["auc"] == pytest.approx(curve.mean()) and s["final_coverage"] == pytest.approx(curve[-1])
+        assert 0 <= s["surface_coverage"] <= 1 and s["collisions"] >= 0
+        assert s["accuracy_cm"] is None or s["accuracy_cm"] > 0
+    assert set(d["mean"]) == MEAN_KEYS
+    for k in ("auc", "final_coverage", "surface_coverage", "collisions"):
+        assert d["mean"][k] == pytest.approx(np.mean([s[k] for s in d["scenes"]]))
+
+
+def test_baseline_end_to_end(mesh_dir, tmp_path, capsys):
+    js, png, rrd = tmp_path / "r.json", tmp_path / "c.png", tmp_path / "r.rrd"
+    out = play.main(["--policy", "uniform_hemisphere", "--scenes", mesh_dir, *SMALL, "--json", str(js),
+                     "--plot", str(png), "--rrd", str(rrd), "--record_envs", "1"])
+    text = capsys.readouterr().out
+    assert "Mean AUC" in text and "FCR" in text and "mean" in text and "block" in text and "tower" in text
+    with open(js) as f:
+        d = json.load(f)
+    assert d == json.loads(json.dumps(out))
+    check_schema(d, "uniform_hemisphere", 3, 2)
+    assert d["checkpoint"] is None
+    assert all(s["accuracy_cm"] is not None for s in d["scenes"])  # both buildings are seen
+    assert png.stat().st_size > 1000 and rrd.stat().st_size > 1000
+
+    # two episodes per scene, the random baseline: reproducible with --seed, different with another seed
+    runs = [play.main(["--policy", "random", "--scenes", mesh_dir, *SMALL, "--episodes", "2", "--seed", str(s)])
+            for s in (1, 1, 2)]
+    for r in runs:
+        check_schema(r, "random", 3, 2)
+    assert runs[0] == runs[1]
+    assert runs[0]["scenes"][0]["coverage_curve"] != runs[2]["scenes"][0]["coverage_curve"]
+    # --compare adds earlier runs to the plot
+    play.main(["--policy", "random_hemisphere", "--scenes", mesh_dir, *SMALL, "--plot", str(tmp_path / "2.png"),
+               "--compare", str(js)])
+    assert (tmp_path / "2.png").stat().st_size > 1000
+
+
+def test_checkpoint_end_to_end(mesh_dir, tmp_path):
+    import train
+
+    run = train.main(["--num_envs", "2", "--max_iterations", "1", "--num_scenes", "1", "--device", "cpu",
+                      "--log_root", str(tmp_path / "logs"), "--set", "sim.res=16", "--set", "sim.obs_res=16",
+                      "--set", "sim.grid_res=8", "--set", "num_steps_per_env=2", "--set", "env.max_episode_length=4",
+                      "--set", "policy.hidden_dims=[32, 32]", "--set", "policy.embed_dim=32",
+                      "--set", "algorithm.num_mini_batches=1", "--set", "algorithm.num_learning_epochs=1"])
+    ckpt = os.path.join(run, "model_0.pt")
+    js = tmp_path / "c.json"
+    out = play.main(["--checkpoint", ckpt, "--scenes", mesh_dir, *SMALL, "--json", str(js)])
+    check_schema(out, "learned", 3, 2)
+    assert out["checkpoint"] == ckpt
+    # the mean action is deterministic: the same run twice gives the same curves
+    again = play.main(["--checkpoint", ckpt, "--scenes", mesh_dir, *SMALL, "--seed", "5"])
+    assert [s["coverage_curve"] for s in again["scenes"]] == [s["coverage_curve"] for s in out["scenes"]]
+    assert not math.isnan(out["mean"]["auc"])
+
+
+def test_bad_arguments():
+    with pytest.raises(SystemExit):
+        play.main(["--policy", "nope"])
+    with pytest.raises(SystemExit):
+        play.main(["--policy", "random", "--checkpoint", "x.pt"])  # one or the other
+    with pytest.raises(SystemExit):
+        play.main(["--checkpoint", "/no/such/model.pt"])
