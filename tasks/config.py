@@ -122,7 +122,9 @@ class AlgorithmCfg:
     max_grad_norm: float = 1.0
     optimizer: str = "adam"
     use_clipped_value_loss: bool = True
-    schedule: str = "adaptive"
+    # "fixed" (as Stable-Baselines3's PPO, which GenNBV used): with this network rsl-rl's "adaptive" KL schedule
+    # (desired_kl 0.01) pins the learning rate at its 1e-5 floor and learning stalls (scripts/learning_check.py).
+    schedule: str = "fixed"
     desired_kl: float = 0.01
     share_cnn_encoders: bool = False  # one set of encoders for actor and critic (rsl-rl's option)
 

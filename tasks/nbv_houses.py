@@ -176,6 +176,7 @@ class NBVTask(BaseTask):
 
     def physics_step(self) -> None:
         self.sim.step(self.target_poses)
+        self.episode_steps += 1
 
     def check_termination(self) -> None:
         r = self.cfg.rewards
@@ -200,7 +201,6 @@ class NBVTask(BaseTask):
     def post_reward_step(self) -> None:
         cov = self.sim.coverage
         self.coverage_sum += cov
-        self.episode_steps += 1
         self.collision_count += self.sim.collided.float()
         self.prev_coverage.copy_(cov)
         slot = self.episode_steps.clamp(max=self.pose_history_length - 1)

@@ -1,0 +1,122 @@
+#!/usr/bin/env python
+"""Learning check (CPU, seeded, a few minutes): does PPO beat the random policy on a small fixed scene set?
+
+Trains the multi-source policy with rsl-rl PPO on the first ``--scenes`` houses of ``houses-train`` (reduced camera
+resolution for CPU speed), then evaluates, on the same scenes in evaluation mode (``--views`` views, colliding moves
+rejected and counted), the trained policy's mean action (through ``LearnedPolicy.from_checkpoint``) against a random
+policy (actions uniform in [-1, 1], ``--episodes`` seeded episodes per scene). Prints both mean final coverages and
+exits 1 if PPO does not beat random.
+
+    PYTHONPATH=. python scripts/learning_check.py [--iterations 50] [--num_envs 32] [--scenes 8] [--views 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import sys
+import tempfile
+import time
+
+import numpy as np
+import torch
+
+from gennbv_warp.policies.learned import LearnedPolicy
+from gennbv_warp.scenes import load_scenes
+from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, set_by_path
+from gennbv_warp.tasks.runner import NBVOnPolicyRunner
+
+TASK_SECTIONS = ("env", "sim", "actions", "observations", "rewards", "domain_rand", "scenes")
+
+
+def evaluate(task_name: str, task_cfg: dict, scenes, views: int, episodes: int, act, device: str) -> dict:
+    """Run ``episodes`` episodes per scene in one batched evaluation task; ``act(env, obs) -> actions [N, 5]``."""
+    env = make_task(task_name, scenes=scenes, eval_views=views, cfg=task_cfg, num_envs=len(scenes) * episodes,
+                    device=device)
+    obs = env.reset()
+    curve = []
+    collisions = torch.zeros(env.num_envs)
+    for _ in range(views):
+        obs, _, _, _ = env.step(act(env, obs))
+        curve.append(env.sim.coverage.clone().cpu())
+        collisions += env.sim.collided.float().cpu()
+    curve = torch.stack(curve, dim=1)  # [N, views]
+    return {
+        "final_coverage": float(curve[:, -1].mean()),
+        "auc": float(curve.mean()),
+        "collisions_per_episode": float(collisions.mean()),
+        "per_scene_final_coverage": [float(curve[i::len(scenes), -1].mean()) for i in range(len(scenes))],
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--iterations", type=int, default=50)
+    p.add_argument("--num_envs", type=int, default=32)
+    p.add_argument("--scenes", type=int, default=8, help="houses-train scenes in the fixed set")
+    p.add_argument("--views", type=int, default=10, help="views per evaluation episode")
+    p.add_argument("--episodes", type=int, default=4, help="random-policy episodes per scene")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--log_dir", help="where the run is written (default: a temporary folder)")
+    p.add_argument("--json", help="write the numbers to this file")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="config overrides as in train.py (sim.res=..., algorithm.learning_rate=...)")
+    args = p.parse_args(argv)
+
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    start = time.time()
+    scenes = load_scenes("houses-train", count=args.scenes)
+
+    task = "nbv_houses"
+    cfg = get_task_cfg(task)
+    cfg.env.num_envs = args.num_envs
+    cfg.env.seed = args.seed
+    cfg.env.max_episode_length = 2 * args.views  # training episodes: up to twice the evaluation budget
+    cfg.sim.res = 32  # CPU budget: 32 x 32 camera and frames, the default 20^3 grid
+    cfg.sim.obs_res = 32
+    runner_cfg = RunnerCfg(num_steps_per_env=16, save_interval=10_000, experiment_name="learning_check")
+    for item in args.overrides:
+        key, _, value = item.partition("=")
+        set_by_path(cfg if key.split(".")[0] in TASK_SECTIONS else runner_cfg, key, value)
+
+    env = make_task(task, device=args.device, scenes=scenes, cfg=cfg)
+    log_dir = args.log_dir or tempfile.mkdtemp(prefix="gennbv_learning_check_")
+    runner = NBVOnPolicyRunner(env, runner_cfg.to_rsl(env.obs_groups), log_dir, device=args.device, task_name=task)
+    runner.learn(args.iterations, init_at_random_ep_len=True)
+    train_s = time.time() - start
+    checkpoint = os.path.join(log_dir, f"model_{runner.current_learning_iteration}.pt")
+
+    policy = LearnedPolicy.from_checkpoint(checkpoint, device=args.device)
+    ppo = evaluate(task, policy.task_cfg, scenes, args.views, 1,
+                   lambda e, o: e.poses_to_actions(policy.act(e, o)), args.device)
+    gen = torch.Generator(device=args.device).manual_seed(args.seed + 1)
+    rnd = evaluate(task, policy.task_cfg, scenes, args.views, args.episodes,
+                   lambda e, o: torch.rand(e.num_envs, 5, generator=gen, device=e.device) * 2 - 1, args.device)
+    total_s = time.time() - start
+
+    result = {
+        "scenes": len(scenes), "views": args.views, "iterations": args.iterations, "num_envs": args.num_envs,
+        "env_steps": args.iterations * args.num_envs * runner_cfg.num_steps_per_env, "seed": args.seed,
+        "train_seconds": round(train_s, 1), "total_seconds": round(total_s, 1),
+        "ppo": ppo, "random": rnd, "ppo_beats_random": ppo["final_coverage"] > rnd["final_coverage"],
+        "checkpoint": checkpoint,
+    }
+    print(f"\nLearning check: {len(scenes)} scenes, {args.views} views, {args.iterations} PPO iterations "
+          f"({result['env_steps']} env-steps, {train_s:.0f} s of training, {total_s:.0f} s in all)")
+    for name, r in (("PPO (mean action)", ppo), ("random", rnd)):
+        print(f"  {name:18s} mean final coverage {r['final_coverage']:.3f} | mean AUC {r['auc']:.3f} | "
+              f"collisions/episode {r['collisions_per_episode']:.2f}")
+    print("  PPO beats random" if result["ppo_beats_random"] else "  PPO does NOT beat random")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(result, f, indent=2)
+    return 0 if result["ppo_beats_random"] else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,123 @@
+"""The multi-source actor-critic: structure, rsl-rl construction, ablations, and exports that keep the encoders."""
+
+import onnx
+import pytest
+import torch
+from onnx.reference import ReferenceEvaluator
+from rsl_rl.algorithms import PPO
+from rsl_rl.models.mlp_model import _TorchMLPModel
+from rsl_rl.utils import resolve_class
+from tensordict import TensorDict
+
+from gennbv_warp.policies.model import MODEL_CLASS, ExportablePolicy, MultiSourceModel, export_policy
+
+GAUSS = {"class_name": "GaussianDistribution", "init_std": 0.5, "std_type": "log"}
+
+
+def make_obs(b=3, r=8, k=2, h=16, t=11, groups=("grid", "frames", "poses"), seed=0):
+    g = torch.Generator().manual_seed(seed)
+    shapes = {"grid": (4, r, r, r), "frames": (k, h, h), "poses": (t, 6)}
+    return TensorDict({n: torch.rand(b, *shapes[n], generator=g) for n in groups}, batch_size=[b])
+
+
+def actor(obs, **kw):
+    groups = {"actor": list(obs.keys()), "critic": list(obs.keys())}
+    return MultiSourceModel(obs, groups, "actor", 5, distribution_cfg=GAUSS, **kw)
+
+
+def test_structure_matches_the_paper():
+    obs = make_obs()
+    m = actor(obs)
+    assert sorted(m.cnns.keys()) == ["frames", "grid", "poses"]
+    convs3 = [l for l in m.cnns["grid"].modules() if isinstance(l, torch.nn.Conv3d)]
+    convs2 = [l for l in m.cnns["frames"].modules() if isinstance(l, torch.nn.Conv2d)]
+    assert len(convs3) == 2 and len(convs2) == 2
+    for g in obs.keys():
+        assert m.cnns[g](obs[g]).shape == (3, 256)
+    assert m.fuse[0].in_features == 3 * 256 and m.fuse[0].out_features == 256
+    heads = [l for l in m.mlp if isinstance(l, torch.nn.Linear)]
+    assert len(heads) == 3 and heads[-1].out_features == 5
+    assert m(obs).shape == (3, 5)
+    assert m.distribution.log_std_param.requires_grad  # learned log-std
+    sample = m(obs, stochastic_output=True)
+    torch.testing.assert_close(m.output_std, torch.full((3, 5), 0.5))
+    assert sample.shape == (3, 5) and not torch.equal(sample, m(obs))
+
+
+def test_ablations_build_only_present_encoders():
+    for groups in (("grid",), ("frames", "poses"), ("poses",)):
+        obs = make_obs(groups=groups)
+        m = actor(obs)
+        assert sorted(m.cnns.keys()) == sorted(groups)
+        assert m.fuse[0].in_features == 256 * len(groups)
+        assert m(obs).shape == (3, 5)
+
+
+def test_rsl_rl_builds_actor_and_critic_from_the_class_name():
+    obs = make_obs()
+
+    class Env:
+        num_envs, num_actions = 3, 5
+
+    cfg = {
+        "num_steps_per_env": 2,
+        "obs_groups": {"actor": ["grid", "frames", "poses"], "critic": ["grid", "frames", "poses"]},
+        "algorithm": {"class_name": "PPO", "num_mini_batches": 1, "num_learning_epochs": 1},
+        "actor": {"class_name": MODEL_CLASS, "hidden_dims": [64, 64], "distribution_cfg": GAUSS},
+        "critic": {"class_name": MODEL_CLASS, "hidden_dims": [64, 64]},
+        "multi_gpu": None,
+    }
+    alg = PPO.construct_algorithm(obs, Env(), cfg, "cpu")
+    assert isinstance(alg.actor, MultiSourceModel) and isinstance(alg.critic, MultiSourceModel)
+    assert alg.critic(obs).shape == (3, 1) and alg.critic.distribution is None
+    for _ in range(2):  # one rollout and one PPO update through rsl-rl's own code
+        actions = alg.act(obs)
+        alg.process_env_step(make_obs(seed=1), torch.rand(3), torch.zeros(3, dtype=torch.bool), {})
+    assert actions.shape == (3, 5)
+    alg.compute_returns(obs)
+    before = [p.clone() for p in alg.actor.cnns.parameters()]
+    losses = alg.update()
+    assert set(losses) >= {"value", "surrogate", "entropy"}
+    assert any(not torch.equal(a, b) for a, b in zip(before, alg.actor.cnns.parameters()))
+
+
+def test_exported_policy_keeps_the_encoders_and_matches_the_live_model(tmp_path):
+    obs = make_obs(b=5)
+    m = actor(obs).eval()
+    with torch.no_grad():
+        live = m(obs)
+    # rsl-rl's inherited export copies only obs_normalizer + mlp: the encoders would be dropped
+    inherited = set(_TorchMLPModel(m).state_dict())
+    assert not any(k.startswith("cnns.") for k in inherited)
+    exported = set(ExportablePolicy(m).state_dict())
+    n_encoder = sum(1 for k in m.state_dict() if k.startswith("cnns."))
+    assert sum(1 for k in exported if k.startswith("encoders.")) == n_encoder > 0
+    paths = export_policy(m, str(tmp_path))
+    inputs = [obs[g] for g in ExportablePolicy(m).input_names]
+    jit = torch.jit.load(paths["jit"])
+    torch.testing.assert_close(jit(inputs), live, rtol=1e-5, atol=1e-6)
+    graph = onnx.load(paths["onnx"])
+    assert [i.name for i in graph.graph.input] == ["grid", "frames", "poses"]
+    try:
+        import onnxruntime as ort
+
+        run = ort.InferenceSession(paths["onnx"]).run
+    except ImportError:
+        run = ReferenceEvaluator(graph).run
+    out = run(None, {g: obs[g].numpy() for g in ("grid", "frames", "poses")})[0]
+    torch.testing.assert_close(torch.from_numpy(out), live, rtol=1e-4, atol=1e-5)
+    # the runner's own TorchScript path (OnPolicyRunner.export_policy_to_jit scripts as_jit()) works too
+    scripted = torch.jit.script(m.as_jit())
+    torch.testing.assert_close(scripted(inputs), live, rtol=1e-5, atol=1e-6)
+
+
+def test_bad_configurations_are_refused():
+    obs = make_obs()
+    groups = {"actor": ["grid"], "critic": ["grid"]}
+    with pytest.raises(ValueError, match="obs_normalization"):
+        MultiSourceModel(obs, groups, "actor", 5, obs_normalization=True)
+    bad = TensorDict({"grid": torch.zeros(2, 1, 2, 3, 4, 5)}, batch_size=[2])
+    with pytest.raises(ValueError, match="No encoder"):
+        MultiSourceModel(bad, groups, "actor", 5)
+    cls, cfg = resolve_class({"class_name": MODEL_CLASS, "embed_dim": 32})
+    assert cls is MultiSourceModel and cls(obs, {"actor": ["grid"]}, "actor", 1, **cfg).fuse[0].out_features == 32

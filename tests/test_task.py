@@ -1,0 +1,242 @@
+"""The NBV task: action mapping and sanitizing, observations, rewards, terminations, resets, eval mode, registry.
+
+References are computed independently: hand-written box maps, a brute-force nearest-bin search, voxel centres from
+the grid definition, and the simulator's own coverage / collision values read around each step.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+
+from gennbv_warp.scenes import scene_from_trimesh
+from gennbv_warp.tasks import NBVTask, get_task_cfg, make_task, set_by_path
+
+SMALL = {"sim": {"res": 16, "obs_res": 16, "grid_res": 8}, "env": {"max_episode_length": 6}}
+HIGH = (0.5, 0.0, 1.0, -0.5, 1.0)  # x = 4.7 m, z = 9.45 m above the boxes, 45 deg down towards -x: never collides
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    out = []
+    for i, (sx, sy, sz) in enumerate([(6.0, 5.0, 4.0), (4.0, 7.0, 5.0), (8.0, 3.0, 3.0)]):
+        m = trimesh.creation.box(extents=(sx, sy, sz))
+        m.apply_translation((0.0, 0.0, sz / 2))
+        out.append(scene_from_trimesh(m, f"box{i}", num_samples=4000))
+    return out
+
+
+def task(scenes, num_envs=4, eval_views=None, **overrides):
+    merged = {k: dict(v) for k, v in SMALL.items()}
+    for k, v in overrides.items():
+        merged.setdefault(k, {}).update(v)
+    return make_task("nbv_houses", num_envs=num_envs, scenes=scenes, eval_views=eval_views, **merged)
+
+
+def high_actions(n):
+    return torch.tensor(HIGH).repeat(n, 1)
+
+
+def test_action_box_maps_ends_and_middle(scenes):
+    env = task(scenes)
+    s, r = env.cfg.sim, env.cfg.sim.collision_radius + env.cfg.actions.margin
+    lo = np.array([s.pose_lo[0] + r, s.pose_lo[1] + r, s.pose_lo[2] + r, -math.pi / 2, -math.pi])
+    hi = np.array([s.pose_hi[0] - r, s.pose_hi[1] - r, s.pose_hi[2] - r, math.pi / 2, math.pi])
+    a = torch.tensor([[-1.0] * 5, [1.0] * 5, [0.0] * 5, [0.5, -0.5, 0.25, 0.0, -0.75]])
+    expected = lo + (a.numpy() + 1) / 2 * (hi - lo)
+    np.testing.assert_allclose(env.actions_to_poses(a).numpy(), expected, atol=1e-5)
+    assert 18.5 < hi[0] - lo[0] < 20.0 and 8.5 < hi[2] - lo[2] < 10.0  # "about 20 x 20 x 10 m"
+    # round trip, and yaw wraps around the circle
+    np.testing.assert_allclose(env.poses_to_actions(env.actions_to_poses(a[3:])).numpy(), a[3:].numpy(), atol=1e-5)
+    pose = torch.tensor([[0.0, 0.0, 5.0, 0.0, math.pi + 0.3]])
+    back = env.actions_to_poses(env.poses_to_actions(pose))
+    assert abs(back[0, 4].item() - (-math.pi + 0.3)) < 1e-5
+
+
+def test_discrete_variant_snaps_to_nearest_bin(scenes):
+    env = task(scenes, actions={"discrete": True, "bins_per_dim": (10, 10, 10, 7, 12)})
+    a = torch.rand(200, 5, generator=torch.Generator().manual_seed(0)) * 2 - 1
+    snapped = env.snap_actions(a).numpy()
+    for d, b in enumerate((10, 10, 10, 7, 12)):
+        if d < 4:
+            values = np.linspace(-1, 1, b)
+            ref = values[np.abs(a[:, d].numpy()[:, None] - values[None]).argmin(1)]
+        else:  # circular: -1 and +1 are the same yaw
+            values = -1 + 2 * np.arange(b) / b
+            diff = np.abs(a[:, d].numpy()[:, None] - values[None])
+            ref = values[np.minimum(diff, 2 - diff).argmin(1)]
+        np.testing.assert_allclose(snapped[:, d], ref, atol=1e-6)
+    pitches = env.actions_to_poses(a)[:, 3].numpy()
+    np.testing.assert_allclose(np.sort(np.unique(np.round(np.degrees(pitches), 3))), np.arange(-90, 91, 30), atol=1e-3)
+
+
+def test_nan_inf_and_out_of_range_actions_are_sanitized_and_counted(scenes):
+    env = task(scenes)
+    env.reset()
+    start = env.poses_to_actions(env.sim.poses).clone()
+    a = high_actions(4)
+    a[0, 0] = float("nan")
+    a[1, 1] = float("inf")
+    a[2, 3] = -float("inf")
+    a[3, 4] = 3.0
+    _, _, _, extras = env.step(a)
+    assert extras["log"]["Actions/nonfinite_envs"].item() == 3
+    assert extras["log"]["Actions/out_of_range"].item() == pytest.approx(1 / 20)
+    assert env.actions[0, 0].item() == pytest.approx(start[0, 0].item())  # NaN: the camera stays on that axis
+    assert env.actions[1, 1].item() == 1.0 and env.actions[2, 3].item() == -1.0 and env.actions[3, 4].item() == 1.0
+    assert torch.isfinite(env.sim.poses).all() and env.nonfinite_actions_total.item() == 3
+
+
+def test_observations_grid_frames_and_pose_history(scenes):
+    env = task(scenes)
+    obs = env.reset()
+    r = env.cfg.sim.grid_res
+    assert obs["grid"].shape == (4, 4, r, r, r) and obs["frames"].shape == (4, 2, 16, 16)
+    assert obs["poses"].shape == (4, env.cfg.env.max_episode_length + 1, 6)
+    # channels 1-3: voxel centre x, y, z normalised to [-1, 1], indexed [k, j, i]
+    lo, hi = np.array(env.cfg.sim.grid_lo), np.array(env.cfg.sim.grid_hi)
+    k, j, i = 2, 5, 7
+    centre = lo + (np.array([i, j, k]) + 0.5) * (hi - lo) / r
+    np.testing.assert_allclose(obs["grid"][1, 1:, k, j, i].numpy(), (centre - lo) / (hi - lo) * 2 - 1, atol=1e-6)
+    for t in range(3):
+        obs, _, _, _ = env.step(high_actions(4) * torch.tensor([1.0, 1.0, 1.0, 1.0, 0.3 * t]))
+        torch.testing.assert_close(obs["grid"][:, 0], env.sim.occupancy_prob)
+        torch.testing.assert_close(obs["frames"], env.sim.frames)
+        hist = obs["poses"]
+        assert hist[:, : t + 2, 5].eq(1).all() and hist[:, t + 2 :].eq(0).all()
+        torch.testing.assert_close(hist[:, t + 1, :5], env.poses_to_actions(env.sim.poses))
+    np.testing.assert_allclose(obs["poses"][:, 0, :5].numpy(), env.poses_to_actions(
+        torch.tensor(env.cfg.sim.initial_pose).repeat(4, 1)).numpy(), atol=1e-6)
+
+
+def test_returned_observation_survives_the_next_step(scenes):
+    """rsl-rl keeps a reference to the previous observation while the env steps: it must not change."""
+    env = task(scenes)
+    obs0 = env.reset()
+    copy0 = obs0.clone()
+    obs1, _, _, _ = env.step(high_actions(4))
+    assert not torch.equal(obs1["poses"], copy0["poses"])
+    for key in copy0.keys():
+        assert torch.equal(obs0[key], copy0[key])
+
+
+def test_rewards_are_the_scaled_sum_of_named_terms(scenes):
+    env = task(scenes)
+    env.reset()
+    before = env.sim.coverage.clone()
+    _, rew, dones, _ = env.step(high_actions(4))
+    gain = env.sim.coverage - before
+    assert (gain > 0).all() and not dones.any()
+    torch.testing.assert_close(rew, 10.0 * gain)
+    assert env.reward_names == ["coverage", "collision", "step", "completion"]
+
+
+def test_collision_penalty_ends_the_episode_and_resets(scenes):
+    env = task(scenes)
+    env.reset()
+    a = high_actions(4)
+    a[1] = torch.tensor([0.0, 0.0, -0.5, 0.0, 0.0])  # into the box at the centre
+    _, rew, dones, extras = env.step(a)
+    assert dones.tolist() == [False, True, False, False] and not extras["time_outs"].any()
+    assert extras["log"]["Episode/collisions"].tolist() == [1.0]
+    assert rew[1].item() == pytest.approx(-2.0 + extras["log"]["Episode_Reward/coverage"].item())
+    assert env.episode_length_buf[1].item() == 0 and env.pose_history[1, 1:].eq(0).all()
+    torch.testing.assert_close(env.sim.poses[1], torch.tensor(env.cfg.sim.initial_pose, dtype=torch.float32))
+
+
+def test_time_out_logs_final_coverage_and_auc(scenes):
+    env = task(scenes, env={"max_episode_length": 3})
+    env.reset()
+    c0 = env.sim.coverage.clone()
+    curve = []
+    yaws = [0.0, 0.5, -0.5]
+    for t in range(3):
+        _, _, dones, extras = env.step(high_actions(4) * torch.tensor([1, 1, 1, 0.5, yaws[t]]))
+        curve.append(env.sim.coverage.clone())
+    assert dones.all() and extras["time_outs"].all()
+    log = extras["log"]
+    final = 3 * log["Episode/auc"] - curve[0] - curve[1]  # the coverage just before the reset
+    torch.testing.assert_close(log["Episode/coverage"], final, atol=1e-5, rtol=0)
+    torch.testing.assert_close(log["Episode_Reward/coverage"], 10 * (final - c0), atol=1e-4, rtol=0)
+    assert log["Episode/length"].tolist() == [3.0] * 4
+
+
+def test_step_penalty_completion_and_zero_scales(scenes):
+    env = task(scenes, rewards={"step_penalty_after": 1, "completion_coverage": 2.0})
+    env.reset()
+    for t in range(3):
+        before = env.sim.coverage.clone()
+        _, rew, _, _ = env.step(high_actions(4) * torch.tensor([1, 1, 1, 1, 0.5 * t]))
+        torch.testing.assert_close(rew, 10.0 * (env.sim.coverage - before) - (0.05 if t >= 1 else 0.0))
+    env = task(scenes, rewards={"completion_coverage": 0.0, "scales": {"coverage": 0.0}})
+    env.reset()
+    _, rew, dones, extras = env.step(high_actions(4))
+    assert dones.all() and not extras["time_outs"].any() and torch.allclose(rew, torch.full((4,), 5.0))
+    assert "coverage" not in env.reward_names
+    cfg = get_task_cfg("nbv_houses", **SMALL)
+    cfg.env.num_envs = 2
+    cfg.rewards.scales = dataclasses.make_dataclass("Scales", [("curiosity", float, 1.0)])()
+    with pytest.raises(AttributeError, match="_reward_curiosity"):
+        NBVTask(cfg, scenes)
+
+
+def test_domain_randomization_per_reset(scenes):
+    env = task(scenes, num_envs=64)
+    env.reset()
+    yaw, scale, sid = env.sim.env_yaw, env.sim.env_scale, env.sim.scene_ids
+    assert yaw.min() >= -math.pi and yaw.max() <= math.pi and yaw.std() > 1.0
+    assert scale.min() >= 0.9 and scale.max() <= 1.0 and scale.std() > 0.01
+    assert set(sid.tolist()) == {0, 1, 2}
+    # a replaced episode_length_buf (as rsl-rl's init_at_random_ep_len does) is the one used
+    env.episode_length_buf = torch.full((64,), env.max_episode_length - 1, dtype=torch.long)
+    before = sid.clone()
+    _, _, dones, extras = env.step(high_actions(64))
+    assert dones.all() and extras["time_outs"].all()
+    assert (env.sim.scene_ids != before).any()
+
+
+def test_eval_mode_rejects_collisions_and_does_not_reset(scenes):
+    env = task(scenes, num_envs=5, eval_views=3)
+    obs = env.reset()
+    assert env.sim.env_yaw.abs().max() == 0 and env.sim.env_scale.eq(1).all()
+    assert env.sim.scene_ids.tolist() == [0, 1, 2, 0, 1]
+    start = env.sim.poses.clone()
+    a = high_actions(5)
+    a[2] = torch.tensor([0.0, 0.0, -0.5, 0.0, 0.0])
+    for t in range(3):
+        obs, _, dones, extras = env.step(a)
+        assert not extras["time_outs"].any()
+        assert dones.all().item() if t == 2 else not dones.any().item()
+    torch.testing.assert_close(env.sim.poses[2], start[2])  # the camera stayed
+    assert env.collision_count.tolist() == [0, 0, 3, 0, 0] and env.episode_length_buf.eq(3).all()
+    assert env.sim.collided[2].item() == 1
+
+
+def test_ablation_switches_drop_groups(scenes):
+    env = task(scenes, observations={"use_frames": False, "use_poses": False})
+    assert list(env.reset().keys()) == ["grid"] and env.obs_groups == ["grid"]
+    env = task(scenes, observations={"use_grid": False, "grid_dtype": "float16", "pose_history": 4})
+    obs = env.reset()
+    assert sorted(obs.keys()) == ["frames", "poses"] and obs["poses"].shape[1] == 4
+    env = task(scenes, observations={"grid_dtype": "bfloat16"})
+    assert env.reset()["grid"].dtype == torch.bfloat16
+
+
+def test_registry_and_overrides(scenes):
+    with pytest.raises(KeyError, match="nbv_houses"):
+        make_task("nope", scenes=scenes)
+    with pytest.raises(ValueError, match="--scenes"):
+        make_task("nbv_mesh_folder")
+    with pytest.raises(KeyError, match="sim.resolution"):
+        make_task("nbv_houses", scenes=scenes, sim={"resolution": 3})
+    env = make_task("nbv_mesh_folder", scenes=scenes, eval_views=2, cfg={"sim": {"res": 16, "grid_res": 8}})
+    assert env.num_envs == 3 and env.cfg.sim.res == 16 and env.max_episode_length == 2
+    cfg = get_task_cfg("nbv_houses")
+    set_by_path(cfg, "rewards.scales.collision", "-4")
+    set_by_path(cfg, "actions.bins_per_dim", "[4, 4, 4, 3, 8]")
+    assert cfg.rewards.scales.collision == -4.0 and cfg.actions.bins_per_dim == (4, 4, 4, 3, 8)
+    with pytest.raises(TypeError, match="env.num_envs"):
+        set_by_path(cfg, "env.num_envs", "many")

@@ -1,0 +1,137 @@
+"""train.py end to end on CPU (tiny: 4 envs, 16^2 camera, 8^3 grid, 2 iterations of 4 steps), resume, mismatch
+errors, and the checkpoint helpers (atomic save, weights_only load, run lookup), plus LearnedPolicy."""
+
+import os
+import sys
+
+import pytest
+import torch
+import trimesh
+import yaml
+
+from gennbv_warp.checkpoint import (
+    CheckpointError,
+    CheckpointMismatchError,
+    find_checkpoint,
+    load_checkpoint,
+    save_checkpoint,
+)
+from gennbv_warp.policies.learned import LearnedPolicy
+from gennbv_warp.scenes import scene_from_trimesh
+from gennbv_warp.tasks import make_task
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import train  # noqa: E402
+
+TINY = ["--num_envs", "4", "--max_iterations", "2", "--num_scenes", "2", "--device", "cpu", "--seed", "3",
+        "--set", "sim.res=16", "--set", "sim.obs_res=16", "--set", "sim.grid_res=8", "--set", "num_steps_per_env=4",
+        "--set", "env.max_episode_length=8", "--set", "policy.hidden_dims=[64, 64]", "--set", "policy.embed_dim=64",
+        "--set", "algorithm.num_mini_batches=2", "--set", "algorithm.num_learning_epochs=2"]
+UPDATES_PER_ITERATION = 2 * 2  # epochs x mini-batches
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = str(tmp_path_factory.mktemp("logs"))
+    first = train.main([*TINY, "--log_root", root, "--run_name", "first"])
+    second = train.main([*TINY, "--log_root", root, "--run_name", "second", "--resume",
+                         "--load_run", os.path.basename(first)])
+    return root, first, second
+
+
+def adam_steps(path):
+    state = torch.load(path, weights_only=True)["optimizer_state_dict"]["state"]
+    return {int(s["step"]) for s in state.values()}
+
+
+def test_first_run_writes_checkpoint_config_and_events(runs):
+    root, first, _ = runs
+    assert first.startswith(os.path.join(root, "nbv_houses")) and first.endswith("_first")
+    files = os.listdir(first)
+    assert "model_1.pt" in files and "config.yaml" in files
+    assert any(f.startswith("events.out.tfevents") for f in files)
+    assert not any(f.startswith(".tmp_") for f in files)
+    data = torch.load(os.path.join(first, "model_1.pt"), weights_only=True)  # plain data only
+    assert data["iter"] == 1 and data["infos"]["task"] == "nbv_houses"
+    assert data["infos"]["obs_shapes"] == {"grid": [4, 8, 8, 8], "frames": [2, 16, 16], "poses": [9, 6]}
+    assert adam_steps(os.path.join(first, "model_1.pt")) == {2 * UPDATES_PER_ITERATION}
+    with open(os.path.join(first, "config.yaml")) as f:
+        cfg = yaml.safe_load(f)
+    assert cfg["task_cfg"]["sim"]["res"] == 16 and cfg["task_cfg"]["env"]["num_envs"] == 4
+    assert cfg["train_cfg"]["algorithm"]["learning_rate"] == 3e-4 and cfg["train_cfg"]["num_steps_per_env"] == 4
+
+
+def test_resume_continues_iterations_and_optimizer(runs):
+    _, first, second = runs
+    assert os.path.dirname(second) == os.path.dirname(first) and second != first
+    data = torch.load(os.path.join(second, "model_3.pt"), weights_only=True)
+    assert data["iter"] == 3
+    assert adam_steps(os.path.join(second, "model_3.pt")) == {4 * UPDATES_PER_ITERATION}  # 2 + 2 iterations
+    with open(os.path.join(second, "config.yaml")) as f:
+        assert yaml.safe_load(f)["resumed_from"] == os.path.join(first, "model_1.pt")
+    assert find_checkpoint(os.path.dirname(os.path.dirname(first)), "nbv_houses") == os.path.join(second, "model_3.pt")
+
+
+def test_per_iteration_line(tmp_path, capsys):
+    train.main([*TINY, "--log_root", str(tmp_path), "--max_iterations", "1"])
+    out = capsys.readouterr().out
+    line = [ln for ln in out.splitlines() if ln.startswith("[it 1/1]")][0]
+    for word in ("env-steps/s", "coverage", "AUC", "reward", "collisions/ep"):
+        assert word in line
+
+
+def test_mismatched_config_gives_a_clear_error(runs):
+    root, first, _ = runs
+    with pytest.raises(CheckpointMismatchError) as err:
+        train.main([*TINY, "--log_root", root, "--resume", "--load_run", first, "--set", "sim.grid_res=10"])
+    msg = str(err.value)
+    assert "grid" in msg and "[4, 8, 8, 8]" in msg and "[4, 10, 10, 10]" in msg and "sim.grid_res" in msg
+    with pytest.raises(CheckpointMismatchError, match="actor.embed_dim"):
+        train.main([*TINY, "--log_root", root, "--resume", "--load_run", first, "--set", "policy.embed_dim=32"])
+    assert len(os.listdir(os.path.dirname(first))) == 2  # the failed resumes left no run folder
+
+
+def test_learned_policy_from_checkpoint(runs):
+    _, first, _ = runs
+    policy = LearnedPolicy.from_checkpoint(os.path.join(first, "model_1.pt"))
+    box = trimesh.creation.box(extents=(5.0, 5.0, 4.0))
+    box.apply_translation((0.0, 0.0, 2.0))
+    scenes = [scene_from_trimesh(box, "box", num_samples=3000)]
+    env = make_task(policy.task_name, scenes=scenes, eval_views=2, cfg=policy.task_cfg, num_envs=2)
+    obs = env.reset()
+    policy.reset(env)
+    poses = policy.act(env, obs)
+    assert poses.shape == (2, 5)
+    assert (poses >= env.action_lo - 1e-5).all() and (poses <= env.action_hi + 1e-5).all()
+    torch.testing.assert_close(poses[0], poses[1])  # same scene, same observation: the mean action
+    wrong = make_task(policy.task_name, scenes=scenes, eval_views=2, cfg=policy.task_cfg, num_envs=1,
+                      observations={"use_frames": False})
+    with pytest.raises(CheckpointMismatchError, match="observation groups"):
+        policy.reset(wrong)
+
+
+class _Opaque:
+    pass
+
+
+def test_atomic_save_and_safe_load(tmp_path):
+    path = tmp_path / "model_0.pt"
+    save_checkpoint(path, {"actor_state_dict": {"w": torch.ones(2)}, "iter": 0})
+    with pytest.raises(Exception):
+        save_checkpoint(path, {"actor_state_dict": {}, "bad": lambda: 0})  # not picklable: nothing replaced
+    assert load_checkpoint(path)["iter"] == 0 and os.listdir(tmp_path) == ["model_0.pt"]
+    torch.save({"actor_state_dict": {}, "obj": _Opaque()}, tmp_path / "unsafe.pt")
+    with pytest.raises(CheckpointError, match="allow_unsafe"):
+        load_checkpoint(tmp_path / "unsafe.pt")
+    with pytest.warns(UserWarning):
+        assert "obj" in load_checkpoint(tmp_path / "unsafe.pt", allow_unsafe=True)
+    with pytest.raises(CheckpointError, match="not found"):
+        load_checkpoint(tmp_path / "missing.pt")
+    for run, its in (("2026-01-01_00-00-00", (0, 50)), ("2026-01-02_00-00-00", (0, 10, 5))):
+        os.makedirs(tmp_path / "exp" / run)
+        for it in its:
+            (tmp_path / "exp" / run / f"model_{it}.pt").write_bytes(b"")
+    assert find_checkpoint(str(tmp_path), "exp").endswith(os.path.join("2026-01-02_00-00-00", "model_10.pt"))
+    assert find_checkpoint(str(tmp_path), "exp", "2026-01-01_00-00-00", 0).endswith("model_0.pt")
+    with pytest.raises(CheckpointError, match="available"):
+        find_checkpoint(str(tmp_path), "exp", "2026-01-01_00-00-00", 7)
