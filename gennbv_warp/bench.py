@@ -150,7 +150,7 @@ def run(args) -> dict:
         casts[-1].launch()
         ddas.append(wp.launch(occupancy.integrate, (n, r, r), [sim._ones, cams, depth, r, float(cfg.far),
                                                                int(cfg.integrate_misses), lo, cell, cfg.grid_res,
-                                                               int(cfg.c_free), int(cfg.c_occ), grid],
+                                                               int(cfg.c_free), int(cfg.c_occ), 0, grid],
                               device=device, record_cmd=True))
 
     def two(cmds):

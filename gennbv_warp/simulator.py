@@ -39,7 +39,8 @@ class SimCfg:
     l_max: int = 100
     occ_threshold: float = 0.5  # occupied: probability > threshold
     integrate_misses: bool = True  # a miss marks free cells until it leaves the grid
-    integrate_res: int | None = None  # None: integrate every pixel; else a strided integrate_res^2 subset
+    integrate_res: int | None = None  # None: traverse every pixel's ray; else a strided integrate_res^2 subset
+    integrate_weight_free: bool = True  # with integrate_res: a traversed ray's c_free counts for its pixel block
     collision_radius: float = 0.5
     collision_substep: float = 0.5  # sphere-tracing floor step, in radii
     pose_lo: tuple = (-10.0, -10.0, 0.0)  # leaving [pose_lo, pose_hi] or z < radius collides
@@ -207,9 +208,15 @@ class Simulator:
             cmds.append(("downsample", self._launch(camera.downsample, (n, cfg.obs_res, cfg.obs_res),
                                                     [active, self._gray, self._frames])))
         rr = self._rays_res
+        split = rr < cfg.res  # a ray subset is traversed; every hit pixel marks its end cell
+        if split:
+            cmds.append(("integrate_ends", self._launch(occupancy.integrate_ends, (n, res, res), [
+                active, self._cams, self._depth, float(cfg.far), self._grid_lo, self._cell, int(cfg.grid_res),
+                int(cfg.c_occ), self._log_odds_2d])))
         cmds.append(("integrate", self._launch(occupancy.integrate, (n, rr, rr), [
             active, self._cams, self._depth, rr, float(cfg.far), int(cfg.integrate_misses),
-            self._grid_lo, self._cell, int(cfg.grid_res), int(cfg.c_free), int(cfg.c_occ), self._log_odds_2d])))
+            self._grid_lo, self._cell, int(cfg.grid_res), int(cfg.c_free), 0 if split else int(cfg.c_occ),
+            int(split and cfg.integrate_weight_free), self._log_odds_2d])))
         cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
             active, self._log_odds_2d, self._gt_bits, int(cfg.l_min), int(cfg.l_max), self._l_occ, self._chunks,
             int(self._voxel_class is not None), int(self._occupancy_prob is not None), float(cfg.logodds_unit),

@@ -3,7 +3,9 @@
 A ray o + t d, t in [0, t_end], adds ``c_free`` to every cell of the world grid it passes before its end cell and
 ``c_occ`` to the end cell (the cell holding the hit). A ray whose end lies outside the grid, or a miss, adds
 ``c_free`` to every cell until it leaves the grid. Cells the segment only touches (zero-length overlap: an edge, a
-corner, or a face it starts on while moving away) are not visited. Log-odds are int32, so atomics are exact.
+corner, or a face it starts on while moving away) are not visited. The end cell is the cell holding the end point
+shifted by END_BIAS cells towards +x, +y, +z: a hit on a cell face lands on the face's + side, like a ground-truth
+surface point on that face (floor), whichever side the ray comes from. Log-odds are int32, so atomics are exact.
 """
 
 import warp as wp
@@ -13,6 +15,7 @@ from .camera import cam_ray
 wp.set_module_options({"enable_backward": False})
 
 BIG = 1.0e30
+END_BIAS = 1.0e-3  # cells
 
 
 @wp.struct
@@ -22,6 +25,7 @@ class Dda:
     t_max: wp.vec3  # ray parameter of the next boundary per axis
     t_delta: wp.vec3  # ray parameter across one cell per axis
     t_stop: float  # leave the grid (or the segment) at this parameter
+    t_last: wp.vec3  # per axis: do not cross a boundary at or after this parameter (t_stop, or biased t_end)
     t_end: float  # parameter of the end point
     has_end: int  # 1: the segment ends inside the grid, the end cell gets c_occ
     alive: int  # 0 once the traversal is over
@@ -79,18 +83,24 @@ def dda_begin(o: wp.vec3, d: wp.vec3, t_end: float, is_hit: int, lo: wp.vec3, cs
             step[a] = -1
             t_max[a] = (lo[a] + float(ca) * cs[a] - o[a]) / d[a]
             t_delta[a] = -cs[a] / d[a]
+    t_last = wp.vec3(t1, t1, t1)
+    if s.has_end != 0:
+        for a in range(3):
+            if step[a] != 0:
+                t_last[a] = t_end + float(step[a]) * END_BIAS * t_delta[a]
     s.cell = cell
     s.step = step
     s.t_max = t_max
     s.t_delta = t_delta
+    s.t_last = t_last
     return s
 
 
 @wp.func
-def walk(s: Dda, res: int, n: int, c_free: int, c_occ: int, log_odds: wp.array2d(dtype=wp.int32)):
-    """Run the traversal s of env n: c_free on every cell before the last, then c_occ (the segment ends in the
-    grid) or c_free (it leaves the grid or ends outside it) on the last. Each branch steps along the axis of the
-    nearest boundary (ties: x, then y) and stops at the boundary parameter t_stop."""
+def walk(s: Dda, res: int, n: int, c_free: int, c_end: int, log_odds: wp.array2d(dtype=wp.int32)):
+    """Run the traversal s of env n: c_free on every cell before the last, then c_end (the segment ends in the
+    grid; nothing when c_end == 0) or c_free (it leaves the grid or ends outside it) on the last. Each branch steps
+    along the axis of the nearest boundary (ties: x, then y) unless that boundary lies at or after t_last."""
     tx = s.t_max[0]
     ty = s.t_max[1]
     tz = s.t_max[2]
@@ -101,11 +111,13 @@ def walk(s: Dda, res: int, n: int, c_free: int, c_occ: int, log_odds: wp.array2d
     jx = s.step[0]
     jy = s.step[1] * res
     jz = s.step[2] * res * res
-    t_last = s.t_stop
+    tlx = s.t_last[0]
+    tly = s.t_last[1]
+    tlz = s.t_last[2]
     lin = s.cell[0] + res * (s.cell[1] + res * s.cell[2])
     for _it in range(3 * res + 3):
         if tx <= ty and tx <= tz:
-            if tx >= t_last:
+            if tx >= tlx:
                 break
             wp.atomic_add(log_odds, n, lin, c_free)
             tx += s.t_delta[0]
@@ -114,7 +126,7 @@ def walk(s: Dda, res: int, n: int, c_free: int, c_occ: int, log_odds: wp.array2d
             if nx < 0:
                 return
         elif ty <= tz:
-            if ty >= t_last:
+            if ty >= tly:
                 break
             wp.atomic_add(log_odds, n, lin, c_free)
             ty += s.t_delta[1]
@@ -123,7 +135,7 @@ def walk(s: Dda, res: int, n: int, c_free: int, c_occ: int, log_odds: wp.array2d
             if ny < 0:
                 return
         else:
-            if tz >= t_last:
+            if tz >= tlz:
                 break
             wp.atomic_add(log_odds, n, lin, c_free)
             tz += s.t_delta[2]
@@ -131,10 +143,39 @@ def walk(s: Dda, res: int, n: int, c_free: int, c_occ: int, log_odds: wp.array2d
             nz -= 1
             if nz < 0:
                 return
-    if s.has_end != 0:
-        wp.atomic_add(log_odds, n, lin, c_occ)
-    else:
+    if s.has_end == 0:
         wp.atomic_add(log_odds, n, lin, c_free)
+    elif c_end != 0:
+        wp.atomic_add(log_odds, n, lin, c_end)
+
+
+@wp.kernel
+def integrate_ends(
+    active: wp.array(dtype=wp.int32),
+    cams: wp.array2d(dtype=wp.vec3),
+    depth: wp.array3d(dtype=wp.float32),
+    far: float,
+    grid_lo: wp.vec3,
+    cell_size: wp.vec3,
+    res: int,
+    c_occ: int,
+    log_odds: wp.array2d(dtype=wp.int32),
+):
+    """One thread per (env, row, col): add c_occ to the grid cell of every hit (with ``integrate_res``, where only
+    a subset of the rays is traversed, every pixel still marks its end cell)."""
+    n, i, j = wp.tid()
+    if active[n] == 0:
+        return
+    z = depth[n, i, j]
+    if z >= far:
+        return
+    d = cam_ray(cams, n, 0, i, j, depth.shape[1], depth.shape[2])
+    g = wp.cw_div(cams[n, 0] + z * d - grid_lo, cell_size)
+    ix = int(wp.floor(g[0] + END_BIAS))
+    iy = int(wp.floor(g[1] + END_BIAS))
+    iz = int(wp.floor(g[2] + END_BIAS))
+    if ix >= 0 and iy >= 0 and iz >= 0 and ix < res and iy < res and iz < res:
+        wp.atomic_add(log_odds, n, ix + res * (iy + res * iz), c_occ)
 
 
 @wp.kernel
@@ -149,12 +190,15 @@ def integrate(
     cell_size: wp.vec3,
     res: int,
     c_free: int,
-    c_occ: int,
+    c_end: int,
+    free_weighted: int,
     log_odds: wp.array2d(dtype=wp.int32),
 ):
     """One thread per (env, a, b) of a rays_res x rays_res strided subset of the depth image's pixels (all pixels
-    when rays_res == H): atomically add c_free / c_occ along the DDA from the camera to the back-projected point.
-    log_odds is the grid viewed as [N, R^3] (linear cell i + R (j + R k)), R = res."""
+    when rays_res == H): atomically add c_free along the DDA from the camera to the back-projected point and c_end
+    (c_occ; 0 when ``integrate_ends`` marks the ends) to its end cell. With free_weighted, c_free is multiplied by
+    the number of pixels the ray stands for. log_odds is the grid viewed as [N, R^3] (linear cell
+    i + R (j + R k)), R = res."""
     n, a, b = wp.tid()
     if active[n] == 0:
         return
@@ -171,7 +215,10 @@ def integrate(
     s = dda_begin(cams[n, 0], cam_ray(cams, n, 0, i, j, h, w), z, is_hit, grid_lo, cell_size, res)
     if s.alive == 0:
         return
-    walk(s, res, n, c_free, c_occ, log_odds)
+    cf = c_free
+    if free_weighted != 0:
+        cf = c_free * ((((a + 1) * h) // rays_res - (a * h) // rays_res) * (((b + 1) * w) // rays_res - (b * w) // rays_res))
+    walk(s, res, n, cf, c_end, log_odds)
 
 
 @wp.kernel
@@ -203,14 +250,16 @@ def trace(
         jx = s.step[0]
         jy = s.step[1] * res
         jz = s.step[2] * res * res
-        t_last = s.t_stop
+        tlx = s.t_last[0]
+        tly = s.t_last[1]
+        tlz = s.t_last[2]
         lin = s.cell[0] + res * (s.cell[1] + res * s.cell[2])
         last = int(1)  # the loop ended at t_stop (not by leaving the grid): lin is the last cell
         for _it in range(3 * res + 3):
             if m >= cells.shape[1] - 1:
                 break
             if tx <= ty and tx <= tz:
-                if tx >= t_last:
+                if tx >= tlx:
                     break
                 tx += s.t_delta[0]
                 cells[r, m] = lin
@@ -221,7 +270,7 @@ def trace(
                     last = 0
                     break
             elif ty <= tz:
-                if ty >= t_last:
+                if ty >= tly:
                     break
                 ty += s.t_delta[1]
                 cells[r, m] = lin
@@ -232,7 +281,7 @@ def trace(
                     last = 0
                     break
             else:
-                if tz >= t_last:
+                if tz >= tlz:
                     break
                 tz += s.t_delta[2]
                 cells[r, m] = lin

@@ -68,20 +68,21 @@ def test_dda_cells_match_brute_force():
         strict = {c for c, v in ref.items() if v > TOL}
         loose = {c for c, v in ref.items() if v > -TOL}
         got = set(cells.tolist())
+        end_inside = bool(np.all(ends[r] >= LO) and np.all(ends[r] <= HI))
+        g = (ends[r].astype(np.float64) - LO) / ((HI - LO) / res) + occupancy.END_BIAS
+        e = np.floor(g).astype(int)
+        if is_hit[r] and end_inside and np.all(e < res):  # the end cell: the end point nudged towards +x, +y, +z
+            loose.add(int(e[0] + res * (e[1] + res * e[2])))
         assert len(got) == len(cells), f"ray {r}: a cell visited twice"
         assert strict <= got <= loose, f"ray {r}: missing {strict - got}, extra {got - loose}"
         # consecutive cells share a face
         ijk = np.stack([cells % res, (cells // res) % res, cells // res**2], 1)
         assert np.all(np.abs(np.diff(ijk, axis=0)).sum(1) == 1)
-        end_inside = bool(np.all(ends[r] >= LO) and np.all(ends[r] <= HI))
         n_end = int(is_end.sum())
-        assert n_end == (1 if is_hit[r] and end_inside and len(cells) else 0)
-        if n_end:
-            assert is_end[-1] == 1
-            e = np.floor((ends[r].astype(np.float64) - LO) / ((HI - LO) / res)).astype(int)
-            g = (ends[r] - LO) / ((HI - LO) / res)
-            if np.all(np.abs(g - np.round(g)) > 1e-4):  # not on a cell boundary: the end cell is unambiguous
-                assert cells[-1] == e[0] + res * (e[1] + res * e[2])
+        if np.all(np.abs(g - np.round(g)) > 1e-4):  # not near a cell face: the end cell is unambiguous
+            assert n_end == (1 if is_hit[r] and end_inside and np.all(e < res) and len(cells) else 0)
+            if n_end:
+                assert is_end[-1] == 1 and cells[-1] == e[0] + res * (e[1] + res * e[2])
         nonempty += len(cells) > 0
     assert nonempty > m // 2
 
@@ -113,22 +114,43 @@ def pixel_segments(
     t_end[n, a, b] = depth[n, i, j]
 
 
-def replay(sim, grid, rr):
-    """One step of the numpy reference: add c_free / c_occ over the traced cell lists, then clamp."""
+def segments(sim, rr):
     cfg, n = sim.cfg, sim.num_envs
     o = wp.zeros((n, rr, rr), dtype=wp.vec3)
     d = wp.zeros((n, rr, rr), dtype=wp.vec3)
     t = wp.zeros((n, rr, rr), dtype=wp.float32)
     wp.launch(pixel_segments, (n, rr, rr), [sim._cams, wp.from_torch(sim.depth), rr, o, d, t])
-    o, d, t = o.numpy().reshape(n, -1, 3), d.numpy().reshape(n, -1, 3), t.numpy().reshape(n, -1)
+    return o.numpy().reshape(n, -1, 3), d.numpy().reshape(n, -1, 3), t.numpy().reshape(n, -1)
+
+
+def replay(sim, grid, rr):
+    """One step of the numpy reference over the traced cell lists, then clamp. Every pixel's ray (rr == res): c_free
+    on each cell, c_occ on the end cell. A strided rr^2 subset (rr < res): every hit pixel adds c_occ to its end
+    cell; the subset's rays add c_free times the pixel block they stand for to the other cells."""
+    cfg, n, res = sim.cfg, sim.num_envs, sim.cfg.res
+    lo, hi = np.asarray(cfg.grid_lo, np.float64), np.asarray(cfg.grid_hi, np.float64)
+    split = rr < res
+    o, d, t = segments(sim, rr)
+    edges = (np.arange(rr + 1) * res) // rr
+    block = np.outer(np.diff(edges), np.diff(edges)).reshape(-1)
     for e in range(n):
         hit = t[e] < cfg.far
         keep = hit | cfg.integrate_misses
-        traced = run_trace(o[e][keep], d[e][keep], t[e][keep], hit[keep], cfg.grid_res,
-                           np.asarray(cfg.grid_lo, np.float64), np.asarray(cfg.grid_hi, np.float64))
-        for cells, is_end in traced:
+        weight = block[keep] if split and cfg.integrate_weight_free else np.ones(keep.sum(), np.int64)
+        traced = run_trace(o[e][keep], d[e][keep], t[e][keep], hit[keep], cfg.grid_res, lo, hi)
+        for (cells, is_end), wgt in zip(traced, weight):
             for c, end in zip(cells, is_end):
-                grid[e, c] += cfg.c_occ if end else cfg.c_free
+                if not end:
+                    grid[e, c] += cfg.c_free * wgt
+                elif not split:
+                    grid[e, c] += cfg.c_occ
+    if split:
+        o, d, t = segments(sim, res)
+        for e in range(n):
+            hit = t[e] < cfg.far
+            for cells, is_end in run_trace(o[e][hit], d[e][hit], t[e][hit], np.ones(hit.sum()), cfg.grid_res, lo, hi):
+                if len(cells) and is_end[-1]:
+                    grid[e, cells[-1]] += cfg.c_occ
     np.clip(grid, cfg.l_min, cfg.l_max, out=grid)
 
 
@@ -138,10 +160,12 @@ def classes(grid, cfg):
     return np.where(occ, 2, np.where(grid != 0, 1, 0))
 
 
-@pytest.mark.parametrize("integrate_res,integrate_misses,grid_res,c_free", [(None, True, 12, -1), (8, False, 10, -3)])
-def test_log_odds_match_numpy_replay(integrate_res, integrate_misses, grid_res, c_free):
+@pytest.mark.parametrize("integrate_res,integrate_misses,grid_res,c_free,weight", [
+    (None, True, 12, -1, True), (6, False, 10, -3, True), (8, True, 12, -1, False)])
+def test_log_odds_match_numpy_replay(integrate_res, integrate_misses, grid_res, c_free, weight):
     cfg = SimCfg(res=16, obs_res=16, grid_res=grid_res, integrate_res=integrate_res, integrate_misses=integrate_misses,
-                 c_free=c_free, c_occ=20, l_min=-30, l_max=45, grid_lo=(-8.0, -8.0, 0.0), grid_hi=(8.0, 8.0, 9.0))
+                 integrate_weight_free=weight, c_free=c_free, c_occ=20, l_min=-30, l_max=45,
+                 grid_lo=(-8.0, -8.0, 0.0), grid_hi=(8.0, 8.0, 9.0))
     sim = Simulator(scenes(), 2, cfg)
     rr = integrate_res or cfg.res
     rng = np.random.default_rng(2)
@@ -165,3 +189,15 @@ def test_log_odds_match_numpy_replay(integrate_res, integrate_misses, grid_res, 
     # the indexing convention: linear cell i + R (j + R k) is view element [n, k, j, i]
     i, j, k = 3, 5, 7
     assert sim.log_odds[0, k, j, i] == grid[0, i + grid_res * (j + grid_res * k)]
+
+
+def test_end_on_a_cell_face_lands_on_its_plus_side():
+    """A hit exactly on a cell face ends in the cell above it, from either side (as a surface point on the face)."""
+    res = 8  # cells 2.5 x 2.5 x 1.25 m: z = 2.5 is a face between k = 1 and k = 2
+    o = np.array([[0.4, 0.3, 5.3], [0.4, 0.3, 0.3], [-3.3, 0.3, 2.0], [7.4, 0.3, 2.0]], np.float32)
+    e = np.array([[0.4, 0.3, 2.5], [0.4, 0.3, 2.5], [0.0, 0.3, 2.0], [0.0, 0.3, 2.0]], np.float32)
+    traced = run_trace(o, e - o, np.ones(4), np.ones(4, np.int32), res)
+    want = [(4, 4, 2), (4, 4, 2), (4, 4, 1), (4, 4, 1)]  # x = 0 is the face between i = 3 and i = 4
+    for (cells, is_end), (i, j, k) in zip(traced, want):
+        assert is_end[-1] == 1 and cells[-1] == i + res * (j + res * k)
+        assert is_end[:-1].sum() == 0
