@@ -66,8 +66,8 @@ def chamfer_accuracy(scan: np.ndarray, gt: np.ndarray, gt_tree: cKDTree | None =
     if len(scan) == 0 or len(gt) == 0:
         return float("nan")
     gt_tree = cKDTree(gt) if gt_tree is None else gt_tree
-    d_scan, _ = gt_tree.query(scan, k=1)
-    d_gt, _ = cKDTree(scan).query(gt, k=1)
+    d_scan, _ = gt_tree.query(scan, k=1, workers=-1)
+    d_gt, _ = cKDTree(scan).query(gt, k=1, workers=-1)
     return 0.5 * (float(d_scan.mean()) + float(d_gt.mean()))
 
 
