@@ -11,6 +11,7 @@ step moves every camera (and the collision check sweeps a real move).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -104,9 +105,8 @@ def timed(fns: dict, device, iters: int, rounds: int = 3) -> dict:
 
 def coverage_delta(scenes, cfg: SimCfg, device: str, num_envs: int, views: int = 5, seed: int = 1) -> float:
     """Mean |coverage(integrate_res) - coverage(every pixel)| over envs after ``views`` aimed views."""
-    sims = [Simulator(scenes, num_envs, cfg, device), Simulator(scenes, num_envs, SimCfg(**{**cfg.__dict__,
-                                                                                          "integrate_res": None}),
-                                                                device)]
+    sims = [Simulator(scenes, num_envs, cfg, device),
+            Simulator(scenes, num_envs, dataclasses.replace(cfg, integrate_res=None), device)]
     rng = np.random.default_rng(seed)
     for _ in range(views):
         p = aimed_poses(sims[0], rng)

@@ -1,14 +1,15 @@
 """Simulator: N environments sensing and mapping at once (ray cast, log-odds grid, coverage, collision).
 
 Every buffer is allocated in ``__init__`` and a step is a fixed list of recorded Warp launches over all envs (on CUDA
-optionally replayed as one graph): collide -> place_cameras -> cast -> [downsample] -> integrate -> update_cells -> update_envs.
+optionally replayed as one graph): collide -> place_cameras -> cast -> [downsample] -> [integrate_ends] -> integrate
+-> update_cells -> update_envs.
 Frames, units and the views are specified in docs/architecture.md.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -105,7 +106,7 @@ class Simulator:
         self._cuda = self.device.is_cuda
         self._chunks = 64 if self._cuda else 4
 
-        r, h, o, k, gr = cfg.res, cfg.res, cfg.obs_res, cfg.num_frames, cfg.grid_res
+        r, o, k, gr = cfg.res, cfg.obs_res, cfg.num_frames, cfg.grid_res
         self._gray_in_frames = cfg.res == cfg.obs_res
         self._tan_half = math.tan(math.radians(cfg.fov_deg) / 2.0)
         self._rays_res = cfg.integrate_res or cfg.res
@@ -123,9 +124,9 @@ class Simulator:
         self._env_trans = self._alloc("env_trans", (), wp.vec3)
         self._env_scale = self._alloc("env_scale", (), f32)
         self._cams = self._alloc("cams", (9,), wp.vec3)  # camera frames, see kernels.camera.place_cameras
-        self._depth = self._alloc("depth", (h, r), f32)
+        self._depth = self._alloc("depth", (r, r), f32)
         self._frames = self._alloc("frames", (k, o, o), f32)
-        self._gray = self._alloc("gray", (h, r), f32) if not self._gray_in_frames else None
+        self._gray = self._alloc("gray", (r, r), f32) if not self._gray_in_frames else None
         self._log_odds = self._alloc("log_odds", (gr, gr, gr), i32)
         self._gt_bits = self._alloc("gt_bits", ((gr**3 + 31) // 32,), i32)
         self._seen_bits = self._alloc("seen_bits", ((self.pool.max_fine + 31) // 32 or 1,), i32)
@@ -144,7 +145,6 @@ class Simulator:
         self._log_odds_2d = self._log_odds.reshape((n, gr**3))
         self._frames_2d = self._frames.reshape((n, k * o * o))
         self._dummy3 = wp.zeros((1, 1, 1), dtype=f32, device=self.device)
-        self._dummy4 = wp.zeros((1, 1, 1, 1), dtype=f32, device=self.device)
         self._dummy_hits = wp.zeros((1, 1, 1), dtype=wp.vec3, device=self.device)
         self._dummy_i2 = wp.zeros((1, 1), dtype=i32, device=self.device)
         self._dummy_f2 = wp.zeros((1, 1), dtype=f32, device=self.device)
@@ -165,6 +165,7 @@ class Simulator:
         self.coverage = t(self._coverage)
         self.surface_coverage = t(self._surface_coverage)
         self.collided = t(self._collided)
+        self.gt_count = t(self._gt_count)
         self._mask_t = t(self._mask)
         self._all_ids = torch.arange(n, device=self.torch_device)
         self._initial_pose = torch.tensor(cfg.initial_pose, dtype=torch.float32, device=self.torch_device)
@@ -322,11 +323,6 @@ class Simulator:
             self._materialize("gt_mask", (g, g, g), wp.int32)
             self._gt_mask_t = wp.to_torch(self._gt_mask)
         return self._gt_mask_t
-
-    @property
-    def gt_count(self) -> torch.Tensor:
-        """[N] i32 number of ground-truth cells per env."""
-        return wp.to_torch(self._gt_count)
 
     @property
     def scenes(self) -> list[Scene]:

@@ -217,7 +217,9 @@ def integrate(
         return
     cf = c_free
     if free_weighted != 0:
-        cf = c_free * ((((a + 1) * h) // rays_res - (a * h) // rays_res) * (((b + 1) * w) // rays_res - (b * w) // rays_res))
+        rows = ((a + 1) * h) // rays_res - (a * h) // rays_res
+        cols = ((b + 1) * w) // rays_res - (b * w) // rays_res
+        cf = c_free * rows * cols
     walk(s, res, n, cf, c_end, log_odds)
 
 
