@@ -109,6 +109,11 @@ def main(argv: list[str] | None = None) -> str | None:
             raise SystemExit(f"--set {item}: {err}") from err
     if task_cfg.scenes.spec is None:
         raise SystemExit(f"Task '{args.task}' needs --scenes DIR (a folder of meshes).")
+    if runner_cfg.logger == "wandb":
+        try:
+            import wandb  # noqa: F401
+        except ModuleNotFoundError:
+            raise SystemExit("--logger wandb needs the wandb package (pip install wandb), or use --logger tensorboard.")
 
     random.seed(args.seed + rank)
     np.random.seed(args.seed + rank)
@@ -133,15 +138,15 @@ def main(argv: list[str] | None = None) -> str | None:
         suffix = 1
         while os.path.exists(log_dir):
             log_dir, suffix = f"{base}_{suffix}", suffix + 1
-        os.makedirs(log_dir)
     train_cfg = runner_cfg.to_rsl(env.obs_groups)
     runner = NBVOnPolicyRunner(env, train_cfg, log_dir, device=device, task_name=args.task,
                                verbose_log=args.verbose_log)
     runner.add_git_repo_to_log(os.path.abspath(__file__))
     if resume_path is not None:
-        runner.load(resume_path)
+        runner.load(resume_path)  # before anything is written: a mismatch leaves no empty run folder
         say(f"Continuing at iteration {runner.current_learning_iteration}")
     if log_dir is not None:
+        os.makedirs(log_dir)
         resolved = {
             "task": args.task,
             "task_cfg": cfg_to_dict(env.cfg),
