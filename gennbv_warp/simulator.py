@@ -1,8 +1,8 @@
 """Simulator: N environments sensing and mapping at once (ray cast, log-odds grid, coverage, collision).
 
 Every buffer is allocated in ``__init__`` and a step is a fixed list of recorded Warp launches over all envs (on CUDA
-optionally replayed as one graph): collide -> place_cameras -> cast -> [downsample] -> [integrate_ends] -> integrate
--> update_cells -> update_envs.
+optionally replayed as one graph): collide -> place_cameras -> cast -> [downsample] -> integrate -> update_cells
+-> update_envs.
 Frames, units and the views are specified in docs/architecture.md.
 """
 
@@ -209,15 +209,10 @@ class Simulator:
             cmds.append(("downsample", self._launch(camera.downsample, (n, cfg.obs_res, cfg.obs_res),
                                                     [active, self._gray, self._frames])))
         rr = self._rays_res
-        split = rr < cfg.res  # a ray subset is traversed; every hit pixel marks its end cell
-        if split:
-            cmds.append(("integrate_ends", self._launch(occupancy.integrate_ends, (n, res, res), [
-                active, self._cams, self._depth, float(cfg.far), self._grid_lo, self._cell, int(cfg.grid_res),
-                int(cfg.c_occ), self._log_odds_2d])))
         cmds.append(("integrate", self._launch(occupancy.integrate, (n, rr, rr), [
             active, self._cams, self._depth, rr, float(cfg.far), int(cfg.integrate_misses),
-            self._grid_lo, self._cell, int(cfg.grid_res), int(cfg.c_free), 0 if split else int(cfg.c_occ),
-            int(split and cfg.integrate_weight_free), self._log_odds_2d])))
+            self._grid_lo, self._cell, int(cfg.grid_res), int(cfg.c_free), int(cfg.c_occ),
+            int(cfg.integrate_weight_free), self._log_odds_2d])))
         cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
             active, self._log_odds_2d, self._gt_bits, int(cfg.l_min), int(cfg.l_max), self._l_occ, self._chunks,
             int(self._voxel_class is not None), int(self._occupancy_prob is not None), float(cfg.logodds_unit),

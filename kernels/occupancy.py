@@ -149,33 +149,17 @@ def walk(s: Dda, res: int, n: int, c_free: int, c_end: int, log_odds: wp.array2d
         wp.atomic_add(log_odds, n, lin, c_end)
 
 
-@wp.kernel
-def integrate_ends(
-    active: wp.array(dtype=wp.int32),
-    cams: wp.array2d(dtype=wp.vec3),
-    depth: wp.array3d(dtype=wp.float32),
-    far: float,
-    grid_lo: wp.vec3,
-    cell_size: wp.vec3,
-    res: int,
-    c_occ: int,
-    log_odds: wp.array2d(dtype=wp.int32),
-):
-    """One thread per (env, row, col): add c_occ to the grid cell of every hit (with ``integrate_res``, where only
-    a subset of the rays is traversed, every pixel still marks its end cell)."""
-    n, i, j = wp.tid()
-    if active[n] == 0:
-        return
-    z = depth[n, i, j]
-    if z >= far:
-        return
-    d = cam_ray(cams, n, 0, i, j, depth.shape[1], depth.shape[2])
-    g = wp.cw_div(cams[n, 0] + z * d - grid_lo, cell_size)
+@wp.func
+def end_cell(cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, h: int, w: int, z: float, grid_lo: wp.vec3,
+             cell_size: wp.vec3, res: int):
+    """Linear grid cell of the hit of pixel (i, j) at depth z (nudged by END_BIAS towards +), or -1 outside."""
+    g = wp.cw_div(cams[n, 0] + z * cam_ray(cams, n, 0, i, j, h, w) - grid_lo, cell_size)
     ix = int(wp.floor(g[0] + END_BIAS))
     iy = int(wp.floor(g[1] + END_BIAS))
     iz = int(wp.floor(g[2] + END_BIAS))
-    if ix >= 0 and iy >= 0 and iz >= 0 and ix < res and iy < res and iz < res:
-        wp.atomic_add(log_odds, n, ix + res * (iy + res * iz), c_occ)
+    if ix < 0 or iy < 0 or iz < 0 or ix >= res or iy >= res or iz >= res:
+        return -1
+    return ix + res * (iy + res * iz)
 
 
 @wp.kernel
@@ -190,20 +174,47 @@ def integrate(
     cell_size: wp.vec3,
     res: int,
     c_free: int,
-    c_end: int,
+    c_occ: int,
     free_weighted: int,
     log_odds: wp.array2d(dtype=wp.int32),
 ):
-    """One thread per (env, a, b) of a rays_res x rays_res strided subset of the depth image's pixels (all pixels
-    when rays_res == H): atomically add c_free along the DDA from the camera to the back-projected point and c_end
-    (c_occ; 0 when ``integrate_ends`` marks the ends) to its end cell. With free_weighted, c_free is multiplied by
-    the number of pixels the ray stands for. log_odds is the grid viewed as [N, R^3] (linear cell
-    i + R (j + R k)), R = res."""
+    """One thread per (env, a, b) of a rays_res x rays_res split of the depth image into pixel blocks (single
+    pixels when rays_res == H). log_odds is the grid viewed as [N, R^3] (linear cell i + R (j + R k)), R = res.
+
+    Every pixel: the DDA of its ray from the camera adds c_free to the cells before its end cell and c_occ to it.
+    Blocks (rays_res < H): every hit pixel of the block adds c_occ to its end cell (runs of equal cells in one
+    atomic); the block's centre ray alone is traversed and adds c_free, times the block's pixel count with
+    free_weighted, to the cells before its end."""
     n, a, b = wp.tid()
     if active[n] == 0:
         return
     h = depth.shape[1]
     w = depth.shape[2]
+    c_end = c_occ
+    cf = c_free
+    if rays_res < h:
+        c_end = 0
+        r0 = (a * h) // rays_res
+        r1 = ((a + 1) * h) // rays_res
+        q0 = (b * w) // rays_res
+        q1 = ((b + 1) * w) // rays_res
+        if free_weighted != 0:
+            cf = c_free * (r1 - r0) * (q1 - q0)
+        cur = int(-1)
+        cnt = int(0)
+        for ii in range(r0, r1):
+            for jj in range(q0, q1):
+                zz = depth[n, ii, jj]
+                if zz < far:
+                    c = end_cell(cams, n, ii, jj, h, w, zz, grid_lo, cell_size, res)
+                    if c != cur:
+                        if cur >= 0:
+                            wp.atomic_add(log_odds, n, cur, c_occ * cnt)
+                        cur = c
+                        cnt = 0
+                    cnt += 1
+        if cur >= 0:
+            wp.atomic_add(log_odds, n, cur, c_occ * cnt)
     i = ((2 * a + 1) * h) // (2 * rays_res)
     j = ((2 * b + 1) * w) // (2 * rays_res)
     z = depth[n, i, j]
@@ -215,11 +226,6 @@ def integrate(
     s = dda_begin(cams[n, 0], cam_ray(cams, n, 0, i, j, h, w), z, is_hit, grid_lo, cell_size, res)
     if s.alive == 0:
         return
-    cf = c_free
-    if free_weighted != 0:
-        rows = ((a + 1) * h) // rays_res - (a * h) // rays_res
-        cols = ((b + 1) * w) // rays_res - (b * w) // rays_res
-        cf = c_free * rows * cols
     walk(s, res, n, cf, c_end, log_odds)
 
 
