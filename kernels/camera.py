@@ -10,6 +10,8 @@ kernels need no trigonometry.
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def camera_position(poses: wp.array2d(dtype=wp.float32), n: int):

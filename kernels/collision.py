@@ -11,6 +11,8 @@ import warp as wp
 
 from .camera import to_scene_point
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def sphere_sweep_hits(mesh: wp.uint64, a: wp.vec3, b: wp.vec3, r: float, h: float):

@@ -6,6 +6,8 @@ thread looping over a strided share of its env's elements, so no counter sees mo
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})
+
 
 @wp.func
 def set_bit(bits: wp.array2d(dtype=wp.int32), n: int, k: int, count: wp.array(dtype=wp.int32)):
