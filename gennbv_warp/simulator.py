@@ -148,6 +148,8 @@ class Simulator:
         self._dummy_hits = wp.zeros((1, 1, 1), dtype=wp.vec3, device=self.device)
         self._dummy_i2 = wp.zeros((1, 1), dtype=i32, device=self.device)
         self._dummy_f2 = wp.zeros((1, 1), dtype=f32, device=self.device)
+        lut = np.arange(cfg.l_min, cfg.l_max + 1, dtype=np.float64) * cfg.logodds_unit
+        self._prob_lut = wp.array((1.0 / (1.0 + np.exp(-lut))).astype(np.float32), device=self.device)
         self._hits = self._voxel_class = self._occupancy_prob = self._gt_mask = None
         self._hits_t = self._voxel_class_t = self._occupancy_prob_t = self._gt_mask_t = None
 
@@ -215,7 +217,7 @@ class Simulator:
             int(cfg.integrate_weight_free), self._log_odds_2d])))
         cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
             active, self._log_odds_2d, self._gt_bits, int(cfg.l_min), int(cfg.l_max), self._l_occ, self._chunks,
-            int(self._voxel_class is not None), int(self._occupancy_prob is not None), float(cfg.logodds_unit),
+            int(self._voxel_class is not None), int(self._occupancy_prob is not None), self._prob_lut,
             self._occ_count,
             self._voxel_class.reshape((n, -1)) if self._voxel_class is not None else self._dummy_i2,
             self._occupancy_prob.reshape((n, -1)) if self._occupancy_prob is not None else self._dummy_f2])))

@@ -68,14 +68,14 @@ def update_cells(
     chunks: int,
     write_class: int,
     write_prob: int,
-    logodds_unit: float,
+    prob_lut: wp.array(dtype=wp.float32),
     occ_count: wp.array(dtype=wp.int32),
     voxel_class: wp.array2d(dtype=wp.int32),
     occupancy_prob: wp.array2d(dtype=wp.float32),
 ):
     """dim (N, chunks), grid viewed as [N, R^3]: clamp the log-odds to [l_min, l_max]; count occupied (L > l_occ)
     ground-truth cells into occ_count[n] (zero on entry); optionally write the class (0 unknown, 1 free, 2 occupied)
-    and sigmoid(L * logodds_unit)."""
+    and the occupancy probability prob_lut[L - l_min] (sigmoid(L * logodds_unit) tabulated over [l_min, l_max])."""
     n, c = wp.tid()
     if active[n] == 0:
         return
@@ -96,7 +96,7 @@ def update_cells(
                 cls = 1
             voxel_class[n, m] = cls
         if write_prob != 0:
-            occupancy_prob[n, m] = 1.0 / (1.0 + wp.exp(-float(lv) * logodds_unit))
+            occupancy_prob[n, m] = prob_lut[lv - l_min]
     if cnt > 0:
         wp.atomic_add(occ_count, n, cnt)
 
