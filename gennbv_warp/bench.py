@@ -213,6 +213,7 @@ def run(args) -> dict:
         "bytes_per_env_core": bytes_core,
         "coverage_delta": cov_delta,
     }
+    out["targets"] = {name: ok for name, ok in targets(out)}
     return out
 
 
@@ -235,7 +236,27 @@ def report(out: dict) -> str:
     if out["coverage_delta"] is not None:
         lines.append(f"coverage, integrate_res {out['integrate_res']} vs every pixel: mean |delta| = "
                      f"{100 * out['coverage_delta']:.2f} points")
+    for name, ok in targets(out):
+        lines.append(f"target {name}: {'met' if ok else 'MISSED'}")
     return "\n".join(lines)
+
+
+def targets(out: dict) -> list[tuple[str, bool]]:
+    """The issue's targets that apply to this run's configuration."""
+    t = []
+    if out["device"] == "cpu":
+        t.append(("CPU step <= 1.5 x bare cast", out["step_to_cast_ratio"] <= 1.5))
+    else:
+        if out["res"] == 64 and out["num_envs"] >= 4096:
+            t.append((">= 0.5 M env-steps/s at 64^2", out["env_steps_per_s"] >= 5e5))
+            t.append((">= 0.6 x the cast+DDA yardstick", out["step_to_yardstick_throughput"] >= 0.6))
+        if out["res"] >= 400:
+            t.append((">= 20 k env-steps/s at 400^2", out["env_steps_per_s"] >= 2e4))
+    if out["coverage_delta"] is not None:
+        t.append(("coverage within 1 point of per-ray", out["coverage_delta"] <= 0.01))
+    if out["res"] == 64 and out["grid_res"] == 20:
+        t.append(("<= 100 KB per env (core state)", out["bytes_per_env_core"] <= 100_000))
+    return t
 
 
 def main(argv=None) -> int:

@@ -146,3 +146,24 @@ def test_errors(pool):
         sim.reset(scene_ids=[5, 0])
     with pytest.raises(ValueError):
         sim.load_state(sim, torch.tensor([0]))
+
+
+def test_bench_json(tmp_path):
+    import json
+
+    from gennbv_warp import bench
+
+    path = tmp_path / "bench.json"
+    assert bench.main(["--device", "cpu", "--num_envs", "3", "--res", "16", "--integrate_res", "8", "--iters", "1",
+                       "--scenes", "1", "--primitives", "--coverage_envs", "2", "--json", str(path)]) == 0
+    out = json.loads(path.read_text())
+    for key in ("device", "num_envs", "res", "kernels", "step_ms", "bare_cast_ms", "step_to_cast_ratio", "rays_per_s",
+                "env_steps_per_s", "bytes_per_env", "bare_dda_ms", "coverage_delta"):
+        assert key in out, key
+    assert out["num_envs"] == 3 and out["res"] == 16 and out["integrate_res"] == 8
+    assert set(out["kernels"]) == {"collide", "place_cameras", "cast", "downsample", "integrate", "update_cells",
+                                   "update_envs"}
+    assert out["env_steps_per_s"] == pytest.approx(3 / out["step_ms"] * 1e3)
+    assert out["rays_per_s"] == pytest.approx(out["env_steps_per_s"] * 16 * 16)
+    assert out["step_to_cast_ratio"] == pytest.approx(out["step_ms"] / out["bare_cast_ms"])
+    assert 0.0 <= out["coverage_delta"] <= 1.0 and out["bytes_per_env"] > out["bytes_per_env_core"] > 0
