@@ -311,7 +311,7 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
         from gennbv_warp.policies.learned import LearnedPolicy
 
         policy = LearnedPolicy.from_checkpoint(ckpt, args.device)
-        cenv = build_eval_task(scenes, args.views, args.episodes, args.task, args.device,
+        cenv = build_eval_task(scenes, args.views, args.episodes, args.task or policy.task_name, args.device,
                                task_cfg=getattr(policy, "task_cfg", None))
         r = evaluate(cenv, policy, args.views, checkpoint=ckpt)
         results.append(r)
