@@ -24,9 +24,7 @@ class Dda:
     step: wp.vec3i  # -1, 0 or +1 per axis
     t_max: wp.vec3  # ray parameter of the next boundary per axis
     t_delta: wp.vec3  # ray parameter across one cell per axis
-    t_stop: float  # leave the grid (or the segment) at this parameter
-    t_last: wp.vec3  # per axis: do not cross a boundary at or after this parameter (t_stop, or biased t_end)
-    t_end: float  # parameter of the end point
+    t_last: wp.vec3  # per axis: cross no boundary at or after this (the grid exit / segment end, or biased t_end)
     has_end: int  # 1: the segment ends inside the grid, the end cell gets c_occ
     alive: int  # 0 once the traversal is over
 
@@ -47,7 +45,6 @@ def dda_begin(o: wp.vec3, d: wp.vec3, t_end: float, is_hit: int, lo: wp.vec3, cs
     s = Dda()
     s.alive = 0
     s.has_end = 0
-    s.t_end = t_end
     t0 = float(0.0)
     t1 = t_end
     hi = lo + float(res) * cs
@@ -63,7 +60,6 @@ def dda_begin(o: wp.vec3, d: wp.vec3, t_end: float, is_hit: int, lo: wp.vec3, cs
     if t0 >= t1:
         return s
     s.alive = 1
-    s.t_stop = t1
     if is_hit != 0 and t_end <= t1:
         s.has_end = 1
     p = o + t0 * d
@@ -262,7 +258,7 @@ def trace(
         tly = s.t_last[1]
         tlz = s.t_last[2]
         lin = s.cell[0] + res * (s.cell[1] + res * s.cell[2])
-        last = int(1)  # the loop ended at t_stop (not by leaving the grid): lin is the last cell
+        last = int(1)  # the loop ended at t_last (not by leaving the grid): lin is the last cell
         for _it in range(3 * res + 3):
             if m >= cells.shape[1] - 1:
                 break
