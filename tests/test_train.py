@@ -72,9 +72,12 @@ def test_resume_continues_iterations_and_optimizer(runs):
     assert find_checkpoint(os.path.dirname(os.path.dirname(first)), "nbv_houses") == os.path.join(second, "model_3.pt")
 
 
-def test_per_iteration_line(tmp_path, capsys):
-    train.main([*TINY, "--log_root", str(tmp_path), "--max_iterations", "1"])
+def test_per_iteration_line_and_cpu_defaults(tmp_path, capsys):
+    log_dir = train.main([*TINY[2:], "--log_root", str(tmp_path), "--max_iterations", "1"])  # no --num_envs
     out = capsys.readouterr().out
+    assert "Running on CPU: 16 envs" in out
+    with open(os.path.join(log_dir, "config.yaml")) as f:
+        assert yaml.safe_load(f)["task_cfg"]["env"]["num_envs"] == 16
     line = [ln for ln in out.splitlines() if ln.startswith("[it 1/1]")][0]
     for word in ("env-steps/s", "coverage", "AUC", "reward", "collisions/ep"):
         assert word in line
