@@ -143,6 +143,10 @@ def run(args) -> dict:
     cell = wp.vec3(*((np.asarray(cfg.grid_hi) - np.asarray(cfg.grid_lo)) / cfg.grid_res))
     grid = wp.zeros((n, cfg.grid_res**3), dtype=wp.int32, device=device)
     casts, ddas = [], []
+    pool = sim.pool
+    fine_args = [sim._scene_ids, pool.fine_origin, pool.fine_size, pool.fine_dims, pool.brick_dims, pool.brick_table,
+                 pool.brick_table_offset, pool.brick_mask, pool.brick_base, pool.brick_offset, sim._seen_bits,
+                 sim._seen_count]  # unused: mark_fine = 0
     for cams in (cams_b, cams_a):
         depth = wp.zeros((n, r, r), dtype=wp.float32, device=device)
         casts.append(wp.launch(camera.cast_depth, (n, r, r), [cams, sim._scene_ids, sim.pool.mesh_ids,
@@ -150,7 +154,8 @@ def run(args) -> dict:
         casts[-1].launch()
         ddas.append(wp.launch(occupancy.integrate, (n, r, r), [sim._ones, cams, depth, r, float(cfg.far),
                                                                int(cfg.integrate_misses), lo, cell, cfg.grid_res,
-                                                               int(cfg.c_free), int(cfg.c_occ), 0, grid],
+                                                               int(cfg.c_free), int(cfg.c_occ), 0, grid,
+                                                               0, *fine_args],
                               device=device, record_cmd=True))
 
     def two(cmds):

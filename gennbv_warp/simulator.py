@@ -40,7 +40,12 @@ class SimCfg:
     l_max: int = 100
     occ_threshold: float = 0.5  # occupied: probability > threshold
     integrate_misses: bool = True  # a miss marks free cells until it leaves the grid
-    integrate_res: int | None = None  # None: traverse every pixel's ray; else a strided integrate_res^2 subset
+    # Free-space integration: None traverses every pixel's ray; an int r traverses a strided grid of
+    # rays_res() = min(res, max(r, ceil(res / integrate_max_block))) rays per axis, each standing for its pixel block
+    # (every hit pixel still adds c_occ to its end cell). Default: 32 (2 x 2 px blocks at 64^2; coverage within
+    # ~0.3 point of per-ray), and blocks of at most 8 x 8 px at larger res (400^2: 50^2 rays). Smaller res: every pixel.
+    integrate_res: int | None = 32
+    integrate_max_block: int | None = 8  # pixels per block side at most (None: no limit)
     integrate_weight_free: bool = True  # with integrate_res: a traversed ray's c_free counts for its pixel block
     collision_radius: float = 0.5
     collision_substep: float = 0.5  # sphere-tracing floor step, in radii
@@ -57,8 +62,10 @@ class SimCfg:
             raise ValueError("res, obs_res, grid_res and num_frames must be >= 1")
         if not 0.0 < self.fov_deg < 180.0:
             raise ValueError(f"fov_deg must be in (0, 180), got {self.fov_deg}")
-        if self.integrate_res is not None and not 1 <= self.integrate_res <= self.res:
-            raise ValueError(f"integrate_res must be in [1, res={self.res}] or None, got {self.integrate_res}")
+        if self.integrate_res is not None and self.integrate_res < 1:
+            raise ValueError(f"integrate_res must be >= 1 or None, got {self.integrate_res}")
+        if self.integrate_max_block is not None and self.integrate_max_block < 1:
+            raise ValueError(f"integrate_max_block must be >= 1 or None, got {self.integrate_max_block}")
         if not 0.0 < self.occ_threshold < 1.0:
             raise ValueError(f"occ_threshold must be in (0, 1), got {self.occ_threshold}")
         if self.l_min > 0 or self.l_max < 0:
@@ -67,6 +74,15 @@ class SimCfg:
             raise ValueError(f"grid_hi {self.grid_hi} must exceed grid_lo {self.grid_lo}")
         if self.collision_radius <= 0.0 or not 0.0 < self.collision_substep <= 1.0:
             raise ValueError("collision_radius must be > 0 and collision_substep in (0, 1]")
+
+    def rays_res(self) -> int:
+        """Rays traversed per image axis by the integration (``res`` = every pixel), see ``integrate_res``."""
+        if self.integrate_res is None:
+            return self.res
+        r = self.integrate_res
+        if self.integrate_max_block is not None:
+            r = max(r, -(-self.res // self.integrate_max_block))
+        return min(self.res, r)
 
 
 def _vec3(t) -> wp.vec3:
@@ -84,8 +100,9 @@ class Simulator:
 
     Attributes are zero-copy torch views on ``self.device`` (see docs/architecture.md): ``poses``, ``depth``,
     ``gray``, ``frames``, ``log_odds``, ``coverage``, ``surface_coverage``, ``collided``, ``scene_ids``. The derived
-    views ``hits``, ``voxel_class``, ``occupancy_prob`` and ``gt_mask`` are allocated on first access (their memory
-    is only spent if used) and kept current by every later ``reset``/``step``.
+    views ``hits``, ``occupancy_prob`` and ``gt_mask`` are allocated on first access (their memory is only spent if
+    used) and kept current by every later ``reset``/``step``; ``bind_occupancy_prob`` makes the step write the
+    probability into a caller's buffer instead. ``voxel_class`` is computed from ``log_odds`` on access.
     """
 
     def __init__(self, scenes: Sequence[Scene] | ScenePool, num_envs: int, cfg: SimCfg | None = None,
@@ -109,7 +126,7 @@ class Simulator:
         r, o, k, gr = cfg.res, cfg.obs_res, cfg.num_frames, cfg.grid_res
         self._gray_in_frames = cfg.res == cfg.obs_res
         self._tan_half = math.tan(math.radians(cfg.fov_deg) / 2.0)
-        self._rays_res = cfg.integrate_res or cfg.res
+        self._rays_res = cfg.rays_res()
         self._grid_lo = _vec3(cfg.grid_lo)
         self._cell = _vec3((np.asarray(cfg.grid_hi, np.float64) - np.asarray(cfg.grid_lo, np.float64)) / gr)
         p = cfg.occ_threshold
@@ -146,12 +163,11 @@ class Simulator:
         self._frames_2d = self._frames.reshape((n, k * o * o))
         self._dummy3 = wp.zeros((1, 1, 1), dtype=f32, device=self.device)
         self._dummy_hits = wp.zeros((1, 1, 1), dtype=wp.vec3, device=self.device)
-        self._dummy_i2 = wp.zeros((1, 1), dtype=i32, device=self.device)
-        self._dummy_f2 = wp.zeros((1, 1), dtype=f32, device=self.device)
+        self._dummy_f4 = wp.zeros((1, 1, 1, 1), dtype=f32, device=self.device)
         lut = np.arange(cfg.l_min, cfg.l_max + 1, dtype=np.float64) * cfg.logodds_unit
         self._prob_lut = wp.array((1.0 / (1.0 + np.exp(-lut))).astype(np.float32), device=self.device)
-        self._hits = self._voxel_class = self._occupancy_prob = self._gt_mask = None
-        self._hits_t = self._voxel_class_t = self._occupancy_prob_t = self._gt_mask_t = None
+        self._hits = self._occupancy_prob = self._gt_mask = None
+        self._hits_t = self._occupancy_prob_t = self._gt_mask_t = None
 
         t = wp.to_torch
         self.poses = t(self._poses)
@@ -200,12 +216,9 @@ class Simulator:
                 _vec3(cfg.light_pos), self._cams])),
             ("cast", self._launch(camera.cast, (n, res, res), [
                 active, self._cams, self._scene_ids, pool.mesh_ids, pool.face_albedo, pool.face_offset,
-                pool.fine_origin, pool.fine_size, pool.fine_dims, pool.brick_dims, pool.brick_table,
-                pool.brick_table_offset, pool.brick_mask, pool.brick_base, pool.brick_offset, float(cfg.far),
-                float(cfg.ambient), int(self._gray_in_frames), int(self._hits is not None),
+                float(cfg.far), float(cfg.ambient), int(self._gray_in_frames), int(self._hits is not None),
                 self._depth, self._gray if self._gray is not None else self._dummy3,
-                self._frames, self._hits if self._hits is not None else self._dummy_hits,
-                self._seen_bits, self._seen_count])),
+                self._frames, self._hits if self._hits is not None else self._dummy_hits])),
         ]
         if not self._gray_in_frames:
             cmds.append(("downsample", self._launch(camera.downsample, (n, cfg.obs_res, cfg.obs_res),
@@ -214,13 +227,13 @@ class Simulator:
         cmds.append(("integrate", self._launch(occupancy.integrate, (n, rr, rr), [
             active, self._cams, self._depth, rr, float(cfg.far), int(cfg.integrate_misses),
             self._grid_lo, self._cell, int(cfg.grid_res), int(cfg.c_free), int(cfg.c_occ),
-            int(cfg.integrate_weight_free), self._log_odds_2d])))
+            int(cfg.integrate_weight_free), self._log_odds_2d, 1, self._scene_ids, pool.fine_origin, pool.fine_size,
+            pool.fine_dims, pool.brick_dims, pool.brick_table, pool.brick_table_offset, pool.brick_mask,
+            pool.brick_base, pool.brick_offset, self._seen_bits, self._seen_count])))
         cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
             active, self._log_odds_2d, self._gt_bits, int(cfg.l_min), int(cfg.l_max), self._l_occ, self._chunks,
-            int(self._voxel_class is not None), int(self._occupancy_prob is not None), self._prob_lut,
-            self._occ_count,
-            self._voxel_class.reshape((n, -1)) if self._voxel_class is not None else self._dummy_i2,
-            self._occupancy_prob.reshape((n, -1)) if self._occupancy_prob is not None else self._dummy_f2])))
+            int(self._occupancy_prob is not None), self._prob_lut, self._occ_count,
+            self._occupancy_prob if self._occupancy_prob is not None else self._dummy_f4])))
         cmds.append(("update_envs", self._launch(coverage.update_envs, n, [
             active, self._scene_ids, pool.fine_offset, self._gt_count, self._seen_count, self._occ_count,
             self._coverage, self._surface_coverage])))
@@ -279,7 +292,7 @@ class Simulator:
         """Recompute the derived views from the current state (after they appear or after load_state)."""
         if self._hits is not None:
             wp.launch(camera.backproject, self._depth.shape, [self._cams, self._depth, self._hits], device=self.device)
-        if self._voxel_class is not None or self._occupancy_prob is not None:
+        if self._occupancy_prob is not None:
             for name, cmd in self._step_cmds:
                 if name in ("update_cells", "update_envs"):
                     cmd.launch()
@@ -296,21 +309,43 @@ class Simulator:
 
     @property
     def voxel_class(self) -> torch.Tensor:
-        """[N, R, R, R] i32: 0 unknown, 1 free, 2 occupied."""
-        if self._voxel_class is None:
-            g = self.cfg.grid_res
-            self._materialize("voxel_class", (g, g, g), wp.int32)
-            self._voxel_class_t = wp.to_torch(self._voxel_class)
-        return self._voxel_class_t
+        """[N, R, R, R] i32: 0 unknown, 1 free, 2 occupied. Derived from ``log_odds`` on each access (a new tensor,
+        not a view: no buffer of its own and no work in the step)."""
+        lo = self.log_odds
+        return torch.where(lo > self._l_occ, 2, (lo != 0).to(torch.int32)).to(torch.int32)
 
     @property
     def occupancy_prob(self) -> torch.Tensor:
-        """[N, R, R, R] f32: sigmoid(log_odds * logodds_unit)."""
+        """[N, R, R, R] f32: sigmoid(log_odds * logodds_unit), written by every step: into the buffer bound with
+        ``bind_occupancy_prob``, else into the simulator's own buffer (allocated on first access)."""
         if self._occupancy_prob is None:
             g = self.cfg.grid_res
             self._materialize("occupancy_prob", (g, g, g), wp.float32)
             self._occupancy_prob_t = wp.to_torch(self._occupancy_prob)
         return self._occupancy_prob_t
+
+    def bind_occupancy_prob(self, out: torch.Tensor) -> None:
+        """Make every later ``reset`` / ``step`` write the occupancy probability straight into ``out`` (float32
+        [N, R, R, R] on ``self.device``, any strides, e.g. the channel view ``obs_grid[:, 0]`` of an observation
+        buffer) instead of a buffer of the simulator's own (which is freed and
+        no longer counted in ``bytes_per_env``). ``out`` is filled with the current state at once, the step graph is
+        re-captured, and ``occupancy_prob`` returns ``out`` from now on. Keep ``out`` alive while bound."""
+        g = self.cfg.grid_res
+        want = (self.num_envs, g, g, g)
+        if not isinstance(out, torch.Tensor):
+            raise TypeError(f"bind_occupancy_prob needs a torch.Tensor, got {type(out).__name__}")
+        if tuple(out.shape) != want:
+            raise ValueError(f"bind_occupancy_prob: out must have shape {list(want)} [N, R, R, R], "
+                             f"got {list(out.shape)}")
+        if out.dtype != torch.float32:
+            raise ValueError(f"bind_occupancy_prob: out must be float32, got {out.dtype}")
+        if out.device != self.torch_device:
+            raise ValueError(f"bind_occupancy_prob: out is on {out.device}, the simulator on {self.torch_device}")
+        self._per_env.pop("occupancy_prob", None)
+        self._occupancy_prob = wp.from_torch(out, dtype=wp.float32)
+        self._occupancy_prob_t = out
+        self._build_commands()
+        self._refresh_derived()
 
     @property
     def gt_mask(self) -> torch.Tensor:

@@ -178,15 +178,6 @@ def cast(
     mesh_ids: wp.array(dtype=wp.uint64),
     face_albedo: wp.array(dtype=wp.float32),
     face_offset: wp.array(dtype=wp.int32),
-    fine_origin: wp.array(dtype=wp.vec3),
-    fine_size: wp.array(dtype=wp.float32),
-    fine_dims: wp.array(dtype=wp.vec3i),
-    brick_dims: wp.array(dtype=wp.vec3i),
-    brick_table: wp.array(dtype=wp.int32),
-    brick_table_offset: wp.array(dtype=wp.int32),
-    brick_mask: wp.array(dtype=wp.uint64),
-    brick_base: wp.array(dtype=wp.int32),
-    brick_offset: wp.array(dtype=wp.int32),
     far: float,
     ambient: float,
     gray_in_frames: int,
@@ -195,12 +186,12 @@ def cast(
     gray: wp.array3d(dtype=wp.float32),
     frames: wp.array4d(dtype=wp.float32),
     hits: wp.array3d(dtype=wp.vec3),
-    seen_bits: wp.array2d(dtype=wp.int32),
-    seen_count: wp.array(dtype=wp.int32),
 ):
     """One thread per (env, row, col). Writes depth [N,H,W] (far on a miss) and the grey value (Lambert x albedo, 0 on
     a miss) either into gray [N,H,W] or, when gray_in_frames (res == obs_res), straight into frames[:, 0] after
-    shifting this pixel's frame ring. Marks the fine surface voxel of each hit in seen_bits and counts new ones."""
+    shifting this pixel's frame ring; with write_hits the world point into hits. The fine surface voxels of the hits
+    are marked by ``occupancy.integrate`` (which reads the depth per pixel block anyway), keeping this kernel close
+    to the bare cast."""
     n, i, j = wp.tid()
     if active[n] == 0:
         return
@@ -220,15 +211,6 @@ def cast(
             nrm = -nrm
         lam = wp.max(wp.dot(nrm, wp.normalize(cams[n, 8] - p_s)), 0.0)
         g = wp.clamp(face_albedo[face_offset[sc] + q.face] * (ambient + (1.0 - ambient) * lam), 0.0, 1.0)
-        k = fine_voxel_index(p_s, sc, fine_origin, fine_size, fine_dims, brick_dims, brick_table, brick_table_offset,
-                             brick_mask, brick_base, brick_offset)
-        if k >= 0:
-            word = k >> 5
-            bit = int(1) << (k & 31)
-            if (seen_bits[n, word] & bit) == 0:
-                old = wp.atomic_or(seen_bits, n, word, bit)
-                if (old & bit) == 0:
-                    wp.atomic_add(seen_count, n, 1)
     depth[n, i, j] = z
     if gray_in_frames != 0:
         for kk in range(frames.shape[1] - 1, 0, -1):

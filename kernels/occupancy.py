@@ -10,7 +10,7 @@ surface point on that face (floor), whichever side the ray comes from. Log-odds 
 
 import warp as wp
 
-from .camera import cam_ray
+from .camera import cam_ray, fine_voxel_index
 
 wp.set_module_options({"enable_backward": False})
 
@@ -158,6 +158,29 @@ def end_cell(cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, h: int, w:
     return ix + res * (iy + res * iz)
 
 
+END_SLOTS = 8  # distinct end cells a block thread sums in registers before flushing them with atomics
+vec_slots = wp.types.vector(length=END_SLOTS, dtype=wp.int32)
+
+
+@wp.func
+def flush_ends(log_odds: wp.array2d(dtype=wp.int32), n: int, cells: vec_slots, counts: vec_slots, used: int,
+               c_occ: int):
+    """One atomic per distinct end cell held in the slots: c_occ times its hit count."""
+    for u in range(used):
+        wp.atomic_add(log_odds, n, cells[u], c_occ * counts[u])
+
+
+@wp.func
+def mark_seen(k: int, n: int, seen_bits: wp.array2d(dtype=wp.int32), seen_count: wp.array(dtype=wp.int32)):
+    """Set bit k of env n's seen fine voxels; count it in seen_count[n] if it was not set yet."""
+    word = k >> 5
+    bit = int(1) << (k & 31)
+    if (seen_bits[n, word] & bit) == 0:
+        old = wp.atomic_or(seen_bits, n, word, bit)
+        if (old & bit) == 0:
+            wp.atomic_add(seen_count, n, 1)
+
+
 @wp.kernel
 def integrate(
     active: wp.array(dtype=wp.int32),
@@ -173,44 +196,81 @@ def integrate(
     c_occ: int,
     free_weighted: int,
     log_odds: wp.array2d(dtype=wp.int32),
+    mark_fine: int,
+    scene_ids: wp.array(dtype=wp.int32),
+    fine_origin: wp.array(dtype=wp.vec3),
+    fine_size: wp.array(dtype=wp.float32),
+    fine_dims: wp.array(dtype=wp.vec3i),
+    brick_dims: wp.array(dtype=wp.vec3i),
+    brick_table: wp.array(dtype=wp.int32),
+    brick_table_offset: wp.array(dtype=wp.int32),
+    brick_mask: wp.array(dtype=wp.uint64),
+    brick_base: wp.array(dtype=wp.int32),
+    brick_offset: wp.array(dtype=wp.int32),
+    seen_bits: wp.array2d(dtype=wp.int32),
+    seen_count: wp.array(dtype=wp.int32),
 ):
     """One thread per (env, a, b) of a rays_res x rays_res split of the depth image into pixel blocks (single
     pixels when rays_res == H). log_odds is the grid viewed as [N, R^3] (linear cell i + R (j + R k)), R = res.
 
     Every pixel: the DDA of its ray from the camera adds c_free to the cells before its end cell and c_occ to it.
-    Blocks (rays_res < H): every hit pixel of the block adds c_occ to its end cell (runs of equal cells in one
-    atomic); the block's centre ray alone is traversed and adds c_free, times the block's pixel count with
-    free_weighted, to the cells before its end."""
+    Blocks (rays_res < H): every hit pixel of the block adds c_occ to its end cell, summed per distinct cell in
+    END_SLOTS registers and added with one atomic per cell (the same integer sums as one atomic per pixel); the
+    block's centre ray alone is traversed and adds c_free, times the block's pixel count with free_weighted, to the
+    cells before its end.
+    With mark_fine, every hit pixel also marks the fine ground-truth voxel of its scene-frame hit point in
+    seen_bits and counts new ones in seen_count (a voxel repeated by the block's previous hit is skipped)."""
     n, a, b = wp.tid()
     if active[n] == 0:
         return
     h = depth.shape[1]
     w = depth.shape[2]
+    split = rays_res < h
     c_end = c_occ
     cf = c_free
-    if rays_res < h:
+    r0 = (a * h) // rays_res
+    r1 = ((a + 1) * h) // rays_res
+    q0 = (b * w) // rays_res
+    q1 = ((b + 1) * w) // rays_res
+    if split:
         c_end = 0
-        r0 = (a * h) // rays_res
-        r1 = ((a + 1) * h) // rays_res
-        q0 = (b * w) // rays_res
-        q1 = ((b + 1) * w) // rays_res
         if free_weighted != 0:
             cf = c_free * (r1 - r0) * (q1 - q0)
-        cur = int(-1)
-        cnt = int(0)
+    if split or mark_fine != 0:
+        sc = scene_ids[n]
+        o_s = cams[n, 4]
+        cells = vec_slots()
+        counts = vec_slots()
+        used = int(0)
+        prev_k = int(-1)
         for ii in range(r0, r1):
             for jj in range(q0, q1):
                 zz = depth[n, ii, jj]
                 if zz < far:
-                    c = end_cell(cams, n, ii, jj, h, w, zz, grid_lo, cell_size, res)
-                    if c != cur:
-                        if cur >= 0:
-                            wp.atomic_add(log_odds, n, cur, c_occ * cnt)
-                        cur = c
-                        cnt = 0
-                    cnt += 1
-        if cur >= 0:
-            wp.atomic_add(log_odds, n, cur, c_occ * cnt)
+                    if split:
+                        c = end_cell(cams, n, ii, jj, h, w, zz, grid_lo, cell_size, res)
+                        if c >= 0:
+                            slot = int(-1)
+                            for u in range(used):
+                                if cells[u] == c:
+                                    slot = u
+                            if slot < 0:
+                                if used == END_SLOTS:
+                                    flush_ends(log_odds, n, cells, counts, used, c_occ)
+                                    used = 0
+                                slot = used
+                                cells[slot] = c
+                                counts[slot] = 0
+                                used += 1
+                            counts[slot] = counts[slot] + 1
+                    if mark_fine != 0:
+                        p_s = o_s + zz * cam_ray(cams, n, 4, ii, jj, h, w)
+                        k = fine_voxel_index(p_s, sc, fine_origin, fine_size, fine_dims, brick_dims, brick_table,
+                                             brick_table_offset, brick_mask, brick_base, brick_offset)
+                        if k >= 0 and k != prev_k:
+                            mark_seen(k, n, seen_bits, seen_count)
+                            prev_k = k
+        flush_ends(log_odds, n, cells, counts, used, c_occ)
     i = ((2 * a + 1) * h) // (2 * rays_res)
     j = ((2 * b + 1) * w) // (2 * rays_res)
     z = depth[n, i, j]
@@ -219,10 +279,10 @@ def integrate(
         is_hit = 1
     elif integrate_misses == 0:
         return
-    s = dda_begin(cams[n, 0], cam_ray(cams, n, 0, i, j, h, w), z, is_hit, grid_lo, cell_size, res)
-    if s.alive == 0:
+    st = dda_begin(cams[n, 0], cam_ray(cams, n, 0, i, j, h, w), z, is_hit, grid_lo, cell_size, res)
+    if st.alive == 0:
         return
-    walk(s, res, n, cf, c_end, log_odds)
+    walk(st, res, n, cf, c_end, log_odds)
 
 
 @wp.kernel

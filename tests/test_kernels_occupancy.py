@@ -154,20 +154,36 @@ def replay(sim, grid, rr):
     np.clip(grid, cfg.l_min, cfg.l_max, out=grid)
 
 
+def max_end_cells_per_block(sim, rr):
+    """Most distinct end cells among the hit pixels of one rr x rr pixel block (numpy, float64)."""
+    cfg, res = sim.cfg, sim.cfg.res
+    o, d, t = segments(sim, res)
+    lo, cs = np.asarray(cfg.grid_lo), (np.asarray(cfg.grid_hi) - np.asarray(cfg.grid_lo)) / cfg.grid_res
+    cell = np.floor((o + t[..., None] * d - lo) / cs + occupancy.END_BIAS).astype(int)
+    lin = cell[..., 0] + cfg.grid_res * (cell[..., 1] + cfg.grid_res * cell[..., 2])
+    inside = (t < cfg.far) & np.all((cell >= 0) & (cell < cfg.grid_res), -1)
+    rows = (np.arange(res) * rr) // res
+    block = (rows[:, None] * rr + rows[None, :]).reshape(-1)
+    return max(len(set(lin[e][inside[e] & (block == k)].tolist())) for e in range(len(t)) for k in range(rr * rr))
+
+
 def classes(grid, cfg):
     lp = np.log(cfg.occ_threshold / (1 - cfg.occ_threshold))
     occ = grid * cfg.logodds_unit > lp + 1e-12
     return np.where(occ, 2, np.where(grid != 0, 1, 0))
 
 
-@pytest.mark.parametrize("integrate_res,integrate_misses,grid_res,c_free,weight", [
-    (None, True, 12, -1, True), (6, False, 10, -3, True), (8, True, 12, -1, False)])
-def test_log_odds_match_numpy_replay(integrate_res, integrate_misses, grid_res, c_free, weight):
+# (integrate_res 2, no block limit: 8 x 8 px blocks with more distinct end cells than the END_SLOTS registers)
+@pytest.mark.parametrize("integrate_res,integrate_misses,grid_res,c_free,weight,max_block", [
+    (None, True, 12, -1, True, 8), (6, False, 10, -3, True, 8), (8, True, 12, -1, False, 8),
+    (2, True, 12, -1, True, None)])
+def test_log_odds_match_numpy_replay(integrate_res, integrate_misses, grid_res, c_free, weight, max_block):
     cfg = SimCfg(res=16, obs_res=16, grid_res=grid_res, integrate_res=integrate_res, integrate_misses=integrate_misses,
                  integrate_weight_free=weight, c_free=c_free, c_occ=20, l_min=-30, l_max=45,
-                 grid_lo=(-8.0, -8.0, 0.0), grid_hi=(8.0, 8.0, 9.0))
+                 grid_lo=(-8.0, -8.0, 0.0), grid_hi=(8.0, 8.0, 9.0), integrate_max_block=max_block)
     sim = Simulator(scenes(), 2, cfg)
-    rr = integrate_res or cfg.res
+    rr = cfg.rays_res()
+    assert rr == (integrate_res or cfg.res)
     rng = np.random.default_rng(2)
     grid = np.zeros((2, grid_res**3), np.int64)
     poses0 = torch.tensor([[6.0, 1.0, 5.0, -0.6, math.pi], [-1.0, -6.5, 4.0, -0.4, math.pi / 2]])
@@ -179,6 +195,8 @@ def test_log_odds_match_numpy_replay(integrate_res, integrate_misses, grid_res, 
         poses = np.c_[cam, -np.arctan2(cam[:, 2] - 1.5, 6.5) + rng.uniform(-0.2, 0.2, 2), ang + math.pi]
         sim.step(torch.as_tensor(poses, dtype=torch.float32))
         replay(sim, grid, rr)
+    if max_block is None:  # the register slots overflowed (flushed mid-block) in some block of the last view
+        assert max_end_cells_per_block(sim, rr) > occupancy.END_SLOTS
     got = sim.log_odds.numpy().reshape(2, -1)
     # the replay indexes cells i + R (j + R k); the view is [n, k, j, i] of the same linear order
     np.testing.assert_array_equal(got, grid)

@@ -138,7 +138,9 @@ def test_buffers_views_and_memory(pool):
 
 def test_errors(pool):
     with pytest.raises(ValueError):
-        SimCfg(integrate_res=100, res=64).validate()
+        SimCfg(integrate_res=0).validate()
+    with pytest.raises(ValueError):
+        SimCfg(integrate_max_block=0).validate()
     sim = Simulator(pool, 2, SimCfg(res=8, obs_res=8))
     with pytest.raises(ValueError):
         sim.step(torch.zeros(3, 5))
@@ -146,6 +148,66 @@ def test_errors(pool):
         sim.reset(scene_ids=[5, 0])
     with pytest.raises(ValueError):
         sim.load_state(sim, torch.tensor([0]))
+
+
+def test_integrate_res_rule():
+    assert SimCfg().rays_res() == 32  # the default at 64^2: 2 x 2 px blocks
+    assert SimCfg(res=16).rays_res() == 16 and SimCfg(integrate_res=None).rays_res() == 64
+    assert SimCfg(res=400).rays_res() == 50  # blocks of at most 8 x 8 px
+    assert SimCfg(res=400, integrate_max_block=None).rays_res() == 32
+    assert SimCfg(res=400, integrate_res=100).rays_res() == 100
+
+
+def test_strided_integration_marks_the_same_fine_voxels(pool, cfg):
+    """The fine surface voxels are marked per hit pixel inside the integration's pixel blocks: the seen sets do not
+    depend on integrate_res (the per-pixel run is checked against trimesh in test_kernels_coverage)."""
+    sims = [Simulator(pool, N, SimCfg(res=20, obs_res=10, grid_res=12, num_frames=3, integrate_res=r))
+            for r in (None, 4, 7)]
+    for s in sims:
+        s.reset(**RESET)
+        for k in range(2):
+            s.step(orbit(k))
+    for s in sims[1:]:
+        assert torch.equal(s.surface_coverage, sims[0].surface_coverage)
+        for e in range(N):
+            np.testing.assert_array_equal(s.seen_fine_voxels(e), sims[0].seen_fine_voxels(e))
+    assert torch.all(sims[0].surface_coverage > 0.02)
+
+
+def test_bind_occupancy_prob(pool, cfg):
+    g = cfg.grid_res
+    a = Simulator(pool, N, cfg)
+    b = Simulator(pool, N, cfg)
+    for s in (a, b):
+        s.reset(**RESET)
+        s.step(orbit(0))
+    prob_a = a.occupancy_prob  # a's own buffer
+    b.capture_graph()
+    core = b.bytes_per_env()
+    obs = torch.full((N, 4, g, g, g), -7.0)
+    b.bind_occupancy_prob(obs[:, 0])  # a strided view: written in place, filled at once
+    assert b.bytes_per_env() == core and b.occupancy_prob.data_ptr() == obs.data_ptr()
+    ref = 1.0 / (1.0 + np.exp(-b.log_odds.numpy().astype(np.float64) * cfg.logodds_unit))
+    np.testing.assert_allclose(obs[:, 0].numpy(), ref, rtol=1e-6)
+    for k in (1, 2):  # the (re-captured) graph replay and a partial reset write into the bound view
+        a.step(orbit(k))
+        b.step(orbit(k))
+        assert torch.equal(obs[:, 0], prob_a)
+    a.reset(env_ids=torch.tensor([2]))
+    b.reset(env_ids=torch.tensor([2]))
+    assert torch.equal(obs[:, 0], prob_a) and torch.all(obs[:, 1:] == -7.0)
+    np.testing.assert_array_equal(b.voxel_class.numpy(), np.where(b.log_odds.numpy() > 0, 2,
+                                                                   (b.log_odds.numpy() != 0).astype(int)))
+    # a's own buffer is counted; binding it away frees it from the count
+    own = a.bytes_per_env()
+    a.bind_occupancy_prob(torch.zeros(N, g, g, g))
+    assert a.bytes_per_env() == own - 4 * g**3
+    with pytest.raises(ValueError, match="shape"):
+        b.bind_occupancy_prob(torch.zeros(N, g, g, g + 1))
+    with pytest.raises(ValueError, match="float32"):
+        b.bind_occupancy_prob(torch.zeros(N, g, g, g, dtype=torch.float16))
+    with pytest.raises(TypeError):
+        b.bind_occupancy_prob(np.zeros((N, g, g, g), np.float32))
 
 
 def test_bench_json(tmp_path):
