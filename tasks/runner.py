@@ -66,7 +66,7 @@ class NBVLogger(Logger):
         print(
             f"[it {it + 1}/{total_it}] {fps:,.0f} env-steps/s | coverage {means['Episode/coverage']:.3f} | "
             f"AUC {means['Episode/auc']:.3f} | reward {reward:.2f} | collisions/ep {means['Episode/collisions']:.2f}"
-            f" | lr {learning_rate:.1e} | {collect_time + learn_time:.1f} s",
+            f" | lr {learning_rate:.1e} | {collect_time + learn_time:.2f} s (collect {collect_time:.2f}, learn {learn_time:.2f})",
             flush=True,
         )
 
