@@ -3,6 +3,12 @@ per-ray atomic DDA over the same rays, same run, same device).
 
     python -m gennbv_warp.bench [--device D] [--num_envs N] [--res R] [--json FILE] [--integrate_res r]
                                 [--grid_res G] [--graph/--no-graph] [--iters I] [--scenes S] [--primitives]
+                                [--per_ray_reference/--no-per_ray_reference] [--obs_grid/--no-obs_grid]
+
+``--integrate_res`` defaults to SimCfg's (32, blocks of at most 8 x 8 px at larger res; 0 = every pixel). With
+``--per_ray_reference`` (default) a strided integration is checked against the per-ray one (``coverage_delta``).
+With ``--obs_grid`` (default) the occupancy probability is written into a task-like observation buffer
+[N, 4, R, R, R] bound with ``Simulator.bind_occupancy_prob`` (not counted in the simulator's bytes per env).
 
 Cameras sit 9-12 m from the scene centre, aimed at it. The step alternates between two such pose sets, so every
 step moves every camera (and the collision check sweeps a real move).
@@ -120,13 +126,19 @@ def run(args) -> dict:
     print(f"[bench] building {args.scenes} scenes ...", flush=True)
     scenes, kind = build_scenes(args.scenes, args.primitives)
     tris = [s.num_triangles for s in scenes]
-    cfg = SimCfg(res=args.res, grid_res=args.grid_res, integrate_res=args.integrate_res, use_graph=args.graph)
+    cfg = SimCfg(res=args.res, grid_res=args.grid_res, use_graph=args.graph)
+    if args.integrate_res is not None:
+        cfg = dataclasses.replace(cfg, integrate_res=args.integrate_res or None)
+    rays_res = cfg.rays_res()
     print(f"[bench] {kind}: {len(scenes)} scenes, {np.mean(tris):.0f} triangles on average; "
           f"{args.num_envs} envs at {args.res}^2 on {device} ...", flush=True)
     sim = Simulator(scenes, args.num_envs, cfg, str(device))
     bytes_core = sim.bytes_per_env()
-    if args.obs_grid:
-        _ = sim.occupancy_prob  # the task's grid observation, assembled in the step
+    obs_grid = None
+    if args.obs_grid:  # the task's grid observation: the step writes the probability into channel 0
+        g = cfg.grid_res
+        obs_grid = torch.zeros((args.num_envs, 4, g, g, g), dtype=torch.float32, device=sim.torch_device)
+        sim.bind_occupancy_prob(obs_grid[:, 0])
     if not args.graph:
         sim.release_graph()
     rng = np.random.default_rng(0)
@@ -186,9 +198,10 @@ def run(args) -> dict:
     del casts, ddas, grid
 
     cov_delta = None
-    if args.integrate_res is not None and args.coverage_envs > 0:
-        print("[bench] coverage of the strided integration vs every pixel ...", flush=True)
-        cov_delta = coverage_delta(scenes, cfg, str(device), min(args.num_envs, args.coverage_envs))
+    if rays_res < r and args.per_ray_reference and args.coverage_envs > 0:
+        print(f"[bench] coverage of the strided integration vs every pixel ({min(n, args.coverage_envs)} envs) ...",
+              flush=True)
+        cov_delta = coverage_delta(sim.pool, cfg, str(device), min(args.num_envs, args.coverage_envs))
 
     rays = n * r * r
     yardstick_ms = bare_cast_ms + bare_dda_ms
@@ -199,7 +212,7 @@ def run(args) -> dict:
         "res": r,
         "obs_res": cfg.obs_res,
         "grid_res": cfg.grid_res,
-        "integrate_res": args.integrate_res,
+        "integrate_res": rays_res,
         "graph": bool(sim._graph is not None),
         "scenes": kind,
         "num_scenes": len(scenes),
@@ -216,6 +229,8 @@ def run(args) -> dict:
         "env_steps_per_s": n / step_ms * 1e3,
         "bytes_per_env": sim.bytes_per_env(),
         "bytes_per_env_core": bytes_core,
+        "bytes_per_env_buffers": sim.bytes_per_env_by_buffer(),
+        "obs_grid_bytes_per_env": (obs_grid[0].numel() * 4) if obs_grid is not None else 0,
         "coverage_delta": cov_delta,
     }
     out["targets"] = {name: ok for name, ok in targets(out)}
@@ -238,6 +253,10 @@ def report(out: dict) -> str:
                  f"({out['yardstick_env_steps_per_s']:.3g} env-steps/s)")
     lines.append(f"memory: {out['bytes_per_env'] / 1024:.1f} KiB per env ({out['bytes_per_env']:.0f} B; core "
                  f"state without derived views {out['bytes_per_env_core']:.0f} B)")
+    lines.append("  by buffer (B/env): " + ", ".join(f"{k} {v:.0f}" for k, v in out["bytes_per_env_buffers"].items()
+                                                     if v >= 64) + ", others < 64 each")
+    if out["obs_grid_bytes_per_env"]:
+        lines.append(f"  (the caller's bound grid observation, not counted: {out['obs_grid_bytes_per_env']} B/env)")
     if out["coverage_delta"] is not None:
         lines.append(f"coverage, integrate_res {out['integrate_res']} vs every pixel: mean |delta| = "
                      f"{100 * out['coverage_delta']:.2f} points")
@@ -260,7 +279,7 @@ def targets(out: dict) -> list[tuple[str, bool]]:
     if out["coverage_delta"] is not None:
         t.append(("coverage within 1 point of per-ray", out["coverage_delta"] <= 0.01))
     if out["res"] == 64 and out["grid_res"] == 20:
-        t.append(("<= 100 KB per env (core state)", out["bytes_per_env_core"] <= 100_000))
+        t.append(("<= 100 KB per env (simulator buffers)", out["bytes_per_env"] <= 100_000))
     return t
 
 
@@ -270,11 +289,14 @@ def main(argv=None) -> int:
     ap.add_argument("--num_envs", type=int, default=None, help="default: 4096 on CUDA, 64 on CPU")
     ap.add_argument("--res", type=int, default=64)
     ap.add_argument("--integrate_res", type=int, default=None,
-                    help="integrate a strided integrate_res^2 subset of the rays (default: all up to 64^2, else 64)")
+                    help="integrate a strided integrate_res^2 subset of the rays (default: SimCfg's rule, 32 or blocks "
+                         "of at most 8 x 8 px; 0: every pixel)")
     ap.add_argument("--grid_res", type=int, default=20)
     ap.add_argument("--graph", action=argparse.BooleanOptionalAction, default=True, help="CUDA graph (CUDA only)")
     ap.add_argument("--obs_grid", action=argparse.BooleanOptionalAction, default=True,
-                    help="assemble the grid observation (occupancy_prob) in the step, as the task does")
+                    help="write the grid observation (occupancy probability) into a bound task-like buffer")
+    ap.add_argument("--per_ray_reference", action=argparse.BooleanOptionalAction, default=True,
+                    help="check a strided integration's coverage against the per-ray one (coverage_delta)")
     ap.add_argument("--iters", type=int, default=None, help="timed repetitions (default: 50 on CUDA, 5 on CPU)")
     ap.add_argument("--scenes", type=int, default=4)
     ap.add_argument("--primitives", action="store_true", help="merged trimesh primitives instead of houses")
@@ -287,10 +309,6 @@ def main(argv=None) -> int:
         args.num_envs = 4096 if cuda else 64
     if args.iters is None:
         args.iters = 50 if cuda else 4
-    if args.integrate_res is None and args.res > 64:
-        args.integrate_res = 64
-    if args.integrate_res is not None and args.integrate_res >= args.res:
-        args.integrate_res = None
     out = run(args)
     print(report(out))
     if args.json:

@@ -202,6 +202,11 @@ class Simulator:
         """Device bytes of all per-env buffers allocated so far, divided by N (the pool is shared, not counted)."""
         return sum(a.capacity for a in self._per_env.values()) / self.num_envs
 
+    def bytes_per_env_by_buffer(self) -> dict[str, float]:
+        """``bytes_per_env`` broken down by buffer name (largest first)."""
+        b = {k: a.capacity / self.num_envs for k, a in self._per_env.items()}
+        return dict(sorted(b.items(), key=lambda kv: -kv[1]))
+
     def _launch(self, kernel, dim, inputs):
         return wp.launch(kernel, dim=dim, inputs=inputs, device=self.device, record_cmd=True)
 

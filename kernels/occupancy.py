@@ -165,9 +165,11 @@ vec_slots = wp.types.vector(length=END_SLOTS, dtype=wp.int32)
 @wp.func
 def flush_ends(log_odds: wp.array2d(dtype=wp.int32), n: int, cells: vec_slots, counts: vec_slots, used: int,
                c_occ: int):
-    """One atomic per distinct end cell held in the slots: c_occ times its hit count."""
-    for u in range(used):
-        wp.atomic_add(log_odds, n, cells[u], c_occ * counts[u])
+    """One atomic per distinct end cell held in the first ``used`` slots: c_occ times its hit count. (Loops over
+    the constant END_SLOTS unroll, so the slots are indexed statically and stay in registers.)"""
+    for u in range(END_SLOTS):
+        if u < used:
+            wp.atomic_add(log_odds, n, cells[u], c_occ * counts[u])
 
 
 @wp.func
@@ -251,18 +253,22 @@ def integrate(
                         c = end_cell(cams, n, ii, jj, h, w, zz, grid_lo, cell_size, res)
                         if c >= 0:
                             slot = int(-1)
-                            for u in range(used):
-                                if cells[u] == c:
+                            for u in range(END_SLOTS):
+                                if u < used and cells[u] == c:
                                     slot = u
                             if slot < 0:
                                 if used == END_SLOTS:
                                     flush_ends(log_odds, n, cells, counts, used, c_occ)
                                     used = 0
                                 slot = used
-                                cells[slot] = c
-                                counts[slot] = 0
                                 used += 1
-                            counts[slot] = counts[slot] + 1
+                                for u in range(END_SLOTS):
+                                    if u == slot:
+                                        cells[u] = c
+                                        counts[u] = 0
+                            for u in range(END_SLOTS):
+                                if u == slot:
+                                    counts[u] = counts[u] + 1
                     if mark_fine != 0:
                         p_s = o_s + zz * cam_ray(cams, n, 4, ii, jj, h, w)
                         k = fine_voxel_index(p_s, sc, fine_origin, fine_size, fine_dims, brick_dims, brick_table,
