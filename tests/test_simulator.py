@@ -228,4 +228,9 @@ def test_bench_json(tmp_path):
     assert out["env_steps_per_s"] == pytest.approx(3 / out["step_ms"] * 1e3)
     assert out["rays_per_s"] == pytest.approx(out["env_steps_per_s"] * 16 * 16)
     assert out["step_to_cast_ratio"] == pytest.approx(out["step_ms"] / out["bare_cast_ms"])
-    assert 0.0 <= out["coverage_delta"] <= 1.0 and out["bytes_per_env"] > out["bytes_per_env_core"] > 0
+    assert 0.0 <= out["coverage_delta"] <= 1.0
+    # the grid observation is bound to the bench's own buffer: the simulator's bytes stay its core state
+    own = sum(out["bytes_per_env_buffers"].values())
+    assert out["bytes_per_env"] == out["bytes_per_env_core"] == pytest.approx(own)
+    assert out["obs_grid_bytes_per_env"] == 4 * 4 * 20**3
+    assert isinstance(out["targets"], dict) and "CPU step <= 1.5 x bare cast" in out["targets"]
