@@ -163,10 +163,10 @@ class Simulator:
         self._frames_2d = self._frames.reshape((n, k * o * o))
         self._dummy3 = wp.zeros((1, 1, 1), dtype=f32, device=self.device)
         self._dummy_hits = wp.zeros((1, 1, 1), dtype=wp.vec3, device=self.device)
-        self._dummy_f4 = wp.zeros((1, 1, 1, 1), dtype=f32, device=self.device)
+        self._dummy_f2 = wp.zeros((1, 1), dtype=f32, device=self.device)
         lut = np.arange(cfg.l_min, cfg.l_max + 1, dtype=np.float64) * cfg.logodds_unit
         self._prob_lut = wp.array((1.0 / (1.0 + np.exp(-lut))).astype(np.float32), device=self.device)
-        self._hits = self._occupancy_prob = self._gt_mask = None
+        self._hits = self._occupancy_prob = self._occupancy_prob_2d = self._gt_mask = None
         self._hits_t = self._occupancy_prob_t = self._gt_mask_t = None
 
         t = wp.to_torch
@@ -238,7 +238,7 @@ class Simulator:
         cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
             active, self._log_odds_2d, self._gt_bits, int(cfg.l_min), int(cfg.l_max), self._l_occ, self._chunks,
             int(self._occupancy_prob is not None), self._prob_lut, self._occ_count,
-            self._occupancy_prob if self._occupancy_prob is not None else self._dummy_f4])))
+            self._occupancy_prob_2d if self._occupancy_prob is not None else self._dummy_f2])))
         cmds.append(("update_envs", self._launch(coverage.update_envs, n, [
             active, self._scene_ids, pool.fine_offset, self._gt_count, self._seen_count, self._occ_count,
             self._coverage, self._surface_coverage])))
@@ -325,16 +325,23 @@ class Simulator:
         ``bind_occupancy_prob``, else into the simulator's own buffer (allocated on first access)."""
         if self._occupancy_prob is None:
             g = self.cfg.grid_res
-            self._materialize("occupancy_prob", (g, g, g), wp.float32)
-            self._occupancy_prob_t = wp.to_torch(self._occupancy_prob)
+            self._set_occupancy_prob(wp.to_torch(self._alloc("occupancy_prob", (g, g, g), wp.float32)))
         return self._occupancy_prob_t
+
+    def _set_occupancy_prob(self, out: torch.Tensor) -> None:
+        self._occupancy_prob_t = out
+        self._occupancy_prob = wp.from_torch(out, dtype=wp.float32)
+        self._occupancy_prob_2d = wp.from_torch(out.view(self.num_envs, -1), dtype=wp.float32)
+        self._build_commands()
+        self._refresh_derived()
 
     def bind_occupancy_prob(self, out: torch.Tensor) -> None:
         """Make every later ``reset`` / ``step`` write the occupancy probability straight into ``out`` (float32
-        [N, R, R, R] on ``self.device``, any strides, e.g. the channel view ``obs_grid[:, 0]`` of an observation
-        buffer) instead of a buffer of the simulator's own (which is freed and
-        no longer counted in ``bytes_per_env``). ``out`` is filled with the current state at once, the step graph is
-        re-captured, and ``occupancy_prob`` returns ``out`` from now on. Keep ``out`` alive while bound."""
+        [N, R, R, R] on ``self.device`` whose [R, R, R] part is contiguous, any stride between envs, e.g. the
+        channel view ``obs_grid[:, 0]`` of an observation buffer [N, C, R, R, R]) instead of a buffer of the
+        simulator's own (which is freed and no longer counted in ``bytes_per_env``). ``out`` is filled with the
+        current state at once, the step graph is re-captured, and ``occupancy_prob`` returns ``out`` from now on.
+        Keep ``out`` alive while bound."""
         g = self.cfg.grid_res
         want = (self.num_envs, g, g, g)
         if not isinstance(out, torch.Tensor):
@@ -346,11 +353,13 @@ class Simulator:
             raise ValueError(f"bind_occupancy_prob: out must be float32, got {out.dtype}")
         if out.device != self.torch_device:
             raise ValueError(f"bind_occupancy_prob: out is on {out.device}, the simulator on {self.torch_device}")
+        try:
+            out.view(self.num_envs, -1)
+        except RuntimeError:
+            raise ValueError("bind_occupancy_prob: out's [R, R, R] part must be contiguous (a channel view such as "
+                             f"obs_grid[:, 0] is), got strides {out.stride()}") from None
         self._per_env.pop("occupancy_prob", None)
-        self._occupancy_prob = wp.from_torch(out, dtype=wp.float32)
-        self._occupancy_prob_t = out
-        self._build_commands()
-        self._refresh_derived()
+        self._set_occupancy_prob(out)
 
     @property
     def gt_mask(self) -> torch.Tensor:

@@ -69,16 +69,15 @@ def update_cells(
     write_prob: int,
     prob_lut: wp.array(dtype=wp.float32),
     occ_count: wp.array(dtype=wp.int32),
-    occupancy_prob: wp.array4d(dtype=wp.float32),
+    occupancy_prob: wp.array2d(dtype=wp.float32),
 ):
     """dim (N, chunks), grid viewed as [N, R^3]: clamp the log-odds to [l_min, l_max]; count occupied (L > l_occ)
     ground-truth cells into occ_count[n] (zero on entry); with write_prob write the occupancy probability
-    prob_lut[L - l_min] (sigmoid(L * logodds_unit) tabulated over [l_min, l_max]) into occupancy_prob [N, R, R, R]
-    ([n, k, j, i]; any strides, e.g. a channel of the caller's observation buffer)."""
+    prob_lut[L - l_min] (sigmoid(L * logodds_unit) tabulated over [l_min, l_max]) into occupancy_prob [N, R^3]
+    (any row stride, e.g. a channel of the caller's observation buffer)."""
     n, c = wp.tid()
     if active[n] == 0:
         return
-    r = occupancy_prob.shape[3]
     cnt = int(0)
     for m in range(c, log_odds.shape[1], chunks):
         v = log_odds[n, m]
@@ -89,7 +88,7 @@ def update_cells(
             if (gt_bits[n, m >> 5] & (int(1) << (m & 31))) != 0:
                 cnt += 1
         if write_prob != 0:
-            occupancy_prob[n, m // (r * r), (m // r) % r, m % r] = prob_lut[lv - l_min]
+            occupancy_prob[n, m] = prob_lut[lv - l_min]
     if cnt > 0:
         wp.atomic_add(occ_count, n, cnt)
 

@@ -173,6 +173,32 @@ def flush_ends(log_odds: wp.array2d(dtype=wp.int32), n: int, cells: vec_slots, c
 
 
 @wp.func
+def add_end(log_odds: wp.array2d(dtype=wp.int32), n: int, cells: vec_slots, counts: vec_slots, used: int, c: int,
+            k: int, c_occ: int):
+    """Add k hits of end cell c to the slots (a new slot if c is not held; all slots flushed first when full).
+    Returns the updated (cells, counts, used)."""
+    slot = int(-1)
+    for u in range(END_SLOTS):
+        if u < used and cells[u] == c:
+            slot = u
+    found = slot >= 0
+    if not found:
+        if used == END_SLOTS:
+            flush_ends(log_odds, n, cells, counts, used, c_occ)
+            used = 0
+        slot = used
+        used += 1
+    for u in range(END_SLOTS):
+        if u == slot:
+            if found:
+                counts[u] = counts[u] + k
+            else:
+                cells[u] = c
+                counts[u] = k
+    return cells, counts, used
+
+
+@wp.func
 def mark_seen(k: int, n: int, seen_bits: wp.array2d(dtype=wp.int32), seen_count: wp.array(dtype=wp.int32)):
     """Set bit k of env n's seen fine voxels; count it in seen_count[n] if it was not set yet."""
     word = k >> 5
@@ -216,8 +242,8 @@ def integrate(
     pixels when rays_res == H). log_odds is the grid viewed as [N, R^3] (linear cell i + R (j + R k)), R = res.
 
     Every pixel: the DDA of its ray from the camera adds c_free to the cells before its end cell and c_occ to it.
-    Blocks (rays_res < H): every hit pixel of the block adds c_occ to its end cell, summed per distinct cell in
-    END_SLOTS registers and added with one atomic per cell (the same integer sums as one atomic per pixel); the
+    Blocks (rays_res < H): every hit pixel of the block adds c_occ to its end cell, counted per run of equal cells
+    and summed per distinct cell in END_SLOTS registers, then added with one atomic per cell (the same integer sums as one atomic per pixel); the
     block's centre ray alone is traversed and adds c_free, times the block's pixel count with free_weighted, to the
     cells before its end.
     With mark_fine, every hit pixel also marks the fine ground-truth voxel of its scene-frame hit point in
@@ -244,6 +270,8 @@ def integrate(
         cells = vec_slots()
         counts = vec_slots()
         used = int(0)
+        cur = int(-1)  # the run of equal end cells in progress (pixels in row order), then into the slots
+        cnt = int(0)
         prev_k = int(-1)
         for ii in range(r0, r1):
             for jj in range(q0, q1):
@@ -251,24 +279,12 @@ def integrate(
                 if zz < far:
                     if split:
                         c = end_cell(cams, n, ii, jj, h, w, zz, grid_lo, cell_size, res)
-                        if c >= 0:
-                            slot = int(-1)
-                            for u in range(END_SLOTS):
-                                if u < used and cells[u] == c:
-                                    slot = u
-                            if slot < 0:
-                                if used == END_SLOTS:
-                                    flush_ends(log_odds, n, cells, counts, used, c_occ)
-                                    used = 0
-                                slot = used
-                                used += 1
-                                for u in range(END_SLOTS):
-                                    if u == slot:
-                                        cells[u] = c
-                                        counts[u] = 0
-                            for u in range(END_SLOTS):
-                                if u == slot:
-                                    counts[u] = counts[u] + 1
+                        if c != cur:
+                            if cur >= 0:
+                                cells, counts, used = add_end(log_odds, n, cells, counts, used, cur, cnt, c_occ)
+                            cur = c
+                            cnt = 0
+                        cnt += 1
                     if mark_fine != 0:
                         p_s = o_s + zz * cam_ray(cams, n, 4, ii, jj, h, w)
                         k = fine_voxel_index(p_s, sc, fine_origin, fine_size, fine_dims, brick_dims, brick_table,
@@ -276,6 +292,8 @@ def integrate(
                         if k >= 0 and k != prev_k:
                             mark_seen(k, n, seen_bits, seen_count)
                             prev_k = k
+        if cur >= 0:
+            cells, counts, used = add_end(log_odds, n, cells, counts, used, cur, cnt, c_occ)
         flush_ends(log_odds, n, cells, counts, used, c_occ)
     i = ((2 * a + 1) * h) // (2 * rays_res)
     j = ((2 * b + 1) * w) // (2 * rays_res)

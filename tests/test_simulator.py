@@ -206,6 +206,8 @@ def test_bind_occupancy_prob(pool, cfg):
         b.bind_occupancy_prob(torch.zeros(N, g, g, g + 1))
     with pytest.raises(ValueError, match="float32"):
         b.bind_occupancy_prob(torch.zeros(N, g, g, g, dtype=torch.float16))
+    with pytest.raises(ValueError, match="contiguous"):
+        b.bind_occupancy_prob(torch.zeros(N, g, g, g).transpose(1, 3))
     with pytest.raises(TypeError):
         b.bind_occupancy_prob(np.zeros((N, g, g, g), np.float32))
 
