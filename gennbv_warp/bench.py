@@ -2,6 +2,7 @@
 per-ray atomic DDA over the same rays, same run, same device).
 
     python -m gennbv_warp.bench [--device D] [--num_envs N] [--res R] [--json FILE] [--integrate_res r]
+                                [--integrate_max_block B]
                                 [--grid_res G] [--graph/--no-graph] [--iters I] [--scenes S] [--primitives]
                                 [--per_ray_reference/--no-per_ray_reference] [--obs_grid/--no-obs_grid]
 
@@ -129,6 +130,8 @@ def run(args) -> dict:
     cfg = SimCfg(res=args.res, grid_res=args.grid_res, use_graph=args.graph)
     if args.integrate_res is not None:
         cfg = dataclasses.replace(cfg, integrate_res=args.integrate_res or None)
+    if args.integrate_max_block is not None:
+        cfg = dataclasses.replace(cfg, integrate_max_block=args.integrate_max_block or None)
     rays_res = cfg.rays_res()
     print(f"[bench] {kind}: {len(scenes)} scenes, {np.mean(tris):.0f} triangles on average; "
           f"{args.num_envs} envs at {args.res}^2 on {device} ...", flush=True)
@@ -213,6 +216,7 @@ def run(args) -> dict:
         "obs_res": cfg.obs_res,
         "grid_res": cfg.grid_res,
         "integrate_res": rays_res,
+        "integrate_max_block": cfg.integrate_max_block,
         "graph": bool(sim._graph is not None),
         "scenes": kind,
         "num_scenes": len(scenes),
@@ -291,6 +295,8 @@ def main(argv=None) -> int:
     ap.add_argument("--integrate_res", type=int, default=None,
                     help="integrate a strided integrate_res^2 subset of the rays (default: SimCfg's rule, 32 or blocks "
                          "of at most 8 x 8 px; 0: every pixel)")
+    ap.add_argument("--integrate_max_block", type=int, default=None,
+                    help="largest pixel block side of the integration (default: SimCfg's 8; 0: no limit)")
     ap.add_argument("--grid_res", type=int, default=20)
     ap.add_argument("--graph", action=argparse.BooleanOptionalAction, default=True, help="CUDA graph (CUDA only)")
     ap.add_argument("--obs_grid", action=argparse.BooleanOptionalAction, default=True,
