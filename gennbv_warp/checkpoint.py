@@ -75,6 +75,17 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device | 
     return data
 
 
+def policy_checkpoint(src: str | os.PathLike, dst: str | os.PathLike) -> int:
+    """Write the acting part of a training checkpoint (actor weights, iteration, infos) to ``dst`` atomically: what
+    ``play.py --checkpoint`` needs, without the critic and optimizer (a quarter of the size). Returns its bytes.
+    It cannot be resumed from."""
+    data = load_checkpoint(src)
+    checkpoint_infos(data, os.fspath(src))
+    save_checkpoint(dst, {"actor_state_dict": data["actor_state_dict"], "iter": data.get("iter", 0),
+                          "infos": data["infos"]})
+    return os.path.getsize(dst)
+
+
 def checkpoint_infos(data: dict, path: str = "") -> dict:
     """The ``infos`` of a loaded checkpoint, checked for the fields this package writes."""
     infos = data.get("infos")
@@ -193,3 +204,26 @@ def _models(run_dir: str) -> set[int]:
     if not os.path.isdir(run_dir):
         return set()
     return {int(m.group(1)) for m in map(_MODEL_RE.match, os.listdir(run_dir)) if m}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m gennbv_warp.checkpoint policy SRC DST``: write the policy-only checkpoint of SRC to DST."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m gennbv_warp.checkpoint", description=main.__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    pol = sub.add_parser("policy", help="keep only what acting needs (actor, iteration, infos)")
+    pol.add_argument("src")
+    pol.add_argument("dst")
+    args = parser.parse_args(argv)
+    try:
+        size = policy_checkpoint(args.src, args.dst)
+    except CheckpointError as err:
+        print(f"error: {err}")
+        return 2
+    print(f"wrote {args.dst} ({size / 1e6:.1f} MB)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

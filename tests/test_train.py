@@ -138,3 +138,22 @@ def test_atomic_save_and_safe_load(tmp_path):
     assert find_checkpoint(str(tmp_path), "exp", "2026-01-01_00-00-00", 0).endswith("model_0.pt")
     with pytest.raises(CheckpointError, match="available"):
         find_checkpoint(str(tmp_path), "exp", "2026-01-01_00-00-00", 7)
+
+
+def test_policy_checkpoint_keeps_the_actions_and_drops_training_state(runs, tmp_path):
+    from gennbv_warp.checkpoint import main as checkpoint_main
+
+    _, first, _ = runs
+    src, dst = os.path.join(first, "model_1.pt"), str(tmp_path / "policy.pt")
+    assert checkpoint_main(["policy", src, dst]) == 0
+    slim = torch.load(dst, weights_only=True)
+    assert set(slim) == {"actor_state_dict", "iter", "infos"}
+    assert os.path.getsize(dst) < os.path.getsize(src)
+    box = trimesh.creation.box(extents=(5.0, 5.0, 4.0))
+    box.apply_translation((0.0, 0.0, 2.0))
+    scenes = [scene_from_trimesh(box, "box", num_samples=3000)]
+    full, small = LearnedPolicy.from_checkpoint(src), LearnedPolicy.from_checkpoint(dst)
+    env = make_task(full.task_name, scenes=scenes, eval_views=2, cfg=full.task_cfg, num_envs=1)
+    obs = env.reset()
+    torch.testing.assert_close(full.act(env, obs), small.act(env, obs), rtol=0, atol=0)
+    assert checkpoint_main(["policy", str(tmp_path / "missing.pt"), dst]) == 2

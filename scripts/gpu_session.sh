@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# GPU evidence in one go: the README's benchmark configs and train.py runs, then a table (scripts/gpu_summary.py).
+# Run on a machine where warp-lang imports (README, "GPU machine"). Usage:
+#   bash scripts/gpu_session.sh OUT_DIR bench|train|ablate|main [ITERATIONS] [train.py args...]
+# Training runs keep their last checkpoint as OUT_DIR/policy_<name>.pt (policy only, ~8.5 MB).
+set -u
+out=${1:?OUT_DIR}; what=${2:-bench}; iters=${3:-40}; shift $(( $# < 3 ? $# : 3 ))
+mkdir -p "$out"
+export PYTHONUNBUFFERED=1
+train() {  # name, extra train.py args...
+  local name=$1; shift
+  python train.py --task nbv_houses --num_envs 4096 --max_iterations "$iters" --headless \
+    --log_root "$out/logs" --run_name "$name" "$@" 2>&1 | grep -v -i "warning" > "$out/train_$name.log"
+  grep "^\[it" "$out/train_$name.log" | tail -n 2
+  grep -i -A3 "error\|traceback" "$out/train_$name.log" | head -n 20
+  local last; last=$(ls -t "$out"/logs/*/*"$name"/model_*.pt 2>/dev/null | head -n 1)
+  [ -n "$last" ] && python -m gennbv_warp.checkpoint policy "$last" "$out/policy_$name.pt"
+}
+bench() { python -m gennbv_warp.bench --device cuda "$@" 2>&1 | grep -v "^Module\|^Warp\|^   "; }
+case $what in
+  bench)
+    bench --num_envs 4096 --res 64 --json "$out/bench_4096_64.json"
+    bench --num_envs 4096 --res 64 --integrate_res 0 --json "$out/bench_4096_64_perray.json" | tail -n 5
+    bench --num_envs 256 --res 400 --json "$out/bench_256_400.json"
+    bench --num_envs 256 --res 400 --integrate_res 100 --json "$out/bench_256_400_ir100.json" | tail -n 5
+    bench --num_envs 16384 --res 64 --json "$out/bench_16384_64.json" | tail -n 5
+    ;;
+  train) train all "$@" ;;
+  ablate)
+    train grid_only --set observations.use_frames=false --set observations.use_poses=false "$@"
+    train frames_only --set observations.use_grid=false --set observations.use_poses=false "$@"
+    train poses_only --set observations.use_grid=false --set observations.use_frames=false "$@"
+    ;;
+  main) train main "$@" ;;
+esac
+python scripts/gpu_summary.py "$out"
