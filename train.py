@@ -22,6 +22,7 @@ import datetime
 import os
 import random
 import sys
+import time
 
 import numpy as np
 import torch
@@ -57,6 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="config override by dotted key, e.g. sim.res=32 or algorithm.learning_rate=1e-3")
     p.add_argument("--export", action="store_true", help="write exported/policy.pt (TorchScript) and policy.onnx")
+    p.add_argument("--max_minutes", type=float, default=None,
+                   help="wall-clock budget from start-up: stop after the iteration that spends it, and save it")
     p.add_argument("--verbose_log", action="store_true", help="also print rsl-rl's per-iteration block")
     return p
 
@@ -74,6 +77,7 @@ def resolve_device(requested: str | None, local_rank: int, world_size: int) -> s
 
 def main(argv: list[str] | None = None) -> str | None:
     """Run training; returns the run's log folder (None on ranks other than 0)."""
+    started = time.monotonic()
     args = build_parser().parse_args(argv)
     world_size = int(os.getenv("WORLD_SIZE", "1"))
     rank, local_rank = int(os.getenv("RANK", "0")), int(os.getenv("LOCAL_RANK", "0"))
@@ -163,6 +167,8 @@ def main(argv: list[str] | None = None) -> str | None:
             yaml.safe_dump(resolved, f, sort_keys=False)
         say(f"Logging to {log_dir}")
 
+    if args.max_minutes is not None:
+        runner.logger.deadline = started + 60.0 * args.max_minutes
     runner.learn(num_learning_iterations=runner_cfg.max_iterations, init_at_random_ep_len=resume_path is None)
     if log_dir is not None and args.export:
         paths = export_policy(runner.alg.get_policy(), os.path.join(log_dir, "exported"))

@@ -24,6 +24,7 @@ import io
 import math
 import os
 import statistics
+import time
 
 import torch
 from rsl_rl.runners import OnPolicyRunner
@@ -43,13 +44,34 @@ from gennbv_warp.checkpoint import (
 from .config import cfg_to_dict
 
 
+class TimeBudgetReached(Exception):
+    """Raised after the iteration during which the wall-clock budget (``train.py --max_minutes``) ran out."""
+
+
 class NBVLogger(Logger):
-    """rsl-rl's logger with one compact line per iteration (rank 0, when a log folder is set)."""
+    """rsl-rl's logger with one compact line per iteration (rank 0, when a log folder is set), and the wall-clock
+    budget check (every rank, so that all ranks stop after the same iteration)."""
 
     verbose: bool = False
+    deadline: float | None = None  # time.monotonic() after which training stops
+
+    def _budget_spent(self) -> bool:
+        if self.deadline is None:
+            return False
+        spent = torch.tensor([float(time.monotonic() >= self.deadline)], device=self.device)
+        if self.gpu_world_size > 1:
+            torch.distributed.all_reduce(spent, op=torch.distributed.ReduceOp.MAX)
+        return bool(spent.item())
 
     def log(self, it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
             rnd_weight, print_minimal=False, width=80, pad=40) -> None:
+        self._log_line(it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
+                       rnd_weight, print_minimal, width, pad)
+        if self._budget_spent():
+            raise TimeBudgetReached(it)
+
+    def _log_line(self, it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
+                  rnd_weight, print_minimal, width, pad) -> None:
         if self.writer is None:
             return
         means = {k: self.extras_mean(k) for k in ("Episode/coverage", "Episode/auc", "Episode/collisions")}
@@ -95,6 +117,17 @@ class NBVOnPolicyRunner(OnPolicyRunner):
             device=self.device,
         )
         self.logger.verbose = verbose_log
+
+    def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
+        """rsl-rl's loop; when the logger's wall-clock budget runs out it stops after that iteration and saves it."""
+        try:
+            super().learn(num_learning_iterations, init_at_random_ep_len)
+        except TimeBudgetReached:
+            if self.logger.writer is not None:
+                self.save(os.path.join(self.logger.log_dir, f"model_{self.current_learning_iteration}.pt"))
+                self.logger.stop_logging_writer()
+                print(f"Stopped after iteration {self.current_learning_iteration + 1}: the time budget is spent.",
+                      flush=True)
 
     # --- checkpoints -------------------------------------------------------------------------------------------------
     def checkpoint_infos(self) -> dict:

@@ -157,3 +157,11 @@ def test_policy_checkpoint_keeps_the_actions_and_drops_training_state(runs, tmp_
     obs = env.reset()
     torch.testing.assert_close(full.act(env, obs), small.act(env, obs), rtol=0, atol=0)
     assert checkpoint_main(["policy", str(tmp_path / "missing.pt"), dst]) == 2
+
+
+def test_max_minutes_stops_after_the_first_iteration_and_saves_it(tmp_path, capsys):
+    log_dir = train.main([*TINY, "--max_iterations", "50", "--max_minutes", "0", "--log_root", str(tmp_path)])
+    saved = sorted(f for f in os.listdir(log_dir) if f.startswith("model_"))
+    assert saved == ["model_0.pt"]
+    assert torch.load(os.path.join(log_dir, "model_0.pt"), weights_only=True)["iter"] == 0
+    assert "Stopped after iteration 1" in capsys.readouterr().out
