@@ -15,6 +15,8 @@ train() {  # name, extra train.py args...
   grep -i -A3 "error\|traceback" "$out/train_$name.log" | head -n 20
   local last; last=$(ls -t "$out"/logs/*/*"$name"/model_*.pt 2>/dev/null | head -n 1)
   [ -n "$last" ] && python -m gennbv_warp.checkpoint policy "$last" "$out/policy_$name.pt"
+  local early; early=$(ls "$out"/logs/*/*"$name"/model_50.pt 2>/dev/null | head -n 1)
+  [ -n "$early" ] && [ "$early" != "$last" ] && python -m gennbv_warp.checkpoint policy "$early" "$out/policy_${name}_50.pt"
 }
 bench() { python -m gennbv_warp.bench --device cuda "$@" 2>&1 | grep -v "^Module\|^Warp\|^   "; }
 case $what in
@@ -33,4 +35,7 @@ case $what in
     ;;
   main) train main "$@" ;;
 esac
-python scripts/gpu_summary.py "$out"
+python scripts/gpu_summary.py "$out" | tee "$out/summary.txt"
+# logs without the full checkpoints, in one file (a device call returns at most 8 files)
+tar czf "$out/logs_$what.tgz" --exclude='*.pt' -C "$out" logs $(cd "$out" && ls train_*.log 2>/dev/null) 2>/dev/null
+rm -rf "$out/logs" "$out"/train_*.log
