@@ -22,9 +22,7 @@ bench() { python -m gennbv_warp.bench --device cuda "$@" 2>&1 | grep -v "^Module
 case $what in
   bench)
     bench --num_envs 4096 --res 64 --json "$out/bench_4096_64.json"
-    bench --num_envs 4096 --res 64 --integrate_res 0 --json "$out/bench_4096_64_perray.json" | tail -n 5
     bench --num_envs 256 --res 400 --json "$out/bench_256_400.json"
-    bench --num_envs 256 --res 400 --integrate_res 100 --json "$out/bench_256_400_ir100.json" | tail -n 5
     bench --num_envs 16384 --res 64 --json "$out/bench_16384_64.json" | tail -n 5
     ;;
   train) train all "$@" ;;
