@@ -190,15 +190,20 @@ def format_table(result: EvalResult, per_scene: bool = True) -> str:
     return "\n".join(lines)
 
 
+def result_label(result: EvalResult) -> str:
+    """A baseline's name, or ``learned (<checkpoint file>)``, so that several checkpoints stay apart."""
+    return f"{result.policy} ({os.path.basename(result.checkpoint)})" if result.checkpoint else result.policy
+
+
 def format_comparison(results: Sequence[EvalResult]) -> str:
     """One row per policy: the means over scenes, and the evaluation time."""
-    width = max(len(r.policy) for r in results)
+    width = max(len(result_label(r)) for r in results)
     head = (f"{'policy':<{width}}  {'Mean AUC':>8}  {'FCR':>8}  {'surf.cov':>8}  {'Acc.(cm)':>8}  "
             f"{'collisions':>10}  {'time (s)':>8}")
     lines = [head, "-" * len(head)]
     for r in results:
         m = r.mean()
-        lines.append(f"{r.policy:<{width}}  {_pct(m['auc']):>8}  {_pct(m['final_coverage']):>8}  "
+        lines.append(f"{result_label(r):<{width}}  {_pct(m['auc']):>8}  {_pct(m['final_coverage']):>8}  "
                      f"{_pct(m['surface_coverage']):>8}  {_acc(m['accuracy_cm']):>8}  {m['collisions']:>10.2f}  "
                      f"{r.seconds:>8.1f}")
     return "\n".join(lines)
@@ -317,7 +322,7 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
         results.append(r)
         write_json(r, os.path.join(args.out, f"{os.path.splitext(os.path.basename(ckpt))[0]}.json"))
     print(format_comparison(results))
-    plot_curves({r.policy if not r.checkpoint else os.path.basename(r.checkpoint): r.mean_curve() for r in results},
+    plot_curves({result_label(r): r.mean_curve() for r in results},
                 os.path.join(args.out, "curves.png"), title=f"{args.scenes}, {args.views} views")
     print(f"wrote {args.out}/*.json and {args.out}/curves.png")
     return results

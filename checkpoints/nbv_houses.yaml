@@ -1,0 +1,237 @@
+task: nbv_houses
+task_cfg:
+  env:
+    num_envs: 4096
+    max_episode_length: 100
+    send_timeouts: true
+    eval_views: null
+    seed: 1
+  sim:
+    res: 64
+    fov_deg: 90.0
+    far: 40.0
+    obs_res: 64
+    num_frames: 2
+    grid_res: 20
+    grid_lo:
+    - -10.0
+    - -10.0
+    - 0.0
+    grid_hi:
+    - 10.0
+    - 10.0
+    - 10.0
+    logodds_unit: 0.05
+    c_free: -1
+    c_occ: 20
+    l_min: -100
+    l_max: 100
+    occ_threshold: 0.5
+    integrate_misses: true
+    integrate_res: 32
+    integrate_max_block: 8
+    integrate_weight_free: true
+    collision_radius: 0.5
+    collision_substep: 0.5
+    pose_lo:
+    - -10.0
+    - -10.0
+    - 0.0
+    pose_hi:
+    - 10.0
+    - 10.0
+    - 10.0
+    reject_colliding: false
+    initial_pose:
+    - 0.0
+    - 0.0
+    - 9.5
+    - -1.5707963267948966
+    - 0.0
+    light_pos:
+    - 20.0
+    - 10.0
+    - 30.0
+    ambient: 0.15
+    use_graph: true
+  actions:
+    pos_lo: null
+    pos_hi: null
+    margin: 0.05
+    pitch_range:
+    - -1.5707963267948966
+    - 1.5707963267948966
+    yaw_range:
+    - -3.141592653589793
+    - 3.141592653589793
+    discrete: false
+    bins_per_dim:
+    - 10
+    - 10
+    - 10
+    - 7
+    - 12
+  observations:
+    use_grid: true
+    use_frames: true
+    use_poses: true
+    pose_history: null
+    grid_dtype: float32
+  rewards:
+    scales:
+      coverage: 10.0
+      collision: -2.0
+      step: -0.05
+      completion: 5.0
+    step_penalty_after: 30
+    completion_coverage: 0.99
+    terminate_on_collision: true
+    terminate_on_completion: true
+  domain_rand:
+    randomize_scene: true
+    randomize_yaw: true
+    yaw_range:
+    - -3.141592653589793
+    - 3.141592653589793
+    randomize_scale: true
+    scale_range:
+    - 0.9
+    - 1.0
+  scenes:
+    spec: houses-train
+    count: null
+runner_cfg:
+  num_steps_per_env: 24
+  max_iterations: 3000
+  save_interval: 50
+  experiment_name: nbv_houses
+  run_name: main
+  logger: tensorboard
+  wandb_project: gennbv_warp
+  check_for_nan: true
+  algorithm:
+    class_name: PPO
+    num_learning_epochs: 5
+    num_mini_batches: 4
+    clip_param: 0.2
+    gamma: 0.99
+    lam: 0.95
+    value_loss_coef: 1.0
+    entropy_coef: 0.005
+    learning_rate: 0.0003
+    max_grad_norm: 1.0
+    optimizer: adam
+    use_clipped_value_loss: true
+    schedule: fixed
+    desired_kl: 0.01
+    share_cnn_encoders: false
+  policy:
+    class_name: gennbv_warp.policies.model:MultiSourceModel
+    hidden_dims:
+    - 256
+    - 256
+    activation: elu
+    embed_dim: 256
+    grid_channels:
+    - 16
+    - 32
+    frame_channels:
+    - 16
+    - 32
+    pose_hidden_dims:
+    - 256
+    init_std: 0.5
+    std_type: log
+train_cfg:
+  num_steps_per_env: 24
+  save_interval: 50
+  experiment_name: nbv_houses
+  run_name: main
+  logger: tensorboard
+  check_for_nan: true
+  obs_groups:
+    actor:
+    - grid
+    - frames
+    - poses
+    critic:
+    - grid
+    - frames
+    - poses
+  algorithm:
+    class_name: PPO
+    num_learning_epochs: 5
+    num_mini_batches: 4
+    clip_param: 0.2
+    gamma: 0.99
+    lam: 0.95
+    value_loss_coef: 1.0
+    entropy_coef: 0.005
+    learning_rate: 0.0003
+    max_grad_norm: 1.0
+    optimizer: adam
+    use_clipped_value_loss: true
+    schedule: fixed
+    desired_kl: 0.01
+    share_cnn_encoders: false
+  actor:
+    class_name: gennbv_warp.policies.model:MultiSourceModel
+    hidden_dims:
+    - 256
+    - 256
+    activation: elu
+    embed_dim: 256
+    grid_channels:
+    - 16
+    - 32
+    frame_channels:
+    - 16
+    - 32
+    pose_hidden_dims:
+    - 256
+    distribution_cfg:
+      class_name: GaussianDistribution
+      init_std: 0.5
+      std_type: log
+  critic:
+    class_name: gennbv_warp.policies.model:MultiSourceModel
+    hidden_dims:
+    - 256
+    - 256
+    activation: elu
+    embed_dim: 256
+    grid_channels:
+    - 16
+    - 32
+    frame_channels:
+    - 16
+    - 32
+    pose_hidden_dims:
+    - 256
+  multi_gpu: null
+args:
+  task: nbv_houses
+  num_envs: 4096
+  max_iterations: 3000
+  seed: 1
+  device: null
+  headless: true
+  resume: false
+  load_run: '-1'
+  checkpoint: -1
+  experiment_name: null
+  run_name: main
+  log_root: /root/out/logs
+  logger: tensorboard
+  scenes: null
+  num_scenes: null
+  overrides: []
+  export: false
+  max_minutes: 6.2
+  verbose_log: false
+device: cuda:0
+world_size: 1
+resumed_from: null
+num_scenes: 512
+command: train.py --task nbv_houses --num_envs 4096 --max_iterations 3000 --headless
+  --log_root /root/out/logs --run_name main --max_minutes 6.2
