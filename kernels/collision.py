@@ -40,6 +40,21 @@ def sphere_sweep_hits(mesh: wp.uint64, a: wp.vec3, b: wp.vec3, r: float, h: floa
     return 0
 
 
+@wp.func
+def move_hits(mesh: wp.uint64, a: wp.vec3, b: wp.vec3, env_yaw: float, env_t: wp.vec3, env_scale: float,
+              radius: float, substep: float, pose_lo: wp.vec3, pose_hi: wp.vec3):
+    """1 if the world move a -> b collides: b outside the pose box or below ``radius`` above the ground, or the
+    sphere of ``radius`` (world metres) swept along the segment touches the env's mesh (scene frame)."""
+    for k in range(3):
+        if b[k] < pose_lo[k] or b[k] > pose_hi[k]:
+            return 1
+    if b[2] < radius:
+        return 1
+    rs = radius / env_scale
+    return sphere_sweep_hits(mesh, to_scene_point(a, env_yaw, env_t, env_scale),
+                             to_scene_point(b, env_yaw, env_t, env_scale), rs, substep * rs)
+
+
 @wp.kernel
 def collide(
     active: wp.array(dtype=wp.int32),
@@ -64,20 +79,8 @@ def collide(
         return
     a = wp.vec3(poses[n, 0], poses[n, 1], poses[n, 2])
     b = wp.vec3(target[n, 0], target[n, 1], target[n, 2])
-    hit = int(0)
-    for k in range(3):
-        if b[k] < pose_lo[k] or b[k] > pose_hi[k]:
-            hit = 1
-    if b[2] < radius:
-        hit = 1
-    if hit == 0:
-        ey = env_yaw[n]
-        es = env_scale[n]
-        et = env_trans[n]
-        rs = radius / es
-        hit = sphere_sweep_hits(
-            mesh_ids[scene_ids[n]], to_scene_point(a, ey, et, es), to_scene_point(b, ey, et, es), rs, substep * rs
-        )
+    hit = move_hits(mesh_ids[scene_ids[n]], a, b, env_yaw[n], env_trans[n], env_scale[n], radius, substep,
+                    pose_lo, pose_hi)
     collided[n] = hit
     if hit == 0 or reject == 0:
         for k in range(5):

@@ -1,13 +1,12 @@
 """Geometric queries for pose samplers (baselines, greedy candidates): would a camera move collide?
 
-The test is the simulator's own (``collision.sphere_sweep_hits`` plus the pose box and the ground), so a pose that
+The test is the simulator's own (``collision.move_hits``: the swept sphere, the pose box and the ground), so a pose that
 passes here is never rejected by ``Simulator.step``.
 """
 
 import warp as wp
 
-from .camera import to_scene_point
-from .collision import sphere_sweep_hits
+from .collision import move_hits
 
 
 @wp.kernel
@@ -28,19 +27,5 @@ def move_collides(
 ):
     m = wp.tid()
     n = query_env[m]
-    b = end[m]
-    hit = int(0)
-    for k in range(3):
-        if b[k] < pose_lo[k] or b[k] > pose_hi[k]:
-            hit = 1
-    if b[2] < radius:
-        hit = 1
-    if hit == 0:
-        s = env_scale[n]
-        ey = env_yaw[n]
-        et = env_t[n]
-        rs = radius / s
-        hit = sphere_sweep_hits(
-            mesh_ids[env_scene[n]], to_scene_point(start[m], ey, et, s), to_scene_point(b, ey, et, s), rs, substep * rs
-        )
-    out[m] = hit
+    out[m] = move_hits(mesh_ids[env_scene[n]], start[m], end[m], env_yaw[n], env_t[n], env_scale[n], radius, substep,
+                       pose_lo, pose_hi)
