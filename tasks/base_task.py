@@ -14,6 +14,7 @@ times its scale; every term's per-episode sum is logged at reset as ``extras["lo
 from __future__ import annotations
 
 import dataclasses
+from abc import abstractmethod
 
 import torch
 from rsl_rl.env import VecEnv
@@ -106,25 +107,30 @@ class BaseTask(VecEnv):
         self.compute_observations()
         return self.get_observations()
 
-    # --- to implement ------------------------------------------------------------------------------------------------
+    # --- to implement (abstract: VecEnv is an ABC, so a task missing one of these cannot be instantiated) --------------
+    @abstractmethod
     def pre_physics_step(self, actions: torch.Tensor) -> None:
-        raise NotImplementedError
+        """Turn ``actions`` into the simulator's command (sanitize, denormalize)."""
 
+    @abstractmethod
     def physics_step(self) -> None:
-        raise NotImplementedError
+        """Advance the simulator by one view."""
 
+    @abstractmethod
     def check_termination(self) -> None:
         """Set ``reset_buf`` and ``time_out_buf``."""
-        raise NotImplementedError
 
     def post_reward_step(self) -> None:
         """Bookkeeping after the rewards and before the resets (episode statistics)."""
 
+    @abstractmethod
     def reset_idx(self, env_ids: torch.Tensor, log: bool = True) -> None:
-        raise NotImplementedError
+        """Reset the envs ``env_ids`` (long tensor)."""
 
+    @abstractmethod
     def compute_observations(self) -> None:
-        raise NotImplementedError
+        """Fill the observation buffers from the simulator."""
 
+    @abstractmethod
     def get_observations(self) -> TensorDict:
-        raise NotImplementedError
+        """The current observations (a TensorDict of [N, ...] groups)."""
