@@ -57,7 +57,9 @@ def _parser() -> argparse.ArgumentParser:
 
     inf = sub.add_parser("info", help="print triangles, sizes and ground-truth counts")
     common(inf, 16)
-    inf.add_argument("--grid-res", type=int, default=20, help="coarse grid cells per axis over the fit box")
+    inf.add_argument("--grid-res", type=int, default=20, help="coarse grid cells per axis")
+    inf.add_argument("--grid-box", type=float, nargs=3, default=(20.0, 20.0, 10.0), metavar=("X", "Y", "Z"),
+                     help="coarse grid box in metres, centred in x, y, from z = 0 (the simulator's default grid)")
     inf.add_argument("--json", action="store_true", help="one JSON object per scene instead of a table")
     return p
 
@@ -85,8 +87,8 @@ def _describe(meta: dict) -> str:
 
 
 def _info(scenes: list, args) -> None:
-    fit = np.array([50.0, 50.0, 50.0]) if args.no_fit else np.array(args.fit)
-    lo, hi = np.array([-fit[0] / 2, -fit[1] / 2, 0.0]), np.array([fit[0] / 2, fit[1] / 2, fit[2]])
+    box = np.array(args.grid_box)
+    lo, hi = np.array([-box[0] / 2, -box[1] / 2, 0.0]), np.array([box[0] / 2, box[1] / 2, box[2]])
     rows = []
     for s in scenes:
         ext = np.ptp(s.vertices, axis=0)
@@ -111,7 +113,7 @@ def _info(scenes: list, args) -> None:
               f"{r['samples']:>8}  {r['fine_voxels']:>8}  {r['grid_voxels']:>9}  {r['kind']}")
     tris = np.array([r["triangles"] for r in rows])
     print(f"{len(rows)} scenes: {tris.sum()} triangles (mean {tris.mean():.0f}), fine voxels of "
-          f"{rows[0]['fine_voxel_m']} m, grid over {fit[0]:g}x{fit[1]:g}x{fit[2]:g} m at {args.grid_res}^3")
+          f"{rows[0]['fine_voxel_m']} m, grid over {box[0]:g}x{box[1]:g}x{box[2]:g} m at {args.grid_res}^3")
 
 
 def main(argv: list[str] | None = None) -> int:
