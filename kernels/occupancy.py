@@ -11,6 +11,7 @@ surface point on that face (floor), whichever side the ray comes from. Log-odds 
 import warp as wp
 
 from .camera import cam_ray, fine_voxel_index
+from .coverage import set_bit
 
 wp.set_module_options({"enable_backward": False})
 
@@ -198,17 +199,6 @@ def add_end(log_odds: wp.array2d(dtype=wp.int32), n: int, cells: vec_slots, coun
     return cells, counts, used
 
 
-@wp.func
-def mark_seen(k: int, n: int, seen_bits: wp.array2d(dtype=wp.int32), seen_count: wp.array(dtype=wp.int32)):
-    """Set bit k of env n's seen fine voxels; count it in seen_count[n] if it was not set yet."""
-    word = k >> 5
-    bit = int(1) << (k & 31)
-    if (seen_bits[n, word] & bit) == 0:
-        old = wp.atomic_or(seen_bits, n, word, bit)
-        if (old & bit) == 0:
-            wp.atomic_add(seen_count, n, 1)
-
-
 @wp.kernel
 def integrate(
     active: wp.array(dtype=wp.int32),
@@ -290,7 +280,7 @@ def integrate(
                         k = fine_voxel_index(p_s, sc, fine_origin, fine_size, fine_dims, brick_dims, brick_table,
                                              brick_table_offset, brick_mask, brick_base, brick_offset)
                         if k >= 0 and k != prev_k:
-                            mark_seen(k, n, seen_bits, seen_count)
+                            set_bit(seen_bits, n, k, seen_count)
                             prev_k = k
         if cur >= 0:
             cells, counts, used = add_end(log_odds, n, cells, counts, used, cur, cnt, c_occ)
