@@ -313,8 +313,9 @@ def trace(
     count: wp.array(dtype=wp.int32),
 ):
     """The cell list (linear i + R (j + R k)) the DDA visits for each segment o + t d, t in [0, t_end], and which
-    of them is the end cell (the same walk as ``integrate``). cells / is_end are [M, max_cells], is_end zero on
-    entry; for inspection and tests."""
+    of them is the end cell. cells / is_end are [M, max_cells], is_end zero on entry; for inspection and tests.
+    It repeats ``walk`` step for step, recording cells instead of adding to a grid (Warp funcs take no callbacks);
+    the log-odds test replays these lists in numpy against ``integrate``'s grid, so the two cannot drift apart."""
     r = wp.tid()
     s = dda_begin(origins[r], dirs[r], t_end[r], is_hit[r], grid_lo, cell_size, res)
     m = int(0)
