@@ -93,8 +93,10 @@ def main(argv: list[str] | None = None) -> str | None:
     runner_cfg.max_iterations = args.max_iterations or defaults["max_iterations"]
     task_cfg.env.num_envs = args.num_envs or defaults["num_envs"]
     if on_cpu and args.num_envs is None:
-        say(f"Running on CPU: {task_cfg.env.num_envs} envs and {runner_cfg.max_iterations} iterations by default "
-            f"(4096 and 1500 on CUDA); pass --num_envs / --max_iterations to change.")
+        say(f"Running on CPU: {CPU_DEFAULTS['num_envs']} envs, {CPU_DEFAULTS['max_iterations']} iterations and "
+            f"{CPU_DEFAULTS['num_scenes']} houses by default ({CUDA_DEFAULTS['num_envs']} envs and "
+            f"{CUDA_DEFAULTS['max_iterations']} iterations on CUDA); pass --num_envs / --max_iterations / --num_scenes "
+            "to change.")
     if args.scenes:
         task_cfg.scenes.spec = args.scenes
     if args.num_scenes is not None:
