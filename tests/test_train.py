@@ -165,3 +165,20 @@ def test_max_minutes_stops_after_the_first_iteration_and_saves_it(tmp_path, caps
     assert saved == ["model_0.pt"]
     assert torch.load(os.path.join(log_dir, "model_0.pt"), weights_only=True)["iter"] == 0
     assert "Stopped after iteration 1" in capsys.readouterr().out
+
+
+def test_torchrun_two_cpu_ranks_over_gloo(tmp_path):
+    """rsl-rl's multi-process path with CPU ranks (gloo): both ranks step their own envs, rank 0 writes the run."""
+    import subprocess
+
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, PYTHONPATH=repo + os.pathsep + os.environ.get("PYTHONPATH", ""), OMP_NUM_THREADS="1")
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29517",
+           os.path.join(repo, "train.py"), *TINY, "--log_root", str(tmp_path), "--run_name", "ddp"]
+    out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    assert "4 envs per rank x 2 ranks" in out.stdout
+    runs = os.listdir(os.path.join(tmp_path, "nbv_houses"))
+    assert len(runs) == 1 and runs[0].endswith("_ddp")
+    saved = torch.load(os.path.join(tmp_path, "nbv_houses", runs[0], "model_1.pt"), weights_only=True)
+    assert saved["iter"] == 1 and saved["infos"]["train_cfg"]["multi_gpu"]["world_size"] == 2
