@@ -190,9 +190,13 @@ def format_table(result: EvalResult, per_scene: bool = True) -> str:
     return "\n".join(lines)
 
 
-def result_label(result: EvalResult) -> str:
+def policy_label(policy: str, checkpoint: str | None) -> str:
     """A baseline's name, or ``learned (<checkpoint file>)``, so that several checkpoints stay apart."""
-    return f"{result.policy} ({os.path.basename(result.checkpoint)})" if result.checkpoint else result.policy
+    return f"{policy} ({os.path.basename(checkpoint)})" if checkpoint else policy
+
+
+def result_label(result: EvalResult) -> str:
+    return policy_label(result.policy, result.checkpoint)
 
 
 def format_comparison(results: Sequence[EvalResult]) -> str:
@@ -220,8 +224,7 @@ def load_curve(path: str) -> tuple[str, np.ndarray]:
     """(label, mean coverage curve [V]) of a JSON written by :func:`write_json`."""
     with open(path) as f:
         d = json.load(f)
-    label = d["policy"] if not d.get("checkpoint") else f"{d['policy']} ({os.path.basename(d['checkpoint'])})"
-    return label, np.mean([s["coverage_curve"] for s in d["scenes"]], axis=0)
+    return policy_label(d["policy"], d.get("checkpoint")), np.mean([s["coverage_curve"] for s in d["scenes"]], axis=0)
 
 
 def plot_curves(curves: Mapping[str, np.ndarray], path: str, title: str | None = None) -> None:
