@@ -85,6 +85,9 @@ def main(argv: list[str] | None = None) -> str | None:
     on_cpu = device == "cpu"
     defaults = CPU_DEFAULTS if on_cpu else CUDA_DEFAULTS
     say = print if rank == 0 else (lambda *a, **k: None)
+    if not on_cpu:
+        torch.backends.cuda.matmul.allow_tf32 = True  # TF32 matmuls (cuDNN's convolutions use TF32 by default)
+        torch.backends.cudnn.benchmark = True  # fixed shapes: cuDNN picks its fastest convolution algorithms once
 
     # --- configuration
     task_cfg = get_task_cfg(args.task)

@@ -126,7 +126,10 @@ class AlgorithmCfg:
     # (desired_kl 0.01) pins the learning rate at its 1e-5 floor and learning stalls (scripts/learning_check.py).
     schedule: str = "fixed"
     desired_kl: float = 0.01
-    share_cnn_encoders: bool = False  # one set of encoders for actor and critic (rsl-rl's option)
+    # One set of encoders for actor and critic (rsl-rl's option). The critic then reuses the actor's embeddings of
+    # the same batch, which halves the encoder compute (see docs/performance.md for what it did to learning).
+    share_cnn_encoders: bool = False
+    use_mixed_precision: bool = False  # bf16 autocast of the update's forward pass and loss (rsl-rl's option)
 
 
 @dataclass
@@ -140,6 +143,9 @@ class PolicyCfg:
     grid_channels: tuple[int, int] = (16, 32)
     frame_channels: tuple[int, int] = (16, 32)
     pose_hidden_dims: tuple[int, ...] = (256,)
+    grid_kernels: tuple[int, int] = (3, 3)  # Conv3d kernels (strides 2, 2); (2, 2): patch embeddings
+    frame_kernels: tuple[int, int] = (8, 4)  # Conv2d kernels (strides 4, 2); (4, 2): patch embeddings
+    channels_last: bool = True  # convolutions in the channels-last layout (same values; faster with cuDNN)
     init_std: float = 0.5  # of the Gaussian over the actions in [-1, 1]
     std_type: str = "log"  # learned log-std
 
@@ -154,6 +160,7 @@ class RunnerCfg:
     logger: str = "tensorboard"  # or "wandb"
     wandb_project: str = "gennbv_warp"
     check_for_nan: bool = True
+    torch_compile_mode: str | None = None  # rsl-rl's torch.compile of actor and critic ("default", ...)
     algorithm: AlgorithmCfg = field(default_factory=AlgorithmCfg)
     policy: PolicyCfg = field(default_factory=PolicyCfg)
 
@@ -174,6 +181,7 @@ class RunnerCfg:
             "logger": logger,
             "check_for_nan": self.check_for_nan,
             "obs_groups": {"actor": list(obs_groups), "critic": list(obs_groups)},
+            "torch_compile_mode": self.torch_compile_mode,
             "algorithm": cfg_to_dict(self.algorithm),
             "actor": actor,
             "critic": dict(model),

@@ -1,5 +1,7 @@
 """The multi-source actor-critic: structure, rsl-rl construction, ablations, and exports that keep the encoders."""
 
+import math
+
 import onnx
 import pytest
 import torch
@@ -81,6 +83,41 @@ def test_rsl_rl_builds_actor_and_critic_from_the_class_name():
     assert any(not torch.equal(a, b) for a, b in zip(before, alg.actor.cnns.parameters()))
 
 
+def test_shared_encoders_are_optimized_once_and_the_critic_reuses_the_actor_embeddings():
+    obs = make_obs()
+    owner = actor(obs, hidden_dims=[32])
+    groups = {"actor": list(obs.keys()), "critic": list(obs.keys())}
+    critic = MultiSourceModel(obs, groups, "critic", 1, hidden_dims=[32], cnns=owner.cnns)
+    shared = {id(p) for p in owner.cnns.parameters()}
+    assert shared and not shared & {id(p) for p in critic.parameters()}  # each shared weight once in an optimizer
+    assert {k for k in critic.state_dict() if k.startswith("cnns.")} == {f"cnns.{k}" for k in owner.cnns.state_dict()}
+
+    # reference: the critic encoding the batch itself, on a model without handoff (same weights)
+    plain = MultiSourceModel(obs, groups, "critic", 1, hidden_dims=[32])
+    plain.load_state_dict(critic.state_dict())
+    reference = plain(obs)
+    (reference.sum() + owner(obs, stochastic_output=False).sum()).backward()
+    ref_grads = [p.grad.clone() + q.grad for p, q in zip(owner.cnns.parameters(), plain.cnns.parameters())]
+    owner.zero_grad()
+
+    calls = []
+    hook = owner.cnns["grid"].register_forward_hook(lambda *a: calls.append(1))
+    mean = owner(obs, stochastic_output=False)
+    value = critic(obs)  # same batch object right after the actor: no second encoding
+    assert len(calls) == 1
+    torch.testing.assert_close(value, reference)
+    (value.sum() + mean.sum()).backward()
+    for got, want in zip((p.grad for p in owner.cnns.parameters()), ref_grads):
+        torch.testing.assert_close(got, want)  # both heads' gradients reach the shared encoders
+    critic(obs)  # the handoff is used once: a second call encodes again
+    critic(make_obs(seed=3))  # and another batch is always encoded
+    with torch.no_grad():
+        owner(obs)
+    critic(obs)  # grad mode differs from the actor's call: encoded again
+    assert len(calls) == 5  # actor, critic again, other batch, actor without grad, critic with grad
+    hook.remove()
+
+
 def test_exported_policy_keeps_the_encoders_and_matches_the_live_model(tmp_path):
     obs = make_obs(b=5)
     m = actor(obs).eval()
@@ -121,3 +158,38 @@ def test_bad_configurations_are_refused():
         MultiSourceModel(bad, groups, "actor", 5)
     cls, cfg = resolve_class({"class_name": MODEL_CLASS, "embed_dim": 32})
     assert cls is MultiSourceModel and cls(obs, {"actor": ["grid"]}, "actor", 1, **cfg).fuse[0].out_features == 32
+
+
+def test_channels_last_and_patch_kernels_keep_the_encoder_function():
+    from gennbv_warp.policies.model import FrameEncoder, GridEncoder
+
+    for cls, shape, kernels in ((GridEncoder, (4, 20, 20, 20), (2, 2)), (FrameEncoder, (2, 64, 64), (4, 2))):
+        plain = cls(shape, kernels=kernels)
+        convs = [m for m in plain.conv if isinstance(m, (torch.nn.Conv2d, torch.nn.Conv3d))]
+        assert [c.kernel_size[0] for c in convs] == list(kernels) and all(c.padding[0] == 0 for c in convs)
+        assert plain.linear[0].in_features == 32 * (5 ** 3 if cls is GridEncoder else 8 ** 2)  # same sizes as 3x3x3/8x8
+        fast = cls(shape, kernels=kernels, channels_last=True)
+        fast.load_state_dict(plain.state_dict())
+        assert all(p.is_contiguous() for p in fast.parameters())  # collectives (broadcast, all-reduce) need this
+        x = torch.rand(3, *shape)
+        torch.testing.assert_close(fast(x), plain(x))
+        torch.testing.assert_close(torch.jit.script(fast)(x), plain(x))
+
+
+def test_bench_update_times_rollout_inference_and_the_ppo_update(tmp_path):
+    import json
+
+    from gennbv_warp import bench_update
+
+    path = tmp_path / "update.json"
+    assert bench_update.main(["--device", "cpu", "--num_envs", "4", "--steps", "2", "--iters", "1",
+                              "--variants", "tf32,shared", "--json", str(path)]) == 0
+    out = json.loads(path.read_text())
+    assert out["num_envs"] == 4 and out["steps"] == 2 and [r["variant"] for r in out["rows"]] == ["tf32", "shared"]
+    for r in out["rows"]:
+        assert r["inference_s"] > 0 and r["update_s"] > 0
+        assert r["learning_env_steps_per_s"] == pytest.approx(8 / (r["inference_s"] + r["update_s"]))
+        assert set(r["losses"]) >= {"value", "surrogate", "entropy"}
+        assert all(math.isfinite(v) for v in r["losses"].values())
+    with pytest.raises(SystemExit):
+        bench_update.main(["--device", "cpu", "--variants", "nope"])

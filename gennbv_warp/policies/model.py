@@ -38,42 +38,55 @@ def _out_dim(module: nn.Module, shape: tuple[int, ...]) -> int:
         return int(module(torch.zeros(1, *shape)).flatten(1).shape[1])
 
 
-class GridEncoder(nn.Module):
-    """f^G: Conv3d(k3, s2) x2 -> Flatten -> Linear -> embed. Input [B, C, R, R, R] (any float dtype)."""
+def _conv_stack(conv, in_channels: int, channels, kernels, strides, activation: str) -> nn.Sequential:
+    """Two conv layers (``conv`` = nn.Conv2d / nn.Conv3d) with padding (k - s + 1) // 2, each followed by the
+    activation, then Flatten. Kernel = stride makes a layer a patch embedding (a plain GEMM on the GPU)."""
+    layers, c_in = [], in_channels
+    for c_out, k, st in zip(channels, kernels, strides):
+        layers += [conv(c_in, c_out, kernel_size=k, stride=st, padding=(k - st + 1) // 2),
+                   resolve_nn_activation(activation)]
+        c_in = c_out
+    return nn.Sequential(*layers, nn.Flatten(1))
 
-    def __init__(self, shape: tuple[int, ...], channels=(16, 32), embed_dim: int = 256, activation: str = "elu"):
+
+class _ConvEncoder(nn.Module):
+    """Two conv layers -> Flatten -> Linear -> embed. ``channels_last``: the activations in the channels-last layout
+    (cuDNN's native one for tensor cores: the same values without layout conversions of the activations)."""
+
+    conv_class = nn.Conv2d
+    strides = (4, 2)
+
+    def __init__(self, shape: tuple[int, ...], channels, embed_dim: int, activation: str, kernels,
+                 channels_last: bool = False):
         super().__init__()
-        c0, c1 = channels
-        self.conv = nn.Sequential(
-            nn.Conv3d(shape[0], c0, kernel_size=3, stride=2, padding=1),
-            resolve_nn_activation(activation),
-            nn.Conv3d(c0, c1, kernel_size=3, stride=2, padding=1),
-            resolve_nn_activation(activation),
-            nn.Flatten(1),
-        )
+        self.conv = _conv_stack(self.conv_class, shape[0], channels, kernels, self.strides, activation)
         self.linear = nn.Sequential(nn.Linear(_out_dim(self.conv, shape), embed_dim), resolve_nn_activation(activation))
+        self.channels_last = bool(channels_last)  # the input only: weights stay contiguous (collectives need it)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.linear(self.conv(x.float()))
+        x = x.float()
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last_3d if x.dim() == 5 else torch.channels_last)
+        return self.linear(self.conv(x))
 
 
-class FrameEncoder(nn.Module):
-    """f^S: Conv2d(k8, s4) -> Conv2d(k4, s2) -> Flatten -> Linear -> embed. Input [B, K, H, W] grey frames."""
+class GridEncoder(_ConvEncoder):
+    """f^G: Conv3d(k, s2) x2 -> Flatten -> Linear -> embed. Input [B, C, R, R, R] (any float dtype)."""
 
-    def __init__(self, shape: tuple[int, ...], channels=(16, 32), embed_dim: int = 256, activation: str = "elu"):
-        super().__init__()
-        c0, c1 = channels
-        self.conv = nn.Sequential(
-            nn.Conv2d(shape[0], c0, kernel_size=8, stride=4, padding=2),
-            resolve_nn_activation(activation),
-            nn.Conv2d(c0, c1, kernel_size=4, stride=2, padding=1),
-            resolve_nn_activation(activation),
-            nn.Flatten(1),
-        )
-        self.linear = nn.Sequential(nn.Linear(_out_dim(self.conv, shape), embed_dim), resolve_nn_activation(activation))
+    conv_class = nn.Conv3d
+    strides = (2, 2)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.linear(self.conv(x.float()))
+    def __init__(self, shape: tuple[int, ...], channels=(16, 32), embed_dim: int = 256, activation: str = "elu",
+                 kernels=(3, 3), channels_last: bool = False):
+        super().__init__(shape, channels, embed_dim, activation, kernels, channels_last)
+
+
+class FrameEncoder(_ConvEncoder):
+    """f^S: Conv2d(k, s4) -> Conv2d(k, s2) -> Flatten -> Linear -> embed. Input [B, K, H, W] grey frames."""
+
+    def __init__(self, shape: tuple[int, ...], channels=(16, 32), embed_dim: int = 256, activation: str = "elu",
+                 kernels=(8, 4), channels_last: bool = False):
+        super().__init__(shape, channels, embed_dim, activation, kernels, channels_last)
 
 
 class VectorEncoder(nn.Module):
@@ -92,12 +105,12 @@ class VectorEncoder(nn.Module):
 
 
 def make_encoder(shape: tuple[int, ...], embed_dim: int, activation: str, grid_channels, frame_channels,
-                 pose_hidden_dims) -> nn.Module:
+                 pose_hidden_dims, grid_kernels=(3, 3), frame_kernels=(8, 4), channels_last=False) -> nn.Module:
     """The encoder for an observation group of per-sample ``shape``: 4-D -> grid, 3-D image-like -> frames."""
     if len(shape) == 4:
-        return GridEncoder(shape, grid_channels, embed_dim, activation)
+        return GridEncoder(shape, grid_channels, embed_dim, activation, grid_kernels, channels_last)
     if len(shape) == 3 and shape[1] >= 8 and shape[2] >= 8:
-        return FrameEncoder(shape, frame_channels, embed_dim, activation)
+        return FrameEncoder(shape, frame_channels, embed_dim, activation, frame_kernels, channels_last)
     if len(shape) in (1, 2, 3):
         return VectorEncoder(shape, pose_hidden_dims, embed_dim, activation)
     raise ValueError(f"No encoder for an observation of shape {list(shape)} (expected [C,R,R,R], [K,H,W] or [T,D]).")
@@ -109,9 +122,18 @@ class MultiSourceModel(MLPModel):
     Args (besides rsl-rl's ``obs, obs_groups, obs_set, output_dim, hidden_dims, activation, distribution_cfg``):
         embed_dim: size of each source embedding and of the fused state embedding (256, as in the paper).
         grid_channels / frame_channels: channels of the two conv layers of f^G / f^S.
+        grid_kernels / frame_kernels: their kernel sizes (strides 2, 2 / 4, 2); kernel = stride is a patch embedding.
+        channels_last: run the convolutions in the channels-last layout (same results, faster with cuDNN).
         pose_hidden_dims: hidden layers of the pose-history MLP.
         cnns: encoders to share (rsl-rl's ``share_cnn_encoders`` passes the actor's ``cnns`` to the critic).
         obs_normalization: not supported (the grid and frames are already in [0, 1] / [-1, 1]).
+
+    Shared encoders: the model that receives ``cnns`` (the critic) borrows them. Its ``parameters()`` leave them out,
+    so PPO's optimizer, gradient-norm clipping and multi-GPU gradient all-reduce (which chain the actor's and the
+    critic's parameters) see each shared weight once; its ``state_dict`` keeps them. The owner (the actor) hands its
+    last source embeddings to the borrower: a critic call on the very same observation object, in the same grad
+    mode, right after the actor's reuses them instead of encoding again (PPO's ``act`` and ``update`` call the actor
+    and then the critic on one batch), so sharing also halves the encoder compute. The handoff is used once.
     """
 
     def __init__(
@@ -128,21 +150,28 @@ class MultiSourceModel(MLPModel):
         grid_channels: tuple[int, int] | list[int] = (16, 32),
         frame_channels: tuple[int, int] | list[int] = (16, 32),
         pose_hidden_dims: tuple[int, ...] | list[int] = (256,),
+        grid_kernels: tuple[int, int] | list[int] = (3, 3),
+        frame_kernels: tuple[int, int] | list[int] = (8, 4),
+        channels_last: bool = False,
         cnns: nn.ModuleDict | None = None,
     ) -> None:
         if obs_normalization:
             raise ValueError("MultiSourceModel does not normalize observations; set obs_normalization=False.")
         self.embed_dim = int(embed_dim)
         super().__init__(obs, obs_groups, obs_set, output_dim, hidden_dims, activation, False, distribution_cfg)
+        self.borrows_encoders = cnns is not None
         if cnns is not None:
             if set(cnns.keys()) != set(self.obs_groups):
                 raise ValueError(f"Shared encoders {sorted(cnns.keys())} do not match groups {self.obs_groups}.")
             self.cnns = cnns
+            if list(cnns.keys()) == self.obs_groups:  # same embedding order: the owner's embeddings can be reused
+                cnns.handoff = EmbeddingHandoff()
         else:
             self.cnns = nn.ModuleDict(
                 {
                     g: make_encoder(self.obs_shapes[g], self.embed_dim, activation, tuple(grid_channels),
-                                    tuple(frame_channels), tuple(pose_hidden_dims))
+                                    tuple(frame_channels), tuple(pose_hidden_dims), tuple(grid_kernels),
+                                    tuple(frame_kernels), channels_last)
                     for g in self.obs_groups
                 }
             )
@@ -162,13 +191,47 @@ class MultiSourceModel(MLPModel):
 
     def get_latent(self, obs: TensorDict, masks=None, hidden_state=None) -> torch.Tensor:
         """The fused state embedding s_t [B, embed_dim]."""
-        return self.fuse(torch.cat([self.cnns[g](obs[g]) for g in self.obs_groups], dim=-1))
+        handoff = getattr(self.cnns, "handoff", None)
+        embeddings = handoff.take(obs) if handoff is not None and self.borrows_encoders else None
+        if embeddings is None:
+            embeddings = torch.cat([self.cnns[g](obs[g]) for g in self.obs_groups], dim=-1)
+            if handoff is not None and not self.borrows_encoders:
+                handoff.put(obs, embeddings)
+        return self.fuse(embeddings)
+
+    def parameters(self, recurse: bool = True):
+        """The model's parameters; a borrower's leave out the shared encoders (their owner yields them)."""
+        if not self.borrows_encoders:
+            yield from super().parameters(recurse)
+            return
+        shared = {id(p) for p in self.cnns.parameters()}
+        for p in super().parameters(recurse):
+            if id(p) not in shared:
+                yield p
 
     def as_jit(self) -> nn.Module:
         return ExportablePolicy(self)
 
     def as_onnx(self, verbose: bool = False) -> nn.Module:
         return OnnxPolicy(self)
+
+
+class EmbeddingHandoff:
+    """The owner's last source embeddings [B, groups x embed_dim], for one borrower call on the same observations."""
+
+    def __init__(self) -> None:
+        self._obs = None
+        self._grad = False
+        self._embeddings = None
+
+    def put(self, obs: TensorDict, embeddings: torch.Tensor) -> None:
+        self._obs, self._grad, self._embeddings = obs, torch.is_grad_enabled(), embeddings
+
+    def take(self, obs: TensorDict) -> torch.Tensor | None:
+        """The embeddings if ``obs`` is the object they were computed from (and grad mode matches), else None."""
+        embeddings = self._embeddings if obs is self._obs and self._grad == torch.is_grad_enabled() else None
+        self._obs = self._embeddings = None
+        return embeddings
 
 
 class ExportablePolicy(nn.Module):
