@@ -288,7 +288,8 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
 
     p = argparse.ArgumentParser(prog="python -m gennbv_warp.evaluate", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--policies", nargs="+", default=list(BASELINES), choices=list(BASELINES))
+    p.add_argument("--policies", nargs="*", default=list(BASELINES), choices=list(BASELINES),
+                   help="baselines to evaluate (default: all; `--policies` alone: none, only --checkpoint)")
     p.add_argument("--checkpoint", nargs="*", default=[], help="learned checkpoints to evaluate too")
     p.add_argument("--task", default=None, help="task registry key (default nbv_houses)")
     p.add_argument("--scenes", default="houses-test", help="a split name or a folder of meshes")
@@ -301,6 +302,8 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
     p.add_argument("--out", default="eval_out", help="folder for <policy>.json and curves.png")
     p.add_argument("--per_scene", action="store_true", help="print the per-scene table of every policy")
     args = p.parse_args(argv)
+    if not args.policies and not args.checkpoint:
+        p.error("nothing to evaluate: give --policies NAME ... and/or --checkpoint FILE ...")
 
     seed_everything(args.seed)
     scenes = load_scenes(args.scenes, count=args.num_scenes)
