@@ -2,7 +2,8 @@
 # GPU evidence in one go: the README's benchmark configs and train.py runs, then a table (scripts/gpu_summary.py).
 # Run on a machine where warp-lang imports (README, "GPU machine"). Usage:
 #   bash scripts/gpu_session.sh OUT_DIR bench|train|ablate|main [ITERATIONS] [train.py args...]
-# Training runs keep their last checkpoint as OUT_DIR/policy_<name>.pt (policy only, ~8.5 MB).
+# Training runs keep their last checkpoint as OUT_DIR/policy_<name>.pt (policy only, ~8.5 MB) and up to KEEP (4)
+# earlier 50-iteration snapshots as policy_<name>_<it>.pt.
 set -u
 out=${1:?OUT_DIR}; what=${2:-bench}; iters=${3:-40}; shift $(( $# < 3 ? $# : 3 ))
 mkdir -p "$out"
@@ -15,8 +16,13 @@ train() {  # name, extra train.py args...
   grep -i -A3 "error\|traceback" "$out/train_$name.log" | head -n 20
   local last; last=$(ls -t "$out"/logs/*/*"$name"/model_*.pt 2>/dev/null | head -n 1)
   [ -n "$last" ] && python -m gennbv_warp.checkpoint policy "$last" "$out/policy_$name.pt"
-  local early; early=$(ls "$out"/logs/*/*"$name"/model_50.pt 2>/dev/null | head -n 1)
-  [ -n "$early" ] && [ "$early" != "$last" ] && python -m gennbv_warp.checkpoint policy "$early" "$out/policy_${name}_50.pt"
+  # snapshots every 50 iterations from 50 on (the last KEEP of them), to pick the best by evaluation
+  local snap it
+  for snap in $(ls "$out"/logs/*/*"$name"/model_*.pt 2>/dev/null | awk -F'model_' '{print $NF+0, $0}' | sort -n | cut -d' ' -f2- | tail -n "$(( ${KEEP:-4} + 1 ))"); do
+    [ "$snap" = "$last" ] && continue
+    it=$(basename "$snap" .pt); it=${it#model_}
+    [ $((it % 50)) -eq 0 ] && python -m gennbv_warp.checkpoint policy "$snap" "$out/policy_${name}_$it.pt"
+  done
 }
 bench() { python -m gennbv_warp.bench --device cuda "$@" 2>&1 | grep -v "^Module\|^Warp\|^   "; }
 case $what in
