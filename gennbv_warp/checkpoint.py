@@ -98,7 +98,8 @@ def checkpoint_infos(data: dict, path: str = "") -> dict:
 
 
 _MODEL_KEYS = ("class_name", "hidden_dims", "activation", "embed_dim", "grid_channels", "frame_channels",
-               "pose_hidden_dims")
+               "pose_hidden_dims", "grid_kernels", "frame_kernels")
+_MODEL_DEFAULTS = {"grid_kernels": [3, 3], "frame_kernels": [8, 4]}  # for checkpoints written before these keys
 
 # Which task cfg fields make each observation group's shape, for the hints of a mismatch error.
 _SHAPE_HINTS = {
@@ -126,8 +127,9 @@ def compatibility_problems(saved: dict, current: dict) -> list[str]:
         s_cfg = saved.get("train_cfg", {}).get(part, {})
         c_cfg = current.get("train_cfg", {}).get(part, {})
         for key in _MODEL_KEYS:
-            if _plain(s_cfg.get(key)) != _plain(c_cfg.get(key)):
-                problems.append(f"{part}.{key}: checkpoint {s_cfg.get(key)!r} vs now {c_cfg.get(key)!r}")
+            s_val, c_val = (_plain(cfg.get(key, _MODEL_DEFAULTS.get(key))) for cfg in (s_cfg, c_cfg))
+            if s_val != c_val:
+                problems.append(f"{part}.{key}: checkpoint {s_val!r} vs now {c_val!r}")
     return problems
 
 
