@@ -8,7 +8,8 @@
 
 Writes ``<log_root>/<experiment>/<date>_<run>/``: ``model_<it>.pt`` checkpoints (atomic), ``config.yaml`` (the
 resolved task and training config) and TensorBoard events; prints one line per iteration. ``--set`` overrides any
-config value by dotted key: task sections (``env. sim. actions. observations. rewards. domain_rand. scenes.``) or
+config value by dotted key: task sections (``env. sim. actions. observations. rewards. domain_rand. curriculum.
+scenes.``) or
 the runner (``num_steps_per_env``, ``save_interval``, ``algorithm.<PPO arg>``, ``policy.<model arg>``).
 
 Multi-GPU: ``torchrun --nproc_per_node=K train.py ...`` runs rsl-rl's multi-GPU path, every rank with its own envs
@@ -33,7 +34,7 @@ from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, set_by_path, t
 from gennbv_warp.tasks.config import cfg_to_dict
 from gennbv_warp.tasks.runner import NBVOnPolicyRunner
 
-TASK_SECTIONS = ("env", "sim", "actions", "observations", "rewards", "domain_rand", "scenes")
+TASK_SECTIONS = ("env", "sim", "actions", "observations", "rewards", "domain_rand", "curriculum", "scenes")
 CPU_DEFAULTS = {"num_envs": 16, "max_iterations": 50, "num_scenes": 64}
 CUDA_DEFAULTS = {"num_envs": 4096, "max_iterations": 1500, "num_scenes": None}
 

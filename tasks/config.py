@@ -1,7 +1,7 @@
 """Task and training configuration: legged_gym-style nested dataclasses, with dict / dotted-key overrides.
 
 ``NBVTaskCfg`` has the sections ``env``, ``sim`` (the ``SimCfg`` of the simulator), ``actions``, ``observations``,
-``rewards`` (with ``scales``), ``domain_rand`` and ``scenes``. ``RunnerCfg`` holds rsl-rl's runner, PPO and model
+``rewards`` (with ``scales``), ``domain_rand``, ``curriculum`` and ``scenes``. ``RunnerCfg`` holds rsl-rl's runner, PPO and model
 settings and turns them into the dict ``OnPolicyRunner`` takes. Every length is in metres, every angle in radians.
 """
 
@@ -86,6 +86,18 @@ class DomainRandCfg:
 
 
 @dataclass
+class CurriculumCfg:
+    """Scene curriculum over house complexity (``tasks/curriculum.py``; training only). It replaces the uniform scene
+    draw of ``domain_rand.randomize_scene``: levels of the pool ranked by ground-truth surface area."""
+
+    enabled: bool = False
+    num_levels: int = 5
+    max_init_level: int = 1  # envs start at a level in [0, max_init_level]
+    promote_coverage: float = 0.9  # final coverage >= this: one level up (past the top: a random level)
+    demote_coverage: float = 0.6  # final coverage < this: one level down
+
+
+@dataclass
 class ScenesCfg:
     spec: str | None = "houses-train"  # a split name, a folder or a file (gennbv_warp.scenes.load_scenes)
     count: int | None = None  # None: the split's default count / every file
@@ -99,6 +111,7 @@ class NBVTaskCfg:
     observations: ObservationsCfg = field(default_factory=ObservationsCfg)
     rewards: RewardsCfg = field(default_factory=RewardsCfg)
     domain_rand: DomainRandCfg = field(default_factory=DomainRandCfg)
+    curriculum: CurriculumCfg = field(default_factory=CurriculumCfg)
     scenes: ScenesCfg = field(default_factory=ScenesCfg)
 
 

@@ -2,7 +2,7 @@
 
 One env-step: sanitize the actions [N, 5] in [-1, 1] (counted) -> (discrete variant: snap to bins) -> map into the
 pose box -> ``Simulator.step`` -> terminations, named rewards, episode statistics -> auto-reset of finished envs
-(a new scene from the pool, a random yaw and scale) -> observations.
+(a new scene from the pool, uniformly or by the scene curriculum; a random yaw and scale) -> observations.
 
 Observations (a ``TensorDict`` with batch size [N]; each source can be switched off in ``cfg.observations``):
     grid   [N, 4, R, R, R]  channel 0 the occupancy probability (``sim.occupancy_prob``), 1-3 the voxel-centre
@@ -32,6 +32,7 @@ from gennbv_warp.simulator import Simulator
 
 from .base_task import BaseTask
 from .config import NBVTaskCfg
+from .curriculum import SceneCurriculum, scene_complexity
 
 _DTYPES = {"float32": torch.float32, "float16": torch.float16, "bfloat16": torch.bfloat16}
 
@@ -60,6 +61,10 @@ class NBVTask(BaseTask):
         super().__init__(cfg, num_envs, 5, max_len, device)
         self.generator = torch.Generator(device=device)
         self.generator.manual_seed(int(cfg.env.seed))
+        self.curriculum = None
+        if cfg.curriculum.enabled and not self.eval_mode:
+            self.curriculum = SceneCurriculum([scene_complexity(s) for s in self.scenes], cfg.curriculum, num_envs,
+                                              self.device, self.generator)
         self._init_action_space()
         self._init_buffers()
         self.reset()
@@ -221,7 +226,12 @@ class NBVTask(BaseTask):
         if log:
             self._log_episodes(env_ids)
         m, dr, g = len(env_ids), self.cfg.domain_rand, self.generator
-        if dr.randomize_scene:
+        if self.curriculum is not None:
+            if log:  # finished episodes move their envs' levels (not the initial reset)
+                self.curriculum.update(env_ids, self.sim.coverage[env_ids])
+                self.extras["log"]["Curriculum/mean_level"] = self.curriculum.mean_level()
+            scene_ids = self.curriculum.sample(env_ids)
+        elif dr.randomize_scene:
             scene_ids = torch.randint(0, len(self.scenes), (m,), generator=g, device=self.device)
         else:
             scene_ids = env_ids % len(self.scenes)
