@@ -9,12 +9,18 @@ and no simulator (so it runs without Warp). Per variant it times, after a warm-u
 - ``inference``: T x (``alg.act`` + ``alg.process_env_step``) over N envs, as in the rollout;
 - ``update``: ``alg.compute_returns`` + ``alg.update()`` (epochs x mini-batches over the N x T samples).
 
-Variants (see ``VARIANTS``): ``fp32`` (no TF32, no cuDNN autotune, separate encoders), ``tf32``, ``tf32_cl``
-(+ channels-last convolutions, train.py's default), ``shared`` (shared encoders), ``bf16`` (mixed precision),
-``bf16_cl``, ``bf16_shared``, ``bf16_shared_half`` (grid stored as float16),
-``grid_k2`` / ``patch`` (kernel = stride convolutions for the grid / grid and frames), ``patch_half``, ``cl`` / ``patch_cl`` (channels-last convolutions), and
-``compile`` / ``patch_compile`` (+ ``torch.compile``). ``--profile V`` prints V's top CUDA kernels in one update.
-Compare the rows of one run only: they share the card and the process.
+Variants (``VARIANTS``; each sets every option it times):
+
+- ``fp32``: separate encoders, no TF32 anywhere, no cuDNN autotune; ``tf32``: + TF32 and autotune;
+  ``tf32_cl``: + channels-last activations (train.py's defaults on CUDA);
+- ``shared`` (shared encoders), ``bf16`` (mixed precision), ``bf16_cl``, ``bf16_shared``, ``bf16_shared_half``
+  (grid stored as float16), ``cl`` (bf16 + shared + channels-last);
+- ``grid_k2`` / ``patch``: kernel = stride convolutions for the grid / grid and frames (bf16 + shared),
+  ``patch_half``, ``patch_cl`` (the fast settings of the README);
+- ``compile`` / ``patch_compile``: + ``torch.compile``.
+
+``--profile V`` prints V's top CUDA kernels in one update. Compare the rows of one run only: they share the card
+and the process.
 """
 
 from __future__ import annotations
