@@ -21,7 +21,7 @@ train() {  # name, extra train.py args...
   for snap in $(ls "$out"/logs/*/*"$name"/model_*.pt 2>/dev/null | awk -F'model_' '{print $NF+0, $0}' | sort -n | cut -d' ' -f2- | tail -n "$(( ${KEEP:-4} + 1 ))"); do
     [ "$snap" = "$last" ] && continue
     it=$(basename "$snap" .pt); it=${it#model_}
-    [ $((it % 50)) -eq 0 ] && python -m gennbv_warp.checkpoint policy "$snap" "$out/policy_${name}_$it.pt"
+    [ "$it" -gt 0 ] && [ $((it % 50)) -eq 0 ] && python -m gennbv_warp.checkpoint policy "$snap" "$out/policy_${name}_$it.pt"
   done
 }
 bench() { python -m gennbv_warp.bench --device cuda "$@" 2>&1 | grep -v "^Module\|^Warp\|^   "; }
