@@ -31,10 +31,9 @@ import yaml
 
 from gennbv_warp.policies.model import export_policy
 from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, set_by_path, task_names
-from gennbv_warp.tasks.config import cfg_to_dict
+from gennbv_warp.tasks.config import TASK_SECTIONS, cfg_to_dict
 from gennbv_warp.tasks.runner import NBVOnPolicyRunner
 
-TASK_SECTIONS = ("env", "sim", "actions", "observations", "rewards", "domain_rand", "curriculum", "scenes")
 CPU_DEFAULTS = {"num_envs": 16, "max_iterations": 50, "num_scenes": 64}
 CUDA_DEFAULTS = {"num_envs": 4096, "max_iterations": 1500, "num_scenes": None}
 

@@ -26,9 +26,9 @@ import torch
 from gennbv_warp.policies.learned import LearnedPolicy
 from gennbv_warp.scenes import load_scenes
 from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, set_by_path
+from gennbv_warp.tasks.config import TASK_SECTIONS
 from gennbv_warp.tasks.runner import NBVOnPolicyRunner
 
-TASK_SECTIONS = ("env", "sim", "actions", "observations", "rewards", "domain_rand", "scenes")
 
 
 def evaluate(task_name: str, task_cfg: dict, scenes, views: int, episodes: int, act, device: str) -> dict:

@@ -115,6 +115,10 @@ class NBVTaskCfg:
     scenes: ScenesCfg = field(default_factory=ScenesCfg)
 
 
+# the top-level keys of NBVTaskCfg: a dotted override whose first key is one of these targets the task cfg
+TASK_SECTIONS = tuple(f.name for f in dataclasses.fields(NBVTaskCfg))
+
+
 # ---------------------------------------------------------------------------------------------------------------------
 # Training (rsl-rl)
 
