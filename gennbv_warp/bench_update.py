@@ -12,11 +12,11 @@ and no simulator (so it runs without Warp). Per variant it times, after a warm-u
 Variants (``VARIANTS``; each sets every option it times):
 
 - ``fp32``: separate encoders, no TF32 anywhere, no cuDNN autotune; ``tf32``: + TF32 and autotune;
-  ``tf32_cl``: + channels-last activations (train.py's defaults on CUDA);
+  ``tf32_cl``: + channels-last activations (the shipped checkpoint's settings, as train.py runs them now);
 - ``shared`` (shared encoders), ``bf16`` (mixed precision), ``bf16_cl``, ``bf16_shared``, ``bf16_shared_half``
   (grid stored as float16), ``cl`` (bf16 + shared + channels-last);
 - ``grid_k2`` / ``patch``: kernel = stride convolutions for the grid / grid and frames (bf16 + shared),
-  ``patch_half``, ``patch_cl`` (the fast settings of the README);
+  ``patch_half``, ``patch_cl`` (train.py's defaults on CUDA);
 - ``compile`` / ``patch_compile``: + ``torch.compile``.
 
 ``--profile V`` prints V's top CUDA kernels in one update. Compare the rows of one run only: they share the card

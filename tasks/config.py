@@ -143,10 +143,10 @@ class AlgorithmCfg:
     # (desired_kl 0.01) pins the learning rate at its 1e-5 floor and learning stalls (scripts/learning_check.py).
     schedule: str = "fixed"
     desired_kl: float = 0.01
-    # One set of encoders for actor and critic (rsl-rl's option). The critic then reuses the actor's embeddings of
-    # the same batch, which halves the encoder compute (see docs/performance.md for what it did to learning).
-    share_cnn_encoders: bool = False
-    use_mixed_precision: bool = False  # bf16 autocast of the update's forward pass and loss (rsl-rl's option)
+    # One set of encoders for actor and critic (rsl-rl's option; Stable-Baselines3's default, which GenNBV used). The
+    # critic then reuses the actor's embeddings of the same batch, which halves the encoder compute.
+    share_cnn_encoders: bool = True
+    use_mixed_precision: bool = True  # bf16 autocast of the update's forward pass and loss (rsl-rl's option)
 
 
 @dataclass
@@ -160,8 +160,10 @@ class PolicyCfg:
     grid_channels: tuple[int, int] = (16, 32)
     frame_channels: tuple[int, int] = (16, 32)
     pose_hidden_dims: tuple[int, ...] = (256,)
-    grid_kernels: tuple[int, int] = (3, 3)  # Conv3d kernels (strides 2, 2); (2, 2): patch embeddings
-    frame_kernels: tuple[int, int] = (8, 4)  # Conv2d kernels (strides 4, 2); (4, 2): patch embeddings
+    # Conv3d / Conv2d kernels (strides 2, 2 / 4, 2). Kernel = stride: patch embeddings, the fastest on the GPU; the
+    # shipped checkpoint (and MultiSourceModel's own defaults) use (3, 3) / (8, 4).
+    grid_kernels: tuple[int, int] = (2, 2)
+    frame_kernels: tuple[int, int] = (4, 2)
     channels_last: bool = True  # convolutions in the channels-last layout (same values; faster with cuDNN)
     init_std: float = 0.5  # of the Gaussian over the actions in [-1, 1]
     std_type: str = "log"  # learned log-std
@@ -260,7 +262,12 @@ def cfg_from_dict(cls, data: dict):
 
 def _coerce(value, current, key: str):
     if isinstance(value, str) and not isinstance(current, str):
-        value = yaml.safe_load(value)
+        text, value = value, yaml.safe_load(value)
+        if isinstance(value, str):  # YAML 1.1 reads "1e-4" (no dot) as a string; Python's float does not
+            try:
+                value = float(text)
+            except ValueError:
+                pass
     if current is None or value is None:
         return tuple(value) if isinstance(value, list) else value
     if isinstance(current, bool):
@@ -270,6 +277,8 @@ def _coerce(value, current, key: str):
     if isinstance(current, (int, float)) and not isinstance(current, bool):
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise TypeError(f"Config key '{key}' expects a number, got {value!r}")
+        if isinstance(current, int) and not float(value).is_integer():
+            raise TypeError(f"Config key '{key}' expects an integer, got {value!r}")
         return float(value) if isinstance(current, float) else int(value)
     if isinstance(current, tuple):
         if not isinstance(value, (list, tuple)):

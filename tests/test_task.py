@@ -240,3 +240,8 @@ def test_registry_and_overrides(scenes):
     assert cfg.rewards.scales.collision == -4.0 and cfg.actions.bins_per_dim == (4, 4, 4, 3, 8)
     with pytest.raises(TypeError, match="env.num_envs"):
         set_by_path(cfg, "env.num_envs", "many")
+    set_by_path(cfg, "rewards.scales.coverage", "1e1")  # YAML 1.1 leaves "1e1" a string: still a number here
+    set_by_path(cfg, "env.num_envs", "2e3")
+    assert cfg.rewards.scales.coverage == 10.0 and cfg.env.num_envs == 2000
+    with pytest.raises(TypeError, match="expects an integer"):
+        set_by_path(cfg, "env.num_envs", "2.5")

@@ -91,8 +91,8 @@ def test_mismatched_config_gives_a_clear_error(runs):
     assert "grid" in msg and "[4, 8, 8, 8]" in msg and "[4, 10, 10, 10]" in msg and "sim.grid_res" in msg
     with pytest.raises(CheckpointMismatchError, match="actor.embed_dim"):
         train.main([*TINY, "--log_root", root, "--resume", "--load_run", first, "--set", "policy.embed_dim=32"])
-    with pytest.raises(CheckpointMismatchError, match=r"actor.grid_kernels: checkpoint \[3, 3\] vs now \[2, 2\]"):
-        train.main([*TINY, "--log_root", root, "--resume", "--load_run", first, "--set", "policy.grid_kernels=[2,2]"])
+    with pytest.raises(CheckpointMismatchError, match=r"actor.grid_kernels: checkpoint \[2, 2\] vs now \[3, 3\]"):
+        train.main([*TINY, "--log_root", root, "--resume", "--load_run", first, "--set", "policy.grid_kernels=[3,3]"])
     assert len(os.listdir(os.path.dirname(first))) == 2  # the failed resumes left no run folder
 
 
