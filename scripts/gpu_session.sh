@@ -1,8 +1,7 @@
 #!/usr/bin/env bash
 # GPU evidence in one go: the README's benchmark configs and train.py runs, then a table (scripts/gpu_summary.py).
 # Run on a machine where warp-lang imports (README, "GPU machine"). Usage:
-#   bash scripts/gpu_session.sh OUT_DIR bench|train|ablate|main|fast [ITERATIONS] [train.py args...]
-# (fast: train.py with the README's fast settings, ~106 k env-steps/s on an H200.)
+#   bash scripts/gpu_session.sh OUT_DIR bench|train|ablate|main [ITERATIONS] [train.py args...]
 # Training runs keep their last checkpoint as OUT_DIR/policy_<name>.pt (policy only, ~8.5 MB) and up to KEEP (4)
 # earlier 50-iteration snapshots as policy_<name>_<it>.pt.
 set -u
@@ -25,8 +24,6 @@ train() {  # name, extra train.py args...
     [ "$it" -gt 0 ] && [ $((it % 50)) -eq 0 ] && python -m gennbv_warp.checkpoint policy "$snap" "$out/policy_${name}_$it.pt"
   done
 }
-FAST=(--set algorithm.share_cnn_encoders=true --set algorithm.use_mixed_precision=true
-      --set policy.grid_kernels=[2,2] --set policy.frame_kernels=[4,2])
 bench() { python -m gennbv_warp.bench --device cuda "$@" 2>&1 | grep -v "^Module\|^Warp\|^   "; }
 case $what in
   bench)
@@ -41,7 +38,6 @@ case $what in
     train poses_only --set observations.use_grid=false --set observations.use_frames=false "$@"
     ;;
   main) train main "$@" ;;
-  fast) train fast "${FAST[@]}" "$@" ;;
 esac
 python scripts/gpu_summary.py "$out" | tee "$out/summary.txt"
 # logs without the full checkpoints, in one file (a device call returns at most 8 files)
