@@ -159,9 +159,7 @@ def run(args) -> dict:
     grid = wp.zeros((n, cfg.grid_res**3), dtype=wp.int32, device=device)
     casts, ddas = [], []
     pool = sim.pool
-    fine_args = [sim._scene_ids, pool.fine_origin, pool.fine_size, pool.fine_dims, pool.brick_dims, pool.brick_table,
-                 pool.brick_table_offset, pool.brick_mask, pool.brick_base, pool.brick_offset, sim._seen_bits,
-                 sim._seen_count]  # unused: mark_fine = 0
+    fine_args = [sim._scene_ids, pool.fine_lookup, sim._seen_bits, sim._seen_count]  # unused: mark_fine = 0
     for cams in (cams_b, cams_a):
         depth = wp.zeros((n, r, r), dtype=wp.float32, device=device)
         casts.append(wp.launch(camera.cast_depth, (n, r, r), [cams, sim._scene_ids, sim.pool.mesh_ids,

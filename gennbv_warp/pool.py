@@ -7,6 +7,7 @@ from typing import Sequence
 import numpy as np
 import warp as wp
 
+from .kernels.camera import FineLookup
 from .scenes import Scene
 
 
@@ -24,6 +25,7 @@ class ScenePool:
             is brick_base + the set mask bits below it; ``fine_keys_ranked[s]`` (host) maps index -> key.
         fine_offset: [S + 1] i32 (CSR counts of fine voxels), fine_origin: [S] vec3, fine_dims: [S] vec3i,
             fine_size: [S] f32.
+        fine_lookup: the fine lattice and brick-map arrays in one ``kernels.camera.FineLookup`` struct.
         max_fine: the largest fine voxel count of a scene (sizes the per-env seen bit sets).
     """
 
@@ -82,6 +84,12 @@ class ScenePool:
             np.stack([np.asarray(s.fine_dims, np.int32) for s in scenes]), dtype=wp.vec3i, device=self.device
         )
         self.fine_size = self._f32(np.array([s.fine_voxel_size for s in scenes], np.float32))
+        self.fine_lookup = FineLookup()  # the arrays above, as the one kernel argument of the fine lookup
+        for field, array in (("origin", self.fine_origin), ("size", self.fine_size), ("dims", self.fine_dims),
+                             ("brick_dims", self.brick_dims), ("brick_table", self.brick_table),
+                             ("brick_table_offset", self.brick_table_offset), ("brick_mask", self.brick_mask),
+                             ("brick_base", self.brick_base), ("brick_offset", self.brick_offset)):
+            setattr(self.fine_lookup, field, array)
 
     def __len__(self) -> int:
         return len(self.scenes)

@@ -232,9 +232,8 @@ class Simulator:
         cmds.append(("integrate", self._launch(occupancy.integrate, (n, rr, rr), [
             active, self._cams, self._depth, rr, float(cfg.far), int(cfg.integrate_misses),
             self._grid_lo, self._cell, int(cfg.grid_res), int(cfg.c_free), int(cfg.c_occ),
-            int(cfg.integrate_weight_free), self._log_odds_2d, 1, self._scene_ids, pool.fine_origin, pool.fine_size,
-            pool.fine_dims, pool.brick_dims, pool.brick_table, pool.brick_table_offset, pool.brick_mask,
-            pool.brick_base, pool.brick_offset, self._seen_bits, self._seen_count])))
+            int(cfg.integrate_weight_free), self._log_odds_2d, 1, self._scene_ids, pool.fine_lookup,
+            self._seen_bits, self._seen_count])))
         cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
             active, self._log_odds_2d, self._gt_bits, int(cfg.l_min), int(cfg.l_max), self._l_occ, self._chunks,
             int(self._occupancy_prob is not None), self._prob_lut, self._occ_count,

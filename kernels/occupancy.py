@@ -10,7 +10,7 @@ surface point on that face (floor), whichever side the ray comes from. Log-odds 
 
 import warp as wp
 
-from .camera import cam_ray, fine_voxel_index
+from .camera import FineLookup, cam_ray, fine_voxel_index
 from .coverage import set_bit
 
 wp.set_module_options({"enable_backward": False})
@@ -216,15 +216,7 @@ def integrate(
     log_odds: wp.array2d(dtype=wp.int32),
     mark_fine: int,
     scene_ids: wp.array(dtype=wp.int32),
-    fine_origin: wp.array(dtype=wp.vec3),
-    fine_size: wp.array(dtype=wp.float32),
-    fine_dims: wp.array(dtype=wp.vec3i),
-    brick_dims: wp.array(dtype=wp.vec3i),
-    brick_table: wp.array(dtype=wp.int32),
-    brick_table_offset: wp.array(dtype=wp.int32),
-    brick_mask: wp.array(dtype=wp.uint64),
-    brick_base: wp.array(dtype=wp.int32),
-    brick_offset: wp.array(dtype=wp.int32),
+    fine: FineLookup,
     seen_bits: wp.array2d(dtype=wp.int32),
     seen_count: wp.array(dtype=wp.int32),
 ):
@@ -277,8 +269,7 @@ def integrate(
                         cnt += 1
                     if mark_fine != 0:
                         p_s = o_s + zz * cam_ray(cams, n, 4, ii, jj, h, w)
-                        k = fine_voxel_index(p_s, sc, fine_origin, fine_size, fine_dims, brick_dims, brick_table,
-                                             brick_table_offset, brick_mask, brick_base, brick_offset)
+                        k = fine_voxel_index(p_s, sc, fine)
                         if k >= 0 and k != prev_k:
                             set_bit(seen_bits, n, k, seen_count)
                             prev_k = k
