@@ -98,8 +98,9 @@ def checkpoint_infos(data: dict, path: str = "") -> dict:
 
 
 _MODEL_KEYS = ("class_name", "hidden_dims", "activation", "embed_dim", "grid_channels", "frame_channels",
-               "pose_hidden_dims", "grid_kernels", "frame_kernels")
-_MODEL_DEFAULTS = {"grid_kernels": [3, 3], "frame_kernels": [8, 4]}  # for checkpoints written before these keys
+               "pose_hidden_dims", "grid_kernels", "frame_kernels", "bounded_mean")
+# for checkpoints written before these keys
+_MODEL_DEFAULTS = {"grid_kernels": [3, 3], "frame_kernels": [8, 4], "bounded_mean": False}
 
 # Which task cfg fields make each observation group's shape, for the hints of a mismatch error.
 _SHAPE_HINTS = {

@@ -3,7 +3,7 @@
 # Run on a machine where warp-lang imports (README, "GPU machine"). Usage:
 #   bash scripts/gpu_session.sh OUT_DIR bench|train|ablate|main [ITERATIONS] [train.py args...]
 # Training runs keep their last checkpoint as OUT_DIR/policy_<name>.pt (policy only, ~8.5 MB) and up to KEEP (4)
-# earlier 50-iteration snapshots as policy_<name>_<it>.pt.
+# earlier 50-iteration snapshots as policy_<name>_<it>.pt (SNAPSHOTS="150 300": exactly those iterations instead).
 set -u
 out=${1:?OUT_DIR}; what=${2:-bench}; iters=${3:-40}; shift $(( $# < 3 ? $# : 3 ))
 mkdir -p "$out"
@@ -18,10 +18,13 @@ train() {  # name, extra train.py args...
   [ -n "$last" ] && python -m gennbv_warp.checkpoint policy "$last" "$out/policy_$name.pt"
   # snapshots every 50 iterations from 50 on (the last KEEP of them), to pick the best by evaluation
   local snap it
-  for snap in $(ls "$out"/logs/*/*"$name"/model_*.pt 2>/dev/null | awk -F'model_' '{print $NF+0, $0}' | sort -n | cut -d' ' -f2- | tail -n "$(( ${KEEP:-4} + 1 ))"); do
+  local keep=$(( ${KEEP:-4} + 1 )); [ -n "${SNAPSHOTS:-}" ] && keep=100000
+  for snap in $(ls "$out"/logs/*/*"$name"/model_*.pt 2>/dev/null | awk -F'model_' '{print $NF+0, $0}' | sort -n | cut -d' ' -f2- | tail -n "$keep"); do
     [ "$snap" = "$last" ] && continue
     it=$(basename "$snap" .pt); it=${it#model_}
-    [ "$it" -gt 0 ] && [ $((it % 50)) -eq 0 ] && python -m gennbv_warp.checkpoint policy "$snap" "$out/policy_${name}_$it.pt"
+    if [ -n "${SNAPSHOTS:-}" ]; then [[ " $SNAPSHOTS " == *" $it "* ]] || continue
+    else [ "$it" -gt 0 ] && [ $((it % 50)) -eq 0 ] || continue; fi
+    python -m gennbv_warp.checkpoint policy "$snap" "$out/policy_${name}_$it.pt"
   done
 }
 bench() { python -m gennbv_warp.bench --device cuda "$@" 2>&1 | grep -v "^Module\|^Warp\|^   "; }

@@ -3,9 +3,9 @@
 
 Trains the multi-source policy with rsl-rl PPO on the first ``--scenes`` houses of ``houses-train`` (reduced camera
 resolution for CPU speed), then evaluates, on the same scenes in evaluation mode (``--views`` views, colliding moves
-rejected and counted), the trained policy's mean action (through ``LearnedPolicy.from_checkpoint``) against a random
-policy (actions uniform in [-1, 1], ``--episodes`` seeded episodes per scene). Prints both mean final coverages and
-exits 1 if PPO does not beat random.
+rejected and counted), the trained policy's mean action (through ``LearnedPolicy.from_checkpoint``) and its sampled
+actions against a random policy (actions uniform in [-1, 1]; ``--episodes`` seeded episodes per scene for both).
+Prints the mean final coverages and exits 1 if PPO's mean action does not beat random.
 
     PYTHONPATH=. python scripts/learning_check.py [--iterations 50] [--num_envs 32] [--scenes 8] [--views 10]
 """
@@ -94,6 +94,10 @@ def main(argv: list[str] | None = None) -> int:
     policy = LearnedPolicy.from_checkpoint(checkpoint, device=args.device)
     ppo = evaluate(task, policy.task_cfg, scenes, args.views, 1,
                    lambda e, o: e.poses_to_actions(policy.act(e, o)), args.device)
+    torch.manual_seed(args.seed + 2)
+    with torch.inference_mode():
+        sampled = evaluate(task, policy.task_cfg, scenes, args.views, args.episodes,
+                           lambda e, o: policy.model(o, stochastic_output=True).to(e.device), args.device)
     gen = torch.Generator(device=args.device).manual_seed(args.seed + 1)
     rnd = evaluate(task, policy.task_cfg, scenes, args.views, args.episodes,
                    lambda e, o: torch.rand(e.num_envs, 5, generator=gen, device=e.device) * 2 - 1, args.device)
@@ -103,12 +107,12 @@ def main(argv: list[str] | None = None) -> int:
         "scenes": len(scenes), "views": args.views, "iterations": args.iterations, "num_envs": args.num_envs,
         "env_steps": args.iterations * args.num_envs * runner_cfg.num_steps_per_env, "seed": args.seed,
         "train_seconds": round(train_s, 1), "total_seconds": round(total_s, 1),
-        "ppo": ppo, "random": rnd, "ppo_beats_random": ppo["final_coverage"] > rnd["final_coverage"],
+        "ppo": ppo, "ppo_sampled": sampled, "random": rnd, "ppo_beats_random": ppo["final_coverage"] > rnd["final_coverage"],
         "checkpoint": checkpoint,
     }
     print(f"\nLearning check: {len(scenes)} scenes, {args.views} views, {args.iterations} PPO iterations "
           f"({result['env_steps']} env-steps, {train_s:.0f} s of training, {total_s:.0f} s in all)")
-    for name, r in (("PPO (mean action)", ppo), ("random", rnd)):
+    for name, r in (("PPO (mean action)", ppo), ("PPO (sampled)", sampled), ("random", rnd)):
         print(f"  {name:18s} mean final coverage {r['final_coverage']:.3f} | mean AUC {r['auc']:.3f} | "
               f"collisions/episode {r['collisions_per_episode']:.2f}")
     print("  PPO beats random" if result["ppo_beats_random"] else "  PPO does NOT beat random")

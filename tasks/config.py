@@ -151,7 +151,7 @@ class AlgorithmCfg:
 
 @dataclass
 class PolicyCfg:
-    """``MultiSourceModel`` arguments, shared by the actor and the critic; the actor adds the Gaussian."""
+    """``MultiSourceModel`` arguments, shared by the actor and the critic; the actor adds the action distribution."""
 
     class_name: str = MODEL_CLASS
     hidden_dims: tuple[int, ...] = (256, 256)  # head MLP: 3 linear layers
@@ -165,8 +165,13 @@ class PolicyCfg:
     grid_kernels: tuple[int, int] = (2, 2)
     frame_kernels: tuple[int, int] = (4, 2)
     channels_last: bool = True  # convolutions in the channels-last layout (same values; faster with cuDNN)
-    init_std: float = 0.5  # of the Gaussian over the actions in [-1, 1]
-    std_type: str = "log"  # learned log-std
+    # "gaussian": rsl-rl's GaussianDistribution; "beta": its BetaDistribution on [-1, 1].
+    distribution: str = "gaussian"
+    # "gaussian" only: the mean through tanh, so it stays in the action box. Unbounded, it drifts past the box, where
+    # every sample is clamped to the same pose and learning stops (docs/training.md, run 3).
+    bounded_mean: bool = True
+    init_std: float = 0.5  # "gaussian" only: initial std over the actions in [-1, 1]
+    std_type: str = "log"  # "gaussian" only: learned log-std
 
 
 @dataclass
@@ -186,9 +191,16 @@ class RunnerCfg:
     def to_rsl(self, obs_groups: list[str]) -> dict:
         """The ``train_cfg`` dict of rsl-rl's ``OnPolicyRunner``: actor and critic see the same groups."""
         model = cfg_to_dict(self.policy)
-        init_std, std_type = model.pop("init_std"), model.pop("std_type")
-        actor = dict(model, distribution_cfg={"class_name": "GaussianDistribution", "init_std": init_std,
-                                              "std_type": std_type})
+        kind, init_std, std_type = model.pop("distribution"), model.pop("init_std"), model.pop("std_type")
+        bounded_mean = model.pop("bounded_mean")
+        if kind == "beta":
+            distribution = {"class_name": "BetaDistribution", "action_range": [-1.0, 1.0]}
+            bounded_mean = False
+        elif kind == "gaussian":
+            distribution = {"class_name": "GaussianDistribution", "init_std": init_std, "std_type": std_type}
+        else:
+            raise ValueError(f"policy.distribution must be 'beta' or 'gaussian', got {kind!r}")
+        actor = dict(model, distribution_cfg=distribution, bounded_mean=bounded_mean)
         logger = self.logger
         if logger == "wandb":
             logger = {"class_name": "WandbLogWriter", "project_name": self.wandb_project}

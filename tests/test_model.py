@@ -193,3 +193,59 @@ def test_bench_update_times_rollout_inference_and_the_ppo_update(tmp_path):
         assert all(math.isfinite(v) for v in r["losses"].values())
     with pytest.raises(SystemExit):
         bench_update.main(["--device", "cpu", "--variants", "nope"])
+
+
+def test_bounded_gaussian_mean_stays_in_the_action_box():
+    from gennbv_warp.tasks import RunnerCfg
+
+    obs = make_obs()
+    cfg = RunnerCfg().to_rsl(list(obs.keys()))
+    assert cfg["actor"]["bounded_mean"] and "bounded_mean" not in cfg["critic"]
+    m = MultiSourceModel(obs, cfg["obs_groups"], "actor", 5, hidden_dims=[32], bounded_mean=True,
+                         distribution_cfg=cfg["actor"]["distribution_cfg"])
+    plain = MultiSourceModel(obs, cfg["obs_groups"], "actor", 5, hidden_dims=[32], distribution_cfg=GAUSS)
+    plain.load_state_dict(m.state_dict())  # same parameters: the Tanh has none
+    with torch.no_grad():
+        for p in list(m.mlp.parameters())[-2:]:
+            p.mul_(100.0)  # a head far past the box
+        plain.load_state_dict(m.state_dict())
+        torch.testing.assert_close(m(obs), torch.tanh(plain(obs)))
+    assert plain(obs).abs().max() > 1.5 and m(obs).abs().max() <= 1.0
+    m.eval()
+    torch.testing.assert_close(torch.jit.script(m.as_jit())([obs[g] for g in m.obs_groups]), m(obs))
+    with pytest.raises(ValueError, match="GaussianDistribution"):
+        MultiSourceModel(obs, cfg["obs_groups"], "actor", 5, bounded_mean=True,
+                         distribution_cfg={"class_name": "BetaDistribution"})
+
+
+def test_beta_actor_stays_in_the_action_box_and_in_float32_under_bf16_autocast():
+    from gennbv_warp.tasks import RunnerCfg
+
+    runner = RunnerCfg()
+    runner.policy.distribution = "beta"
+    obs = make_obs()
+    cfg = runner.to_rsl(list(obs.keys()))
+    assert cfg["actor"]["distribution_cfg"] == {"class_name": "BetaDistribution", "action_range": [-1.0, 1.0]}
+    assert not cfg["actor"]["bounded_mean"]
+    m = MultiSourceModel(obs, cfg["obs_groups"], "actor", 5, hidden_dims=[32], distribution_cfg=cfg["actor"][
+        "distribution_cfg"])
+    with torch.autocast("cpu", dtype=torch.bfloat16):  # as rsl-rl's PPO.update with use_mixed_precision
+        assert m.mlp[-1](torch.ones(2, dtype=torch.bfloat16)).dtype == torch.float32
+        samples = torch.stack([m(obs, stochastic_output=True) for _ in range(50)])
+        log_prob = m.get_output_log_prob(samples[-1])
+    assert samples.dtype == torch.float32 and log_prob.dtype == torch.float32
+    assert samples.min() >= -1.0 and samples.max() <= 1.0 and samples.std() > 0.1
+    ref = torch.distributions.Beta(*m.distribution.params).log_prob((samples[-1] + 1.0) / 2.0).sum(-1)
+    torch.testing.assert_close(log_prob, ref - 5 * math.log(2.0))  # density on [-1, 1]: the Jacobian of x -> 2x - 1
+    # the deterministic action is the Beta mean, in the box: alpha / (alpha + beta) rescaled to [-1, 1]
+    m(obs, stochastic_output=True)
+    alpha, beta = m.distribution.params
+    torch.testing.assert_close(m(obs), alpha / (alpha + beta) * 2.0 - 1.0)
+    m.eval()
+    torch.testing.assert_close(torch.jit.script(m.as_jit())([obs[g] for g in m.obs_groups]), m(obs))
+    gauss = RunnerCfg()
+    gauss.policy.distribution = "gaussian"
+    assert gauss.to_rsl(["grid"])["actor"]["distribution_cfg"]["class_name"] == "GaussianDistribution"
+    gauss.policy.distribution = "tanh"
+    with pytest.raises(ValueError, match="beta' or 'gaussian"):
+        gauss.to_rsl(["grid"])

@@ -180,11 +180,10 @@ def test_shapes_closed_kinds_and_fit():
 
 
 def test_splits_disjoint_and_named():
-    assert list(SPLITS) == ["houses-train", "houses-test", "shapes-test"]
-    assert [SPLITS[s].default_count for s in SPLITS] == [512, 50, 20]
-    train = set(split_seeds("houses-train", 1_000_000).tolist())
-    test = set(split_seeds("houses-test", 1_000_000).tolist())
-    assert not train & test
+    assert list(SPLITS) == ["houses-train", "houses-test", "houses-val", "shapes-test"]
+    assert [SPLITS[s].default_count for s in SPLITS] == [512, 50, 20, 20]
+    train, test, val = (set(split_seeds(s, 1_000_000).tolist()) for s in ("houses-train", "houses-test", "houses-val"))
+    assert not train & test and not train & val and not test & val
     _, _, name, source = procedural_source("houses-test", 3)
     assert name == "houses-test/000003" and source == "procedural:houses-test:1000003"
     with pytest.raises(ValueError):

@@ -7,8 +7,10 @@ The observation groups of a model are encoded by shape, each into an ``embed_dim
 - ``poses``  [B, T, D] (pose history) or [B, D]:    MLP on the flattened history (the action embedding s^A).
 
 The embeddings are concatenated and fused by a Linear into the 256-d state embedding s_t, which feeds the head MLP
-(3 linear layers): the actor's head gives the mean of a Gaussian over the 5 actions (rsl-rl's
-``GaussianDistribution`` with a learned log-std), the critic's the value. Only the groups present in the observations
+(3 linear layers): the actor's head gives the parameters of the distribution over the 5 actions (rsl-rl's
+``BetaDistribution`` on [-1, 1] by default, or its ``GaussianDistribution``), the critic's the value. The head's
+output is cast to float32, so that under PPO's bf16 autocast the distribution (Beta sampling has no bf16 kernel) and
+the log-probabilities of the ratio stay in float32. Only the groups present in the observations
 get an encoder, so the paper's Table 3 ablations are the same class with fewer groups.
 
 ``MultiSourceModel`` follows rsl-rl 5.5's model interface (``MLPModel``), so ``OnPolicyRunner`` + ``PPO`` build it
@@ -26,6 +28,7 @@ import torch
 import torch.nn as nn
 from rsl_rl.models import MLPModel
 from rsl_rl.modules import MLP
+from rsl_rl.modules.distribution import GaussianDistribution
 from rsl_rl.utils import resolve_nn_activation
 from tensordict import TensorDict
 
@@ -153,6 +156,7 @@ class MultiSourceModel(MLPModel):
         grid_kernels: tuple[int, int] | list[int] = (3, 3),
         frame_kernels: tuple[int, int] | list[int] = (8, 4),
         channels_last: bool = False,
+        bounded_mean: bool = False,
         cnns: nn.ModuleDict | None = None,
     ) -> None:
         if obs_normalization:
@@ -178,6 +182,11 @@ class MultiSourceModel(MLPModel):
         self.fuse = nn.Sequential(
             nn.Linear(len(self.obs_groups) * self.embed_dim, self.embed_dim), resolve_nn_activation(activation)
         )
+        if bounded_mean:  # a Gaussian mean squashed into the action box [-1, 1]
+            if not isinstance(self.distribution, GaussianDistribution):
+                raise ValueError("bounded_mean needs the GaussianDistribution (its mean is the head's output).")
+            self.mlp.append(nn.Tanh())
+        self.mlp.append(Float32())  # parameterless, as the Tanh: the state dict keeps rsl-rl's keys
 
     def _get_obs_dim(self, obs: TensorDict, obs_groups: dict[str, list[str]], obs_set: str) -> tuple[list[str], int]:
         groups = list(obs_groups[obs_set])
@@ -214,6 +223,13 @@ class MultiSourceModel(MLPModel):
 
     def as_onnx(self, verbose: bool = False) -> nn.Module:
         return OnnxPolicy(self)
+
+
+class Float32(nn.Module):
+    """Casts its input to float32 (the head's last module)."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x.float()
 
 
 class EmbeddingHandoff:

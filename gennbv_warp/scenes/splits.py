@@ -30,6 +30,8 @@ SPLITS: dict[str, Split] = {
     for s in (
         Split("houses-train", "house", 0, 512, 1_000_000, "procedural houses for training"),
         Split("houses-test", "house", 1_000_000, 50, 1_000_000, "held-out procedural houses (disjoint seeds)"),
+        Split("houses-val", "house", 3_000_000, 20, 1_000_000,
+              "held-out procedural houses for picking a checkpoint (disjoint from train and test)"),
         Split("shapes-test", "shape", 2_000_000, 20, 1_000_000,
               "cross-domain non-house objects (stacked boxes, domes, arches, stepped towers, bridges)"),
     )
