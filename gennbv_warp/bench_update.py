@@ -16,8 +16,8 @@ Variants (``VARIANTS``; each sets every option it times):
 - ``shared`` (shared encoders), ``bf16`` (mixed precision), ``bf16_cl``, ``bf16_shared``, ``bf16_shared_half``
   (grid stored as float16), ``cl`` (bf16 + shared + channels-last);
 - ``grid_k2`` / ``patch``: kernel = stride convolutions for the grid / grid and frames (bf16 + shared),
-  ``patch_half``, ``patch_cl``; ``beta``: ``patch_cl`` with the Beta action distribution (train.py's defaults on
-  CUDA; every other variant uses the Gaussian);
+  ``patch_half``, ``patch_cl``; ``tanh``: ``patch_cl`` with the tanh-bounded Gaussian mean (train.py's defaults on
+  CUDA), ``beta``: with the Beta distribution (every other variant: the unbounded Gaussian);
 - ``compile`` / ``patch_compile``: + ``torch.compile``.
 
 ``--profile V`` prints V's top CUDA kernels in one update. Compare the rows of one run only: they share the card
@@ -40,8 +40,8 @@ from gennbv_warp.tasks.config import RunnerCfg, set_by_path
 
 # every variant states each setting it times (the defaults of RunnerCfg may change)
 _BASE = {"algorithm.use_mixed_precision": False, "algorithm.share_cnn_encoders": False,
-         "policy.distribution": "gaussian", "policy.channels_last": False, "policy.grid_kernels": [3, 3],
-         "policy.frame_kernels": [8, 4]}
+         "policy.distribution": "gaussian", "policy.bounded_mean": False, "policy.channels_last": False,
+         "policy.grid_kernels": [3, 3], "policy.frame_kernels": [8, 4]}
 _MP_SHARED = {**_BASE, "algorithm.use_mixed_precision": True, "algorithm.share_cnn_encoders": True}
 _PATCH = {"policy.grid_kernels": [2, 2], "policy.frame_kernels": [4, 2]}
 _CL = {"policy.channels_last": True}
@@ -60,6 +60,7 @@ VARIANTS = {
     "patch_half": (True, {**_MP_SHARED, **_PATCH}, torch.float16, None),
     "patch_cl": (True, {**_MP_SHARED, **_PATCH, **_CL}, torch.float32, None),
     "cl": (True, {**_MP_SHARED, **_CL}, torch.float32, None),
+    "tanh": (True, {**_MP_SHARED, **_PATCH, **_CL, "policy.bounded_mean": True}, torch.float32, None),
     "beta": (True, {**_MP_SHARED, **_PATCH, **_CL, "policy.distribution": "beta"}, torch.float32, None),
     "compile": (True, _MP_SHARED, torch.float16, "default"),
     "patch_compile": (True, {**_MP_SHARED, **_PATCH}, torch.float16, "default"),
