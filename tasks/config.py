@@ -167,9 +167,9 @@ class PolicyCfg:
     channels_last: bool = True  # convolutions in the channels-last layout (same values; faster with cuDNN)
     # "gaussian": rsl-rl's GaussianDistribution; "beta": its BetaDistribution on [-1, 1].
     distribution: str = "gaussian"
-    # "gaussian" only: the mean through tanh, so it stays in the action box. Unbounded, it drifts past the box, where
-    # every sample is clamped to the same pose and learning stops (docs/training.md, run 3).
-    bounded_mean: bool = True
+    # "gaussian" only: the mean through tanh, so that it cannot drift past the box, where every sample is clamped to
+    # the same pose (GPU run 3). Off: on the CPU check its mean action went degenerate (docs/training.md).
+    bounded_mean: bool = False
     init_std: float = 0.5  # "gaussian" only: initial std over the actions in [-1, 1]
     std_type: str = "log"  # "gaussian" only: learned log-std
 

@@ -199,7 +199,9 @@ def test_bounded_gaussian_mean_stays_in_the_action_box():
     from gennbv_warp.tasks import RunnerCfg
 
     obs = make_obs()
-    cfg = RunnerCfg().to_rsl(list(obs.keys()))
+    runner = RunnerCfg()
+    runner.policy.bounded_mean = True
+    cfg = runner.to_rsl(list(obs.keys()))
     assert cfg["actor"]["bounded_mean"] and "bounded_mean" not in cfg["critic"]
     m = MultiSourceModel(obs, cfg["obs_groups"], "actor", 5, hidden_dims=[32], bounded_mean=True,
                          distribution_cfg=cfg["actor"]["distribution_cfg"])
