@@ -46,9 +46,10 @@ def messy_scene(mesh: trimesh.Trimesh, albedo: np.ndarray, rng: np.random.Genera
         sel = (labels == part) & keep
         if not sel.any():
             continue
-        used, inverse = np.unique(faces[sel], return_inverse=True)
+        # three vertices of its own per face (glTF stores colours per vertex: shared ones would blend the faces')
+        tri = vertices[faces[sel]].reshape(-1, 3)
         colors = np.column_stack([grey[sel]] * 3 + [np.full(sel.sum(), 255, np.uint8)])
-        geom = trimesh.Trimesh(vertices[used], inverse.reshape(-1, 3), face_colors=colors, process=False)
+        geom = trimesh.Trimesh(tri, np.arange(len(tri)).reshape(-1, 3), face_colors=colors, process=False)
         scene.add_geometry(geom, geom_name=f"part_{part:03d}")
     return scene
 

@@ -311,3 +311,30 @@ def test_export_round_trip(tmp_path, ext):
         assert pv.GetInterpolation() == UsdGeom.Tokens.uniform
     with pytest.raises(ValueError, match="cannot export"):
         export_scene((mesh, albedo), tmp_path / "h.xyz")
+
+
+def test_messy_house_files_load_back_to_the_house(tmp_path):
+    """scripts/messy_meshes.py: multi-part, flipped faces, cm, y-up, off the origin, holes -> the loader fits the
+    file back onto the clean house (same vertices and albedo; the kept faces only)."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("messy_meshes", Path(__file__).parents[1] / "scripts/messy_meshes.py")
+    messy = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(messy)
+    mesh, albedo = make_house(1_000_000)
+    for holes in (0.0, 0.05):
+        scene = messy.messy_scene(mesh, albedo, np.random.default_rng(0), holes, 0.2)
+        assert len(scene.geometry) > 1
+        path = tmp_path / f"messy_{holes}.glb"
+        scene.export(str(path))
+        got, got_albedo = load_mesh(path)
+        kept = sum(len(g.faces) for g in scene.geometry.values())
+        assert len(got.faces) == kept and (kept == len(mesh.faces)) == (holes == 0.0)
+        if holes == 0.0:  # whole: fitted exactly back onto the clean house (face order and winding aside)
+            np.testing.assert_allclose(got.bounds, mesh.bounds, atol=1e-4)
+            clean_c = np.round(mesh.triangles_center, 3)
+            got_c = np.round(got.triangles_center, 3)
+            order_clean, order_got = np.lexsort(clean_c.T), np.lexsort(got_c.T)
+            np.testing.assert_allclose(got_c[order_got], clean_c[order_clean], atol=2e-3)
+            np.testing.assert_allclose(got_albedo[order_got], albedo[order_clean], atol=1 / 255 + 1e-6)
