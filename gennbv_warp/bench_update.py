@@ -16,8 +16,8 @@ Variants (``VARIANTS``; each sets every option it times):
 - ``shared`` (shared encoders), ``bf16`` (mixed precision), ``bf16_cl``, ``bf16_shared``, ``bf16_shared_half``
   (grid stored as float16), ``cl`` (bf16 + shared + channels-last);
 - ``grid_k2`` / ``patch``: kernel = stride convolutions for the grid / grid and frames (bf16 + shared),
-  ``patch_half``, ``patch_cl``; ``tanh``: ``patch_cl`` with the tanh-bounded Gaussian mean (train.py's defaults on
-  CUDA), ``beta``: with the Beta distribution (every other variant: the unbounded Gaussian);
+  ``patch_half``, ``patch_cl`` (train.py's defaults on CUDA); ``tanh`` / ``beta``: ``patch_cl`` with the
+  tanh-bounded Gaussian mean / the Beta distribution (every other variant: the unbounded Gaussian);
 - ``compile`` / ``patch_compile``: + ``torch.compile``.
 
 ``--profile V`` prints V's top CUDA kernels in one update. Compare the rows of one run only: they share the card

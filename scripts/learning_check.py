@@ -107,7 +107,8 @@ def main(argv: list[str] | None = None) -> int:
         "scenes": len(scenes), "views": args.views, "iterations": args.iterations, "num_envs": args.num_envs,
         "env_steps": args.iterations * args.num_envs * runner_cfg.num_steps_per_env, "seed": args.seed,
         "train_seconds": round(train_s, 1), "total_seconds": round(total_s, 1),
-        "ppo": ppo, "ppo_sampled": sampled, "random": rnd, "ppo_beats_random": ppo["final_coverage"] > rnd["final_coverage"],
+        "ppo": ppo, "ppo_sampled": sampled, "random": rnd,
+        "ppo_beats_random": ppo["final_coverage"] > rnd["final_coverage"],
         "checkpoint": checkpoint,
     }
     print(f"\nLearning check: {len(scenes)} scenes, {args.views} views, {args.iterations} PPO iterations "
