@@ -6,8 +6,9 @@ Each ``houses-test`` house (seeded) is written as one GLB file (``--format obj``
 geometry per connected part (multi-part), ``--holes`` of its faces deleted (non-watertight), ``--flips`` of them with
 reversed winding (inconsistent normals), grey face colours from its albedo, in centimetres, y-up (glTF's convention;
 OBJ has no up-axis field, and with the flipped faces the loader's guess can fail: load those with ``up="y"``), and
-moved off the origin. ``load_scenes(OUT)`` then fits them back into the 15 x 15 x 8 m box. Their ground truth is sampled from the files alone, so it also holds the faces buried inside other parts, which
-no camera can see: expect lower coverage than on the clean houses.
+moved off the origin. ``load_scenes(OUT)`` then fits them back into the 15 x 15 x 8 m box. Their ground truth is
+sampled from the files alone, so it also holds the faces buried inside other parts, which no camera can see: expect
+lower coverage than on the clean houses.
 
     PYTHONPATH=. python scripts/messy_meshes.py OUT [--num 20] [--holes 0.05] [--flips 0.2] [--seed 0]
     python -m gennbv_warp.evaluate --policies uniform_hemisphere --checkpoint checkpoints/nbv_houses.pt \\

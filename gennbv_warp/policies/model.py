@@ -11,7 +11,8 @@ The embeddings are concatenated and fused by a Linear into the 256-d state embed
 ``GaussianDistribution`` with a learned log-std, its mean optionally through tanh, or its ``BetaDistribution`` on
 [-1, 1]), the critic's the value. The head's output is cast to float32, so that under PPO's bf16 autocast the
 distribution (Beta sampling has no bf16 kernel) and the log-probabilities of the ratio stay in float32. Only the
-groups present in the observations get an encoder, so the paper's Table 3 ablations are the same class with fewer groups.
+groups present in the observations get an encoder, so the paper's Table 3 ablations are the same class with fewer
+groups.
 
 ``MultiSourceModel`` follows rsl-rl 5.5's model interface (``MLPModel``), so ``OnPolicyRunner`` + ``PPO`` build it
 from ``{"class_name": "gennbv_warp.policies.model:MultiSourceModel", ...}``. rsl-rl's own export wrappers only copy
