@@ -172,6 +172,7 @@ class PolicyCfg:
     bounded_mean: bool = False
     init_std: float = 0.5  # "gaussian" only: initial std over the actions in [-1, 1]
     std_type: str = "log"  # "gaussian" only: learned log-std
+    std_max: float | None = None  # "gaussian" only: cap on the std (rsl-rl's std_range), so PPO cannot lean on noise
 
 
 @dataclass
@@ -192,12 +193,14 @@ class RunnerCfg:
         """The ``train_cfg`` dict of rsl-rl's ``OnPolicyRunner``: actor and critic see the same groups."""
         model = cfg_to_dict(self.policy)
         kind, init_std, std_type = model.pop("distribution"), model.pop("init_std"), model.pop("std_type")
-        bounded_mean = model.pop("bounded_mean")
+        bounded_mean, std_max = model.pop("bounded_mean"), model.pop("std_max")
         if kind == "beta":
             distribution = {"class_name": "BetaDistribution", "action_range": [-1.0, 1.0]}
             bounded_mean = False
         elif kind == "gaussian":
             distribution = {"class_name": "GaussianDistribution", "init_std": init_std, "std_type": std_type}
+            if std_max is not None:
+                distribution["std_range"] = [1e-6, float(std_max)]
         else:
             raise ValueError(f"policy.distribution must be 'beta' or 'gaussian', got {kind!r}")
         actor = dict(model, distribution_cfg=distribution, bounded_mean=bounded_mean)

@@ -251,3 +251,17 @@ def test_beta_actor_stays_in_the_action_box_and_in_float32_under_bf16_autocast()
     gauss.policy.distribution = "tanh"
     with pytest.raises(ValueError, match="beta' or 'gaussian"):
         gauss.to_rsl(["grid"])
+
+
+def test_std_cap_reaches_rsl_rl_and_clamps_the_std():
+    from gennbv_warp.tasks import RunnerCfg, set_by_path
+
+    runner = RunnerCfg()
+    assert "std_range" not in runner.to_rsl(["grid"])["actor"]["distribution_cfg"]  # no cap by default
+    set_by_path(runner, "policy.std_max", "0.3")
+    dist = runner.to_rsl(["grid"])["actor"]["distribution_cfg"]
+    assert dist["std_range"] == [1e-6, 0.3]
+    obs = make_obs()
+    m = MultiSourceModel(obs, {"actor": list(obs.keys())}, "actor", 5, hidden_dims=[32], distribution_cfg=dist)
+    m(obs, stochastic_output=True)
+    torch.testing.assert_close(m.output_std, torch.full((3, 5), 0.3))  # init_std 0.5, clamped to the cap
