@@ -9,8 +9,7 @@
 Writes ``<log_root>/<experiment>/<date>_<run>/``: ``model_<it>.pt`` checkpoints (atomic), ``config.yaml`` (the
 resolved task and training config) and TensorBoard events; prints one line per iteration. ``--set`` overrides any
 config value by dotted key: task sections (``env. sim. actions. observations. rewards. domain_rand. curriculum.
-scenes.``) or
-the runner (``num_steps_per_env``, ``save_interval``, ``algorithm.<PPO arg>``, ``policy.<model arg>``).
+scenes.``) or the runner (``num_steps_per_env``, ``save_interval``, ``algorithm.<PPO arg>``, ``policy.<model arg>``).
 
 Multi-GPU: ``torchrun --nproc_per_node=K train.py ...`` runs rsl-rl's multi-GPU path, every rank with its own envs
 on ``cuda:<LOCAL_RANK>`` (NCCL); with ``--device cpu`` the ranks are CPU processes over gloo.
@@ -30,8 +29,8 @@ import torch
 import yaml
 
 from gennbv_warp.policies.model import export_policy
-from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, set_by_path, task_names
-from gennbv_warp.tasks.config import TASK_SECTIONS, cfg_to_dict
+from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, task_names
+from gennbv_warp.tasks.config import apply_overrides, cfg_to_dict
 from gennbv_warp.tasks.runner import NBVOnPolicyRunner
 
 CPU_DEFAULTS = {"num_envs": 16, "max_iterations": 50, "num_scenes": 64}
@@ -108,13 +107,9 @@ def main(argv: list[str] | None = None) -> str | None:
         task_cfg.scenes.count = defaults["num_scenes"]
     task_cfg.env.seed = args.seed + rank
     for item in args.overrides:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise SystemExit(f"--set expects KEY=VALUE, got {item!r}")
-        target = task_cfg if key.split(".")[0] in TASK_SECTIONS else runner_cfg
         try:
-            set_by_path(target, key, value)
-        except (KeyError, TypeError) as err:
+            apply_overrides(task_cfg, runner_cfg, [item])
+        except (KeyError, TypeError, ValueError) as err:
             raise SystemExit(f"--set {item}: {err}") from err
     if task_cfg.scenes.spec is None:
         raise SystemExit(f"Task '{args.task}' needs --scenes DIR (a folder of meshes).")

@@ -25,8 +25,8 @@ import torch
 
 from gennbv_warp.policies.learned import LearnedPolicy
 from gennbv_warp.scenes import load_scenes
-from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, set_by_path
-from gennbv_warp.tasks.config import TASK_SECTIONS
+from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task
+from gennbv_warp.tasks.config import apply_overrides
 from gennbv_warp.tasks.runner import NBVOnPolicyRunner
 
 
@@ -80,9 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg.sim.res = 32  # CPU budget: 32 x 32 camera and frames, the default 20^3 grid
     cfg.sim.obs_res = 32
     runner_cfg = RunnerCfg(num_steps_per_env=16, save_interval=10_000, experiment_name="learning_check")
-    for item in args.overrides:
-        key, _, value = item.partition("=")
-        set_by_path(cfg if key.split(".")[0] in TASK_SECTIONS else runner_cfg, key, value)
+    apply_overrides(cfg, runner_cfg, args.overrides)
 
     env = make_task(task, device=args.device, scenes=scenes, cfg=cfg)
     log_dir = args.log_dir or tempfile.mkdtemp(prefix="gennbv_learning_check_")

@@ -24,8 +24,8 @@ from .nbv_houses import NBVTask
 from .registry import TASKS, get_task_cfg, make_task, register_task, task_names
 
 __all__ = [
-    "TASKS", "ActionsCfg", "AlgorithmCfg", "BaseTask", "CurriculumCfg", "DomainRandCfg", "EnvCfg", "NBVTask", "NBVTaskCfg",
-    "ObservationsCfg", "PolicyCfg", "RewardScales", "RewardsCfg", "RunnerCfg", "SceneCurriculum", "ScenesCfg", "cfg_from_dict",
-    "cfg_to_dict", "get_task_cfg", "make_task", "register_task", "scene_complexity", "set_by_path", "task_names",
-    "update_cfg",
+    "TASKS", "ActionsCfg", "AlgorithmCfg", "BaseTask", "CurriculumCfg", "DomainRandCfg", "EnvCfg", "NBVTask",
+    "NBVTaskCfg", "ObservationsCfg", "PolicyCfg", "RewardScales", "RewardsCfg", "RunnerCfg", "SceneCurriculum",
+    "ScenesCfg", "cfg_from_dict", "cfg_to_dict", "get_task_cfg", "make_task", "register_task", "scene_complexity",
+    "set_by_path", "task_names", "update_cfg",
 ]

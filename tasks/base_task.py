@@ -107,7 +107,7 @@ class BaseTask(VecEnv):
         self.compute_observations()
         return self.get_observations()
 
-    # --- to implement (abstract: VecEnv is an ABC, so a task missing one of these cannot be instantiated) --------------
+    # --- to implement (abstract: VecEnv is an ABC, so a task missing one of these cannot be instantiated) ------------
     @abstractmethod
     def pre_physics_step(self, actions: torch.Tensor) -> None:
         """Turn ``actions`` into the simulator's command (sanitize, denormalize)."""

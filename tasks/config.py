@@ -1,8 +1,9 @@
 """Task and training configuration: legged_gym-style nested dataclasses, with dict / dotted-key overrides.
 
 ``NBVTaskCfg`` has the sections ``env``, ``sim`` (the ``SimCfg`` of the simulator), ``actions``, ``observations``,
-``rewards`` (with ``scales``), ``domain_rand``, ``curriculum`` and ``scenes``. ``RunnerCfg`` holds rsl-rl's runner, PPO and model
-settings and turns them into the dict ``OnPolicyRunner`` takes. Every length is in metres, every angle in radians.
+``rewards`` (with ``scales``), ``domain_rand``, ``curriculum`` and ``scenes``. ``RunnerCfg`` holds rsl-rl's runner,
+PPO and model settings and turns them into the dict ``OnPolicyRunner`` takes. Every length is in metres, every
+angle in radians.
 """
 
 from __future__ import annotations
@@ -268,6 +269,16 @@ def set_by_path(cfg, dotted: str, value) -> None:
     for part in reversed(parts):
         nested = {part: nested}
     update_cfg(cfg, nested)
+
+
+def apply_overrides(task_cfg, runner_cfg, items) -> None:
+    """Apply ``--set`` items ``KEY=VALUE``: keys of a task section (``TASK_SECTIONS``) go to ``task_cfg``, the rest to
+    ``runner_cfg``. Raises ValueError for an item without ``=``, KeyError / TypeError as ``set_by_path``."""
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ValueError(f"expected KEY=VALUE, got {item!r}")
+        set_by_path(task_cfg if key.split(".")[0] in TASK_SECTIONS else runner_cfg, key, value)
 
 
 def cfg_from_dict(cls, data: dict):

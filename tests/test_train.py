@@ -184,3 +184,18 @@ def test_torchrun_two_cpu_ranks_over_gloo(tmp_path):
     assert len(runs) == 1 and runs[0].endswith("_ddp")
     saved = torch.load(os.path.join(tmp_path, "nbv_houses", runs[0], "model_1.pt"), weights_only=True)
     assert saved["iter"] == 1 and saved["infos"]["train_cfg"]["multi_gpu"]["world_size"] == 2
+
+
+def test_overrides_go_to_the_task_or_the_runner_and_bad_items_are_refused():
+    from gennbv_warp.tasks import RunnerCfg, get_task_cfg
+    from gennbv_warp.tasks.config import apply_overrides
+
+    task_cfg, runner_cfg = get_task_cfg("nbv_houses"), RunnerCfg()
+    apply_overrides(task_cfg, runner_cfg, ["sim.res=16", "curriculum.enabled=true", "algorithm.learning_rate=1e-4",
+                                           "policy.std_max=0.3"])
+    assert task_cfg.sim.res == 16 and task_cfg.curriculum.enabled
+    assert runner_cfg.algorithm.learning_rate == 1e-4 and runner_cfg.policy.std_max == 0.3
+    with pytest.raises(ValueError, match="KEY=VALUE"):
+        apply_overrides(task_cfg, runner_cfg, ["sim.res"])
+    with pytest.raises(KeyError):
+        apply_overrides(task_cfg, runner_cfg, ["sim.nope=1"])
