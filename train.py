@@ -2,7 +2,8 @@
 """Train a GenNBV policy with rsl-rl PPO, legged_gym style.
 
     python train.py [--task nbv_houses] [--num_envs N] [--max_iterations I] [--seed S] [--device cuda|cpu]
-                    [--resume [--load_run RUN] [--checkpoint IT]] [--experiment_name E] [--run_name R]
+                    [--resume [--load_run RUN] [--checkpoint IT] | --init_from FILE [--critic_warmup N]]
+                    [--experiment_name E] [--run_name R]
                     [--log_root logs] [--logger tensorboard|wandb] [--scenes SPLIT_OR_DIR] [--num_scenes K]
                     [--set KEY=VALUE ...] [--export] [--verbose_log]
 
@@ -48,6 +49,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue from a checkpoint (iterations and optimizer)")
     p.add_argument("--load_run", default="-1", help="run folder name or path to resume (-1: the newest)")
     p.add_argument("--checkpoint", type=int, default=-1, help="iteration to resume (-1: the last saved)")
+    p.add_argument("--init_from", default=None, metavar="FILE",
+                   help="fine-tune: start from this checkpoint's actor (a policy-only file will do) with a fresh "
+                        "critic, optimizer and iteration count; the task and rewards come from this command")
+    p.add_argument("--critic_warmup", type=int, default=0, metavar="N",
+                   help="with --init_from: the first N iterations train only the critic (the actor stays frozen)")
     p.add_argument("--experiment_name", help="default: the task name")
     p.add_argument("--run_name", default="")
     p.add_argument("--log_root", default="logs")
@@ -123,6 +129,12 @@ def main(argv: list[str] | None = None) -> str | None:
     np.random.seed(args.seed + rank)
     torch.manual_seed(args.seed + rank)
 
+    if args.init_from and args.resume:
+        raise SystemExit("--init_from starts a new run from an actor; --resume continues a run: give one of them.")
+    if args.critic_warmup and not args.init_from:
+        raise SystemExit("--critic_warmup needs --init_from (a fresh actor has nothing to keep frozen).")
+    if args.init_from and not os.path.isfile(args.init_from):
+        raise SystemExit(f"--init_from {args.init_from}: no such file.")
     resume_path = None
     if args.resume:
         from gennbv_warp.checkpoint import find_checkpoint
@@ -149,6 +161,11 @@ def main(argv: list[str] | None = None) -> str | None:
     if resume_path is not None:
         runner.load(resume_path)  # before anything is written: a mismatch leaves no empty run folder
         say(f"Continuing at iteration {runner.current_learning_iteration}")
+    if args.init_from:
+        runner.load_actor(args.init_from)
+        runner.set_critic_warmup(args.critic_warmup)
+        say(f"Fine-tuning the actor of {args.init_from}"
+            f"{f' (critic only for the first {args.critic_warmup} iterations)' if args.critic_warmup else ''}")
     if log_dir is not None:
         os.makedirs(log_dir)
         resolved = {
@@ -160,6 +177,7 @@ def main(argv: list[str] | None = None) -> str | None:
             "device": device,
             "world_size": world_size,
             "resumed_from": resume_path,
+            "init_from": args.init_from,
             "num_scenes": len(env.scenes),
             "command": " ".join(sys.argv if argv is None else ["train.py", *argv]),
         }

@@ -7,6 +7,8 @@ What it changes, and why (nothing in rsl-rl is patched):
   ``CheckpointMismatchError`` listing the differences. It loads the actor, critic and optimizer (and the adaptive
   learning rate) and continues the iteration count at the saved iteration + 1 (rsl-rl's own ``load`` would repeat
   the saved iteration number).
+- ``load_actor`` + ``set_critic_warmup``: fine-tuning from an actor alone (``train.py --init_from``); during the
+  warm-up the runner calls PPO's own update with the actor's parameters set to ``requires_grad=False``.
 - ``_configure_multi_gpu``: on CUDA it is rsl-rl's (NCCL, ``device == cuda:<LOCAL_RANK>``). rsl-rl hard-codes NCCL and
   ``torch.cuda.set_device``, so CPU processes (torchrun with ``--device cpu``) would be refused; here they get the
   same rank / world-size setup over the gloo backend. PPO's gradient all-reduce, parameter broadcast and KL/lr sync
@@ -150,6 +152,39 @@ class NBVOnPolicyRunner(OnPolicyRunner):
         saved["infos"] = {**self.checkpoint_infos(), **(infos or {})}
         save_checkpoint(path, saved)
         self.logger.save_model(path, self.current_learning_iteration)
+
+    def load_actor(self, path: str) -> dict:
+        """Start from the actor weights of ``path`` (a training or a policy-only checkpoint), for fine-tuning: the
+        critic, the optimizer and the iteration count stay fresh. Raises ``CheckpointMismatchError`` if the
+        observations or the model differ. Returns the checkpoint's infos."""
+        data = load_checkpoint(path, map_location=self.device)
+        infos = checkpoint_infos(data, path)
+        check_compatible(infos, self.checkpoint_infos(), path)
+        actor = self.alg.get_policy()
+        check_state_dict(actor, data["actor_state_dict"], "actor", path)
+        actor.load_state_dict(data["actor_state_dict"])
+        return infos
+
+    def set_critic_warmup(self, iterations: int) -> None:
+        """Let the next ``iterations`` PPO updates train the critic alone (every actor weight, the action std and
+        shared encoders included, stays frozen), so that a loaded actor meets a fitted value function."""
+        self._warmup_left = int(iterations)
+        if self._warmup_left > 0 and not hasattr(self, "_ppo_update"):
+            self._ppo_update = self.alg.update
+            self.alg.update = self._update
+
+    def _update(self) -> dict:
+        if self._warmup_left <= 0:
+            return self._ppo_update()
+        frozen = [p for p in self.alg.get_policy().parameters() if p.requires_grad]
+        for p in frozen:
+            p.requires_grad_(False)
+        try:
+            return self._ppo_update()
+        finally:
+            for p in frozen:
+                p.requires_grad_(True)
+            self._warmup_left -= 1
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None):
         data = load_checkpoint(path, map_location=map_location or self.device)

@@ -161,6 +161,38 @@ def test_policy_checkpoint_keeps_the_actions_and_drops_training_state(runs, tmp_
     assert checkpoint_main(["policy", str(tmp_path / "missing.pt"), dst]) == 2
 
 
+def test_init_from_an_actor_fine_tunes_after_a_critic_warmup(runs, tmp_path):
+    """--init_from loads the actor only (a policy-only file), the critic and optimizer start fresh at iteration 0;
+    during --critic_warmup iterations the actor (std and shared encoders included) stays bit-identical."""
+    from gennbv_warp.checkpoint import policy_checkpoint
+
+    _, first, _ = runs
+    src = str(tmp_path / "policy.pt")
+    policy_checkpoint(os.path.join(first, "model_1.pt"), src)
+    start = torch.load(src, weights_only=True)["actor_state_dict"]
+    args = [*TINY, "--log_root", str(tmp_path / "logs"), "--init_from", src, "--set", "rewards.scales.collision=-5"]
+    frozen = train.main([*args, "--critic_warmup", "2", "--run_name", "frozen"])
+    tuned = train.main([*args, "--critic_warmup", "1", "--run_name", "tuned"])
+    a, b = (torch.load(os.path.join(d, "model_1.pt"), weights_only=True) for d in (frozen, tuned))
+    assert a["iter"] == 1 and adam_steps(os.path.join(frozen, "model_1.pt")) == {2 * UPDATES_PER_ITERATION}
+    assert all(torch.equal(a["actor_state_dict"][k], v) for k, v in start.items())
+    assert not all(torch.equal(b["actor_state_dict"][k], v) for k, v in start.items())
+    # Adam keeps state only for the weights it stepped: the critic's alone while frozen, every weight once tuned
+    stepped = [len(x["optimizer_state_dict"]["state"]) for x in (a, b)]
+    assert 0 < stepped[0] < stepped[1] == len(b["optimizer_state_dict"]["param_groups"][0]["params"])
+    with open(os.path.join(frozen, "config.yaml")) as f:
+        cfg = yaml.safe_load(f)
+    assert cfg["init_from"] == src and cfg["task_cfg"]["rewards"]["scales"]["collision"] == -5
+    with pytest.raises(SystemExit, match="one of them"):
+        train.main([*args, "--resume"])
+    with pytest.raises(SystemExit, match="needs --init_from"):
+        train.main([*TINY, "--log_root", str(tmp_path / "logs"), "--critic_warmup", "1"])
+    with pytest.raises(SystemExit, match="no such file"):
+        train.main([*TINY, "--log_root", str(tmp_path / "logs"), "--init_from", str(tmp_path / "missing.pt")])
+    with pytest.raises(CheckpointMismatchError):
+        train.main([*args, "--set", "sim.grid_res=10"])
+
+
 def test_max_minutes_stops_after_the_first_iteration_and_saves_it(tmp_path, capsys):
     log_dir = train.main([*TINY, "--max_iterations", "50", "--max_minutes", "0", "--log_root", str(tmp_path)])
     saved = sorted(f for f in os.listdir(log_dir) if f.startswith("model_"))
