@@ -64,6 +64,7 @@ class RewardScales:
     collision: float = -2.0  # x 1 on a colliding move (training also ends the episode)
     step: float = -0.05  # x 1 per step after step_penalty_after
     completion: float = 5.0  # x 1 when coverage >= completion_coverage (training also ends the episode)
+    action_bound: float = 0.0  # x the squared excess of the raw actions over [-1, 1], summed over the 5 dims
 
 
 @dataclass

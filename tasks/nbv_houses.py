@@ -134,6 +134,8 @@ class NBVTask(BaseTask):
         log["Actions/out_of_range"] = ((actions.abs() > 1.0) & finite).float().mean()
         self.nonfinite_actions_total += (~finite).any(dim=-1).sum()
         current = self.poses_to_actions(self.sim.poses)
+        torch.sum(torch.where(finite, actions.abs() - 1.0, 0.0).clamp(min=0.0).square(), dim=-1,
+                  out=self.action_excess)
         self.actions.copy_(torch.where(nan, current, actions).clamp(-1.0, 1.0))
         return self.actions
 
@@ -141,6 +143,7 @@ class NBVTask(BaseTask):
     def _init_buffers(self) -> None:
         n, dev, o = self.num_envs, self.device, self.cfg.observations
         self.actions = torch.zeros(n, 5, dtype=torch.float32, device=dev)
+        self.action_excess = torch.zeros(n, dtype=torch.float32, device=dev)  # see _reward_action_bound
         self.target_poses = torch.zeros(n, 5, dtype=torch.float32, device=dev)
         self.prev_coverage = torch.zeros(n, dtype=torch.float32, device=dev)
         self.coverage_sum = torch.zeros(n, dtype=torch.float32, device=dev)
@@ -291,6 +294,11 @@ class NBVTask(BaseTask):
     def _reward_step(self) -> torch.Tensor:
         """1 for every step past ``rewards.step_penalty_after`` (path efficiency)."""
         return (self.episode_steps > self.cfg.rewards.step_penalty_after).float()
+
+    def _reward_action_bound(self) -> torch.Tensor:
+        """sum_i max(|a_i| - 1, 0)^2 of the policy's raw action (before clamping; +-inf counts 0): with a negative
+        scale it keeps a Gaussian's mean inside the box, where samples still differ after clamping."""
+        return self.action_excess
 
     def _reward_completion(self) -> torch.Tensor:
         """1 when the coverage reaches ``rewards.completion_coverage``."""

@@ -134,6 +134,18 @@ def test_rewards_are_the_scaled_sum_of_named_terms(scenes):
     assert env.reward_names == ["coverage", "collision", "step", "completion"]
 
 
+def test_action_bound_penalizes_the_raw_actions_squared_excess(scenes):
+    env = task(scenes, rewards={"scales": {"coverage": 0.0, "action_bound": -0.5}})
+    env.reset()
+    a = high_actions(4)
+    a[1, 0], a[1, 3] = 2.0, -2.5  # excess 1 and 1.5: 1 + 2.25
+    a[2, 1], a[2, 4] = float("nan"), float("inf")  # non-finite entries count 0
+    a[3, 2] = 1.0  # on the bound: 0
+    _, rew, _, _ = env.step(a)
+    torch.testing.assert_close(rew, torch.tensor([0.0, -0.5 * 3.25, 0.0, 0.0]))
+    torch.testing.assert_close(env.actions[1], torch.tensor([1.0, 0.0, 1.0, -1.0, 1.0]))  # the move is clamped
+
+
 def test_collision_penalty_ends_the_episode_and_resets(scenes):
     env = task(scenes)
     env.reset()
