@@ -18,14 +18,14 @@ class ScenePool:
         meshes: list of ``wp.Mesh`` (kept alive here), ``mesh_ids`` [S] uint64.
         face_albedo: [sum F] f32, ``face_offset`` [S] i32 (first face of each scene).
         surf_points: [sum P] vec3 (scene frame), ``surf_offset`` [S + 1] i32.
-        fine voxels (``Scene.fine_voxels``) as a brick map of 4^3-voxel bricks per scene: ``brick_table``
-            (dense over the scene's bricks, ``brick_dims`` [S] vec3i, from ``brick_table_offset`` [S]): -1 or the
-            ordinal of an occupied brick, whose ``brick_mask`` (u64, bit lx + 4 (ly + 4 lz)) and ``brick_base``
-            (i32, voxels in earlier bricks) sit at ``brick_offset`` [S] + ordinal. A voxel's index (its seen bit)
-            is brick_base + the set mask bits below it; ``fine_keys_ranked[s]`` (host) maps index -> key.
-        fine_offset: [S + 1] i32 (CSR counts of fine voxels), fine_origin: [S] vec3, fine_dims: [S] vec3i,
-            fine_size: [S] f32.
-        fine_lookup: the fine lattice and brick-map arrays in one ``kernels.camera.FineLookup`` struct.
+        fine_lookup: the fine voxels (``Scene.fine_voxels``) in one ``kernels.camera.FineLookup`` struct: the
+            lattice (``origin`` [S] vec3, ``size`` [S] f32, ``dims`` [S] vec3i) and a brick map of 4^3-voxel bricks
+            per scene: ``brick_table`` (dense over the scene's bricks, ``brick_dims`` [S] vec3i, from
+            ``brick_table_offset`` [S]): -1 or the ordinal of an occupied brick, whose ``brick_mask`` (u64, bit
+            lx + 4 (ly + 4 lz)) and ``brick_base`` (i32, voxels in earlier bricks) sit at ``brick_offset`` [S] +
+            ordinal. A voxel's index (its seen bit) is brick_base + the set mask bits below it;
+            ``fine_keys_ranked[s]`` (host) maps index -> key.
+        fine_offset: [S + 1] i32 (CSR counts of fine voxels).
         max_fine: the largest fine voxel count of a scene (sizes the per-env seen bit sets).
     """
 
@@ -70,26 +70,20 @@ class ScenePool:
         self.max_fine = int(self.fine_counts.max())
         self.fine_keys_ranked = ranked  # host: the fine voxel key of each seen-bit index, per scene
         self.fine_offset = self._i32(offsets(self.fine_counts))
-        self.brick_table_offset = self._i32(offsets([len(t) for t in tables])[:-1])
-        self.brick_table = self._i32(np.concatenate(tables))
-        self.brick_offset = self._i32(offsets([len(m) for m in masks])[:-1])
-        self.brick_mask = wp.array(np.concatenate(masks + [np.zeros(1, np.uint64)]), dtype=wp.uint64,
-                                   device=self.device)
-        self.brick_base = self._i32(np.concatenate(bases + [np.zeros(1, np.int32)]))
-        self.brick_dims = wp.array(np.stack(bdims), dtype=wp.vec3i, device=self.device)
-        self.fine_origin = wp.array(
+        fl = self.fine_lookup = FineLookup()  # the one kernel argument of the fine lookup
+        fl.origin = wp.array(
             np.stack([np.asarray(s.fine_origin, np.float32) for s in scenes]), dtype=wp.vec3, device=self.device
         )
-        self.fine_dims = wp.array(
+        fl.size = self._f32(np.array([s.fine_voxel_size for s in scenes], np.float32))
+        fl.dims = wp.array(
             np.stack([np.asarray(s.fine_dims, np.int32) for s in scenes]), dtype=wp.vec3i, device=self.device
         )
-        self.fine_size = self._f32(np.array([s.fine_voxel_size for s in scenes], np.float32))
-        self.fine_lookup = FineLookup()  # the arrays above, as the one kernel argument of the fine lookup
-        for field, array in (("origin", self.fine_origin), ("size", self.fine_size), ("dims", self.fine_dims),
-                             ("brick_dims", self.brick_dims), ("brick_table", self.brick_table),
-                             ("brick_table_offset", self.brick_table_offset), ("brick_mask", self.brick_mask),
-                             ("brick_base", self.brick_base), ("brick_offset", self.brick_offset)):
-            setattr(self.fine_lookup, field, array)
+        fl.brick_dims = wp.array(np.stack(bdims), dtype=wp.vec3i, device=self.device)
+        fl.brick_table = self._i32(np.concatenate(tables))
+        fl.brick_table_offset = self._i32(offsets([len(t) for t in tables])[:-1])
+        fl.brick_mask = wp.array(np.concatenate(masks + [np.zeros(1, np.uint64)]), dtype=wp.uint64, device=self.device)
+        fl.brick_base = self._i32(np.concatenate(bases + [np.zeros(1, np.int32)]))
+        fl.brick_offset = self._i32(offsets([len(m) for m in masks])[:-1])
 
     def __len__(self) -> int:
         return len(self.scenes)
@@ -103,7 +97,8 @@ class ScenePool:
     @property
     def nbytes(self) -> int:
         """Device bytes of the concatenated arrays (not counting the BVHs)."""
-        arrays = [self.face_albedo, self.surf_points, self.brick_table, self.brick_mask, self.brick_base]
+        fl = self.fine_lookup
+        arrays = [self.face_albedo, self.surf_points, fl.brick_table, fl.brick_mask, fl.brick_base]
         arrays += [m.points for m in self.meshes]
         arrays += [m.indices for m in self.meshes]
         return int(sum(a.capacity for a in arrays))
