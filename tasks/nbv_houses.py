@@ -134,8 +134,9 @@ class NBVTask(BaseTask):
         log["Actions/out_of_range"] = ((actions.abs() > 1.0) & finite).float().mean()
         self.nonfinite_actions_total += (~finite).any(dim=-1).sum()
         current = self.poses_to_actions(self.sim.poses)
-        torch.sum(torch.where(finite, actions.abs() - 1.0, 0.0).clamp(min=0.0).square(), dim=-1,
-                  out=self.action_excess)
+        if self.tracks_action_excess:
+            torch.sum(torch.where(finite, actions.abs() - 1.0, 0.0).clamp(min=0.0).square(), dim=-1,
+                      out=self.action_excess)
         self.actions.copy_(torch.where(nan, current, actions).clamp(-1.0, 1.0))
         return self.actions
 
@@ -144,6 +145,7 @@ class NBVTask(BaseTask):
         n, dev, o = self.num_envs, self.device, self.cfg.observations
         self.actions = torch.zeros(n, 5, dtype=torch.float32, device=dev)
         self.action_excess = torch.zeros(n, dtype=torch.float32, device=dev)  # see _reward_action_bound
+        self.tracks_action_excess = "action_bound" in self.reward_names  # else the step skips computing it
         self.target_poses = torch.zeros(n, 5, dtype=torch.float32, device=dev)
         self.prev_coverage = torch.zeros(n, dtype=torch.float32, device=dev)
         self.coverage_sum = torch.zeros(n, dtype=torch.float32, device=dev)
