@@ -23,7 +23,10 @@ from gennbv_warp.simulator import SimCfg
 class EnvCfg:
     num_envs: int = 4096
     max_episode_length: int = 100  # views chosen per training episode (after the fixed first view)
-    send_timeouts: bool = True  # extras["time_outs"] so PPO bootstraps truncated episodes
+    # extras["time_outs"] makes PPO bootstrap a timed-out step with V(s). Off: the pose history shows the step count, so
+    # the time limit is part of the observed state, and bootstrapping would price the step penalty's tail as endless
+    # (-0.05 / (1 - gamma) = -5 at step 100), which made one collision (an early end) look cheaper than flying on.
+    send_timeouts: bool = False
     eval_views: int | None = None  # set by make_task(eval_views=V): evaluation mode (see NBVTask)
     seed: int = 0  # seed of the task's own generator (scene choice, domain randomization)
 
@@ -61,10 +64,10 @@ class RewardScales:
     """A term ``_reward_<name>`` of the task is used when its scale here is non-zero (legged_gym's rule)."""
 
     coverage: float = 10.0  # x coverage increase (coverage in [0, 1])
-    collision: float = -2.0  # x 1 on a colliding move (training also ends the episode)
+    collision: float = -5.0  # x 1 on a colliding move (training also ends the episode); > the steps' penalty left
     step: float = -0.05  # x 1 per step after step_penalty_after
     completion: float = 5.0  # x 1 when coverage >= completion_coverage (training also ends the episode)
-    action_bound: float = 0.0  # x the squared excess of the raw actions over [-1, 1], summed over the 5 dims
+    action_bound: float = -0.1  # x the squared excess of the raw actions over [-1, 1], summed over the 5 dims
 
 
 @dataclass

@@ -131,7 +131,7 @@ def test_rewards_are_the_scaled_sum_of_named_terms(scenes):
     gain = env.sim.coverage - before
     assert (gain > 0).all() and not dones.any()
     torch.testing.assert_close(rew, 10.0 * gain)
-    assert env.reward_names == ["coverage", "collision", "step", "completion"]
+    assert env.reward_names == ["coverage", "collision", "step", "completion", "action_bound"]
 
 
 def test_action_bound_penalizes_the_raw_actions_squared_excess(scenes):
@@ -154,13 +154,13 @@ def test_collision_penalty_ends_the_episode_and_resets(scenes):
     _, rew, dones, extras = env.step(a)
     assert dones.tolist() == [False, True, False, False] and not extras["time_outs"].any()
     assert extras["log"]["Episode/collisions"].tolist() == [1.0]
-    assert rew[1].item() == pytest.approx(-2.0 + extras["log"]["Episode_Reward/coverage"].item())
+    assert rew[1].item() == pytest.approx(-5.0 + extras["log"]["Episode_Reward/coverage"].item())
     assert env.episode_length_buf[1].item() == 0 and env.pose_history[1, 1:].eq(0).all()
     torch.testing.assert_close(env.sim.poses[1], torch.tensor(env.cfg.sim.initial_pose, dtype=torch.float32))
 
 
 def test_time_out_logs_final_coverage_and_auc(scenes):
-    env = task(scenes, env={"max_episode_length": 3})
+    env = task(scenes, env={"max_episode_length": 3, "send_timeouts": True})
     env.reset()
     c0 = env.sim.coverage.clone()
     curve = []
@@ -196,7 +196,7 @@ def test_step_penalty_completion_and_zero_scales(scenes):
 
 
 def test_domain_randomization_per_reset(scenes):
-    env = task(scenes, num_envs=64)
+    env = task(scenes, num_envs=64, env={"send_timeouts": True})
     env.reset()
     yaw, scale, sid = env.sim.env_yaw, env.sim.env_scale, env.sim.scene_ids
     assert yaw.min() >= -math.pi and yaw.max() <= math.pi and yaw.std() > 1.0
@@ -208,6 +208,11 @@ def test_domain_randomization_per_reset(scenes):
     _, _, dones, extras = env.step(high_actions(64))
     assert dones.all() and extras["time_outs"].all()
     assert (env.sim.scene_ids != before).any()
+    env = task(scenes, num_envs=4)  # by default a time-out is a true end (the pose history shows the step count)
+    env.reset()
+    env.episode_length_buf = torch.full((4,), env.max_episode_length - 1, dtype=torch.long)
+    _, _, dones, extras = env.step(high_actions(4))
+    assert dones.all() and not extras["time_outs"].any()
 
 
 def test_eval_mode_rejects_collisions_and_does_not_reset(scenes):
