@@ -1,9 +1,11 @@
+# Config of checkpoints/nbv_houses.pt (run 7 in docs/training.md): run 6 (train.py at the defaults, 331 iterations on
+# one H100) fine-tuned by this run (--init_from run 6's policy, 338 iterations at learning rate 1e-4 on one H200).
 task: nbv_houses
 task_cfg:
   env:
     num_envs: 4096
     max_episode_length: 100
-    send_timeouts: true
+    send_timeouts: false
     eval_views: null
     seed: 1
   sim:
@@ -80,9 +82,10 @@ task_cfg:
   rewards:
     scales:
       coverage: 10.0
-      collision: -2.0
+      collision: -5.0
       step: -0.05
       completion: 5.0
+      action_bound: -0.1
     step_penalty_after: 30
     completion_coverage: 0.99
     terminate_on_collision: true
@@ -97,18 +100,25 @@ task_cfg:
     scale_range:
     - 0.9
     - 1.0
+  curriculum:
+    enabled: false
+    num_levels: 5
+    max_init_level: 1
+    promote_coverage: 0.9
+    demote_coverage: 0.6
   scenes:
     spec: houses-train
     count: null
 runner_cfg:
   num_steps_per_env: 24
-  max_iterations: 3000
+  max_iterations: 600
   save_interval: 50
   experiment_name: nbv_houses
   run_name: main
   logger: tensorboard
   wandb_project: gennbv_warp
   check_for_nan: true
+  torch_compile_mode: null
   algorithm:
     class_name: PPO
     num_learning_epochs: 5
@@ -118,13 +128,14 @@ runner_cfg:
     lam: 0.95
     value_loss_coef: 1.0
     entropy_coef: 0.005
-    learning_rate: 0.0003
+    learning_rate: 0.0001
     max_grad_norm: 1.0
     optimizer: adam
     use_clipped_value_loss: true
     schedule: fixed
     desired_kl: 0.01
-    share_cnn_encoders: false
+    share_cnn_encoders: true
+    use_mixed_precision: true
   policy:
     class_name: gennbv_warp.policies.model:MultiSourceModel
     hidden_dims:
@@ -140,8 +151,18 @@ runner_cfg:
     - 32
     pose_hidden_dims:
     - 256
+    grid_kernels:
+    - 2
+    - 2
+    frame_kernels:
+    - 4
+    - 2
+    channels_last: true
+    distribution: gaussian
+    bounded_mean: false
     init_std: 0.5
     std_type: log
+    std_max: null
 train_cfg:
   num_steps_per_env: 24
   save_interval: 50
@@ -158,6 +179,7 @@ train_cfg:
     - grid
     - frames
     - poses
+  torch_compile_mode: null
   algorithm:
     class_name: PPO
     num_learning_epochs: 5
@@ -167,13 +189,14 @@ train_cfg:
     lam: 0.95
     value_loss_coef: 1.0
     entropy_coef: 0.005
-    learning_rate: 0.0003
+    learning_rate: 0.0001
     max_grad_norm: 1.0
     optimizer: adam
     use_clipped_value_loss: true
     schedule: fixed
     desired_kl: 0.01
-    share_cnn_encoders: false
+    share_cnn_encoders: true
+    use_mixed_precision: true
   actor:
     class_name: gennbv_warp.policies.model:MultiSourceModel
     hidden_dims:
@@ -189,10 +212,18 @@ train_cfg:
     - 32
     pose_hidden_dims:
     - 256
+    grid_kernels:
+    - 2
+    - 2
+    frame_kernels:
+    - 4
+    - 2
+    channels_last: true
     distribution_cfg:
       class_name: GaussianDistribution
       init_std: 0.5
       std_type: log
+    bounded_mean: false
   critic:
     class_name: gennbv_warp.policies.model:MultiSourceModel
     hidden_dims:
@@ -208,30 +239,42 @@ train_cfg:
     - 32
     pose_hidden_dims:
     - 256
+    grid_kernels:
+    - 2
+    - 2
+    frame_kernels:
+    - 4
+    - 2
+    channels_last: true
   multi_gpu: null
 args:
   task: nbv_houses
   num_envs: 4096
-  max_iterations: 3000
+  max_iterations: 600
   seed: 1
   device: null
   headless: true
   resume: false
   load_run: '-1'
   checkpoint: -1
+  init_from: .devpack/b/init6.pt
+  critic_warmup: 5
   experiment_name: null
   run_name: main
   log_root: /root/out/logs
   logger: tensorboard
   scenes: null
   num_scenes: null
-  overrides: []
+  overrides:
+  - algorithm.learning_rate=1e-4
   export: false
   max_minutes: 6.2
   verbose_log: false
 device: cuda:0
 world_size: 1
 resumed_from: null
+init_from: .devpack/b/init6.pt
 num_scenes: 512
-command: train.py --task nbv_houses --num_envs 4096 --max_iterations 3000 --headless
-  --log_root /root/out/logs --run_name main --max_minutes 6.2
+command: train.py --task nbv_houses --num_envs 4096 --max_iterations 600 --headless
+  --log_root /root/out/logs --run_name main --max_minutes 6.2 --init_from .devpack/b/init6.pt
+  --critic_warmup 5 --set algorithm.learning_rate=1e-4

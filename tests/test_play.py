@@ -103,3 +103,17 @@ def test_bad_arguments():
         play.main(["--policy", "random", "--checkpoint", "x.pt"])  # one or the other
     with pytest.raises(SystemExit):
         play.main(["--checkpoint", "/no/such/model.pt"])
+
+
+def test_shipped_checkpoint_reproduces_the_published_curve():
+    """checkpoints/nbv_houses.pt plays offline on the CPU and retraces README Table 1's first houses-test episode."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    ckpt = os.path.join(root, "checkpoints", "nbv_houses.pt")
+    assert os.path.getsize(ckpt) <= 10 * 2**20
+    with open(os.path.join(root, "docs", "results", "houses-test_30", "nbv_houses.json")) as f:
+        published = json.load(f)["scenes"][0]
+    out = play.main(["--checkpoint", ckpt, "--scenes", "houses-test", "--num_scenes", "1", "--views", "6",
+                     "--no_progress"])
+    check_schema(out, "learned", 6, 1)
+    assert out["scenes"][0]["name"] == published["name"]
+    np.testing.assert_allclose(out["scenes"][0]["coverage_curve"], published["coverage_curve"][:6], atol=0.01)
