@@ -64,7 +64,8 @@ class RewardScales:
     """A term ``_reward_<name>`` of the task is used when its scale here is non-zero (legged_gym's rule)."""
 
     coverage: float = 10.0  # x coverage increase (coverage in [0, 1])
-    collision: float = -5.0  # x 1 on a colliding move (training also ends the episode); > the steps' penalty left
+    collision: float = -5.0  # x 1 on a colliding move (training also ends it); below the
+    # about -2.5 that the step penalties after step 30 can still cost, so that ending an episode early never pays
     step: float = -0.05  # x 1 per step after step_penalty_after
     completion: float = 5.0  # x 1 when coverage >= completion_coverage (training also ends the episode)
     action_bound: float = -0.1  # x the squared excess of the raw actions over [-1, 1], summed over the 5 dims
