@@ -157,12 +157,8 @@ class NBVOnPolicyRunner(OnPolicyRunner):
         """Start from the actor weights of ``path`` (a training or a policy-only checkpoint), for fine-tuning: the
         critic, the optimizer and the iteration count stay fresh. Raises ``CheckpointMismatchError`` if the
         observations or the model differ. Returns the checkpoint's infos."""
-        data = load_checkpoint(path, map_location=self.device)
-        infos = checkpoint_infos(data, path)
-        check_compatible(infos, self.checkpoint_infos(), path)
-        actor = self.alg.get_policy()
-        check_state_dict(actor, data["actor_state_dict"], "actor", path)
-        actor.load_state_dict(data["actor_state_dict"])
+        data, infos = self._read_compatible(path, self.device)
+        self.alg.get_policy().load_state_dict(data["actor_state_dict"])
         return infos
 
     def set_critic_warmup(self, iterations: int) -> None:
@@ -186,11 +182,17 @@ class NBVOnPolicyRunner(OnPolicyRunner):
                 p.requires_grad_(True)
             self._warmup_left -= 1
 
-    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None):
-        data = load_checkpoint(path, map_location=map_location or self.device)
+    def _read_compatible(self, path: str, map_location) -> tuple[dict, dict]:
+        """The checkpoint at ``path`` and its infos, once its observations, model and actor weights are known to
+        match this runner's (``CheckpointMismatchError`` otherwise)."""
+        data = load_checkpoint(path, map_location=map_location)
         infos = checkpoint_infos(data, path)
         check_compatible(infos, self.checkpoint_infos(), path)
         check_state_dict(self.alg.get_policy(), data["actor_state_dict"], "actor", path)
+        return data, infos
+
+    def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None):
+        data, infos = self._read_compatible(path, map_location or self.device)
         check_state_dict(self.alg._raw_critic, data["critic_state_dict"], "critic", path)
         try:
             load_iteration = self.alg.load(data, load_cfg, strict)
