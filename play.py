@@ -6,8 +6,9 @@
 
 Every (scene, episode) pair is one env of one simulator. An episode is the fixed top-down first view (not counted)
 and then exactly ``--views`` views chosen by the policy; checkpoint policies act with their mean action.
-Metrics: Mean AUC (mean of the coverage curve), FCR (its last value), accuracy (chamfer distance in cm, see
-gennbv_warp/metrics.py), surface coverage and collisions (rejected moves) per episode.
+Metrics: Mean AUC (mean of the coverage curve), FCR (its last value), both for the CR of the occupancy grid (the
+paper's text) and for the CR of the scanned cells ("scan": GenNBV's released code), accuracy (chamfer distance in cm,
+see gennbv_warp/metrics.py), surface coverage and collisions (rejected moves) per episode.
 """
 
 from __future__ import annotations

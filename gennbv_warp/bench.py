@@ -160,6 +160,8 @@ def run(args) -> dict:
     casts, ddas = [], []
     pool = sim.pool
     fine_args = [sim._scene_ids, pool.fine_lookup, sim._seen_bits, sim._seen_count]  # unused: mark_fine = 0
+    no_gt = wp.zeros_like(sim._gt_bits)  # no ground-truth cells: the scanned marking only reads
+    scan_args = [no_gt, wp.zeros_like(no_gt), wp.zeros_like(sim._scan_count)]
     for cams in (cams_b, cams_a):
         depth = wp.zeros((n, r, r), dtype=wp.float32, device=device)
         casts.append(wp.launch(camera.cast_depth, (n, r, r), [cams, sim._scene_ids, sim.pool.mesh_ids,
@@ -168,7 +170,7 @@ def run(args) -> dict:
         ddas.append(wp.launch(occupancy.integrate, (n, r, r), [sim._ones, cams, depth, r, float(cfg.far),
                                                                int(cfg.integrate_misses), lo, cell, cfg.grid_res,
                                                                int(cfg.c_free), int(cfg.c_occ), 0, grid,
-                                                               0, *fine_args],
+                                                               0, *fine_args, *scan_args],
                               device=device, record_cmd=True))
 
     def two(cmds):

@@ -28,7 +28,8 @@ from tqdm import tqdm
 
 from gennbv_warp import metrics
 
-METRIC_KEYS = ("auc", "final_coverage", "surface_coverage", "accuracy_cm", "collisions")
+METRIC_KEYS = ("auc", "final_coverage", "scan_auc", "scan_final_coverage", "surface_coverage", "accuracy_cm",
+               "collisions")
 
 
 @dataclass
@@ -36,7 +37,8 @@ class EvalResult:
     """Per-env results of one evaluation. N = scenes x episodes envs, env ``i`` holds scene ``env_scene[i]``.
 
     Attributes:
-        curves: [N, V] coverage after each chosen view (fractions).
+        curves: [N, V] coverage (CR, occupancy: the paper's text) after each chosen view (fractions).
+        scan_curves: [N, V] scanned coverage (CR as GenNBV's released code counts it) after each view.
         surface_coverage: [N] final fine surface coverage (fraction).
         accuracy_cm: [N] chamfer accuracy, cm (NaN where nothing was scanned).
         collisions: [N] rejected (colliding) moves per episode.
@@ -49,6 +51,7 @@ class EvalResult:
     scene_names: list[str]
     env_scene: np.ndarray
     curves: np.ndarray
+    scan_curves: np.ndarray
     surface_coverage: np.ndarray
     accuracy_cm: np.ndarray
     collisions: np.ndarray
@@ -68,10 +71,13 @@ class EvalResult:
                 "name": name,
                 "auc": float(metrics.mean_auc(self.curves[m]).mean()),
                 "final_coverage": float(metrics.final_coverage(self.curves[m]).mean()),
+                "scan_auc": float(metrics.mean_auc(self.scan_curves[m]).mean()),
+                "scan_final_coverage": float(metrics.final_coverage(self.scan_curves[m]).mean()),
                 "surface_coverage": float(self.surface_coverage[m].mean()),
                 "accuracy_cm": float(np.nanmean(acc)) if np.isfinite(acc).any() else float("nan"),
                 "collisions": float(self.collisions[m].mean()),
                 "coverage_curve": [float(c) for c in curve],
+                "scan_coverage_curve": [float(c) for c in self.scan_curves[m].mean(0)],
             })
         return out
 
@@ -139,12 +145,14 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
     if recorder is not None:
         recorder.log_view(0)
     curves = torch.zeros(n, views, dtype=torch.float32)
+    scan_curves = torch.zeros(n, views, dtype=torch.float32)
     collisions = torch.zeros(n, dtype=torch.int64)
     bar = tqdm(range(views), desc=f"{policy.name} ({n} envs)", unit="view", disable=not progress, leave=True)
     for v in bar:
         poses = policy.act(env, obs)
         obs, _, _, _ = env.step(env.poses_to_actions(poses))
-        curves[:, v] = sim.coverage.detach().float().cpu()
+        curves[:, v] = sim.occupancy_coverage.detach().float().cpu()
+        scan_curves[:, v] = sim.scanned_coverage.detach().float().cpu()
         collisions += sim.collided.detach().cpu().long()
         scan.add(sim.hits, sim.depth < far)
         if recorder is not None:
@@ -157,6 +165,7 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
     return EvalResult(
         policy=policy.name, checkpoint=checkpoint, views=views, scene_names=[sc.name for sc in scenes],
         env_scene=env_scene, curves=curves.numpy().astype(np.float64),
+        scan_curves=scan_curves.numpy().astype(np.float64),
         surface_coverage=sim.surface_coverage.detach().cpu().numpy().astype(np.float64),
         accuracy_cm=accuracy, collisions=collisions.numpy().astype(np.float64), seconds=seconds,
     )
@@ -170,18 +179,24 @@ def _acc(x: float) -> str:
     return "NaN (nothing scanned)" if not math.isfinite(x) else f"{x:7.2f}"
 
 
+def _metrics_row(r: Mapping) -> str:
+    return (f"{_pct(r['auc']):>8}  {_pct(r['final_coverage']):>8}  {_pct(r['scan_auc']):>8}  "
+            f"{_pct(r['scan_final_coverage']):>8}  {_pct(r['surface_coverage']):>8}  {_acc(r['accuracy_cm']):>8}  "
+            f"{r['collisions']:>10.2f}")
+
+
 def format_table(result: EvalResult, per_scene: bool = True) -> str:
     """The paper-style table: one row per scene (means over episodes) and the mean over scenes."""
     rows = result.per_scene()
     width = max([len("mean")] + [len(r["name"]) for r in rows]) if per_scene else 4
-    head = f"{'scene':<{width}}  {'Mean AUC':>8}  {'FCR':>8}  {'surf.cov':>8}  {'Acc.(cm)':>8}  {'collisions':>10}"
+    head = (f"{'scene':<{width}}  {'Mean AUC':>8}  {'FCR':>8}  {'AUC scan':>8}  {'FCR scan':>8}  {'surf.cov':>8}  "
+            f"{'Acc.(cm)':>8}  {'collisions':>10}")
     lines = [f"{result.policy}" + (f" ({result.checkpoint})" if result.checkpoint else "")
              + f", {result.views} views, {len(rows)} scenes x {len(result.env_scene) // max(len(rows), 1)} episodes",
              head, "-" * len(head)]
 
     def line(name, r):
-        return (f"{name:<{width}}  {_pct(r['auc']):>8}  {_pct(r['final_coverage']):>8}  "
-                f"{_pct(r['surface_coverage']):>8}  {_acc(r['accuracy_cm']):>8}  {r['collisions']:>10.2f}")
+        return f"{name:<{width}}  {_metrics_row(r)}"
 
     if per_scene:
         lines += [line(r["name"], r) for r in rows]
@@ -202,14 +217,13 @@ def result_label(result: EvalResult) -> str:
 def format_comparison(results: Sequence[EvalResult]) -> str:
     """One row per policy: the means over scenes, and the evaluation time."""
     width = max(len(result_label(r)) for r in results)
-    head = (f"{'policy':<{width}}  {'Mean AUC':>8}  {'FCR':>8}  {'surf.cov':>8}  {'Acc.(cm)':>8}  "
-            f"{'collisions':>10}  {'time (s)':>8}")
+    head = (f"{'policy':<{width}}  {'Mean AUC':>8}  {'FCR':>8}  {'AUC scan':>8}  {'FCR scan':>8}  {'surf.cov':>8}  "
+            f"{'Acc.(cm)':>8}  {'collisions':>10}  {'time (s)':>8}")
     lines = [head, "-" * len(head)]
     for r in results:
-        m = r.mean()
-        lines.append(f"{result_label(r):<{width}}  {_pct(m['auc']):>8}  {_pct(m['final_coverage']):>8}  "
-                     f"{_pct(m['surface_coverage']):>8}  {_acc(m['accuracy_cm']):>8}  {m['collisions']:>10.2f}  "
-                     f"{r.seconds:>8.1f}")
+        lines.append(f"{result_label(r):<{width}}  {_metrics_row(r.mean())}  {r.seconds:>8.1f}")
+    lines.append("Mean AUC / FCR: CR of the occupancy grid (the paper's text); scan: CR of the scanned cells (GenNBV's "
+                 "released code, which gave the paper's numbers)")
     return "\n".join(lines)
 
 

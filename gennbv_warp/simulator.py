@@ -21,6 +21,9 @@ from .pool import ScenePool
 from .scenes import Scene
 
 
+COVERAGE_METRICS = ("occupancy", "scanned")
+
+
 @dataclass
 class SimCfg:
     """Sensing and mapping configuration. Metres, radians (except ``fov_deg``)."""
@@ -39,6 +42,11 @@ class SimCfg:
     l_min: int = -100
     l_max: int = 100
     occ_threshold: float = 0.5  # occupied: probability > threshold
+    # What ``Simulator.coverage`` (the CR of rewards, completion and greedy) means: "occupancy" = occupied
+    # ground-truth cells / ground-truth cells (the paper's text; a cell later carved free by passing rays is lost),
+    # "scanned" = ground-truth cells some depth point has fallen in since the reset / ground-truth cells (GenNBV's
+    # released code). Both are always computed: ``occupancy_coverage`` and ``scanned_coverage``.
+    coverage_metric: str = "occupancy"
     integrate_misses: bool = True  # a miss marks free cells until it leaves the grid
     # Free-space integration: None traverses every pixel's ray; an int r traverses a strided grid of
     # rays_res() = min(res, max(r, ceil(res / integrate_max_block))) rays per axis, each standing for its pixel block
@@ -68,6 +76,8 @@ class SimCfg:
             raise ValueError(f"integrate_max_block must be >= 1 or None, got {self.integrate_max_block}")
         if not 0.0 < self.occ_threshold < 1.0:
             raise ValueError(f"occ_threshold must be in (0, 1), got {self.occ_threshold}")
+        if self.coverage_metric not in COVERAGE_METRICS:
+            raise ValueError(f"coverage_metric must be one of {COVERAGE_METRICS}, got {self.coverage_metric!r}")
         if self.l_min > 0 or self.l_max < 0:
             raise ValueError("need l_min <= 0 <= l_max")
         if any(h <= l for l, h in zip(self.grid_lo, self.grid_hi)):
@@ -99,7 +109,8 @@ class Simulator:
         device: Warp device ("cpu", "cuda", "cuda:0").
 
     Attributes are zero-copy torch views on ``self.device`` (see docs/architecture.md): ``poses``, ``depth``,
-    ``gray``, ``frames``, ``log_odds``, ``coverage``, ``surface_coverage``, ``collided``, ``scene_ids``. The derived
+    ``gray``, ``frames``, ``log_odds``, ``occupancy_coverage``, ``scanned_coverage``, ``coverage`` (one of the two,
+    per ``cfg.coverage_metric``), ``surface_coverage``, ``collided``, ``scene_ids``. The derived
     views ``hits``, ``occupancy_prob`` and ``gt_mask`` are allocated on first access (their memory is only spent if
     used) and kept current by every later ``reset``/``step``; ``bind_occupancy_prob`` makes the step write the
     probability into a caller's buffer instead. ``voxel_class`` is computed from ``log_odds`` on access.
@@ -146,11 +157,14 @@ class Simulator:
         self._gray = self._alloc("gray", (r, r), f32) if not self._gray_in_frames else None
         self._log_odds = self._alloc("log_odds", (gr, gr, gr), i32)
         self._gt_bits = self._alloc("gt_bits", ((gr**3 + 31) // 32,), i32)
+        self._scan_bits = self._alloc("scan_bits", ((gr**3 + 31) // 32,), i32)
         self._seen_bits = self._alloc("seen_bits", ((self.pool.max_fine + 31) // 32 or 1,), i32)
         self._gt_count = self._alloc("gt_count", (), i32)
         self._seen_count = self._alloc("seen_count", (), i32)
         self._occ_count = self._alloc("occ_count", (), i32)
+        self._scan_count = self._alloc("scan_count", (), i32)
         self._coverage = self._alloc("coverage", (), f32)
+        self._scanned_coverage = self._alloc("scanned_coverage", (), f32)
         self._surface_coverage = self._alloc("surface_coverage", (), f32)
         self._collided = self._alloc("collided", (), i32)
         self._mask = self._alloc("mask", (), i32)
@@ -180,7 +194,9 @@ class Simulator:
         self.frames = t(self._frames)
         self.gray = self.frames[:, 0] if self._gray_in_frames else t(self._gray)
         self.log_odds = t(self._log_odds)
-        self.coverage = t(self._coverage)
+        self.occupancy_coverage = t(self._coverage)
+        self.scanned_coverage = t(self._scanned_coverage)
+        self.coverage = self.scanned_coverage if cfg.coverage_metric == "scanned" else self.occupancy_coverage
         self.surface_coverage = t(self._surface_coverage)
         self.collided = t(self._collided)
         self.gt_count = t(self._gt_count)
@@ -233,14 +249,14 @@ class Simulator:
             active, self._cams, self._depth, rr, float(cfg.far), int(cfg.integrate_misses),
             self._grid_lo, self._cell, int(cfg.grid_res), int(cfg.c_free), int(cfg.c_occ),
             int(cfg.integrate_weight_free), self._log_odds_2d, 1, self._scene_ids, pool.fine_lookup,
-            self._seen_bits, self._seen_count])))
+            self._seen_bits, self._seen_count, self._gt_bits, self._scan_bits, self._scan_count])))
         cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
             active, self._log_odds_2d, self._gt_bits, int(cfg.l_min), int(cfg.l_max), self._l_occ, self._chunks,
             int(self._occupancy_prob is not None), self._prob_lut, self._occ_count,
             self._occupancy_prob_2d if self._occupancy_prob is not None else self._dummy_f2])))
         cmds.append(("update_envs", self._launch(coverage.update_envs, n, [
             active, self._scene_ids, pool.fine_offset, self._gt_count, self._seen_count, self._occ_count,
-            self._coverage, self._surface_coverage])))
+            self._scan_count, self._coverage, self._scanned_coverage, self._surface_coverage])))
         return cmds
 
     def _build_commands(self) -> None:
@@ -254,11 +270,12 @@ class Simulator:
         gr = cfg.grid_res
         self._reset_cmds = [
             ("clear_envs", self._launch(coverage.clear_envs, n, [
-                m, self._gt_count, self._seen_count, self._occ_count, self._collided, self._coverage,
-                self._surface_coverage])),
+                m, self._gt_count, self._seen_count, self._occ_count, self._scan_count, self._collided,
+                self._coverage, self._scanned_coverage, self._surface_coverage])),
             ("clear_grid", self._launch(occupancy.clear_grid, self._log_odds_2d.shape, [m, self._log_odds_2d])),
             ("clear_gt", self._launch(coverage.clear_bits, self._gt_bits.shape, [m, self._gt_bits])),
             ("clear_seen", self._launch(coverage.clear_bits, self._seen_bits.shape, [m, self._seen_bits])),
+            ("clear_scan", self._launch(coverage.clear_bits, self._scan_bits.shape, [m, self._scan_bits])),
             ("clear_frames", self._launch(camera.clear_frames, self._frames_2d.shape, [m, self._frames_2d])),
             ("mark_gt", self._launch(coverage.mark_gt, (n, 4 * self._chunks), [
                 m, self._scene_ids, self._env_yaw, self._env_trans, self._env_scale, pool.surf_points,
@@ -435,9 +452,10 @@ class Simulator:
                 cmd.launch()
 
     def load_state(self, src: Simulator, src_env_ids) -> None:
-        """Copy the per-env state (scene, transform, pose, grid, ground truth, seen flags, coverage, frames; depth and
-        gray too when both have the same ``res``) of ``src``'s envs ``src_env_ids`` (len == self.num_envs) into this
-        simulator's envs. Both must hold the same scenes and equal obs_res, num_frames and grid config."""
+        """Copy the per-env state (scene, transform, pose, grid, ground truth, seen flags, scanned cells, coverage,
+        frames; depth and gray too when both have the same ``res``) of ``src``'s envs ``src_env_ids`` (len ==
+        self.num_envs) into this simulator's envs. Both must hold the same scenes and equal obs_res, num_frames and
+        grid config."""
         ids = self._ids(src_env_ids)
         if ids.numel() != self.num_envs:
             raise ValueError(f"need {self.num_envs} source env ids, got {ids.numel()}")
@@ -450,7 +468,8 @@ class Simulator:
             raise ValueError("load_state needs simulators over the same scenes (share the ScenePool)")
         ids = ids.to(src.torch_device)
         names = ["poses", "scene_ids", "env_yaw", "env_trans", "env_scale", "cams", "frames", "log_odds", "gt_bits",
-                 "seen_bits", "gt_count", "seen_count", "coverage", "surface_coverage", "collided"]
+                 "seen_bits", "scan_bits", "gt_count", "seen_count", "scan_count", "coverage", "scanned_coverage",
+                 "surface_coverage", "collided"]
         if self.cfg.res == src.cfg.res:  # the images only when they have the same size
             names += ["depth", "gray"]
         for name in names:

@@ -20,6 +20,15 @@ def set_bit(bits: wp.array2d(dtype=wp.int32), n: int, k: int, count: wp.array(dt
             wp.atomic_add(count, n, 1)
 
 
+@wp.func
+def mark_scanned(gt_bits: wp.array2d(dtype=wp.int32), scan_bits: wp.array2d(dtype=wp.int32), n: int, k: int,
+                 scan_count: wp.array(dtype=wp.int32)):
+    """A depth point fell in grid cell k of env n: if k is a ground-truth cell, set its bit in scan_bits and count
+    it in scan_count[n] the first time."""
+    if (gt_bits[n, k >> 5] & (int(1) << (k & 31))) != 0:
+        set_bit(scan_bits, n, k, scan_count)
+
+
 @wp.kernel
 def mark_gt(
     active: wp.array(dtype=wp.int32),
@@ -101,19 +110,26 @@ def update_envs(
     gt_count: wp.array(dtype=wp.int32),
     seen_count: wp.array(dtype=wp.int32),
     occ_count: wp.array(dtype=wp.int32),
+    scan_count: wp.array(dtype=wp.int32),
     coverage: wp.array(dtype=wp.float32),
+    scanned_coverage: wp.array(dtype=wp.float32),
     surface_coverage: wp.array(dtype=wp.float32),
 ):
-    """dim N: coverage = occupied ground-truth cells / ground-truth cells (the paper's CR); surface coverage = seen
-    fine voxels / fine voxels of the scene. Zeroes occ_count for the next update."""
+    """dim N: coverage = occupied ground-truth cells / ground-truth cells (the paper's CR as its text defines it);
+    scanned coverage = ground-truth cells a depth point has fallen in since the reset / ground-truth cells (the CR
+    of GenNBV's released code); surface coverage = seen fine voxels / fine voxels of the scene. Zeroes occ_count
+    for the next update."""
     n = wp.tid()
     if active[n] == 0:
         return
     g = gt_count[n]
     cov = float(0.0)
+    scov = float(0.0)
     if g > 0:
         cov = float(occ_count[n]) / float(g)
+        scov = float(scan_count[n]) / float(g)
     coverage[n] = cov
+    scanned_coverage[n] = scov
     occ_count[n] = 0
     sc = scene_ids[n]
     nf = fine_offset[sc + 1] - fine_offset[sc]
@@ -144,8 +160,10 @@ def clear_envs(
     gt_count: wp.array(dtype=wp.int32),
     seen_count: wp.array(dtype=wp.int32),
     occ_count: wp.array(dtype=wp.int32),
+    scan_count: wp.array(dtype=wp.int32),
     collided: wp.array(dtype=wp.int32),
     coverage: wp.array(dtype=wp.float32),
+    scanned_coverage: wp.array(dtype=wp.float32),
     surface_coverage: wp.array(dtype=wp.float32),
 ):
     """dim N: zero the per-env counters and ratios of masked envs."""
@@ -154,6 +172,8 @@ def clear_envs(
         gt_count[n] = 0
         seen_count[n] = 0
         occ_count[n] = 0
+        scan_count[n] = 0
         collided[n] = 0
         coverage[n] = 0.0
+        scanned_coverage[n] = 0.0
         surface_coverage[n] = 0.0

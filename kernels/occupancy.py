@@ -11,7 +11,7 @@ surface point on that face (floor), whichever side the ray comes from. Log-odds 
 import warp as wp
 
 from .camera import FineLookup, cam_ray, fine_voxel_index
-from .coverage import set_bit
+from .coverage import mark_scanned, set_bit
 
 wp.set_module_options({"enable_backward": False})
 
@@ -219,17 +219,22 @@ def integrate(
     fine: FineLookup,
     seen_bits: wp.array2d(dtype=wp.int32),
     seen_count: wp.array(dtype=wp.int32),
+    gt_bits: wp.array2d(dtype=wp.int32),
+    scan_bits: wp.array2d(dtype=wp.int32),
+    scan_count: wp.array(dtype=wp.int32),
 ):
     """One thread per (env, a, b) of a rays_res x rays_res split of the depth image into pixel blocks (single
     pixels when rays_res == H). log_odds is the grid viewed as [N, R^3] (linear cell i + R (j + R k)), R = res.
 
     Every pixel: the DDA of its ray from the camera adds c_free to the cells before its end cell and c_occ to it.
     Blocks (rays_res < H): every hit pixel of the block adds c_occ to its end cell, counted per run of equal cells
-    and summed per distinct cell in END_SLOTS registers, then added with one atomic per cell (the same integer sums as one atomic per pixel); the
-    block's centre ray alone is traversed and adds c_free, times the block's pixel count with free_weighted, to the
-    cells before its end.
-    With mark_fine, every hit pixel also marks the fine ground-truth voxel of its scene-frame hit point in
-    seen_bits and counts new ones in seen_count (a voxel repeated by the block's previous hit is skipped)."""
+    and summed per distinct cell in END_SLOTS registers, then added with one atomic per cell (the same integer sums
+    as one atomic per pixel); the block's centre ray alone is traversed and adds c_free, times the block's pixel
+    count with free_weighted, to the cells before its end.
+    Every hit pixel's end cell, if a ground-truth cell (gt_bits), is marked in scan_bits and counted in scan_count
+    when new (the scanned coverage; a cell repeated by the block's previous hit is skipped). With mark_fine, every
+    hit pixel also marks the fine ground-truth voxel of its scene-frame hit point in seen_bits and counts new ones in
+    seen_count (likewise skipping a voxel repeated by the previous hit)."""
     n, a, b = wp.tid()
     if active[n] == 0:
         return
@@ -246,33 +251,35 @@ def integrate(
         c_end = 0
         if free_weighted != 0:
             cf = c_free * (r1 - r0) * (q1 - q0)
-    if split or mark_fine != 0:
-        sc = scene_ids[n]
-        o_s = cams[n, 4]
-        cells = vec_slots()
-        counts = vec_slots()
-        used = int(0)
-        cur = int(-1)  # the run of equal end cells in progress (pixels in row order), then into the slots
-        cnt = int(0)
-        prev_k = int(-1)
-        for ii in range(r0, r1):
-            for jj in range(q0, q1):
-                zz = depth[n, ii, jj]
-                if zz < far:
-                    if split:
-                        c = end_cell(cams, n, ii, jj, h, w, zz, grid_lo, cell_size, res)
-                        if c != cur:
-                            if cur >= 0:
-                                cells, counts, used = add_end(log_odds, n, cells, counts, used, cur, cnt, c_occ)
-                            cur = c
-                            cnt = 0
-                        cnt += 1
-                    if mark_fine != 0:
-                        p_s = o_s + zz * cam_ray(cams, n, 4, ii, jj, h, w)
-                        k = fine_voxel_index(p_s, sc, fine)
-                        if k >= 0 and k != prev_k:
-                            set_bit(seen_bits, n, k, seen_count)
-                            prev_k = k
+    # every pixel of the block: its end cell (c_occ when split; the scanned cells) and its fine voxel
+    sc = scene_ids[n]
+    o_s = cams[n, 4]
+    cells = vec_slots()
+    counts = vec_slots()
+    used = int(0)
+    cur = int(-1)  # the run of equal end cells in progress (pixels in row order), then into the slots
+    cnt = int(0)
+    prev_k = int(-1)
+    for ii in range(r0, r1):
+        for jj in range(q0, q1):
+            zz = depth[n, ii, jj]
+            if zz < far:
+                c = end_cell(cams, n, ii, jj, h, w, zz, grid_lo, cell_size, res)
+                if c != cur:
+                    if split and cur >= 0:
+                        cells, counts, used = add_end(log_odds, n, cells, counts, used, cur, cnt, c_occ)
+                    if c >= 0:
+                        mark_scanned(gt_bits, scan_bits, n, c, scan_count)
+                    cur = c
+                    cnt = 0
+                cnt += 1
+                if mark_fine != 0:
+                    p_s = o_s + zz * cam_ray(cams, n, 4, ii, jj, h, w)
+                    k = fine_voxel_index(p_s, sc, fine)
+                    if k >= 0 and k != prev_k:
+                        set_bit(seen_bits, n, k, seen_count)
+                        prev_k = k
+    if split:
         if cur >= 0:
             cells, counts, used = add_end(log_odds, n, cells, counts, used, cur, cnt, c_occ)
         flush_ends(log_odds, n, cells, counts, used, c_occ)

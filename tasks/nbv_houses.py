@@ -259,11 +259,13 @@ class NBVTask(BaseTask):
             self.episode_sums[name][env_ids] = 0.0
 
     def _log_episodes(self, env_ids: torch.Tensor) -> None:
-        """Per finished episode: final coverage, AUC (mean coverage over its steps), collisions, length, and the
-        reward terms' sums. rsl-rl averages each key over all episodes that ended during the iteration."""
+        """Per finished episode: final coverage (the task's CR, ``sim.coverage_metric``) and scanned coverage, AUC
+        (mean coverage over its steps), collisions, length, and the reward terms' sums. rsl-rl averages each key over
+        all episodes that ended during the iteration."""
         length = self.episode_steps[env_ids].clamp(min=1).float()
         log = self.extras["log"]
         log["Episode/coverage"] = self.sim.coverage[env_ids].clone()
+        log["Episode/scanned_coverage"] = self.sim.scanned_coverage[env_ids].clone()
         log["Episode/surface_coverage"] = self.sim.surface_coverage[env_ids].clone()
         log["Episode/auc"] = self.coverage_sum[env_ids] / length
         log["Episode/collisions"] = self.collision_count[env_ids].clone()

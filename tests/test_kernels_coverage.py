@@ -136,3 +136,29 @@ def test_partial_reset_clears_only_masked_envs(run):
     assert float(sim.coverage[1]) == float(fresh.coverage[0])
     assert float(sim.surface_coverage[1]) == float(fresh.surface_coverage[0])
     assert torch.count_nonzero(sim.frames[1, 1:]) == 0
+
+
+def test_scanned_coverage_metric(run):
+    """The scanned CR never falls and bounds the occupancy CR from above; without free-space carving (c_free = 0, no
+    clamp reached) the two are equal; ``coverage_metric`` picks which one ``coverage`` is."""
+    sim = run[0]
+    views = [(7.0, 0.0, 3.0, -0.2, math.pi), (0.0, 7.0, 6.0, -0.6, -math.pi / 2), (-6.0, -3.0, 2.0, 0.0, 0.4),
+             (0.0, 0.0, 9.5, -math.pi / 2, 0.0)]
+    carving = Simulator(sim.pool, 2, SimCfg(res=24, obs_res=24, grid_res=20, coverage_metric="scanned"))
+    plain = Simulator(sim.pool, 2, SimCfg(res=24, obs_res=24, grid_res=20, c_free=0, l_max=10_000))
+    assert carving.coverage is carving.scanned_coverage and plain.coverage is plain.occupancy_coverage
+    prev = torch.zeros(2)
+    for s in (carving, plain):
+        s.reset(scene_ids=[0, 1], yaw=[0.2, -0.5])
+    for v in views:
+        poses = torch.tensor([v, v], dtype=torch.float32)
+        carving.step(poses)
+        plain.step(poses)
+        assert torch.all(carving.scanned_coverage >= prev)
+        assert torch.all(carving.scanned_coverage >= carving.occupancy_coverage)
+        assert torch.equal(plain.scanned_coverage, plain.occupancy_coverage)
+        assert torch.equal(plain.scanned_coverage, carving.scanned_coverage)  # carving leaves the scanned cells
+        prev = carving.scanned_coverage.clone()
+    assert torch.any(carving.scanned_coverage > carving.occupancy_coverage), "some scanned cells should be carved"
+    with pytest.raises(ValueError, match="coverage_metric"):
+        SimCfg(coverage_metric="seen").validate()

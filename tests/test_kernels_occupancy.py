@@ -1,4 +1,5 @@
-"""DDA cell sets against a brute-force segment-box test; log-odds sums and classes against a numpy replay."""
+"""DDA cell sets against a brute-force segment-box test; log-odds sums, classes and scanned cells against a numpy
+replay."""
 
 import math
 
@@ -154,6 +155,19 @@ def replay(sim, grid, rr):
     np.clip(grid, cfg.l_min, cfg.l_max, out=grid)
 
 
+def end_cells(sim):
+    """Per env, the set of end cells (traced) of every hit pixel of the current view."""
+    cfg = sim.cfg
+    lo, hi = np.asarray(cfg.grid_lo, np.float64), np.asarray(cfg.grid_hi, np.float64)
+    o, d, t = segments(sim, cfg.res)
+    out = []
+    for e in range(sim.num_envs):
+        hit = t[e] < cfg.far
+        traced = run_trace(o[e][hit], d[e][hit], t[e][hit], np.ones(hit.sum()), cfg.grid_res, lo, hi)
+        out.append({int(c[-1]) for c, end in traced if len(c) and end[-1]})
+    return out
+
+
 def max_end_cells_per_block(sim, rr):
     """Most distinct end cells among the hit pixels of one rr x rr pixel block (numpy, float64)."""
     cfg, res = sim.cfg, sim.cfg.res
@@ -189,12 +203,14 @@ def test_log_odds_match_numpy_replay(integrate_res, integrate_misses, grid_res, 
     poses0 = torch.tensor([[6.0, 1.0, 5.0, -0.6, math.pi], [-1.0, -6.5, 4.0, -0.4, math.pi / 2]])
     sim.reset(yaw=[0.3, -1.0], scale=[1.0, 1.3], poses=poses0)
     replay(sim, grid, rr)
+    scanned = end_cells(sim)
     for _ in range(4):
         ang = rng.uniform(-math.pi, math.pi, 2)
         cam = np.c_[6.5 * np.cos(ang), 6.5 * np.sin(ang), rng.uniform(2, 8, 2)]
         poses = np.c_[cam, -np.arctan2(cam[:, 2] - 1.5, 6.5) + rng.uniform(-0.2, 0.2, 2), ang + math.pi]
         sim.step(torch.as_tensor(poses, dtype=torch.float32))
         replay(sim, grid, rr)
+        scanned = [a | b for a, b in zip(scanned, end_cells(sim))]
     if max_block is None:  # the register slots overflowed (flushed mid-block) in some block of the last view
         assert max_end_cells_per_block(sim, rr) > occupancy.END_SLOTS
     got = sim.log_odds.numpy().reshape(2, -1)
@@ -207,6 +223,14 @@ def test_log_odds_match_numpy_replay(integrate_res, integrate_misses, grid_res, 
     # the indexing convention: linear cell i + R (j + R k) is view element [n, k, j, i]
     i, j, k = 3, 5, 7
     assert sim.log_odds[0, k, j, i] == grid[0, i + grid_res * (j + grid_res * k)]
+    # scanned coverage: ground-truth cells holding the end of some hit ray since the reset, over ground-truth cells
+    gt = sim.gt_mask.numpy().reshape(2, -1)
+    for e in range(2):
+        truth = set(np.nonzero(gt[e])[0].tolist())
+        occupied = set(np.nonzero(grid[e] > 0)[0].tolist()) & truth
+        assert occupied <= scanned[e]
+        assert float(sim.scanned_coverage[e]) == pytest.approx(len(scanned[e] & truth) / len(truth), abs=1e-7)
+        assert float(sim.occupancy_coverage[e]) == pytest.approx(len(occupied) / len(truth), abs=1e-7)
 
 
 def test_end_on_a_cell_face_lands_on_its_plus_side():

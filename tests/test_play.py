@@ -13,8 +13,8 @@ import trimesh
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import play  # noqa: E402
 
-SCENE_KEYS = {"name", "auc", "final_coverage", "surface_coverage", "accuracy_cm", "collisions", "coverage_curve"}
-MEAN_KEYS = {"auc", "final_coverage", "surface_coverage", "accuracy_cm", "collisions"}
+MEAN_KEYS = {"auc", "final_coverage", "scan_auc", "scan_final_coverage", "surface_coverage", "accuracy_cm", "collisions"}
+SCENE_KEYS = MEAN_KEYS | {"name", "coverage_curve", "scan_coverage_curve"}
 SMALL = ["--views", "3", "--no_progress"]
 
 
@@ -43,10 +43,13 @@ def check_schema(d, policy, views, num_scenes):
         curve = np.array(s["coverage_curve"])
         assert curve.shape == (views,) and ((curve >= 0) & (curve <= 1)).all()
         assert s["auc"] == pytest.approx(curve.mean()) and s["final_coverage"] == pytest.approx(curve[-1])
+        scan = np.array(s["scan_coverage_curve"])
+        assert scan.shape == (views,) and np.all(scan >= curve) and np.all(np.diff(scan) >= 0) and scan[-1] <= 1
+        assert s["scan_auc"] == pytest.approx(scan.mean()) and s["scan_final_coverage"] == pytest.approx(scan[-1])
         assert 0 <= s["surface_coverage"] <= 1 and s["collisions"] >= 0
         assert s["accuracy_cm"] is None or s["accuracy_cm"] > 0
     assert set(d["mean"]) == MEAN_KEYS
-    for k in ("auc", "final_coverage", "surface_coverage", "collisions"):
+    for k in ("auc", "final_coverage", "scan_auc", "scan_final_coverage", "surface_coverage", "collisions"):
         assert d["mean"][k] == pytest.approx(np.mean([s[k] for s in d["scenes"]]))
 
 

@@ -12,7 +12,8 @@ from gennbv_warp.scenes import scene_from_trimesh
 from gennbv_warp.simulator import SimCfg, Simulator
 
 N = 4
-STATE = ("poses", "depth", "gray", "frames", "log_odds", "coverage", "surface_coverage", "collided", "scene_ids")
+STATE = ("poses", "depth", "gray", "frames", "log_odds", "coverage", "scanned_coverage", "surface_coverage", "collided",
+         "scene_ids")
 
 
 def make_scenes():
@@ -81,9 +82,18 @@ def test_partial_reset_and_load_state(pool, cfg):
     # a second simulator takes envs 3, 1, 1 and both make the same move
     other = Simulator(pool, 3, SimCfg(res=12, obs_res=10, grid_res=12, num_frames=3))
     other.load_state(sim, torch.tensor([3, 1, 1]))
-    for key in ("poses", "frames", "log_odds", "coverage", "surface_coverage", "scene_ids"):
+    for key in ("poses", "frames", "log_odds", "coverage", "scanned_coverage", "surface_coverage", "scene_ids"):
         assert torch.equal(getattr(other, key), getattr(sim, key)[[3, 1, 1]]), key
     assert torch.equal(other.gt_mask, sim.gt_mask[[3, 1, 1]])
+    # a twin with the same config carries on exactly as the source (every piece of state was copied)
+    twin = Simulator(pool, 2, cfg)
+    twin.load_state(sim, torch.tensor([3, 1]))
+    twin.step(orbit(2)[[3, 1]])
+    probe = Simulator(pool, N, cfg)
+    probe.load_state(sim, torch.arange(N))
+    probe.step(orbit(2))
+    for key in STATE:
+        assert torch.equal(getattr(twin, key), getattr(probe, key)[[3, 1]]), key
     # partial reset: env 2 starts over on scene 0, the others keep their state
     before = state(sim)
     sim.reset(env_ids=torch.tensor([2]), scene_ids=[0])
@@ -124,8 +134,9 @@ def test_buffers_views_and_memory(pool):
     # zero-copy: the views alias the warp buffers
     assert sim.gray.data_ptr() == sim.frames.data_ptr()
     fine_words = (pool.max_fine + 31) // 32
-    expected = 4 * (64 * 64 + 2 * 64 * 64 + 20**3 + (20**3 + 31) // 32 + fine_words)  # depth, frames, grid, bits
-    expected += 4 * (5 + 5 + 1 + 1 + 3 + 1 + 3 + 2 + 1 + 2)  # poses, target, transform, counts, ratios, flags
+    grid_words = (20**3 + 31) // 32  # ground-truth and scanned cell bits
+    expected = 4 * (64 * 64 + 2 * 64 * 64 + 20**3 + 2 * grid_words + fine_words)  # depth, frames, grid, bits
+    expected += 4 * (5 + 5 + 1 + 1 + 3 + 1 + 4 + 3 + 1 + 2)  # poses, target, transform, counts, ratios, flags
     expected += 9 * 12  # camera frames
     assert sim.bytes_per_env() == expected
     assert sim.bytes_per_env() < 100_000
