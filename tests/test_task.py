@@ -134,6 +134,22 @@ def test_rewards_are_the_scaled_sum_of_named_terms(scenes):
     assert env.reward_names == ["coverage", "collision", "step", "completion", "action_bound"]
 
 
+def test_scanned_coverage_metric_drives_the_reward(scenes):
+    """With sim.coverage_metric = "scanned" the coverage term pays the scanned CR's gain, never negative, while the
+    occupancy CR is still computed beside it."""
+    env = task(scenes, sim={"coverage_metric": "scanned"}, rewards={"scales": {"step": 0.0}})
+    env.reset()
+    rng = torch.Generator().manual_seed(0)
+    for _ in range(4):
+        before = env.sim.scanned_coverage.clone()
+        a = high_actions(4)
+        a[:, 4] = torch.rand(4, generator=rng) * 2 - 1  # other headings from the same safe height
+        _, rew, dones, _ = env.step(a)
+        assert not dones.any()
+        torch.testing.assert_close(rew, 10.0 * (env.sim.scanned_coverage - before))
+        assert (rew >= 0).all() and (env.sim.scanned_coverage >= env.sim.occupancy_coverage).all()
+
+
 def test_action_bound_penalizes_the_raw_actions_squared_excess(scenes):
     env = task(scenes, rewards={"scales": {"coverage": 0.0, "action_bound": -0.5}})
     env.reset()
