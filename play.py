@@ -96,7 +96,11 @@ def main(argv=None) -> dict:
         label = result.policy if not args.checkpoint else f"{result.policy} ({os.path.basename(args.checkpoint)})"
         curves = dict(load_curve(p) for p in args.compare)
         curves[label] = result.mean_curve()
-        plot_curves(curves, args.plot, title=f"{args.scenes}, {args.views} views")
+        scans = dict(load_curve(p, "scan_coverage_curve") for p in args.compare)
+        scans[label] = result.mean_curve("scan_coverage_curve")
+        if any(c is None for c in scans.values()):  # a compared JSON from before the scanned CR: one panel
+            scans = None
+        plot_curves(curves, args.plot, title=f"{args.scenes}, {args.views} views", scan_curves=scans)
         print(f"wrote {args.plot}")
     if args.rrd:
         print(f"wrote {args.rrd} (open with: rerun {args.rrd})")

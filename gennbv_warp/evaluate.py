@@ -90,9 +90,10 @@ class EvalResult:
             out[k] = float(np.nanmean(v)) if np.isfinite(v).any() else float("nan")
         return out
 
-    def mean_curve(self) -> np.ndarray:
-        """[V] the coverage curve averaged over scenes (each scene weighted once)."""
-        return np.mean([r["coverage_curve"] for r in self.per_scene()], axis=0)
+    def mean_curve(self, key: str = "coverage_curve") -> np.ndarray:
+        """[V] the coverage curve (``key``: "coverage_curve" or "scan_coverage_curve") averaged over scenes (each scene
+        weighted once)."""
+        return np.mean([r[key] for r in self.per_scene()], axis=0)
 
     def to_json(self) -> dict:
         """The ``--json`` record: ``{"policy", "checkpoint", "views", "scenes": [...], "mean": {...}}``; coverage values
@@ -234,34 +235,43 @@ def write_json(result: EvalResult, path: str) -> None:
         json.dump(result.to_json(), f, indent=2)
 
 
-def load_curve(path: str) -> tuple[str, np.ndarray]:
-    """(label, mean coverage curve [V]) of a JSON written by :func:`write_json`."""
+def load_curve(path: str, key: str = "coverage_curve") -> tuple[str, np.ndarray | None]:
+    """(label, mean coverage curve [V]) of a JSON written by :func:`write_json`; ``key`` as in
+    :meth:`EvalResult.mean_curve` (None for a "scan_coverage_curve" that an older JSON lacks)."""
     with open(path) as f:
         d = json.load(f)
-    return policy_label(d["policy"], d.get("checkpoint")), np.mean([s["coverage_curve"] for s in d["scenes"]], axis=0)
+    label = policy_label(d["policy"], d.get("checkpoint"))
+    if any(key not in s for s in d["scenes"]):
+        return label, None
+    return label, np.mean([s[key] for s in d["scenes"]], axis=0)
 
 
-def plot_curves(curves: Mapping[str, np.ndarray], path: str, title: str | None = None) -> None:
+def plot_curves(curves: Mapping[str, np.ndarray], path: str, title: str | None = None,
+                scan_curves: Mapping[str, np.ndarray] | None = None) -> None:
     """Coverage-vs-views plot, one line per policy: ``curves`` maps a label to its mean curve [V] (fractions); the
-    legend gives each line's Mean AUC and FCR."""
+    legend gives each line's Mean AUC and FCR. With ``scan_curves`` (same labels, scanned CR) a second panel."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4), dpi=120)
-    for label, c in curves.items():
-        c = np.asarray(c, np.float64)
-        x = np.arange(1, len(c) + 1)
-        ax.plot(x, 100 * c, marker="o", markersize=2.5,
-                label=f"{label} (AUC {100 * c.mean():.1f}%, FCR {100 * c[-1]:.1f}%)")
-    ax.set_xlabel("views")
-    ax.set_ylabel("coverage ratio (%)")
-    ax.set_ylim(0, 100)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
-    if title:
-        ax.set_title(title)
+    panels = [(curves, "coverage ratio, occupancy (%)")]
+    if scan_curves is not None:
+        panels.append((scan_curves, "coverage ratio, scanned (%)"))
+    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4), dpi=120, squeeze=False)
+    for ax, (cs, ylabel) in zip(axes[0], panels):
+        for label, c in cs.items():
+            c = np.asarray(c, np.float64)
+            x = np.arange(1, len(c) + 1)
+            ax.plot(x, 100 * c, marker="o", markersize=2.5,
+                    label=f"{label} (AUC {100 * c.mean():.1f}%, FCR {100 * c[-1]:.1f}%)")
+        ax.set_xlabel("views")
+        ax.set_ylabel(ylabel)
+        ax.set_ylim(0, 100)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="lower right")
+        if title:
+            ax.set_title(title)
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path)
@@ -343,7 +353,8 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
         write_json(r, os.path.join(args.out, f"{os.path.splitext(os.path.basename(ckpt))[0]}.json"))
     print(format_comparison(results))
     plot_curves({result_label(r): r.mean_curve() for r in results},
-                os.path.join(args.out, "curves.png"), title=f"{args.scenes}, {args.views} views")
+                os.path.join(args.out, "curves.png"), title=f"{args.scenes}, {args.views} views",
+                scan_curves={result_label(r): r.mean_curve("scan_coverage_curve") for r in results})
     print(f"wrote {args.out}/*.json and {args.out}/curves.png")
     return results
 
