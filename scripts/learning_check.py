@@ -36,16 +36,19 @@ def evaluate(task_name: str, task_cfg: dict, scenes, views: int, episodes: int, 
     env = make_task(task_name, scenes=scenes, eval_views=views, cfg=task_cfg, num_envs=len(scenes) * episodes,
                     device=device)
     obs = env.reset()
-    curve = []
+    curve, scan = [], []
     collisions = torch.zeros(env.num_envs)
     for _ in range(views):
         obs, _, _, _ = env.step(act(env, obs))
-        curve.append(env.sim.coverage.clone().cpu())
+        curve.append(env.sim.occupancy_coverage.clone().cpu())  # whatever the task's CR: comparable across runs
+        scan.append(env.sim.scanned_coverage.clone().cpu())
         collisions += env.sim.collided.float().cpu()
     curve = torch.stack(curve, dim=1)  # [N, views]
+    scan = torch.stack(scan, dim=1)
     return {
         "final_coverage": float(curve[:, -1].mean()),
         "auc": float(curve.mean()),
+        "scan_final_coverage": float(scan[:, -1].mean()),
         "collisions_per_episode": float(collisions.mean()),
         "per_scene_final_coverage": [float(curve[i::len(scenes), -1].mean()) for i in range(len(scenes))],
     }
@@ -112,8 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\nLearning check: {len(scenes)} scenes, {args.views} views, {args.iterations} PPO iterations "
           f"({result['env_steps']} env-steps, {train_s:.0f} s of training, {total_s:.0f} s in all)")
     for name, r in (("PPO (mean action)", ppo), ("PPO (sampled)", sampled), ("random", rnd)):
-        print(f"  {name:18s} mean final coverage {r['final_coverage']:.3f} | mean AUC {r['auc']:.3f} | "
-              f"collisions/episode {r['collisions_per_episode']:.2f}")
+        print(f"  {name:18s} mean final coverage {r['final_coverage']:.3f} (scanned {r['scan_final_coverage']:.3f}) | "
+              f"mean AUC {r['auc']:.3f} | collisions/episode {r['collisions_per_episode']:.2f}")
     print("  PPO beats random" if result["ppo_beats_random"] else "  PPO does NOT beat random")
     if args.json:
         with open(args.json, "w") as f:
