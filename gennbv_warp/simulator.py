@@ -163,7 +163,7 @@ class Simulator:
         self._seen_count = self._alloc("seen_count", (), i32)
         self._occ_count = self._alloc("occ_count", (), i32)
         self._scan_count = self._alloc("scan_count", (), i32)
-        self._coverage = self._alloc("coverage", (), f32)
+        self._occupancy_coverage = self._alloc("occupancy_coverage", (), f32)
         self._scanned_coverage = self._alloc("scanned_coverage", (), f32)
         self._surface_coverage = self._alloc("surface_coverage", (), f32)
         self._collided = self._alloc("collided", (), i32)
@@ -194,7 +194,7 @@ class Simulator:
         self.frames = t(self._frames)
         self.gray = self.frames[:, 0] if self._gray_in_frames else t(self._gray)
         self.log_odds = t(self._log_odds)
-        self.occupancy_coverage = t(self._coverage)
+        self.occupancy_coverage = t(self._occupancy_coverage)
         self.scanned_coverage = t(self._scanned_coverage)
         self.coverage = self.scanned_coverage if cfg.coverage_metric == "scanned" else self.occupancy_coverage
         self.surface_coverage = t(self._surface_coverage)
@@ -256,7 +256,7 @@ class Simulator:
             self._occupancy_prob_2d if self._occupancy_prob is not None else self._dummy_f2])))
         cmds.append(("update_envs", self._launch(coverage.update_envs, n, [
             active, self._scene_ids, pool.fine_offset, self._gt_count, self._seen_count, self._occ_count,
-            self._scan_count, self._coverage, self._scanned_coverage, self._surface_coverage])))
+            self._scan_count, self._occupancy_coverage, self._scanned_coverage, self._surface_coverage])))
         return cmds
 
     def _build_commands(self) -> None:
@@ -271,7 +271,7 @@ class Simulator:
         self._reset_cmds = [
             ("clear_envs", self._launch(coverage.clear_envs, n, [
                 m, self._gt_count, self._seen_count, self._occ_count, self._scan_count, self._collided,
-                self._coverage, self._scanned_coverage, self._surface_coverage])),
+                self._occupancy_coverage, self._scanned_coverage, self._surface_coverage])),
             ("clear_grid", self._launch(occupancy.clear_grid, self._log_odds_2d.shape, [m, self._log_odds_2d])),
             ("clear_gt", self._launch(coverage.clear_bits, self._gt_bits.shape, [m, self._gt_bits])),
             ("clear_seen", self._launch(coverage.clear_bits, self._seen_bits.shape, [m, self._seen_bits])),
@@ -468,7 +468,7 @@ class Simulator:
             raise ValueError("load_state needs simulators over the same scenes (share the ScenePool)")
         ids = ids.to(src.torch_device)
         names = ["poses", "scene_ids", "env_yaw", "env_trans", "env_scale", "cams", "frames", "log_odds", "gt_bits",
-                 "seen_bits", "scan_bits", "gt_count", "seen_count", "scan_count", "coverage", "scanned_coverage",
+                 "seen_bits", "scan_bits", "gt_count", "seen_count", "scan_count", "occupancy_coverage", "scanned_coverage",
                  "surface_coverage", "collided"]
         if self.cfg.res == src.cfg.res:  # the images only when they have the same size
             names += ["depth", "gray"]

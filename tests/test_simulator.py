@@ -12,8 +12,8 @@ from gennbv_warp.scenes import scene_from_trimesh
 from gennbv_warp.simulator import SimCfg, Simulator
 
 N = 4
-STATE = ("poses", "depth", "gray", "frames", "log_odds", "coverage", "scanned_coverage", "surface_coverage", "collided",
-         "scene_ids")
+STATE = ("poses", "depth", "gray", "frames", "log_odds", "occupancy_coverage", "scanned_coverage", "surface_coverage",
+         "collided", "scene_ids")
 
 
 def make_scenes():
