@@ -119,4 +119,5 @@ def test_shipped_checkpoint_reproduces_the_published_curve():
                      "--no_progress"])
     check_schema(out, "learned", 6, 1)
     assert out["scenes"][0]["name"] == published["name"]
-    np.testing.assert_allclose(out["scenes"][0]["coverage_curve"], published["coverage_curve"][:6], atol=0.01)
+    for key in ("coverage_curve", "scan_coverage_curve"):
+        np.testing.assert_allclose(out["scenes"][0][key], published[key][:6], atol=0.01)
