@@ -13,7 +13,8 @@ One recording holds, for each recorded env ``n`` (only those asked for, to keep 
 | ``env_n/occupancy/occupied`` | Boxes3D | occupied grid cells (orange) |
 | ``env_n/occupancy/free`` | Boxes3D | free grid cells (translucent blue) |
 | ``env_n/scan`` | Points3D | the accumulated scanned points (world, voxel-downsampled) |
-| ``curves/env_n/coverage`` | Scalars | coverage ratio (CR) |
+| ``curves/env_n/coverage`` | Scalars | coverage ratio (CR of the occupancy grid) |
+| ``curves/env_n/scanned_coverage`` | Scalars | scanned CR (GenNBV's released code) |
 | ``curves/env_n/surface_coverage`` | Scalars | fine surface coverage |
 """
 
@@ -57,7 +58,8 @@ class ReplayRecorder:
     """Logs the envs ``env_ids`` of a :class:`~gennbv_warp.simulator.Simulator` to rerun.
 
     Args:
-        sim: the simulator (read only: poses, depth, gray, hits, voxel_class, coverage, surface_coverage).
+        sim: the simulator (read only: poses, depth, gray, hits, voxel_class, occupancy_coverage,
+            scanned_coverage, surface_coverage).
         scenes: the scenes the simulator was built with (indexed by ``sim.scene_ids``).
         env_ids: envs to record (default: the first).
         path: write an ``.rrd`` file there; ``spawn``: open the rerun viewer instead.
@@ -123,7 +125,8 @@ class ReplayRecorder:
         depth_np = torch.where(valid, depth, torch.zeros_like(depth)).cpu().numpy()
         gray = (sim.gray[ids].clamp(0, 1) * 255).to(torch.uint8).cpu().numpy()
         vclass = sim.voxel_class[ids]
-        cov = sim.coverage[ids].cpu().numpy()
+        cov = sim.occupancy_coverage[ids].cpu().numpy()
+        scan_cov = sim.scanned_coverage[ids].cpu().numpy()
         scov = sim.surface_coverage[ids].cpu().numpy()
         self.rec.set_time(TIMELINE, sequence=int(view))
         for k, n in enumerate(self.env_ids):
@@ -145,6 +148,7 @@ class ReplayRecorder:
                     self.cell / 2, free.shape), colors=FREE_RGBA))
             self.rec.log(f"{root}/scan", rr.Points3D(self.scan.points(k).astype(np.float32), radii=0.03))
             self.rec.log(f"curves/{root}/coverage", rr.Scalars(float(cov[k])))
+            self.rec.log(f"curves/{root}/scanned_coverage", rr.Scalars(float(scan_cov[k])))
             self.rec.log(f"curves/{root}/surface_coverage", rr.Scalars(float(scov[k])))
 
     def close(self) -> None:

@@ -54,8 +54,9 @@ def test_rrd_has_entities_and_view_timeline(tmp_path):
     cam = [c for c in chunks if c.entity_path == "/env_0/camera"]
     cols = " ".join(" ".join(c.to_record_batch().schema.names) for c in cam)
     assert "Transform3D" in cols and "Pinhole" in cols
-    cov = [c for c in chunks if c.entity_path == "/curves/env_0/coverage"]
-    values = np.concatenate([np.concatenate(c.to_record_batch().column(
-        [i for i, nm in enumerate(c.to_record_batch().schema.names) if "Scalars" in nm][0]).to_pylist())
-        for c in cov])
-    assert len(values) == 3 and values[-1] == pytest.approx(float(sim.coverage[0]), abs=1e-6)
+    for name, ref in (("coverage", sim.occupancy_coverage), ("scanned_coverage", sim.scanned_coverage)):
+        cov = [c for c in chunks if c.entity_path == f"/curves/env_0/{name}"]
+        values = np.concatenate([np.concatenate(c.to_record_batch().column(
+            [i for i, nm in enumerate(c.to_record_batch().schema.names) if "Scalars" in nm][0]).to_pylist())
+            for c in cov])
+        assert len(values) == 3 and values[-1] == pytest.approx(float(ref[0]), abs=1e-6), name
