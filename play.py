@@ -55,7 +55,7 @@ def main(argv=None) -> dict:
         sys.exit("play.py: --views and --episodes must be >= 1")
     t0 = time.perf_counter()
 
-    from gennbv_warp.evaluate import (build_eval_task, evaluate, format_table, load_curve, plot_curves,
+    from gennbv_warp.evaluate import (build_eval_task, evaluate, format_table, load_curves, plot_curves,
                                       seed_everything, write_json)
     from gennbv_warp.policies import make_policy
     from gennbv_warp.scenes import load_scenes
@@ -94,9 +94,10 @@ def main(argv=None) -> dict:
         print(f"wrote {args.json}")
     if args.plot:
         label = result.policy if not args.checkpoint else f"{result.policy} ({os.path.basename(args.checkpoint)})"
-        curves = dict(load_curve(p) for p in args.compare)
+        loaded = [load_curves(p) for p in args.compare]
+        curves = {name: c for name, c, _ in loaded}
         curves[label] = result.mean_curve()
-        scans = dict(load_curve(p, "scan_coverage_curve") for p in args.compare)
+        scans = {name: c for name, _, c in loaded}
         scans[label] = result.mean_curve("scan_coverage_curve")
         if any(c is None for c in scans.values()):  # a compared JSON from before the scanned CR: one panel
             scans = None

@@ -235,15 +235,16 @@ def write_json(result: EvalResult, path: str) -> None:
         json.dump(result.to_json(), f, indent=2)
 
 
-def load_curve(path: str, key: str = "coverage_curve") -> tuple[str, np.ndarray | None]:
-    """(label, mean coverage curve [V]) of a JSON written by :func:`write_json`; ``key`` as in
-    :meth:`EvalResult.mean_curve` (None for a "scan_coverage_curve" that an older JSON lacks)."""
+def load_curves(path: str) -> tuple[str, np.ndarray, np.ndarray | None]:
+    """(label, mean occupancy curve [V], mean scanned curve [V]) of a JSON written by :func:`write_json`; the scanned
+    curve is None in a JSON from before the scanned CR."""
     with open(path) as f:
         d = json.load(f)
-    label = policy_label(d["policy"], d.get("checkpoint"))
-    if any(key not in s for s in d["scenes"]):
-        return label, None
-    return label, np.mean([s[key] for s in d["scenes"]], axis=0)
+
+    def mean(key):
+        return np.mean([s[key] for s in d["scenes"]], axis=0) if all(key in s for s in d["scenes"]) else None
+
+    return policy_label(d["policy"], d.get("checkpoint")), mean("coverage_curve"), mean("scan_coverage_curve")
 
 
 def plot_curves(curves: Mapping[str, np.ndarray], path: str, title: str | None = None,
