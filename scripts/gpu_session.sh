@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # GPU evidence in one go: the README's benchmark configs and train.py runs, then a table (scripts/gpu_summary.py).
-# Run on a machine where warp-lang imports (README, "GPU machine"). Usage:
+# Run on a CUDA machine where warp-lang imports (README, "Running on a CUDA machine"). Usage:
 #   bash scripts/gpu_session.sh OUT_DIR bench|train|ablate|main [ITERATIONS] [train.py args...]
 # Training runs keep their last checkpoint as OUT_DIR/policy_<name>.pt (policy only, ~8.5 MB) and up to KEEP (4)
 # earlier 50-iteration snapshots as policy_<name>_<it>.pt (SNAPSHOTS="150 300": exactly those iterations instead).
@@ -43,6 +43,6 @@ case $what in
   main) train main "$@" ;;
 esac
 python scripts/gpu_summary.py "$out" | tee "$out/summary.txt"
-# logs without the full checkpoints, in one file (a device call returns at most 8 files)
+# logs without the full checkpoints, in one file that is easy to copy off the machine
 tar czf "$out/logs_$what.tgz" --exclude='*.pt' -C "$out" logs $(cd "$out" && ls train_*.log 2>/dev/null) 2>/dev/null
 rm -rf "$out/logs" "$out"/train_*.log
