@@ -180,8 +180,8 @@ def test_shapes_closed_kinds_and_fit():
 
 
 def test_splits_disjoint_and_named():
-    assert list(SPLITS) == ["houses-train", "houses-test", "houses-val", "shapes-test"]
-    assert [SPLITS[s].default_count for s in SPLITS] == [512, 50, 20, 20]
+    assert list(SPLITS)[:4] == ["houses-train", "houses-test", "houses-val", "shapes-test"]
+    assert [SPLITS[s].default_count for s in list(SPLITS)[:4]] == [512, 50, 20, 20]
     train, test, val = (set(split_seeds(s, 1_000_000).tolist()) for s in ("houses-train", "houses-test", "houses-val"))
     assert not train & test and not train & val and not test & val
     _, _, name, source = procedural_source("houses-test", 3)

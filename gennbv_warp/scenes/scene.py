@@ -9,7 +9,8 @@ import numpy as np
 
 @dataclass(frozen=True, eq=False)
 class Scene:
-    """A preprocessed scene. All lengths in metres, z-up, base at z = 0, footprint centred on x = y = 0.
+    """A preprocessed scene. All lengths in metres, z-up, base at z = 0, footprint centred on x = y = 0, except the
+    procedural structures (``structures-*``), which lie off-centre by ``meta["shift_m"]`` (within 7.5 m of the axis).
 
     Attributes:
         name: unique, human-readable name (file stem or ``houses-train/000123``).

@@ -11,6 +11,7 @@ from . import cache as _cache
 from .houses import DEFAULT_FIT, build_house
 from .scene import Scene
 from .shapes import build_shape
+from .structures import build_structure
 
 
 @dataclass(frozen=True)
@@ -18,7 +19,7 @@ class Split:
     """A named split: scene ``i`` is generator seed ``seed_offset + i``, for ``0 <= i < max_count``."""
 
     name: str
-    generator: str  # "house" or "shape"
+    generator: str  # "house", "shape" or "structure"
     seed_offset: int
     default_count: int
     max_count: int
@@ -34,6 +35,10 @@ SPLITS: dict[str, Split] = {
               "held-out procedural houses for picking a checkpoint (disjoint from train and test)"),
         Split("shapes-test", "shape", 2_000_000, 20, 1_000_000,
               "cross-domain non-house objects (stacked boxes, domes, arches, stepped towers, bridges)"),
+        Split("structures-train", "structure", 10_000_000, 512, 1_000_000,
+              "churches, rotundas, temples, towers, gates, compounds, halls; own fit box, off-centre"),
+        Split("structures-val", "structure", 11_000_000, 20, 1_000_000, "held-out structures for picking a checkpoint"),
+        Split("structures-test", "structure", 12_000_000, 35, 1_000_000, "held-out structures (disjoint seeds)"),
     )
 }
 
@@ -60,8 +65,9 @@ def split_seeds(split: str, count: int | None = None) -> np.ndarray:
 
 
 @lru_cache(maxsize=None)
-def _generator_code() -> str:
-    return _cache.code_hash("houses", "shapes", "parts")
+def _generator_code(generator: str = "house") -> str:
+    extra = ("structures", "structures_parts") if generator == "structure" else ()
+    return _cache.code_hash("houses", "shapes", "parts", *extra)
 
 
 def build_procedural(split: str, index: int, fit=DEFAULT_FIT) -> _cache.Built:
@@ -69,7 +75,7 @@ def build_procedural(split: str, index: int, fit=DEFAULT_FIT) -> _cache.Built:
     ``functools.partial(build_procedural, ...)`` pickles into a process-pool worker."""
     sp = SPLITS[split]
     seed = sp.seed_offset + int(index)
-    obj = build_house(seed, fit) if sp.generator == "house" else build_shape(seed, fit)
+    obj = {"house": build_house, "shape": build_shape, "structure": build_structure}[sp.generator](seed, fit)
     ext = np.ptp(obj.mesh.vertices, axis=0)
     meta = {**obj.spec.as_meta()} if sp.generator == "house" else obj.as_meta()
     meta.update(split=split, index=int(index), fit=fit, scale=float(obj.scale),
@@ -88,7 +94,7 @@ def procedural_source(split: str, index: int, fit=DEFAULT_FIT, gt: dict | None =
     fit_t = None if fit is None else tuple(float(f) for f in fit)
     gt = gt_params() if gt is None else gt
     build = partial(build_procedural, split, int(index), fit_t)
-    skey = _cache.source_key("procedural", sp.generator, seed, fit_t, _generator_code(), gt)
+    skey = _cache.source_key("procedural", sp.generator, seed, fit_t, _generator_code(sp.generator), gt)
     return skey, build, f"{split}/{int(index):06d}", f"procedural:{split}:{seed}"
 
 
