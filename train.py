@@ -58,7 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run_name", default="")
     p.add_argument("--log_root", default="logs")
     p.add_argument("--logger", choices=["tensorboard", "wandb"], default="tensorboard")
-    p.add_argument("--scenes", help="a split name or a mesh folder (nbv_mesh_folder needs one)")
+    p.add_argument("--scenes", help="a split name or a mesh folder (nbv_mesh_folder needs one), or a weighted "
+                                    "mixture of them, e.g. houses-train:0.5,structures-train:0.5")
     p.add_argument("--num_scenes", type=int, help="scenes in the pool (default: 64 on CPU, the split's on CUDA)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="config override by dotted key, e.g. sim.res=32 or algorithm.learning_rate=1e-3")

@@ -105,8 +105,10 @@ class CurriculumCfg:
 
 @dataclass
 class ScenesCfg:
-    spec: str | None = "houses-train"  # a split name, a folder or a file (gennbv_warp.scenes.load_scenes)
-    count: int | None = None  # None: the split's default count / every file
+    # a split name, a folder or a file (gennbv_warp.scenes.load_scenes), or a weighted mixture of them
+    # "houses-train:0.5,structures-train:0.5" (tasks/mixture.py)
+    spec: str | None = "houses-train"
+    count: int | None = None  # None: the split's default count / every file; per entry of a mixture
 
 
 @dataclass

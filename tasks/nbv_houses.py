@@ -33,6 +33,7 @@ from gennbv_warp.simulator import Simulator
 from .base_task import BaseTask
 from .config import NBVTaskCfg
 from .curriculum import SceneCurriculum, scene_complexity
+from .mixture import MixtureSampler, as_mixture
 
 _DTYPES = {"float32": torch.float32, "float16": torch.float16, "bfloat16": torch.bfloat16}
 
@@ -54,7 +55,8 @@ class NBVTask(BaseTask):
             cfg.domain_rand.randomize_yaw = False
             cfg.domain_rand.randomize_scale = False
         self.auto_reset = not self.eval_mode
-        self.scenes = list(scenes)
+        self.mixture = as_mixture(scenes)  # a list of scenes, or a weighted mixture (tasks/mixture.py)
+        self.scenes = self.mixture.scenes
         num_envs = int(cfg.env.num_envs)
         max_len = int(cfg.env.eval_views) if self.eval_mode else int(cfg.env.max_episode_length)
         self.sim = Simulator(self.scenes, num_envs, cfg.sim, device=device)
@@ -62,9 +64,10 @@ class NBVTask(BaseTask):
         self.generator = torch.Generator(device=device)
         self.generator.manual_seed(int(cfg.env.seed))
         self.curriculum = None
+        self.scene_sampler = MixtureSampler(self.mixture, self.device)
         if cfg.curriculum.enabled and not self.eval_mode:
             self.curriculum = SceneCurriculum([scene_complexity(s) for s in self.scenes], cfg.curriculum, num_envs,
-                                              self.device, self.generator)
+                                              self.device, self.generator, self.mixture.source, self.mixture.weights)
         self._init_action_space()
         self._init_buffers()
         self.reset()
@@ -237,7 +240,7 @@ class NBVTask(BaseTask):
                 self.extras["log"]["Curriculum/mean_level"] = self.curriculum.mean_level()
             scene_ids = self.curriculum.sample(env_ids)
         elif dr.randomize_scene:
-            scene_ids = torch.randint(0, len(self.scenes), (m,), generator=g, device=self.device)
+            scene_ids = self.scene_sampler(m, g)
         else:
             scene_ids = env_ids % len(self.scenes)
         yaw = torch.zeros(m, device=self.device)

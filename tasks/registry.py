@@ -52,7 +52,8 @@ def make_task(name: str, num_envs: int | None = None, device: str = "cpu", scene
 
     Args:
         num_envs: None: ``cfg.env.num_envs`` in training, ``len(scenes)`` in evaluation mode.
-        scenes: a list of ``Scene``; None loads ``cfg.scenes.spec`` (``count = cfg.scenes.count``).
+        scenes: a list of ``Scene`` or a ``SceneMixture``; None loads ``cfg.scenes.spec``, a split, a folder or a
+            weighted mixture ``name:w,name:w`` (``tasks/mixture.py``; ``count = cfg.scenes.count`` per entry).
         eval_views: V makes an evaluation task (episodes of exactly V views, no auto-reset, no randomization,
             colliding moves rejected and counted, env i on scene i % len(scenes)).
         cfg: a cfg object or nested dict applied over the task's defaults (e.g. a checkpoint's task cfg).
@@ -65,9 +66,9 @@ def make_task(name: str, num_envs: int | None = None, device: str = "cpu", scene
         if cfg.scenes.spec is None:
             raise ValueError(f"Task '{name}' needs scenes: pass scenes=[...], scenes={{'spec': DIR}} as an override, "
                              "or --scenes DIR on the command line.")
-        from gennbv_warp.scenes import load_scenes
+        from .mixture import load_mixture
 
-        scenes = load_scenes(cfg.scenes.spec, count=cfg.scenes.count)
+        scenes = load_mixture(cfg.scenes.spec, count=cfg.scenes.count)
     if num_envs is not None:
         cfg.env.num_envs = int(num_envs)
     elif cfg.env.eval_views is not None:

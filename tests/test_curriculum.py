@@ -1,12 +1,14 @@
 """The scene curriculum: levels from the complexity ranking, promotion / demotion, sampling, and its use in the task.
 
 References: hand-ranked complexity lists and level slices written out by hand, the documented move rule applied in
-plain Python per env, and scene areas from trimesh's own surface area.
+plain Python per env, scene areas from trimesh's own surface area, and chi-square tests of a mixture's weights.
 """
 
+import numpy as np
 import pytest
 import torch
 import trimesh
+from scipy.stats import chisquare
 
 from gennbv_warp.scenes import scene_from_trimesh
 from gennbv_warp.tasks import CurriculumCfg, SceneCurriculum, make_task, scene_complexity
@@ -25,12 +27,44 @@ def make(num_envs=6, seed=0, **cfg):
 def test_levels_slice_the_complexity_ranking():
     cur = make(max_init_level=0)
     assert cur.order.tolist() == [1, 3, 6, 4, 0, 5, 2]
-    assert cur.starts.tolist() == [0, 2, 4] and cur.sizes.tolist() == [2, 2, 3]
+    assert cur.starts.tolist() == [[0], [2], [4]] and cur.sizes.tolist() == [[2], [2], [3]]
     assert cur.levels.tolist() == [0] * 6  # max_init_level 0: everyone starts on the simplest level
     assert make(max_init_level=1, num_envs=200).levels.unique().tolist() == [0, 1]
-    assert make(num_levels=1, max_init_level=0).sizes.tolist() == [7]
+    assert make(num_levels=1, max_init_level=0).sizes.tolist() == [[7]]
     with pytest.raises(ValueError, match="promote_coverage"):
         make(promote_coverage=0.5, demote_coverage=0.7)
+
+
+# a mixture of the same scenes: source 0 = scenes 1, 3, 6 (10, 20, 30), source 1 = 0, 2, 4, 5 (50, 70, 40, 60)
+SOURCE = [1, 0, 1, 0, 1, 1, 0]
+# 3 levels: source 0 one scene each; source 1 slices 1, 1, 2 of its ranking 4 (40), 0 (50), 5 (60), 2 (70)
+MIX_LEVEL_SCENES = [[{1}, {4}], [{3}, {0}], [{6}, {5, 2}]]
+
+
+def test_mixture_levels_rank_each_source_and_keep_the_weights():
+    g = torch.Generator().manual_seed(1)
+    cur = SceneCurriculum(COMPLEXITY, CurriculumCfg(enabled=True, num_levels=3, max_init_level=2), 3000, "cpu", g,
+                          source=SOURCE, weights=[1.0, 3.0])
+    assert cur.order.tolist() == [1, 3, 6, 4, 0, 5, 2]
+    assert cur.sizes.tolist() == [[1, 1], [1, 1], [1, 2]]
+    envs = torch.arange(3000)
+    counts = np.zeros((3, 2))
+    for _ in range(4):
+        for lvl, scene in zip(cur.levels.tolist(), cur.sample(envs).tolist()):
+            k = SOURCE[scene]
+            assert scene in MIX_LEVEL_SCENES[lvl][k]  # the env's level, within the drawn source
+            counts[lvl, k] += 1
+    for lvl in range(3):  # the weights hold on every level
+        assert chisquare(counts[lvl], counts[lvl].sum() * np.array([0.25, 0.75])).pvalue > 1e-3
+        assert chisquare(counts[lvl], counts[lvl].sum() * np.array([0.5, 0.5])).pvalue < 1e-6
+    # a source with fewer scenes than levels repeats its scenes over neighbouring levels
+    few = SceneCurriculum([1.0, 2.0, 5.0, 3.0, 4.0, 6.0], CurriculumCfg(enabled=True, num_levels=4), 4, "cpu", g,
+                          source=[0, 0, 1, 1, 1, 1], weights=[0.5, 0.5])
+    bands = [[few.order[few.starts[lv, k] + i].item() for i in range(few.sizes[lv, k])] for lv in range(4)
+             for k in range(2)]
+    assert bands == [[0], [3], [0], [4], [1], [2], [1], [5]]
+    with pytest.raises(ValueError, match="at least one"):
+        SceneCurriculum(COMPLEXITY, CurriculumCfg(enabled=True), 2, "cpu", g, source=[0] * 7, weights=[0.5, 0.5])
 
 
 def test_each_env_draws_its_scenes_from_its_level():
