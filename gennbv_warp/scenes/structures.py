@@ -7,16 +7,16 @@ ground truth can drop the buried pieces. Unlike houses, each seed draws its own 
 - the fit box: footprints of 4-16 m per axis and heights of 3-7.5 m, by family (tall-and-thin towers, wide-and-low
   halls and compounds); the structure is drawn in metres to those proportions and scaled uniformly into the box;
 - the placement: shifted off-centre by 0.5-3 m in a random direction (base at z = 0), the whole within
-  ``PLACEMENT_RADIUS`` of the scene origin (a footprint too large for its shift is drawn smaller). The task turns each scene about its origin by a
-  random yaw, so a scene inside that radius keeps ``CLEARANCE`` metres from the walls of the 20 x 20 x 10 m pose box
-  for every yaw (and the 7.5 m height cap keeps 2.5 m below its ceiling).
+  ``PLACEMENT_RADIUS`` of the scene origin (a footprint too large for its shift is drawn smaller). The task turns
+  each scene about its origin by a random yaw, so a scene inside that radius keeps ``CLEARANCE`` metres from the
+  walls of the 20 x 20 x 10 m pose box for every yaw (and the 7.5 m height cap keeps 2.5 m below its ceiling).
 
 ``fit=None`` keeps the raw size in metres, centred; a fit box (x, y, z) caps the drawn box per axis.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import trimesh
@@ -72,7 +72,6 @@ class Structure:
     shift: tuple[float, float]  # metres, the footprint centre (bounding-box centre in x, y)
     raw_size: tuple[float, float, float] = (0.0, 0.0, 0.0)
     variant: str = ""
-    counts: dict = field(default_factory=dict)
 
     def buried(self, points: np.ndarray, face_index: np.ndarray) -> np.ndarray:
         return self.assembly.buried(points, face_index)
@@ -118,10 +117,10 @@ def _church(rng, fx, fy, h, pal) -> tuple[list[Part], str]:
     parts.append(windowed(tc, 0.0, ht, pal, "bell_tower", bay=t, bands=[(ht - 1.6, ht - 0.4)], win_frac=0.5,
                           wall=pal.stone))
     if rng.random() < 0.75:  # a spire, else a low pyramid roof over the belfry
-        n = int(rng.choice([4, 8]))
-        ring_ = _circle(x0 + t / 2, ty, t / 2 * (1.0 if n == 4 else 0.95) * np.sqrt(2 if n == 4 else 1), n,
-                        np.pi / 4 if n == 4 else np.pi / 8)
-        parts.append(pyramid(ring_, ht - 0.1, h - ht + 0.1, pal, "spire"))
+        n = int(rng.choice([4, 8]))  # a square spire on the tower's corners, or an octagonal one inside them
+        r_spire = t / 2 * (np.sqrt(2.0) if n == 4 else 0.95)
+        base = _circle(x0 + t / 2, ty, r_spire, n, np.pi / n)
+        parts.append(pyramid(base, ht - 0.1, h - ht + 0.1, pal, "spire"))
     else:
         parts.append(pyramid(rect(x0 - 0.2, ty - t / 2 - 0.2, x0 + t + 0.2, ty + t / 2 + 0.2), ht - 0.1, t * 0.45,
                              pal, "spire"))
@@ -129,7 +128,7 @@ def _church(rng, fx, fy, h, pal) -> tuple[list[Part], str]:
     return parts, variant
 
 
-def _portico(x_front, w, depth, zc, pal, rng, n_col: int) -> list[Part]:
+def _portico(x_front, w, depth, zc, pal, n_col: int) -> list[Part]:
     """A temple front on the -x face at ``x_front``: columns on steps, an entablature and a pediment (y centred)."""
     parts = [box([x_front - depth, -w / 2, 0.0], [x_front + 0.3, w / 2, 0.35], pal.stone, "portico")]
     r = min(0.35, w / n_col * 0.22)
@@ -173,7 +172,7 @@ def _rotunda(rng, fx, fy, h, pal) -> tuple[list[Part], str]:
             pts = [[*p, z] for p in (ring_o[i], ring_o[j], ring_i[i], ring_i[j]) for z in (zc - 0.02, zc + 0.4)]
             parts.append(hull(pts, "entablature", side=pal.trim, up=pal.roof, down=pal.trim))
     elif variant == "portico":
-        parts += _portico(-rd + 0.6, min(2 * rd * 0.8, fy * 0.8), fx / 2 - rd + 0.3, hd * 0.8, pal, rng,
+        parts += _portico(-rd + 0.6, min(2 * rd * 0.8, fy * 0.8), fx / 2 - rd + 0.3, hd * 0.8, pal,
                           int(rng.choice([4, 6])))
     return parts, variant
 
@@ -181,11 +180,10 @@ def _rotunda(rng, fx, fy, h, pal) -> tuple[list[Part], str]:
 def _temple(rng, fx, fy, h, pal) -> tuple[list[Part], str]:
     u = rng.uniform
     steps = int(rng.integers(2, 4))
-    zs = 0.0
+    zs, parts = 0.0, []
     for k in range(steps):
         inset = 0.35 * k
         zs_next = zs + u(0.25, 0.4)
-        parts = [] if k == 0 else parts
         parts.append(box([-fx / 2 + inset, -fy / 2 + inset, max(zs - SINK, 0.0)],
                          [fx / 2 - inset, fy / 2 - inset, zs_next], pal.stone, "podium"))
         zs = zs_next
@@ -387,10 +385,10 @@ def _compound(rng, fx, fy, h, pal) -> tuple[list[Part], str]:
     if walled:  # a low enclosure wall of 4 overlapping sides, a gap for the gate in the front
         t, hw = 0.3, u(1.0, 1.6)
         g = u(1.5, 3.0)
-        for lo, hi in (([-fx / 2, fy / 2 - t, 0], [fx / 2, fy / 2, hw]), ([-fx / 2, -fy / 2, 0], [-fx / 2 + t, fy / 2, hw]),
-                       ([fx / 2 - t, -fy / 2, 0], [fx / 2, fy / 2, hw]), ([-fx / 2, -fy / 2, 0], [-g / 2, -fy / 2 + t, hw]),
-                       ([g / 2, -fy / 2, 0], [fx / 2, -fy / 2 + t, hw])):
-            parts.append(box(lo, hi, pal.stone, "wall"))
+        x0, y0, x1, y1 = -fx / 2, -fy / 2, fx / 2, fy / 2
+        for lo, hi in (((x0, y1 - t), (x1, y1)), ((x0, y0), (x0 + t, y1)), ((x1 - t, y0), (x1, y1)),
+                       ((x0, y0), (-g / 2, y0 + t)), ((g / 2, y0), (x1, y0 + t))):
+            parts.append(box([*lo, 0.0], [*hi, hw], pal.stone, "wall"))
         variant += "+wall"
     return parts, variant
 
@@ -427,9 +425,8 @@ def _hall(rng, fx, fy, h, pal) -> tuple[list[Part], str]:
         parts.append(windowed(rect(-fx / 2 * u(0.5, 0.9), y1 - 0.3, fx / 2 * u(0.3, 0.9), fy / 2), 0.0, e2, pal,
                               "lean_to", bay=2.5, bands=storey_bands(0.0, e2, 3.0), win_frac=0.4))
         x0l, x1l = parts[-1].vertices[:, 0].min(), parts[-1].vertices[:, 0].max()
-        pts = [[x, y1 - 0.3, e2 + 0.8] for x in (x0l - 0.1, x1l + 0.1)] + \
-              [[x, fy / 2 + 0.2, e2 - 0.1] for x in (x0l - 0.1, x1l + 0.1)] + \
-              [[x, y, e2 - 0.1] for x in (x0l - 0.1, x1l + 0.1) for y in (y1 - 0.3,)]
+        xs = (x0l - 0.1, x1l + 0.1)
+        pts = [[x, y1 - 0.3, z] for x in xs for z in (e2 - 0.1, e2 + 0.8)] + [[x, fy / 2 + 0.2, e2 - 0.1] for x in xs]
         parts.append(hull(pts, "roof", side=pal.wall, up=pal.roof, down=pal.trim))
         variant += "+lean_to"
     return parts, variant
