@@ -9,7 +9,6 @@ Frames, units and the views are specified in docs/architecture.md.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
@@ -19,80 +18,7 @@ import warp as wp
 from .kernels import camera, collision, coverage, occupancy
 from .pool import ScenePool
 from .scenes import Scene
-
-
-COVERAGE_METRICS = ("occupancy", "scanned")
-
-
-@dataclass
-class SimCfg:
-    """Sensing and mapping configuration. Metres, radians (except ``fov_deg``)."""
-
-    res: int = 64  # camera image is res x res
-    fov_deg: float = 90.0  # vertical field of view
-    far: float = 40.0  # depth of a miss; hits beyond are misses
-    obs_res: int = 64  # frames (policy input) are obs_res x obs_res box-filtered grey images
-    num_frames: int = 2  # K frames kept, slot 0 the newest
-    grid_res: int = 20  # R cells per axis
-    grid_lo: tuple = (-10.0, -10.0, 0.0)
-    grid_hi: tuple = (10.0, 10.0, 10.0)
-    logodds_unit: float = 0.05  # nats per int32 log-odds unit
-    c_free: int = -1  # added to each cell a ray passes before its end cell
-    c_occ: int = 20  # added to the end cell (the paper's ratio 20)
-    l_min: int = -100
-    l_max: int = 100
-    occ_threshold: float = 0.5  # occupied: probability > threshold
-    # What ``Simulator.coverage`` (the CR of rewards, completion and greedy) means: "occupancy" = occupied
-    # ground-truth cells / ground-truth cells (the paper's text; a cell later carved free by passing rays is lost),
-    # "scanned" = ground-truth cells some depth point has fallen in since the reset / ground-truth cells (GenNBV's
-    # released code). Both are always computed: ``occupancy_coverage`` and ``scanned_coverage``.
-    coverage_metric: str = "occupancy"
-    integrate_misses: bool = True  # a miss marks free cells until it leaves the grid
-    # Free-space integration: None traverses every pixel's ray; an int r traverses a strided grid of
-    # rays_res() = min(res, max(r, ceil(res / integrate_max_block))) rays per axis, each standing for its pixel block
-    # (every hit pixel still adds c_occ to its end cell). Default: 32 (2 x 2 px blocks at 64^2; coverage within
-    # ~0.3 point of per-ray), and blocks of at most 8 x 8 px at larger res (400^2: 50^2 rays). Smaller res: every pixel.
-    integrate_res: int | None = 32
-    integrate_max_block: int | None = 8  # pixels per block side at most (None: no limit)
-    integrate_weight_free: bool = True  # with integrate_res: a traversed ray's c_free counts for its pixel block
-    collision_radius: float = 0.5
-    collision_substep: float = 0.5  # sphere-tracing floor step, in radii
-    pose_lo: tuple = (-10.0, -10.0, 0.0)  # leaving [pose_lo, pose_hi] or z < radius collides
-    pose_hi: tuple = (10.0, 10.0, 10.0)
-    reject_colliding: bool = False  # True: a colliding env stays at its previous pose and renders from there
-    initial_pose: tuple = (0.0, 0.0, 9.5, -math.pi / 2, 0.0)  # top-down above the centre
-    light_pos: tuple = (20.0, 10.0, 30.0)
-    ambient: float = 0.15
-    use_graph: bool = True  # on CUDA, replay the step as a captured graph
-
-    def validate(self) -> None:
-        if self.res < 1 or self.obs_res < 1 or self.grid_res < 1 or self.num_frames < 1:
-            raise ValueError("res, obs_res, grid_res and num_frames must be >= 1")
-        if not 0.0 < self.fov_deg < 180.0:
-            raise ValueError(f"fov_deg must be in (0, 180), got {self.fov_deg}")
-        if self.integrate_res is not None and self.integrate_res < 1:
-            raise ValueError(f"integrate_res must be >= 1 or None, got {self.integrate_res}")
-        if self.integrate_max_block is not None and self.integrate_max_block < 1:
-            raise ValueError(f"integrate_max_block must be >= 1 or None, got {self.integrate_max_block}")
-        if not 0.0 < self.occ_threshold < 1.0:
-            raise ValueError(f"occ_threshold must be in (0, 1), got {self.occ_threshold}")
-        if self.coverage_metric not in COVERAGE_METRICS:
-            raise ValueError(f"coverage_metric must be one of {COVERAGE_METRICS}, got {self.coverage_metric!r}")
-        if self.l_min > 0 or self.l_max < 0:
-            raise ValueError("need l_min <= 0 <= l_max")
-        if any(h <= l for l, h in zip(self.grid_lo, self.grid_hi)):
-            raise ValueError(f"grid_hi {self.grid_hi} must exceed grid_lo {self.grid_lo}")
-        if self.collision_radius <= 0.0 or not 0.0 < self.collision_substep <= 1.0:
-            raise ValueError("collision_radius must be > 0 and collision_substep in (0, 1]")
-
-    def rays_res(self) -> int:
-        """Rays traversed per image axis by the integration (``res`` = every pixel), see ``integrate_res``."""
-        if self.integrate_res is None:
-            return self.res
-        r = self.integrate_res
-        if self.integrate_max_block is not None:
-            r = max(r, -(-self.res // self.integrate_max_block))
-        return min(self.res, r)
+from .sim_config import COVERAGE_METRICS, SimCfg  # noqa: F401  (re-exported)
 
 
 def _vec3(t) -> wp.vec3:

@@ -1,6 +1,5 @@
 """Isaac-Gym-style NBV tasks and their registry. Imported as ``gennbv_warp.tasks``."""
 
-from .base_task import BaseTask
 from .config import (
     ActionsCfg,
     AlgorithmCfg,
@@ -19,9 +18,21 @@ from .config import (
     set_by_path,
     update_cfg,
 )
-from .curriculum import SceneCurriculum, scene_complexity
-from .nbv_houses import NBVTask
-from .registry import TASKS, get_task_cfg, make_task, register_task, task_names
+
+# the task classes and the registry import torch, rsl-rl and Warp: loaded on first use, so that importing the cfg
+# dataclasses (``gennbv_warp.tasks.config``) stays light
+_LAZY = {"BaseTask": "base_task", "SceneCurriculum": "curriculum", "scene_complexity": "curriculum",
+         "NBVTask": "nbv_houses", "TASKS": "registry", "get_task_cfg": "registry", "make_task": "registry",
+         "register_task": "registry", "task_names": "registry"}
+
+
+def __getattr__(name):
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+
 
 __all__ = [
     "TASKS", "ActionsCfg", "AlgorithmCfg", "BaseTask", "CurriculumCfg", "DomainRandCfg", "EnvCfg", "NBVTask",

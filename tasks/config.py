@@ -15,8 +15,11 @@ from dataclasses import dataclass, field
 
 import yaml
 
-from gennbv_warp.policies.model import MODEL_CLASS
-from gennbv_warp.simulator import SimCfg
+from gennbv_warp.sim_config import SimCfg
+
+# the rsl-rl model class of the actor and critic (``gennbv_warp.policies.model.MODEL_CLASS``; spelled out here so
+# that this config module imports neither torch nor rsl-rl)
+MODEL_CLASS = "gennbv_warp.policies.model:MultiSourceModel"
 
 
 @dataclass

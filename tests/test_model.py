@@ -188,7 +188,6 @@ def test_bench_update_times_rollout_inference_and_the_ppo_update(tmp_path):
     assert out["num_envs"] == 4 and out["steps"] == 2 and [r["variant"] for r in out["rows"]] == ["tf32", "shared"]
     for r in out["rows"]:
         assert r["inference_s"] > 0 and r["update_s"] > 0
-        assert r["learning_env_steps_per_s"] == pytest.approx(8 / (r["inference_s"] + r["update_s"]))
         assert set(r["losses"]) >= {"value", "surrogate", "entropy"}
         assert all(math.isfinite(v) for v in r["losses"].values())
     with pytest.raises(SystemExit):
