@@ -34,7 +34,7 @@ if hasattr(wp, "LOG_WARNING"):
 else:
     wp.config.quiet = True
 
-from .kernels import camera, occupancy  # noqa: E402
+from .kernels import camera, coverage, occupancy  # noqa: E402
 from .scenes import Scene, scene_from_trimesh  # noqa: E402
 from .simulator import SimCfg, Simulator  # noqa: E402
 
@@ -154,24 +154,23 @@ def run(args) -> dict:
 
     # the yardstick: a bare depth-only cast and a bare per-ray atomic DDA over the same rays (both pose sets)
     n, r = args.num_envs, args.res
-    lo = wp.vec3(*cfg.grid_lo)
-    cell = wp.vec3(*((np.asarray(cfg.grid_hi) - np.asarray(cfg.grid_lo)) / cfg.grid_res))
     grid = wp.zeros((n, cfg.grid_res**3), dtype=wp.int32, device=device)
     casts, ddas = [], []
-    pool = sim.pool
-    fine_args = [sim._scene_ids, pool.fine_lookup, sim._seen_bits, sim._seen_count]  # unused: mark_fine = 0
-    no_gt = wp.zeros_like(sim._gt_bits)  # no ground-truth cells: the scanned marking only reads
-    scan_args = [no_gt, wp.zeros_like(no_gt), wp.zeros_like(sim._scan_count)]
+    per_ray = occupancy.RayBlocks()  # every pixel's ray traversed
+    per_ray.rays_res, per_ray.far = r, float(cfg.far)
+    per_ray.integrate_misses, per_ray.weight_free = int(cfg.integrate_misses), 0
+    no_scan = coverage.ScanMarks()  # no ground-truth cells: the scanned marking only reads
+    no_scan.gt_bits = wp.zeros_like(sim._gt_bits)
+    no_scan.scan_bits, no_scan.scan_count = wp.zeros_like(sim._gt_bits), wp.zeros_like(sim._scan_count)
+    no_seen = coverage.SurfaceMarks()  # no fine surface voxels marked (``mark`` = 0)
+    no_seen.mark = 0
     for cams in (cams_b, cams_a):
         depth = wp.zeros((n, r, r), dtype=wp.float32, device=device)
         casts.append(wp.launch(camera.cast_depth, (n, r, r), [cams, sim._scene_ids, sim.pool.mesh_ids,
                                                               float(cfg.far), depth], device=device, record_cmd=True))
         casts[-1].launch()
-        ddas.append(wp.launch(occupancy.integrate, (n, r, r), [sim._ones, cams, depth, r, float(cfg.far),
-                                                               int(cfg.integrate_misses), lo, cell, cfg.grid_res,
-                                                               int(cfg.c_free), int(cfg.c_occ), 0, grid,
-                                                               0, *fine_args, *scan_args],
-                              device=device, record_cmd=True))
+        ddas.append(wp.launch(occupancy.integrate, (n, r, r), [sim._ones, cams, depth, per_ray, sim._grid, grid,
+                                                               no_scan, no_seen], device=device, record_cmd=True))
 
     def two(cmds):
         return lambda: [c.launch() for c in cmds]

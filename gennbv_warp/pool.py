@@ -7,7 +7,7 @@ from typing import Sequence
 import numpy as np
 import warp as wp
 
-from .kernels.camera import FineLookup
+from .kernels.fine_lookup import FineLookup
 from .scenes import Scene
 
 
@@ -18,7 +18,7 @@ class ScenePool:
         meshes: list of ``wp.Mesh`` (kept alive here), ``mesh_ids`` [S] uint64.
         face_albedo: [sum F] f32, ``face_offset`` [S] i32 (first face of each scene).
         surf_points: [sum P] vec3 (scene frame), ``surf_offset`` [S + 1] i32.
-        fine_lookup: the fine voxels (``Scene.fine_voxels``) in one ``kernels.camera.FineLookup`` struct: the
+        fine_lookup: the fine voxels (``Scene.fine_voxels``) in one ``kernels.fine_lookup.FineLookup`` struct: the
             lattice (``origin`` [S] vec3, ``size`` [S] f32, ``dims`` [S] vec3i) and a brick map of 4^3-voxel bricks
             per scene: ``brick_table`` (dense over the scene's bricks, ``brick_dims`` [S] vec3i, from
             ``brick_table_offset`` [S]): -1 or the ordinal of an occupied brick, whose ``brick_mask`` (u64, bit

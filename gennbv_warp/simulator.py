@@ -16,9 +16,14 @@ import torch
 import warp as wp
 
 from .kernels import camera, collision, coverage, occupancy
+from .kernels.grid import Grid
+from .kernels.placement import env_placement
 from .pool import ScenePool
 from .scenes import Scene
 from .sim_config import COVERAGE_METRICS, SimCfg  # noqa: F401  (re-exported)
+
+
+_ASPECT = 1.0  # image width / height: the images are res x res
 
 
 def _vec3(t) -> wp.vec3:
@@ -36,10 +41,10 @@ class Simulator:
 
     Attributes are zero-copy torch views on ``self.device`` (see docs/architecture.md): ``poses``, ``depth``,
     ``gray``, ``frames``, ``log_odds``, ``occupancy_coverage``, ``scanned_coverage``, ``coverage`` (one of the two,
-    per ``cfg.coverage_metric``), ``surface_coverage``, ``collided``, ``scene_ids``. The derived
-    views ``hits``, ``occupancy_prob`` and ``gt_mask`` are allocated on first access (their memory is only spent if
-    used) and kept current by every later ``reset``/``step``; ``bind_occupancy_prob`` makes the step write the
-    probability into a caller's buffer instead. ``voxel_class`` is computed from ``log_odds`` on access.
+    per ``cfg.coverage_metric``), ``surface_coverage``, ``collided``, ``scene_ids``. The optional views ``hits``
+    and ``occupancy_prob`` exist when asked for in the config (``store_hits``, ``store_occupancy_prob``: allocated
+    here, kept current by every ``reset``/``step``); ``bind_occupancy_prob`` makes the step write the probability
+    into a caller's buffer instead. ``gt_mask`` and ``voxel_class`` are computed from the state on access.
     """
 
     def __init__(self, scenes: Sequence[Scene] | ScenePool, num_envs: int, cfg: SimCfg | None = None,
@@ -64,10 +69,9 @@ class Simulator:
         self._gray_in_frames = cfg.res == cfg.obs_res
         self._tan_half = math.tan(math.radians(cfg.fov_deg) / 2.0)
         self._rays_res = cfg.rays_res()
-        self._grid_lo = _vec3(cfg.grid_lo)
-        self._cell = _vec3((np.asarray(cfg.grid_hi, np.float64) - np.asarray(cfg.grid_lo, np.float64)) / gr)
         p = cfg.occ_threshold
         self._l_occ = int(math.floor(math.log(p / (1.0 - p)) / cfg.logodds_unit + 1e-9))
+        self._grid = self._grid_struct(cfg, self._l_occ)
 
         self._per_env: dict[str, wp.array] = {}
         f32, i32 = wp.float32, wp.int32
@@ -101,13 +105,12 @@ class Simulator:
         # flattened [N, M] views for the per-env clears and counts
         self._log_odds_2d = self._log_odds.reshape((n, gr**3))
         self._frames_2d = self._frames.reshape((n, k * o * o))
-        self._dummy3 = wp.zeros((1, 1, 1), dtype=f32, device=self.device)
-        self._dummy_hits = wp.zeros((1, 1, 1), dtype=wp.vec3, device=self.device)
-        self._dummy_f2 = wp.zeros((1, 1), dtype=f32, device=self.device)
-        lut = np.arange(cfg.l_min, cfg.l_max + 1, dtype=np.float64) * cfg.logodds_unit
-        self._prob_lut = wp.array((1.0 / (1.0 + np.exp(-lut))).astype(np.float32), device=self.device)
-        self._hits = self._occupancy_prob = self._occupancy_prob_2d = self._gt_mask = None
-        self._hits_t = self._occupancy_prob_t = self._gt_mask_t = None
+        self._hits = self._alloc("hits", (r, r), wp.vec3) if cfg.store_hits else None
+        self._hits_t = wp.to_torch(self._hits) if cfg.store_hits else None
+        self._kernel_args()
+        self._occupancy_prob_t = None
+        if cfg.store_occupancy_prob:
+            self._set_occupancy_prob(wp.to_torch(self._alloc("occupancy_prob", (gr, gr, gr), f32)))
 
         t = wp.to_torch
         self.poses = t(self._poses)
@@ -135,6 +138,39 @@ class Simulator:
         self.reset()
 
     # ------------------------------------------------------------------ buffers and launches
+    @staticmethod
+    def _grid_struct(cfg: SimCfg, l_occ: int) -> Grid:
+        g = Grid()
+        g.lo = _vec3(cfg.grid_lo)
+        g.cell = _vec3((np.asarray(cfg.grid_hi, np.float64) - np.asarray(cfg.grid_lo, np.float64)) / cfg.grid_res)
+        g.res, g.c_free, g.c_occ = int(cfg.grid_res), int(cfg.c_free), int(cfg.c_occ)
+        g.l_min, g.l_max, g.l_occ = int(cfg.l_min), int(cfg.l_max), int(l_occ)
+        return g
+
+    def _kernel_args(self) -> None:
+        """The kernels' argument structs over the buffers (the optional outputs off until set)."""
+        cfg, dev = self.cfg, self.device
+        self._placement = env_placement(self._scene_ids, self._env_yaw, self._env_trans, self._env_scale)
+        self._collision_rule = collision.collision_rule(cfg.collision_radius, cfg.collision_substep, cfg.pose_lo,
+                                                        cfg.pose_hi)
+        im = self._images = camera.Images()
+        im.depth, im.frames = self._depth, self._frames
+        im.gray = self._gray if self._gray is not None else wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
+        im.hits = self._hits if self._hits is not None else wp.zeros((1, 1, 1), dtype=wp.vec3, device=dev)
+        im.gray_in_frames, im.write_hits = int(self._gray_in_frames), int(self._hits is not None)
+        blocks = self._ray_blocks = occupancy.RayBlocks()
+        blocks.rays_res, blocks.far = self._rays_res, float(cfg.far)
+        blocks.integrate_misses, blocks.weight_free = int(cfg.integrate_misses), int(cfg.integrate_weight_free)
+        scan = self._scan_marks = coverage.ScanMarks()
+        scan.gt_bits, scan.scan_bits, scan.scan_count = self._gt_bits, self._scan_bits, self._scan_count
+        seen = self._surface_marks = coverage.SurfaceMarks()
+        seen.mark, seen.scene_ids, seen.fine = 1, self._scene_ids, self.pool.fine_lookup
+        seen.seen_bits, seen.seen_count = self._seen_bits, self._seen_count
+        lut = np.arange(cfg.l_min, cfg.l_max + 1, dtype=np.float64) * cfg.logodds_unit
+        prob = self._prob_out = coverage.OccupancyProb()
+        prob.write, prob.prob = 0, wp.zeros((1, 1), dtype=wp.float32, device=dev)
+        prob.lut = wp.array((1.0 / (1.0 + np.exp(-lut))).astype(np.float32), device=dev)
+
     def _alloc(self, name: str, shape: tuple, dtype) -> wp.array:
         a = wp.zeros((self.num_envs, *shape), dtype=dtype, device=self.device)
         self._per_env[name] = a
@@ -159,27 +195,20 @@ class Simulator:
         res = cfg.res
         cmds = [
             ("place_cameras", self._launch(camera.place_cameras, n, [
-                active, self._poses, self._env_yaw, self._env_trans, self._env_scale, self._tan_half, 1.0,
-                _vec3(cfg.light_pos), self._cams])),
+                active, self._poses, self._placement, self._tan_half, _ASPECT, _vec3(cfg.light_pos), self._cams])),
             ("cast", self._launch(camera.cast, (n, res, res), [
                 active, self._cams, self._scene_ids, pool.mesh_ids, pool.face_albedo, pool.face_offset,
-                float(cfg.far), float(cfg.ambient), int(self._gray_in_frames), int(self._hits is not None),
-                self._depth, self._gray if self._gray is not None else self._dummy3,
-                self._frames, self._hits if self._hits is not None else self._dummy_hits])),
+                float(cfg.far), float(cfg.ambient), self._images])),
         ]
         if not self._gray_in_frames:
             cmds.append(("downsample", self._launch(camera.downsample, (n, cfg.obs_res, cfg.obs_res),
                                                     [active, self._gray, self._frames])))
         rr = self._rays_res
         cmds.append(("integrate", self._launch(occupancy.integrate, (n, rr, rr), [
-            active, self._cams, self._depth, rr, float(cfg.far), int(cfg.integrate_misses),
-            self._grid_lo, self._cell, int(cfg.grid_res), int(cfg.c_free), int(cfg.c_occ),
-            int(cfg.integrate_weight_free), self._log_odds_2d, 1, self._scene_ids, pool.fine_lookup,
-            self._seen_bits, self._seen_count, self._gt_bits, self._scan_bits, self._scan_count])))
+            active, self._cams, self._depth, self._ray_blocks, self._grid, self._log_odds_2d, self._scan_marks,
+            self._surface_marks])))
         cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
-            active, self._log_odds_2d, self._gt_bits, int(cfg.l_min), int(cfg.l_max), self._l_occ, self._chunks,
-            int(self._occupancy_prob is not None), self._prob_lut, self._occ_count,
-            self._occupancy_prob_2d if self._occupancy_prob is not None else self._dummy_f2])))
+            active, self._log_odds_2d, self._gt_bits, self._grid, self._chunks, self._occ_count, self._prob_out])))
         cmds.append(("update_envs", self._launch(coverage.update_envs, n, [
             active, self._scene_ids, pool.fine_offset, self._gt_count, self._seen_count, self._occ_count,
             self._scan_count, self._occupancy_coverage, self._scanned_coverage, self._surface_coverage])))
@@ -188,12 +217,10 @@ class Simulator:
     def _build_commands(self) -> None:
         cfg, n, pool = self.cfg, self.num_envs, self.pool
         self._step_cmds = [("collide", self._launch(collision.collide, n, [
-            self._ones, self._target, self._scene_ids, self._env_yaw, self._env_trans, self._env_scale,
-            pool.mesh_ids, float(cfg.collision_radius), float(cfg.collision_substep), _vec3(cfg.pose_lo),
-            _vec3(cfg.pose_hi), int(cfg.reject_colliding), self._poses, self._collided]))]
+            self._ones, self._target, self._placement, pool.mesh_ids, self._collision_rule,
+            int(cfg.reject_colliding), self._poses, self._collided]))]
         self._step_cmds += self._render_commands(self._ones)
         m = self._mask
-        gr = cfg.grid_res
         self._reset_cmds = [
             ("clear_envs", self._launch(coverage.clear_envs, n, [
                 m, self._gt_count, self._seen_count, self._occ_count, self._scan_count, self._collided,
@@ -204,14 +231,10 @@ class Simulator:
             ("clear_scan", self._launch(coverage.clear_bits, self._scan_bits.shape, [m, self._scan_bits])),
             ("clear_frames", self._launch(camera.clear_frames, self._frames_2d.shape, [m, self._frames_2d])),
             ("mark_gt", self._launch(coverage.mark_gt, (n, 4 * self._chunks), [
-                m, self._scene_ids, self._env_yaw, self._env_trans, self._env_scale, pool.surf_points,
-                pool.surf_offset, self._grid_lo, self._cell, gr, 4 * self._chunks, self._gt_bits, self._gt_count])),
+                m, self._placement, pool.surf_points, pool.surf_offset, self._grid, 4 * self._chunks, self._gt_bits,
+                self._gt_count])),
         ]
         self._reset_cmds += self._render_commands(m)
-        self._derived_cmds = []
-        if self._gt_mask is not None:
-            self._derived_cmds.append(("gt_mask", self._launch(coverage.bits_to_mask, (n, gr**3), [
-                self._gt_bits, self._gt_mask.reshape((n, gr**3))])))
         if self._graph is not None or (self._cuda and cfg.use_graph):
             self.capture_graph()
 
@@ -227,31 +250,22 @@ class Simulator:
         """Go back to launching the step's kernels one by one."""
         self._graph = None
 
-    # ------------------------------------------------------------------ derived views
-    def _materialize(self, name: str, shape: tuple, dtype) -> wp.array:
-        a = self._alloc(name, shape, dtype)
-        setattr(self, "_" + name, a)
-        self._build_commands()
-        self._refresh_derived()
-        return a
-
+    # ------------------------------------------------------------------ optional and derived views
     def _refresh_derived(self) -> None:
-        """Recompute the derived views from the current state (after they appear or after load_state)."""
+        """Recompute the optional views from the current state (after binding or after load_state)."""
         if self._hits is not None:
             wp.launch(camera.backproject, self._depth.shape, [self._cams, self._depth, self._hits], device=self.device)
-        if self._occupancy_prob is not None:
+        if self._occupancy_prob_t is not None:
             for name, cmd in self._step_cmds:
                 if name in ("update_cells", "update_envs"):
                     cmd.launch()
-        for _, cmd in self._derived_cmds:
-            cmd.launch()
 
     @property
     def hits(self) -> torch.Tensor:
-        """[N, H, W, 3] f32 world points of the pixels (the scanned points where depth < far)."""
-        if self._hits is None:
-            self._materialize("hits", (self.cfg.res, self.cfg.res), wp.vec3)
-            self._hits_t = wp.to_torch(self._hits)
+        """[N, H, W, 3] f32 world points of the pixels (the scanned points where depth < far); needs
+        ``SimCfg.store_hits``."""
+        if self._hits_t is None:
+            raise AttributeError("Simulator.hits is off: build the simulator with SimCfg(store_hits=True)")
         return self._hits_t
 
     @property
@@ -263,19 +277,17 @@ class Simulator:
 
     @property
     def occupancy_prob(self) -> torch.Tensor:
-        """[N, R, R, R] f32: sigmoid(log_odds * logodds_unit), written by every step: into the buffer bound with
-        ``bind_occupancy_prob``, else into the simulator's own buffer (allocated on first access)."""
-        if self._occupancy_prob is None:
-            g = self.cfg.grid_res
-            self._set_occupancy_prob(wp.to_torch(self._alloc("occupancy_prob", (g, g, g), wp.float32)))
+        """[N, R, R, R] f32: sigmoid(log_odds * logodds_unit), written by every step into the simulator's own buffer
+        (``SimCfg.store_occupancy_prob``) or into the one bound with ``bind_occupancy_prob``."""
+        if self._occupancy_prob_t is None:
+            raise AttributeError("Simulator.occupancy_prob is off: build the simulator with "
+                                 "SimCfg(store_occupancy_prob=True) or bind a buffer with bind_occupancy_prob")
         return self._occupancy_prob_t
 
     def _set_occupancy_prob(self, out: torch.Tensor) -> None:
         self._occupancy_prob_t = out
-        self._occupancy_prob = wp.from_torch(out, dtype=wp.float32)
-        self._occupancy_prob_2d = wp.from_torch(out.view(self.num_envs, -1), dtype=wp.float32)
-        self._build_commands()
-        self._refresh_derived()
+        self._prob_out.write = 1
+        self._prob_out.prob = wp.from_torch(out.view(self.num_envs, -1), dtype=wp.float32)
 
     def bind_occupancy_prob(self, out: torch.Tensor) -> None:
         """Make every later ``reset`` / ``step`` write the occupancy probability straight into ``out`` (float32
@@ -302,15 +314,17 @@ class Simulator:
                              f"obs_grid[:, 0] is), got strides {out.stride()}") from None
         self._per_env.pop("occupancy_prob", None)
         self._set_occupancy_prob(out)
+        self._build_commands()
+        self._refresh_derived()
 
     @property
     def gt_mask(self) -> torch.Tensor:
-        """[N, R, R, R] i32: 1 on ground-truth surface cells."""
-        if self._gt_mask is None:
-            g = self.cfg.grid_res
-            self._materialize("gt_mask", (g, g, g), wp.int32)
-            self._gt_mask_t = wp.to_torch(self._gt_mask)
-        return self._gt_mask_t
+        """[N, R, R, R] i32: 1 on ground-truth surface cells. Expanded from the bit set on each access (a new tensor:
+        no buffer and no step work)."""
+        g, n = self.cfg.grid_res, self.num_envs
+        mask = wp.empty((n, g**3), dtype=wp.int32, device=self.device)
+        wp.launch(coverage.bits_to_mask, mask.shape, [self._gt_bits, mask], device=self.device)
+        return wp.to_torch(mask).view(n, g, g, g)
 
     @property
     def scenes(self) -> list[Scene]:
@@ -361,8 +375,6 @@ class Simulator:
         self._mask_t.zero_()
         self._mask_t[ids] = 1
         for _, cmd in self._reset_cmds:
-            cmd.launch()
-        for _, cmd in self._derived_cmds:
             cmd.launch()
 
     def step(self, poses: torch.Tensor) -> None:

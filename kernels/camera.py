@@ -10,6 +10,8 @@ kernels need no trigonometry.
 
 import warp as wp
 
+from .placement import EnvPlacement, to_scene_dir, to_scene_point
+
 wp.set_module_options({"enable_backward": False})
 
 
@@ -24,30 +26,11 @@ def camera_forward(pitch: float, yaw: float):
     return wp.vec3(cp * wp.cos(yaw), cp * wp.sin(yaw), wp.sin(pitch))
 
 
-@wp.func
-def to_scene_point(p: wp.vec3, yaw: float, t: wp.vec3, s: float):
-    """World point -> scene frame: Rz(-yaw) (p - t) / s."""
-    q = p - t
-    c = wp.cos(yaw)
-    sn = wp.sin(yaw)
-    return wp.vec3(c * q[0] + sn * q[1], -sn * q[0] + c * q[1], q[2]) / s
-
-
-@wp.func
-def to_scene_dir(d: wp.vec3, yaw: float, s: float):
-    """World direction -> scene frame, keeping the ray parameter: Rz(-yaw) d / s."""
-    c = wp.cos(yaw)
-    sn = wp.sin(yaw)
-    return wp.vec3(c * d[0] + sn * d[1], -sn * d[0] + c * d[1], d[2]) / s
-
-
 @wp.kernel
 def place_cameras(
     active: wp.array(dtype=wp.int32),
     poses: wp.array2d(dtype=wp.float32),
-    env_yaw: wp.array(dtype=wp.float32),
-    env_trans: wp.array(dtype=wp.vec3),
-    env_scale: wp.array(dtype=wp.float32),
+    placement: EnvPlacement,
     tan_half: float,
     aspect: float,
     light_pos: wp.vec3,
@@ -65,9 +48,9 @@ def place_cameras(
     r = wp.vec3(wp.sin(yaw), -wp.cos(yaw), 0.0)
     u = wp.cross(r, f) * tan_half
     r = r * (tan_half * aspect)
-    ey = env_yaw[n]
-    es = env_scale[n]
-    et = env_trans[n]
+    ey = placement.yaw[n]
+    es = placement.scale[n]
+    et = placement.translation[n]
     cams[n, 0] = o
     cams[n, 1] = f
     cams[n, 2] = r
@@ -87,81 +70,18 @@ def cam_ray(cams: wp.array2d(dtype=wp.vec3), n: int, base: int, i: int, j: int, 
     return cams[n, base + 1] + a * cams[n, base + 2] + b * cams[n, base + 3]
 
 
-@wp.func
-def popcount64(x: wp.uint64):
-    a = x - ((x >> wp.uint64(1)) & wp.uint64(0x5555555555555555))
-    b = (a & wp.uint64(0x3333333333333333)) + ((a >> wp.uint64(2)) & wp.uint64(0x3333333333333333))
-    c = (b + (b >> wp.uint64(4))) & wp.uint64(0x0F0F0F0F0F0F0F0F)
-    return int((c * wp.uint64(0x0101010101010101)) >> wp.uint64(56))
-
-
 @wp.struct
-class FineLookup:
-    """The fine ground-truth voxels of every scene as brick maps (built by ``gennbv_warp.pool.ScenePool``; see its
-    docstring): per scene s the lattice ``origin[s]`` (metres), voxel ``size[s]`` and ``dims[s]``, and the brick map
-    ``brick_dims``, ``brick_table`` (from ``brick_table_offset[s]``), ``brick_mask`` / ``brick_base`` (from
-    ``brick_offset[s]``)."""
+class Images:
+    """What ``cast`` writes: ``depth`` [N, H, W] (metres, far on a miss); the grey value into ``gray`` [N, H, W], or
+    with ``gray_in_frames`` (res == obs_res) straight into slot 0 of ``frames`` [N, K, H, W]; with ``write_hits``
+    the world point of each pixel into ``hits`` [N, H, W]. An unused array may be a 1-element stand-in."""
 
-    origin: wp.array(dtype=wp.vec3)
-    size: wp.array(dtype=wp.float32)
-    dims: wp.array(dtype=wp.vec3i)
-    brick_dims: wp.array(dtype=wp.vec3i)
-    brick_table: wp.array(dtype=wp.int32)
-    brick_table_offset: wp.array(dtype=wp.int32)
-    brick_mask: wp.array(dtype=wp.uint64)
-    brick_base: wp.array(dtype=wp.int32)
-    brick_offset: wp.array(dtype=wp.int32)
-
-
-@wp.func
-def brick_find(c: wp.vec3i, scene: int, fl: FineLookup):
-    """Index of the fine ground-truth voxel c (lattice coordinates) of the scene, or -1 (see ScenePool)."""
-    dims = fl.dims[scene]
-    if c[0] < 0 or c[1] < 0 or c[2] < 0 or c[0] >= dims[0] or c[1] >= dims[1] or c[2] >= dims[2]:
-        return -1
-    bd = fl.brick_dims[scene]
-    b = fl.brick_table[fl.brick_table_offset[scene] + c[0] // 4 + bd[0] * (c[1] // 4 + bd[1] * (c[2] // 4))]
-    if b < 0:
-        return -1
-    bit = wp.uint64((c[0] % 4) + 4 * ((c[1] % 4) + 4 * (c[2] % 4)))
-    m = fl.brick_mask[fl.brick_offset[scene] + b]
-    if ((m >> bit) & wp.uint64(1)) == wp.uint64(0):
-        return -1
-    return fl.brick_base[fl.brick_offset[scene] + b] + popcount64(m & ((wp.uint64(1) << bit) - wp.uint64(1)))
-
-
-@wp.func
-def fine_voxel_index(p: wp.vec3, scene: int, fl: FineLookup):
-    """Index of the fine ground-truth voxel holding scene point p, or -1. A point within 1e-3 voxel of a voxel
-    face also finds the voxel across it (axis-aligned faces of the mesh lie on voxel faces, where float rounding
-    decides the side): the voxel itself first, then across each near face, then across all of them."""
-    g = (p - fl.origin[scene]) / fl.size[scene]
-    c = wp.vec3i(int(wp.floor(g[0])), int(wp.floor(g[1])), int(wp.floor(g[2])))
-    f = brick_find(c, scene, fl)
-    if f >= 0:
-        return f
-    eps = 1.0e-3
-    flip = wp.vec3i(0, 0, 0)
-    for a in range(3):
-        fr = g[a] - float(c[a])
-        if fr < eps:
-            flip[a] = -1
-        elif fr > 1.0 - eps:
-            flip[a] = 1
-    if flip[0] == 0 and flip[1] == 0 and flip[2] == 0:
-        return -1
-    for a in range(4):
-        q = c
-        if a < 3:
-            if flip[a] == 0:
-                continue
-            q[a] = q[a] + flip[a]
-        else:
-            q = c + flip
-        f = brick_find(q, scene, fl)
-        if f >= 0:
-            return f
-    return -1
+    depth: wp.array3d(dtype=wp.float32)
+    gray: wp.array3d(dtype=wp.float32)
+    frames: wp.array4d(dtype=wp.float32)
+    hits: wp.array3d(dtype=wp.vec3)
+    gray_in_frames: int
+    write_hits: int
 
 
 @wp.kernel
@@ -174,21 +94,17 @@ def cast(
     face_offset: wp.array(dtype=wp.int32),
     far: float,
     ambient: float,
-    gray_in_frames: int,
-    write_hits: int,
-    depth: wp.array3d(dtype=wp.float32),
-    gray: wp.array3d(dtype=wp.float32),
-    frames: wp.array4d(dtype=wp.float32),
-    hits: wp.array3d(dtype=wp.vec3),
+    out: Images,
 ):
-    """One thread per (env, row, col). Writes depth [N,H,W] (far on a miss) and the grey value (Lambert x albedo, 0 on
-    a miss) either into gray [N,H,W] or, when gray_in_frames (res == obs_res), straight into frames[:, 0] after
-    shifting this pixel's frame ring; with write_hits the world point into hits. The fine surface voxels of the hits
-    are marked by ``occupancy.integrate`` (which reads the depth per pixel block anyway), keeping this kernel close
-    to the bare cast."""
+    """One thread per (env, row, col): depth and grey value (Lambert x albedo, 0 on a miss) of the pixel into
+    ``out`` (see ``Images``; into frames[:, 0] after shifting this pixel's frame ring). The fine surface voxels of
+    the hits are marked by ``occupancy.integrate`` (which reads the depth per pixel block anyway), keeping this
+    kernel close to the bare cast."""
     n, i, j = wp.tid()
     if active[n] == 0:
         return
+    depth = out.depth
+    frames = out.frames
     h = depth.shape[1]
     w = depth.shape[2]
     sc = scene_ids[n]
@@ -206,14 +122,14 @@ def cast(
         lam = wp.max(wp.dot(nrm, wp.normalize(cams[n, 8] - p_s)), 0.0)
         g = wp.clamp(face_albedo[face_offset[sc] + q.face] * (ambient + (1.0 - ambient) * lam), 0.0, 1.0)
     depth[n, i, j] = z
-    if gray_in_frames != 0:
+    if out.gray_in_frames != 0:
         for kk in range(frames.shape[1] - 1, 0, -1):
             frames[n, kk, i, j] = frames[n, kk - 1, i, j]
         frames[n, 0, i, j] = g
     else:
-        gray[n, i, j] = g
-    if write_hits != 0:
-        hits[n, i, j] = cams[n, 0] + z * cam_ray(cams, n, 0, i, j, h, w)
+        out.gray[n, i, j] = g
+    if out.write_hits != 0:
+        out.hits[n, i, j] = cams[n, 0] + z * cam_ray(cams, n, 0, i, j, h, w)
 
 
 @wp.kernel

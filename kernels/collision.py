@@ -9,9 +9,29 @@ reported. Leaving the pose box [pose_lo, pose_hi] or ending below z = r (the gro
 
 import warp as wp
 
-from .camera import to_scene_point
+from .placement import EnvPlacement, env_to_scene_point
 
 wp.set_module_options({"enable_backward": False})
+
+
+@wp.struct
+class CollisionRule:
+    """The sphere of ``radius`` (world metres) swept along a move, sphere-traced with a floor step of ``substep``
+    radii; the move's end must lie in the position box [``pose_lo``, ``pose_hi``] and at least ``radius`` above the
+    ground."""
+
+    radius: float
+    substep: float
+    pose_lo: wp.vec3
+    pose_hi: wp.vec3
+
+
+def collision_rule(radius: float, substep: float, pose_lo, pose_hi) -> CollisionRule:
+    rule = CollisionRule()
+    rule.radius, rule.substep = float(radius), float(substep)
+    rule.pose_lo = wp.vec3(*[float(v) for v in pose_lo[:3]])
+    rule.pose_hi = wp.vec3(*[float(v) for v in pose_hi[:3]])
+    return rule
 
 
 @wp.func
@@ -41,33 +61,27 @@ def sphere_sweep_hits(mesh: wp.uint64, a: wp.vec3, b: wp.vec3, r: float, h: floa
 
 
 @wp.func
-def move_hits(mesh: wp.uint64, a: wp.vec3, b: wp.vec3, env_yaw: float, env_t: wp.vec3, env_scale: float,
-              radius: float, substep: float, pose_lo: wp.vec3, pose_hi: wp.vec3):
-    """1 if the world move a -> b collides: b outside the pose box or below ``radius`` above the ground, or the
-    sphere of ``radius`` (world metres) swept along the segment touches the env's mesh (scene frame)."""
+def move_hits(mesh_ids: wp.array(dtype=wp.uint64), placement: EnvPlacement, n: int, a: wp.vec3, b: wp.vec3,
+              rule: CollisionRule):
+    """1 if env n's world move a -> b collides under ``rule``: b outside the pose box or below ``radius`` above the
+    ground, or the sphere swept along the segment touches the env's mesh (in its scene frame)."""
     for k in range(3):
-        if b[k] < pose_lo[k] or b[k] > pose_hi[k]:
+        if b[k] < rule.pose_lo[k] or b[k] > rule.pose_hi[k]:
             return 1
-    if b[2] < radius:
+    if b[2] < rule.radius:
         return 1
-    rs = radius / env_scale
-    return sphere_sweep_hits(mesh, to_scene_point(a, env_yaw, env_t, env_scale),
-                             to_scene_point(b, env_yaw, env_t, env_scale), rs, substep * rs)
+    rs = rule.radius / placement.scale[n]
+    return sphere_sweep_hits(mesh_ids[placement.scene[n]], env_to_scene_point(placement, n, a),
+                             env_to_scene_point(placement, n, b), rs, rule.substep * rs)
 
 
 @wp.kernel
 def collide(
     active: wp.array(dtype=wp.int32),
     target: wp.array2d(dtype=wp.float32),
-    scene_ids: wp.array(dtype=wp.int32),
-    env_yaw: wp.array(dtype=wp.float32),
-    env_trans: wp.array(dtype=wp.vec3),
-    env_scale: wp.array(dtype=wp.float32),
+    placement: EnvPlacement,
     mesh_ids: wp.array(dtype=wp.uint64),
-    radius: float,
-    substep: float,
-    pose_lo: wp.vec3,
-    pose_hi: wp.vec3,
+    rule: CollisionRule,
     reject: int,
     poses: wp.array2d(dtype=wp.float32),
     collided: wp.array(dtype=wp.int32),
@@ -79,8 +93,7 @@ def collide(
         return
     a = wp.vec3(poses[n, 0], poses[n, 1], poses[n, 2])
     b = wp.vec3(target[n, 0], target[n, 1], target[n, 2])
-    hit = move_hits(mesh_ids[scene_ids[n]], a, b, env_yaw[n], env_trans[n], env_scale[n], radius, substep,
-                    pose_lo, pose_hi)
+    hit = move_hits(mesh_ids, placement, n, a, b, rule)
     collided[n] = hit
     if hit == 0 or reject == 0:
         for k in range(5):

@@ -6,7 +6,44 @@ thread looping over a strided share of its env's elements, so no counter sees mo
 
 import warp as wp
 
+from .fine_lookup import FineLookup, fine_voxel_index
+from .grid import Grid, grid_coords
+from .placement import EnvPlacement
+
 wp.set_module_options({"enable_backward": False})
+
+
+@wp.struct
+class ScanMarks:
+    """The scanned cells (scanned coverage): per-env bit sets [N, words] of the ground-truth cells ``gt_bits`` and
+    of those some depth point has fallen in, ``scan_bits``, whose new bits ``scan_count`` [N] counts."""
+
+    gt_bits: wp.array2d(dtype=wp.int32)
+    scan_bits: wp.array2d(dtype=wp.int32)
+    scan_count: wp.array(dtype=wp.int32)
+
+
+@wp.struct
+class SurfaceMarks:
+    """The seen fine surface voxels (surface coverage): with ``mark`` != 0, the fine voxel of each hit of env n
+    (``fine``, of scene ``scene_ids[n]``) sets its bit in ``seen_bits`` [N, words], new ones counted in
+    ``seen_count`` [N]; ``mark`` = 0 marks nothing (the benchmark's bare DDA)."""
+
+    mark: int
+    scene_ids: wp.array(dtype=wp.int32)
+    fine: FineLookup
+    seen_bits: wp.array2d(dtype=wp.int32)
+    seen_count: wp.array(dtype=wp.int32)
+
+
+@wp.struct
+class OccupancyProb:
+    """Optional output of ``update_cells``: with ``write`` != 0, ``prob`` [N, R^3] (any row stride) = ``lut``[L -
+    l_min], the sigmoid of the log-odds tabulated over [l_min, l_max]."""
+
+    write: int
+    lut: wp.array(dtype=wp.float32)
+    prob: wp.array2d(dtype=wp.float32)
 
 
 @wp.func
@@ -21,26 +58,31 @@ def set_bit(bits: wp.array2d(dtype=wp.int32), n: int, k: int, count: wp.array(dt
 
 
 @wp.func
-def mark_scanned(gt_bits: wp.array2d(dtype=wp.int32), scan_bits: wp.array2d(dtype=wp.int32), n: int, k: int,
-                 scan_count: wp.array(dtype=wp.int32)):
-    """A depth point fell in grid cell k of env n: if k is a ground-truth cell, set its bit in scan_bits and count
-    it in scan_count[n] the first time."""
-    if (gt_bits[n, k >> 5] & (int(1) << (k & 31))) != 0:
-        set_bit(scan_bits, n, k, scan_count)
+def mark_scanned(scan: ScanMarks, n: int, k: int):
+    """A depth point fell in grid cell k of env n: if k is a ground-truth cell, set its scanned bit and count it
+    the first time."""
+    if (scan.gt_bits[n, k >> 5] & (int(1) << (k & 31))) != 0:
+        set_bit(scan.scan_bits, n, k, scan.scan_count)
+
+
+@wp.func
+def mark_seen(seen: SurfaceMarks, n: int, p_s: wp.vec3, prev: int):
+    """Mark the fine voxel of env n's scene-frame hit point p_s as seen, unless it is ``prev`` (the previous hit's
+    voxel) or none; returns the voxel to pass as ``prev`` next (p_s's, or ``prev`` when p_s has none)."""
+    k = fine_voxel_index(p_s, seen.scene_ids[n], seen.fine)
+    if k >= 0 and k != prev:
+        set_bit(seen.seen_bits, n, k, seen.seen_count)
+        return k
+    return prev
 
 
 @wp.kernel
 def mark_gt(
     active: wp.array(dtype=wp.int32),
-    scene_ids: wp.array(dtype=wp.int32),
-    env_yaw: wp.array(dtype=wp.float32),
-    env_trans: wp.array(dtype=wp.vec3),
-    env_scale: wp.array(dtype=wp.float32),
+    placement: EnvPlacement,
     surf_points: wp.array(dtype=wp.vec3),
     surf_offset: wp.array(dtype=wp.int32),
-    grid_lo: wp.vec3,
-    cell_size: wp.vec3,
-    res: int,
+    grid: Grid,
     chunks: int,
     gt_bits: wp.array2d(dtype=wp.int32),
     gt_count: wp.array(dtype=wp.int32),
@@ -50,15 +92,16 @@ def mark_gt(
     n, c = wp.tid()
     if active[n] == 0:
         return
-    sc = scene_ids[n]
-    cy = wp.cos(env_yaw[n])
-    sy = wp.sin(env_yaw[n])
-    s = env_scale[n]
-    t = env_trans[n]
+    sc = placement.scene[n]
+    cy = wp.cos(placement.yaw[n])
+    sy = wp.sin(placement.yaw[n])
+    s = placement.scale[n]
+    t = placement.translation[n]
+    res = grid.res
     for p in range(surf_offset[sc] + c, surf_offset[sc + 1], chunks):
         q = surf_points[p]
         x = t + s * wp.vec3(cy * q[0] - sy * q[1], sy * q[0] + cy * q[1], q[2])
-        g = wp.cw_div(x - grid_lo, cell_size)
+        g = grid_coords(grid, x)
         ix = int(wp.floor(g[0]))
         iy = int(wp.floor(g[1]))
         iz = int(wp.floor(g[2]))
@@ -71,22 +114,23 @@ def update_cells(
     active: wp.array(dtype=wp.int32),
     log_odds: wp.array2d(dtype=wp.int32),
     gt_bits: wp.array2d(dtype=wp.int32),
-    l_min: int,
-    l_max: int,
-    l_occ: int,
+    grid: Grid,
     chunks: int,
-    write_prob: int,
-    prob_lut: wp.array(dtype=wp.float32),
     occ_count: wp.array(dtype=wp.int32),
-    occupancy_prob: wp.array2d(dtype=wp.float32),
+    out: OccupancyProb,
 ):
     """dim (N, chunks), grid viewed as [N, R^3]: clamp the log-odds to [l_min, l_max]; count occupied (L > l_occ)
-    ground-truth cells into occ_count[n] (zero on entry); with write_prob write the occupancy probability
-    prob_lut[L - l_min] (sigmoid(L * logodds_unit) tabulated over [l_min, l_max]) into occupancy_prob [N, R^3]
-    (any row stride, e.g. a channel of the caller's observation buffer)."""
+    ground-truth cells into occ_count[n] (zero on entry); optionally write the occupancy probability (``out``, e.g.
+    into a channel of the caller's observation buffer)."""
     n, c = wp.tid()
     if active[n] == 0:
         return
+    l_min = grid.l_min
+    l_max = grid.l_max
+    l_occ = grid.l_occ
+    write_prob = out.write
+    prob_lut = out.lut
+    occupancy_prob = out.prob
     cnt = int(0)
     for m in range(c, log_odds.shape[1], chunks):
         v = log_odds[n, m]

@@ -10,8 +10,9 @@ surface point on that face (floor), whichever side the ray comes from. Log-odds 
 
 import warp as wp
 
-from .camera import FineLookup, cam_ray, fine_voxel_index
-from .coverage import mark_scanned, set_bit
+from .camera import cam_ray
+from .coverage import ScanMarks, SurfaceMarks, mark_scanned, mark_seen
+from .grid import Grid, grid_coords
 
 wp.set_module_options({"enable_backward": False})
 
@@ -41,8 +42,11 @@ def dda_axis_cell(g: float, dcomp: float, res: int):
 
 
 @wp.func
-def dda_begin(o: wp.vec3, d: wp.vec3, t_end: float, is_hit: int, lo: wp.vec3, cs: wp.vec3, res: int):
-    """Start a traversal of the segment o + t d, t in [0, t_end], through the grid [lo, lo + res * cs]."""
+def dda_begin(o: wp.vec3, d: wp.vec3, t_end: float, is_hit: int, grid: Grid):
+    """Start a traversal of the segment o + t d, t in [0, t_end], through the grid [lo, lo + res * cell]."""
+    lo = grid.lo
+    cs = grid.cell
+    res = grid.res
     s = Dda()
     s.alive = 0
     s.has_end = 0
@@ -147,10 +151,10 @@ def walk(s: Dda, res: int, n: int, c_free: int, c_end: int, log_odds: wp.array2d
 
 
 @wp.func
-def end_cell(cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, h: int, w: int, z: float, grid_lo: wp.vec3,
-             cell_size: wp.vec3, res: int):
+def end_cell(cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, h: int, w: int, z: float, grid: Grid):
     """Linear grid cell of the hit of pixel (i, j) at depth z (nudged by END_BIAS towards +), or -1 outside."""
-    g = wp.cw_div(cams[n, 0] + z * cam_ray(cams, n, 0, i, j, h, w) - grid_lo, cell_size)
+    res = grid.res
+    g = grid_coords(grid, cams[n, 0] + z * cam_ray(cams, n, 0, i, j, h, w))
     ix = int(wp.floor(g[0] + END_BIAS))
     iy = int(wp.floor(g[1] + END_BIAS))
     iz = int(wp.floor(g[2] + END_BIAS))
@@ -199,61 +203,31 @@ def add_end(log_odds: wp.array2d(dtype=wp.int32), n: int, cells: vec_slots, coun
     return cells, counts, used
 
 
-@wp.kernel
-def integrate(
-    active: wp.array(dtype=wp.int32),
-    cams: wp.array2d(dtype=wp.vec3),
-    depth: wp.array3d(dtype=wp.float32),
-    rays_res: int,
-    far: float,
-    integrate_misses: int,
-    grid_lo: wp.vec3,
-    cell_size: wp.vec3,
-    res: int,
-    c_free: int,
-    c_occ: int,
-    free_weighted: int,
-    log_odds: wp.array2d(dtype=wp.int32),
-    mark_fine: int,
-    scene_ids: wp.array(dtype=wp.int32),
-    fine: FineLookup,
-    seen_bits: wp.array2d(dtype=wp.int32),
-    seen_count: wp.array(dtype=wp.int32),
-    gt_bits: wp.array2d(dtype=wp.int32),
-    scan_bits: wp.array2d(dtype=wp.int32),
-    scan_count: wp.array(dtype=wp.int32),
-):
-    """One thread per (env, a, b) of a rays_res x rays_res split of the depth image into pixel blocks (single
-    pixels when rays_res == H). log_odds is the grid viewed as [N, R^3] (linear cell i + R (j + R k)), R = res.
+@wp.struct
+class RayBlocks:
+    """How ``integrate`` splits the depth image: ``rays_res`` x ``rays_res`` pixel blocks (single pixels when
+    rays_res == H), one traversed ray each. A depth >= ``far`` is a miss; with ``integrate_misses`` a miss adds
+    c_free until it leaves the grid; with ``weight_free`` (blocks only) the traversed ray's c_free counts once per
+    pixel of its block."""
 
-    Every pixel: the DDA of its ray from the camera adds c_free to the cells before its end cell and c_occ to it.
-    Blocks (rays_res < H): every hit pixel of the block adds c_occ to its end cell, counted per run of equal cells
-    and summed per distinct cell in END_SLOTS registers, then added with one atomic per cell (the same integer sums
-    as one atomic per pixel); the block's centre ray alone is traversed and adds c_free, times the block's pixel
-    count with free_weighted, to the cells before its end.
-    Every hit pixel's end cell, if a ground-truth cell (gt_bits), is marked in scan_bits and counted in scan_count
-    when new (the scanned coverage; a cell repeated by the block's previous hit is skipped). With mark_fine, every
-    hit pixel also marks the fine ground-truth voxel of its scene-frame hit point in seen_bits and counts new ones in
-    seen_count (likewise skipping a voxel repeated by the previous hit)."""
-    n, a, b = wp.tid()
-    if active[n] == 0:
-        return
+    rays_res: int
+    far: float
+    integrate_misses: int
+    weight_free: int
+
+
+@wp.func
+def block_hits(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float32), n: int, r0: int, r1: int,
+               q0: int, q1: int, far: float, add_occ: bool, grid: Grid, log_odds: wp.array2d(dtype=wp.int32),
+               scan: ScanMarks, seen: SurfaceMarks):
+    """Every hit pixel of the block rows [r0, r1) x cols [q0, q1) of env n: its end cell is marked scanned (a cell
+    repeated by the previous hit is skipped) and, with ``add_occ``, gets c_occ: counted per run of equal cells and
+    summed per distinct cell in END_SLOTS registers, then added with one atomic per cell (the same integer sums as
+    one atomic per pixel); its fine surface voxel is marked seen (``seen.mark``)."""
     h = depth.shape[1]
     w = depth.shape[2]
-    split = rays_res < h
-    c_end = c_occ
-    cf = c_free
-    r0 = (a * h) // rays_res
-    r1 = ((a + 1) * h) // rays_res
-    q0 = (b * w) // rays_res
-    q1 = ((b + 1) * w) // rays_res
-    if split:
-        c_end = 0
-        if free_weighted != 0:
-            cf = c_free * (r1 - r0) * (q1 - q0)
-    # every pixel of the block: its end cell (c_occ when split; the scanned cells) and its fine voxel
-    sc = scene_ids[n]
     o_s = cams[n, 4]
+    c_occ = grid.c_occ
     cells = vec_slots()
     counts = vec_slots()
     used = int(0)
@@ -264,37 +238,72 @@ def integrate(
         for jj in range(q0, q1):
             zz = depth[n, ii, jj]
             if zz < far:
-                c = end_cell(cams, n, ii, jj, h, w, zz, grid_lo, cell_size, res)
+                c = end_cell(cams, n, ii, jj, h, w, zz, grid)
                 if c != cur:
-                    if split and cur >= 0:
+                    if add_occ and cur >= 0:
                         cells, counts, used = add_end(log_odds, n, cells, counts, used, cur, cnt, c_occ)
                     if c >= 0:
-                        mark_scanned(gt_bits, scan_bits, n, c, scan_count)
+                        mark_scanned(scan, n, c)
                     cur = c
                     cnt = 0
                 cnt += 1
-                if mark_fine != 0:
-                    p_s = o_s + zz * cam_ray(cams, n, 4, ii, jj, h, w)
-                    k = fine_voxel_index(p_s, sc, fine)
-                    if k >= 0 and k != prev_k:
-                        set_bit(seen_bits, n, k, seen_count)
-                        prev_k = k
-    if split:
+                if seen.mark != 0:
+                    prev_k = mark_seen(seen, n, o_s + zz * cam_ray(cams, n, 4, ii, jj, h, w), prev_k)
+    if add_occ:
         if cur >= 0:
             cells, counts, used = add_end(log_odds, n, cells, counts, used, cur, cnt, c_occ)
         flush_ends(log_odds, n, cells, counts, used, c_occ)
+
+
+@wp.kernel
+def integrate(
+    active: wp.array(dtype=wp.int32),
+    cams: wp.array2d(dtype=wp.vec3),
+    depth: wp.array3d(dtype=wp.float32),
+    blocks: RayBlocks,
+    grid: Grid,
+    log_odds: wp.array2d(dtype=wp.int32),
+    scan: ScanMarks,
+    seen: SurfaceMarks,
+):
+    """One thread per (env, a, b) of the ``blocks`` split of the depth image. log_odds is the grid viewed as
+    [N, R^3] (linear cell i + R (j + R k)).
+
+    Every pixel: the DDA of its ray from the camera adds c_free to the cells before its end cell and c_occ to it.
+    Blocks (rays_res < H): every hit pixel of the block adds c_occ to its end cell (``block_hits``); the block's
+    centre ray alone is traversed and adds c_free (times the block's pixel count with ``weight_free``) to the
+    cells before its end. Either way every hit pixel marks its scanned cell and its seen fine voxel."""
+    n, a, b = wp.tid()
+    if active[n] == 0:
+        return
+    h = depth.shape[1]
+    w = depth.shape[2]
+    rays_res = blocks.rays_res
+    far = blocks.far
+    split = rays_res < h
+    c_end = grid.c_occ
+    cf = grid.c_free
+    r0 = (a * h) // rays_res
+    r1 = ((a + 1) * h) // rays_res
+    q0 = (b * w) // rays_res
+    q1 = ((b + 1) * w) // rays_res
+    if split:
+        c_end = 0
+        if blocks.weight_free != 0:
+            cf = grid.c_free * (r1 - r0) * (q1 - q0)
+    block_hits(cams, depth, n, r0, r1, q0, q1, far, split, grid, log_odds, scan, seen)
     i = ((2 * a + 1) * h) // (2 * rays_res)
     j = ((2 * b + 1) * w) // (2 * rays_res)
     z = depth[n, i, j]
     is_hit = int(0)
     if z < far:
         is_hit = 1
-    elif integrate_misses == 0:
+    elif blocks.integrate_misses == 0:
         return
-    st = dda_begin(cams[n, 0], cam_ray(cams, n, 0, i, j, h, w), z, is_hit, grid_lo, cell_size, res)
+    st = dda_begin(cams[n, 0], cam_ray(cams, n, 0, i, j, h, w), z, is_hit, grid)
     if st.alive == 0:
         return
-    walk(st, res, n, cf, c_end, log_odds)
+    walk(st, grid.res, n, cf, c_end, log_odds)
 
 
 @wp.kernel
@@ -303,9 +312,7 @@ def trace(
     dirs: wp.array(dtype=wp.vec3),
     t_end: wp.array(dtype=wp.float32),
     is_hit: wp.array(dtype=wp.int32),
-    grid_lo: wp.vec3,
-    cell_size: wp.vec3,
-    res: int,
+    grid: Grid,
     cells: wp.array2d(dtype=wp.int32),
     is_end: wp.array2d(dtype=wp.int32),
     count: wp.array(dtype=wp.int32),
@@ -315,7 +322,8 @@ def trace(
     It repeats ``walk`` step for step, recording cells instead of adding to a grid (Warp funcs take no callbacks);
     the log-odds test replays these lists in numpy against ``integrate``'s grid, so the two cannot drift apart."""
     r = wp.tid()
-    s = dda_begin(origins[r], dirs[r], t_end[r], is_hit[r], grid_lo, cell_size, res)
+    res = grid.res
+    s = dda_begin(origins[r], dirs[r], t_end[r], is_hit[r], grid)
     m = int(0)
     if s.alive != 0:
         tx = s.t_max[0]

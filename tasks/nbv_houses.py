@@ -57,6 +57,9 @@ class NBVTask(BaseTask):
         self.scenes = list(scenes)
         num_envs = int(cfg.env.num_envs)
         max_len = int(cfg.env.eval_views) if self.eval_mode else int(cfg.env.max_episode_length)
+        # the grid observation copies the occupancy probability; evaluation gathers the scanned points (hits)
+        cfg.sim.store_occupancy_prob = cfg.sim.store_occupancy_prob or cfg.observations.use_grid
+        cfg.sim.store_hits = cfg.sim.store_hits or self.eval_mode
         self.sim = Simulator(self.scenes, num_envs, cfg.sim, device=device)
         super().__init__(cfg, num_envs, 5, max_len, device)
         self.generator = torch.Generator(device=device)

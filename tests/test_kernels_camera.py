@@ -60,7 +60,7 @@ def setup():
     albedo = [rng.uniform(0.2, 0.9, len(m.faces)).astype(np.float32) for m in meshes]
     scenes = [scene_from_trimesh(m, f"m{i}", face_albedo=albedo[i], num_samples=5000) for i, m in enumerate(meshes)]
     n = 6
-    cfg = SimCfg(res=RES, obs_res=RES, far=30.0)
+    cfg = SimCfg(res=RES, obs_res=RES, far=30.0, store_hits=True)
     sim = Simulator(scenes, n, cfg)
     yaw = rng.uniform(-math.pi, math.pi, n)
     scale = rng.uniform(0.6, 1.6, n)

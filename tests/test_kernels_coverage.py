@@ -45,7 +45,7 @@ def run():
     b.apply_translation((0.0, 0.0, 2.5))
     scenes = [scene_from_trimesh(a, "box", num_samples=20000, fine_voxel_size=0.25),
               scene_from_trimesh(b, "ball", num_samples=20000, fine_voxel_size=0.25)]
-    cfg = SimCfg(res=24, obs_res=24, grid_res=20)
+    cfg = SimCfg(res=24, obs_res=24, grid_res=20, store_hits=True)
     n = 3
     yaw = np.array([0.37, -1.1, 2.0])
     scale = np.array([1.0, 1.4, 0.8])

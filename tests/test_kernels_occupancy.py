@@ -10,6 +10,7 @@ import trimesh
 import warp as wp
 
 from gennbv_warp.kernels import camera, occupancy
+from gennbv_warp.kernels.grid import Grid
 from gennbv_warp.scenes import scene_from_trimesh
 from gennbv_warp.simulator import SimCfg, Simulator
 
@@ -23,11 +24,12 @@ def run_trace(origins, dirs, t_end, is_hit, res, lo=LO, hi=HI):
     out_cells = wp.zeros((m, 4 * res), dtype=wp.int32)
     out_end = wp.zeros((m, 4 * res), dtype=wp.int32)
     count = wp.zeros(m, dtype=wp.int32)
-    cs = (hi - lo) / res
+    grid = Grid()
+    grid.lo, grid.cell, grid.res = wp.vec3(*lo), wp.vec3(*((hi - lo) / res)), res
     wp.launch(occupancy.trace, m, [
         wp.array(np.asarray(origins, np.float32), dtype=wp.vec3), wp.array(np.asarray(dirs, np.float32), dtype=wp.vec3),
         wp.array(np.asarray(t_end, np.float32)), wp.array(np.asarray(is_hit, np.int32)),
-        wp.vec3(*lo), wp.vec3(*cs), res, out_cells, out_end, count])
+        grid, out_cells, out_end, count])
     c, e, k = out_cells.numpy(), out_end.numpy(), count.numpy()
     return [(c[r, :k[r]], e[r, :k[r]]) for r in range(m)]
 
@@ -194,7 +196,8 @@ def classes(grid, cfg):
 def test_log_odds_match_numpy_replay(integrate_res, integrate_misses, grid_res, c_free, weight, max_block):
     cfg = SimCfg(res=16, obs_res=16, grid_res=grid_res, integrate_res=integrate_res, integrate_misses=integrate_misses,
                  integrate_weight_free=weight, c_free=c_free, c_occ=20, l_min=-30, l_max=45,
-                 grid_lo=(-8.0, -8.0, 0.0), grid_hi=(8.0, 8.0, 9.0), integrate_max_block=max_block)
+                 grid_lo=(-8.0, -8.0, 0.0), grid_hi=(8.0, 8.0, 9.0), integrate_max_block=max_block,
+                 store_occupancy_prob=True)
     sim = Simulator(scenes(), 2, cfg)
     rr = cfg.rays_res()
     assert rr == (integrate_res or cfg.res)

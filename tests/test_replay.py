@@ -26,7 +26,7 @@ def test_rrd_has_entities_and_view_timeline(tmp_path):
     mesh = trimesh.creation.box(extents=(6, 6, 5))
     mesh.apply_translation((0, 0, 2.5))
     scene = scene_from_trimesh(mesh, "block", num_samples=2000)
-    sim = Simulator([scene], 3, SimCfg(res=16, obs_res=16, reject_colliding=True))
+    sim = Simulator([scene], 3, SimCfg(res=16, obs_res=16, reject_colliding=True, store_hits=True))
     path = tmp_path / "episode.rrd"
     rec = ReplayRecorder(sim, [scene], env_ids=[0, 2], path=str(path))
     rec.log_view(0)

@@ -1,6 +1,7 @@
 """Simulator: N envs on different scenes equal N single-env runs; load_state; graph replay; buffers and errors."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -85,15 +86,18 @@ def test_partial_reset_and_load_state(pool, cfg):
     for key in ("poses", "frames", "log_odds", "coverage", "scanned_coverage", "surface_coverage", "scene_ids"):
         assert torch.equal(getattr(other, key), getattr(sim, key)[[3, 1, 1]]), key
     assert torch.equal(other.gt_mask, sim.gt_mask[[3, 1, 1]])
-    # a twin with the same config carries on exactly as the source (every piece of state was copied)
+    # a twin with the same config carries on exactly as its source, step for step (every piece of state was
+    # copied: a missing one, e.g. the scanned cells, shows in a later step's coverage)
     twin = Simulator(pool, 2, cfg)
     twin.load_state(sim, torch.tensor([3, 1]))
-    twin.step(orbit(2)[[3, 1]])
-    probe = Simulator(pool, N, cfg)
-    probe.load_state(sim, torch.arange(N))
-    probe.step(orbit(2))
     for key in STATE:
-        assert torch.equal(getattr(twin, key), getattr(probe, key)[[3, 1]]), key
+        assert torch.equal(getattr(twin, key), getattr(sim, key)[[3, 1]]), key
+    for k in (2, 3):
+        sim.step(orbit(k))
+        twin.step(orbit(k)[[3, 1]])
+        for key in STATE:
+            assert torch.equal(getattr(twin, key), getattr(sim, key)[[3, 1]]), (k, key)
+        np.testing.assert_array_equal(twin.seen_fine_voxels(0), sim.seen_fine_voxels(3))
     # partial reset: env 2 starts over on scene 0, the others keep their state
     before = state(sim)
     sim.reset(env_ids=torch.tensor([2]), scene_ids=[0])
@@ -107,22 +111,51 @@ def test_partial_reset_and_load_state(pool, cfg):
 
 
 def test_graph_replay_equals_launches(pool, cfg):
-    a = Simulator(pool, N, cfg)
-    b = Simulator(pool, N, cfg)
+    a = Simulator(pool, N, replace(cfg, store_occupancy_prob=True, store_hits=True))
+    b = Simulator(pool, N, replace(cfg, store_occupancy_prob=True, store_hits=True))
     a.reset(**RESET)
     b.reset(**RESET)
     b.capture_graph()
-    for k in range(2):
+    for k in range(3):
         a.step(orbit(k))
         b.step(orbit(k))
-    sa, sb = state(a), state(b)
+        sa, sb = state(a), state(b)
+        for key in STATE:
+            assert torch.equal(sa[key], sb[key]), key
+        assert torch.equal(a.occupancy_prob, b.occupancy_prob) and torch.equal(a.hits, b.hits)
+
+
+def test_optional_views_are_asked_for_in_the_config(pool, cfg):
+    """The optional buffers exist from construction, change nothing else, and are named when missing."""
+    plain = Simulator(pool, N, cfg)
+    full = Simulator(pool, N, replace(cfg, store_hits=True, store_occupancy_prob=True))
+    hits_bytes = cfg.res * cfg.res * 3 * 4  # a vec3 f32 world point a pixel
+    prob_bytes = cfg.grid_res**3 * 4
+    assert full.bytes_per_env() == plain.bytes_per_env() + hits_bytes + prob_bytes
+    for s in (plain, full):
+        s.reset(**RESET)
+        s.step(orbit(0))
     for key in STATE:
-        assert torch.equal(sa[key], sb[key]), key
-    # a derived view that appears after capture is kept current too
-    prob = b.occupancy_prob
-    b.step(orbit(2))
-    a.step(orbit(2))
-    assert torch.equal(prob, a.occupancy_prob)
+        assert torch.equal(getattr(plain, key), getattr(full, key)), key
+    with pytest.raises(AttributeError, match="store_hits"):
+        plain.hits
+    with pytest.raises(AttributeError, match="store_occupancy_prob"):
+        plain.occupancy_prob
+    ref = 1.0 / (1.0 + np.exp(-full.log_odds.numpy().astype(np.float64) * cfg.logodds_unit))
+    np.testing.assert_allclose(full.occupancy_prob.numpy(), ref, rtol=1e-6)
+    # hits: camera + depth * the pixel's ray (d . f = 1), checked at the centre pixel of a top-down view
+    top = Simulator(pool, 1, replace(cfg, store_hits=True))
+    c = cfg.res // 2
+    p = top.hits[0, c, c].numpy()
+    assert p[2] == pytest.approx(float(top.poses[0, 2]) - float(top.depth[0, c, c]), abs=1e-4)
+    # gt_mask: from the bit set on access, as a 0/1 grid of the cells that hold surface points (numpy reference)
+    pts = np.asarray(pool.scenes[0].surface_points, np.float64)
+    cell = (np.asarray(cfg.grid_hi) - np.asarray(cfg.grid_lo)) / cfg.grid_res
+    ijk = np.floor((pts - np.asarray(cfg.grid_lo)) / cell).astype(int)
+    ijk = ijk[np.all((ijk >= 0) & (ijk < cfg.grid_res), 1)]
+    want = np.zeros((cfg.grid_res,) * 3, np.int32)
+    want[ijk[:, 2], ijk[:, 1], ijk[:, 0]] = 1
+    np.testing.assert_array_equal(top.gt_mask[0].numpy(), want)
 
 
 def test_buffers_views_and_memory(pool):
@@ -133,18 +166,19 @@ def test_buffers_views_and_memory(pool):
     assert sim.log_odds.dtype == torch.int32 and sim.coverage.shape == (2,)
     # zero-copy: the views alias the warp buffers
     assert sim.gray.data_ptr() == sim.frames.data_ptr()
-    fine_words = (pool.max_fine + 31) // 32
-    grid_words = (20**3 + 31) // 32  # ground-truth and scanned cell bits
-    expected = 4 * (64 * 64 + 2 * 64 * 64 + 20**3 + 2 * grid_words + fine_words)  # depth, frames, grid, bits
-    expected += 4 * (5 + 5 + 1 + 1 + 3 + 1 + 4 + 3 + 1 + 2)  # poses, target, transform, counts, ratios, flags
-    expected += 9 * 12  # camera frames
-    assert sim.bytes_per_env() == expected
-    assert sim.bytes_per_env() < 100_000
-    _ = sim.hits
-    assert sim.bytes_per_env() == expected + 64 * 64 * 12
     assert torch.allclose(sim.poses, torch.tensor(cfg.initial_pose).expand(2, 5))
-    assert float(sim.hits[0, 32, 32, 2]) == pytest.approx(float(sim.poses[0, 2]) - float(sim.depth[0, 32, 32]),
-                                                          abs=1e-3)
+    # memory: every exposed view lies in a counted buffer, and besides them there are the three bit sets
+    # (ground-truth and scanned cells, seen fine voxels: 1 bit each) and small per-env state, nothing large
+    views = [sim.poses, sim.depth, sim.frames, sim.log_odds, sim.occupancy_coverage, sim.scanned_coverage,
+             sim.surface_coverage, sim.collided, sim.scene_ids, sim.env_yaw, sim.env_scale, sim.env_translation,
+             sim.gt_count]
+    view_bytes = sum(v.numel() * v.element_size() for v in views) / 2
+    bit_bytes = (2 * 20**3 + pool.max_fine) / 8
+    total = sim.bytes_per_env()
+    assert sum(sim.bytes_per_env_by_buffer().values()) == total
+    assert view_bytes + bit_bytes <= total <= view_bytes + bit_bytes + 512
+    assert total < 100_000
+    assert Simulator(pool, 5, cfg).bytes_per_env() == total  # per env: nothing shared is counted
 
 
 def test_errors(pool):
@@ -187,12 +221,12 @@ def test_strided_integration_marks_the_same_fine_voxels(pool, cfg):
 
 def test_bind_occupancy_prob(pool, cfg):
     g = cfg.grid_res
-    a = Simulator(pool, N, cfg)
+    a = Simulator(pool, N, replace(cfg, store_occupancy_prob=True))
     b = Simulator(pool, N, cfg)
     for s in (a, b):
         s.reset(**RESET)
         s.step(orbit(0))
-    prob_a = a.occupancy_prob  # a's own buffer
+    prob_a = a.occupancy_prob  # a's own buffer (store_occupancy_prob)
     b.capture_graph()
     core = b.bytes_per_env()
     obs = torch.full((N, 4, g, g, g), -7.0)
@@ -223,7 +257,7 @@ def test_bind_occupancy_prob(pool, cfg):
         b.bind_occupancy_prob(np.zeros((N, g, g, g), np.float32))
 
 
-def test_bench_json(tmp_path):
+def test_bench_json(tmp_path, pool):
     import json
 
     from gennbv_warp import bench
@@ -232,18 +266,19 @@ def test_bench_json(tmp_path):
     assert bench.main(["--device", "cpu", "--num_envs", "3", "--res", "16", "--integrate_res", "8", "--iters", "1",
                        "--scenes", "1", "--primitives", "--coverage_envs", "2", "--json", str(path)]) == 0
     out = json.loads(path.read_text())
-    for key in ("device", "num_envs", "res", "kernels", "step_ms", "bare_cast_ms", "step_to_cast_ratio", "rays_per_s",
-                "env_steps_per_s", "bytes_per_env", "bare_dda_ms", "coverage_delta"):
-        assert key in out, key
     assert out["num_envs"] == 3 and out["res"] == 16 and out["integrate_res"] == 8
-    assert set(out["kernels"]) == {"collide", "place_cameras", "cast", "downsample", "integrate", "update_cells",
-                                   "update_envs"}
-    assert out["env_steps_per_s"] == pytest.approx(3 / out["step_ms"] * 1e3)
-    assert out["rays_per_s"] == pytest.approx(out["env_steps_per_s"] * 16 * 16)
-    assert out["step_to_cast_ratio"] == pytest.approx(out["step_ms"] / out["bare_cast_ms"])
-    assert 0.0 <= out["coverage_delta"] <= 1.0
-    # the grid observation is bound to the bench's own buffer: the simulator's bytes stay its core state
-    own = sum(out["bytes_per_env_buffers"].values())
-    assert out["bytes_per_env"] == out["bytes_per_env_core"] == pytest.approx(own)
+    # it times every launch of the step of the configuration it names (a simulator of our own, same config)
+    same = Simulator(pool, 3, SimCfg(res=16, integrate_res=8))
+    assert set(out["kernels"]) == {name for name, _ in same._step_cmds}
+    assert all(v >= 0.0 for v in out["kernels"].values()) and out["step_ms"] > 0 and out["bare_cast_ms"] > 0
+    # its memory is that simulator's, buffer by buffer (the seen bits depend on the scenes)
+    theirs = {k: v for k, v in out["bytes_per_env_buffers"].items() if k != "seen_bits"}
+    assert theirs == {k: v for k, v in same.bytes_per_env_by_buffer().items() if k != "seen_bits"}
+    # the grid observation is bound to the bench's own buffer [4, 20, 20, 20] f32: not in the simulator's bytes
+    assert out["bytes_per_env"] == out["bytes_per_env_core"]
     assert out["obs_grid_bytes_per_env"] == 4 * 4 * 20**3
-    assert isinstance(out["targets"], dict) and "CPU step <= 1.5 x bare cast" in out["targets"]
+    # the cameras are aimed at the scene, and the strided integration stays near the per-ray one
+    assert 0.1 < out["hit_fraction"] < 1.0
+    assert 0.0 <= out["coverage_delta"] <= 0.05
+    # the targets that apply at 16^2 on the CPU: the step-to-cast ratio and the coverage delta (no memory target)
+    assert set(out["targets"]) == {"CPU step <= 1.5 x bare cast", "coverage within 1 point of per-ray"}

@@ -34,7 +34,8 @@ import math
 import torch
 import warp as wp
 
-from gennbv_warp.kernels import queries
+from gennbv_warp.kernels import collision, queries
+from gennbv_warp.kernels.placement import env_placement
 
 HEMISPHERE_RADIUS = 9.0  # metres (paper, Appendix B: larger than the tallest test building)
 ELEVATION_RANGE = (math.radians(10.0), math.radians(80.0))
@@ -137,6 +138,8 @@ class CollisionQuery:
                                    dtype=wp.vec3)
         self.env_yaw = wp.from_torch(torch.as_tensor(env_yaw, device=dev).float().reshape(-1).contiguous())
         self.env_scale = wp.from_torch(torch.as_tensor(env_scale, device=dev).float().reshape(-1).contiguous())
+        self.placement = env_placement(self.env_scene, self.env_yaw, self.env_t, self.env_scale)
+        self.rule = collision.collision_rule(self.radius, self.substep, pose_lo, pose_hi)
         self._out: dict[int, torch.Tensor] = {}
 
     @classmethod
@@ -159,11 +162,9 @@ class CollisionQuery:
             queries.move_collides,
             dim=m,
             inputs=[
-                self.mesh_ids, self.env_scene, self.env_t, self.env_yaw, self.env_scale,
-                wp.from_torch(env_ids.to(torch.int32).contiguous()),
+                self.mesh_ids, self.placement, wp.from_torch(env_ids.to(torch.int32).contiguous()),
                 wp.from_torch(start.float().contiguous(), dtype=wp.vec3),
-                wp.from_torch(end.float().contiguous(), dtype=wp.vec3),
-                self.radius, self.substep, self.pose_lo, self.pose_hi,
+                wp.from_torch(end.float().contiguous(), dtype=wp.vec3), self.rule,
             ],
             outputs=[wp.from_torch(out)],
             device=self.device,

@@ -44,7 +44,8 @@ class GreedyPolicy(_Seeded):
         if self._scorer_for is None or self._scorer_for[0] is not sim or self._scorer_for[1] != k:  # once per sim
             res = sim.cfg.res if self.res is None else min(int(self.res), sim.cfg.res)
             ir = sim.cfg.integrate_res if sim.cfg.integrate_res is None else min(sim.cfg.integrate_res, res)
-            cfg = dataclasses.replace(sim.cfg, res=res, integrate_res=ir)
+            cfg = dataclasses.replace(sim.cfg, res=res, integrate_res=ir, store_hits=False,
+                                      store_occupancy_prob=False)  # the scorer reads coverage only
             self.scorer = Simulator(sim.pool, n * k, cfg=cfg, device=sim.device)
             self._scorer_for = (sim, k)
         self.query = CollisionQuery.from_sim(sim)
