@@ -167,7 +167,8 @@ def profile_update(name: str, num_envs: int, steps: int, device: str, top: int =
 
 def report(rows: list[dict], num_envs: int, steps: int, device: str, sim_step_ms: float | None) -> str:
     name = torch.cuda.get_device_name() if device.startswith("cuda") else "CPU"
-    lines = [f"gennbv-warp update bench: {name}, {num_envs} envs x {steps} steps = {num_envs * steps} samples/iteration",
+    lines = [f"gennbv-warp update bench: {name}, {num_envs} envs x {steps} steps = {num_envs * steps} "
+             "samples/iteration",
              f"{'variant':<18}{'inference s':>12}{'update s':>10}{'learn env-steps/s':>19}{'peak GiB':>10}"
              + (f"{'+ sim: env-steps/s':>20}" if sim_step_ms else "")]
     for r in rows:

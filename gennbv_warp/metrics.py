@@ -21,8 +21,6 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import torch
 from scipy.spatial import cKDTree
@@ -44,16 +42,23 @@ def final_coverage(curve):
     return curve[..., -1]
 
 
+def merge_voxels(keys: np.ndarray, sums: np.ndarray, counts: np.ndarray):
+    """Sum the point sums [P, 3] and counts [P] of the rows that share a voxel key ([P] or [P, 3] ints): returns
+    (the unique keys, sorted, their sums [M, 3], their counts [M]); a centroid is sums / counts."""
+    uniq, inverse = np.unique(keys, axis=0 if keys.ndim > 1 else None, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    m = len(uniq)
+    merged = np.stack([np.bincount(inverse, weights=sums[:, a], minlength=m) for a in range(3)], 1)
+    return uniq, merged, np.bincount(inverse, weights=counts, minlength=m).astype(np.int64)
+
+
 def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     """Centroids [M, 3] of the points [P, 3] falling into each occupied cubic voxel of edge ``voxel`` (metres) of the
     lattice anchored at the origin. Order: sorted by voxel key."""
     points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(points) == 0:
         return np.zeros((0, 3), np.float64)
-    ijk = np.floor(points / voxel).astype(np.int64)
-    _, inverse, counts = np.unique(ijk, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
-    sums = np.stack([np.bincount(inverse, weights=points[:, a], minlength=len(counts)) for a in range(3)], 1)
+    _, sums, counts = merge_voxels(np.floor(points / voxel).astype(np.int64), points, np.ones(len(points)))
     return sums / counts[:, None]
 
 
@@ -76,10 +81,13 @@ def chamfer_accuracy_cm(scan: np.ndarray, gt: np.ndarray, gt_tree: cKDTree | Non
     return 100.0 * chamfer_accuracy(scan, gt, gt_tree)
 
 
-def world_to_scene(points: np.ndarray, translation: np.ndarray, yaw: float, scale: float) -> np.ndarray:
-    """Inverse of the env transform ``world = t + s * Rz(yaw) * p_scene`` for points [P, 3] (metres)."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    q = (np.asarray(points, np.float64) - np.asarray(translation, np.float64)) / scale
+def world_to_scene(points: np.ndarray, translation, yaw, scale) -> np.ndarray:
+    """Inverse of the env transform ``world = t + s * Rz(yaw) * p_scene`` for points [P, 3] (metres); the
+    transform is one ([3], scalars) or one per point ([P, 3], [P], [P])."""
+    yaw = np.asarray(yaw, np.float64)
+    c, s = np.cos(yaw), np.sin(yaw)
+    q = np.asarray(points, np.float64) - np.asarray(translation, np.float64)
+    q = q / np.asarray(scale, np.float64)[..., None]
     return np.stack([c * q[:, 0] + s * q[:, 1], -s * q[:, 0] + c * q[:, 1], q[:, 2]], 1)
 
 
@@ -96,9 +104,9 @@ class ScanAccumulator:
     """
 
     def __init__(self, translation, yaw, scale, voxel: float = 0.05):
-        self.translation = torch.as_tensor(translation, dtype=torch.float64).reshape(-1, 3).cpu()
-        self.yaw = torch.as_tensor(yaw, dtype=torch.float64).reshape(-1).cpu()
-        self.scale = torch.as_tensor(scale, dtype=torch.float64).reshape(-1).cpu()
+        self.translation = torch.as_tensor(translation, dtype=torch.float64).reshape(-1, 3).cpu().numpy()
+        self.yaw = torch.as_tensor(yaw, dtype=torch.float64).reshape(-1).cpu().numpy()
+        self.scale = torch.as_tensor(scale, dtype=torch.float64).reshape(-1).cpu().numpy()
         self.num_envs = len(self.yaw)
         if self.num_envs > _MAX_ENVS:
             raise ValueError(f"ScanAccumulator supports at most {_MAX_ENVS} envs, got {self.num_envs}")
@@ -113,26 +121,18 @@ class ScanAccumulator:
         env_t, rows, cols = torch.nonzero(valid, as_tuple=True)
         if len(env_t) == 0:
             return
-        p = hits.detach().cpu()[env_t, rows, cols].to(torch.float64)
+        p = hits.detach().cpu()[env_t, rows, cols].to(torch.float64).numpy()
         env = env_t.numpy().astype(np.int64)
-        # world -> scene frame, per env: p_scene = Rz(-yaw) (p - t) / s
-        q = (p - self.translation[env_t]) / self.scale[env_t, None]
-        c, s = torch.cos(self.yaw[env_t]), torch.sin(self.yaw[env_t])
-        q = torch.stack([c * q[:, 0] + s * q[:, 1], -s * q[:, 0] + c * q[:, 1], q[:, 2]], 1).numpy()
+        q = world_to_scene(p, self.translation[env], self.yaw[env], self.scale[env])
         ijk = np.floor(q / self.voxel).astype(np.int64) + _AXIS_OFFSET
         if ijk.min() < 0 or ijk.max() >= (1 << _AXIS_BITS):
             keep = np.all((ijk >= 0) & (ijk < (1 << _AXIS_BITS)), axis=1)
             ijk, q, env = ijk[keep], q[keep], env[keep]
         keys = ijk[:, 0] | (ijk[:, 1] << _AXIS_BITS) | (ijk[:, 2] << (2 * _AXIS_BITS))
         keys = keys | (env << (3 * _AXIS_BITS))
-        all_keys = np.concatenate([self._keys, keys])
-        self._keys, inverse = np.unique(all_keys, return_inverse=True)
-        inverse = inverse.reshape(-1)
-        m = len(self._keys)
-        w = np.concatenate([self._sums, q], 0)
-        self._sums = np.stack([np.bincount(inverse, weights=w[:, a], minlength=m) for a in range(3)], 1)
-        self._counts = np.bincount(inverse, weights=np.concatenate([self._counts, np.ones(len(q), np.int64)]),
-                                   minlength=m).astype(np.int64)
+        self._keys, self._sums, self._counts = merge_voxels(
+            np.concatenate([self._keys, keys]), np.concatenate([self._sums, q], 0),
+            np.concatenate([self._counts, np.ones(len(q), np.int64)]))
 
     def points(self, n: int) -> np.ndarray:
         """Env ``n``'s voxel centroids [M, 3], scene frame, metres."""

@@ -406,8 +406,8 @@ class Simulator:
             raise ValueError("load_state needs simulators over the same scenes (share the ScenePool)")
         ids = ids.to(src.torch_device)
         names = ["poses", "scene_ids", "env_yaw", "env_trans", "env_scale", "cams", "frames", "log_odds", "gt_bits",
-                 "seen_bits", "scan_bits", "gt_count", "seen_count", "scan_count", "occupancy_coverage", "scanned_coverage",
-                 "surface_coverage", "collided"]
+                 "seen_bits", "scan_bits", "gt_count", "seen_count", "scan_count", "occupancy_coverage",
+                 "scanned_coverage", "surface_coverage", "collided"]
         if self.cfg.res == src.cfg.res:  # the images only when they have the same size
             names += ["depth", "gray"]
         for name in names:

@@ -89,3 +89,30 @@ def test_world_to_scene_inverts_transform():
     rz = np.array([[c, -sn, 0], [sn, c, 0], [0, 0, 1]])
     world = t + s * p @ rz.T
     np.testing.assert_allclose(metrics.world_to_scene(world, t, yaw, s), p, atol=1e-9)
+
+
+def test_scan_accumulator_is_the_downsampled_union_of_scene_frame_hits():
+    """Over two views, env n's centroids are voxel_downsample of all its valid hits moved into its scene frame."""
+    rng = np.random.default_rng(4)
+    n, h, w, voxel = 3, 5, 7, 0.3
+    t = rng.uniform(-3, 3, (n, 3))
+    yaw, scale = rng.uniform(-math.pi, math.pi, n), rng.uniform(0.7, 1.5, n)
+    acc = metrics.ScanAccumulator(torch.as_tensor(t), torch.as_tensor(yaw), torch.as_tensor(scale), voxel=voxel)
+    seen = [[] for _ in range(n)]
+    for _ in range(2):
+        hits = rng.uniform(-2, 2, (n, h, w, 3))
+        valid = rng.random((n, h, w)) < 0.7
+        acc.add(torch.as_tensor(hits), torch.as_tensor(valid))
+        for e in range(n):
+            seen[e].append(hits[e][valid[e]])
+    for e in range(n):
+        ref = metrics.voxel_downsample(metrics.world_to_scene(np.concatenate(seen[e]), t[e], yaw[e], scale[e]), voxel)
+        got = acc.points(e)
+        order = np.lexsort(got.T[::-1]), np.lexsort(ref.T[::-1])
+        np.testing.assert_allclose(got[order[0]], ref[order[1]], atol=1e-12)
+    # one transform per point equals the per-env form
+    p = rng.normal(size=(6, 3))
+    env = np.array([0, 2, 1, 1, 0, 2])
+    np.testing.assert_allclose(metrics.world_to_scene(p, t[env], yaw[env], scale[env]),
+                               np.stack([metrics.world_to_scene(p[i:i + 1], t[e], yaw[e], scale[e])[0]
+                                         for i, e in enumerate(env)]), atol=1e-12)
