@@ -166,6 +166,9 @@ class Simulator:
         seen = self._surface_marks = coverage.SurfaceMarks()
         seen.mark, seen.scene_ids, seen.fine = 1, self._scene_ids, self.pool.fine_lookup
         seen.seen_bits, seen.seen_count = self._seen_bits, self._seen_count
+        c = self._counts = coverage.CoverageCounts()
+        c.gt, c.seen, c.occ, c.scan = self._gt_count, self._seen_count, self._occ_count, self._scan_count
+        c.occupancy, c.scanned, c.surface = self._occupancy_coverage, self._scanned_coverage, self._surface_coverage
         lut = np.arange(cfg.l_min, cfg.l_max + 1, dtype=np.float64) * cfg.logodds_unit
         prob = self._prob_out = coverage.OccupancyProb()
         prob.write, prob.prob = 0, wp.zeros((1, 1), dtype=wp.float32, device=dev)
@@ -210,8 +213,7 @@ class Simulator:
         cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
             active, self._log_odds_2d, self._gt_bits, self._grid, self._chunks, self._occ_count, self._prob_out])))
         cmds.append(("update_envs", self._launch(coverage.update_envs, n, [
-            active, self._scene_ids, pool.fine_offset, self._gt_count, self._seen_count, self._occ_count,
-            self._scan_count, self._occupancy_coverage, self._scanned_coverage, self._surface_coverage])))
+            active, self._scene_ids, pool.fine_offset, self._counts])))
         return cmds
 
     def _build_commands(self) -> None:
@@ -222,9 +224,7 @@ class Simulator:
         self._step_cmds += self._render_commands(self._ones)
         m = self._mask
         self._reset_cmds = [
-            ("clear_envs", self._launch(coverage.clear_envs, n, [
-                m, self._gt_count, self._seen_count, self._occ_count, self._scan_count, self._collided,
-                self._occupancy_coverage, self._scanned_coverage, self._surface_coverage])),
+            ("clear_envs", self._launch(coverage.clear_envs, n, [m, self._counts, self._collided])),
             ("clear_grid", self._launch(occupancy.clear_grid, self._log_odds_2d.shape, [m, self._log_odds_2d])),
             ("clear_gt", self._launch(coverage.clear_bits, self._gt_bits.shape, [m, self._gt_bits])),
             ("clear_seen", self._launch(coverage.clear_bits, self._seen_bits.shape, [m, self._seen_bits])),

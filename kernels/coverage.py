@@ -37,6 +37,21 @@ class SurfaceMarks:
 
 
 @wp.struct
+class CoverageCounts:
+    """Per-env coverage state, all [N]: counts of ground-truth cells ``gt``, seen fine voxels ``seen``, occupied
+    ground-truth cells of the current update ``occ`` and scanned cells ``scan``; the three CRs ``occupancy``,
+    ``scanned`` and ``surface``."""
+
+    gt: wp.array(dtype=wp.int32)
+    seen: wp.array(dtype=wp.int32)
+    occ: wp.array(dtype=wp.int32)
+    scan: wp.array(dtype=wp.int32)
+    occupancy: wp.array(dtype=wp.float32)
+    scanned: wp.array(dtype=wp.float32)
+    surface: wp.array(dtype=wp.float32)
+
+
+@wp.struct
 class OccupancyProb:
     """Optional output of ``update_cells``: with ``write`` != 0, ``prob`` [N, R^3] (any row stride) = ``lut``[L -
     l_min], the sigmoid of the log-odds tabulated over [l_min, l_max]."""
@@ -151,36 +166,30 @@ def update_envs(
     active: wp.array(dtype=wp.int32),
     scene_ids: wp.array(dtype=wp.int32),
     fine_offset: wp.array(dtype=wp.int32),
-    gt_count: wp.array(dtype=wp.int32),
-    seen_count: wp.array(dtype=wp.int32),
-    occ_count: wp.array(dtype=wp.int32),
-    scan_count: wp.array(dtype=wp.int32),
-    coverage: wp.array(dtype=wp.float32),
-    scanned_coverage: wp.array(dtype=wp.float32),
-    surface_coverage: wp.array(dtype=wp.float32),
+    counts: CoverageCounts,
 ):
     """dim N: coverage = occupied ground-truth cells / ground-truth cells (the paper's CR as its text defines it);
     scanned coverage = ground-truth cells a depth point has fallen in since the reset / ground-truth cells (the CR
-    of GenNBV's released code); surface coverage = seen fine voxels / fine voxels of the scene. Zeroes occ_count
-    for the next update."""
+    of GenNBV's released code); surface coverage = seen fine voxels / fine voxels of the scene. Zeroes the occupied
+    count for the next update."""
     n = wp.tid()
     if active[n] == 0:
         return
-    g = gt_count[n]
+    g = counts.gt[n]
     cov = float(0.0)
     scov = float(0.0)
     if g > 0:
-        cov = float(occ_count[n]) / float(g)
-        scov = float(scan_count[n]) / float(g)
-    coverage[n] = cov
-    scanned_coverage[n] = scov
-    occ_count[n] = 0
+        cov = float(counts.occ[n]) / float(g)
+        scov = float(counts.scan[n]) / float(g)
+    counts.occupancy[n] = cov
+    counts.scanned[n] = scov
+    counts.occ[n] = 0
     sc = scene_ids[n]
     nf = fine_offset[sc + 1] - fine_offset[sc]
     sf = float(0.0)
     if nf > 0:
-        sf = float(seen_count[n]) / float(nf)
-    surface_coverage[n] = sf
+        sf = float(counts.seen[n]) / float(nf)
+    counts.surface[n] = sf
 
 
 @wp.kernel
@@ -201,23 +210,17 @@ def bits_to_mask(bits: wp.array2d(dtype=wp.int32), mask: wp.array2d(dtype=wp.int
 @wp.kernel
 def clear_envs(
     active: wp.array(dtype=wp.int32),
-    gt_count: wp.array(dtype=wp.int32),
-    seen_count: wp.array(dtype=wp.int32),
-    occ_count: wp.array(dtype=wp.int32),
-    scan_count: wp.array(dtype=wp.int32),
+    counts: CoverageCounts,
     collided: wp.array(dtype=wp.int32),
-    coverage: wp.array(dtype=wp.float32),
-    scanned_coverage: wp.array(dtype=wp.float32),
-    surface_coverage: wp.array(dtype=wp.float32),
 ):
-    """dim N: zero the per-env counters and ratios of masked envs."""
+    """dim N: zero the per-env counts, ratios and collision flag of masked envs."""
     n = wp.tid()
     if active[n] != 0:
-        gt_count[n] = 0
-        seen_count[n] = 0
-        occ_count[n] = 0
-        scan_count[n] = 0
+        counts.gt[n] = 0
+        counts.seen[n] = 0
+        counts.occ[n] = 0
+        counts.scan[n] = 0
         collided[n] = 0
-        coverage[n] = 0.0
-        scanned_coverage[n] = 0.0
-        surface_coverage[n] = 0.0
+        counts.occupancy[n] = 0.0
+        counts.scanned[n] = 0.0
+        counts.surface[n] = 0.0
