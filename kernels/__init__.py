@@ -1,1 +1,2 @@
-"""Warp kernels and @wp.func helpers only: no state and no torch. Imported as ``gennbv_warp.kernels``."""
+"""Warp kernels, @wp.func helpers and their @wp.struct argument bundles only: no state and no torch. Imported as
+``gennbv_warp.kernels``."""
