@@ -321,10 +321,10 @@ class Simulator:
     def gt_mask(self) -> torch.Tensor:
         """[N, R, R, R] i32: 1 on ground-truth surface cells. Expanded from the bit set on each access (a new tensor:
         no buffer and no step work)."""
-        g, n = self.cfg.grid_res, self.num_envs
-        mask = wp.empty((n, g**3), dtype=wp.int32, device=self.device)
-        wp.launch(coverage.bits_to_mask, mask.shape, [self._gt_bits, mask], device=self.device)
-        return wp.to_torch(mask).view(n, g, g, g)
+        g = self.cfg.grid_res
+        cell = torch.arange(g**3, device=self.torch_device)  # bit k of word w is cell 32 w + k
+        bits = wp.to_torch(self._gt_bits)[:, cell >> 5] >> (cell & 31)
+        return (bits & 1).to(torch.int32).view(self.num_envs, g, g, g)
 
     @property
     def scenes(self) -> list[Scene]:

@@ -201,13 +201,6 @@ def clear_bits(active: wp.array(dtype=wp.int32), bits: wp.array2d(dtype=wp.int32
 
 
 @wp.kernel
-def bits_to_mask(bits: wp.array2d(dtype=wp.int32), mask: wp.array2d(dtype=wp.int32)):
-    """Expand a per-env bit set to an int32 0/1 mask [N, M]."""
-    n, m = wp.tid()
-    mask[n, m] = (bits[n, m >> 5] >> (m & 31)) & 1
-
-
-@wp.kernel
 def clear_envs(
     active: wp.array(dtype=wp.int32),
     counts: CoverageCounts,
