@@ -254,8 +254,8 @@ def report(out: dict) -> str:
     lines.append(f"step / bare cast = {out['step_to_cast_ratio']:.2f}; step throughput = "
                  f"{out['step_to_yardstick_throughput']:.2f} x the cast+DDA yardstick "
                  f"({out['yardstick_env_steps_per_s']:.3g} env-steps/s)")
-    lines.append(f"memory: {out['bytes_per_env'] / 1024:.1f} KiB per env ({out['bytes_per_env']:.0f} B; core "
-                 f"state without derived views {out['bytes_per_env_core']:.0f} B)")
+    lines.append(f"memory: {out['bytes_per_env'] / 1024:.1f} KiB per env ({out['bytes_per_env']:.0f} B; before "
+                 f"binding the grid observation {out['bytes_per_env_core']:.0f} B)")
     lines.append("  by buffer (B/env): " + ", ".join(f"{k} {v:.0f}" for k, v in out["bytes_per_env_buffers"].items()
                                                      if v >= 64) + ", others < 64 each")
     if out["obs_grid_bytes_per_env"]:
