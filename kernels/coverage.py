@@ -6,7 +6,59 @@ thread looping over a strided share of its env's elements, so no counter sees mo
 
 import warp as wp
 
+from .fine_lookup import FineLookup, fine_voxel_index
+from .grid import Grid, grid_coords
+from .placement import EnvPlacement
+
 wp.set_module_options({"enable_backward": False})
+
+
+@wp.struct
+class ScanMarks:
+    """The scanned cells (scanned coverage): per-env bit sets [N, words] of the ground-truth cells ``gt_bits`` and
+    of those some depth point has fallen in, ``scan_bits``, whose new bits ``scan_count`` [N] counts."""
+
+    gt_bits: wp.array2d(dtype=wp.int32)
+    scan_bits: wp.array2d(dtype=wp.int32)
+    scan_count: wp.array(dtype=wp.int32)
+
+
+@wp.struct
+class SurfaceMarks:
+    """The seen fine surface voxels (surface coverage): with ``mark`` != 0, the fine voxel of each hit of env n
+    (``fine``, of scene ``scene_ids[n]``) sets its bit in ``seen_bits`` [N, words], new ones counted in
+    ``seen_count`` [N]; ``mark`` = 0 marks nothing (the benchmark's bare DDA)."""
+
+    mark: int
+    scene_ids: wp.array(dtype=wp.int32)
+    fine: FineLookup
+    seen_bits: wp.array2d(dtype=wp.int32)
+    seen_count: wp.array(dtype=wp.int32)
+
+
+@wp.struct
+class CoverageCounts:
+    """Per-env coverage state, all [N]: counts of ground-truth cells ``gt``, seen fine voxels ``seen``, occupied
+    ground-truth cells of the current update ``occ`` and scanned cells ``scan``; the three CRs ``occupancy``,
+    ``scanned`` and ``surface``."""
+
+    gt: wp.array(dtype=wp.int32)
+    seen: wp.array(dtype=wp.int32)
+    occ: wp.array(dtype=wp.int32)
+    scan: wp.array(dtype=wp.int32)
+    occupancy: wp.array(dtype=wp.float32)
+    scanned: wp.array(dtype=wp.float32)
+    surface: wp.array(dtype=wp.float32)
+
+
+@wp.struct
+class OccupancyProb:
+    """Optional output of ``update_cells``: with ``write`` != 0, ``prob`` [N, R^3] (any row stride) = ``lut``[L -
+    l_min], the sigmoid of the log-odds tabulated over [l_min, l_max]."""
+
+    write: int
+    lut: wp.array(dtype=wp.float32)
+    prob: wp.array2d(dtype=wp.float32)
 
 
 @wp.func
@@ -21,26 +73,31 @@ def set_bit(bits: wp.array2d(dtype=wp.int32), n: int, k: int, count: wp.array(dt
 
 
 @wp.func
-def mark_scanned(gt_bits: wp.array2d(dtype=wp.int32), scan_bits: wp.array2d(dtype=wp.int32), n: int, k: int,
-                 scan_count: wp.array(dtype=wp.int32)):
-    """A depth point fell in grid cell k of env n: if k is a ground-truth cell, set its bit in scan_bits and count
-    it in scan_count[n] the first time."""
-    if (gt_bits[n, k >> 5] & (int(1) << (k & 31))) != 0:
-        set_bit(scan_bits, n, k, scan_count)
+def mark_scanned(scan: ScanMarks, n: int, k: int):
+    """A depth point fell in grid cell k of env n: if k is a ground-truth cell, set its scanned bit and count it
+    the first time."""
+    if (scan.gt_bits[n, k >> 5] & (int(1) << (k & 31))) != 0:
+        set_bit(scan.scan_bits, n, k, scan.scan_count)
+
+
+@wp.func
+def mark_seen(seen: SurfaceMarks, n: int, p_s: wp.vec3, prev: int):
+    """Mark the fine voxel of env n's scene-frame hit point p_s as seen, unless it is ``prev`` (the previous hit's
+    voxel) or none; returns the voxel to pass as ``prev`` next (p_s's, or ``prev`` when p_s has none)."""
+    k = fine_voxel_index(p_s, seen.scene_ids[n], seen.fine)
+    if k >= 0 and k != prev:
+        set_bit(seen.seen_bits, n, k, seen.seen_count)
+        return k
+    return prev
 
 
 @wp.kernel
 def mark_gt(
     active: wp.array(dtype=wp.int32),
-    scene_ids: wp.array(dtype=wp.int32),
-    env_yaw: wp.array(dtype=wp.float32),
-    env_trans: wp.array(dtype=wp.vec3),
-    env_scale: wp.array(dtype=wp.float32),
+    placement: EnvPlacement,
     surf_points: wp.array(dtype=wp.vec3),
     surf_offset: wp.array(dtype=wp.int32),
-    grid_lo: wp.vec3,
-    cell_size: wp.vec3,
-    res: int,
+    grid: Grid,
     chunks: int,
     gt_bits: wp.array2d(dtype=wp.int32),
     gt_count: wp.array(dtype=wp.int32),
@@ -50,15 +107,16 @@ def mark_gt(
     n, c = wp.tid()
     if active[n] == 0:
         return
-    sc = scene_ids[n]
-    cy = wp.cos(env_yaw[n])
-    sy = wp.sin(env_yaw[n])
-    s = env_scale[n]
-    t = env_trans[n]
+    sc = placement.scene[n]
+    cy = wp.cos(placement.yaw[n])
+    sy = wp.sin(placement.yaw[n])
+    s = placement.scale[n]
+    t = placement.translation[n]
+    res = grid.res
     for p in range(surf_offset[sc] + c, surf_offset[sc + 1], chunks):
         q = surf_points[p]
         x = t + s * wp.vec3(cy * q[0] - sy * q[1], sy * q[0] + cy * q[1], q[2])
-        g = wp.cw_div(x - grid_lo, cell_size)
+        g = grid_coords(grid, x)
         ix = int(wp.floor(g[0]))
         iy = int(wp.floor(g[1]))
         iz = int(wp.floor(g[2]))
@@ -71,22 +129,23 @@ def update_cells(
     active: wp.array(dtype=wp.int32),
     log_odds: wp.array2d(dtype=wp.int32),
     gt_bits: wp.array2d(dtype=wp.int32),
-    l_min: int,
-    l_max: int,
-    l_occ: int,
+    grid: Grid,
     chunks: int,
-    write_prob: int,
-    prob_lut: wp.array(dtype=wp.float32),
     occ_count: wp.array(dtype=wp.int32),
-    occupancy_prob: wp.array2d(dtype=wp.float32),
+    out: OccupancyProb,
 ):
     """dim (N, chunks), grid viewed as [N, R^3]: clamp the log-odds to [l_min, l_max]; count occupied (L > l_occ)
-    ground-truth cells into occ_count[n] (zero on entry); with write_prob write the occupancy probability
-    prob_lut[L - l_min] (sigmoid(L * logodds_unit) tabulated over [l_min, l_max]) into occupancy_prob [N, R^3]
-    (any row stride, e.g. a channel of the caller's observation buffer)."""
+    ground-truth cells into occ_count[n] (zero on entry); optionally write the occupancy probability (``out``, e.g.
+    into a channel of the caller's observation buffer)."""
     n, c = wp.tid()
     if active[n] == 0:
         return
+    l_min = grid.l_min
+    l_max = grid.l_max
+    l_occ = grid.l_occ
+    write_prob = out.write
+    prob_lut = out.lut
+    occupancy_prob = out.prob
     cnt = int(0)
     for m in range(c, log_odds.shape[1], chunks):
         v = log_odds[n, m]
@@ -107,36 +166,30 @@ def update_envs(
     active: wp.array(dtype=wp.int32),
     scene_ids: wp.array(dtype=wp.int32),
     fine_offset: wp.array(dtype=wp.int32),
-    gt_count: wp.array(dtype=wp.int32),
-    seen_count: wp.array(dtype=wp.int32),
-    occ_count: wp.array(dtype=wp.int32),
-    scan_count: wp.array(dtype=wp.int32),
-    coverage: wp.array(dtype=wp.float32),
-    scanned_coverage: wp.array(dtype=wp.float32),
-    surface_coverage: wp.array(dtype=wp.float32),
+    counts: CoverageCounts,
 ):
     """dim N: coverage = occupied ground-truth cells / ground-truth cells (the paper's CR as its text defines it);
     scanned coverage = ground-truth cells a depth point has fallen in since the reset / ground-truth cells (the CR
-    of GenNBV's released code); surface coverage = seen fine voxels / fine voxels of the scene. Zeroes occ_count
-    for the next update."""
+    of GenNBV's released code); surface coverage = seen fine voxels / fine voxels of the scene. Zeroes the occupied
+    count for the next update."""
     n = wp.tid()
     if active[n] == 0:
         return
-    g = gt_count[n]
+    g = counts.gt[n]
     cov = float(0.0)
     scov = float(0.0)
     if g > 0:
-        cov = float(occ_count[n]) / float(g)
-        scov = float(scan_count[n]) / float(g)
-    coverage[n] = cov
-    scanned_coverage[n] = scov
-    occ_count[n] = 0
+        cov = float(counts.occ[n]) / float(g)
+        scov = float(counts.scan[n]) / float(g)
+    counts.occupancy[n] = cov
+    counts.scanned[n] = scov
+    counts.occ[n] = 0
     sc = scene_ids[n]
     nf = fine_offset[sc + 1] - fine_offset[sc]
     sf = float(0.0)
     if nf > 0:
-        sf = float(seen_count[n]) / float(nf)
-    surface_coverage[n] = sf
+        sf = float(counts.seen[n]) / float(nf)
+    counts.surface[n] = sf
 
 
 @wp.kernel
@@ -148,32 +201,19 @@ def clear_bits(active: wp.array(dtype=wp.int32), bits: wp.array2d(dtype=wp.int32
 
 
 @wp.kernel
-def bits_to_mask(bits: wp.array2d(dtype=wp.int32), mask: wp.array2d(dtype=wp.int32)):
-    """Expand a per-env bit set to an int32 0/1 mask [N, M]."""
-    n, m = wp.tid()
-    mask[n, m] = (bits[n, m >> 5] >> (m & 31)) & 1
-
-
-@wp.kernel
 def clear_envs(
     active: wp.array(dtype=wp.int32),
-    gt_count: wp.array(dtype=wp.int32),
-    seen_count: wp.array(dtype=wp.int32),
-    occ_count: wp.array(dtype=wp.int32),
-    scan_count: wp.array(dtype=wp.int32),
+    counts: CoverageCounts,
     collided: wp.array(dtype=wp.int32),
-    coverage: wp.array(dtype=wp.float32),
-    scanned_coverage: wp.array(dtype=wp.float32),
-    surface_coverage: wp.array(dtype=wp.float32),
 ):
-    """dim N: zero the per-env counters and ratios of masked envs."""
+    """dim N: zero the per-env counts, ratios and collision flag of masked envs."""
     n = wp.tid()
     if active[n] != 0:
-        gt_count[n] = 0
-        seen_count[n] = 0
-        occ_count[n] = 0
-        scan_count[n] = 0
+        counts.gt[n] = 0
+        counts.seen[n] = 0
+        counts.occ[n] = 0
+        counts.scan[n] = 0
         collided[n] = 0
-        coverage[n] = 0.0
-        scanned_coverage[n] = 0.0
-        surface_coverage[n] = 0.0
+        counts.occupancy[n] = 0.0
+        counts.scanned[n] = 0.0
+        counts.surface[n] = 0.0
