@@ -7,8 +7,9 @@
                     [--log_root logs] [--logger tensorboard|wandb] [--scenes SPLIT_OR_DIR] [--num_scenes K]
                     [--set KEY=VALUE ...] [--export] [--verbose_log]
 
-Writes ``<log_root>/<experiment>/<date>_<run>/``: ``model_<it>.pt`` checkpoints (atomic), ``config.yaml`` (the
-resolved task and training config) and TensorBoard events; prints one line per iteration. ``--set`` overrides any
+Writes ``<log_root>/<experiment>/<date>_<run>/``: ``model_<it>.pt`` checkpoints (atomic; ``<it>`` the iterations done),
+``config.yaml`` (the resolved task and training config), ``model.txt`` (the actor and critic) and TensorBoard events;
+prints one line per iteration (with an ETA), and at the end the model's path and the play.py command for it. ``--set`` overrides any
 config value by dotted key: task sections (``env. sim. actions. observations. rewards. domain_rand. curriculum.
 scenes.``) or the runner (``num_steps_per_env``, ``save_interval``, ``algorithm.<PPO arg>``, ``policy.<model arg>``).
 
@@ -19,7 +20,9 @@ on ``cuda:<LOCAL_RANK>`` (NCCL); with ``--device cpu`` the ranks are CPU process
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
+import io
 import os
 import random
 import sys
@@ -29,7 +32,10 @@ import numpy as np
 import torch
 import yaml
 
+from gennbv_warp.checkpoint import find_checkpoint, remove_partial_saves
+from gennbv_warp.cli import HelpFormatter, UsageError, check_settings, quiet_startup, require_at_least, run_cli
 from gennbv_warp.policies.model import export_policy
+from gennbv_warp.scenes import load_scenes
 from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, task_names
 from gennbv_warp.tasks.config import apply_overrides, cfg_to_dict
 from gennbv_warp.tasks.runner import NBVOnPolicyRunner
@@ -39,7 +45,7 @@ CUDA_DEFAULTS = {"num_envs": 4096, "max_iterations": 1500, "num_scenes": None}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=HelpFormatter)
     p.add_argument("--task", default="nbv_houses", choices=task_names())
     p.add_argument("--num_envs", type=int, help="parallel envs per process (default 4096 on CUDA, 16 on CPU)")
     p.add_argument("--max_iterations", type=int, help="PPO iterations to run (default 1500 on CUDA, 50 on CPU)")
@@ -60,6 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--logger", choices=["tensorboard", "wandb"], default="tensorboard")
     p.add_argument("--scenes", help="a split name or a mesh folder (nbv_mesh_folder needs one)")
     p.add_argument("--num_scenes", type=int, help="scenes in the pool (default: 64 on CPU, the split's on CUDA)")
+    p.add_argument("--up", choices=("auto", "y", "z"), default="auto",
+                   help="up axis of mesh files in --scenes (auto: from the file format)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="config override by dotted key, e.g. sim.res=32 or algorithm.learning_rate=1e-3")
     p.add_argument("--export", action="store_true", help="write exported/policy.pt (TorchScript) and policy.onnx")
@@ -69,38 +77,47 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def resolve_device(requested: str | None, local_rank: int, world_size: int) -> str:
-    device = requested or ("cuda" if torch.cuda.is_available() else "cpu")
+def resolve_device(requested: str | None, local_rank: int, world_size: int) -> tuple[str, str]:
+    """(device, why it was chosen)."""
+    if requested is None:
+        cuda = torch.cuda.is_available()
+        device, why = ("cuda", "CUDA is available") if cuda else ("cpu", "CUDA is not available here")
+    else:
+        device, why = requested, "--device"
     if device.startswith("cuda"):
         if not torch.cuda.is_available():
-            raise SystemExit(f"--device {device}: CUDA is not available here; use --device cpu.")
+            raise UsageError(f"--device {device}: CUDA is not available here; use --device cpu.")
         if world_size > 1:
-            return f"cuda:{local_rank}"
-        return "cuda:0" if device == "cuda" else device
-    return device
+            return f"cuda:{local_rank}", f"{why}; rank {local_rank} of {world_size}"
+        return ("cuda:0" if device == "cuda" else device), why
+    if device != "cpu":
+        raise UsageError(f"--device {device}: expected cuda, cuda:<i> or cpu")
+    return device, why
 
 
-def main(argv: list[str] | None = None) -> str | None:
-    """Run training; returns the run's log folder (None on ranks other than 0)."""
-    started = time.monotonic()
-    args = build_parser().parse_args(argv)
-    world_size = int(os.getenv("WORLD_SIZE", "1"))
-    rank, local_rank = int(os.getenv("RANK", "0")), int(os.getenv("LOCAL_RANK", "0"))
-    device = resolve_device(args.device, local_rank, world_size)
-    on_cpu = device == "cpu"
-    defaults = CPU_DEFAULTS if on_cpu else CUDA_DEFAULTS
-    say = print if rank == 0 else (lambda *a, **k: None)
-    if not on_cpu:
-        torch.backends.cuda.matmul.allow_tf32 = True  # TF32 matmuls (cuDNN's convolutions use TF32 by default)
-        torch.backends.cudnn.benchmark = True  # fixed shapes: cuDNN picks its fastest convolution algorithms once
+def check_args(args: argparse.Namespace) -> None:
+    """Refuse out-of-range numbers and contradictory options before anything is built."""
+    require_at_least(args, 1, "num_envs", "max_iterations", "num_scenes")
+    require_at_least(args, 0, "critic_warmup")
+    require_at_least(args, -1, "checkpoint")
+    if args.max_minutes is not None and not args.max_minutes >= 0:
+        raise UsageError(f"--max_minutes {args.max_minutes}: must be >= 0")
+    if args.init_from and args.resume:
+        raise UsageError("--init_from starts a new run from an actor; --resume continues a run: give one of them.")
+    if args.critic_warmup and not args.init_from:
+        raise UsageError("--critic_warmup needs --init_from (a fresh actor has nothing to keep frozen).")
+    if args.init_from and not os.path.isfile(args.init_from):
+        raise UsageError(f"--init_from {args.init_from}: no such file.")
 
-    # --- configuration
+
+def configure(args: argparse.Namespace, defaults: dict, rank: int, say) -> tuple:
+    """The task cfg and the runner cfg from the defaults, the options and the ``--set`` items (checked)."""
     task_cfg = get_task_cfg(args.task)
     runner_cfg = RunnerCfg(experiment_name=args.experiment_name or args.task, run_name=args.run_name,
                            logger=args.logger)
-    runner_cfg.max_iterations = args.max_iterations or defaults["max_iterations"]
-    task_cfg.env.num_envs = args.num_envs or defaults["num_envs"]
-    if on_cpu and args.num_envs is None:
+    runner_cfg.max_iterations = defaults["max_iterations"] if args.max_iterations is None else args.max_iterations
+    task_cfg.env.num_envs = defaults["num_envs"] if args.num_envs is None else args.num_envs
+    if defaults is CPU_DEFAULTS and args.num_envs is None:
         say(f"Running on CPU: {CPU_DEFAULTS['num_envs']} envs, {CPU_DEFAULTS['max_iterations']} iterations and "
             f"{CPU_DEFAULTS['num_scenes']} houses by default ({CUDA_DEFAULTS['num_envs']} envs and "
             f"{CUDA_DEFAULTS['max_iterations']} iterations on CUDA); pass --num_envs / --max_iterations / --num_scenes "
@@ -116,51 +133,86 @@ def main(argv: list[str] | None = None) -> str | None:
         try:
             apply_overrides(task_cfg, runner_cfg, [item])
         except (KeyError, TypeError, ValueError) as err:
-            raise SystemExit(f"--set {item}: {err}") from err
+            raise UsageError(f"--set {item}: {err.args[0] if isinstance(err, KeyError) else err}") from err
+    check_settings(task_cfg, runner_cfg)
     if task_cfg.scenes.spec is None:
-        raise SystemExit(f"Task '{args.task}' needs --scenes DIR (a folder of meshes).")
+        raise UsageError(f"Task '{args.task}' needs --scenes DIR (a folder of meshes).")
     if runner_cfg.logger == "wandb":
         try:
             import wandb  # noqa: F401
         except ModuleNotFoundError:
-            raise SystemExit("--logger wandb needs the wandb package (pip install wandb), or use --logger tensorboard.")
+            raise UsageError("--logger wandb needs the wandb package (pip install wandb), or use --logger tensorboard.")
+    return task_cfg, runner_cfg
+
+
+def new_log_dir(args: argparse.Namespace, experiment: str) -> str:
+    """``<log_root>/<experiment>/<date>_<run>`` (with a numeric suffix if that exists already)."""
+    stamp = datetime.datetime.now().strftime("%Y-%m-%d_%H-%M-%S") + (f"_{args.run_name}" if args.run_name else "")
+    log_dir = base = os.path.join(args.log_root, experiment, stamp)
+    suffix = 1
+    while os.path.exists(log_dir):
+        log_dir, suffix = f"{base}_{suffix}", suffix + 1
+    return log_dir
+
+
+def clean_partial_saves(log_root: str, experiment: str, resume_path: str | None, say) -> None:
+    """Remove what killed runs left mid-save: in the run being resumed every partial file, elsewhere in the
+    experiment those older than 10 minutes (a younger one may be another live run's save in progress)."""
+    root = os.path.join(log_root, experiment)
+    resumed = os.path.dirname(os.path.abspath(resume_path)) if resume_path else None
+    runs = [os.path.join(root, d) for d in sorted(os.listdir(root))] if os.path.isdir(root) else []
+    removed = []
+    for run in runs:
+        removed += remove_partial_saves(run, 0.0 if os.path.abspath(run) == resumed else 600.0)
+    if resumed and resumed not in map(os.path.abspath, runs):
+        removed += remove_partial_saves(resumed)
+    if removed:
+        say(f"Removed {len(removed)} partial checkpoint file(s) left by an interrupted save: "
+            + ", ".join(removed[:3]) + (" ..." if len(removed) > 3 else ""))
+
+
+def main(argv: list[str] | None = None) -> str | None:
+    """Run training; returns the run's log folder (None on ranks other than 0)."""
+    started = time.monotonic()
+    args = build_parser().parse_args(argv)
+    check_args(args)
+    world_size = int(os.getenv("WORLD_SIZE", "1"))
+    rank, local_rank = int(os.getenv("RANK", "0")), int(os.getenv("LOCAL_RANK", "0"))
+    say = print if rank == 0 else (lambda *a, **k: None)
+    device, why = resolve_device(args.device, local_rank, world_size)
+    quiet_startup()
+    say(f"Device: {device} ({why})")
+    if device != "cpu":
+        torch.backends.cuda.matmul.allow_tf32 = True  # TF32 matmuls (cuDNN's convolutions use TF32 by default)
+        torch.backends.cudnn.benchmark = True  # fixed shapes: cuDNN picks its fastest convolution algorithms once
+    task_cfg, runner_cfg = configure(args, CPU_DEFAULTS if device == "cpu" else CUDA_DEFAULTS, rank, say)
 
     random.seed(args.seed + rank)
     np.random.seed(args.seed + rank)
     torch.manual_seed(args.seed + rank)
 
-    if args.init_from and args.resume:
-        raise SystemExit("--init_from starts a new run from an actor; --resume continues a run: give one of them.")
-    if args.critic_warmup and not args.init_from:
-        raise SystemExit("--critic_warmup needs --init_from (a fresh actor has nothing to keep frozen).")
-    if args.init_from and not os.path.isfile(args.init_from):
-        raise SystemExit(f"--init_from {args.init_from}: no such file.")
     resume_path = None
     if args.resume:
-        from gennbv_warp.checkpoint import find_checkpoint
-
         resume_path = find_checkpoint(args.log_root, runner_cfg.experiment_name, args.load_run, args.checkpoint)
         say(f"Resuming from {resume_path}")
+    if rank == 0:
+        clean_partial_saves(args.log_root, runner_cfg.experiment_name, resume_path, say)
 
     # --- env, log folder, runner
     say(f"Task {args.task} on {device}: {task_cfg.env.num_envs} envs"
         f"{f' per rank x {world_size} ranks' if world_size > 1 else ''}, scenes {task_cfg.scenes.spec}"
         f"{f' (count {task_cfg.scenes.count})' if task_cfg.scenes.count else ''}")
-    env = make_task(args.task, device=device, cfg=task_cfg)
-    log_dir = None
-    if rank == 0:
-        stamp = datetime.datetime.now().strftime("%Y-%m-%d_%H-%M-%S") + (f"_{args.run_name}" if args.run_name else "")
-        log_dir = base = os.path.join(args.log_root, runner_cfg.experiment_name, stamp)
-        suffix = 1
-        while os.path.exists(log_dir):
-            log_dir, suffix = f"{base}_{suffix}", suffix + 1
+    scenes = load_scenes(task_cfg.scenes.spec, count=task_cfg.scenes.count, up=args.up)
+    env = make_task(args.task, device=device, cfg=task_cfg, scenes=scenes)
+    log_dir = new_log_dir(args, runner_cfg.experiment_name) if rank == 0 else None
     train_cfg = runner_cfg.to_rsl(env.obs_groups)
-    runner = NBVOnPolicyRunner(env, train_cfg, log_dir, device=device, task_name=args.task,
-                               verbose_log=args.verbose_log)
+    with contextlib.redirect_stdout(io.StringIO()) as model_summary:  # rsl-rl prints both models: to model.txt
+        runner = NBVOnPolicyRunner(env, train_cfg, log_dir, device=device, task_name=args.task,
+                                   verbose_log=args.verbose_log)
     runner.add_git_repo_to_log(os.path.abspath(__file__))
     if resume_path is not None:
         runner.load(resume_path)  # before anything is written: a mismatch leaves no empty run folder
-        say(f"Continuing at iteration {runner.current_learning_iteration}")
+        say(f"Continuing after iteration {runner.current_learning_iteration}")
     if args.init_from:
         runner.load_actor(args.init_from)
         runner.set_critic_warmup(args.critic_warmup)
@@ -168,26 +220,18 @@ def main(argv: list[str] | None = None) -> str | None:
             f"{f' (critic only for the first {args.critic_warmup} iterations)' if args.critic_warmup else ''}")
     if log_dir is not None:
         os.makedirs(log_dir)
-        resolved = {
-            "task": args.task,
-            "task_cfg": cfg_to_dict(env.cfg),
-            "runner_cfg": cfg_to_dict(runner_cfg),
-            "train_cfg": runner.checkpoint_infos()["train_cfg"],
-            "args": vars(args),
-            "device": device,
-            "world_size": world_size,
-            "resumed_from": resume_path,
-            "init_from": args.init_from,
-            "num_scenes": len(env.scenes),
-            "command": " ".join(sys.argv if argv is None else ["train.py", *argv]),
-        }
-        with open(os.path.join(log_dir, "config.yaml"), "w") as f:
-            yaml.safe_dump(resolved, f, sort_keys=False)
-        say(f"Logging to {log_dir}")
+        write_run_config(log_dir, args, argv, env, runner, runner_cfg, device, world_size, resume_path)
+        with open(os.path.join(log_dir, "model.txt"), "w") as f:
+            f.write(model_summary.getvalue())
+        say(f"Logging to {log_dir} (model summary in model.txt)")
 
     if args.max_minutes is not None:
         runner.logger.deadline = started + 60.0 * args.max_minutes
     runner.learn(num_learning_iterations=runner_cfg.max_iterations, init_at_random_ep_len=resume_path is None)
+    if log_dir is not None and runner.last_saved is not None:
+        done = runner.current_learning_iteration + 1
+        say(f"Model after iteration {done}: {runner.last_saved}\n"
+            f"Evaluate it with: python play.py --checkpoint {runner.last_saved}")
     if log_dir is not None and args.export:
         paths = export_policy(runner.alg.get_policy(), os.path.join(log_dir, "exported"))
         say(f"Exported {paths['jit']} and {paths['onnx']}")
@@ -196,5 +240,24 @@ def main(argv: list[str] | None = None) -> str | None:
     return log_dir
 
 
+def write_run_config(log_dir, args, argv, env, runner, runner_cfg, device, world_size, resume_path) -> None:
+    """``config.yaml``: the resolved task and training config and how the run was started."""
+    resolved = {
+        "task": args.task,
+        "task_cfg": cfg_to_dict(env.cfg),
+        "runner_cfg": cfg_to_dict(runner_cfg),
+        "train_cfg": runner.checkpoint_infos()["train_cfg"],
+        "args": vars(args),
+        "device": device,
+        "world_size": world_size,
+        "resumed_from": resume_path,
+        "init_from": args.init_from,
+        "num_scenes": len(env.scenes),
+        "command": " ".join(sys.argv if argv is None else ["train.py", *argv]),
+    }
+    with open(os.path.join(log_dir, "config.yaml"), "w") as f:
+        yaml.safe_dump(resolved, f, sort_keys=False)
+
+
 if __name__ == "__main__":
-    main()
+    sys.exit(run_cli(main, "train.py"))

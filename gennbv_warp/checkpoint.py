@@ -14,11 +14,14 @@ import os
 import pickle
 import re
 import tempfile
+import time
 import warnings
+import zipfile
 
 import torch
 
 FORMAT = 1
+_PARTIAL_PREFIX = ".tmp_"  # save_checkpoint's temporary files: .tmp_<name>.<random>
 
 
 class CheckpointError(RuntimeError):
@@ -30,49 +33,108 @@ class CheckpointMismatchError(CheckpointError):
 
 
 def save_checkpoint(path: str | os.PathLike, state: dict) -> None:
-    """Write ``state`` with ``torch.save`` atomically: a temporary file in the same folder, then ``os.replace``."""
+    """Write ``state`` with ``torch.save`` atomically: a temporary file in the same folder, then ``os.replace``.
+
+    The file gets the mode of any other output (0666 less the umask). A failed write (a full disk, say) removes the
+    temporary file and raises ``CheckpointError`` naming the operating system's reason."""
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp_" + os.path.basename(path) + ".", dir=folder)
+    fd, tmp = tempfile.mkstemp(prefix=_PARTIAL_PREFIX + os.path.basename(path) + ".", dir=folder)
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as f:
             torch.save(state, f)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as err:
         if os.path.exists(tmp):
             os.remove(tmp)
+        cause = _os_error(err)
+        if cause is not None:
+            raise CheckpointError(f"Could not write checkpoint {path}: {cause.strerror or cause}") from err
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def _os_error(err: BaseException) -> OSError | None:
+    """The first ``OSError`` with an errno in the exception chain of ``err`` (torch.save reports a full disk as a
+    RuntimeError whose context holds the real reason)."""
+    seen = set()
+    while err is not None and id(err) not in seen:
+        seen.add(id(err))
+        if isinstance(err, OSError) and err.errno is not None:
+            return err
+        err = err.__cause__ or err.__context__
+    return None
+
+
+def remove_partial_saves(folder: str | os.PathLike, min_age_s: float = 0.0) -> list[str]:
+    """Delete the temporary files that an interrupted ``save_checkpoint`` left in ``folder`` (those older than
+    ``min_age_s`` seconds: a younger one may belong to a run that is writing it now). Returns the paths removed."""
+    folder = os.fspath(folder)
+    if not os.path.isdir(folder):
+        return []
+    removed, now = [], time.time()
+    for name in os.listdir(folder):
+        full = os.path.join(folder, name)
+        if _PARTIAL_RE.match(name) and os.path.isfile(full) and now - os.path.getmtime(full) >= min_age_s:
+            os.remove(full)
+            removed.append(full)
+    return removed
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device | None = "cpu",
                     allow_unsafe: bool = False) -> dict:
     """Load a checkpoint with ``torch.load(weights_only=True)``.
 
-    A file that needs arbitrary unpickling (e.g. one written by another tool) raises ``CheckpointError`` unless
-    ``allow_unsafe`` is set, in which case it is loaded with ``weights_only=False`` and a warning (only for files you
-    trust).
+    A file that is no torch file at all (text, random bytes, a truncated archive) raises ``CheckpointError`` saying
+    so. A torch file that needs arbitrary unpickling (e.g. one written by another tool) raises ``CheckpointError``
+    unless ``allow_unsafe`` is set, in which case it is loaded with ``weights_only=False`` and a warning (only for
+    files you trust).
     """
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise CheckpointError(f"Checkpoint not found: {path}")
+    if not _looks_like_torch_file(path):
+        raise CheckpointError(f"{path} is not a checkpoint (not a file written by torch.save).")
     try:
         data = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as err:
+        if not zipfile.is_zipfile(path) or "weights_only" not in str(err):
+            raise CheckpointError(f"{path} is not a checkpoint (torch.load: {_first_line(err)}).") from err
         if not allow_unsafe:
             raise CheckpointError(
-                f"Checkpoint {path} holds objects that torch.load(weights_only=True) refuses ({err}). "
+                f"Checkpoint {path} holds objects that torch.load(weights_only=True) refuses ({_first_line(err)}). "
                 "If you trust the file, load it with allow_unsafe=True."
             ) from err
         warnings.warn(f"Loading {path} with weights_only=False (trusted file).", stacklevel=2)
         data = torch.load(path, map_location=map_location, weights_only=False)
-    except (RuntimeError, EOFError, OSError) as err:
-        raise CheckpointError(f"Checkpoint {path} could not be read: {err}") from err
+    except Exception as err:  # torch reports damaged files as RuntimeError, EOFError, IndexError, ...
+        raise CheckpointError(f"{path} is not a readable checkpoint ({type(err).__name__}: {_first_line(err)}).") \
+            from err
     if not isinstance(data, dict) or "actor_state_dict" not in data:
         raise CheckpointError(f"{path} is not an rsl-rl checkpoint (no 'actor_state_dict').")
     return data
+
+
+def _looks_like_torch_file(path: str) -> bool:
+    """A torch.save file: a zip archive (the format since torch 1.6) or a legacy pickle (first byte 0x80)."""
+    if zipfile.is_zipfile(path):
+        return True
+    with open(path, "rb") as f:
+        return f.read(1) == b"\x80"
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip()
+    return text.splitlines()[0] if text else type(err).__name__
 
 
 def policy_checkpoint(src: str | os.PathLike, dst: str | os.PathLike) -> int:
@@ -95,6 +157,57 @@ def checkpoint_infos(data: dict, path: str = "") -> dict:
             "train.py of this package."
         )
     return infos
+
+
+def _allowed_classes() -> dict[str, type]:
+    """The classes a checkpoint's model cfg may name: the project's model and rsl-rl's models and distributions,
+    each under the spellings rsl-rl's ``resolve_class`` accepts for it (``Name``, ``module:Name``, ``module.Name``)."""
+    import rsl_rl.models
+    import rsl_rl.modules.distribution as distributions
+
+    from gennbv_warp.policies.model import MultiSourceModel
+
+    classes = [(MultiSourceModel, ["gennbv_warp.policies.model"])]
+    classes += [(getattr(rsl_rl.models, n), ["rsl_rl.models"]) for n in rsl_rl.models.__all__]
+    classes += [(c, ["rsl_rl.modules"]) for c in vars(distributions).values()
+                if isinstance(c, type) and issubclass(c, distributions.Distribution)
+                and c is not distributions.Distribution and c.__module__ == distributions.__name__]
+    allowed = {}
+    for cls, packages in classes:
+        for module in {cls.__module__, *packages}:
+            allowed.update({f"{module}:{cls.__name__}": cls, f"{module}.{cls.__name__}": cls})
+        if cls.__module__.startswith("rsl_rl."):
+            allowed[cls.__name__] = cls
+    return allowed
+
+
+def resolve_model_cfg(cfg: dict, path: str = "") -> tuple[type, dict]:
+    """(class, keyword arguments) of a model cfg read from a checkpoint, without importing anything it names.
+
+    Every ``class_name`` in it (the model's, its distribution's) must be one of ``_allowed_classes()`` and is replaced
+    by that class, so that rsl-rl resolves nothing from the file's strings. Anything else raises ``CheckpointError``
+    naming the file: a checkpoint is data and must not choose the code that runs."""
+
+    def resolve(value, where):
+        if isinstance(value, dict):
+            out = {k: resolve(v, f"{where}.{k}") for k, v in value.items()}
+            if "class_name" in out:
+                name = value["class_name"]
+                if not isinstance(name, str) or name not in allowed:
+                    raise CheckpointError(
+                        f"Checkpoint {path} names the class {name!r} at {where}.class_name, which is not one of the "
+                        "models this package builds; refusing to load it.")
+                out["class_name"] = allowed[name]
+            return out
+        if isinstance(value, list):
+            return [resolve(v, where) for v in value]
+        return value
+
+    allowed = _allowed_classes()
+    if not isinstance(cfg, dict) or "class_name" not in cfg:
+        raise CheckpointError(f"Checkpoint {path} has no model class in its train_cfg.")
+    resolved = resolve(cfg, "train_cfg.actor")
+    return resolved.pop("class_name"), resolved
 
 
 _MODEL_KEYS = ("class_name", "hidden_dims", "activation", "embed_dim", "grid_channels", "frame_channels",
@@ -128,7 +241,7 @@ def compatibility_problems(saved: dict, current: dict) -> list[str]:
         s_cfg = saved.get("train_cfg", {}).get(part, {})
         c_cfg = current.get("train_cfg", {}).get(part, {})
         for key in _MODEL_KEYS:
-            s_val, c_val = (_plain(cfg.get(key, _MODEL_DEFAULTS.get(key))) for cfg in (s_cfg, c_cfg))
+            s_val, c_val = (plain(cfg.get(key, _MODEL_DEFAULTS.get(key))) for cfg in (s_cfg, c_cfg))
             if s_val != c_val:
                 problems.append(f"{part}.{key}: checkpoint {s_val!r} vs now {c_val!r}")
     return problems
@@ -159,16 +272,18 @@ def check_state_dict(module: torch.nn.Module, state_dict: dict, what: str, path:
         raise CheckpointMismatchError(f"The {what} weights in {path} do not fit the model:\n  - " + "\n  - ".join(lines))
 
 
-def _plain(value):
-    """Tuples and lists compare equal (YAML/JSON round trips turn tuples into lists)."""
+def plain(value):
+    """Tuples to lists in nested dicts and lists: YAML/JSON-safe, weights_only-safe, and tuples compare equal to the
+    lists of a YAML/JSON round trip."""
     if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
+        return [plain(v) for v in value]
     if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
+        return {k: plain(v) for k, v in value.items()}
     return value
 
 
-_MODEL_RE = re.compile(r"^model_(\d+)\.pt$")
+MODEL_FILE_RE = re.compile(r"^model_(\d+)\.pt$")
+_PARTIAL_RE = re.compile(r"^" + re.escape(_PARTIAL_PREFIX) + r"model_\d+\.pt\.")
 
 
 def find_checkpoint(log_root: str, experiment: str, load_run: str | int = -1, checkpoint: int | str = -1) -> str:
@@ -206,7 +321,7 @@ def find_checkpoint(log_root: str, experiment: str, load_run: str | int = -1, ch
 def _models(run_dir: str) -> set[int]:
     if not os.path.isdir(run_dir):
         return set()
-    return {int(m.group(1)) for m in map(_MODEL_RE.match, os.listdir(run_dir)) if m}
+    return {int(m.group(1)) for m in map(MODEL_FILE_RE.match, os.listdir(run_dir)) if m}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import yaml
 
+from gennbv_warp.checkpoint import plain
 from gennbv_warp.policies.model import MODEL_CLASS
 from gennbv_warp.simulator import SimCfg
 
@@ -234,15 +235,7 @@ class RunnerCfg:
 
 def cfg_to_dict(cfg) -> dict:
     """A dataclass cfg as nested plain dicts (tuples become lists, so the dict is YAML/JSON-safe)."""
-    return _listify(dataclasses.asdict(cfg))
-
-
-def _listify(value):
-    if isinstance(value, dict):
-        return {k: _listify(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_listify(v) for v in value]
-    return value
+    return plain(dataclasses.asdict(cfg))
 
 
 def update_cfg(cfg, overrides: dict, prefix: str = ""):

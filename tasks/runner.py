@@ -31,15 +31,18 @@ import time
 import torch
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils.logger import Logger
+from tqdm import tqdm
 
 import gennbv_warp
 from gennbv_warp.checkpoint import (
     FORMAT,
+    MODEL_FILE_RE,
     CheckpointError,
     check_compatible,
     check_state_dict,
     checkpoint_infos,
     load_checkpoint,
+    plain,
     save_checkpoint,
 )
 
@@ -56,6 +59,7 @@ class NBVLogger(Logger):
 
     verbose: bool = False
     deadline: float | None = None  # time.monotonic() after which training stops
+    _spent: tuple[float, int] = (0.0, 0)  # seconds and iterations of this run so far (for the ETA)
 
     def _budget_spent(self) -> bool:
         if self.deadline is None:
@@ -80,6 +84,9 @@ class NBVLogger(Logger):
         steps = self.cfg["num_steps_per_env"] * self.num_envs * self.gpu_world_size
         fps = steps / max(collect_time + learn_time, 1e-9)
         reward = statistics.mean(self.rewbuffer) if len(self.rewbuffer) else math.nan
+        seconds, done = self._spent[0] + collect_time + learn_time, self._spent[1] + 1
+        self._spent = (seconds, done)
+        eta = tqdm.format_interval(seconds / done * max(total_it - it - 1, 0))
         if self.verbose:
             super().log(it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
                         rnd_weight, print_minimal, width, pad)
@@ -90,9 +97,16 @@ class NBVLogger(Logger):
         print(
             f"[it {it + 1}/{total_it}] {fps:,.0f} env-steps/s | coverage {means['Episode/coverage']:.3f} | "
             f"AUC {means['Episode/auc']:.3f} | reward {reward:.2f} | collisions/ep {means['Episode/collisions']:.2f}"
-            f" | lr {learning_rate:.1e} | {collect_time + learn_time:.2f} s (collect {collect_time:.2f}, learn {learn_time:.2f})",
+            f" | lr {learning_rate:.1e} | {collect_time + learn_time:.2f} s (collect {collect_time:.2f}, learn "
+            f"{learn_time:.2f}) | ETA {eta}",
             flush=True,
         )
+
+    def _store_code_state(self) -> list[str]:
+        """rsl-rl's git diff of each registered repository, for those that are git checkouts (silently skipping an
+        installed package, where rsl-rl would print a notice)."""
+        self.git_status_repos = [p for p in self.git_status_repos if _in_git_checkout(p)]
+        return super()._store_code_state()
 
     def extras_mean(self, key: str) -> float:
         """Mean of ``key`` over every value logged during this iteration (NaN when no episode ended)."""
@@ -119,6 +133,7 @@ class NBVOnPolicyRunner(OnPolicyRunner):
             device=self.device,
         )
         self.logger.verbose = verbose_log
+        self.last_saved: str | None = None  # the newest checkpoint written by this runner
 
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
         """rsl-rl's loop; when the logger's wall-clock budget runs out it stops after that iteration and saves it."""
@@ -126,7 +141,7 @@ class NBVOnPolicyRunner(OnPolicyRunner):
             super().learn(num_learning_iterations, init_at_random_ep_len)
         except TimeBudgetReached:
             if self.logger.writer is not None:
-                self.save(os.path.join(self.logger.log_dir, f"model_{self.current_learning_iteration}.pt"))
+                self.save(os.path.join(self.logger.log_dir, "model_0.pt"))  # named by save()
                 self.logger.stop_logging_writer()
                 print(f"Stopped after iteration {self.current_learning_iteration + 1}: the time budget is spent.",
                       flush=True)
@@ -139,7 +154,7 @@ class NBVOnPolicyRunner(OnPolicyRunner):
             "format": FORMAT,
             "task": self.task_name,
             "task_cfg": cfg_to_dict(self.env.cfg),
-            "train_cfg": _plain(copy.deepcopy(self.cfg)),
+            "train_cfg": plain(copy.deepcopy(self.cfg)),
             "obs_shapes": {k: list(v.shape[1:]) for k, v in obs.items()},
             "obs_dtypes": {k: str(v.dtype).replace("torch.", "") for k, v in obs.items()},
             "num_actions": int(self.env.num_actions),
@@ -147,10 +162,17 @@ class NBVOnPolicyRunner(OnPolicyRunner):
         }
 
     def save(self, path: str, infos: dict | None = None) -> None:
+        """Write the checkpoint atomically. rsl-rl passes ``model_<index of the last iteration>.pt``; the file is named
+        after the iterations done instead (``model_50.pt`` after the line ``[it 50/50]``), its ``iter`` stays rsl-rl's
+        index (``iterations done - 1``)."""
+        name = os.path.basename(path)
+        if MODEL_FILE_RE.match(name):
+            path = os.path.join(os.path.dirname(path), f"model_{self.current_learning_iteration + 1}.pt")
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
         saved["infos"] = {**self.checkpoint_infos(), **(infos or {})}
         save_checkpoint(path, saved)
+        self.last_saved = path
         self.logger.save_model(path, self.current_learning_iteration)
 
     def load_actor(self, path: str) -> dict:
@@ -193,6 +215,9 @@ class NBVOnPolicyRunner(OnPolicyRunner):
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None):
         data, infos = self._read_compatible(path, map_location or self.device)
+        if "critic_state_dict" not in data or "optimizer_state_dict" not in data:
+            raise CheckpointError(f"{path} is a policy-only checkpoint (actor weights, no critic or optimizer): it can "
+                                  "seed a new run with --init_from, but --resume needs a training checkpoint.")
         check_state_dict(self.alg._raw_critic, data["critic_state_dict"], "critic", path)
         try:
             load_iteration = self.alg.load(data, load_cfg, strict)
@@ -222,10 +247,12 @@ class NBVOnPolicyRunner(OnPolicyRunner):
             torch.distributed.init_process_group(backend="gloo", rank=self.gpu_global_rank, world_size=world_size)
 
 
-def _plain(value):
-    """Tuples to lists, everything else as is (for a YAML/JSON-safe, weights_only-safe copy of a cfg dict)."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value
+def _in_git_checkout(path: str) -> bool:
+    folder = os.path.dirname(os.path.abspath(path))
+    while True:
+        if os.path.exists(os.path.join(folder, ".git")):
+            return True
+        parent = os.path.dirname(folder)
+        if parent == folder:
+            return False
+        folder = parent

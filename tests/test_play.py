@@ -88,7 +88,7 @@ def test_checkpoint_end_to_end(mesh_dir, tmp_path):
                       "--set", "sim.grid_res=8", "--set", "num_steps_per_env=2", "--set", "env.max_episode_length=4",
                       "--set", "policy.hidden_dims=[32, 32]", "--set", "policy.embed_dim=32",
                       "--set", "algorithm.num_mini_batches=1", "--set", "algorithm.num_learning_epochs=1"])
-    ckpt = os.path.join(run, "model_0.pt")
+    ckpt = os.path.join(run, "model_1.pt")
     js = tmp_path / "c.json"
     out = play.main(["--checkpoint", ckpt, "--scenes", mesh_dir, *SMALL, "--json", str(js)])
     check_schema(out, "learned", 3, 2)

@@ -16,6 +16,7 @@ from gennbv_warp.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
+from gennbv_warp.cli import UsageError
 from gennbv_warp.policies.learned import LearnedPolicy
 from gennbv_warp.scenes import scene_from_trimesh
 from gennbv_warp.tasks import make_task
@@ -48,13 +49,13 @@ def test_first_run_writes_checkpoint_config_and_events(runs):
     root, first, _ = runs
     assert first.startswith(os.path.join(root, "nbv_houses")) and first.endswith("_first")
     files = os.listdir(first)
-    assert "model_1.pt" in files and "config.yaml" in files
+    assert "model_2.pt" in files and "config.yaml" in files
     assert any(f.startswith("events.out.tfevents") for f in files)
     assert not any(f.startswith(".tmp_") for f in files)
-    data = torch.load(os.path.join(first, "model_1.pt"), weights_only=True)  # plain data only
+    data = torch.load(os.path.join(first, "model_2.pt"), weights_only=True)  # plain data only
     assert data["iter"] == 1 and data["infos"]["task"] == "nbv_houses"
     assert data["infos"]["obs_shapes"] == {"grid": [4, 8, 8, 8], "frames": [2, 16, 16], "poses": [9, 6]}
-    assert adam_steps(os.path.join(first, "model_1.pt")) == {2 * UPDATES_PER_ITERATION}
+    assert adam_steps(os.path.join(first, "model_2.pt")) == {2 * UPDATES_PER_ITERATION}
     with open(os.path.join(first, "config.yaml")) as f:
         cfg = yaml.safe_load(f)
     assert cfg["task_cfg"]["sim"]["res"] == 16 and cfg["task_cfg"]["env"]["num_envs"] == 4
@@ -64,12 +65,12 @@ def test_first_run_writes_checkpoint_config_and_events(runs):
 def test_resume_continues_iterations_and_optimizer(runs):
     _, first, second = runs
     assert os.path.dirname(second) == os.path.dirname(first) and second != first
-    data = torch.load(os.path.join(second, "model_3.pt"), weights_only=True)
+    data = torch.load(os.path.join(second, "model_4.pt"), weights_only=True)
     assert data["iter"] == 3
-    assert adam_steps(os.path.join(second, "model_3.pt")) == {4 * UPDATES_PER_ITERATION}  # 2 + 2 iterations
+    assert adam_steps(os.path.join(second, "model_4.pt")) == {4 * UPDATES_PER_ITERATION}  # 2 + 2 iterations
     with open(os.path.join(second, "config.yaml")) as f:
-        assert yaml.safe_load(f)["resumed_from"] == os.path.join(first, "model_1.pt")
-    assert find_checkpoint(os.path.dirname(os.path.dirname(first)), "nbv_houses") == os.path.join(second, "model_3.pt")
+        assert yaml.safe_load(f)["resumed_from"] == os.path.join(first, "model_2.pt")
+    assert find_checkpoint(os.path.dirname(os.path.dirname(first)), "nbv_houses") == os.path.join(second, "model_4.pt")
 
 
 def test_per_iteration_line_and_cpu_defaults(tmp_path, capsys):
@@ -79,8 +80,15 @@ def test_per_iteration_line_and_cpu_defaults(tmp_path, capsys):
     with open(os.path.join(log_dir, "config.yaml")) as f:
         assert yaml.safe_load(f)["task_cfg"]["env"]["num_envs"] == 16
     line = [ln for ln in out.splitlines() if ln.startswith("[it 1/1]")][0]
-    for word in ("env-steps/s", "coverage", "AUC", "reward", "collisions/ep"):
+    for word in ("env-steps/s", "coverage", "AUC", "reward", "collisions/ep", "ETA 00:00"):
         assert word in line
+    # quiet start: the device once, the model summary in the run folder; at the end the model and how to evaluate it
+    assert "Device: cpu (" in out and "Actor Model" not in out and "Could not find git repository" not in out
+    with open(os.path.join(log_dir, "model.txt")) as f:
+        assert "Actor Model" in f.read()
+    model = os.path.join(log_dir, "model_1.pt")
+    assert out.splitlines()[-2:] == [f"Model after iteration 1: {model}",
+                                     f"Evaluate it with: python play.py --checkpoint {model}"]
 
 
 def test_mismatched_config_gives_a_clear_error(runs):
@@ -98,7 +106,7 @@ def test_mismatched_config_gives_a_clear_error(runs):
 
 def test_learned_policy_from_checkpoint(runs):
     _, first, _ = runs
-    policy = LearnedPolicy.from_checkpoint(os.path.join(first, "model_1.pt"))
+    policy = LearnedPolicy.from_checkpoint(os.path.join(first, "model_2.pt"))
     box = trimesh.creation.box(extents=(5.0, 5.0, 4.0))
     box.apply_translation((0.0, 0.0, 2.0))
     scenes = [scene_from_trimesh(box, "box", num_samples=3000)]
@@ -146,7 +154,7 @@ def test_policy_checkpoint_keeps_the_actions_and_drops_training_state(runs, tmp_
     from gennbv_warp.checkpoint import main as checkpoint_main
 
     _, first, _ = runs
-    src, dst = os.path.join(first, "model_1.pt"), str(tmp_path / "policy.pt")
+    src, dst = os.path.join(first, "model_2.pt"), str(tmp_path / "policy.pt")
     assert checkpoint_main(["policy", src, dst]) == 0
     slim = torch.load(dst, weights_only=True)
     assert set(slim) == {"actor_state_dict", "iter", "infos"}
@@ -168,13 +176,13 @@ def test_init_from_an_actor_fine_tunes_after_a_critic_warmup(runs, tmp_path):
 
     _, first, _ = runs
     src = str(tmp_path / "policy.pt")
-    policy_checkpoint(os.path.join(first, "model_1.pt"), src)
+    policy_checkpoint(os.path.join(first, "model_2.pt"), src)
     start = torch.load(src, weights_only=True)["actor_state_dict"]
     args = [*TINY, "--log_root", str(tmp_path / "logs"), "--init_from", src, "--set", "rewards.scales.collision=-5"]
     frozen = train.main([*args, "--critic_warmup", "2", "--run_name", "frozen"])
     tuned = train.main([*args, "--critic_warmup", "1", "--run_name", "tuned"])
-    a, b = (torch.load(os.path.join(d, "model_1.pt"), weights_only=True) for d in (frozen, tuned))
-    assert a["iter"] == 1 and adam_steps(os.path.join(frozen, "model_1.pt")) == {2 * UPDATES_PER_ITERATION}
+    a, b = (torch.load(os.path.join(d, "model_2.pt"), weights_only=True) for d in (frozen, tuned))
+    assert a["iter"] == 1 and adam_steps(os.path.join(frozen, "model_2.pt")) == {2 * UPDATES_PER_ITERATION}
     assert all(torch.equal(a["actor_state_dict"][k], v) for k, v in start.items())
     assert not all(torch.equal(b["actor_state_dict"][k], v) for k, v in start.items())
     # Adam keeps state only for the weights it stepped: the critic's alone while frozen, every weight once tuned
@@ -183,11 +191,11 @@ def test_init_from_an_actor_fine_tunes_after_a_critic_warmup(runs, tmp_path):
     with open(os.path.join(frozen, "config.yaml")) as f:
         cfg = yaml.safe_load(f)
     assert cfg["init_from"] == src and cfg["task_cfg"]["rewards"]["scales"]["collision"] == -5
-    with pytest.raises(SystemExit, match="one of them"):
+    with pytest.raises(UsageError, match="one of them"):
         train.main([*args, "--resume"])
-    with pytest.raises(SystemExit, match="needs --init_from"):
+    with pytest.raises(UsageError, match="needs --init_from"):
         train.main([*TINY, "--log_root", str(tmp_path / "logs"), "--critic_warmup", "1"])
-    with pytest.raises(SystemExit, match="no such file"):
+    with pytest.raises(UsageError, match="no such file"):
         train.main([*TINY, "--log_root", str(tmp_path / "logs"), "--init_from", str(tmp_path / "missing.pt")])
     with pytest.raises(CheckpointMismatchError):
         train.main([*args, "--set", "sim.grid_res=10"])
@@ -196,8 +204,8 @@ def test_init_from_an_actor_fine_tunes_after_a_critic_warmup(runs, tmp_path):
 def test_max_minutes_stops_after_the_first_iteration_and_saves_it(tmp_path, capsys):
     log_dir = train.main([*TINY, "--max_iterations", "50", "--max_minutes", "0", "--log_root", str(tmp_path)])
     saved = sorted(f for f in os.listdir(log_dir) if f.startswith("model_"))
-    assert saved == ["model_0.pt"]
-    assert torch.load(os.path.join(log_dir, "model_0.pt"), weights_only=True)["iter"] == 0
+    assert saved == ["model_1.pt"]
+    assert torch.load(os.path.join(log_dir, "model_1.pt"), weights_only=True)["iter"] == 0
     assert "Stopped after iteration 1" in capsys.readouterr().out
 
 
@@ -214,7 +222,7 @@ def test_torchrun_two_cpu_ranks_over_gloo(tmp_path):
     assert "4 envs per rank x 2 ranks" in out.stdout
     runs = os.listdir(os.path.join(tmp_path, "nbv_houses"))
     assert len(runs) == 1 and runs[0].endswith("_ddp")
-    saved = torch.load(os.path.join(tmp_path, "nbv_houses", runs[0], "model_1.pt"), weights_only=True)
+    saved = torch.load(os.path.join(tmp_path, "nbv_houses", runs[0], "model_2.pt"), weights_only=True)
     assert saved["iter"] == 1 and saved["infos"]["train_cfg"]["multi_gpu"]["world_size"] == 2
 
 

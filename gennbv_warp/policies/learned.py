@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import torch
-from rsl_rl.utils import resolve_class
 from tensordict import TensorDict
 
 from gennbv_warp.checkpoint import (
+    CheckpointError,
     CheckpointMismatchError,
     check_state_dict,
     checkpoint_infos,
     compatibility_problems,
     load_checkpoint,
+    resolve_model_cfg,
 )
 
 _DTYPES = {"float32": torch.float32, "float16": torch.float16, "bfloat16": torch.bfloat16}
@@ -51,8 +52,11 @@ class LearnedPolicy:
             batch_size=[1],
         )
         train_cfg = infos["train_cfg"]
-        model_class, model_cfg = resolve_class(train_cfg["actor"])
-        model = model_class(obs, train_cfg["obs_groups"], "actor", int(infos["num_actions"]), **model_cfg)
+        model_class, model_cfg = resolve_model_cfg(train_cfg["actor"], path)
+        try:
+            model = model_class(obs, train_cfg["obs_groups"], "actor", int(infos["num_actions"]), **model_cfg)
+        except (TypeError, ValueError, KeyError) as err:
+            raise CheckpointError(f"Checkpoint {path}: its actor cannot be built ({err}).") from err
         check_state_dict(model, data["actor_state_dict"], "actor", path)
         model.load_state_dict(data["actor_state_dict"], strict=True)
         return cls(model, infos, device, path)

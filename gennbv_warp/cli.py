@@ -1,0 +1,111 @@
+"""What the command lines (train.py, play.py, ``python -m gennbv_warp.evaluate``) share: the project's errors as one
+line and exit code 2, up-front checks of numeric arguments and ``--set`` values, and a help formatter."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+from typing import Callable
+
+
+class UsageError(ValueError):
+    """A command-line argument or setting that cannot be used; the message names it and says why."""
+
+
+def project_errors() -> tuple[type[BaseException], ...]:
+    """The exceptions a command line reports as one line: its own checks, checkpoints, scenes and config values."""
+    from gennbv_warp.checkpoint import CheckpointError
+    from gennbv_warp.scenes.loaders import SceneError
+
+    return UsageError, CheckpointError, SceneError, ValueError, KeyError
+
+
+def run_cli(main: Callable, prog: str, argv: list[str] | None = None) -> int:
+    """``main(argv)``; a project error is printed as ``<prog>: error: <message>`` on stderr and gives exit code 2."""
+    try:
+        main(argv)
+    except project_errors() as err:
+        message = err.args[0] if isinstance(err, KeyError) and err.args else str(err)
+        print(f"{prog}: error: {message}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def require_at_least(args: argparse.Namespace, minimum: float, *names: str) -> None:
+    """Raise ``UsageError`` for the first ``--name`` among ``names`` that is set (not None) and below ``minimum``."""
+    for name in names:
+        value = getattr(args, name)
+        if value is not None and value < minimum:
+            raise UsageError(f"--{name} {value}: must be >= {minimum}")
+
+
+# --set keys that must be >= 1 (a count, a size or an interval), and those that must be > 0.
+_AT_LEAST_ONE = (
+    "env.num_envs", "env.max_episode_length", "sim.res", "sim.obs_res", "sim.grid_res", "sim.num_frames",
+    "observations.pose_history", "curriculum.num_levels", "scenes.count",
+    "runner.num_steps_per_env", "runner.max_iterations", "runner.save_interval",
+    "runner.algorithm.num_learning_epochs", "runner.algorithm.num_mini_batches",
+    "runner.policy.embed_dim",
+)
+_POSITIVE = (
+    "sim.fov_deg", "sim.far", "sim.collision_radius", "sim.logodds_unit",
+    "runner.algorithm.learning_rate", "runner.algorithm.clip_param", "runner.algorithm.max_grad_norm",
+    "runner.policy.init_std",
+)
+
+
+def check_settings(task_cfg, runner_cfg) -> None:
+    """Raise ``UsageError`` naming the first setting of ``_AT_LEAST_ONE`` / ``_POSITIVE`` that is out of range, and
+    for a save interval or a mini-batch count that rsl-rl would divide by."""
+    for key in _AT_LEAST_ONE + _POSITIVE:
+        value = _get(task_cfg, runner_cfg, key)
+        if value is None or isinstance(value, bool):
+            continue
+        low_ok = value >= 1 if key in _AT_LEAST_ONE else value > 0
+        if not low_ok:
+            shown = key.removeprefix("runner.")
+            raise UsageError(f"{shown}={value}: must be {'>= 1' if key in _AT_LEAST_ONE else '> 0'}")
+
+
+def _get(task_cfg, runner_cfg, key: str):
+    parts = key.split(".")
+    obj = runner_cfg if parts[0] == "runner" else task_cfg
+    for part in parts[1:] if parts[0] == "runner" else parts:
+        obj = getattr(obj, part, None)
+        if obj is None:
+            return None
+    return obj
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Shows ``(default: X)`` once: only where the help text does not already speak of its default and X is set."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if ("default" in text or action.default in (None, False, argparse.SUPPRESS)
+                or action.option_strings == [] or action.nargs == 0):
+            return text
+        return text + " (default: %(default)s)"
+
+
+def quiet_startup() -> None:
+    """Initialise Warp without its banner and without its notice that no CUDA driver was found (the command line
+    says once which device it uses, and why); anything else Warp writes to stderr meanwhile is passed on."""
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile(mode="w+b") as caught:
+        os.dup2(caught.fileno(), 2)
+        try:
+            wp.init()
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        caught.seek(0)
+        rest = [line for line in caught.read().decode(errors="replace").splitlines(keepends=True)
+                if "Could not find or load the NVIDIA CUDA driver" not in line]
+    sys.stderr.write("".join(rest))
