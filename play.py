@@ -20,17 +20,21 @@ import time
 
 
 def parse_args(argv=None) -> argparse.Namespace:
+    from gennbv_warp.cli import HelpFormatter
     from gennbv_warp.policies import BASELINES
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                formatter_class=HelpFormatter)
     who = p.add_mutually_exclusive_group(required=True)
-    who.add_argument("--checkpoint", help="a train.py checkpoint (.pt); acts with the mean action")
+    who.add_argument("--checkpoint", help="a train.py checkpoint (.pt), or a run folder (its newest model); acts with "
+                     "the mean action")
     who.add_argument("--policy", choices=list(BASELINES), help="a baseline")
     p.add_argument("--task", default=None, help="task registry key (default: the checkpoint's task, or nbv_houses)")
     p.add_argument("--scenes", default="houses-test", help="a split name (houses-test, shapes-test, ...) or a folder "
                    "of meshes")
     p.add_argument("--num_scenes", type=int, default=None, help="use the first N scenes (default: all of the split)")
+    p.add_argument("--up", choices=("auto", "y", "z"), default="auto",
+                   help="up axis of mesh files in --scenes (auto: from the file format)")
     p.add_argument("--views", type=int, default=30, help="view budget per episode (the paper: 30 houses, 20 omni)")
     p.add_argument("--episodes", type=int, default=1, help="episodes per scene (run as scenes x episodes envs)")
     p.add_argument("--device", default="cpu", help='warp/torch device: "cpu", "cuda", "cuda:0"')
@@ -51,9 +55,15 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> dict:
     args = parse_args(argv)
-    if args.views < 1 or args.episodes < 1:
-        sys.exit("play.py: --views and --episodes must be >= 1")
+    from gennbv_warp.cli import UsageError, quiet_startup, require_at_least
+
+    require_at_least(args, 1, "views", "episodes", "num_scenes", "greedy_candidates")
+    if not args.accuracy_voxel > 0:
+        raise UsageError(f"--accuracy_voxel {args.accuracy_voxel}: must be > 0")
+    if args.checkpoint and not os.path.exists(args.checkpoint):
+        raise UsageError(f"--checkpoint {args.checkpoint}: no such file or folder")
     t0 = time.perf_counter()
+    quiet_startup()
 
     from gennbv_warp.evaluate import (build_eval_task, evaluate, format_table, load_curves, plot_curves,
                                       seed_everything, write_json)
@@ -63,16 +73,18 @@ def main(argv=None) -> dict:
     seed_everything(args.seed)
     task_cfg, task = None, args.task
     if args.checkpoint:
+        from gennbv_warp.checkpoint import newest_checkpoint
         from gennbv_warp.policies.learned import LearnedPolicy
 
-        if not os.path.isfile(args.checkpoint):
-            sys.exit(f"play.py: no checkpoint at {args.checkpoint}")
+        if os.path.isdir(args.checkpoint):
+            args.checkpoint = newest_checkpoint(args.checkpoint)
+            print(f"Checkpoint: {args.checkpoint} (the newest in the folder)")
         policy = LearnedPolicy.from_checkpoint(args.checkpoint, args.device)
         task_cfg, task = policy.task_cfg, args.task or policy.task_name
     else:
         policy = make_policy(args.policy, seed=args.seed, views=args.views, candidates=args.greedy_candidates)
 
-    scenes = load_scenes(args.scenes, count=args.num_scenes)
+    scenes = load_scenes(args.scenes, count=args.num_scenes, up=args.up)
     env = build_eval_task(scenes, args.views, args.episodes, task, args.device, task_cfg=task_cfg)
     recorder = None
     if args.rrd or args.spawn:
@@ -86,6 +98,10 @@ def main(argv=None) -> dict:
     if recorder is not None:
         recorder.close()
     print(format_table(result))
+    if result.nonfinite_counts().any():
+        print(f"warning: {int(result.nonfinite_counts().sum())} of {result.curves.size} actions were not finite (NaN or "
+              "inf; see the non-finite column): the policy is broken, and these numbers describe a camera that "
+              "did not follow it", file=sys.stderr)
     print(f"time: {t_setup:.1f} s setup (scenes, simulator), {result.seconds:.1f} s evaluation "
           f"({env.num_envs} envs x {args.views} views)")
 
@@ -109,4 +125,6 @@ def main(argv=None) -> dict:
 
 
 if __name__ == "__main__":
-    main()
+    from gennbv_warp.cli import run_cli
+
+    sys.exit(run_cli(main, "play.py"))

@@ -21,6 +21,7 @@ import zipfile
 import torch
 
 FORMAT = 1
+OBS_DTYPES = {"float32": torch.float32, "float16": torch.float16, "bfloat16": torch.bfloat16}  # infos["obs_dtypes"]
 _PARTIAL_PREFIX = ".tmp_"  # save_checkpoint's temporary files: .tmp_<name>.<random>
 
 
@@ -316,6 +317,11 @@ def find_checkpoint(log_root: str, experiment: str, load_run: str | int = -1, ch
     if it not in models:
         raise CheckpointError(f"No model_{it}.pt in {run_dir} (available: {sorted(models)}).")
     return os.path.join(run_dir, f"model_{it}.pt")
+
+
+def newest_checkpoint(run_dir: str) -> str:
+    """The ``model_<it>.pt`` of ``run_dir`` with the most iterations (``CheckpointError`` if it has none)."""
+    return find_checkpoint("", "", run_dir, -1)
 
 
 def _models(run_dir: str) -> set[int]:

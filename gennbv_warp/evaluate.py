@@ -29,7 +29,7 @@ from tqdm import tqdm
 from gennbv_warp import metrics
 
 METRIC_KEYS = ("auc", "final_coverage", "scan_auc", "scan_final_coverage", "surface_coverage", "accuracy_cm",
-               "collisions")
+               "collisions", "nonfinite_actions")
 
 
 @dataclass
@@ -42,6 +42,8 @@ class EvalResult:
         surface_coverage: [N] final fine surface coverage (fraction).
         accuracy_cm: [N] chamfer accuracy, cm (NaN where nothing was scanned).
         collisions: [N] rejected (colliding) moves per episode.
+        nonfinite_actions: [N] views per episode whose action had a NaN or infinite entry (the task kept the camera
+            on that axis or clamped it): a policy with broken weights shows here, not as a plausible coverage.
         seconds: wall time of the episode loop (reset to last view, metrics included).
     """
 
@@ -55,6 +57,7 @@ class EvalResult:
     surface_coverage: np.ndarray
     accuracy_cm: np.ndarray
     collisions: np.ndarray
+    nonfinite_actions: np.ndarray | None = None
     seconds: float = 0.0
     extra: dict = field(default_factory=dict)
 
@@ -76,10 +79,15 @@ class EvalResult:
                 "surface_coverage": float(self.surface_coverage[m].mean()),
                 "accuracy_cm": float(np.nanmean(acc)) if np.isfinite(acc).any() else float("nan"),
                 "collisions": float(self.collisions[m].mean()),
+                "nonfinite_actions": float(self.nonfinite_counts()[m].mean()),
                 "coverage_curve": [float(c) for c in curve],
                 "scan_coverage_curve": [float(c) for c in self.scan_curves[m].mean(0)],
             })
         return out
+
+    def nonfinite_counts(self) -> np.ndarray:
+        """[N] ``nonfinite_actions``, zeros when the result was built without them."""
+        return np.zeros(len(self.env_scene)) if self.nonfinite_actions is None else self.nonfinite_actions
 
     def mean(self, rows: Sequence[dict] | None = None) -> dict:
         """The mean over scenes of the per-scene records (accuracy over the scenes where it is defined)."""
@@ -127,13 +135,13 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
     Args:
         env: an evaluation task (``make_task(..., eval_views=V)``); ``env.sim`` its simulator.
         policy: an :class:`~gennbv_warp.policies.base.NBVPolicy`.
-        views: the view budget V (default: the task's ``eval_views``).
+        views: the view budget V (default: the task's ``cfg.env.eval_views``).
         recorder: an optional :class:`~gennbv_warp.replay.ReplayRecorder` (logs view 0 = reset, then each view).
         progress: show a tqdm bar over the views.
         accuracy_voxel: voxel edge (metres) of the scanned cloud for the accuracy.
     """
     sim = env.sim
-    views = int(views or getattr(env, "eval_views", None) or env.cfg.eval_views)
+    views = int(views or env.cfg.env.eval_views)
     scenes = list(sim.scenes)
     n = sim.num_envs
     start = time.perf_counter()
@@ -148,10 +156,12 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
     curves = torch.zeros(n, views, dtype=torch.float32)
     scan_curves = torch.zeros(n, views, dtype=torch.float32)
     collisions = torch.zeros(n, dtype=torch.int64)
+    nonfinite = torch.zeros(n, dtype=torch.int64, device=env.device)
     bar = tqdm(range(views), desc=f"{policy.name} ({n} envs)", unit="view", disable=not progress, leave=True)
     for v in bar:
-        poses = policy.act(env, obs)
-        obs, _, _, _ = env.step(env.poses_to_actions(poses))
+        actions = env.poses_to_actions(policy.act(env, obs))
+        nonfinite += (~torch.isfinite(actions)).any(dim=-1)
+        obs, _, _, _ = env.step(actions)
         curves[:, v] = sim.occupancy_coverage.detach().float().cpu()
         scan_curves[:, v] = sim.scanned_coverage.detach().float().cpu()
         collisions += sim.collided.detach().cpu().long()
@@ -168,7 +178,8 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
         env_scene=env_scene, curves=curves.numpy().astype(np.float64),
         scan_curves=scan_curves.numpy().astype(np.float64),
         surface_coverage=sim.surface_coverage.detach().cpu().numpy().astype(np.float64),
-        accuracy_cm=accuracy, collisions=collisions.numpy().astype(np.float64), seconds=seconds,
+        accuracy_cm=accuracy, collisions=collisions.numpy().astype(np.float64),
+        nonfinite_actions=nonfinite.cpu().numpy().astype(np.float64), seconds=seconds,
     )
 
 
@@ -183,7 +194,7 @@ def _acc(x: float) -> str:
 def _metrics_row(r: Mapping) -> str:
     return (f"{_pct(r['auc']):>8}  {_pct(r['final_coverage']):>8}  {_pct(r['scan_auc']):>8}  "
             f"{_pct(r['scan_final_coverage']):>8}  {_pct(r['surface_coverage']):>8}  {_acc(r['accuracy_cm']):>8}  "
-            f"{r['collisions']:>10.2f}")
+            f"{r['collisions']:>10.2f}  {r['nonfinite_actions']:>10.2f}")
 
 
 def format_table(result: EvalResult, per_scene: bool = True) -> str:
@@ -191,7 +202,7 @@ def format_table(result: EvalResult, per_scene: bool = True) -> str:
     rows = result.per_scene()
     width = max([len("mean")] + [len(r["name"]) for r in rows]) if per_scene else 4
     head = (f"{'scene':<{width}}  {'Mean AUC':>8}  {'FCR':>8}  {'AUC scan':>8}  {'FCR scan':>8}  {'surf.cov':>8}  "
-            f"{'Acc.(cm)':>8}  {'collisions':>10}")
+            f"{'Acc.(cm)':>8}  {'collisions':>10}  {'non-finite':>10}")
     lines = [f"{result.policy}" + (f" ({result.checkpoint})" if result.checkpoint else "")
              + f", {result.views} views, {len(rows)} scenes x {len(result.env_scene) // max(len(rows), 1)} episodes",
              head, "-" * len(head)]
@@ -219,7 +230,7 @@ def format_comparison(results: Sequence[EvalResult]) -> str:
     """One row per policy: the means over scenes, and the evaluation time."""
     width = max(len(result_label(r)) for r in results)
     head = (f"{'policy':<{width}}  {'Mean AUC':>8}  {'FCR':>8}  {'AUC scan':>8}  {'FCR scan':>8}  {'surf.cov':>8}  "
-            f"{'Acc.(cm)':>8}  {'collisions':>10}  {'time (s)':>8}")
+            f"{'Acc.(cm)':>8}  {'collisions':>10}  {'non-finite':>10}  {'time (s)':>8}")
     lines = [head, "-" * len(head)]
     for r in results:
         lines.append(f"{result_label(r):<{width}}  {_metrics_row(r.mean())}  {r.seconds:>8.1f}")

@@ -28,13 +28,16 @@ import math
 import torch
 from tensordict import TensorDict
 
+from gennbv_warp.checkpoint import OBS_DTYPES
 from gennbv_warp.simulator import Simulator
 
 from .base_task import BaseTask
 from .config import NBVTaskCfg
 from .curriculum import SceneCurriculum, scene_complexity
 
-_DTYPES = {"float32": torch.float32, "float16": torch.float16, "bfloat16": torch.bfloat16}
+
+
+ACTION_EXCESS_MAX = 3.0  # the action-bound penalty counts |a_i| - 1 up to this (|a_i| = 4): at most 5 x 9 per step
 
 
 class NBVTask(BaseTask):
@@ -134,9 +137,9 @@ class NBVTask(BaseTask):
         log["Actions/out_of_range"] = ((actions.abs() > 1.0) & finite).float().mean()
         self.nonfinite_actions_total += (~finite).any(dim=-1).sum()
         current = self.poses_to_actions(self.sim.poses)
-        if self.tracks_action_excess:
-            torch.sum(torch.where(finite, actions.abs() - 1.0, 0.0).clamp(min=0.0).square(), dim=-1,
-                      out=self.action_excess)
+        if self.tracks_action_excess:  # the excess capped, so that huge finite actions keep the reward finite
+            excess = torch.where(finite, actions.abs() - 1.0, 0.0).clamp(min=0.0, max=ACTION_EXCESS_MAX)
+            torch.sum(excess.square(), dim=-1, out=self.action_excess)
         self.actions.copy_(torch.where(nan, current, actions).clamp(-1.0, 1.0))
         return self.actions
 
@@ -156,8 +159,8 @@ class NBVTask(BaseTask):
         self.env_index = torch.arange(n, device=dev)
         self.pose_history_length = int(o.pose_history or (int(self.cfg.env.max_episode_length) + 1))
         self.pose_history = torch.zeros(n, self.pose_history_length, 6, dtype=torch.float32, device=dev)
-        if o.grid_dtype not in _DTYPES:
-            raise ValueError(f"observations.grid_dtype must be one of {sorted(_DTYPES)}, got {o.grid_dtype!r}")
+        if o.grid_dtype not in OBS_DTYPES:
+            raise ValueError(f"observations.grid_dtype must be one of {sorted(OBS_DTYPES)}, got {o.grid_dtype!r}")
         if not (o.use_grid or o.use_frames or o.use_poses):
             raise ValueError("At least one of observations.use_grid / use_frames / use_poses must be on.")
         r = int(self.cfg.sim.grid_res)
@@ -168,7 +171,7 @@ class NBVTask(BaseTask):
         for _ in range(2):
             groups = {}
             if o.use_grid:
-                grid = torch.zeros(n, 4, r, r, r, dtype=_DTYPES[o.grid_dtype], device=dev)
+                grid = torch.zeros(n, 4, r, r, r, dtype=OBS_DTYPES[o.grid_dtype], device=dev)
                 grid[:, 1:] = xyz
                 groups["grid"] = grid
             if o.use_frames:
@@ -300,8 +303,9 @@ class NBVTask(BaseTask):
         return (self.episode_steps > self.cfg.rewards.step_penalty_after).float()
 
     def _reward_action_bound(self) -> torch.Tensor:
-        """sum_i max(|a_i| - 1, 0)^2 of the policy's raw action (before clamping; +-inf counts 0): with a negative
-        scale it keeps a Gaussian's mean inside the box, where samples still differ after clamping."""
+        """sum_i min(max(|a_i| - 1, 0), ACTION_EXCESS_MAX)^2 of the policy's raw action (before clamping; NaN and
+        +-inf count 0): with a negative scale it keeps a Gaussian's mean inside the box, where samples still differ
+        after clamping."""
         return self.action_excess
 
     def _reward_completion(self) -> torch.Tensor:

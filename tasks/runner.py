@@ -204,20 +204,22 @@ class NBVOnPolicyRunner(OnPolicyRunner):
                 p.requires_grad_(True)
             self._warmup_left -= 1
 
-    def _read_compatible(self, path: str, map_location) -> tuple[dict, dict]:
-        """The checkpoint at ``path`` and its infos, once its observations, model and actor weights are known to
-        match this runner's (``CheckpointMismatchError`` otherwise)."""
-        data = load_checkpoint(path, map_location=map_location)
+    def _read_compatible(self, path: str, map_location=None, data: dict | None = None) -> tuple[dict, dict]:
+        """The checkpoint at ``path`` (``data`` if already loaded) and its infos, once its observations, model and
+        actor weights are known to match this runner's (``CheckpointMismatchError`` otherwise)."""
+        if data is None:
+            data = load_checkpoint(path, map_location=map_location)
         infos = checkpoint_infos(data, path)
         check_compatible(infos, self.checkpoint_infos(), path)
         check_state_dict(self.alg.get_policy(), data["actor_state_dict"], "actor", path)
         return data, infos
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None):
-        data, infos = self._read_compatible(path, map_location or self.device)
+        data = load_checkpoint(path, map_location=map_location or self.device)
         if "critic_state_dict" not in data or "optimizer_state_dict" not in data:
             raise CheckpointError(f"{path} is a policy-only checkpoint (actor weights, no critic or optimizer): it can "
                                   "seed a new run with --init_from, but --resume needs a training checkpoint.")
+        data, infos = self._read_compatible(path, data=data)
         check_state_dict(self.alg._raw_critic, data["critic_state_dict"], "critic", path)
         try:
             load_iteration = self.alg.load(data, load_cfg, strict)

@@ -13,7 +13,8 @@ import trimesh
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import play  # noqa: E402
 
-MEAN_KEYS = {"auc", "final_coverage", "scan_auc", "scan_final_coverage", "surface_coverage", "accuracy_cm", "collisions"}
+MEAN_KEYS = {"auc", "final_coverage", "scan_auc", "scan_final_coverage", "surface_coverage", "accuracy_cm", "collisions",
+             "nonfinite_actions"}
 SCENE_KEYS = MEAN_KEYS | {"name", "coverage_curve", "scan_coverage_curve"}
 SMALL = ["--views", "3", "--no_progress"]
 
@@ -96,16 +97,40 @@ def test_checkpoint_end_to_end(mesh_dir, tmp_path):
     # the mean action is deterministic: the same run twice gives the same curves
     again = play.main(["--checkpoint", ckpt, "--scenes", mesh_dir, *SMALL, "--seed", "5"])
     assert [s["coverage_curve"] for s in again["scenes"]] == [s["coverage_curve"] for s in out["scenes"]]
-    assert not math.isnan(out["mean"]["auc"])
+    assert not math.isnan(out["mean"]["auc"]) and out["mean"]["nonfinite_actions"] == 0
+    # a run folder stands for its newest model
+    assert play.main(["--checkpoint", run, "--scenes", mesh_dir, *SMALL])["checkpoint"] == ckpt
 
 
 def test_bad_arguments():
+    from gennbv_warp.cli import UsageError
+
     with pytest.raises(SystemExit):
         play.main(["--policy", "nope"])
     with pytest.raises(SystemExit):
         play.main(["--policy", "random", "--checkpoint", "x.pt"])  # one or the other
-    with pytest.raises(SystemExit):
+    with pytest.raises(UsageError, match="no such file"):
         play.main(["--checkpoint", "/no/such/model.pt"])
+
+
+def test_help_gives_each_default_once(capsys):
+    with pytest.raises(SystemExit):
+        play.main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "(default: None)" not in text and "(default: False)" not in text
+    assert "or nbv_houses) (default" not in text and "(default: houses-test)" in text
+    assert "--up {auto,y,z}" in text
+
+
+def test_evaluate_without_views_takes_the_tasks_budget(mesh_dir):
+    """The documented default: ``evaluate(env, policy)`` runs ``env.cfg.env.eval_views`` views."""
+    from gennbv_warp.evaluate import build_eval_task, evaluate
+    from gennbv_warp.policies import make_policy
+    from gennbv_warp.scenes import load_scenes
+
+    env = build_eval_task(load_scenes(mesh_dir, count=1), views=2)
+    result = evaluate(env, make_policy("random", seed=0, views=2), progress=False)
+    assert result.views == 2 and result.curves.shape == (1, 2)
 
 
 def test_shipped_checkpoint_reproduces_the_published_curve():

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import warnings
+
 import torch
 from tensordict import TensorDict
 
 from gennbv_warp.checkpoint import (
     CheckpointError,
+    OBS_DTYPES,
     CheckpointMismatchError,
     check_state_dict,
     checkpoint_infos,
@@ -14,9 +17,6 @@ from gennbv_warp.checkpoint import (
     load_checkpoint,
     resolve_model_cfg,
 )
-
-_DTYPES = {"float32": torch.float32, "float16": torch.float16, "bfloat16": torch.bfloat16}
-
 
 class LearnedPolicy:
     """``NBVPolicy`` over a trained actor: ``act`` returns ``env.actions_to_poses(mean action)``.
@@ -47,7 +47,7 @@ class LearnedPolicy:
         infos = checkpoint_infos(data, path)
         dtypes = infos.get("obs_dtypes", {})
         obs = TensorDict(
-            {g: torch.zeros(1, *shape, dtype=_DTYPES.get(dtypes.get(g, "float32"), torch.float32))
+            {g: torch.zeros(1, *shape, dtype=OBS_DTYPES.get(dtypes.get(g, "float32"), torch.float32))
              for g, shape in infos["obs_shapes"].items()},
             batch_size=[1],
         )
@@ -58,6 +58,10 @@ class LearnedPolicy:
         except (TypeError, ValueError, KeyError) as err:
             raise CheckpointError(f"Checkpoint {path}: its actor cannot be built ({err}).") from err
         check_state_dict(model, data["actor_state_dict"], "actor", path)
+        broken = sum(int((~torch.isfinite(v)).sum()) for v in data["actor_state_dict"].values() if v.is_floating_point())
+        if broken:
+            warnings.warn(f"{path}: {broken} actor weights are NaN or infinite; its actions will not be finite.",
+                          stacklevel=2)
         model.load_state_dict(data["actor_state_dict"], strict=True)
         return cls(model, infos, device, path)
 
