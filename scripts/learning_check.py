@@ -23,6 +23,7 @@ import time
 import numpy as np
 import torch
 
+from gennbv_warp.evaluate import build_eval_task, evaluate
 from gennbv_warp.policies.learned import LearnedPolicy
 from gennbv_warp.scenes import load_scenes
 from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task
@@ -30,27 +31,30 @@ from gennbv_warp.tasks.config import apply_overrides
 from gennbv_warp.tasks.runner import NBVOnPolicyRunner
 
 
+class ActionPolicy:
+    """An ``NBVPolicy`` from a function ``act(env, obs) -> actions [N, 5]`` in [-1, 1] (for ``evaluate``)."""
 
-def evaluate(task_name: str, task_cfg: dict, scenes, views: int, episodes: int, act, device: str) -> dict:
-    """Run ``episodes`` episodes per scene in one batched evaluation task; ``act(env, obs) -> actions [N, 5]``."""
-    env = make_task(task_name, scenes=scenes, eval_views=views, cfg=task_cfg, num_envs=len(scenes) * episodes,
-                    device=device)
-    obs = env.reset()
-    curve, scan = [], []
-    collisions = torch.zeros(env.num_envs)
-    for _ in range(views):
-        obs, _, _, _ = env.step(act(env, obs))
-        curve.append(env.sim.occupancy_coverage.clone().cpu())  # whatever the task's CR: comparable across runs
-        scan.append(env.sim.scanned_coverage.clone().cpu())
-        collisions += env.sim.collided.float().cpu()
-    curve = torch.stack(curve, dim=1)  # [N, views]
-    scan = torch.stack(scan, dim=1)
+    def __init__(self, name: str, act) -> None:
+        self.name, self._act = name, act
+
+    def reset(self, env) -> None:
+        pass
+
+    def act(self, env, obs):
+        return env.actions_to_poses(self._act(env, obs))
+
+
+def check(task_name: str, task_cfg: dict, scenes, views: int, episodes: int, policy, device: str) -> dict:
+    """``episodes`` episodes per scene of ``policy`` in one batched evaluation task (``gennbv_warp.evaluate``)."""
+    env = build_eval_task(scenes, views, episodes, task_name, device, task_cfg=task_cfg)
+    r = evaluate(env, policy, views, progress=False)
+    rows = r.per_scene()
     return {
-        "final_coverage": float(curve[:, -1].mean()),
-        "auc": float(curve.mean()),
-        "scan_final_coverage": float(scan[:, -1].mean()),
-        "collisions_per_episode": float(collisions.mean()),
-        "per_scene_final_coverage": [float(curve[i::len(scenes), -1].mean()) for i in range(len(scenes))],
+        "final_coverage": float(r.curves[:, -1].mean()),  # the occupancy CR whatever the task's: comparable
+        "auc": float(r.curves.mean()),
+        "scan_final_coverage": float(r.scan_curves[:, -1].mean()),
+        "collisions_per_episode": float(r.collisions.mean()),
+        "per_scene_final_coverage": [row["final_coverage"] for row in rows],
     }
 
 
@@ -90,18 +94,18 @@ def main(argv: list[str] | None = None) -> int:
     runner = NBVOnPolicyRunner(env, runner_cfg.to_rsl(env.obs_groups), log_dir, device=args.device, task_name=task)
     runner.learn(args.iterations, init_at_random_ep_len=True)
     train_s = time.time() - start
-    checkpoint = os.path.join(log_dir, f"model_{runner.current_learning_iteration}.pt")
+    checkpoint = runner.last_saved
 
     policy = LearnedPolicy.from_checkpoint(checkpoint, device=args.device)
-    ppo = evaluate(task, policy.task_cfg, scenes, args.views, 1,
-                   lambda e, o: e.poses_to_actions(policy.act(e, o)), args.device)
+    ppo = check(task, policy.task_cfg, scenes, args.views, 1, policy, args.device)
     torch.manual_seed(args.seed + 2)
-    with torch.inference_mode():
-        sampled = evaluate(task, policy.task_cfg, scenes, args.views, args.episodes,
-                           lambda e, o: policy.model(o, stochastic_output=True).to(e.device), args.device)
+    sampled = check(task, policy.task_cfg, scenes, args.views, args.episodes,
+                    ActionPolicy("sampled", lambda e, o: policy.model(o, stochastic_output=True).to(e.device)),
+                    args.device)
     gen = torch.Generator(device=args.device).manual_seed(args.seed + 1)
-    rnd = evaluate(task, policy.task_cfg, scenes, args.views, args.episodes,
-                   lambda e, o: torch.rand(e.num_envs, 5, generator=gen, device=e.device) * 2 - 1, args.device)
+    rnd = check(task, policy.task_cfg, scenes, args.views, args.episodes,
+                ActionPolicy("random", lambda e, o: torch.rand(e.num_envs, 5, generator=gen, device=e.device) * 2 - 1),
+                args.device)
     total_s = time.time() - start
 
     result = {

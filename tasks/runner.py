@@ -220,7 +220,7 @@ class NBVOnPolicyRunner(OnPolicyRunner):
             raise CheckpointError(f"{path} is a policy-only checkpoint (actor weights, no critic or optimizer): it can "
                                   "seed a new run with --init_from, but --resume needs a training checkpoint.")
         data, infos = self._read_compatible(path, data=data)
-        check_state_dict(self.alg._raw_critic, data["critic_state_dict"], "critic", path)
+        check_state_dict(self._raw_critic(), data["critic_state_dict"], "critic", path)
         try:
             load_iteration = self.alg.load(data, load_cfg, strict)
         except (RuntimeError, ValueError, KeyError) as err:
@@ -228,6 +228,15 @@ class NBVOnPolicyRunner(OnPolicyRunner):
         if load_iteration:
             self.current_learning_iteration = int(data["iter"]) + 1
         return infos
+
+    def _raw_critic(self) -> torch.nn.Module:
+        """PPO's critic without its torch.compile wrapper: rsl-rl 5.5's private ``PPO._raw_critic`` (whose
+        ``state_dict`` keys the checkpoint holds); tests/test_train.py fails loudly if rsl-rl renames it."""
+        critic = getattr(self.alg, "_raw_critic", None)
+        if critic is None:
+            raise RuntimeError("rsl-rl's PPO has no _raw_critic: this rsl-rl version is not supported (see "
+                               "pyproject.toml).")
+        return critic
 
     # --- multi-process -----------------------------------------------------------------------------------------------
     def _configure_multi_gpu(self) -> None:

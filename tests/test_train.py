@@ -239,3 +239,18 @@ def test_overrides_go_to_the_task_or_the_runner_and_bad_items_are_refused():
         apply_overrides(task_cfg, runner_cfg, ["sim.res"])
     with pytest.raises(KeyError):
         apply_overrides(task_cfg, runner_cfg, ["sim.nope=1"])
+
+
+def test_the_rsl_rl_internals_this_package_relies_on_exist():
+    """Private parts of rsl-rl read or overridden in tasks/runner.py: a renaming in a newer version fails here."""
+    import inspect
+
+    from rsl_rl.algorithms import PPO
+    from rsl_rl.runners import OnPolicyRunner
+    from rsl_rl.utils.logger import Logger
+
+    assert "self._raw_critic = self.critic" in inspect.getsource(PPO.__init__)
+    assert "self._configure_multi_gpu()" in inspect.getsource(OnPolicyRunner.__init__)
+    assert "self._store_code_state()" in inspect.getsource(Logger)
+    assert "self.git_status_repos" in inspect.getsource(Logger.__init__)
+    assert {"ep_extras", "rewbuffer"} <= set(inspect.getsource(Logger.__init__).replace("self.", " ").split())
