@@ -322,14 +322,19 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
     from gennbv_warp.policies import BASELINES, make_policy
     from gennbv_warp.scenes import load_scenes
 
+    from gennbv_warp.cli import HelpFormatter, quiet_startup, require_at_least
+
     p = argparse.ArgumentParser(prog="python -m gennbv_warp.evaluate", description=__doc__.split("\n\n")[0],
-                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                                formatter_class=HelpFormatter)
     p.add_argument("--policies", nargs="*", default=list(BASELINES), choices=list(BASELINES),
                    help="baselines to evaluate (default: all; `--policies` alone: none, only --checkpoint)")
-    p.add_argument("--checkpoint", nargs="*", default=[], help="learned checkpoints to evaluate too")
+    p.add_argument("--checkpoint", nargs="*", default=[],
+                   help="learned checkpoints (files, or run folders: their newest model) to evaluate too")
     p.add_argument("--task", default=None, help="task registry key (default nbv_houses)")
     p.add_argument("--scenes", default="houses-test", help="a split name or a folder of meshes")
     p.add_argument("--num_scenes", type=int, default=None, help="use the first N scenes (default all)")
+    p.add_argument("--up", choices=("auto", "y", "z"), default="auto",
+                   help="up axis of mesh files in --scenes (auto: from the file format)")
     p.add_argument("--views", type=int, default=30)
     p.add_argument("--episodes", type=int, default=1)
     p.add_argument("--device", default="cpu")
@@ -340,9 +345,11 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
     args = p.parse_args(argv)
     if not args.policies and not args.checkpoint:
         p.error("nothing to evaluate: give --policies NAME ... and/or --checkpoint FILE ...")
+    require_at_least(args, 1, "views", "episodes", "num_scenes", "greedy_candidates")
+    quiet_startup()
 
     seed_everything(args.seed)
-    scenes = load_scenes(args.scenes, count=args.num_scenes)
+    scenes = load_scenes(args.scenes, count=args.num_scenes, up=args.up)
     results = []
     env = None
     for name in args.policies:
@@ -355,8 +362,10 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
         if args.per_scene:
             print(format_table(r))
     for ckpt in args.checkpoint:
+        from gennbv_warp.checkpoint import newest_checkpoint
         from gennbv_warp.policies.learned import LearnedPolicy
 
+        ckpt = newest_checkpoint(ckpt) if os.path.isdir(ckpt) else ckpt
         policy = LearnedPolicy.from_checkpoint(ckpt, args.device)
         cenv = build_eval_task(scenes, args.views, args.episodes, args.task or policy.task_name, args.device,
                                task_cfg=getattr(policy, "task_cfg", None))
@@ -372,4 +381,8 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    from gennbv_warp.cli import run_cli
+
+    sys.exit(run_cli(main, "python -m gennbv_warp.evaluate"))

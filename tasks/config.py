@@ -146,8 +146,8 @@ class AlgorithmCfg:
     max_grad_norm: float = 1.0
     optimizer: str = "adam"
     use_clipped_value_loss: bool = True
-    # "fixed" (as Stable-Baselines3's PPO, which GenNBV used): with this network rsl-rl's "adaptive" KL schedule
-    # (desired_kl 0.01) pins the learning rate at its 1e-5 floor and learning stalls (scripts/learning_check.py).
+    # "fixed": the learning rate stays at learning_rate (as Stable-Baselines3's PPO, which GenNBV used); "adaptive":
+    # rsl-rl's KL schedule towards desired_kl (how each did: docs/training.md).
     schedule: str = "fixed"
     desired_kl: float = 0.01
     # One set of encoders for actor and critic (rsl-rl's option; Stable-Baselines3's default, which GenNBV used). The
@@ -167,15 +167,15 @@ class PolicyCfg:
     grid_channels: tuple[int, int] = (16, 32)
     frame_channels: tuple[int, int] = (16, 32)
     pose_hidden_dims: tuple[int, ...] = (256,)
-    # Conv3d / Conv2d kernels (strides 2, 2 / 4, 2). Kernel = stride: patch embeddings, the fastest on the GPU; the
-    # shipped checkpoint (and MultiSourceModel's own defaults) use (3, 3) / (8, 4).
+    # Conv3d / Conv2d kernels (strides 2, 2 / 4, 2). Kernel = stride: patch embeddings, the fastest on the GPU;
+    # MultiSourceModel's own defaults are (3, 3) / (8, 4).
     grid_kernels: tuple[int, int] = (2, 2)
     frame_kernels: tuple[int, int] = (4, 2)
     channels_last: bool = True  # convolutions in the channels-last layout (same values; faster with cuDNN)
     # "gaussian": rsl-rl's GaussianDistribution; "beta": its BetaDistribution on [-1, 1].
     distribution: str = "gaussian"
     # "gaussian" only: the mean through tanh, so that it cannot drift past the box, where every sample is clamped to
-    # the same pose (GPU run 3). Off: on the CPU check its mean action went degenerate (docs/training.md).
+    # the same pose (how it trained: docs/training.md).
     bounded_mean: bool = False
     init_std: float = 0.5  # "gaussian" only: initial std over the actions in [-1, 1]
     std_type: str = "log"  # "gaussian" only: learned log-std

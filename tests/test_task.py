@@ -278,3 +278,16 @@ def test_registry_and_overrides(scenes):
     assert cfg.rewards.scales.coverage == 10.0 and cfg.env.num_envs == 2000
     with pytest.raises(TypeError, match="expects an integer"):
         set_by_path(cfg, "env.num_envs", "2.5")
+
+
+def test_the_fixed_first_view_sits_just_above_the_action_box_at_the_collision_free_limit(scenes):
+    """Documented in docs/reliability.md: the first pose (z = 9.5 m) is not a policy action. It lies on the
+    collision-free limit (box top minus the camera radius), 5 cm above the action box (which keeps a further
+    ``actions.margin``), and enters the pose history clamped to z = +1."""
+    env = task(scenes, num_envs=2)
+    s = env.cfg.sim
+    z0 = float(env.sim.poses[0, 2])
+    assert z0 == pytest.approx(s.initial_pose[2]) == pytest.approx(s.pose_hi[2] - s.collision_radius)
+    assert z0 - float(env.action_hi[2]) == pytest.approx(env.cfg.actions.margin, abs=1e-5)
+    assert not env.sim.collided.any()
+    assert env.pose_history[0, 0, 2].item() == 1.0
