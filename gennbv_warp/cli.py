@@ -15,11 +15,12 @@ class UsageError(ValueError):
 
 
 def project_errors() -> tuple[type[BaseException], ...]:
-    """The exceptions a command line reports as one line: its own checks, checkpoints, scenes and config values."""
+    """The exceptions a command line reports as one line: its own checks, checkpoints, scenes, and the ValueErrors
+    of config values the task or simulator refuses."""
     from gennbv_warp.checkpoint import CheckpointError
     from gennbv_warp.scenes.loaders import SceneError
 
-    return UsageError, CheckpointError, SceneError, ValueError, KeyError
+    return UsageError, CheckpointError, SceneError, ValueError
 
 
 def run_cli(main: Callable, prog: str, argv: list[str] | None = None) -> int:
@@ -27,8 +28,7 @@ def run_cli(main: Callable, prog: str, argv: list[str] | None = None) -> int:
     try:
         main(argv)
     except project_errors() as err:
-        message = err.args[0] if isinstance(err, KeyError) and err.args else str(err)
-        print(f"{prog}: error: {message}", file=sys.stderr)
+        print(f"{prog}: error: {err}", file=sys.stderr)
         return 2
     return 0
 
@@ -57,8 +57,8 @@ _POSITIVE = (
 
 
 def check_settings(task_cfg, runner_cfg) -> None:
-    """Raise ``UsageError`` naming the first setting of ``_AT_LEAST_ONE`` / ``_POSITIVE`` that is out of range, and
-    for a save interval or a mini-batch count that rsl-rl would divide by."""
+    """Raise ``UsageError`` naming the first setting of ``_AT_LEAST_ONE`` / ``_POSITIVE`` that is out of range (a
+    zero save interval or mini-batch count would otherwise fail deep inside rsl-rl)."""
     for key in _AT_LEAST_ONE + _POSITIVE:
         value = _get(task_cfg, runner_cfg, key)
         if value is None or isinstance(value, bool):

@@ -103,10 +103,12 @@ class NBVLogger(Logger):
         )
 
     def _store_code_state(self) -> list[str]:
-        """rsl-rl's git diff of each registered repository, for those that are git checkouts (silently skipping an
-        installed package, where rsl-rl would print a notice)."""
+        """rsl-rl's git diff of each registered repository that is a git checkout, into the run folder's ``git/``,
+        without its console notices (an installed package is skipped, where rsl-rl would print that it is no
+        repository)."""
         self.git_status_repos = [p for p in self.git_status_repos if _in_git_checkout(p)]
-        return super()._store_code_state()
+        with contextlib.redirect_stdout(io.StringIO()):  # "Storing git diff ...": the run folder's git/ holds it
+            return super()._store_code_state()
 
     def extras_mean(self, key: str) -> float:
         """Mean of ``key`` over every value logged during this iteration (NaN when no episode ended)."""
