@@ -42,7 +42,8 @@ class LearnedPolicy:
 
     @classmethod
     def from_checkpoint(cls, path: str, device: str = "cpu") -> LearnedPolicy:
-        """Rebuild the actor from a checkpoint written by train.py (loaded with ``weights_only=True``)."""
+        """Rebuild the actor from a checkpoint written by train.py: loaded with ``weights_only=True``, its model and
+        distribution classes taken from an allow-list only (``checkpoint.resolve_model_cfg``)."""
         data = load_checkpoint(path, map_location=device)
         infos = checkpoint_infos(data, path)
         dtypes = infos.get("obs_dtypes", {})
