@@ -99,9 +99,9 @@ def main(argv=None) -> dict:
         recorder.close()
     print(format_table(result))
     if result.nonfinite_counts().any():
-        print(f"warning: {int(result.nonfinite_counts().sum())} of {result.curves.size} actions were not finite (NaN or "
-              "inf; see the non-finite column): the policy is broken, and these numbers describe a camera that "
-              "did not follow it", file=sys.stderr)
+        print(f"warning: {int(result.nonfinite_counts().sum())} of {result.curves.size} actions were not finite "
+              "(NaN or inf; see the non-finite column): the policy is broken, and these numbers describe a camera "
+              "that did not follow it", file=sys.stderr)
     print(f"time: {t_setup:.1f} s setup (scenes, simulator), {result.seconds:.1f} s evaluation "
           f"({env.num_envs} envs x {args.views} views)")
 

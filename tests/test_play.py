@@ -13,8 +13,8 @@ import trimesh
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import play  # noqa: E402
 
-MEAN_KEYS = {"auc", "final_coverage", "scan_auc", "scan_final_coverage", "surface_coverage", "accuracy_cm", "collisions",
-             "nonfinite_actions"}
+MEAN_KEYS = {"auc", "final_coverage", "scan_auc", "scan_final_coverage", "surface_coverage", "accuracy_cm",
+             "collisions", "nonfinite_actions"}
 SCENE_KEYS = MEAN_KEYS | {"name", "coverage_curve", "scan_coverage_curve"}
 SMALL = ["--views", "3", "--no_progress"]
 

@@ -242,7 +242,8 @@ def small_task(box_scene):
 
 
 _FLOAT32 = st.floats(width=32, allow_nan=True, allow_infinity=True)
-_SPECIAL = st.sampled_from([float(np.float32(v)) for v in (math.nan, math.inf, -math.inf, 1e10, -1e30, 3.4e38, 1.0000001)])
+_SPECIAL = st.sampled_from([float(np.float32(v))
+                            for v in (math.nan, math.inf, -math.inf, 1e10, -1e30, 3.4e38, 1.0000001)])
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

@@ -59,7 +59,8 @@ class LearnedPolicy:
         except (TypeError, ValueError, KeyError) as err:
             raise CheckpointError(f"Checkpoint {path}: its actor cannot be built ({err}).") from err
         check_state_dict(model, data["actor_state_dict"], "actor", path)
-        broken = sum(int((~torch.isfinite(v)).sum()) for v in data["actor_state_dict"].values() if v.is_floating_point())
+        weights = [v for v in data["actor_state_dict"].values() if v.is_floating_point()]
+        broken = sum(int((~torch.isfinite(v)).sum()) for v in weights)
         if broken:
             warnings.warn(f"{path}: {broken} actor weights are NaN or infinite; its actions will not be finite.",
                           stacklevel=2)
