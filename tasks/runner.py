@@ -2,9 +2,11 @@
 
 What it changes, and why (nothing in rsl-rl is patched):
 - ``save``: atomic (temp file + rename) via ``gennbv_warp.checkpoint``, with ``infos`` holding the task name, the task
-  and train cfgs and the observation shapes (plain data, so the file loads with ``weights_only=True``).
-- ``load``: ``weights_only=True``; a checkpoint whose observations or model differ from the current ones raises
-  ``CheckpointMismatchError`` listing the differences. It loads the actor, critic and optimizer (and the adaptive
+  and train cfgs and the observation shapes (plain data, so the file loads with ``weights_only=True``); the file is
+  named after the iterations done (rsl-rl names it after the last iteration's 0-based index).
+- ``load``: ``weights_only=True``; a policy-only file is refused with a pointer to ``--init_from``; a checkpoint
+  whose observations or model differ from the current ones raises ``CheckpointMismatchError`` listing the
+  differences. It loads the actor, critic and optimizer (and the adaptive
   learning rate) and continues the iteration count at the saved iteration + 1 (rsl-rl's own ``load`` would repeat
   the saved iteration number).
 - ``load_actor`` + ``set_critic_warmup``: fine-tuning from an actor alone (``train.py --init_from``); during the
@@ -14,8 +16,8 @@ What it changes, and why (nothing in rsl-rl is patched):
   same rank / world-size setup over the gloo backend. PPO's gradient all-reduce, parameter broadcast and KL/lr sync
   are plain ``torch.distributed`` calls and work over gloo unchanged.
 - The logger: rsl-rl's (TensorBoard / W&B writers, the same scalars), plus one compact line per iteration with
-  env-steps/s, mean final coverage, mean episode AUC, mean episode reward and collisions per episode. rsl-rl's long
-  per-iteration block is printed too when ``verbose_log`` is set.
+  env-steps/s, mean final coverage, mean episode AUC, mean episode reward, collisions per episode and an ETA. rsl-rl's
+  long per-iteration block is printed too when ``verbose_log`` is set; its git notices are not.
 """
 
 from __future__ import annotations
