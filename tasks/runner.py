@@ -2,9 +2,11 @@
 
 What it changes, and why (nothing in rsl-rl is patched):
 - ``save``: atomic (temp file + rename) via ``gennbv_warp.checkpoint``, with ``infos`` holding the task name, the task
-  and train cfgs and the observation shapes (plain data, so the file loads with ``weights_only=True``).
-- ``load``: ``weights_only=True``; a checkpoint whose observations or model differ from the current ones raises
-  ``CheckpointMismatchError`` listing the differences. It loads the actor, critic and optimizer (and the adaptive
+  and train cfgs and the observation shapes (plain data, so the file loads with ``weights_only=True``); the file is
+  named after the iterations done (rsl-rl names it after the last iteration's 0-based index).
+- ``load``: ``weights_only=True``; a policy-only file is refused with a pointer to ``--init_from``; a checkpoint
+  whose observations or model differ from the current ones raises ``CheckpointMismatchError`` listing the
+  differences. It loads the actor, critic and optimizer (and the adaptive
   learning rate) and continues the iteration count at the saved iteration + 1 (rsl-rl's own ``load`` would repeat
   the saved iteration number).
 - ``load_actor`` + ``set_critic_warmup``: fine-tuning from an actor alone (``train.py --init_from``); during the
@@ -14,8 +16,8 @@ What it changes, and why (nothing in rsl-rl is patched):
   same rank / world-size setup over the gloo backend. PPO's gradient all-reduce, parameter broadcast and KL/lr sync
   are plain ``torch.distributed`` calls and work over gloo unchanged.
 - The logger: rsl-rl's (TensorBoard / W&B writers, the same scalars), plus one compact line per iteration with
-  env-steps/s, mean final coverage, mean episode AUC, mean episode reward and collisions per episode. rsl-rl's long
-  per-iteration block is printed too when ``verbose_log`` is set.
+  env-steps/s, mean final coverage, mean episode AUC, mean episode reward, collisions per episode and an ETA. rsl-rl's
+  long per-iteration block is printed too when ``verbose_log`` is set; its git notices are not.
 """
 
 from __future__ import annotations
@@ -31,15 +33,18 @@ import time
 import torch
 from rsl_rl.runners import OnPolicyRunner
 from rsl_rl.utils.logger import Logger
+from tqdm import tqdm
 
 import gennbv_warp
 from gennbv_warp.checkpoint import (
     FORMAT,
+    MODEL_FILE_RE,
     CheckpointError,
     check_compatible,
     check_state_dict,
     checkpoint_infos,
     load_checkpoint,
+    plain,
     save_checkpoint,
 )
 
@@ -56,6 +61,7 @@ class NBVLogger(Logger):
 
     verbose: bool = False
     deadline: float | None = None  # time.monotonic() after which training stops
+    _spent: tuple[float, int] = (0.0, 0)  # seconds and iterations of this run so far (for the ETA)
 
     def _budget_spent(self) -> bool:
         if self.deadline is None:
@@ -80,6 +86,9 @@ class NBVLogger(Logger):
         steps = self.cfg["num_steps_per_env"] * self.num_envs * self.gpu_world_size
         fps = steps / max(collect_time + learn_time, 1e-9)
         reward = statistics.mean(self.rewbuffer) if len(self.rewbuffer) else math.nan
+        seconds, done = self._spent[0] + collect_time + learn_time, self._spent[1] + 1
+        self._spent = (seconds, done)
+        eta = tqdm.format_interval(seconds / done * max(total_it - it - 1, 0))
         if self.verbose:
             super().log(it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
                         rnd_weight, print_minimal, width, pad)
@@ -90,9 +99,18 @@ class NBVLogger(Logger):
         print(
             f"[it {it + 1}/{total_it}] {fps:,.0f} env-steps/s | coverage {means['Episode/coverage']:.3f} | "
             f"AUC {means['Episode/auc']:.3f} | reward {reward:.2f} | collisions/ep {means['Episode/collisions']:.2f}"
-            f" | lr {learning_rate:.1e} | {collect_time + learn_time:.2f} s (collect {collect_time:.2f}, learn {learn_time:.2f})",
+            f" | lr {learning_rate:.1e} | {collect_time + learn_time:.2f} s (collect {collect_time:.2f}, learn "
+            f"{learn_time:.2f}) | ETA {eta}",
             flush=True,
         )
+
+    def _store_code_state(self) -> list[str]:
+        """rsl-rl's git diff of each registered repository that is a git checkout, into the run folder's ``git/``,
+        without its console notices (an installed package is skipped, where rsl-rl would print that it is no
+        repository)."""
+        self.git_status_repos = [p for p in self.git_status_repos if _in_git_checkout(p)]
+        with contextlib.redirect_stdout(io.StringIO()):  # "Storing git diff ...": the run folder's git/ holds it
+            return super()._store_code_state()
 
     def extras_mean(self, key: str) -> float:
         """Mean of ``key`` over every value logged during this iteration (NaN when no episode ended)."""
@@ -119,6 +137,7 @@ class NBVOnPolicyRunner(OnPolicyRunner):
             device=self.device,
         )
         self.logger.verbose = verbose_log
+        self.last_saved: str | None = None  # the newest checkpoint written by this runner
 
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
         """rsl-rl's loop; when the logger's wall-clock budget runs out it stops after that iteration and saves it."""
@@ -126,7 +145,7 @@ class NBVOnPolicyRunner(OnPolicyRunner):
             super().learn(num_learning_iterations, init_at_random_ep_len)
         except TimeBudgetReached:
             if self.logger.writer is not None:
-                self.save(os.path.join(self.logger.log_dir, f"model_{self.current_learning_iteration}.pt"))
+                self.save(os.path.join(self.logger.log_dir, "model_0.pt"))  # named by save()
                 self.logger.stop_logging_writer()
                 print(f"Stopped after iteration {self.current_learning_iteration + 1}: the time budget is spent.",
                       flush=True)
@@ -139,7 +158,7 @@ class NBVOnPolicyRunner(OnPolicyRunner):
             "format": FORMAT,
             "task": self.task_name,
             "task_cfg": cfg_to_dict(self.env.cfg),
-            "train_cfg": _plain(copy.deepcopy(self.cfg)),
+            "train_cfg": plain(copy.deepcopy(self.cfg)),
             "obs_shapes": {k: list(v.shape[1:]) for k, v in obs.items()},
             "obs_dtypes": {k: str(v.dtype).replace("torch.", "") for k, v in obs.items()},
             "num_actions": int(self.env.num_actions),
@@ -147,10 +166,17 @@ class NBVOnPolicyRunner(OnPolicyRunner):
         }
 
     def save(self, path: str, infos: dict | None = None) -> None:
+        """Write the checkpoint atomically. rsl-rl passes ``model_<index of the last iteration>.pt``; the file is named
+        after the iterations done instead (``model_50.pt`` after the line ``[it 50/50]``), its ``iter`` stays rsl-rl's
+        index (``iterations done - 1``)."""
+        name = os.path.basename(path)
+        if MODEL_FILE_RE.match(name):
+            path = os.path.join(os.path.dirname(path), f"model_{self.current_learning_iteration + 1}.pt")
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
         saved["infos"] = {**self.checkpoint_infos(), **(infos or {})}
         save_checkpoint(path, saved)
+        self.last_saved = path
         self.logger.save_model(path, self.current_learning_iteration)
 
     def load_actor(self, path: str) -> dict:
@@ -182,18 +208,23 @@ class NBVOnPolicyRunner(OnPolicyRunner):
                 p.requires_grad_(True)
             self._warmup_left -= 1
 
-    def _read_compatible(self, path: str, map_location) -> tuple[dict, dict]:
-        """The checkpoint at ``path`` and its infos, once its observations, model and actor weights are known to
-        match this runner's (``CheckpointMismatchError`` otherwise)."""
-        data = load_checkpoint(path, map_location=map_location)
+    def _read_compatible(self, path: str, map_location=None, data: dict | None = None) -> tuple[dict, dict]:
+        """The checkpoint at ``path`` (``data`` if already loaded) and its infos, once its observations, model and
+        actor weights are known to match this runner's (``CheckpointMismatchError`` otherwise)."""
+        if data is None:
+            data = load_checkpoint(path, map_location=map_location)
         infos = checkpoint_infos(data, path)
         check_compatible(infos, self.checkpoint_infos(), path)
         check_state_dict(self.alg.get_policy(), data["actor_state_dict"], "actor", path)
         return data, infos
 
     def load(self, path: str, load_cfg: dict | None = None, strict: bool = True, map_location: str | None = None):
-        data, infos = self._read_compatible(path, map_location or self.device)
-        check_state_dict(self.alg._raw_critic, data["critic_state_dict"], "critic", path)
+        data = load_checkpoint(path, map_location=map_location or self.device)
+        if "critic_state_dict" not in data or "optimizer_state_dict" not in data:
+            raise CheckpointError(f"{path} is a policy-only checkpoint (actor weights, no critic or optimizer): it can "
+                                  "seed a new run with --init_from, but --resume needs a training checkpoint.")
+        data, infos = self._read_compatible(path, data=data)
+        check_state_dict(self._raw_critic(), data["critic_state_dict"], "critic", path)
         try:
             load_iteration = self.alg.load(data, load_cfg, strict)
         except (RuntimeError, ValueError, KeyError) as err:
@@ -201,6 +232,15 @@ class NBVOnPolicyRunner(OnPolicyRunner):
         if load_iteration:
             self.current_learning_iteration = int(data["iter"]) + 1
         return infos
+
+    def _raw_critic(self) -> torch.nn.Module:
+        """PPO's critic without its torch.compile wrapper: rsl-rl 5.5's private ``PPO._raw_critic`` (whose
+        ``state_dict`` keys the checkpoint holds); tests/test_train.py fails loudly if rsl-rl renames it."""
+        critic = getattr(self.alg, "_raw_critic", None)
+        if critic is None:
+            raise RuntimeError("rsl-rl's PPO has no _raw_critic: this rsl-rl version is not supported (see "
+                               "pyproject.toml).")
+        return critic
 
     # --- multi-process -----------------------------------------------------------------------------------------------
     def _configure_multi_gpu(self) -> None:
@@ -222,10 +262,12 @@ class NBVOnPolicyRunner(OnPolicyRunner):
             torch.distributed.init_process_group(backend="gloo", rank=self.gpu_global_rank, world_size=world_size)
 
 
-def _plain(value):
-    """Tuples to lists, everything else as is (for a YAML/JSON-safe, weights_only-safe copy of a cfg dict)."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    return value
+def _in_git_checkout(path: str) -> bool:
+    folder = os.path.dirname(os.path.abspath(path))
+    while True:
+        if os.path.exists(os.path.join(folder, ".git")):
+            return True
+        parent = os.path.dirname(folder)
+        if parent == folder:
+            return False
+        folder = parent

@@ -2,20 +2,21 @@
 
 from __future__ import annotations
 
+import warnings
+
 import torch
-from rsl_rl.utils import resolve_class
 from tensordict import TensorDict
 
 from gennbv_warp.checkpoint import (
+    CheckpointError,
+    OBS_DTYPES,
     CheckpointMismatchError,
     check_state_dict,
     checkpoint_infos,
     compatibility_problems,
     load_checkpoint,
+    resolve_model_cfg,
 )
-
-_DTYPES = {"float32": torch.float32, "float16": torch.float16, "bfloat16": torch.bfloat16}
-
 
 class LearnedPolicy:
     """``NBVPolicy`` over a trained actor: ``act`` returns ``env.actions_to_poses(mean action)``.
@@ -41,19 +42,28 @@ class LearnedPolicy:
 
     @classmethod
     def from_checkpoint(cls, path: str, device: str = "cpu") -> LearnedPolicy:
-        """Rebuild the actor from a checkpoint written by train.py (loaded with ``weights_only=True``)."""
+        """Rebuild the actor from a checkpoint written by train.py: loaded with ``weights_only=True``, its model and
+        distribution classes taken from an allow-list only (``checkpoint.resolve_model_cfg``)."""
         data = load_checkpoint(path, map_location=device)
         infos = checkpoint_infos(data, path)
         dtypes = infos.get("obs_dtypes", {})
         obs = TensorDict(
-            {g: torch.zeros(1, *shape, dtype=_DTYPES.get(dtypes.get(g, "float32"), torch.float32))
+            {g: torch.zeros(1, *shape, dtype=OBS_DTYPES.get(dtypes.get(g, "float32"), torch.float32))
              for g, shape in infos["obs_shapes"].items()},
             batch_size=[1],
         )
         train_cfg = infos["train_cfg"]
-        model_class, model_cfg = resolve_class(train_cfg["actor"])
-        model = model_class(obs, train_cfg["obs_groups"], "actor", int(infos["num_actions"]), **model_cfg)
+        model_class, model_cfg = resolve_model_cfg(train_cfg["actor"], path)
+        try:
+            model = model_class(obs, train_cfg["obs_groups"], "actor", int(infos["num_actions"]), **model_cfg)
+        except (TypeError, ValueError, KeyError) as err:
+            raise CheckpointError(f"Checkpoint {path}: its actor cannot be built ({err}).") from err
         check_state_dict(model, data["actor_state_dict"], "actor", path)
+        weights = [v for v in data["actor_state_dict"].values() if v.is_floating_point()]
+        broken = sum(int((~torch.isfinite(v)).sum()) for v in weights)
+        if broken:
+            warnings.warn(f"{path}: {broken} actor weights are NaN or infinite; its actions will not be finite.",
+                          stacklevel=2)
         model.load_state_dict(data["actor_state_dict"], strict=True)
         return cls(model, infos, device, path)
 
