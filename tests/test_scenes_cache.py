@@ -8,7 +8,7 @@ import trimesh
 
 import gennbv_warp.scenes.cache as cache
 import gennbv_warp.scenes.ground_truth as ground_truth
-import gennbv_warp.scenes.loaders as loaders
+import gennbv_warp.scenes.sources as sources
 import gennbv_warp.scenes.splits as splits
 from gennbv_warp.scenes import house_scene, load_scenes
 
@@ -78,7 +78,7 @@ def test_file_hit_skips_reading_and_content_hit_skips_gt(cache_dir, tmp_path, mo
     _forbid(monkeypatch, (ground_truth, "sample_surface"))
     (dup,) = load_scenes(copy, num_samples=3000, progress=False)
     assert dup.name == "copy" and np.array_equal(dup.surface_points, first.surface_points)
-    _forbid(monkeypatch, (loaders, "read_mesh"))
+    _forbid(monkeypatch, (sources, "read_mesh"))
     (again,) = load_scenes(src, num_samples=3000, progress=False)
     _same(again, first)
     # editing the file changes its key: read again

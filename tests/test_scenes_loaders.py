@@ -18,7 +18,7 @@ from gennbv_warp.scenes import (
     load_scenes,
     make_house,
 )
-from gennbv_warp.scenes.loaders import guess_up
+from gennbv_warp.scenes import guess_up
 
 FIT = np.array([15.0, 15.0, 8.0])
 

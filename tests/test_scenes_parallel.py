@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import gennbv_warp.scenes.ground_truth as ground_truth
-import gennbv_warp.scenes.loaders as loaders
+import gennbv_warp.scenes.preprocess as preprocess
 import gennbv_warp.scenes.splits as splits
 from gennbv_warp.scenes import export_scene, load_scenes
 from gennbv_warp.scenes.__main__ import main
@@ -91,10 +91,10 @@ def test_no_process_pool_falls_back_in_process(tmp_path, monkeypatch):
 
 def test_default_workers_and_validation(tmp_path, monkeypatch):
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    assert loaders._num_workers(None, 8) == 1  # few misses: in-process
-    assert loaders._num_workers(None, 9) == min(cpus, 9)
-    assert loaders._num_workers(None, 512) == cpus
-    assert loaders._num_workers(4, 2) == 2 and loaders._num_workers(1, 100) == 1
+    assert preprocess.num_workers(None, 8) == 1  # few misses: in-process
+    assert preprocess.num_workers(None, 9) == min(cpus, 9)
+    assert preprocess.num_workers(None, 512) == cpus
+    assert preprocess.num_workers(4, 2) == 2 and preprocess.num_workers(1, 100) == 1
     with pytest.raises(ValueError, match="workers"):
         load_scenes("houses-test", count=1, workers=0)
     # the CLI passes --workers through, and reports a bad value as an error
@@ -146,6 +146,6 @@ def test_broken_pool_finishes_in_process(tmp_path, monkeypatch):
     items = [splits.procedural_source("houses-test", i, gt=gt) for i in range(3)]
     dying = [(k, functools.partial(_dies_in_a_worker, os.getpid(), b), n, s) for k, b, n, s in items]
     with pytest.warns(UserWarning, match="pool failed"):
-        got, bad = loaders._run(dying, gt, False, False, "test", skip_errors=False, workers=2)
+        got, bad = preprocess.run_sources(dying, gt, False, False, "test", skip_errors=False, workers=2)
     assert bad == []
-    _same(loaders._run(items, gt, False, False, "test", skip_errors=False, workers=1)[0], got)
+    _same(preprocess.run_sources(items, gt, False, False, "test", skip_errors=False, workers=1)[0], got)

@@ -6,17 +6,13 @@
 """
 
 from .cache import cache_dir
+from .export import EXPORT_FORMATS, export_scene
+from .fitting import DEFAULT_FIT, fit_mesh, fit_transform
 from .ground_truth import fine_lattice, grid_surface_voxels, sample_surface, scene_from_trimesh
 from .houses import DETAILS, FOOTPRINTS, ROOFS, build_house, make_house
-from .loaders import (
-    SUPPORTED_FORMATS,
-    SceneError,
-    dataset_layout,
-    export_scene,
-    find_mesh_files,
-    load_mesh,
-    load_scenes,
-)
+from .layouts import dataset_layout, find_mesh_files
+from .loaders import load_mesh, load_scenes
+from .readers import SUPPORTED_FORMATS, SceneError, guess_up, read_mesh
 from .scene import Scene
 from .shapes import SHAPES, build_shape, make_shape
 from .splits import SPLITS, house_scene
@@ -26,6 +22,8 @@ __all__ = [
     "SceneError",
     "SPLITS",
     "SUPPORTED_FORMATS",
+    "EXPORT_FORMATS",
+    "DEFAULT_FIT",
     "FOOTPRINTS",
     "ROOFS",
     "DETAILS",
@@ -35,6 +33,10 @@ __all__ = [
     "make_shape",
     "build_shape",
     "house_scene",
+    "read_mesh",
+    "guess_up",
+    "fit_transform",
+    "fit_mesh",
     "load_mesh",
     "load_scenes",
     "export_scene",

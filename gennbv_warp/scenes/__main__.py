@@ -15,8 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from .ground_truth import grid_surface_voxels
-from .houses import DEFAULT_FIT
-from .loaders import EXPORT_FORMATS, SceneError, export_scene, load_scenes
+from .export import EXPORT_FORMATS, export_scene
+from .fitting import DEFAULT_FIT
+from .loaders import load_scenes
+from .readers import SceneError
 from .splits import SPLITS
 
 

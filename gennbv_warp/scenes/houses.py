@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import trimesh
 
+from .fitting import DEFAULT_FIT, fit_transform
 from .parts import Assembly, Part, assemble, box, hull, prism, ring, transform
 
 FOOTPRINTS = ("rectangle", "L", "T", "U", "courtyard")
@@ -24,7 +25,6 @@ ROOFS = ("gable", "hip", "flat", "shed", "pyramid")
 DETAILS = ("chimney", "dormer", "porch", "tower", "balcony")
 FOOTPRINT_RANGE = (6.0, 18.0)  # metres, x and y extent of the raw house
 HEIGHT_RANGE = (4.0, 14.0)  # metres, z extent of the raw house
-DEFAULT_FIT = (15.0, 15.0, 8.0)
 
 _ROT90 = np.array([[0.0, -1.0], [1.0, 0.0]])
 
@@ -495,16 +495,6 @@ def _symmetry(rng: np.random.Generator, parts: list[Part]) -> list[Part]:
     if mirror:
         rot = rot @ np.diag([-1.0, 1.0])
     return [transform(p, rot, (0.0, 0.0, 0.0), mirror=mirror) for p in parts]
-
-
-def fit_transform(vertices: np.ndarray, fit) -> tuple[float, np.ndarray]:
-    """Uniform scale s and shift t so that s * v + t fits inside the box ``fit`` (x, y, z extents, metres): the
-    largest extent/target ratio decides; x, y centred on the bounding-box centre, base at z = 0."""
-    lo, hi = vertices.min(0), vertices.max(0)
-    ext = hi - lo
-    s = 1.0 if fit is None else float(np.min(np.asarray(fit, np.float64) / np.maximum(ext, 1e-12)))
-    t = -s * np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
-    return s, t
 
 
 def build_house(seed: int, fit=DEFAULT_FIT) -> House:

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from .houses import DEFAULT_FIT, fit_transform
+from .fitting import DEFAULT_FIT, fit_transform
 from .parts import Assembly, Part, assemble, hull, prism
 
 SHAPES = ("stacked", "domed", "arch", "stepped", "bridge")

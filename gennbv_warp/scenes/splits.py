@@ -8,7 +8,8 @@ from functools import lru_cache, partial
 import numpy as np
 
 from . import cache as _cache
-from .houses import DEFAULT_FIT, build_house
+from .fitting import DEFAULT_FIT
+from .houses import build_house
 from .scene import Scene
 from .shapes import build_shape
 
@@ -61,7 +62,7 @@ def split_seeds(split: str, count: int | None = None) -> np.ndarray:
 
 @lru_cache(maxsize=None)
 def _generator_code() -> str:
-    return _cache.code_hash("houses", "shapes", "parts")
+    return _cache.code_hash("houses", "shapes", "parts", "fitting")
 
 
 def build_procedural(split: str, index: int, fit=DEFAULT_FIT) -> _cache.Built:

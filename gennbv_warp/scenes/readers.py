@@ -1,0 +1,220 @@
+"""Reading mesh files: trimesh (OBJ, PLY, STL, OFF, GLB, GLTF) and usd-core (USD, USDA, USDC) into one z-up mesh
+with per-face albedo, validated; the up-axis guess for files without one."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+TRIMESH_FORMATS = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
+USD_FORMATS = (".usd", ".usda", ".usdc")
+SUPPORTED_FORMATS = TRIMESH_FORMATS + USD_FORMATS
+DEFAULT_ALBEDO = 0.7
+
+
+class SceneError(ValueError):
+    """A mesh file or folder that cannot be used; the message names the file and the reason, on one line."""
+
+
+# ------------------------------------------------------------------------------------------------------------ albedo
+def _luminance(rgb: np.ndarray) -> np.ndarray:
+    rgb = np.asarray(rgb, np.float64)[..., :3] / 255.0
+    return rgb @ np.array([0.2126, 0.7152, 0.0722])
+
+
+def _face_albedo(mesh: trimesh.Trimesh) -> np.ndarray:
+    """[F] grey albedo from a trimesh visual: face colours, vertex colours, or the texture / material colour."""
+    f = len(mesh.faces)
+    vis = mesh.visual
+    try:
+        kind = vis.kind
+        if kind == "face":
+            return _luminance(vis.face_colors)
+        if kind == "vertex":
+            return _luminance(vis.vertex_colors)[mesh.faces].mean(1)
+        if kind == "texture":
+            mat = getattr(vis, "material", None)
+            has_image = getattr(mat, "image", None) is not None or getattr(mat, "baseColorTexture", None) is not None
+            if has_image and vis.uv is not None and len(vis.uv) == len(mesh.vertices):
+                colors = vis.to_color().vertex_colors
+                return _luminance(colors)[mesh.faces].mean(1)
+            main = getattr(mat, "main_color", None)
+            if main is not None:
+                return np.full(f, float(_luminance(np.asarray(main)[None])[0]))
+    except Exception:  # a broken texture or material leaves the default albedo
+        pass
+    return np.full(f, DEFAULT_ALBEDO)
+
+
+# --------------------------------------------------------------------------------------------------------- reading
+def _read_trimesh(path: Path) -> tuple[list[tuple[np.ndarray, np.ndarray, np.ndarray]], str | None, float]:
+    """Parts (world vertices [V, 3], faces [F, 3], albedo [F]) of a file trimesh reads, its up axis hint, unit."""
+    try:
+        scene = trimesh.load_scene(str(path), process=False)
+    except Exception as e:
+        raise SceneError(f"{path}: could not be read ({type(e).__name__}: {e})") from e
+    parts = []
+    for node in scene.graph.nodes_geometry:
+        transform, gname = scene.graph[node]
+        geom = scene.geometry.get(gname)
+        if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
+            continue
+        v = np.asarray(geom.vertices, np.float64)
+        with np.errstate(invalid="ignore", over="ignore"):  # NaN / inf are reported by read_mesh
+            v = v @ transform[:3, :3].T + transform[:3, 3]
+        faces = np.asarray(geom.faces, np.int64)
+        if np.linalg.det(transform[:3, :3]) < 0:
+            faces = faces[:, ::-1]
+        parts.append((v, faces, _face_albedo(geom)))
+    up = "y" if path.suffix.lower() in (".glb", ".gltf") else None  # glTF is y-up by specification
+    return parts, up, 1.0
+
+
+def _read_usd(path: Path) -> tuple[list[tuple[np.ndarray, np.ndarray, np.ndarray]], str | None, float]:
+    """Every visible ``UsdGeom.Mesh`` with its world transform and displayColor, the stage's up axis and unit."""
+    from pxr import Usd, UsdGeom
+
+    try:
+        stage = Usd.Stage.Open(str(path))
+    except Exception as e:
+        raise SceneError(f"{path}: could not be read ({type(e).__name__}: {e})".replace("\n", " ")) from e
+    if stage is None:
+        raise SceneError(f"{path}: could not be read (usd-core returned no stage)")
+    up = str(UsdGeom.GetStageUpAxis(stage)).lower()
+    mpu = float(UsdGeom.GetStageMetersPerUnit(stage))
+    time = Usd.TimeCode.Default()
+    xf = UsdGeom.XformCache(time)
+    parts = []
+    for prim in stage.Traverse():
+        if not prim.IsA(UsdGeom.Mesh):
+            continue
+        img = UsdGeom.Imageable(prim)
+        if img.ComputeVisibility(time) == UsdGeom.Tokens.invisible or img.ComputePurpose() in (
+            UsdGeom.Tokens.guide,
+            UsdGeom.Tokens.proxy,
+        ):
+            continue
+        mesh = UsdGeom.Mesh(prim)
+        pts = mesh.GetPointsAttr().Get(time)
+        counts = mesh.GetFaceVertexCountsAttr().Get(time)
+        idx = mesh.GetFaceVertexIndicesAttr().Get(time)
+        if pts is None or counts is None or idx is None or len(pts) == 0 or len(counts) == 0:
+            continue
+        pts = np.asarray(pts, np.float64).reshape(-1, 3)
+        counts = np.asarray(counts, np.int64)
+        idx = np.asarray(idx, np.int64)
+        if counts.sum() != len(idx) or (len(idx) and (idx.min() < 0 or idx.max() >= len(pts))):
+            raise SceneError(f"{path}: mesh {prim.GetPath()} has invalid face vertex indices")
+        m = np.asarray(xf.GetLocalToWorldTransform(prim), np.float64)  # row-vector convention: p' = p @ M
+        with np.errstate(invalid="ignore", over="ignore"):  # NaN / inf are reported by read_mesh
+            world = pts @ m[:3, :3] + m[3, :3]
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        ntri = np.maximum(counts - 2, 0)
+        poly = np.repeat(np.arange(len(counts)), ntri)
+        k = np.arange(ntri.sum()) - np.repeat(np.cumsum(ntri) - ntri, ntri) + 1
+        s0 = starts[poly]
+        corner = np.column_stack([s0, s0 + k, s0 + k + 1])  # fan, indices into faceVertexIndices
+        faces = idx[corner]
+        flip = (mesh.GetOrientationAttr().Get(time) == UsdGeom.Tokens.leftHanded) != (np.linalg.det(m[:3, :3]) < 0)
+        if flip:
+            faces = faces[:, ::-1]
+            corner = corner[:, ::-1]
+        albedo = np.full(len(faces), DEFAULT_ALBEDO)
+        pv = UsdGeom.PrimvarsAPI(prim).GetPrimvar("displayColor")
+        if pv and pv.HasValue():
+            col = pv.ComputeFlattened(time)
+            if col is not None and len(col):
+                lum = np.asarray(col, np.float64).reshape(-1, 3) @ np.array([0.2126, 0.7152, 0.0722])
+                interp = pv.GetInterpolation()
+                if interp == UsdGeom.Tokens.constant or len(lum) == 1:
+                    albedo[:] = lum[0]
+                elif interp == UsdGeom.Tokens.uniform and len(lum) == len(counts):
+                    albedo = lum[poly]
+                elif interp in (UsdGeom.Tokens.vertex, UsdGeom.Tokens.varying) and len(lum) == len(pts):
+                    albedo = lum[faces].mean(1)
+                elif interp == UsdGeom.Tokens.faceVarying and len(lum) == len(idx):
+                    albedo = lum[corner].mean(1)
+        parts.append((world, faces, np.clip(albedo, 0.0, 1.0)))
+    return parts, up, mpu
+
+
+Z_UP = {"z": [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        "y": [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]}  # rotation matrix of _to_z_up per up axis
+
+
+def _to_z_up(v: np.ndarray, up: str) -> np.ndarray:
+    """Rotate a y-up point set into z-up (+90 deg about x: (x, y, z) -> (x, -z, y), ``Z_UP["y"]``); z-up is
+    returned as is."""
+    if up == "y":
+        return np.column_stack([v[:, 0], -v[:, 2], v[:, 1]])
+    return v
+
+
+def guess_up(vertices: np.ndarray, faces: np.ndarray) -> str:
+    """Guess "y" or "z" for a file without up-axis metadata: buildings have sloped surfaces looking up (roofs,
+    open-bottom scans) and few looking down, so the axis with the larger area-weighted excess of up-tilted over
+    down-tilted faces wins; ties (boxes, flat roofs) go to z."""
+    tri = vertices[faces]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = np.linalg.norm(n, axis=1)
+    total = area.sum()
+    if total <= 0:
+        return "z"
+    n = n / np.maximum(area, 1e-300)[:, None]
+    score = {}
+    for name, ax in (("y", 1), ("z", 2)):
+        c = n[:, ax]
+        score[name] = (area[(c > 0.2) & (c < 0.985)].sum() - area[(c < -0.2) & (c > -0.985)].sum()) / total
+    return "y" if score["y"] > max(score["z"], 0.0) + 0.05 else "z"
+
+
+def read_mesh(path: str | os.PathLike, up: str = "auto") -> tuple[trimesh.Trimesh, np.ndarray, dict]:
+    """Read, merge and validate a mesh file, z-up, in metres where the file says (USD metersPerUnit), unfitted.
+
+    Returns (mesh, per-face albedo [F] float32, info {"up": "y"|"z", "meters_per_unit": float}).
+    Raises SceneError naming the file and the reason: missing, unsupported, unreadable, empty, NaN/inf, degenerate.
+    """
+    path = Path(path)
+    if up not in ("auto", "y", "z"):
+        raise ValueError(f"up must be 'auto', 'y' or 'z' (got {up!r})")
+    if not path.exists():
+        raise SceneError(f"{path}: file not found")
+    if path.is_dir():
+        raise SceneError(f"{path}: is a folder, not a mesh file (load_scenes reads folders)")
+    suffix = path.suffix.lower()
+    if suffix not in SUPPORTED_FORMATS:
+        raise SceneError(f"{path}: unsupported format '{path.suffix}' (supported: {', '.join(SUPPORTED_FORMATS)})")
+    parts, up_hint, mpu = _read_usd(path) if suffix in USD_FORMATS else _read_trimesh(path)
+    parts = [p for p in parts if len(p[1])]
+    if not parts:
+        raise SceneError(f"{path}: empty (no triangles)")
+    offs = np.cumsum([0] + [len(p[0]) for p in parts])
+    v = np.concatenate([p[0] for p in parts])
+    faces = np.concatenate([p[1] + offs[k] for k, p in enumerate(parts)])
+    albedo = np.concatenate([p[2] for p in parts]).astype(np.float32)
+    bad = ~np.isfinite(v).all(1)
+    if bad.any():
+        raise SceneError(f"{path}: {int(bad.sum())} of {len(v)} vertices are NaN or inf")
+    tri = v[faces]
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    keep = area > 1e-12 * max(float(np.ptp(v, axis=0).max()), 1e-30) ** 2
+    if not keep.any():
+        raise SceneError(f"{path}: degenerate (all {len(faces)} triangles have zero area)")
+    faces, albedo = faces[keep], albedo[keep]
+    axis = up if up != "auto" else (up_hint or guess_up(v, faces))
+    v = _to_z_up(v, axis)
+    mesh = trimesh.Trimesh(v, faces, process=False)
+    mesh.merge_vertices(merge_tex=True, merge_norm=True)
+    ok = mesh.nondegenerate_faces()
+    if not ok.all():
+        mesh.update_faces(ok)
+        albedo = albedo[ok]
+    mesh.remove_unreferenced_vertices()
+    ext = np.ptp(mesh.vertices, axis=0)
+    if len(mesh.faces) == 0 or (ext <= 1e-9 * max(ext.max(), 1e-30)).any():
+        flat = "xyz"[int(np.argmin(ext))]
+        raise SceneError(f"{path}: degenerate (flat: zero extent along {flat} after making it z-up)")
+    return mesh, albedo, {"up": axis, "meters_per_unit": mpu}
