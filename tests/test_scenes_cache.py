@@ -107,3 +107,52 @@ def test_progress_bar_when_preprocessing(cache_dir, capsys):
 def test_cache_dir_default(monkeypatch):
     monkeypatch.delenv("GENNBV_CACHE", raising=False)
     assert str(cache.cache_dir()).endswith(".cache/gennbv_warp/scenes")
+
+
+def _entry_files(split: str, count: int, gt: dict) -> list:
+    """(content .npz, source .ref) of the first ``count`` scenes of ``split`` in the cache."""
+    out = []
+    for i in range(count):
+        skey = splits.procedural_source(split, i, gt=gt)[0]
+        out.append((cache.cache_dir() / f"{cache.lookup_source(skey)}.npz", cache.cache_dir() / f"{skey}.ref"))
+    return out
+
+
+def _swap(a, b):
+    tmp = a.with_suffix(".swap")
+    a.rename(tmp)
+    b.rename(a)
+    tmp.rename(b)
+
+
+def test_swapped_cache_files_are_misses_not_the_other_scene(cache_dir):
+    fresh = load_scenes("houses-test", count=4, num_samples=1000, progress=False, cache=False)
+    load_scenes("houses-test", count=4, num_samples=1000, progress=False)
+    files = _entry_files("houses-test", 4, splits.gt_params(1000))
+    _swap(files[0][0], files[3][0])  # two valid scene files change places on disk
+    got = load_scenes("houses-test", count=4, num_samples=1000, progress=False)
+    for a, b in zip(got, fresh):
+        _same(a, b)
+    _swap(files[1][1], files[2][1])  # and two source references
+    for a, b in zip(load_scenes("houses-test", count=4, num_samples=1000, progress=False), fresh):
+        _same(a, b)
+    assert cache.load(files[0][0].stem) is not None  # rebuilt and rewritten under its own key
+    for name in (files[0][0].stem, files[3][0].stem):
+        (cache_dir / "x.npz").write_bytes((cache_dir / f"{name}.npz").read_bytes())
+        assert cache.load("x") is None  # a valid file under a name that is not its key
+
+
+def test_full_disk_warns_once_and_leaves_no_temporary_files(cache_dir, monkeypatch):
+    def full(fh, *a, **k):
+        fh.write(b"partial npz")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(cache, "_warned", False)
+    monkeypatch.setattr(np, "savez", full)
+    with pytest.warns(UserWarning, match="scene cache disabled.*No space left"):
+        got = load_scenes("houses-test", count=2, num_samples=1000, progress=False)
+    assert [s.name for s in got] == ["houses-test/000000", "houses-test/000001"]
+    assert sorted(p.suffix for p in cache_dir.iterdir()) == [".ref", ".ref"]  # no .tmp, no .npz
+    monkeypatch.setattr(cache.os, "replace", lambda *a: (_ for _ in ()).throw(OSError(28, "No space left")))
+    cache.remember_source("abc", "def")  # a failed reference write is silent and leaves nothing either
+    assert not list(cache_dir.glob("*.tmp")) and not (cache_dir / "abc.ref").exists()

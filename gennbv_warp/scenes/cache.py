@@ -1,9 +1,12 @@
 """On-disk cache of preprocessed scenes: one ``.npz`` per scene, keyed by a content hash.
 
-``<key>.npz`` holds a Scene; the key hashes the mesh bytes, albedo, ground-truth parameters, the ground-truth code
-and ``FORMAT_VERSION``. A small ``<source key>.ref`` maps a source (a file's bytes + fit + up, or a procedural
-generator + seed, with the code that builds it) to its content key, so reloads skip reading and generating too.
-The folder is ``$GENNBV_CACHE`` or ``~/.cache/gennbv_warp/scenes``; delete it to clear the cache.
+``<key>.npz`` holds a Scene and its own key; the key hashes the mesh bytes, albedo, ground-truth parameters, the
+ground-truth code and ``FORMAT_VERSION``. A small ``<source key>.ref`` maps a source (a file's bytes + fit + up, or a
+procedural generator + seed, with the code that builds it) to its content key, so reloads skip reading and generating
+too; it holds both keys. A file whose stored key is not the one it is loaded for (files renamed or swapped on disk)
+is a miss, and so is a truncated or foreign one. Writes are atomic (a temporary file, then a rename); a failed write
+removes its temporary file. The folder is ``$GENNBV_CACHE`` or ``~/.cache/gennbv_warp/scenes``; delete it to clear
+the cache.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ import trimesh
 
 from .scene import Scene
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: every file stores the key it was written under
 _ARRAYS = ("vertices", "faces", "face_albedo", "surface_points", "fine_origin", "fine_dims", "fine_voxels")
 _HERE = Path(__file__).resolve().parent
 _warned = False
@@ -69,14 +72,16 @@ def source_key(*items) -> str:
 
 
 def load(key: str) -> Scene | None:
-    """The cached Scene for ``key``, or None (missing or unreadable)."""
+    """The cached Scene for ``key``, or None (missing, unreadable, or written under another key)."""
     path = cache_dir() / f"{key}.npz"
     if not path.is_file():
         return None
     try:
         with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in _ARRAYS}
             text = json.loads(str(z["text"]))
+            if text.get("key") != key:  # another entry's file under this name
+                return None
+            arrays = {k: z[k] for k in _ARRAYS}
     except Exception:  # a truncated or foreign file is a miss
         return None
     return Scene(
@@ -85,39 +90,51 @@ def load(key: str) -> Scene | None:
     )
 
 
-def save(key: str, scene: Scene) -> None:
-    """Write ``scene`` under ``key`` atomically; an unwritable cache folder gives one warning and no cache."""
-    global _warned
+def _write_atomic(name: str, write: Callable) -> None:
+    """Call ``write(binary file)`` on a temporary file in the cache folder, then rename it to ``name``; on any
+    error the temporary file is removed and the error raised."""
     folder = cache_dir()
-    text = {"name": scene.name, "source": scene.source, "meta": scene.meta, "fine_voxel_size": scene.fine_voxel_size}
+    folder.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
     try:
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
         with os.fdopen(fd, "wb") as fh:
-            np.savez(fh, text=np.array(json.dumps(text)), **{k: getattr(scene, k) for k in _ARRAYS})
-        os.replace(tmp, folder / f"{key}.npz")
+            write(fh)
+        os.replace(tmp, folder / name)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save(key: str, scene: Scene) -> None:
+    """Write ``scene`` under ``key`` atomically; an unwritable cache folder (or a full disk) gives one warning and
+    no cache."""
+    global _warned
+    text = {"key": key, "name": scene.name, "source": scene.source, "meta": scene.meta,
+            "fine_voxel_size": scene.fine_voxel_size}
+    arrays = {k: getattr(scene, k) for k in _ARRAYS}
+    try:
+        _write_atomic(f"{key}.npz", lambda fh: np.savez(fh, text=np.array(json.dumps(text)), **arrays))
     except OSError as e:
         if not _warned:
-            warnings.warn(f"scene cache disabled: cannot write to {folder} ({e})", stacklevel=3)
+            warnings.warn(f"scene cache disabled: cannot write to {cache_dir()} ({e})", stacklevel=3)
             _warned = True
 
 
 def lookup_source(skey: str) -> str | None:
-    """The content key remembered for source key ``skey``, or None."""
+    """The content key remembered for source key ``skey``, or None (missing, or a file of another source)."""
     try:
-        return (cache_dir() / f"{skey}.ref").read_text().strip() or None
-    except OSError:
+        stored, _, key = (cache_dir() / f"{skey}.ref").read_text().partition(" ")
+    except (OSError, UnicodeDecodeError):
         return None
+    if stored != skey:  # another source's file under this name
+        return None
+    return key.strip() or None
 
 
 def remember_source(skey: str, key: str) -> None:
+    """Remember ``key`` for ``skey`` in ``<skey>.ref`` (it holds "<skey> <key>"); a failed write is silent."""
     try:
-        folder = cache_dir()
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=folder, suffix=".tmp")
-        with os.fdopen(fd, "w") as fh:
-            fh.write(key)
-        os.replace(tmp, folder / f"{skey}.ref")
+        _write_atomic(f"{skey}.ref", lambda fh: fh.write(f"{skey} {key}".encode()))
     except OSError:
         pass
 
