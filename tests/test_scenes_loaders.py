@@ -338,3 +338,50 @@ def test_messy_house_files_load_back_to_the_house(tmp_path):
             order_clean, order_got = np.lexsort(clean_c.T), np.lexsort(got_c.T)
             np.testing.assert_allclose(got_c[order_got], clean_c[order_clean], atol=2e-3)
             np.testing.assert_allclose(got_albedo[order_got], albedo[order_clean], atol=1 / 255 + 1e-6)
+
+
+def _file_vertices(scene) -> np.ndarray:
+    """Scene vertices mapped back into the file's frame with the inverse of ``meta["file_to_scene"]``."""
+    t = scene.meta["file_to_scene"]
+    rot = np.asarray(t["rotation"])
+    assert np.allclose(rot @ rot.T, np.eye(3)) and np.isclose(np.linalg.det(rot), 1.0)
+    return (np.asarray(scene.vertices, np.float64) - t["shift"]) / t["scale"] @ rot  # rot.T @ p, row-wise
+
+
+@pytest.mark.parametrize("case", ["glb_cm_y_up", "usd_cm_y_up_unfitted", "obj_z_up_fitted", "ply_guessed_y_up"])
+def test_file_to_scene_inverts_onto_the_file_vertices(tmp_path, ref, case):
+    sc, world, _ = ref  # cm, z-up, far from the origin
+    yup = np.column_stack([world[:, 0], world[:, 2], -world[:, 1]])
+    fit = None if "unfitted" in case else (15.0, 15.0, 8.0)
+    if case == "glb_cm_y_up":
+        path, file_v, up = tmp_path / "a.glb", yup, "y"
+        sc_y = sc.copy()
+        sc_y.apply_transform(trimesh.transformations.rotation_matrix(-np.pi / 2, (1, 0, 0)))
+        sc_y.export(str(path))
+    elif case == "usd_cm_y_up_unfitted":
+        path, file_v, up = tmp_path / "a.usda", _CUBE_PTS * 200 + (100, 0, 0), "y"
+        stage = Usd.Stage.CreateNew(str(path))
+        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+        UsdGeom.SetStageMetersPerUnit(stage, 0.01)
+        _usd_mesh(stage, "/a", _CUBE_PTS, [4] * 6, [i for q in _CUBE_QUADS for i in q], (100, 0, 0), 200.0)
+        stage.GetRootLayer().Save()
+    elif case == "obj_z_up_fitted":
+        path, file_v, up = tmp_path / "a.obj", world, "z"
+        sc.export(str(path))
+    else:  # a house written y-up into a PLY: the up axis is guessed
+        house, _ = make_house(2, fit=None)
+        v = np.asarray(house.vertices) * 100 + 5000
+        file_v = np.column_stack([v[:, 0], v[:, 2], -v[:, 1]])
+        path, up = tmp_path / "a.ply", "y"
+        trimesh.Trimesh(file_v, house.faces, process=False).export(path)
+    (scene,) = load_scenes(path, fit=fit, num_samples=500, cache=False, progress=False)
+    t = scene.meta["file_to_scene"]
+    assert t["up"] == up and t["rotation"] == ([[1, 0, 0], [0, 0, -1], [0, 1, 0]] if up == "y" else np.eye(3).tolist())
+    if fit is None:
+        assert t["meters_per_unit"] == 0.01 and t["scale"] == 0.01
+    from scipy.spatial import cKDTree
+
+    back, file_v = _file_vertices(scene), np.asarray(file_v, np.float64)
+    size = np.ptp(file_v, axis=0).max()
+    for a, b in ((back, file_v), (file_v, back)):  # the same point sets, to float32 precision of the scene
+        assert cKDTree(b).query(a)[0].max() <= 1e-6 * size

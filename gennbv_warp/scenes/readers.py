@@ -54,6 +54,9 @@ def _read_trimesh(path: Path) -> tuple[list[tuple[np.ndarray, np.ndarray, np.nda
     """Parts (world vertices [V, 3], faces [F, 3], albedo [F]) of a file trimesh reads, its up axis hint, unit."""
     try:
         scene = trimesh.load_scene(str(path), process=False)
+    except ImportError as e:  # an optional trimesh dependency this file needs (e.g. to decode non-UTF-8 text)
+        pkg = (e.name or str(e)).replace("_", "-")
+        raise SceneError(f"{path}: could not be read: trimesh needs the package '{pkg}' for it (pip install {pkg})")
     except Exception as e:
         raise SceneError(f"{path}: could not be read ({type(e).__name__}: {e})") from e
     parts = []
@@ -171,6 +174,19 @@ def guess_up(vertices: np.ndarray, faces: np.ndarray) -> str:
     return "y" if score["y"] > max(score["z"], 0.0) + 0.05 else "z"
 
 
+def _merge_close_vertices(v: np.ndarray, faces: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
+    """Merge vertices within 1e-8 units (trimesh's tolerance; 1e-8 of ``size`` for meshes under one unit), keeping
+    the first of each group, in order. Rounded relative to the minimum corner, so that a mesh far from the origin
+    merges like one at it."""
+    digits = max(8, 8 - int(np.floor(np.log10(size))))
+    q = np.round((v - v.min(0)) * 10.0**digits)
+    _, first, inverse = np.unique(q, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return v[first[order]], rank[inverse.ravel()][faces]
+
+
 def read_mesh(path: str | os.PathLike, up: str = "auto") -> tuple[trimesh.Trimesh, np.ndarray, dict]:
     """Read, merge and validate a mesh file, z-up, in metres where the file says (USD metersPerUnit), unfitted.
 
@@ -198,23 +214,25 @@ def read_mesh(path: str | os.PathLike, up: str = "auto") -> tuple[trimesh.Trimes
     bad = ~np.isfinite(v).all(1)
     if bad.any():
         raise SceneError(f"{path}: {int(bad.sum())} of {len(v)} vertices are NaN or inf")
-    tri = v[faces]
-    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-    keep = area > 1e-12 * max(float(np.ptp(v, axis=0).max()), 1e-30) ** 2
+    size = float(np.ptp(v, axis=0).max())
+    if not np.isfinite(size):
+        raise SceneError(f"{path}: coordinates too large (their extent overflows float64)")
+    unit_v = (v - v.min(0)) / max(size, 1e-300)  # unit-sized: areas neither overflow nor underflow
+    tri = unit_v[faces]
+    keep = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1) > 1e-12
     if not keep.any():
         raise SceneError(f"{path}: degenerate (all {len(faces)} triangles have zero area)")
     faces, albedo = faces[keep], albedo[keep]
-    axis = up if up != "auto" else (up_hint or guess_up(v, faces))
-    v = _to_z_up(v, axis)
-    mesh = trimesh.Trimesh(v, faces, process=False)
-    mesh.merge_vertices(merge_tex=True, merge_norm=True)
-    ok = mesh.nondegenerate_faces()
-    if not ok.all():
-        mesh.update_faces(ok)
-        albedo = albedo[ok]
+    axis = up if up != "auto" else (up_hint or guess_up(unit_v, faces))
+    v, faces = _merge_close_vertices(v, faces, size)
+    ok = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
+    mesh = trimesh.Trimesh(_to_z_up(v, axis), faces[ok], process=False)
+    albedo = albedo[ok]
+    if len(mesh.faces) == 0:
+        raise SceneError(f"{path}: degenerate (every triangle collapses when its corners are merged)")
     mesh.remove_unreferenced_vertices()
     ext = np.ptp(mesh.vertices, axis=0)
-    if len(mesh.faces) == 0 or (ext <= 1e-9 * max(ext.max(), 1e-30)).any():
+    if (ext <= 1e-9 * max(ext.max(), 1e-30)).any():
         flat = "xyz"[int(np.argmin(ext))]
         raise SceneError(f"{path}: degenerate (flat: zero extent along {flat} after making it z-up)")
     return mesh, albedo, {"up": axis, "meters_per_unit": mpu}

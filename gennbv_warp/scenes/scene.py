@@ -24,6 +24,10 @@ class Scene:
         fine_voxels: [S] int64, sorted unique linear keys ``i + nx * (j + ny * k)`` of lattice voxels that hold surface.
         source: where it came from (a path, or ``procedural:<split>:<seed>``).
         meta: free-form facts about the scene (generator spec, dataset layout fields, fitting scale), JSON-safe.
+            A scene loaded from a file has ``meta["file_to_scene"] = {"up", "meters_per_unit", "rotation" (3 x 3),
+            "scale", "shift" (3)}``: a file vertex ``p`` (scene-graph / USD transforms applied) is at
+            ``scale * rotation @ p + shift`` in the scene, so ``p = rotation.T @ (v - shift) / scale``
+            (``rotation`` turns the file's up axis into +z; ``scale`` is scene metres per file unit).
 
     Ground truth leaves out the faces lying in the ground plane (z = 0), which no camera above the ground sees, and,
     for procedural scenes, the pieces of surface buried inside another of the scene's closed bodies.

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from . import cache as _cache
-from .fitting import fit_transform
+from .fitting import fit_points
 from .layouts import dataset_layout
 from .readers import Z_UP, SceneError, read_mesh
 
@@ -67,9 +67,8 @@ def build_file(path: Path, fit, up: str) -> _cache.Built:
     mesh, albedo, info = read_mesh(path, up)
     unit = info["meters_per_unit"] if fit is None else 1.0
     raw = np.ptp(mesh.vertices, axis=0) * unit
-    v = np.asarray(mesh.vertices, np.float64) * unit
-    s, t = fit_transform(v, fit)
-    mesh = type(mesh)(v * s + t, np.asarray(mesh.faces), process=False)
+    v, s, t = fit_points(np.asarray(mesh.vertices, np.float64) * unit, fit)
+    mesh = type(mesh)(v, np.asarray(mesh.faces), process=False)
     meta = {
         "path": str(path), "up": info["up"], "fit": fit, "scale": float(s),
         "raw_size": [round(float(e), 6) for e in raw],
