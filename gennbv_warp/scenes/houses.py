@@ -276,11 +276,9 @@ def _overlap(lo1, hi1, lo2, hi2, eps: float = 1e-6) -> bool:
     return bool(np.all(lo1[:2] < hi2[:2] - eps) and np.all(lo2[:2] < hi1[:2] - eps))
 
 
-def _draw(rng: np.random.Generator, seed: int) -> tuple[list[Part], HouseSpec]:
-    """One attempt at a house in the raw (unfitted) house frame."""
+def _draw_style(rng: np.random.Generator) -> _Style:
     u = rng.uniform
-    pal = _Palette(rng)
-    style = _Style(
+    return _Style(
         bay=u(2.2, 3.4),
         win_frac=u(0.35, 0.55),
         sill=u(0.8, 1.0),
@@ -290,115 +288,269 @@ def _draw(rng: np.random.Generator, seed: int) -> tuple[list[Part], HouseSpec]:
         pitch=u(0.45, 1.0),
         shed_pitch=u(0.15, 0.35),
     )
-    kind = FOOTPRINTS[rng.choice(5, p=[0.2, 0.25, 0.2, 0.2, 0.15])]
-    rects = _footprint(kind, rng)
+
+
+def _draw_wings(rng: np.random.Generator, rects, style: _Style) -> list[Wing]:
+    """Storeys, storey height and roof of each wing rectangle; heights differ per wing. Caps the window height so
+    that a window fits every storey."""
+    u = rng.uniform
     main_roof = ROOFS[rng.choice(5, p=[0.3, 0.25, 0.15, 0.15, 0.15])]
-    s0 = int(rng.choice([1, 2, 3], p=[0.3, 0.45, 0.25]))
-    h0 = u(2.8, 3.3)
-    style.win_h = min(style.win_h, h0 - 0.35 - style.sill)
+    main_storeys = int(rng.choice([1, 2, 3], p=[0.3, 0.45, 0.25]))
+    main_storey_h = u(2.8, 3.3)
+    style.win_h = min(style.win_h, main_storey_h - 0.35 - style.sill)
     wings = []
     for k, (x0, y0, x1, y1) in enumerate(rects):
         axis = 0 if (x1 - x0) >= (y1 - y0) else 1
         if k == 0:
-            storeys, h, roof = s0, h0, main_roof
-        else:  # heights differ per wing: other storey count, or the same count with another storey height
+            storeys, h, roof = main_storeys, main_storey_h, main_roof
+        else:  # another storey count, or the same count with another storey height
             if rng.random() < 0.65:
-                storeys = int(rng.choice([s for s in (1, 2, 3) if s != s0]))
-                h = h0 + u(-0.15, 0.15)
+                storeys = int(rng.choice([s for s in (1, 2, 3) if s != main_storeys]))
+                h = main_storey_h + u(-0.15, 0.15)
             else:
-                storeys, h = s0, h0 + (u(0.3, 0.5) if h0 < 3.0 else -u(0.3, 0.5))
+                storeys = main_storeys
+                h = main_storey_h + (u(0.3, 0.5) if main_storey_h < 3.0 else -u(0.3, 0.5))
             roof = main_roof if rng.random() < 0.7 else ROOFS[rng.integers(5)]
         wings.append(Wing(x0, y0, x1, y1, axis, storeys, h, roof))
     style.win_h = min(style.win_h, min(w.storey_h for w in wings) - 0.35 - style.sill)
+    return wings
+
+
+@dataclass
+class _TowerSite:
+    """Where the tower stands: centre (x, y) at a front corner of the main wing, radius."""
+
+    cx: float
+    cy: float
+    radius: float
+
+
+def _place_tower(rng: np.random.Generator, main: Wing, reserved: list) -> _TowerSite | None:
+    """Maybe a tower at a front corner of the main wing; reserves its surroundings."""
+    if rng.random() >= 0.25:
+        return None
+    r = rng.uniform(1.2, 2.0)
+    cx = 0.0 if rng.random() < 0.5 else main.length
+    reserved.append((np.array([cx - r - 0.5, -r - 0.5, 0]), np.array([cx + r + 0.5, r + 0.5, 99])))
+    return _TowerSite(cx, 0.0, r)
+
+
+def _entrance_bay(rng: np.random.Generator, front, tower: _TowerSite | None) -> int:
+    """The bay of the main front that gets the entrance door (a middle bay clear of the tower), or -1."""
+    centres = front[2]
+    clear = [j for j in range(len(centres)) if tower is None or abs(centres[j] - tower.cx) > tower.radius + 1.6]
+    return int(rng.choice(clear)) if clear and len(front[1]) > 1 else -1
+
+
+def _porch(rng: np.random.Generator, door_u: float, door_top: float, main: Wing, pal: _Palette,
+           reserved: list) -> list[Part]:
+    """A porch in front of the door at ``door_u``: a sloped roof on two posts, maybe a deck; reserves its area."""
+    u = rng.uniform
+    width = min(u(2.4, 4.0), main.length - 1.0)
+    depth = u(1.4, 2.4)
+    post = u(0.15, 0.25)
+    roof_z = door_top + 0.12  # underside of the porch roof
+    thickness, rise = 0.12, u(0.12, 0.35)  # at the front edge; the back edge is ``rise`` higher
+    a0, a1 = door_u - width / 2 - 0.1, door_u + width / 2 + 0.1
+    front_v, back_v = -depth - 0.15, 0.12
+    roof_pts = [[a, v, roof_z] for a in (a0, a1) for v in (front_v, back_v)]
+    roof_pts += [[a, front_v, roof_z + thickness] for a in (a0, a1)]
+    roof_pts += [[a, back_v, roof_z + thickness + rise] for a in (a0, a1)]
+    parts = [hull(roof_pts, "porch", side=pal.trim, up=pal.roof, down=pal.trim)]
+    post_base = 0.0
+    if rng.random() < 0.6:  # a deck the posts stand on
+        deck_h = u(0.15, 0.3)
+        parts.append(box([a0 + 0.05, -depth - 0.05, 0.0], [a1 - 0.05, 0.05, deck_h], pal.deck, "porch"))
+        post_base = deck_h - 0.05
+    for a in (door_u - width / 2, door_u + width / 2 - post):
+        parts.append(box([a, -depth, post_base], [a + post, -depth + post, roof_z + 0.03], pal.trim, "porch"))
+    reserved.append((np.array([a0 - 0.5, -depth - 0.5, 0]), np.array([a1 + 0.5, 0.5, 99])))
+    return parts
+
+
+@dataclass
+class _Balcony:
+    """A balcony on side ``side`` of wing ``wing``, in front of bay ``bay`` (centre ``centre`` m along the side) at
+    the floor of storey ``storey``."""
+
+    wing: int
+    side: int
+    bay: int
+    centre: float
+    width: float
+    storey: int
+    depth: float
+
+
+def _balcony_candidates(rng: np.random.Generator, wings: list[Wing], style: _Style) -> list[tuple]:
+    """(wing, side, bay, centre, width, storey) of every upper-storey bay on a side no other wing covers."""
+    cands = []
+    for wi, w in enumerate(wings):
+        if w.storeys < 2:
+            continue
+        L, D = w.length, w.depth
+        for side, side_len in enumerate((L, D, L, D)):
+            lo, hi = w.local_box_to_house(*_side_box(side, L, D, 0, side_len, 0.05, 2.0, 0, 1))
+            if any(_overlap(lo, hi, *o.local_box_to_house([0, 0, 0], [o.length, o.depth, 1]))
+                   for oi, o in enumerate(wings) if oi != wi):
+                continue
+            lay = _wall_layout(side_len, style)
+            if len(lay[1]) == 1:
+                continue
+            for j, c in enumerate(lay[2]):
+                width = side_len / len(lay[2]) * style.win_frac + rng.uniform(0.6, 1.2)
+                for k in range(1, w.storeys):
+                    cands.append((wi, side, j, c, width, k))
+    return cands
+
+
+def _plan_balconies(rng: np.random.Generator, wings: list[Wing], style: _Style, reserved: list) -> list[_Balcony]:
+    """Maybe 1-2 balconies on free sides of storeyed wings, clear of the reserved boxes (which they extend)."""
+    plan = []
+    n_wanted = int(rng.integers(1, 3))
+    if rng.random() >= 0.35:
+        return plan
+    cands = _balcony_candidates(rng, wings, style)
+    rng.shuffle(cands)
+    for wi, side, j, c, width, k in cands:
+        if len(plan) >= n_wanted:
+            break
+        w = wings[wi]
+        depth = rng.uniform(0.9, 1.4)
+        floor = k * w.storey_h
+        lo, hi = w.local_box_to_house(*_side_box(side, w.length, w.depth, c - width / 2, c + width / 2, -0.1, depth,
+                                                 floor - 0.18, floor + 1.0))
+        if any(_overlap(lo, hi, rl, rh) for rl, rh in reserved):
+            continue
+        reserved.append((lo - 0.3, hi + 0.3))
+        plan.append(_Balcony(wi, side, j, c, width, k, depth))
+    return plan
+
+
+def _balcony_parts(b: _Balcony, w: Wing, pal: _Palette) -> list[Part]:
+    """Slab, front rail and two side rails of one balcony (house frame)."""
+    L, D, floor, rail = w.length, w.depth, b.storey * w.storey_h, 0.07
+    a0, a1 = b.centre - b.width / 2, b.centre + b.width / 2
+    boxes = (
+        (a0, a1, -0.1, b.depth, floor - 0.18, floor),  # slab
+        (a0, a1, b.depth - rail, b.depth, floor - 0.02, floor + 0.95),  # front rail
+        (a0, a0 + rail, -0.05, b.depth - 0.02, floor - 0.02, floor + 0.95),  # side rails
+        (a1 - rail, a1, -0.05, b.depth - 0.02, floor - 0.02, floor + 0.95),
+    )
+    return [w.to_house(box(*_side_box(b.side, L, D, *bx), pal.trim, "balcony")) for bx in boxes]
+
+
+def _dormers(rng: np.random.Generator, main: Wing, style: _Style, pal: _Palette, rise: float,
+             tower: _TowerSite | None) -> list[Part]:
+    """Maybe 1-3 dormers (a windowed box and a gable cap each) on the front slope of a pitched main roof."""
+    if not (main.roof in ("gable", "hip") and rise > 1.6 and rng.random() < 0.4):
+        return []
+    u = rng.uniform
+    L, D, o = main.length, main.depth, style.overhang
+    roof_base = main.eave - style.drop
+    half = D / 2 + o  # half-span of the roof
+    ua, ub = 0.5, L - 0.5  # the stretch of the ridge direction dormers may use
+    if main.roof == "hip":
+        ua, ub = -o + half + 0.3, L + o - half - 0.3
+    if tower is not None:
+        ua, ub = (max(ua, tower.radius + 0.6), ub) if tower.cx == 0.0 else (ua, min(ub, L - tower.radius - 0.6))
+    width = u(1.2, 1.8)
+    n = int(rng.integers(1, 4))
+    while n > 0 and (ub - ua) < n * (width + 0.8):
+        n -= 1
+    front_v = u(0.3, 0.8)  # the dormer front, behind the eave line
+    front_z = roof_base + rise * (front_v + o) / half  # the roof's height there
+    height = u(1.0, 1.4)
+    cap_rise = 0.5 * width * u(0.6, 1.0)
+    if n == 0 or front_z + height + cap_rise >= roof_base + rise - 0.25:
+        return []
+    back_v = D / 2 - 0.1
+    parts = []
+    for c in np.linspace(ua + (width + 0.8) / 2, ub - (width + 0.8) / 2, n) if n > 1 else [(ua + ub) / 2]:
+        pts, _ = ring([[c - width / 2, front_v], [c + width / 2, front_v], [c + width / 2, back_v],
+                       [c - width / 2, back_v]], [np.array([0.2, 0.8]), [], [], []])
+        z = [main.eave - 0.2, front_z + 0.15, front_z + height - 0.25, front_z + height]
+        cell = np.full((len(pts), 3), pal.wall, np.float32)
+        cell[1, 1] = pal.window
+        parts.append(prism(pts, z, cell, pal.wall, pal.wall, "dormer"))
+        cap_z = front_z + height - 0.05
+        cap_base = [[c + s * (width / 2 + 0.12), v, cap_z] for s in (-1, 1) for v in (front_v - 0.15, back_v)]
+        parts.append(hull(cap_base + [[c, v, cap_z + cap_rise] for v in (front_v - 0.15, back_v)], "dormer",
+                          side=pal.wall, up=pal.roof, down=pal.trim))
+    return parts
+
+
+def _chimneys(rng: np.random.Generator, wings: list[Wing], roof_tops: list[float], pal: _Palette) -> list[Part]:
+    """Maybe 1-2 chimneys, each a box from inside a wing up through its roof."""
+    parts = []
+    if rng.random() >= 0.5:
+        return parts
+    u = rng.uniform
+    for _ in range(1 if rng.random() < 0.8 else 2):
+        wi = 0 if rng.random() < 0.7 else int(rng.integers(len(wings)))
+        w = wings[wi]
+        a = u(0.5, 0.9)
+        uc = u(0.2, 0.8) * w.length
+        vc = u(0.55, 0.8) * w.depth
+        top = roof_tops[wi] + u(0.4, 1.0)
+        p = box([uc - a / 2, vc - a / 2, w.eave - 0.3], [uc + a / 2, vc + a / 2, top], pal.chimney, "chimney")
+        parts.append(w.to_house(p))
+    return parts
+
+
+def _tower(rng: np.random.Generator, site: _TowerSite, main: Wing, roof_top: float, style: _Style,
+           pal: _Palette) -> list[Part]:
+    """The tower: polygonal or round walls with windows up past the main roof, a pyramid or cone cap."""
+    u = rng.uniform
+    cx, cy, r = site.cx, site.cy, site.radius
+    n = int(rng.choice([4, 8, 12, 16]))
+    phase = np.pi / n
+    top = max(roof_top, main.eave) + u(0.5, 2.0)
+    cap_h = u(1.5, 3.5)
+    ang = phase + 2 * np.pi * np.arange(n) / n
+    corners = np.column_stack([cx + r * np.cos(ang), cy + r * np.sin(ang)])
+    side_len = 2 * r * np.sin(np.pi / n)
+    brk = [np.array([0.3, 0.7]) if side_len >= 0.9 else np.zeros(0) for _ in range(n)]
+    pts, side_of = ring(corners, brk)
+    seg_in_side = np.concatenate([np.arange(len(b) + 1) for b in brk])
+    z, rows = _levels(int(np.ceil(top / main.storey_h)), main.storey_h, style, top=top)
+    wall = float(np.clip(pal.wall + rng.uniform(-0.08, 0.08), 0.45, 0.95))
+    cell = np.full((len(pts), len(rows)), wall, np.float32)
+    win = ((side_of % 2 == 0) & (seg_in_side == 1))[:, None] & (rows[None, :, 1] == 1)
+    cell[win] = pal.window
+    nc = n if n <= 8 else 2 * n  # round towers get a cone, polygonal ones a pyramid
+    ang_c = phase + 2 * np.pi * np.arange(nc) / nc
+    rc = r + u(0.2, 0.4)
+    base = np.column_stack([cx + rc * np.cos(ang_c), cy + rc * np.sin(ang_c), np.full(nc, top - 0.15)])
+    cap = hull(np.vstack([base, [[cx, cy, top + cap_h]]]), "tower_cap", side=pal.roof, up=pal.roof, down=pal.trim)
+    return [prism(pts, z, cell, wall, wall, "tower"), cap]
+
+
+def _draw(rng: np.random.Generator, seed: int) -> tuple[list[Part], HouseSpec]:
+    """One attempt at a house in the raw (unfitted) house frame. The order of the draws from ``rng`` is part of
+    every seed's house: keep it."""
+    pal = _Palette(rng)
+    style = _draw_style(rng)
+    kind = FOOTPRINTS[rng.choice(5, p=[0.2, 0.25, 0.2, 0.2, 0.15])]
+    wings = _draw_wings(rng, _footprint(kind, rng), style)
     main = wings[0]
     details = {d: 0 for d in DETAILS}
-    L0, D0 = main.length, main.depth
-    front = _wall_layout(L0, style)
+    front = _wall_layout(main.length, style)
     reserved: list[tuple[np.ndarray, np.ndarray]] = []  # house-frame boxes details must avoid
-    extra: list[Part] = []
+    extra: list[Part] = []  # details that go after the wings, dormers, chimneys and tower
 
-    # Tower at a front corner of the main wing.
-    tower = None
-    if rng.random() < 0.25:
-        r = u(1.2, 2.0)
-        cx = 0.0 if rng.random() < 0.5 else L0
-        tower = (cx, 0.0, r)
-        reserved.append((np.array([cx - r - 0.5, -r - 0.5, 0]), np.array([cx + r + 0.5, r + 0.5, 99])))
-
-    # Entrance door in a middle bay of the main front, and maybe a porch in front of it.
-    nb = len(front[2])
-    inner = [j for j in range(nb) if tower is None or abs(front[2][j] - tower[0]) > tower[2] + 1.6]
-    door_bay = int(rng.choice(inner)) if inner and len(front[1]) > 1 else -1
-    doors = {0: [(0, door_bay, 0)] if door_bay >= 0 else []}
-    door_top = style.sill + style.win_h
+    tower = _place_tower(rng, main, reserved)
+    door_bay = _entrance_bay(rng, front, tower)
+    doors = {0: [(0, door_bay, 0)] if door_bay >= 0 else []}  # per wing: (side, bay, storey) of door cells
     if door_bay >= 0 and rng.random() < 0.45:
-        ud = front[2][door_bay]
-        pw = min(u(2.4, 4.0), L0 - 1.0)
-        pd = u(1.4, 2.4)
-        ps = u(0.15, 0.25)
-        zr = door_top + 0.12
-        sl, sh = 0.12, u(0.12, 0.35)
-        a0, a1 = ud - pw / 2 - 0.1, ud + pw / 2 + 0.1
-        roof_pts = [[a, v, zr] for a in (a0, a1) for v in (-pd - 0.15, 0.12)]
-        roof_pts += [[a, -pd - 0.15, zr + sl] for a in (a0, a1)] + [[a, 0.12, zr + sl + sh] for a in (a0, a1)]
-        extra.append(hull(roof_pts, "porch", side=pal.trim, up=pal.roof, down=pal.trim))
-        deck = rng.random() < 0.6
-        z_post = 0.0
-        if deck:
-            dz = u(0.15, 0.3)
-            extra.append(box([a0 + 0.05, -pd - 0.05, 0.0], [a1 - 0.05, 0.05, dz], pal.deck, "porch"))
-            z_post = dz - 0.05
-        for a in (ud - pw / 2, ud + pw / 2 - ps):
-            extra.append(box([a, -pd, z_post], [a + ps, -pd + ps, zr + 0.03], pal.trim, "porch"))
-        reserved.append((np.array([a0 - 0.5, -pd - 0.5, 0]), np.array([a1 + 0.5, 0.5, 99])))
+        extra += _porch(rng, front[2][door_bay], style.sill + style.win_h, main, pal, reserved)
         details["porch"] = 1
-
-    # Balconies on free sides of storeyed wings (their window becomes a door).
-    bal_plan = []
-    n_bal = int(rng.integers(1, 3))
-    if rng.random() < 0.35:
-        cands = []
-        for wi, w in enumerate(wings):
-            if w.storeys < 2:
-                continue
-            L, D = w.length, w.depth
-            for side, slen in enumerate((L, D, L, D)):
-                lo, hi = w.local_box_to_house(*_side_box(side, L, D, 0, slen, 0.05, 2.0, 0, 1))
-                if any(_overlap(lo, hi, *o.local_box_to_house([0, 0, 0], [o.length, o.depth, 1]))
-                       for oi, o in enumerate(wings) if oi != wi):
-                    continue
-                lay = _wall_layout(slen, style)
-                if len(lay[1]) == 1:
-                    continue
-                for j, c in enumerate(lay[2]):
-                    bw = slen / len(lay[2]) * style.win_frac + u(0.6, 1.2)
-                    for k in range(1, w.storeys):
-                        cands.append((wi, side, j, c, bw, k))
-        rng.shuffle(cands)
-        for wi, side, j, c, bw, k in cands:
-            if len(bal_plan) >= n_bal:
-                break
-            w = wings[wi]
-            bd = u(0.9, 1.4)
-            zf = k * w.storey_h
-            lo, hi = w.local_box_to_house(*_side_box(side, w.length, w.depth, c - bw / 2, c + bw / 2, -0.1, bd,
-                                                     zf - 0.18, zf + 1.0))
-            if any(_overlap(lo, hi, rl, rh) for rl, rh in reserved):
-                continue
-            reserved.append((lo - 0.3, hi + 0.3))
-            bal_plan.append((wi, side, j, c, bw, k, bd))
-            doors.setdefault(wi, []).append((side, j, k))
-    for wi, side, j, c, bw, k, bd in bal_plan:
-        w = wings[wi]
-        L, D, zf, t = w.length, w.depth, k * w.storey_h, 0.07
-        for a0, a1, n0, n1, z0, z1, alb in (
-            (c - bw / 2, c + bw / 2, -0.1, bd, zf - 0.18, zf, pal.trim),  # slab
-            (c - bw / 2, c + bw / 2, bd - t, bd, zf - 0.02, zf + 0.95, pal.trim),  # front rail
-            (c - bw / 2, c - bw / 2 + t, -0.05, bd - 0.02, zf - 0.02, zf + 0.95, pal.trim),  # side rails
-            (c + bw / 2 - t, c + bw / 2, -0.05, bd - 0.02, zf - 0.02, zf + 0.95, pal.trim),
-        ):
-            extra.append(w.to_house(box(*_side_box(side, L, D, a0, a1, n0, n1, z0, z1), alb, "balcony")))
-        details["balcony"] += 1
+    balconies = _plan_balconies(rng, wings, style, reserved)
+    for b in balconies:  # the balcony's window becomes a door
+        doors.setdefault(b.wing, []).append((b.side, b.bay, b.storey))
+    for b in balconies:
+        extra += _balcony_parts(b, wings[b.wing], pal)
+    details["balcony"] = len(balconies)
 
     parts: list[Part] = []
     info = []
@@ -407,80 +559,13 @@ def _draw(rng: np.random.Generator, seed: int) -> tuple[list[Part], HouseSpec]:
         p, inf = _wing_parts(w, style, pal, wall, doors.get(wi, []))
         parts += p
         info.append(inf)
-
-    # Dormers on the front slope of a pitched main roof.
-    rise0 = info[0]["rise"]
-    if main.roof in ("gable", "hip") and rise0 > 1.6 and rng.random() < 0.4:
-        o = style.overhang
-        zb = main.eave - style.drop
-        half = D0 / 2 + o
-        ua, ub = 0.5, L0 - 0.5
-        if main.roof == "hip":
-            ua, ub = -o + half + 0.3, L0 + o - half - 0.3
-        if tower is not None:
-            ua, ub = (max(ua, tower[2] + 0.6), ub) if tower[0] == 0.0 else (ua, min(ub, L0 - tower[2] - 0.6))
-        wd = u(1.2, 1.8)
-        n = int(rng.integers(1, 4))
-        while n > 0 and (ub - ua) < n * (wd + 0.8):
-            n -= 1
-        vf = u(0.3, 0.8)
-        zf = zb + rise0 * (vf + o) / half
-        hd = u(1.0, 1.4)
-        cap = 0.5 * wd * u(0.6, 1.0)
-        if n > 0 and zf + hd + cap < zb + rise0 - 0.25:
-            for c in np.linspace(ua + (wd + 0.8) / 2, ub - (wd + 0.8) / 2, n) if n > 1 else [(ua + ub) / 2]:
-                pts, side_of = ring([[c - wd / 2, vf], [c + wd / 2, vf], [c + wd / 2, D0 / 2 - 0.1],
-                                     [c - wd / 2, D0 / 2 - 0.1]], [np.array([0.2, 0.8]), [], [], []])
-                z = [main.eave - 0.2, zf + 0.15, zf + hd - 0.25, zf + hd]
-                cell = np.full((len(pts), 3), pal.wall, np.float32)
-                cell[1, 1] = pal.window
-                parts.append(prism(pts, z, cell, pal.wall, pal.wall, "dormer"))
-                q = zf + hd - 0.05
-                cb = [[c + s * (wd / 2 + 0.12), v, q] for s in (-1, 1) for v in (vf - 0.15, D0 / 2 - 0.1)]
-                parts.append(hull(cb + [[c, v, q + cap] for v in (vf - 0.15, D0 / 2 - 0.1)], "dormer",
-                                  side=pal.wall, up=pal.roof, down=pal.trim))
-                details["dormer"] += 1
-
-    # Chimneys through a roof.
-    if rng.random() < 0.5:
-        for _ in range(1 if rng.random() < 0.8 else 2):
-            wi = 0 if rng.random() < 0.7 else int(rng.integers(len(wings)))
-            w = wings[wi]
-            a = u(0.5, 0.9)
-            uc = u(0.2, 0.8) * w.length
-            vc = u(0.55, 0.8) * w.depth
-            top = info[wi]["top"] + u(0.4, 1.0)
-            p = box([uc - a / 2, vc - a / 2, w.eave - 0.3], [uc + a / 2, vc + a / 2, top], pal.chimney, "chimney")
-            parts.append(w.to_house(p))
-            details["chimney"] += 1
-
-    # The tower: polygonal or round walls with windows, a pyramid or cone cap.
+    dormers = _dormers(rng, main, style, pal, info[0]["rise"], tower)
+    chimneys = _chimneys(rng, wings, [inf["top"] for inf in info], pal)
+    parts += dormers + chimneys
+    details["dormer"], details["chimney"] = len(dormers) // 2, len(chimneys)
     if tower is not None:
-        cx, cy, r = tower
-        n = int(rng.choice([4, 8, 12, 16]))
-        phase = np.pi / n
-        top = max(info[0]["top"], main.eave) + u(0.5, 2.0)
-        cap_h = u(1.5, 3.5)
-        ang = phase + 2 * np.pi * np.arange(n) / n
-        corners = np.column_stack([cx + r * np.cos(ang), cy + r * np.sin(ang)])
-        side_len = 2 * r * np.sin(np.pi / n)
-        brk = [np.array([0.3, 0.7]) if side_len >= 0.9 else np.zeros(0) for _ in range(n)]
-        pts, side_of = ring(corners, brk)
-        seg_in_side = np.concatenate([np.arange(len(b) + 1) for b in brk])
-        z, rows = _levels(int(np.ceil(top / main.storey_h)), main.storey_h, style, top=top)
-        tw = float(np.clip(pal.wall + rng.uniform(-0.08, 0.08), 0.45, 0.95))
-        cell = np.full((len(pts), len(rows)), tw, np.float32)
-        win = ((side_of % 2 == 0) & (seg_in_side == 1))[:, None] & (rows[None, :, 1] == 1)
-        cell[win] = pal.window
-        parts.append(prism(pts, z, cell, tw, tw, "tower"))
-        nc = n if n <= 8 else 2 * n  # round towers get a cone, polygonal ones a pyramid
-        ang_c = phase + 2 * np.pi * np.arange(nc) / nc
-        rc = r + u(0.2, 0.4)
-        base = np.column_stack([cx + rc * np.cos(ang_c), cy + rc * np.sin(ang_c), np.full(nc, top - 0.15)])
-        parts.append(hull(np.vstack([base, [[cx, cy, top + cap_h]]]), "tower_cap", side=pal.roof, up=pal.roof,
-                          down=pal.trim))
+        parts += _tower(rng, tower, main, info[0]["top"], style, pal)
         details["tower"] = 1
-
     parts += extra
     spec = HouseSpec(seed=seed, footprint=kind, wings=wings, details=details, palette=dict(vars(pal)))
     return parts, spec
