@@ -77,3 +77,14 @@ def test_errors_exit_2(tmp_path, capsys):
 def test_module_entry_point():
     r = subprocess.run([sys.executable, "-m", "gennbv_warp.scenes", "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "preview" in r.stdout and "export" in r.stdout and "info" in r.stdout
+
+
+def test_export_and_info_default_to_the_whole_split(tmp_path, capsys):
+    folder = tmp_path / "all"
+    assert main(["export", "shapes-test", "--samples", "500", "-o", str(folder)]) == 0
+    assert len(list(folder.glob("*.obj"))) == 20  # shapes-test has 20 scenes
+    assert "wrote 20 .obj files" in capsys.readouterr().out
+    assert main(["info", "shapes-test", "--samples", "500", "--json"]) == 0
+    assert len(capsys.readouterr().out.splitlines()) == 20
+    assert main(["preview", "shapes-test", "--samples", "500", "-o", str(tmp_path / "p.png")]) == 0
+    assert "(16 scenes)" in capsys.readouterr().out  # a sheet: 16 tiles unless --num

@@ -1,8 +1,9 @@
 """Command line for the scene library: ``python -m gennbv_warp.scenes {preview,export,info}``.
 
-  preview  contact sheet PNG of N scenes from a split or a folder (what the policy trains on)
+  preview  contact sheet PNG of N scenes (16 by default) from a split or a folder (what the policy trains on)
   export   write scene meshes (.obj / .ply / .glb / .usd / .usda / .usdc) with their albedo
   info     triangles, bodies, fitted and raw sizes and ground-truth counts per scene
+export and info take every scene of the split (its default count), folder or file unless --num says otherwise.
 """
 
 from __future__ import annotations
@@ -30,11 +31,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="cmd", required=True)
 
-    def common(sp: argparse.ArgumentParser, num: int) -> None:
+    def common(sp: argparse.ArgumentParser, num: int | None) -> None:
         sp.add_argument("spec", nargs="?", help="split name, folder or mesh file (default: --split)")
         sp.add_argument("--split", default="houses-train",
                         help="split name, folder or mesh file (default: %(default)s)")
-        sp.add_argument("--num", "-n", type=int, default=num, help="number of scenes (default: %(default)s)")
+        sp.add_argument("--num", "-n", type=int, default=num,
+                        help=f"number of scenes (default: {num or 'the whole split, folder or file'})")
         sp.add_argument("--fit", type=float, nargs=3, default=list(DEFAULT_FIT), metavar=("X", "Y", "Z"),
                         help="target box in metres (default: 15 15 8)")
         sp.add_argument("--no-fit", action="store_true", help="keep each mesh's own size (only recentre)")
@@ -45,7 +47,7 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--workers", "-j", type=int, default=None,
                         help="processes that preprocess cache misses (default: one per CPU above 8 misses, else 1)")
 
-    pv = sub.add_parser("preview", help="render a contact sheet PNG")
+    pv = sub.add_parser("preview", help="render a contact sheet PNG (16 tiles unless --num)")
     common(pv, 16)
     pv.add_argument("--out", "-o", default="scenes.png", help="PNG path (default: %(default)s)")
     pv.add_argument("--cols", type=int, default=None, help="tiles per row")
@@ -53,12 +55,12 @@ def _parser() -> argparse.ArgumentParser:
     pv.add_argument("--azim", type=float, default=-58.0, help="view azimuth, degrees")
 
     ex = sub.add_parser("export", help="write meshes")
-    common(ex, 16)
+    common(ex, None)
     ex.add_argument("--out", "-o", default="scenes_export", help="output folder (default: %(default)s)")
     ex.add_argument("--format", "-f", default="obj", choices=[s[1:] for s in EXPORT_FORMATS])
 
     inf = sub.add_parser("info", help="print triangles, sizes and ground-truth counts")
-    common(inf, 16)
+    common(inf, None)
     inf.add_argument("--grid-res", type=int, default=20, help="coarse grid cells per axis")
     inf.add_argument("--grid-box", type=float, nargs=3, default=(20.0, 20.0, 10.0), metavar=("X", "Y", "Z"),
                      help="coarse grid box in metres, centred in x, y, from z = 0 (the simulator's default grid)")
