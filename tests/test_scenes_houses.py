@@ -83,7 +83,7 @@ def test_house_deterministic_per_seed(houses):
 
 
 def test_house_diversity():
-    # 1,500 consecutive seeds, all distinct geometries (the parameters are continuous, so 10k+ are too).
+    # 1,500 consecutive houses-test seeds, all distinct geometries (what the README states).
     hashes = {_geometry_hash(build_house(s).mesh) for s in range(1_000_000, 1_001_500)}
     assert len(hashes) == 1500
 

@@ -55,7 +55,7 @@ _floats = st.one_of(
 
 @st.composite
 def _mesh_arrays(draw):
-    """Vertices [n, 3] (any floats, or a degenerate set: all equal, collinear, flat) and faces [m, 3] in range."""
+    """Vertices [n, 3] (any floats, or a degenerate set: all equal, collinear, flat) and faces [m, 3]."""
     n = draw(st.sampled_from([0, 3, 4, 5, 6, 8, 10]))
     kind = draw(st.sampled_from(["any", "scaled", "scaled", "equal", "collinear", "flat"]))
     v = draw(arrays(np.float64, (n, 3), elements=_floats, fill=st.nothing()))
@@ -71,7 +71,8 @@ def _mesh_arrays(draw):
     elif kind == "flat":
         v[:, draw(st.integers(0, 2))] = draw(_floats)
     m = draw(st.integers(0, 12)) if n else 0
-    f = draw(arrays(np.int64, (m, 3), elements=st.integers(0, max(n - 1, 0)), fill=st.nothing()))
+    beyond = draw(st.sampled_from([0, 0, 0, 3]))  # sometimes indices past the last vertex
+    f = draw(arrays(np.int64, (m, 3), elements=st.integers(0, max(n - 1, 0) + beyond), fill=st.nothing()))
     return v, f
 
 
@@ -84,7 +85,8 @@ def _write(path, v, f):
     elif path.suffix == ".off":
         path.write_text(f"OFF\n{len(v)} {len(f)} 0\n" + "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in v) +
                         "".join(f"3 {a} {b} {c}\n" for a, b, c in f))
-    else:
+    else:  # trimesh writes in-range faces only
+        f = f % max(len(v), 1)
         with np.errstate(all="ignore"):
             trimesh.Trimesh(np.array(v, np.float64).reshape(-1, 3), f, process=False, validate=False).export(str(path))
 
@@ -123,4 +125,4 @@ def test_any_arrays_load_into_a_valid_scene_or_raise_a_one_line_scene_error(tmp_
         assert msg.startswith(f"{path}: ") and "\n" not in msg and len(msg) < 300, msg
         return
     assert len(scenes) == 1
-    _assert_valid(scenes[0], v[np.unique(f)])
+    _assert_valid(scenes[0], v[np.unique(f % len(v))])

@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from .fitting import DEFAULT_FIT, fit_mesh
+from .fitting import DEFAULT_FIT
 from .layouts import dataset_layout, find_mesh_files, scene_names
 from .preprocess import run_sources
-from .readers import SUPPORTED_FORMATS, SceneError, read_mesh
+from .readers import SUPPORTED_FORMATS, SceneError
 from .scene import Scene
-from .sources import file_source
+from .sources import build_file, file_source
 
 
 def load_mesh(path: str | os.PathLike, fit=DEFAULT_FIT, up: str = "auto") -> tuple[trimesh.Trimesh, np.ndarray]:
@@ -26,11 +26,8 @@ def load_mesh(path: str | os.PathLike, fit=DEFAULT_FIT, up: str = "auto") -> tup
 
     Returns (mesh, per-face albedo [F] float32 in [0, 1]). Raises SceneError naming the file and the reason.
     """
-    mesh, albedo, info = read_mesh(path, up)
-    if fit is None:
-        mesh = trimesh.Trimesh(np.asarray(mesh.vertices) * info["meters_per_unit"], mesh.faces, process=False)
-    mesh, _ = fit_mesh(mesh, fit)
-    return mesh, albedo
+    built = build_file(Path(path), fit, up)  # what load_scenes builds, without the ground truth
+    return built.mesh, built.albedo
 
 
 def _check_fit(fit):

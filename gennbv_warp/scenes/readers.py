@@ -214,7 +214,8 @@ def read_mesh(path: str | os.PathLike, up: str = "auto") -> tuple[trimesh.Trimes
     bad = ~np.isfinite(v).all(1)
     if bad.any():
         raise SceneError(f"{path}: {int(bad.sum())} of {len(v)} vertices are NaN or inf")
-    size = float(np.ptp(v, axis=0).max())
+    with np.errstate(over="ignore"):
+        size = float(np.ptp(v, axis=0).max())
     if not np.isfinite(size):
         raise SceneError(f"{path}: coordinates too large (their extent overflows float64)")
     unit_v = (v - v.min(0)) / max(size, 1e-300)  # unit-sized: areas neither overflow nor underflow
