@@ -8,8 +8,7 @@ from functools import lru_cache, partial
 import numpy as np
 
 from . import cache as _cache
-from .fitting import DEFAULT_FIT
-from .houses import build_house
+from .houses import DEFAULT_FIT, build_house
 from .scene import Scene
 from .shapes import build_shape
 
