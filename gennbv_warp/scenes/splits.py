@@ -67,7 +67,7 @@ def split_seeds(split: str, count: int | None = None) -> np.ndarray:
 @lru_cache(maxsize=None)
 def _generator_code(generator: str = "house") -> str:
     extra = ("structures", "structures_parts") if generator == "structure" else ()
-    return _cache.code_hash("houses", "shapes", "parts", *extra)
+    return _cache.code_hash("houses", "shapes", "parts", "fitting", *extra)
 
 
 def build_procedural(split: str, index: int, fit=DEFAULT_FIT) -> _cache.Built:
