@@ -1,0 +1,115 @@
+"""``python -m gennbv_warp.mission``: plan a scan mission for one building mesh and write it, at the real size.
+
+    python -m gennbv_warp.mission building.glb --checkpoint checkpoints/nbv_houses.pt \\
+        --geo_origin 47.3977,8.5456,488 --units cm --out OUT/
+    python -m gennbv_warp.mission building.obj --policy uniform_hemisphere --geo_origin 47.3977,8.5456,488 \\
+        --min_standoff 4 --speed 3 --out OUT/
+
+Writes OUT/views.csv, views.json, contact_sheet.png, mission.plan (QGroundControl) and mission.kml; --rrd FILE a
+rerun recording. A mission that comes closer than --min_standoff metres to the building is refused (exit 2, no
+.plan or .kml) unless --allow_close.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .frames import UNITS
+from .run import MissionCfg, MissionError, plan_mission, write_mission
+
+
+def _floats(n: int, name: str):
+    def parse(text: str) -> tuple[float, ...]:
+        try:
+            vals = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            vals = ()
+        if len(vals) != n:
+            raise argparse.ArgumentTypeError(f"{name} must be {n} comma-separated numbers (got {text!r})")
+        return vals
+
+    return parse
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    from gennbv_warp.policies import BASELINES
+
+    p = argparse.ArgumentParser(prog="python -m gennbv_warp.mission", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("mesh", help="the building's mesh file (OBJ, PLY, STL, OFF, GLB, GLTF, USD)")
+    who = p.add_mutually_exclusive_group(required=True)
+    who.add_argument("--checkpoint", help="a train.py checkpoint (.pt); acts with the mean action")
+    who.add_argument("--policy", choices=list(BASELINES), help="a baseline")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--geo_origin", required=True, type=_floats(3, "--geo_origin"), metavar="LAT,LON,ALT",
+                   help="WGS84 position of the mesh file's origin (degrees, metres)")
+    p.add_argument("--views", type=int, default=30, help="views the policy chooses after the first top-down one")
+    p.add_argument("--up", choices=("auto", "y", "z"), default="auto", help="the file's up axis")
+    units = p.add_mutually_exclusive_group()
+    units.add_argument("--units", choices=list(UNITS), help="the file's length unit (default: what the file says; "
+                       "USD's metersPerUnit, else metres as glTF specifies)")
+    units.add_argument("--meters_per_unit", type=float, help="the file's length unit in metres")
+    p.add_argument("--heading_deg", type=float, default=0.0,
+                   help="compass bearing of the mesh's +y axis (z-up; a y-up file: -z): 0 puts +x east, +y north")
+    p.add_argument("--launch", type=_floats(2, "--launch"), metavar="EAST,NORTH", default=None,
+                   help="launch point, metres from the geo origin (default: 2 standoffs south of the building)")
+    p.add_argument("--min_standoff", type=float, default=3.0, help="refuse paths closer to the building (metres)")
+    p.add_argument("--allow_close", action="store_true", help="write the mission even if it comes closer")
+    p.add_argument("--speed", type=float, default=5.0, help="flight speed (m/s) for the time estimate and the plan")
+    p.add_argument("--hold_s", type=float, default=2.0, help="hold at each view (seconds)")
+    p.add_argument("--order", choices=("auto", "policy", "shortest"), default="auto",
+                   help="auto: the shortest tour for the order-free baselines, the policy's order otherwise")
+    p.add_argument("--rrd", default=None, metavar="FILE", help="write a real-size rerun recording there")
+    p.add_argument("--device", default="cpu", help='warp/torch device: "cpu", "cuda", "cuda:0"')
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--greedy_candidates", type=int, default=64, help="K candidate views per step for greedy")
+    p.add_argument("--no_progress", action="store_true", help="no progress bar")
+    return p.parse_args(argv)
+
+
+def config(args: argparse.Namespace) -> MissionCfg:
+    mpu = UNITS[args.units] if args.units else args.meters_per_unit
+    return MissionCfg(mesh=args.mesh, out=args.out, geo_origin=args.geo_origin, checkpoint=args.checkpoint,
+                      policy=args.policy, views=args.views, up=args.up, meters_per_unit=mpu,
+                      heading_deg=args.heading_deg, launch=args.launch, min_standoff=args.min_standoff,
+                      allow_close=args.allow_close, speed=args.speed, hold_s=args.hold_s, order=args.order,
+                      device=args.device, seed=args.seed, greedy_candidates=args.greedy_candidates, rrd=args.rrd,
+                      progress=not args.no_progress)
+
+
+def report(m) -> str:
+    """The command's closing lines: what was flown, safety and cost, the files."""
+    r = m.report
+    lines = [f"{m.policy}: {len(m.metric)} views, {m.order} order"
+             + (f" ({m.dropped} rejected views dropped)" if m.dropped else ""),
+             f"coverage {100 * m.coverage[-1]:.1f} % (scanned {100 * m.scan_coverage[-1]:.1f} %)",
+             f"path {r.length:.1f} m, about {r.flight_time / 60:.1f} min at {m.cfg.speed:g} m/s "
+             f"({m.cfg.hold_s:g} s at each view)",
+             f"closest approach {r.min_clearance:.2f} m (views: {r.view_clearance.min():.2f} m; sampled every "
+             f"{r.step:.2f} m), min standoff {m.cfg.min_standoff:g} m"]
+    lines += [f"wrote {p}" for p in m.files.values()]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    from gennbv_warp.checkpoint import CheckpointMismatchError
+    from gennbv_warp.scenes import SceneError
+
+    args = parse_args(argv)
+    try:
+        m = plan_mission(config(args))
+        write_mission(m, args.out)
+    except (MissionError, SceneError, CheckpointMismatchError) as e:
+        print(f"mission: {e}", file=sys.stderr)
+        return 2
+    print(report(m))
+    if m.refused is not None:
+        print(f"mission: refused: {m.refused}; no mission.plan written (--allow_close writes it)"
+              if not m.cfg.allow_close else f"mission: warning: {m.refused} (--allow_close)", file=sys.stderr)
+        return 0 if m.cfg.allow_close else 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,81 @@
+"""QGroundControl ``.plan`` files (JSON, QGC's documented plan format, version 1; mission version 2).
+
+The mission: a take-off at the launch point, then per view a ``MAV_CMD_NAV_WAYPOINT`` (hold, yaw = the view's
+compass heading) followed by a ``MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW`` (the view's pitch, gimbal yaw 0 = straight
+ahead), then a return to launch. Positions are WGS84 with altitudes relative to the launch point
+(``MAV_FRAME_GLOBAL_RELATIVE_ALT``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW = 1000
+MAV_FRAME_MISSION = 2
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+MAV_AUTOPILOT_PX4 = 12
+MAV_TYPE_QUADROTOR = 2
+ALTITUDE_MODE_RELATIVE = 1  # QGC's AltitudeMode: relative to the launch point
+
+
+def _item(seq: int, command: int, frame: int, params: list) -> dict:
+    params = [None if (p is None or (isinstance(p, float) and not math.isfinite(p))) else p for p in params]
+    return {"autoContinue": True, "command": command, "doJumpId": seq, "frame": frame, "params": params,
+            "type": "SimpleItem"}
+
+
+def _nav_item(seq: int, command: int, params: list, alt: float) -> dict:
+    return {**_item(seq, command, MAV_FRAME_GLOBAL_RELATIVE_ALT, params), "AMSLAltAboveTerrain": None,
+            "Altitude": alt, "AltitudeMode": ALTITUDE_MODE_RELATIVE}
+
+
+def qgc_plan(home: np.ndarray, takeoff_alt: float, views_geo: np.ndarray, views_rel_alt: np.ndarray,
+             headings: np.ndarray, pitches: np.ndarray, speed: float, hold_s: float) -> dict:
+    """The plan as a dict.
+
+    Args:
+        home: launch point (lat, lon degrees, AMSL metres): ``plannedHomePosition``.
+        takeoff_alt: take-off altitude above the launch point, metres.
+        views_geo: [V, 2] lat, lon of the views; views_rel_alt: [V] their altitude above the launch point.
+        headings: [V] compass headings (degrees, clockwise from north); pitches: [V] camera pitch (degrees, < 0 down).
+        speed: cruise and hover speed, m/s. hold_s: hold time at each view, seconds.
+    """
+    lat0, lon0 = float(home[0]), float(home[1])
+    items = [_nav_item(1, MAV_CMD_NAV_TAKEOFF, [0, 0, 0, None, lat0, lon0, float(takeoff_alt)], float(takeoff_alt))]
+    for (lat, lon), alt, yaw, pitch in zip(views_geo, views_rel_alt, headings, pitches):
+        items.append(_nav_item(len(items) + 1, MAV_CMD_NAV_WAYPOINT,
+                               [float(hold_s), 0, 0, float(yaw), float(lat), float(lon), float(alt)], float(alt)))
+        # pitch, yaw (deg; yaw relative to the vehicle), pitch rate, yaw rate (NaN: none), flags, -, gimbal id
+        items.append(_item(len(items) + 1, MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, MAV_FRAME_MISSION,
+                           [float(pitch), 0.0, None, None, 0, 0, 0]))
+    items.append(_item(len(items) + 1, MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_FRAME_MISSION, [0, 0, 0, 0, 0, 0, 0]))
+    return {
+        "fileType": "Plan",
+        "geoFence": {"circles": [], "polygons": [], "version": 2},
+        "groundStation": "QGroundControl",
+        "mission": {
+            "cruiseSpeed": float(speed),
+            "firmwareType": MAV_AUTOPILOT_PX4,
+            "globalPlanAltitudeMode": ALTITUDE_MODE_RELATIVE,
+            "hoverSpeed": float(speed),
+            "items": items,
+            "plannedHomePosition": [lat0, lon0, float(home[2])],
+            "vehicleType": MAV_TYPE_QUADROTOR,
+            "version": 2,
+        },
+        "rallyPoints": {"points": [], "version": 2},
+        "version": 1,
+    }
+
+
+def write_plan(plan: dict, path: str | Path) -> Path:
+    path = Path(path)
+    path.write_text(json.dumps(plan, indent=2, allow_nan=False) + "\n")
+    return path

@@ -1,0 +1,352 @@
+"""From a building's mesh file to a flyable scan mission: plan the views in the simulator's box with any policy, map
+them back into the file's frame at the real size, order them, check the path against the mesh and write the files.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .frames import MeshFrame, enu_to_wgs84, mesh_frame, view_angles, world_to_scene
+from .order import BLOCKED, ORDER_FREE, shortest_tour
+from .safety import PathReport, RealMesh, check_path
+
+CSV_COLUMNS = ("index", "x", "y", "z", "yaw", "pitch", "heading", "east", "north", "up", "clearance_m", "coverage",
+               "scan_coverage", "policy_index")
+
+
+class MissionError(ValueError):
+    """A mission that cannot be planned or is refused; the message names the input and the reason."""
+
+
+@dataclass
+class MissionCfg:
+    """What one mission run needs (the command line's flags; see ``python -m gennbv_warp.mission -h``)."""
+
+    mesh: str
+    out: str
+    geo_origin: tuple[float, float, float]
+    checkpoint: str | None = None
+    policy: str | None = None
+    views: int = 30
+    up: str = "auto"
+    meters_per_unit: float | None = None
+    heading_deg: float = 0.0
+    launch: tuple[float, float] | None = None  # east, north metres; None: beside the building (see launch_point)
+    min_standoff: float = 3.0
+    allow_close: bool = False
+    speed: float = 5.0
+    hold_s: float = 2.0
+    order: str = "auto"  # auto | policy | shortest
+    device: str = "cpu"
+    seed: int = 0
+    greedy_candidates: int = 64
+    rrd: str | None = None
+    progress: bool = True
+
+
+@dataclass
+class Mission:
+    """A planned mission. Positions [V, 3] per view in flight order; ``metric`` is the z-up file frame in metres."""
+
+    cfg: MissionCfg
+    frame: MeshFrame
+    policy: str
+    order: str
+    policy_index: np.ndarray
+    file_xyz: np.ndarray
+    metric: np.ndarray
+    yaw: np.ndarray
+    pitch: np.ndarray
+    coverage: np.ndarray
+    scan_coverage: np.ndarray
+    gray: np.ndarray
+    depth: np.ndarray
+    launch: np.ndarray
+    report: PathReport
+    far: float = 40.0  # the simulator's depth of a miss, box metres
+    env_scale: float = 1.0  # the env's placement scale (box metres per scene metre)
+    fov_deg: float = 90.0  # the camera's vertical field of view
+    dropped: int = 0
+    refused: str | None = None
+    real: RealMesh | None = None
+    files: dict = field(default_factory=dict)
+
+
+class PoseLog:
+    """An ``evaluate`` recorder that keeps env 0's pose after the reset and after every view, and whether the move to
+    it was rejected."""
+
+    def __init__(self, sim):
+        self.sim = sim
+        self.poses: list[np.ndarray] = []
+        self.rejected: list[bool] = []
+
+    def log_view(self, view: int) -> None:
+        self.poses.append(self.sim.poses[0].detach().cpu().numpy().astype(np.float64))
+        self.rejected.append(bool(view) and bool(self.sim.collided[0].item()))
+
+    def close(self) -> None:
+        pass
+
+
+def _policy(cfg: MissionCfg):
+    from gennbv_warp.policies import make_policy
+
+    if cfg.checkpoint:
+        from gennbv_warp.policies.learned import LearnedPolicy
+
+        if not Path(cfg.checkpoint).is_file():
+            raise MissionError(f"--checkpoint {cfg.checkpoint}: no such file")
+        p = LearnedPolicy.from_checkpoint(cfg.checkpoint, cfg.device)
+        return p, p.task_name, p.task_cfg
+    return make_policy(cfg.policy, seed=cfg.seed, views=cfg.views, candidates=cfg.greedy_candidates), None, None
+
+
+def plan_views(env, policy, views: int, progress: bool) -> tuple[np.ndarray, int]:
+    """World poses [K, 5] of env 0's episode (the reset view first, rejected moves left out) and how many were."""
+    from gennbv_warp.evaluate import evaluate
+
+    log = PoseLog(env.sim)
+    evaluate(env, policy, views, recorder=log, progress=progress)
+    keep = ~np.asarray(log.rejected)
+    return np.stack(log.poses)[keep], int((~keep).sum())
+
+
+def render_views(sim, poses: np.ndarray) -> dict[str, np.ndarray]:
+    """Fly env 0 of ``sim`` through ``poses`` [V, 5] (world) from a fresh grid: the grey and depth images and both
+    CRs after each view, and the moves the simulator rejected."""
+    dev = sim.torch_device
+    p = torch.as_tensor(poses, dtype=torch.float32, device=dev)
+    ids = torch.zeros(1, dtype=torch.long, device=dev)
+    sim.reset(env_ids=ids, yaw=sim.env_yaw[:1].clone(), scale=sim.env_scale[:1].clone(),
+              translation=sim.env_translation[:1].clone(), poses=p[:1])
+    out = {k: [] for k in ("gray", "depth", "coverage", "scan_coverage", "rejected")}
+    for v in range(len(p)):
+        if v:
+            step = sim.poses.clone()
+            step[0] = p[v]
+            sim.step(step)
+        out["gray"].append(sim.gray[0].detach().cpu().numpy().copy())
+        out["depth"].append(sim.depth[0].detach().cpu().numpy().copy())
+        out["coverage"].append(float(sim.occupancy_coverage[0]))
+        out["scan_coverage"].append(float(sim.scanned_coverage[0]))
+        out["rejected"].append(bool(v) and bool(sim.collided[0].item()))
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+def launch_point(metric_vertices: np.ndarray, standoff: float) -> np.ndarray:
+    """The default launch point (z-up metres): on the ground (the mesh's base), 2 standoffs south of the building's
+    bounding box (-y of the z-up file frame), level with its centre."""
+    lo, hi = metric_vertices.min(0), metric_vertices.max(0)
+    return np.array([(lo[0] + hi[0]) / 2, lo[1] - 2.0 * standoff, lo[2]])
+
+
+def leg_clearance(real: RealMesh, views: np.ndarray, launch: np.ndarray, standoff: float, step: float) -> np.ndarray:
+    """[V + 1, V + 1] clearance (metres) of the legs between the launch point (node 0) and the views (nodes 1..V).
+    A leg from or to the launch point climbs or descends above it (from ``standoff`` above the ground) and flies
+    level with the view."""
+    v = len(views)
+    i, j = np.triu_indices(v, 1)
+    above = np.column_stack([np.broadcast_to(launch[:2], (v, 2)), views[:, 2]])
+    low = np.broadcast_to(launch + [0.0, 0.0, standoff], (v, 3))
+    a = np.concatenate([views[i], above, low])
+    b = np.concatenate([views[j], views, above])
+    c = real.clearance(a, b, step)
+    m = len(i)
+    out = np.full((v + 1, v + 1), np.inf)
+    out[i + 1, j + 1] = out[j + 1, i + 1] = c[:m]
+    out[0, 1:] = out[1:, 0] = np.minimum(c[m:m + v], c[m + v:])
+    return out
+
+
+def leg_cost(views: np.ndarray, launch: np.ndarray) -> np.ndarray:
+    """[V + 1, V + 1] leg lengths (metres), node 0 the launch point (climb, then level flight)."""
+    pts = np.concatenate([launch[None], views])
+    cost = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
+    home = np.linalg.norm(views[:, :2] - launch[:2], axis=1) + (views[:, 2] - launch[2])
+    cost[0, 1:] = cost[1:, 0] = home
+    return cost
+
+
+def flight_path(views: np.ndarray, launch: np.ndarray, standoff: float) -> np.ndarray:
+    """[V + 4, 3] the checked path's corners: ``standoff`` above the launch point (lift-off and touch-down below it
+    are the launch point's own), the climb above it to the first view's height, the views, above the launch point at
+    the last view's height, back down."""
+    low = launch + [0.0, 0.0, standoff]
+    first = np.array([launch[0], launch[1], views[0, 2]])
+    last = np.array([launch[0], launch[1], views[-1, 2]])
+    return np.concatenate([low[None], first[None], views, last[None], low[None]])
+
+
+def planning_task(scene, frame: MeshFrame, cfg: MissionCfg, task_name: str | None, task_cfg):
+    """The one-env evaluation task the policy plans in. Its collision sphere is at least the standoff in box metres
+    (over the simulator's guaranteed 0.968 of the radius, plus half a clearance sample), so that the baselines'
+    views and moves, which test the simulator's own rule, and the learned policy's accepted moves keep it."""
+    from gennbv_warp.tasks import get_task_cfg, make_task
+
+    name = task_name or "nbv_houses"
+    sim = get_task_cfg(name, task_cfg).sim
+    guaranteed = math.sqrt(1.0 - float(sim.collision_substep) ** 2 / 4.0)
+    radius = (cfg.min_standoff + clearance_step(cfg.min_standoff) / 2) * frame.box_per_meter / guaranteed
+    kw = {"cfg": task_cfg} if task_cfg is not None else {}
+    return make_task(name, num_envs=1, device=cfg.device, scenes=[scene], eval_views=cfg.views,
+                     sim={"collision_radius": max(float(sim.collision_radius), radius)}, **kw)
+
+
+def clearance_step(standoff: float) -> float:
+    """Sample spacing of the clearance checks: an eighth of the standoff, within [5 cm, 50 cm]."""
+    return float(np.clip(standoff / 8.0, 0.05, 0.5))
+
+
+def choose_order(cfg: MissionCfg, policy_name: str) -> str:
+    """"shortest" for the baselines whose views do not depend on the order (``ORDER_FREE``) under ``--order auto``,
+    else "policy"; ``--order shortest`` on a policy that chose views from the history is refused."""
+    if cfg.order == "auto":
+        return "shortest" if policy_name in ORDER_FREE else "policy"
+    if cfg.order == "shortest" and policy_name not in ORDER_FREE:
+        raise MissionError(f"--order shortest: policy {policy_name} chose each view from the ones before it, so its "
+                           f"order is part of the plan (reordering is for {', '.join(ORDER_FREE)})")
+    if cfg.order not in ("policy", "shortest"):
+        raise MissionError(f"--order {cfg.order}: must be auto, policy or shortest")
+    return cfg.order
+
+
+def plan_mission(cfg: MissionCfg) -> Mission:
+    """Plan, map, order, render and check one mission (no files written; see :func:`write_mission`)."""
+    from gennbv_warp.evaluate import seed_everything
+    from gennbv_warp.scenes import load_scenes
+
+    _check_cfg(cfg)
+    seed_everything(cfg.seed)
+    scene = load_scenes(cfg.mesh, count=1, up=cfg.up, progress=False)[0]
+    frame, zmesh = mesh_frame(cfg.mesh, scene, cfg.up, cfg.meters_per_unit, cfg.heading_deg)
+    policy, task_name, task_cfg = _policy(cfg)
+    env = planning_task(scene, frame, cfg, task_name, task_cfg)
+    world, dropped = plan_views(env, policy, cfg.views, cfg.progress)
+    sim = env.sim
+    t_env = sim.env_translation[0].detach().cpu().numpy()
+    yaw_env, s_env = float(sim.env_yaw[0]), float(sim.env_scale[0])
+    file_xyz = frame.scene_to_file(world_to_scene(world[:, :3], t_env, yaw_env, s_env))
+    metric = frame.file_to_metric(file_xyz)
+    real = RealMesh(np.asarray(zmesh.vertices) * frame.meters_per_unit, zmesh.faces, cfg.device)  # z-up metres
+    launch = (launch_point(real.vertices, cfg.min_standoff) if cfg.launch is None else
+              np.array([*frame.enu_to_metric(np.array([*cfg.launch, 0.0]))[:2], real.vertices[:, 2].min()]))
+    step = clearance_step(cfg.min_standoff)
+    order = choose_order(cfg, policy.name)
+    idx = np.arange(len(world))
+    if order == "shortest":
+        clear = leg_clearance(real, metric, launch, cfg.min_standoff, step)
+        cost = leg_cost(metric, launch) + BLOCKED * np.maximum(cfg.min_standoff + step / 2 - clear, 0.0)
+        idx = shortest_tour(cost)[1:] - 1
+    seen = render_views(sim, world[idx])
+    report = check_path(real, flight_path(metric[idx], launch, cfg.min_standoff), metric[idx], cfg.speed,
+                        cfg.hold_s, step)
+    yaw, pitch = view_angles(world[idx], yaw_env)
+    mission = Mission(cfg, frame, policy.name, order, idx, file_xyz[idx], metric[idx], yaw, pitch, seen["coverage"],
+                      seen["scan_coverage"], seen["gray"], seen["depth"], launch, report, float(sim.cfg.far), s_env,
+                      float(sim.cfg.fov_deg), dropped, real=real)
+    mission.refused = refusal(mission)
+    return mission
+
+
+def refusal(m: Mission) -> str | None:
+    """Why the mission comes closer than ``--min_standoff`` (None when it does not)."""
+    r, s = m.report, m.cfg.min_standoff
+    bad_view = int(np.argmin(r.view_clearance))
+    if r.view_clearance[bad_view] < s:
+        return (f"view {bad_view} is {r.view_clearance[bad_view]:.2f} m from the building (--min_standoff {s:g} m)")
+    k = r.closest_segment()
+    if r.segment_clearance[k] - r.step / 2 < s:
+        return (f"path segment {k} (of {len(r.segment_clearance)}) passes {r.segment_clearance[k]:.2f} m from the "
+                f"building, sampled every {r.step:.2f} m (--min_standoff {s:g} m)")
+    return None
+
+
+def _check_cfg(cfg: MissionCfg) -> None:
+    if bool(cfg.checkpoint) == bool(cfg.policy):
+        raise MissionError("give one of --checkpoint or --policy")
+    lat, lon, _ = cfg.geo_origin
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180) or not all(map(math.isfinite, cfg.geo_origin)):
+        raise MissionError(f"--geo_origin {cfg.geo_origin}: latitude must be in [-90, 90], longitude in [-180, 180]")
+    for name in ("views", "min_standoff", "speed"):
+        if not getattr(cfg, name) > 0:
+            raise MissionError(f"--{name} {getattr(cfg, name)}: must be > 0")
+    if cfg.meters_per_unit is not None and not cfg.meters_per_unit > 0:
+        raise MissionError(f"--meters_per_unit {cfg.meters_per_unit}: must be > 0")
+    if cfg.hold_s < 0:
+        raise MissionError(f"--hold_s {cfg.hold_s}: must be >= 0")
+
+
+def _rows(m: Mission) -> list[dict]:
+    enu = m.frame.metric_to_enu(m.metric)
+    heading = m.frame.compass_heading(m.yaw)
+    return [{"index": i, "x": float(m.file_xyz[i, 0]), "y": float(m.file_xyz[i, 1]), "z": float(m.file_xyz[i, 2]),
+             "yaw": float(m.yaw[i]), "pitch": float(m.pitch[i]), "heading": float(heading[i]),
+             "east": float(enu[i, 0]), "north": float(enu[i, 1]), "up": float(enu[i, 2]),
+             "clearance_m": float(m.report.view_clearance[i]), "coverage": float(m.coverage[i]),
+             "scan_coverage": float(m.scan_coverage[i]), "policy_index": int(m.policy_index[i])}
+            for i in range(len(m.metric))]
+
+
+def summary(m: Mission) -> dict:
+    """The mission's facts for views.json: frames, order, safety and cost, coverage."""
+    r, f = m.report, m.frame
+    return {
+        "mesh": str(m.cfg.mesh), "policy": m.policy, "checkpoint": m.cfg.checkpoint,
+        "order": m.order, "views": len(m.metric), "rejected_views_dropped": m.dropped,
+        "frame": {"up": f.up, "meters_per_unit": f.meters_per_unit, "heading_deg": f.heading_deg,
+                  "fit_scale": f.fit_scale, "fit_shift": [float(v) for v in f.fit_shift],
+                  "geo_origin": list(m.cfg.geo_origin),
+                  "axes": "x, y, z in the file's units and axes; yaw, pitch in degrees in the z-up file frame; "
+                          "heading: compass degrees; east, north, up: metres from the geo origin"},
+        "launch_enu": [float(v) for v in f.metric_to_enu(m.launch)],
+        "min_standoff_m": m.cfg.min_standoff, "min_clearance_m": r.min_clearance,
+        "min_view_clearance_m": float(r.view_clearance.min()), "clearance_step_m": r.step,
+        "path_length_m": r.length, "speed_m_s": m.cfg.speed, "hold_s": m.cfg.hold_s,
+        "flight_time_s": r.flight_time, "final_coverage": float(m.coverage[-1]),
+        "final_scan_coverage": float(m.scan_coverage[-1]), "refused": m.refused,
+    }
+
+
+def write_mission(m: Mission, out: str | Path) -> dict[str, Path]:
+    """Write views.csv, views.json, contact_sheet.png and, unless refused (or allowed anyway), mission.plan and
+    mission.kml into ``out``; the rerun recording too with ``cfg.rrd``. Returns {name: path}."""
+    from .kml import mission_kml, write_kml
+    from .plan import qgc_plan, write_plan
+    from .sheet import contact_sheet
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = _rows(m)
+    files = {"views.csv": out / "views.csv", "views.json": out / "views.json"}
+    with files["views.csv"].open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
+        w.writeheader()
+        w.writerows(rows)
+    files["views.json"].write_text(json.dumps({**summary(m), "view_list": rows}, indent=2) + "\n")
+    files["contact_sheet.png"] = contact_sheet(m.gray, m.depth, m.coverage, out / "contact_sheet.png", far=m.far,
+                                               title=f"{Path(m.cfg.mesh).name}: {m.policy}, {m.order} order")
+    if m.refused is None or m.cfg.allow_close:
+        origin = m.cfg.geo_origin
+        geo = enu_to_wgs84(m.frame.metric_to_enu(m.metric), origin)
+        home = enu_to_wgs84(m.frame.metric_to_enu(m.launch), origin)
+        rel = geo[:, 2] - home[2]
+        heading = m.frame.compass_heading(m.yaw)
+        plan = qgc_plan(home, float(rel[0]), geo[:, :2], rel, heading, m.pitch, m.cfg.speed, m.cfg.hold_s)
+        files["mission.plan"] = write_plan(plan, out / "mission.plan")
+        path_geo = enu_to_wgs84(m.frame.metric_to_enu(m.report.waypoints), origin)
+        files["mission.kml"] = write_kml(mission_kml(Path(m.cfg.mesh).stem, path_geo, geo, heading, m.pitch,
+                                                     m.coverage), out / "mission.kml")
+    if m.cfg.rrd:
+        from .replay import record_mission
+
+        files["rrd"] = record_mission(m, m.cfg.rrd, m.fov_deg)
+    m.files = files
+    return files
