@@ -1,8 +1,9 @@
 """QGroundControl ``.plan`` files (JSON, QGC's documented plan format, version 1; mission version 2).
 
-The mission: a take-off at the launch point, then per view a ``MAV_CMD_NAV_WAYPOINT`` (hold, yaw = the view's
-compass heading) followed by a ``MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW`` (the view's pitch, gimbal yaw 0 = straight
-ahead), then a return to launch. Positions are WGS84 with altitudes relative to the launch point
+The mission: a take-off at the launch point to the transit altitude and a waypoint above the first view, then per
+view a ``MAV_CMD_NAV_WAYPOINT`` (hold, yaw = the view's compass heading) followed by a
+``MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW`` (the view's pitch, gimbal yaw 0 = straight ahead), then a waypoint above the
+last view at the transit altitude and a return to launch. Positions are WGS84 with altitudes relative to the launch point
 (``MAV_FRAME_GLOBAL_RELATIVE_ALT``).
 """
 
@@ -36,25 +37,31 @@ def _nav_item(seq: int, command: int, params: list, alt: float) -> dict:
             "Altitude": alt, "AltitudeMode": ALTITUDE_MODE_RELATIVE}
 
 
-def qgc_plan(home: np.ndarray, takeoff_alt: float, views_geo: np.ndarray, views_rel_alt: np.ndarray,
+def qgc_plan(home: np.ndarray, transit: tuple, views_geo: np.ndarray, views_rel_alt: np.ndarray,
              headings: np.ndarray, pitches: np.ndarray, speed: float, hold_s: float) -> dict:
     """The plan as a dict.
 
     Args:
         home: launch point (lat, lon degrees, AMSL metres): ``plannedHomePosition``.
-        takeoff_alt: take-off altitude above the launch point, metres.
+        transit: (altitude above the launch point, (lat, lon) above the first view, (lat, lon) above the last view):
+            the take-off climbs to that altitude and flies level to above the first view; after the last view the
+            vehicle climbs back to it before the return to launch.
         views_geo: [V, 2] lat, lon of the views; views_rel_alt: [V] their altitude above the launch point.
         headings: [V] compass headings (degrees, clockwise from north); pitches: [V] camera pitch (degrees, < 0 down).
         speed: cruise and hover speed, m/s. hold_s: hold time at each view, seconds.
     """
     lat0, lon0 = float(home[0]), float(home[1])
-    items = [_nav_item(1, MAV_CMD_NAV_TAKEOFF, [0, 0, 0, None, lat0, lon0, float(takeoff_alt)], float(takeoff_alt))]
-    for (lat, lon), alt, yaw, pitch in zip(views_geo, views_rel_alt, headings, pitches):
+    alt, first, last = float(transit[0]), transit[1], transit[2]
+    items = [_nav_item(1, MAV_CMD_NAV_TAKEOFF, [0, 0, 0, None, lat0, lon0, alt], alt),
+             _nav_item(2, MAV_CMD_NAV_WAYPOINT, [0, 0, 0, None, float(first[0]), float(first[1]), alt], alt)]
+    for (lat, lon), a, yaw, pitch in zip(views_geo, views_rel_alt, headings, pitches):
         items.append(_nav_item(len(items) + 1, MAV_CMD_NAV_WAYPOINT,
-                               [float(hold_s), 0, 0, float(yaw), float(lat), float(lon), float(alt)], float(alt)))
+                               [float(hold_s), 0, 0, float(yaw), float(lat), float(lon), float(a)], float(a)))
         # pitch, yaw (deg; yaw relative to the vehicle), pitch rate, yaw rate (NaN: none), flags, -, gimbal id
         items.append(_item(len(items) + 1, MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, MAV_FRAME_MISSION,
                            [float(pitch), 0.0, None, None, 0, 0, 0]))
+    items.append(_nav_item(len(items) + 1, MAV_CMD_NAV_WAYPOINT,
+                           [0, 0, 0, None, float(last[0]), float(last[1]), alt], alt))
     items.append(_item(len(items) + 1, MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_FRAME_MISSION, [0, 0, 0, 0, 0, 0, 0]))
     return {
         "fileType": "Plan",

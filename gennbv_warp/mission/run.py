@@ -148,41 +148,56 @@ def launch_point(metric_vertices: np.ndarray, standoff: float) -> np.ndarray:
     return np.array([(lo[0] + hi[0]) / 2, lo[1] - 2.0 * standoff, lo[2]])
 
 
-def leg_clearance(real: RealMesh, views: np.ndarray, launch: np.ndarray, standoff: float, step: float) -> np.ndarray:
-    """[V + 1, V + 1] clearance (metres) of the legs between the launch point (node 0) and the views (nodes 1..V).
-    A leg from or to the launch point climbs or descends above it (from ``standoff`` above the ground) and flies
-    level with the view."""
+def transit_height(real: RealMesh, views: np.ndarray, standoff: float) -> float:
+    """The height (z-up metres) of the legs to and from the launch point: ``standoff`` over the building's top, or
+    the highest view."""
+    return float(max(real.vertices[:, 2].max() + standoff, views[:, 2].max()))
+
+
+def _launch_legs(views: np.ndarray, launch: np.ndarray, transit: float, standoff: float):
+    """The three straight pieces (starts, ends) of each view's leg from the launch point: the climb from ``standoff``
+    over it to ``transit``, the level flight to above the view, the descent to the view."""
+    v = len(views)
+    low = np.broadcast_to(launch + [0.0, 0.0, standoff], (v, 3))
+    high = np.broadcast_to([launch[0], launch[1], transit], (v, 3))
+    over = np.column_stack([views[:, :2], np.full(v, transit)])
+    return (low, high), (high, over), (over, views)
+
+
+def leg_clearance(real: RealMesh, views: np.ndarray, launch: np.ndarray, transit: float, standoff: float,
+                  step: float) -> np.ndarray:
+    """[V + 1, V + 1] clearance (metres) of the legs between the launch point (node 0) and the views (nodes 1..V):
+    straight between views; to or from the launch point through the transit height (see :func:`flight_path`)."""
     v = len(views)
     i, j = np.triu_indices(v, 1)
-    above = np.column_stack([np.broadcast_to(launch[:2], (v, 2)), views[:, 2]])
-    low = np.broadcast_to(launch + [0.0, 0.0, standoff], (v, 3))
-    a = np.concatenate([views[i], above, low])
-    b = np.concatenate([views[j], views, above])
-    c = real.clearance(a, b, step)
+    pieces = _launch_legs(views, launch, transit, standoff)
+    c = real.clearance(np.concatenate([views[i]] + [a for a, _ in pieces]),
+                       np.concatenate([views[j]] + [b for _, b in pieces]), step)
     m = len(i)
     out = np.full((v + 1, v + 1), np.inf)
     out[i + 1, j + 1] = out[j + 1, i + 1] = c[:m]
-    out[0, 1:] = out[1:, 0] = np.minimum(c[m:m + v], c[m + v:])
+    out[0, 1:] = out[1:, 0] = c[m:].reshape(3, v).min(0)
     return out
 
 
-def leg_cost(views: np.ndarray, launch: np.ndarray) -> np.ndarray:
-    """[V + 1, V + 1] leg lengths (metres), node 0 the launch point (climb, then level flight)."""
+def leg_cost(views: np.ndarray, launch: np.ndarray, transit: float) -> np.ndarray:
+    """[V + 1, V + 1] leg lengths (metres), node 0 the launch point (up to the transit height, level, down)."""
     pts = np.concatenate([launch[None], views])
     cost = np.linalg.norm(pts[:, None] - pts[None], axis=-1)
-    home = np.linalg.norm(views[:, :2] - launch[:2], axis=1) + (views[:, 2] - launch[2])
+    home = (transit - launch[2]) + np.linalg.norm(views[:, :2] - launch[:2], axis=1) + (transit - views[:, 2])
     cost[0, 1:] = cost[1:, 0] = home
     return cost
 
 
-def flight_path(views: np.ndarray, launch: np.ndarray, standoff: float) -> np.ndarray:
-    """[V + 4, 3] the checked path's corners: ``standoff`` above the launch point (lift-off and touch-down below it
-    are the launch point's own), the climb above it to the first view's height, the views, above the launch point at
-    the last view's height, back down."""
+def flight_path(views: np.ndarray, launch: np.ndarray, transit: float, standoff: float) -> np.ndarray:
+    """[V + 6, 3] the checked path's corners: ``standoff`` over the launch point (lift-off and touch-down below it
+    are the launch point's own), up to the transit height, level to above the first view, down to it, the views, up
+    to the transit height, level to above the launch point, down."""
     low = launch + [0.0, 0.0, standoff]
-    first = np.array([launch[0], launch[1], views[0, 2]])
-    last = np.array([launch[0], launch[1], views[-1, 2]])
-    return np.concatenate([low[None], first[None], views, last[None], low[None]])
+    up = [launch[0], launch[1], transit]
+    first = [views[0, 0], views[0, 1], transit]
+    last = [views[-1, 0], views[-1, 1], transit]
+    return np.concatenate([[low, up, first], views, [last, up, low]])
 
 
 def planning_task(scene, frame: MeshFrame, cfg: MissionCfg, task_name: str | None, task_cfg):
@@ -239,14 +254,15 @@ def plan_mission(cfg: MissionCfg) -> Mission:
     launch = (launch_point(real.vertices, cfg.min_standoff) if cfg.launch is None else
               np.array([*frame.enu_to_metric(np.array([*cfg.launch, 0.0]))[:2], real.vertices[:, 2].min()]))
     step = clearance_step(cfg.min_standoff)
+    transit = transit_height(real, metric, cfg.min_standoff)
     order = choose_order(cfg, policy.name)
     idx = np.arange(len(world))
     if order == "shortest":
-        clear = leg_clearance(real, metric, launch, cfg.min_standoff, step)
-        cost = leg_cost(metric, launch) + BLOCKED * np.maximum(cfg.min_standoff + step / 2 - clear, 0.0)
+        clear = leg_clearance(real, metric, launch, transit, cfg.min_standoff, step)
+        cost = leg_cost(metric, launch, transit) + BLOCKED * np.maximum(cfg.min_standoff + step / 2 - clear, 0.0)
         idx = shortest_tour(cost)[1:] - 1
     seen = render_views(sim, world[idx])
-    report = check_path(real, flight_path(metric[idx], launch, cfg.min_standoff), metric[idx], cfg.speed,
+    report = check_path(real, flight_path(metric[idx], launch, transit, cfg.min_standoff), metric[idx], cfg.speed,
                         cfg.hold_s, step)
     yaw, pitch = view_angles(world[idx], yaw_env)
     mission = Mission(cfg, frame, policy.name, order, idx, file_xyz[idx], metric[idx], yaw, pitch, seen["coverage"],
@@ -307,6 +323,7 @@ def summary(m: Mission) -> dict:
                   "axes": "x, y, z in the file's units and axes; yaw, pitch in degrees in the z-up file frame; "
                           "heading: compass degrees; east, north, up: metres from the geo origin"},
         "launch_enu": [float(v) for v in f.metric_to_enu(m.launch)],
+        "transit_height_m": float(r.waypoints[1, 2] - m.launch[2]),
         "min_standoff_m": m.cfg.min_standoff, "min_clearance_m": r.min_clearance,
         "min_view_clearance_m": float(r.view_clearance.min()), "clearance_step_m": r.step,
         "path_length_m": r.length, "speed_m_s": m.cfg.speed, "hold_s": m.cfg.hold_s,
@@ -337,11 +354,12 @@ def write_mission(m: Mission, out: str | Path) -> dict[str, Path]:
         origin = m.cfg.geo_origin
         geo = enu_to_wgs84(m.frame.metric_to_enu(m.metric), origin)
         home = enu_to_wgs84(m.frame.metric_to_enu(m.launch), origin)
+        path_geo = enu_to_wgs84(m.frame.metric_to_enu(m.report.waypoints), origin)
         rel = geo[:, 2] - home[2]
         heading = m.frame.compass_heading(m.yaw)
-        plan = qgc_plan(home, float(rel[0]), geo[:, :2], rel, heading, m.pitch, m.cfg.speed, m.cfg.hold_s)
+        transit = (path_geo[1, 2] - home[2], path_geo[2, :2], path_geo[-3, :2])
+        plan = qgc_plan(home, transit, geo[:, :2], rel, heading, m.pitch, m.cfg.speed, m.cfg.hold_s)
         files["mission.plan"] = write_plan(plan, out / "mission.plan")
-        path_geo = enu_to_wgs84(m.frame.metric_to_enu(m.report.waypoints), origin)
         files["mission.kml"] = write_kml(mission_kml(Path(m.cfg.mesh).stem, path_geo, geo, heading, m.pitch,
                                                      m.coverage), out / "mission.kml")
     if m.cfg.rrd:
