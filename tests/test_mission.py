@@ -94,6 +94,7 @@ def test_views_in_the_file_frame_stand_off_the_building(out):
     assert not np.any([part.contains(p) for part in building_parts()])  # ... and outside every part
     np.testing.assert_allclose([r["clearance_m"] for r in rows], dist, atol=0.01)
     assert p[:, 2].max() < 40 and np.ptp(p[:, 0]) > 30  # real size: around a 40 m building, not a 15 m box
+    assert p[:, 2].min() >= STANDOFF  # above the ground by the standoff too
     # east, north, up: the z-up metres (heading 0: x east, y north)
     np.testing.assert_allclose([[r["east"], r["north"], r["up"]] for r in rows], p, atol=1e-6)
 
