@@ -3,8 +3,8 @@
 The mission: a take-off at the launch point to the transit altitude and a waypoint above the first view, then per
 view a ``MAV_CMD_NAV_WAYPOINT`` (hold, yaw = the view's compass heading) followed by a
 ``MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW`` (the view's pitch, gimbal yaw 0 = straight ahead), then a waypoint above the
-last view at the transit altitude and a return to launch. Positions are WGS84 with altitudes relative to the launch point
-(``MAV_FRAME_GLOBAL_RELATIVE_ALT``).
+last view at the transit altitude and a return to launch. Positions are WGS84 with altitudes relative to the launch
+point (``MAV_FRAME_GLOBAL_RELATIVE_ALT``).
 """
 
 from __future__ import annotations
