@@ -56,10 +56,9 @@ def run(building, out, *extra) -> int:
 @pytest.fixture(scope="module")
 def out(building, tmp_path_factory):
     d = tmp_path_factory.mktemp("out")
-    import os
-
-    os.environ["GENNBV_CACHE"] = str(tmp_path_factory.getbasetemp() / "scene_cache")
-    assert run(building, d, "--policy", "uniform_hemisphere", "--views", str(VIEWS), "--rrd", str(d / "m.rrd")) == 0
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("GENNBV_CACHE", str(tmp_path_factory.getbasetemp() / "scene_cache"))
+        assert run(building, d, "--policy", "uniform_hemisphere", "--views", str(VIEWS), "--rrd", str(d / "m.rrd")) == 0
     return d
 
 

@@ -3,7 +3,7 @@
 >>> from gennbv_warp.mission import MissionCfg, plan_mission, write_mission
 >>> m = plan_mission(MissionCfg("building.glb", "out", (47.3977, 8.5456, 488.0), policy="uniform_hemisphere",
 ...                             meters_per_unit=0.01))
->>> write_mission(m, "out")        # views.csv, views.json, contact_sheet.png, mission.plan, mission.kml
+>>> write_mission(m)               # into "out": views.csv, views.json, contact_sheet.png, mission.plan, mission.kml
 
 The command line: ``python -m gennbv_warp.mission -h``. Frames and units: :mod:`gennbv_warp.mission.frames`.
 """

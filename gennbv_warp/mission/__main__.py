@@ -99,7 +99,7 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     try:
         m = plan_mission(config(args))
-        write_mission(m, args.out)
+        write_mission(m)
     except (MissionError, SceneError, CheckpointMismatchError) as e:
         print(f"mission: {e}", file=sys.stderr)
         return 2

@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -243,6 +244,7 @@ def plan_mission(cfg: MissionCfg) -> Mission:
     scene = load_scenes(cfg.mesh, count=1, up=cfg.up, progress=False)[0]
     frame, zmesh = mesh_frame(cfg.mesh, scene, cfg.up, cfg.meters_per_unit, cfg.heading_deg)
     policy, task_name, task_cfg = _policy(cfg)
+    order = choose_order(cfg, policy.name)
     env = planning_task(scene, frame, cfg, task_name, task_cfg)
     world, dropped = plan_views(env, policy, cfg.views, cfg.progress)
     sim = env.sim
@@ -251,11 +253,14 @@ def plan_mission(cfg: MissionCfg) -> Mission:
     file_xyz = frame.scene_to_file(world_to_scene(world[:, :3], t_env, yaw_env, s_env))
     metric = frame.file_to_metric(file_xyz)
     real = RealMesh(np.asarray(zmesh.vertices) * frame.meters_per_unit, zmesh.faces, cfg.device)  # z-up metres
+    size = float(np.ptp(real.vertices, axis=0).max())
+    if not 1.0 <= size <= 2000.0:
+        warnings.warn(f"{cfg.mesh}: {size:.4g} m across at {frame.meters_per_unit:g} m per unit; check --units",
+                      stacklevel=2)
     launch = (launch_point(real.vertices, cfg.min_standoff) if cfg.launch is None else
               np.array([*frame.enu_to_metric(np.array([*cfg.launch, 0.0]))[:2], real.vertices[:, 2].min()]))
     step = clearance_step(cfg.min_standoff)
     transit = transit_height(real, metric, cfg.min_standoff)
-    order = choose_order(cfg, policy.name)
     idx = np.arange(len(world))
     if order == "shortest":
         clear = leg_clearance(real, metric, launch, transit, cfg.min_standoff, step)
@@ -332,14 +337,14 @@ def summary(m: Mission) -> dict:
     }
 
 
-def write_mission(m: Mission, out: str | Path) -> dict[str, Path]:
+def write_mission(m: Mission, out: str | Path | None = None) -> dict[str, Path]:
     """Write views.csv, views.json, contact_sheet.png and, unless refused (or allowed anyway), mission.plan and
-    mission.kml into ``out``; the rerun recording too with ``cfg.rrd``. Returns {name: path}."""
+    mission.kml into ``out`` (default ``cfg.out``); the rerun recording too with ``cfg.rrd``. Returns {name: path}."""
     from .kml import mission_kml, write_kml
     from .plan import qgc_plan, write_plan
     from .sheet import contact_sheet
 
-    out = Path(out)
+    out = Path(m.cfg.out if out is None else out)
     out.mkdir(parents=True, exist_ok=True)
     rows = _rows(m)
     files = {"views.csv": out / "views.csv", "views.json": out / "views.json"}
