@@ -391,3 +391,18 @@ def test_two_opt_finds_the_convex_tour():
     hull = np.argsort(ang)  # on a circle the optimal tour is the angular order
     assert order.tour_cost(cost, tour) == pytest.approx(order.tour_cost(cost, hull))
     assert order.tour_cost(cost, tour) <= order.tour_cost(cost, order.nearest_neighbour(cost)) + 1e-12
+
+
+def test_segment_clearance_against_trimesh():
+    from gennbv_warp.mission.safety import RealMesh
+
+    mesh = trimesh.util.concatenate(building_parts())
+    rng = np.random.default_rng(0)
+    lo, hi = mesh.bounds[0] - 8, mesh.bounds[1] + 8
+    a, b = rng.uniform(lo, hi, (40, 3)), rng.uniform(lo, hi, (40, 3))
+    step = 0.7
+    got = RealMesh(mesh.vertices, mesh.faces).clearance(a, b, step)
+    for k in range(len(a)):  # the same samples: every step metres, both ends
+        n = int(np.ceil(np.linalg.norm(b[k] - a[k]) / step))
+        pts = a[k] + np.linspace(0, 1, n + 1)[:, None] * (b[k] - a[k])
+        assert got[k] == pytest.approx(trimesh.proximity.closest_point(mesh, pts)[1].min(), abs=1e-3)
