@@ -138,7 +138,7 @@ def test_safety_and_cost_against_a_dense_reference(out):
 
 def test_baseline_order_is_shortened_and_said(out):
     rows, meta = read_views(out)
-    assert meta["order"] == "shortest"
+    assert meta["order"] == "shortest" and meta["rejected_in_flight_order"] == 0
     idx = np.array([r["policy_index"] for r in rows], int)
     assert sorted(idx) == list(range(len(rows)))  # a permutation of the policy's views
     views = np.array([[r["east"], r["north"], r["up"]] for r in rows])

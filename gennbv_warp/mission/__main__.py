@@ -82,7 +82,9 @@ def report(m) -> str:
     """The command's closing lines: what was flown, safety and cost, the files."""
     r = m.report
     lines = [f"{m.policy}: {len(m.metric)} views, {m.order} order"
-             + (f" ({m.dropped} rejected views dropped)" if m.dropped else ""),
+             + (f" ({m.dropped} rejected views dropped)" if m.dropped else "")
+             + (f"; the simulator rejected {m.rerender_rejected} moves of this order (their images and coverage are "
+                "the view before's)" if m.rerender_rejected else ""),
              f"coverage {100 * m.coverage[-1]:.1f} % (scanned {100 * m.scan_coverage[-1]:.1f} %)",
              f"path {r.length:.1f} m, about {r.flight_time / 60:.1f} min at {m.cfg.speed:g} m/s "
              f"({m.cfg.hold_s:g} s at each view)",

@@ -75,6 +75,7 @@ class Mission:
     env_scale: float = 1.0  # the env's placement scale (box metres per scene metre)
     fov_deg: float = 90.0  # the camera's vertical field of view
     dropped: int = 0
+    rerender_rejected: int = 0  # moves of the flight order the simulator rejected (their images are the view before)
     refused: str | None = None
     real: RealMesh | None = None
     files: dict = field(default_factory=dict)
@@ -264,7 +265,9 @@ def plan_mission(cfg: MissionCfg) -> Mission:
     idx = np.arange(len(world))
     if order == "shortest":
         clear = leg_clearance(real, metric, launch, transit, cfg.min_standoff, step)
-        cost = leg_cost(metric, launch, transit) + BLOCKED * np.maximum(cfg.min_standoff + step / 2 - clear, 0.0)
+        # legs the simulator's sphere would not reject (its radius in real metres) keep the re-render true
+        radius = float(sim.cfg.collision_radius) / (s_env * frame.box_per_meter)
+        cost = leg_cost(metric, launch, transit) + BLOCKED * np.maximum(radius - clear, 0.0)
         idx = shortest_tour(cost)[1:] - 1
     seen = render_views(sim, world[idx])
     report = check_path(real, flight_path(metric[idx], launch, transit, cfg.min_standoff), metric[idx], cfg.speed,
@@ -272,7 +275,7 @@ def plan_mission(cfg: MissionCfg) -> Mission:
     yaw, pitch = view_angles(world[idx], yaw_env)
     mission = Mission(cfg, frame, policy.name, order, idx, file_xyz[idx], metric[idx], yaw, pitch, seen["coverage"],
                       seen["scan_coverage"], seen["gray"], seen["depth"], launch, report, float(sim.cfg.far), s_env,
-                      float(sim.cfg.fov_deg), dropped, real=real)
+                      float(sim.cfg.fov_deg), dropped, int(seen["rejected"].sum()), real=real)
     mission.refused = refusal(mission)
     return mission
 
@@ -322,6 +325,7 @@ def summary(m: Mission) -> dict:
     return {
         "mesh": str(m.cfg.mesh), "policy": m.policy, "checkpoint": m.cfg.checkpoint,
         "order": m.order, "views": len(m.metric), "rejected_views_dropped": m.dropped,
+        "rejected_in_flight_order": m.rerender_rejected,
         "frame": {"up": f.up, "meters_per_unit": f.meters_per_unit, "heading_deg": f.heading_deg,
                   "fit_scale": f.fit_scale, "fit_shift": [float(v) for v in f.fit_shift],
                   "geo_origin": list(m.cfg.geo_origin),
