@@ -586,7 +586,7 @@ def load_scenes(
     Returns scenes in a deterministic order with unique names. A folder skips unusable files with one warning that
     lists them, and raises SceneError only when none is usable.
     """
-    from .splits import SPLITS, gt_params, procedural_source, split_seeds
+    from .splits import FILE_SPLITS, SPLITS, file_split_sources, gt_params, procedural_source, split_seeds
 
     gt = gt_params(num_samples, fine_voxel_size, seed)
     fit_t = _check_fit(fit)
@@ -598,9 +598,12 @@ def load_scenes(
         n = len(split_seeds(spec, count))
         items = [procedural_source(spec, i, fit_t, gt) for i in range(n)]
         return _run(items, gt, cache, progress, spec, skip_errors=False, workers=workers)[0]
+    if isinstance(spec, str) and spec in FILE_SPLITS:  # e.g. zeroad-test: meshes outside the repo
+        items = file_split_sources(spec, count, fit_t, gt)
+        return _run(items, gt, cache, progress, spec, skip_errors=False, workers=workers)[0]
     path = Path(spec).expanduser()
     if not path.exists():
-        raise SceneError(f"{spec}: not a split name ({', '.join(SPLITS)}) and no such file or folder")
+        raise SceneError(f"{spec}: not a split name ({', '.join([*SPLITS, *FILE_SPLITS])}) and no such file or folder")
     if path.is_file():
         lay = dataset_layout(path)
         item = file_source(path, lay["name"] if lay else path.stem, fit_t, up, gt)

@@ -101,3 +101,34 @@ def house_scene(seed: int, split: str = "houses-train", fit=DEFAULT_FIT, num_sam
     gt = gt_params(num_samples, fine_voxel_size, gt_seed)
     skey, build, name, source = procedural_source(split, seed, fit, gt)
     return _cache.get_or_build(skey, build, gt, name, source, use_cache=cache)[0]
+
+
+# ------------------------------------------------------------------------ file splits (meshes from outside the repo)
+@dataclass(frozen=True)
+class FileSplit:
+    """A named split of scenes read from files outside the repo: ``sources`` names the ``"module:function"`` of
+    this package (imported on first use) that returns its load items, ``function(split, count, fit, gt)``."""
+
+    name: str
+    sources: str
+    description: str
+
+
+FILE_SPLITS: dict[str, FileSplit] = {}
+
+
+def register_file_split(name: str, sources: str, description: str) -> None:
+    FILE_SPLITS[name] = FileSplit(name, sources, description)
+
+
+def file_split_sources(split: str, count: int | None, fit, gt: dict) -> list:
+    """Load items (source key, build, name, source) of a file split, for ``load_scenes``."""
+    import importlib
+
+    module, function = FILE_SPLITS[split].sources.split(":")
+    return getattr(importlib.import_module(f".{module}", __package__), function)(split, count, fit, gt)
+
+
+for _part, _what in (("train", "training"), ("val", "picking a checkpoint"), ("test", "testing")):
+    register_file_split(f"zeroad-{_part}", "zeroad:split_sources",
+                        f"0 A.D.'s artist-made buildings for {_what} (needs Debian's 0ad-data)")
