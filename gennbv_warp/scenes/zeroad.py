@@ -68,7 +68,8 @@ DROP_WORDS = {  # kind -> words
         doors fabric cloth stalls rail transp tran dirt marble bixie pivot packed log top hide pedestal feeding mud""",
     "construction state": "found foundation scaffolding destroyed damaged rubble plot field paddy base",
     "ship": "ship boat bireme trireme quinquereme pentekonter barge longship skiff rowboat warship transport",
-    "siege engine or vehicle": "siege ram lithobolos oxybeles polybolos scorpio onager mangonel sambuca chariot shoushe",
+    "siege engine or vehicle": """siege ram lithobolos oxybeles polybolos scorpio onager mangonel sambuca chariot
+        shoushe""",
     "wall piece": "long medium short curved",
 }
 _DROP_KIND = {w: kind for kind, words in DROP_WORDS.items() for w in words.split()}
