@@ -58,7 +58,7 @@ def main(argv=None) -> dict:
     from gennbv_warp.evaluate import (build_eval_task, evaluate, format_table, load_curves, plot_curves,
                                       seed_everything, write_json)
     from gennbv_warp.policies import make_policy
-    from gennbv_warp.scenes import load_scenes
+    from gennbv_warp.scenes import SceneError, load_scenes
 
     seed_everything(args.seed)
     task_cfg, task = None, args.task
@@ -72,7 +72,11 @@ def main(argv=None) -> dict:
     else:
         policy = make_policy(args.policy, seed=args.seed, views=args.views, candidates=args.greedy_candidates)
 
-    scenes = load_scenes(args.scenes, count=args.num_scenes)
+    try:
+        scenes = load_scenes(args.scenes, count=args.num_scenes)
+    except SceneError as e:  # a missing split package, an unusable folder: one line, exit code 2
+        print(f"play.py: {e}", file=sys.stderr)
+        sys.exit(2)
     env = build_eval_task(scenes, args.views, args.episodes, task, args.device, task_cfg=task_cfg)
     recorder = None
     if args.rrd or args.spawn:

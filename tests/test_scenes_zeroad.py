@@ -1,6 +1,8 @@
 """0 A.D. splits on a small fake public.zip written here: the selection rule, the splits, the scenes, the errors."""
 
 import hashlib
+import os
+import sys
 import zipfile
 
 import numpy as np
@@ -12,6 +14,9 @@ from gennbv_warp.scenes import zeroad
 from gennbv_warp.scenes.zeroad import above_ground, select, split_names, split_of
 
 from test_scenes_pmd import write_pmd
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import play  # noqa: E402
 
 
 def game_bytes(mesh: trimesh.Trimesh, invert=()) -> bytes:
@@ -183,6 +188,9 @@ def test_a_missing_zip_says_what_to_install(tmp_path, monkeypatch, capsys):
         load_scenes("zeroad-test")
     assert zeroad.main([]) == 2
     assert "0ad-data" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exit_info:  # play.py: one line and exit code 2, no traceback
+        play.main(["--policy", "random", "--scenes", "zeroad-test"])
+    assert exit_info.value.code == 2 and "apt-get install 0ad-data" in capsys.readouterr().err
     not_a_zip = tmp_path / "public.zip"
     not_a_zip.write_text("hello")
     with pytest.raises(SceneError, match="could not be read as a zip"):
