@@ -163,10 +163,11 @@ def test_load_scenes_fits_the_part_above_ground_and_caches_it(fake_zip, monkeypa
     assert s.meta["flipped_faces"] == 0 and s.source == f"{path}:{zeroad.MESH_DIR}{s.meta['mesh']}.dae.cached.pmd"
     # ground truth: on the walls and the roof, none on the ground plane
     assert s.surface_points[:, 2].min() > 0 and s.surface_points[:, 2].max() == pytest.approx(height * scale, abs=1e-4)
-    assert len(load_scenes("zeroad-train", count=1, num_samples=2000, workers=1, progress=False)) == 1
+    assert len(load_scenes("zeroad-train", count=99, num_samples=2000, workers=1, progress=False)) == 2  # all
     monkeypatch.setattr(zeroad, "build_building", lambda *a: (_ for _ in ()).throw(AssertionError("rebuilt")))
     again = load_scenes("zeroad-test", num_samples=2000, workers=1, progress=False)
     np.testing.assert_array_equal(again[0].surface_points, s.surface_points)
+    assert [x.name for x in load_scenes("zeroad-test", count=1, num_samples=2000, progress=False)] == [s.name]
 
 
 def test_above_ground_cuts_at_the_ground_and_turns_inward_faces(fake_zip):

@@ -569,7 +569,8 @@ def load_scenes(
     """Preprocessed scenes (scene frame, albedo, ground truth) from a split name, a folder or a mesh file.
 
     Args:
-        spec: a split name (``SPLITS``: houses-train, houses-test, shapes-test), a folder (searched recursively for
+        spec: a split name (``SPLITS``: houses-train, houses-test, shapes-test; ``FILE_SPLITS``: zeroad-train,
+            zeroad-val, zeroad-test, see ``zeroad``), a folder (searched recursively for
             every supported format; Houses3K and OmniObject3D layouts get their dataset names) or one mesh file.
         count: how many scenes (split default: 512 / 50 / 20; folder: all usable files). A folder yields the first
             ``count`` usable files in natural path order.

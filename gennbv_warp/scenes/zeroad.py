@@ -325,14 +325,10 @@ def build_building(path: str, member: str, fit) -> _cache.Built:
 
 def split_sources(split: str, count: int | None, fit, gt: dict, path: str | os.PathLike | None = None) -> list:
     """Load items (source key, build, name, source) of the first ``count`` buildings of ``split`` (all by
-    default), for ``loaders.load_scenes``. The source key hashes the zip entry's CRC-32 and size, so a cached scene
+    default, at most all), for ``loaders.load_scenes``. The source key hashes the zip entry's CRC-32 and size, so a cached scene
     loads without opening the mesh."""
     zp = zip_path(path)
-    names = split_names(split, zp)
-    if count is not None:
-        if not 0 <= int(count) <= len(names):
-            raise ValueError(f"{split}: count must be in [0, {len(names)}] (got {count})")
-        names = names[: int(count)]
+    names = split_names(split, zp)[: None if count is None else int(count)]
     with _open(zp) as zf:
         infos = mesh_members(zf)
     items = []
