@@ -188,7 +188,7 @@ def test_a_missing_zip_says_what_to_install(tmp_path, monkeypatch, capsys):
     with pytest.raises(SceneError, match=rf"^{missing}: 0 A.D.'s public.zip not found.*apt-get install 0ad-data"):
         load_scenes("zeroad-test")
     assert zeroad.main([]) == 2
-    assert "0ad-data" in capsys.readouterr().out
+    assert "0ad-data" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exit_info:  # play.py: one line and exit code 2, no traceback
         play.main(["--policy", "random", "--scenes", "zeroad-test"])
     assert exit_info.value.code == 2 and "apt-get install 0ad-data" in capsys.readouterr().err

@@ -35,6 +35,7 @@ import hashlib
 import json
 import os
 import re
+import sys
 import zipfile
 from dataclasses import asdict, dataclass
 from functools import lru_cache, partial
@@ -45,7 +46,7 @@ import trimesh
 
 from . import SceneError
 from . import cache as _cache
-from .houses import DEFAULT_FIT, fit_transform
+from .houses import fit_transform
 from .pmd import PMDError, read_pmd
 
 ZIP_ENV = "GENNBV_ZEROAD_ZIP"
@@ -325,8 +326,8 @@ def build_building(path: str, member: str, fit) -> _cache.Built:
 
 def split_sources(split: str, count: int | None, fit, gt: dict, path: str | os.PathLike | None = None) -> list:
     """Load items (source key, build, name, source) of the first ``count`` buildings of ``split`` (all by
-    default, at most all), for ``loaders.load_scenes``. The source key hashes the zip entry's CRC-32 and size, so a cached scene
-    loads without opening the mesh."""
+    default, at most all), for ``loaders.load_scenes``. The source key hashes the zip entry's CRC-32 and size, so a
+    cached scene loads without reading the mesh."""
     zp = zip_path(path)
     names = split_names(split, zp)[: None if count is None else int(count)]
     with _open(zp) as zf:
@@ -351,7 +352,7 @@ def main(argv=None) -> int:
     try:
         sel = select(args.zip)
     except SceneError as e:
-        print(f"error: {e}")
+        print(f"error: {e}", file=sys.stderr)
         return 2
     total = len(sel.kept) + len(sel.dropped)
     print(f"{total} meshes under {MESH_DIR}: {len(sel.kept)} kept, {len(sel.dropped)} dropped")
