@@ -54,7 +54,8 @@ def load_scenes(
     """Preprocessed scenes (scene frame, albedo, ground truth) from a split name, a folder or a mesh file.
 
     Args:
-        spec: a split name (``SPLITS``: houses-train, houses-test, shapes-test), a folder (searched recursively for
+        spec: a split name (``SPLITS``: houses-train, houses-test, shapes-test; ``FILE_SPLITS``: zeroad-train,
+            zeroad-val, zeroad-test, see ``zeroad``), a folder (searched recursively for
             every supported format; Houses3K and OmniObject3D layouts get their dataset names) or one mesh file.
         count: how many scenes (split default: 512 / 50 / 20; folder: all usable files). A folder yields the first
             ``count`` usable files in natural path order.
@@ -71,7 +72,7 @@ def load_scenes(
     Returns scenes in a deterministic order with unique names. A folder skips unusable files with one warning that
     lists them, and raises SceneError only when none is usable.
     """
-    from .splits import SPLITS, gt_params, procedural_source, split_seeds
+    from .splits import FILE_SPLITS, SPLITS, file_split_sources, gt_params, procedural_source, split_seeds
 
     gt = gt_params(num_samples, fine_voxel_size, seed)
     fit_t = _check_fit(fit)
@@ -83,9 +84,12 @@ def load_scenes(
         n = len(split_seeds(spec, count))
         items = [procedural_source(spec, i, fit_t, gt) for i in range(n)]
         return run_sources(items, gt, cache, progress, spec, skip_errors=False, workers=workers)[0]
+    if isinstance(spec, str) and spec in FILE_SPLITS:  # e.g. zeroad-test: meshes outside the repo
+        items = file_split_sources(spec, count, fit_t, gt)
+        return run_sources(items, gt, cache, progress, spec, skip_errors=False, workers=workers)[0]
     path = Path(spec).expanduser()
     if not path.exists():
-        raise SceneError(f"{spec}: not a split name ({', '.join(SPLITS)}) and no such file or folder")
+        raise SceneError(f"{spec}: not a split name ({', '.join([*SPLITS, *FILE_SPLITS])}) and no such file or folder")
     if path.is_file():
         lay = dataset_layout(path)
         item = file_source(path, lay["name"] if lay else path.stem, fit_t, up, gt)
