@@ -36,7 +36,7 @@ import yaml
 from gennbv_warp.checkpoint import find_checkpoint, remove_partial_saves
 from gennbv_warp.cli import HelpFormatter, UsageError, check_settings, quiet_startup, require_at_least, run_cli
 from gennbv_warp.policies.model import export_policy
-from gennbv_warp.scenes import load_scenes
+from gennbv_warp.tasks.mixture import load_mixture
 from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, task_names
 from gennbv_warp.tasks.config import apply_overrides, cfg_to_dict
 from gennbv_warp.tasks.runner import NBVOnPolicyRunner
@@ -128,7 +128,7 @@ def configure(args: argparse.Namespace, defaults: dict, rank: int, say) -> tuple
         task_cfg.scenes.spec = args.scenes
     if args.num_scenes is not None:
         task_cfg.scenes.count = args.num_scenes
-    elif task_cfg.scenes.count is None and defaults["num_scenes"] and task_cfg.scenes.spec == "houses-train":
+    elif task_cfg.scenes.count is None and defaults["num_scenes"]:  # per entry of a mixture
         task_cfg.scenes.count = defaults["num_scenes"]
     task_cfg.env.seed = args.seed + rank
     for item in args.overrides:
@@ -204,7 +204,7 @@ def main(argv: list[str] | None = None) -> str | None:
     say(f"Task {args.task} on {device}: {task_cfg.env.num_envs} envs"
         f"{f' per rank x {world_size} ranks' if world_size > 1 else ''}, scenes {task_cfg.scenes.spec}"
         f"{f' (count {task_cfg.scenes.count})' if task_cfg.scenes.count else ''}")
-    scenes = load_scenes(task_cfg.scenes.spec, count=task_cfg.scenes.count, up=args.up)
+    scenes = load_mixture(task_cfg.scenes.spec, count=task_cfg.scenes.count, up=args.up)
     env = make_task(args.task, device=device, cfg=task_cfg, scenes=scenes)
     log_dir = new_log_dir(args, runner_cfg.experiment_name) if rank == 0 else None
     train_cfg = runner_cfg.to_rsl(env.obs_groups)

@@ -47,13 +47,14 @@ def _error(spec: str, why: str):
 def parse_mixture(spec: str) -> list[tuple[str, float]]:
     """``"name:weight,name:weight"`` -> [(name, weight)] with the weights normalised; a single entry may omit its
     weight. Names must be split names or existing files / folders. Raises ``SceneError`` naming the entry."""
-    from gennbv_warp.scenes import SPLITS
+    from gennbv_warp.scenes.splits import FILE_SPLITS, SPLITS
 
+    known = [*SPLITS, *FILE_SPLITS]
     entries = [e.strip() for e in str(spec).split(",")]
     out: list[tuple[str, float]] = []
     for entry in entries:
         name, sep, tail = entry.rpartition(":")
-        if not sep or (entry in SPLITS or Path(entry).expanduser().exists()):
+        if not sep or (entry in known or Path(entry).expanduser().exists()):
             if len(entries) > 1:
                 raise _error(spec, f"entry {entry!r} has no weight (write name:weight)")
             name, weight = entry, 1.0
@@ -67,8 +68,8 @@ def parse_mixture(spec: str) -> list[tuple[str, float]]:
         name = name.strip()
         if not name:
             raise _error(spec, "an entry has no name")
-        if name not in SPLITS and not Path(name).expanduser().exists():
-            raise _error(spec, f"{name!r} is not a split name ({', '.join(SPLITS)}) and no such file or folder")
+        if name not in known and not Path(name).expanduser().exists():
+            raise _error(spec, f"{name!r} is not a split name ({', '.join(known)}) and no such file or folder")
         if name in [n for n, _ in out]:
             raise _error(spec, f"{name!r} is listed twice")
         out.append((name, weight))
