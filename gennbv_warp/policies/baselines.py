@@ -7,24 +7,21 @@ returns world poses [N, 5] (x, y, z metres; pitch, yaw radians) for all envs at 
   pitch in [-pi/2, pi/2], yaw the whole circle). Poses whose move from the current pose would collide (the
   simulator's test: the collision sphere swept along the straight segment touches the mesh; this includes an end
   sphere intersecting the mesh and a segment crossing it) are resampled, in bounded, batched retries.
-- ``random_hemisphere``: area-uniform points on a hemisphere of radius 9 m centred on the scene's ground centre (the
-  scene origin moved by the env transform), elevation limited to [10, 80] degrees so that the camera stays off the
-  ground, heading at the centre. Points whose straight path from the current pose would cut through the building
-  are redrawn, as for ``random`` (the paper's simulator teleports; ours sweeps the camera along the path).
+- ``random_hemisphere``: area-uniform points on a hemisphere centred on the scene's ground centre (the scene origin
+  moved by the env transform), elevation limited to [10, 80] degrees so that the camera stays off the ground, heading
+  at the centre. Points whose straight path from the current pose would come too close to the building are redrawn.
 - ``uniform_hemisphere``: the same hemisphere, evenly spaced: 5 rings x 6 azimuths for 30 views, 4 x 5 for 20 (in
   general ``round(sqrt(5 V / 6))`` rings), rings evenly spaced in elevation over [10, 80] degrees. Each ring is
   walked in the opposite direction to the previous one and offset by half an azimuth step, so a ring change is a
   short move along the sphere rather than a jump across it. Rings go from the lowest up by default
-  (``top_first=False``). Going top-down would avoid the one move that sweeps through the roof (the first, from the
-  top-down start to the low ring: it cuts the roof of half of houses-test), but the collision-aware move below
-  already handles that move, and the low rings see the walls, most of a house's surface, first: Mean AUC 71.4%
-  against 54.8% top-down on houses-test (FCR 77.2% against 79.6%, 1.4 against 1.2 rejected moves per episode).
+  (``top_first=False``): the low rings see the walls, most of a house's surface, first.
 
-The paper's simulator teleports the camera; ours sweeps it along the straight path and rejects a colliding move (the
-view then adds nothing). The test houses (fitted into 15 x 15 x 8 m) reach the 9 m hemisphere near their roofs and
-corners, so the hemisphere baselines must steer clear: ``random_hemisphere`` redraws colliding samples and
-``uniform_hemisphere`` moves a colliding view along its meridian (``avoid_collisions``; off, 9.2 moves per episode
-are rejected on houses-test).
+The paper's hemisphere is "by-design safe" (Sec. 3.4): its radius exceeds the test objects. A fixed 9 m around our
+15 x 15 x 8 m houses cuts through them, so by default both get a per-env radius: the smallest that keeps the
+collision radius plus a standoff (``standoff``, metres) from the mesh at every view (and, for the uniform schedule,
+along every move between consecutive views), inside the pose box (``safe_views``). ``radius=9`` keeps the paper's
+fixed radius. Either way a move that would come within the collision radius plus the standoff of the mesh is
+replaced by a free one, so the simulator rejects none.
 """
 
 from __future__ import annotations
@@ -36,7 +33,9 @@ import warp as wp
 
 from gennbv_warp.kernels import queries
 
-HEMISPHERE_RADIUS = 9.0  # metres (paper, Appendix B: larger than the tallest test building)
+from .safe_views import DEFAULT_STANDOFF
+
+HEMISPHERE_RADIUS = 9.0  # metres: the paper's fixed radius (Appendix B), ``radius=9`` (default: per-env safe)
 ELEVATION_RANGE = (math.radians(10.0), math.radians(80.0))
 LAYOUTS = {30: (5, 6), 20: (4, 5)}  # views -> (rings, azimuths per ring), paper Appendix B
 
@@ -53,12 +52,14 @@ def look_at(position: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor,
     return pitch, yaw
 
 
-def hemisphere_poses(center: torch.Tensor, radius: float, elevation: torch.Tensor, azimuth: torch.Tensor):
-    """Poses [..., 5] on the sphere of ``radius`` metres around ``center`` [..., 3] at ``elevation`` / ``azimuth``
-    [...] (radians), each looking at the centre: pitch = -elevation, yaw = azimuth + pi (wrapped to [-pi, pi))."""
+def hemisphere_poses(center: torch.Tensor, radius, elevation: torch.Tensor, azimuth: torch.Tensor):
+    """Poses [..., 5] on the sphere of ``radius`` metres (a float, or a tensor broadcasting with ``elevation``)
+    around ``center`` [..., 3] at ``elevation`` / ``azimuth`` [...] (radians), each looking at the centre:
+    pitch = -elevation, yaw = azimuth + pi (wrapped to [-pi, pi))."""
     ce = torch.cos(elevation)
     offset = torch.stack([ce * torch.cos(azimuth), ce * torch.sin(azimuth), torch.sin(elevation)], -1)
-    pos = center + radius * offset
+    radius = torch.as_tensor(radius, dtype=offset.dtype, device=offset.device)
+    pos = center + radius.unsqueeze(-1) * offset
     yaw = torch.remainder(azimuth + math.pi, 2 * math.pi)
     yaw = torch.where(yaw >= math.pi, yaw - 2 * math.pi, yaw)
     return torch.cat([pos, (-elevation).unsqueeze(-1), yaw.unsqueeze(-1)], -1)
@@ -244,70 +245,108 @@ class RandomPolicy(_Seeded):
                                  self.retries)
 
 
-class RandomHemispherePolicy(_Seeded):
-    """``random_hemisphere``: area-uniform points on the band ``elevation_range`` of the hemisphere of ``radius``
-    metres around each env's scene centre, heading at the centre. The simulator sweeps the camera along the straight
-    path between views, so a random jump across the hemisphere can cut through the building; such samples are
-    redrawn (on the hemisphere) like ``random``'s, in bounded batched retries."""
+def _band_views(elevation_range, rings: int = 6, azimuths: int = 24) -> tuple[torch.Tensor, torch.Tensor]:
+    """(elevation [P], azimuth [P]) radians of a grid over the band: the views a random hemisphere draws from."""
+    el = torch.linspace(*elevation_range, rings)
+    az = torch.arange(azimuths, dtype=torch.float32) * (2 * math.pi / azimuths)
+    return el.repeat_interleave(azimuths), az.repeat(rings)
+
+
+class _Hemisphere:
+    """The radius, the centre and the clearance query shared by the two hemisphere baselines.
+
+    ``radius=None``: per env, the smallest radius whose views keep the collision radius plus ``standoff`` metres from
+    the mesh inside the pose box (:func:`~gennbv_warp.policies.safe_views.safe_hemisphere_radius`; envs whose box
+    cannot hold one get the box's radius, with one warning, counted in ``unsafe``); a float: that fixed radius."""
+
+    name = "hemisphere"
+
+    def __init__(self, radius: float | None, standoff: float, elevation_range):
+        if radius is not None and radius <= 0.0:
+            raise ValueError(f"{self.name}: radius must be > 0 metres (or None for the safe radius), got {radius}")
+        self.radius = None if radius is None else float(radius)
+        self.standoff = float(standoff)
+        self.elevation_range = elevation_range
+        self.unsafe = None
+
+    def _reset_hemisphere(self, env, elevation: torch.Tensor, azimuth: torch.Tensor, chords: bool) -> None:
+        from .safe_views import clearance_query, safe_hemisphere_radius
+
+        self.center = scene_centers(env.sim)
+        self.query = clearance_query(env.sim, self.standoff)
+        n, dev = len(self.center), self.center.device
+        if self.radius is None:
+            lo, hi = pose_box(env)
+            safe = safe_hemisphere_radius(self.query, env.sim, self.center, elevation.to(dev), azimuth.to(dev),
+                                          lo, hi, self.elevation_range, chords)
+            safe.warn_once(self.name)
+            self.env_radius, self.unsafe = safe.radius, safe.unsafe
+        else:
+            self.env_radius = torch.full((n,), self.radius, device=dev)
+            self.unsafe = torch.zeros(n, dtype=torch.bool, device=dev)
+
+
+class RandomHemispherePolicy(_Seeded, _Hemisphere):
+    """``random_hemisphere``: area-uniform points on the band ``elevation_range`` of the hemisphere around each env's
+    scene centre (radius: see :class:`_Hemisphere`), heading at the centre. The simulator sweeps the camera along the
+    straight path between views, so a random jump across the hemisphere can cut through the building; samples whose
+    move comes within the collision radius plus ``standoff`` of the mesh are redrawn (on the hemisphere), in
+    bounded batched retries; an env with no free sample after them stays where it is."""
 
     name = "random_hemisphere"
 
-    def __init__(self, seed: int = 0, radius: float = HEMISPHERE_RADIUS, elevation_range=ELEVATION_RANGE,
-                 retries: int = 32):
-        super().__init__(seed)
-        self.radius = float(radius)
-        self.elevation_range = elevation_range
+    def __init__(self, seed: int = 0, radius: float | None = None, standoff: float = DEFAULT_STANDOFF,
+                 elevation_range=ELEVATION_RANGE, retries: int = 32):
+        _Seeded.__init__(self, seed)
+        _Hemisphere.__init__(self, radius, standoff, elevation_range)
         self.retries = retries
 
     def reset(self, env) -> None:
-        self.center = scene_centers(env.sim)
-        self.query = CollisionQuery.from_sim(env.sim)
+        self._reset_hemisphere(env, *_band_views(self.elevation_range), chords=False)
         self._env_ids = torch.arange(len(self.center), device=self.center.device)
         self._gen(self.center.device)
 
-    def _sample(self) -> torch.Tensor:
+    def sample(self, count: int = 1) -> torch.Tensor:
+        """[N, count, 5] area-uniform hemisphere poses (z = sin(elevation) uniform on the band)."""
         n = len(self.center)
-        u = torch.rand(n, 2, generator=self.generator, device=self.center.device)
+        u = torch.rand(n, count, 2, generator=self.generator, device=self.center.device)
         s_lo, s_hi = (math.sin(e) for e in self.elevation_range)
-        elevation = torch.asin(s_lo + u[:, 0] * (s_hi - s_lo))  # uniform in area on the band
-        azimuth = (u[:, 1] * 2 - 1) * math.pi
-        return hemisphere_poses(self.center, self.radius, elevation, azimuth)
+        elevation = torch.asin(s_lo + u[..., 0] * (s_hi - s_lo))  # uniform in area on the band
+        azimuth = (u[..., 1] * 2 - 1) * math.pi
+        return hemisphere_poses(self.center[:, None], self.env_radius[:, None], elevation, azimuth)
 
     def act(self, env, obs) -> torch.Tensor:
-        poses = self._sample()
-        current = env.sim.poses[:, :3]
-        for _ in range(self.retries):
-            bad = self.query(current, poses[:, :3], self._env_ids)
-            if not bool(bad.any()):
-                break
-            poses = torch.where(bad[:, None], self._sample(), poses)
-        return poses
+        from .safe_views import first_free_pose
+
+        cand = self.sample(self.retries)
+        ids = self._env_ids.repeat_interleave(self.retries)
+        return first_free_pose(self.query, env.sim.poses, cand, ids)
 
 
 def _wrap(a: torch.Tensor) -> torch.Tensor:
     return torch.remainder(a + math.pi, 2 * math.pi) - math.pi
 
 
-class UniformHemispherePolicy:
+class UniformHemispherePolicy(_Hemisphere):
     """``uniform_hemisphere``: the fixed evenly spaced schedule of :func:`uniform_hemisphere_schedule` for ``views``
-    views (default: the task's ``eval_views``), the same for every env, around each env's scene centre. Past the
+    views (default: the task's ``eval_views``), the same for every env, around each env's scene centre (radius: see
+    :class:`_Hemisphere`; the safe radius also keeps the moves between consecutive scheduled views clear). Past the
     budget it starts the schedule again.
 
-    With ``avoid_collisions`` (default), a scheduled view whose move would collide (the building reaches the
-    hemisphere there, or the straight path from the current pose cuts it) is replaced by the first free point, still
-    on the hemisphere and heading at the centre, of: its own meridian at the nearest elevations (steps of
-    ``avoid_step`` radians, higher first), then the meridian half-way (in azimuth) from the current position to it,
-    likewise. If none is free the scheduled view stands (and the simulator rejects it). The schedule advances
-    either way, so the episode keeps its V views."""
+    With ``avoid_collisions`` (default), a scheduled view whose move would come within the collision radius plus
+    ``standoff`` of the mesh (the first move, from the top-down start, or a building the box cannot hold a safe
+    hemisphere around) is replaced by the first free point, still on the hemisphere and heading at the centre, of:
+    its own meridian at the nearest elevations (steps of ``avoid_step`` radians, higher first), then the meridian
+    half-way (in azimuth) from the current position to it, likewise. If none is free the camera stays. The schedule
+    advances either way, so the episode keeps its V views."""
 
     name = "uniform_hemisphere"
 
-    def __init__(self, views: int | None = None, radius: float = HEMISPHERE_RADIUS, elevation_range=ELEVATION_RANGE,
-                 top_first: bool = False, avoid_collisions: bool = True, avoid_step: float = math.radians(5.0),
-                 seed: int = 0):
+    def __init__(self, views: int | None = None, radius: float | None = None, standoff: float = DEFAULT_STANDOFF,
+                 elevation_range=ELEVATION_RANGE, top_first: bool = False, avoid_collisions: bool = True,
+                 avoid_step: float = math.radians(5.0)):
+        super().__init__(radius, standoff, elevation_range)
         self.views = views
-        self.radius = float(radius)
-        self.elevation_range = elevation_range
         self.top_first = top_first
         self.avoid_collisions = avoid_collisions
         self.avoid_step = float(avoid_step)
@@ -317,24 +356,26 @@ class UniformHemispherePolicy:
         views = self.views or env.cfg.env.eval_views
         if not views:
             raise ValueError("uniform_hemisphere needs the view budget: pass views= or use an eval task (eval_views)")
-        self.center = scene_centers(env.sim)
         el, az = uniform_hemisphere_schedule(int(views), self.elevation_range, self.top_first)
+        self._reset_hemisphere(env, el, az, chords=True)
         dev = self.center.device
         self.elevation, self.azimuth = el.to(dev), az.to(dev)
         self.step = 0
         if self.avoid_collisions:
-            self.query = CollisionQuery.from_sim(env.sim)
             k = int(math.ceil((self._top - self.elevation_range[0]) / self.avoid_step))
             offs = [0.0] + [sgn * j * self.avoid_step for j in range(1, k + 1) for sgn in (1.0, -1.0)]
             self._offsets = torch.tensor(offs, dtype=torch.float32, device=dev)  # [C] elevation offsets, in order
             self._env_ids = torch.arange(len(self.center), device=dev).repeat_interleave(2 * len(offs))
 
     def act(self, env, obs) -> torch.Tensor:
+        from .safe_views import first_free_pose
+
         v = self.step % len(self.elevation)
         self.step += 1
         n = len(self.center)
         if not self.avoid_collisions:
-            return hemisphere_poses(self.center, self.radius, self.elevation[v].expand(n), self.azimuth[v].expand(n))
+            return hemisphere_poses(self.center, self.env_radius, self.elevation[v].expand(n),
+                                    self.azimuth[v].expand(n))
         c = len(self._offsets)
         # candidate meridians: the scheduled azimuth, then half-way from the current azimuth (the short way round)
         rel = env.sim.poses[:, :2] - self.center[:, :2]
@@ -344,8 +385,6 @@ class UniformHemispherePolicy:
         el = self.elevation[v] + self._offsets
         valid = ((el >= self.elevation_range[0] - 1e-6) & (el <= self._top)).repeat(2)  # [2C]
         el = el.clamp(self.elevation_range[0], self._top).expand(n, 2, c)
-        cand = hemisphere_poses(self.center[:, None, :], self.radius, el.reshape(n, 2 * c), az.reshape(n, 2 * c))
-        current = env.sim.poses[:, None, :3].expand(n, 2 * c, 3).reshape(-1, 3)
-        free = ~self.query(current, cand[..., :3].reshape(-1, 3), self._env_ids).view(n, 2 * c) & valid
-        first = torch.where(free.any(1), free.float().argmax(1), torch.zeros_like(free[:, 0], dtype=torch.long))
-        return cand[torch.arange(n, device=cand.device), first]
+        cand = hemisphere_poses(self.center[:, None, :], self.env_radius[:, None], el.reshape(n, 2 * c),
+                                az.reshape(n, 2 * c))
+        return first_free_pose(self.query, env.sim.poses, cand, self._env_ids, valid)
