@@ -20,7 +20,7 @@ import time
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    from gennbv_warp.policies import BASELINES
+    from gennbv_warp.policies import BASELINES, add_policy_args
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
@@ -43,7 +43,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--plot", default=None, metavar="FILE.png", help="write the coverage-vs-views curve there")
     p.add_argument("--compare", nargs="*", default=[], metavar="JSON",
                    help="earlier --json outputs whose curves join this one in --plot")
-    p.add_argument("--greedy_candidates", type=int, default=64, help="K candidate views per step for --policy greedy")
+    p.add_argument("--greedy_candidates", type=int, default=64,
+                   help="K candidate views per step for --policy greedy and info_gain")
+    add_policy_args(p)
     p.add_argument("--accuracy_voxel", type=float, default=0.05, help="voxel (m) of the scanned cloud for accuracy")
     p.add_argument("--no_progress", action="store_true", help="no progress bar")
     return p.parse_args(argv)
@@ -57,7 +59,7 @@ def main(argv=None) -> dict:
 
     from gennbv_warp.evaluate import (build_eval_task, evaluate, format_table, load_curves, plot_curves,
                                       seed_everything, write_json)
-    from gennbv_warp.policies import make_policy
+    from gennbv_warp.policies import cli_policy
     from gennbv_warp.scenes import load_scenes
 
     seed_everything(args.seed)
@@ -70,7 +72,7 @@ def main(argv=None) -> dict:
         policy = LearnedPolicy.from_checkpoint(args.checkpoint, args.device)
         task_cfg, task = policy.task_cfg, args.task or policy.task_name
     else:
-        policy = make_policy(args.policy, seed=args.seed, views=args.views, candidates=args.greedy_candidates)
+        policy = cli_policy(args.policy, args)
 
     scenes = load_scenes(args.scenes, count=args.num_scenes)
     env = build_eval_task(scenes, args.views, args.episodes, task, args.device, task_cfg=task_cfg)

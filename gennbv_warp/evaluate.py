@@ -43,6 +43,7 @@ class EvalResult:
         accuracy_cm: [N] chamfer accuracy, cm (NaN where nothing was scanned).
         collisions: [N] rejected (colliding) moves per episode.
         seconds: wall time of the episode loop (reset to last view, metrics included).
+        ms_per_step: wall time of the policy's own ``act`` (its planning) per view, milliseconds, for all envs.
     """
 
     policy: str
@@ -56,6 +57,7 @@ class EvalResult:
     accuracy_cm: np.ndarray
     collisions: np.ndarray
     seconds: float = 0.0
+    ms_per_step: float = float("nan")
     extra: dict = field(default_factory=dict)
 
     def per_scene(self) -> list[dict]:
@@ -100,7 +102,7 @@ class EvalResult:
         are fractions, accuracy in cm (``null`` where nothing was scanned)."""
         rows = self.per_scene()
         return _nan_to_none({"policy": self.policy, "checkpoint": self.checkpoint, "views": self.views,
-                             "scenes": rows, "mean": self.mean(rows)})
+                             "ms_per_step": self.ms_per_step, "scenes": rows, "mean": self.mean(rows)})
 
 
 def _nan_to_none(x):
@@ -149,8 +151,13 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
     scan_curves = torch.zeros(n, views, dtype=torch.float32)
     collisions = torch.zeros(n, dtype=torch.int64)
     bar = tqdm(range(views), desc=f"{policy.name} ({n} envs)", unit="view", disable=not progress, leave=True)
+    act_seconds = 0.0
     for v in bar:
+        t_act = time.perf_counter()
         poses = policy.act(env, obs)
+        if poses.is_cuda:
+            torch.cuda.synchronize(poses.device)
+        act_seconds += time.perf_counter() - t_act
         obs, _, _, _ = env.step(env.poses_to_actions(poses))
         curves[:, v] = sim.occupancy_coverage.detach().float().cpu()
         scan_curves[:, v] = sim.scanned_coverage.detach().float().cpu()
@@ -169,6 +176,7 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
         scan_curves=scan_curves.numpy().astype(np.float64),
         surface_coverage=sim.surface_coverage.detach().cpu().numpy().astype(np.float64),
         accuracy_cm=accuracy, collisions=collisions.numpy().astype(np.float64), seconds=seconds,
+        ms_per_step=1000.0 * act_seconds / max(views, 1),
     )
 
 
@@ -219,10 +227,10 @@ def format_comparison(results: Sequence[EvalResult]) -> str:
     """One row per policy: the means over scenes, and the evaluation time."""
     width = max(len(result_label(r)) for r in results)
     head = (f"{'policy':<{width}}  {'Mean AUC':>8}  {'FCR':>8}  {'AUC scan':>8}  {'FCR scan':>8}  {'surf.cov':>8}  "
-            f"{'Acc.(cm)':>8}  {'collisions':>10}  {'time (s)':>8}")
+            f"{'Acc.(cm)':>8}  {'collisions':>10}  {'time (s)':>8}  {'ms/step':>8}")
     lines = [head, "-" * len(head)]
     for r in results:
-        lines.append(f"{result_label(r):<{width}}  {_metrics_row(r.mean())}  {r.seconds:>8.1f}")
+        lines.append(f"{result_label(r):<{width}}  {_metrics_row(r.mean())}  {r.seconds:>8.1f}  {r.ms_per_step:>8.1f}")
     lines.append("Mean AUC / FCR: CR of the occupancy grid (the paper's text); scan: CR of the scanned cells (GenNBV's "
                  "released code, which gave the paper's numbers)")
     return "\n".join(lines)
@@ -308,7 +316,7 @@ def build_eval_task(scenes, views: int, episodes: int = 1, task: str | None = No
 
 
 def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
-    from gennbv_warp.policies import BASELINES, make_policy
+    from gennbv_warp.policies import BASELINES, add_policy_args, cli_policy
     from gennbv_warp.scenes import load_scenes
 
     p = argparse.ArgumentParser(prog="python -m gennbv_warp.evaluate", description=__doc__.split("\n\n")[0],
@@ -323,7 +331,8 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
     p.add_argument("--episodes", type=int, default=1)
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--greedy_candidates", type=int, default=64)
+    p.add_argument("--greedy_candidates", type=int, default=64, help="K candidates per step (greedy, info_gain)")
+    add_policy_args(p)
     p.add_argument("--out", default="eval_out", help="folder for <policy>.json and curves.png")
     p.add_argument("--per_scene", action="store_true", help="print the per-scene table of every policy")
     args = p.parse_args(argv)
@@ -337,7 +346,7 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
     for name in args.policies:
         if env is None:
             env = build_eval_task(scenes, args.views, args.episodes, args.task, args.device)
-        policy = make_policy(name, seed=args.seed, views=args.views, candidates=args.greedy_candidates)
+        policy = cli_policy(name, args)
         r = evaluate(env, policy, args.views)
         results.append(r)
         write_json(r, os.path.join(args.out, f"{name}.json"))

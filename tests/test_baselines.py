@@ -167,7 +167,7 @@ def test_policies_share_interface_and_are_seeded(block_task):
         outs = []
         for _ in range(2):
             obs = env.reset()
-            pol = make_policy(name, seed=7)
+            pol = make_policy(name, **({} if name == "uniform_hemisphere" else {"seed": 7}))
             assert isinstance(pol, NBVPolicy) and pol.name == name
             pol.reset(env)
             steps = []
@@ -186,13 +186,62 @@ def test_policies_share_interface_and_are_seeded(block_task):
         torch.testing.assert_close(outs[0], outs[1])  # same seed, same poses
         if name != "random":
             poses = outs[0].reshape(-1, 5)
-            c = center.repeat(4, 1)
-            torch.testing.assert_close((poses[:, :3] - c).norm(dim=-1), torch.full((12,), 9.0), atol=1e-4, rtol=0)
-            torch.testing.assert_close(poses[:, :3] + 9.0 * forward(poses), c, atol=1e-4, rtol=0)
+            c, r = center.repeat(4, 1), pol.env_radius.repeat(4)
+            torch.testing.assert_close((poses[:, :3] - c).norm(dim=-1), r, atol=1e-4, rtol=0)
+            torch.testing.assert_close(poses[:, :3] + r[:, None] * forward(poses), c, atol=1e-4, rtol=0)
         if name == "uniform_hemisphere":  # the first ring is the lowest: 10 degrees elevation
             assert torch.allclose(pol.elevation[:6], torch.full((6,), math.radians(10.0)))
     with pytest.raises(ValueError, match="unknown policy"):
         make_policy("nope")
+
+
+def test_make_policy_rejects_unknown_options():
+    from gennbv_warp.policies import BASELINES, CLI_OPTIONS, make_policy, policy_options
+
+    with pytest.raises(TypeError, match="takes no option candidatez"):
+        make_policy("greedy", candidatez=8)
+    with pytest.raises(TypeError, match="seed"):
+        make_policy("uniform_hemisphere", seed=0)  # it has no randomness
+    shared = {"seed": 3, "views": 30, "candidates": 8, "radius": None, "standoff": 0.25, "gain": "rear_side",
+              "travel_cost": None}
+    assert policy_options("uniform_hemisphere", shared) == {"views": 30, "standoff": 0.25}
+    assert policy_options("info_gain", shared) == {"seed": 3, "gain": "rear_side", "candidates": 8, "standoff": 0.25}
+    for name in BASELINES:  # every option the command line may pass is one the policy takes
+        pol = make_policy(name, **policy_options(name, shared))
+        assert pol.name.startswith(name) and set(CLI_OPTIONS[name]) >= set(policy_options(name, shared))
+    assert make_policy("info_gain", gain="rear_side").name == "info_gain (rear_side)"
+    assert make_policy("uniform_hemisphere", radius=9).name == "uniform_hemisphere (r = 9 m)"
+
+
+def area_uniform_pvalue(z: np.ndarray, elevation_range=B.ELEVATION_RANGE) -> float:
+    """KS p-value of heights z = sin(elevation) (unit sphere) against the uniform-in-area law on the band, under
+    which z is uniform on [sin(lo), sin(hi)] (Archimedes' hat-box theorem)."""
+    from scipy import stats
+
+    lo, hi = (math.sin(e) for e in elevation_range)
+    return float(stats.kstest(z, stats.uniform(loc=lo, scale=hi - lo).cdf).pvalue)
+
+
+def test_random_hemisphere_is_uniform_in_area(block_task):
+    from gennbv_warp.policies import make_policy
+
+    env = block_task
+    env.reset()
+    pol = make_policy("random_hemisphere", seed=11)
+    pol.reset(env)
+    poses = pol.sample(1000).reshape(-1, 5)  # 3 envs x 1000
+    r = pol.env_radius.repeat_interleave(1000)
+    z = (poses[:, 2] / r).double().numpy()
+    assert area_uniform_pvalue(z) > 0.01
+    # azimuth uniform on the circle too
+    from scipy import stats
+
+    az = torch.atan2(poses[:, 1], poses[:, 0]).double().numpy()
+    assert stats.kstest(az, stats.uniform(loc=-math.pi, scale=2 * math.pi).cdf).pvalue > 0.01
+    # the test tells an angle-uniform sampler apart (same seed, same count)
+    g = np.random.default_rng(11)
+    el = g.uniform(*B.ELEVATION_RANGE, size=len(z))
+    assert area_uniform_pvalue(np.sin(el)) < 1e-6
 
 
 def test_greedy_takes_best_candidate(block_task):
@@ -215,8 +264,8 @@ def test_greedy_takes_best_candidate(block_task):
 
 
 def test_uniform_hemisphere_steers_clear_of_a_wide_building():
-    """A 17 x 17 x 3 m block reaches the low ring (8.86 m out at 10 degrees): the scheduled low views collide, the
-    collision-aware policy moves them up their meridian, stays on the hemisphere, and is never rejected."""
+    """A 17 x 17 x 3 m block reaches the paper's fixed 9 m low ring (8.86 m out at 10 degrees): the scheduled views
+    collide, the collision-aware policy moves them up their meridian, stays on the hemisphere, and is never rejected."""
     from gennbv_warp.policies import make_policy
     from gennbv_warp.scenes import scene_from_trimesh
     from gennbv_warp.tasks import make_task
@@ -228,7 +277,7 @@ def test_uniform_hemisphere_steers_clear_of_a_wide_building():
     collisions = {}
     for avoid in (False, True):
         obs = env.reset()
-        pol = make_policy("uniform_hemisphere", views=12, avoid_collisions=avoid)
+        pol = make_policy("uniform_hemisphere", views=12, avoid_collisions=avoid, radius=9.0)
         pol.reset(env)
         count, lifted = 0, 0
         for v in range(12):

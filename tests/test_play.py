@@ -36,7 +36,8 @@ def _cache(tmp_path_factory, monkeypatch):
 
 
 def check_schema(d, policy, views, num_scenes):
-    assert set(d) == {"policy", "checkpoint", "views", "scenes", "mean"}
+    assert set(d) == {"policy", "checkpoint", "views", "ms_per_step", "scenes", "mean"}
+    assert d["ms_per_step"] > 0
     assert d["policy"] == policy and d["views"] == views and len(d["scenes"]) == num_scenes
     for s in d["scenes"]:
         assert set(s) == SCENE_KEYS
@@ -72,6 +73,7 @@ def test_baseline_end_to_end(mesh_dir, tmp_path, capsys):
             for s in (1, 1, 2)]
     for r in runs:
         check_schema(r, "random", 3, 2)
+        r.pop("ms_per_step")  # a wall time
     assert runs[0] == runs[1]
     assert runs[0]["scenes"][0]["coverage_curve"] != runs[2]["scenes"][0]["coverage_curve"]
     # --compare adds earlier runs to the plot

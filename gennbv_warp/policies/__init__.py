@@ -58,4 +58,28 @@ def policy_options(name: str, options: dict) -> dict:
     return {k: options[k] for k in CLI_OPTIONS[name] if options.get(k) is not None}
 
 
-__all__ = ["NBVPolicy", "BASELINES", "CLI_OPTIONS", "make_policy", "policy_options"]
+def add_policy_args(parser) -> None:
+    """The baselines' command-line options (``--hemisphere_radius --standoff --gain --travel_cost``), shared by
+    ``play.py`` and ``python -m gennbv_warp.evaluate``; each defaults to the policy's own default."""
+    parser.add_argument("--hemisphere_radius", type=float, default=None, metavar="M",
+                        help="fixed hemisphere radius (m) of random_hemisphere / uniform_hemisphere (default: per "
+                             "scene, the smallest safe one; 9 = the paper's)")
+    parser.add_argument("--standoff", type=float, default=None, metavar="M",
+                        help="metres beyond the collision radius that hemisphere, orbit and info_gain views and "
+                             "moves keep from the mesh (default 0.5)")
+    parser.add_argument("--gain", default=None, choices=["unobserved", "rear_side", "occlusion_aware"],
+                        help="info_gain's gain (default occlusion_aware)")
+    parser.add_argument("--travel_cost", type=float, default=None,
+                        help="info_gain: gain units subtracted per metre of travel (default 0)")
+
+
+def cli_policy(name: str, args) -> NBVPolicy:
+    """The baseline ``name`` built from a parsed command line (``seed``, ``views``, ``greedy_candidates`` and the
+    options of :func:`add_policy_args`), each policy taking only its own options (:data:`CLI_OPTIONS`)."""
+    shared = {"seed": args.seed, "views": args.views, "candidates": args.greedy_candidates,
+              "radius": args.hemisphere_radius, "standoff": args.standoff, "gain": args.gain,
+              "travel_cost": args.travel_cost}
+    return make_policy(name, **policy_options(name, shared))
+
+
+__all__ = ["NBVPolicy", "BASELINES", "CLI_OPTIONS", "make_policy", "policy_options", "add_policy_args", "cli_policy"]

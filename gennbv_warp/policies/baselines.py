@@ -265,6 +265,8 @@ class _Hemisphere:
         if radius is not None and radius <= 0.0:
             raise ValueError(f"{self.name}: radius must be > 0 metres (or None for the safe radius), got {radius}")
         self.radius = None if radius is None else float(radius)
+        if radius is not None:
+            self.name = f"{type(self).name} (r = {radius:g} m)"
         self.standoff = float(standoff)
         self.elevation_range = elevation_range
         self.unsafe = None

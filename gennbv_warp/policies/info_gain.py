@@ -95,6 +95,8 @@ class InfoGainPolicy(_Seeded):
         if candidates < 2:
             raise ValueError(f"info_gain: candidates must be >= 2, got {candidates}")
         self.gain, self.candidates, self.rays = gain, int(candidates), int(rays)
+        if gain != "occlusion_aware":
+            self.name = f"info_gain ({gain})"
         self.travel_cost, self.standoff = float(travel_cost), float(standoff)
         self.hemisphere = RandomHemispherePolicy(seed=seed + 1, standoff=standoff)
 
