@@ -291,9 +291,9 @@ class _Hemisphere:
 class RandomHemispherePolicy(_Seeded, _Hemisphere):
     """``random_hemisphere``: area-uniform points on the band ``elevation_range`` of the hemisphere around each env's
     scene centre (radius: see :class:`_Hemisphere`), heading at the centre. The simulator sweeps the camera along the
-    straight path between views, so a random jump across the hemisphere can cut through the building; samples whose
-    move comes within the collision radius plus ``standoff`` of the mesh are redrawn (on the hemisphere), in
-    bounded batched retries; an env with no free sample after them stays where it is."""
+    straight path between views, so a random jump across the hemisphere can cut through the building: each step draws
+    ``retries`` points at once and takes the first whose move keeps the collision radius plus ``standoff`` from the
+    mesh; an env with none free stays where it is."""
 
     name = "random_hemisphere"
 
@@ -305,7 +305,7 @@ class RandomHemispherePolicy(_Seeded, _Hemisphere):
 
     def reset(self, env) -> None:
         self._reset_hemisphere(env, *_band_views(self.elevation_range), chords=False)
-        self._env_ids = torch.arange(len(self.center), device=self.center.device)
+        self._env_ids = torch.arange(len(self.center), device=self.center.device).repeat_interleave(self.retries)
         self._gen(self.center.device)
 
     def sample(self, count: int = 1) -> torch.Tensor:
@@ -320,9 +320,7 @@ class RandomHemispherePolicy(_Seeded, _Hemisphere):
     def act(self, env, obs) -> torch.Tensor:
         from .safe_views import first_free_pose
 
-        cand = self.sample(self.retries)
-        ids = self._env_ids.repeat_interleave(self.retries)
-        return first_free_pose(self.query, env.sim.poses, cand, ids)
+        return first_free_pose(self.query, env.sim.poses, self.sample(self.retries), self._env_ids)
 
 
 def _wrap(a: torch.Tensor) -> torch.Tensor:
