@@ -35,7 +35,6 @@ from gennbv_warp.kernels import queries
 
 from .safe_views import DEFAULT_STANDOFF
 
-HEMISPHERE_RADIUS = 9.0  # metres: the paper's fixed radius (Appendix B), ``radius=9`` (default: per-env safe)
 ELEVATION_RANGE = (math.radians(10.0), math.radians(80.0))
 LAYOUTS = {30: (5, 6), 20: (4, 5)}  # views -> (rings, azimuths per ring), paper Appendix B
 
