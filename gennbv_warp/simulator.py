@@ -30,6 +30,17 @@ def _vec3(t) -> wp.vec3:
     return wp.vec3(*[float(x) for x in t])
 
 
+def grid_struct(cfg: SimCfg, l_occ: int = 0) -> Grid:
+    """The grid's geometry and log-odds rule as the kernels take it (``kernels.grid.Grid``); ``l_occ`` is the
+    occupied threshold in log-odds units (the simulator derives it from ``cfg.occ_threshold``)."""
+    g = Grid()
+    g.lo = _vec3(cfg.grid_lo)
+    g.cell = _vec3((np.asarray(cfg.grid_hi, np.float64) - np.asarray(cfg.grid_lo, np.float64)) / cfg.grid_res)
+    g.res, g.c_free, g.c_occ = int(cfg.grid_res), int(cfg.c_free), int(cfg.c_occ)
+    g.l_min, g.l_max, g.l_occ = int(cfg.l_min), int(cfg.l_max), int(l_occ)
+    return g
+
+
 class Simulator:
     """N environments, each a placed scene of the pool with its own camera, frames, grid and coverage.
 
@@ -71,7 +82,7 @@ class Simulator:
         self._rays_res = cfg.rays_res()
         p = cfg.occ_threshold
         self._l_occ = int(math.floor(math.log(p / (1.0 - p)) / cfg.logodds_unit + 1e-9))
-        self._grid = self._grid_struct(cfg, self._l_occ)
+        self._grid = grid_struct(cfg, self._l_occ)
 
         self._per_env: dict[str, wp.array] = {}
         f32, i32 = wp.float32, wp.int32
@@ -138,15 +149,6 @@ class Simulator:
         self.reset()
 
     # ------------------------------------------------------------------ buffers and launches
-    @staticmethod
-    def _grid_struct(cfg: SimCfg, l_occ: int) -> Grid:
-        g = Grid()
-        g.lo = _vec3(cfg.grid_lo)
-        g.cell = _vec3((np.asarray(cfg.grid_hi, np.float64) - np.asarray(cfg.grid_lo, np.float64)) / cfg.grid_res)
-        g.res, g.c_free, g.c_occ = int(cfg.grid_res), int(cfg.c_free), int(cfg.c_occ)
-        g.l_min, g.l_max, g.l_occ = int(cfg.l_min), int(cfg.l_max), int(l_occ)
-        return g
-
     def _kernel_args(self) -> None:
         """The kernels' argument structs over the buffers (the optional outputs off until set)."""
         cfg, dev = self.cfg, self.device

@@ -37,7 +37,8 @@ def _cache(tmp_path_factory, monkeypatch):
 
 
 def check_schema(d, policy, views, num_scenes):
-    assert set(d) == {"policy", "checkpoint", "views", "scenes", "mean"}
+    assert set(d) == {"policy", "checkpoint", "views", "ms_per_step", "scenes", "mean"}
+    assert d["ms_per_step"] > 0
     assert d["policy"] == policy and d["views"] == views and len(d["scenes"]) == num_scenes
     for s in d["scenes"]:
         assert set(s) == SCENE_KEYS
@@ -73,6 +74,7 @@ def test_baseline_end_to_end(mesh_dir, tmp_path, capsys):
             for s in (1, 1, 2)]
     for r in runs:
         check_schema(r, "random", 3, 2)
+        r.pop("ms_per_step")  # a wall time
     assert runs[0] == runs[1]
     assert runs[0]["scenes"][0]["coverage_curve"] != runs[2]["scenes"][0]["coverage_curve"]
     # --compare adds earlier runs to the plot
@@ -129,7 +131,7 @@ def test_evaluate_without_views_takes_the_tasks_budget(mesh_dir):
     from gennbv_warp.scenes import load_scenes
 
     env = build_eval_task(load_scenes(mesh_dir, count=1), views=2)
-    result = evaluate(env, make_policy("random", seed=0, views=2), progress=False)
+    result = evaluate(env, make_policy("random", seed=0), progress=False)
     assert result.views == 2 and result.curves.shape == (1, 2)
 
 

@@ -1,35 +1,85 @@
-"""NBV policies: the paper's baselines, a greedy reference and the learned actor-critic.
+"""NBV policies: the paper's baselines, classical planners, a greedy reference and the learned actor-critic.
 
-``make_policy(name, **kw)`` builds a baseline by name (``random``, ``random_hemisphere``, ``uniform_hemisphere``,
-``greedy``); the learned policy comes from ``LearnedPolicy.from_checkpoint(path, device)``.
+``make_policy(name, **kw)`` builds a baseline by name (:data:`BASELINES`); the learned policy comes from
+``LearnedPolicy.from_checkpoint(path, device)``. A command line holding one shared option set picks each policy's
+own options with :func:`policy_options`.
 """
 
 from __future__ import annotations
 
 from .base import NBVPolicy
 
-BASELINES = ("random", "random_hemisphere", "uniform_hemisphere", "greedy")
+BASELINES = ("random", "random_hemisphere", "uniform_hemisphere", "orbit", "info_gain", "greedy")
+
+# the command-line options each baseline takes (keyword names of its constructor)
+CLI_OPTIONS = {
+    "random": ("seed",),
+    "random_hemisphere": ("seed", "radius", "standoff"),
+    "uniform_hemisphere": ("views", "radius", "standoff"),
+    "orbit": ("views", "standoff"),
+    "info_gain": ("seed", "gain", "candidates", "travel_cost", "standoff"),
+    "greedy": ("seed", "candidates"),
+}
+
+
+def _classes() -> dict:
+    from .baselines import RandomHemispherePolicy, RandomPolicy, UniformHemispherePolicy
+    from .greedy import GreedyPolicy
+    from .info_gain import InfoGainPolicy
+    from .orbit import OrbitPolicy
+
+    return {"random": RandomPolicy, "random_hemisphere": RandomHemispherePolicy,
+            "uniform_hemisphere": UniformHemispherePolicy, "orbit": OrbitPolicy, "info_gain": InfoGainPolicy,
+            "greedy": GreedyPolicy}
 
 
 def make_policy(name: str, **kw) -> NBVPolicy:
     """The baseline ``name`` (one of :data:`BASELINES`) built with its keyword arguments (e.g. ``seed``, ``views``,
-    ``candidates``). Unknown keywords for that policy are ignored, so one set of command-line options serves all."""
+    ``candidates``). A keyword the policy does not take is an error."""
     import inspect
 
-    from .baselines import RandomHemispherePolicy, RandomPolicy, UniformHemispherePolicy
-    from .greedy import GreedyPolicy
-
-    classes = {
-        "random": RandomPolicy,
-        "random_hemisphere": RandomHemispherePolicy,
-        "uniform_hemisphere": UniformHemispherePolicy,
-        "greedy": GreedyPolicy,
-    }
+    classes = _classes()
     if name not in classes:
         raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(BASELINES)} or pass a checkpoint")
     cls = classes[name]
     params = inspect.signature(cls.__init__).parameters
-    return cls(**{k: v for k, v in kw.items() if k in params})
+    unknown = sorted(k for k in kw if k not in params or k == "self")
+    if unknown:
+        raise TypeError(f"policy {name!r} takes no option {', '.join(unknown)}; it takes "
+                        f"{', '.join(p for p in params if p != 'self')}")
+    return cls(**kw)
 
 
-__all__ = ["NBVPolicy", "BASELINES", "make_policy"]
+def policy_options(name: str, options: dict) -> dict:
+    """The entries of a command line's shared ``options`` that baseline ``name`` takes (:data:`CLI_OPTIONS`), with
+    ``None`` values (an option left unset) dropped so that the policy's default applies."""
+    if name not in CLI_OPTIONS:
+        raise ValueError(f"unknown policy {name!r}; choose one of {', '.join(BASELINES)} or pass a checkpoint")
+    return {k: options[k] for k in CLI_OPTIONS[name] if options.get(k) is not None}
+
+
+def add_policy_args(parser) -> None:
+    """The baselines' command-line options (``--hemisphere_radius --standoff --gain --travel_cost``), shared by
+    ``play.py`` and ``python -m gennbv_warp.evaluate``; each defaults to the policy's own default."""
+    parser.add_argument("--hemisphere_radius", type=float, default=None, metavar="M",
+                        help="fixed hemisphere radius (m) of random_hemisphere / uniform_hemisphere (default: per "
+                             "scene, the smallest safe one; 9 = the paper's)")
+    parser.add_argument("--standoff", type=float, default=None, metavar="M",
+                        help="metres beyond the collision radius that hemisphere, orbit and info_gain views and "
+                             "moves keep from the mesh (default 0.5)")
+    parser.add_argument("--gain", default=None, choices=["unobserved", "rear_side", "occlusion_aware"],
+                        help="info_gain's gain (default occlusion_aware)")
+    parser.add_argument("--travel_cost", type=float, default=None,
+                        help="info_gain: gain units subtracted per metre of travel (default 0)")
+
+
+def cli_policy(name: str, args) -> NBVPolicy:
+    """The baseline ``name`` built from a parsed command line (``seed``, ``views``, ``greedy_candidates`` and the
+    options of :func:`add_policy_args`), each policy taking only its own options (:data:`CLI_OPTIONS`)."""
+    shared = {"seed": args.seed, "views": args.views, "candidates": args.greedy_candidates,
+              "radius": args.hemisphere_radius, "standoff": args.standoff, "gain": args.gain,
+              "travel_cost": args.travel_cost}
+    return make_policy(name, **policy_options(name, shared))
+
+
+__all__ = ["NBVPolicy", "BASELINES", "CLI_OPTIONS", "make_policy", "policy_options", "add_policy_args", "cli_policy"]
