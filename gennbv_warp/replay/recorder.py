@@ -1,21 +1,25 @@
-"""Rerun recordings of NBV episodes (rerun-sdk >= 0.41).
+"""The recorder: logs NBV episodes of a simulator to a rerun recording (rerun-sdk >= 0.46).
 
 One recording holds, for each recorded env ``n`` (only those asked for, to keep it cheap), on the timeline ``view``
 (0 is the fixed reset view, then one step per chosen view):
 
 | entity | archetype | content |
 | --- | --- | --- |
+| ``/`` | ViewCoordinates (static) | the world is right-handed, z up |
 | ``env_n/mesh`` | Mesh3D (static) | the scene mesh in the world, faces coloured by albedo |
-| ``env_n/camera`` | Transform3D + Pinhole | the camera pose and intrinsics (the frustum) |
+| ``env_n/camera`` | Transform3D + Pinhole (static) | the camera pose and intrinsics (the frustum) |
 | ``env_n/camera/depth`` | DepthImage | depth along the optical axis, metres (misses are 0, i.e. invalid) |
-| ``env_n/camera/gray`` | Image | the grayscale image |
+| ``env_n/camera/gray`` | Image | the grayscale image (misses, the sky, are 0: the simulator renders no ground) |
 | ``env_n/trajectory`` | LineStrips3D | camera positions so far |
 | ``env_n/occupancy/occupied`` | Boxes3D | occupied grid cells (orange) |
-| ``env_n/occupancy/free`` | Boxes3D | free grid cells (translucent blue) |
+| ``env_n/occupancy/free`` | Boxes3D | free grid cells (translucent blue; the blueprint hides them) |
 | ``env_n/scan`` | Points3D | the accumulated scanned points (world, voxel-downsampled) |
 | ``curves/env_n/coverage`` | Scalars | coverage ratio (CR of the occupancy grid) |
 | ``curves/env_n/scanned_coverage`` | Scalars | scanned CR (GenNBV's released code) |
 | ``curves/env_n/surface_coverage`` | Scalars | fine surface coverage |
+
+The recording carries its blueprint (:func:`~gennbv_warp.replay.blueprint.replay_blueprint`), so ``rerun FILE`` and
+the web viewer open on the layout built for it.
 """
 
 from __future__ import annotations
@@ -28,10 +32,18 @@ import rerun as rr
 import torch
 
 from gennbv_warp.metrics import ScanAccumulator
+from gennbv_warp.replay.blueprint import TIMELINE, curves_root, env_root, replay_blueprint
 
-TIMELINE = "view"
 OCCUPIED_RGBA = (255, 140, 30, 255)
 FREE_RGBA = (80, 160, 255, 40)
+TRAJECTORY_RGBA = (230, 40, 200, 255)
+FRUSTUM_DEPTH = 1.5  # metres from the camera to the drawn image plane
+CELL_EDGE_RADIUS = 0.01  # metres: thin cell edges, the house shows between them  # metres from the camera to the drawn image plane
+CURVES = {  # curve entity -> (legend, colour)
+    "coverage": ("CR (occupancy)", (255, 140, 30)),
+    "scanned_coverage": ("CR (scanned)", (80, 160, 255)),
+    "surface_coverage": ("surface coverage", (120, 200, 90)),
+}
 
 
 def camera_axes(pose: np.ndarray) -> np.ndarray:
@@ -87,7 +99,11 @@ class ReplayRecorder:
             self.rec.spawn()
         cfg = sim.cfg
         self.res, self.far = int(cfg.res), float(cfg.far)
-        self.fov = math.radians(float(cfg.fov_deg))
+        # focal length in pixels of the simulator's square pinhole (vertical = horizontal FOV); rerun's
+        # Pinhole(fov_y=, aspect_ratio=) would describe a 1 x 1 pixel image and ignore `resolution`
+        focal = 0.5 * self.res / math.tan(0.5 * math.radians(float(cfg.fov_deg)))
+        self.pinhole = rr.Pinhole(focal_length=focal, width=self.res, height=self.res, camera_xyz=rr.ViewCoordinates.RDF,
+                                  image_plane_distance=FRUSTUM_DEPTH)
         self.grid_lo, self.grid_hi = _vec3(cfg.grid_lo), _vec3(cfg.grid_hi)
         self.grid_res = int(cfg.grid_res)
         self.cell = (self.grid_hi - self.grid_lo) / self.grid_res
@@ -96,24 +112,37 @@ class ReplayRecorder:
         sel = self.env_ids
         self.scan = ScanAccumulator(np.zeros((len(sel), 3)), np.zeros(len(sel)), np.ones(len(sel)), voxel=scan_voxel)
         self.trajectory: list[list[np.ndarray]] = [[] for _ in sel]
-        self._log_meshes()
+        # depth colours span the world box's diagonal, the same at every view (misses are 0 and not drawn)
+        self.depth_range = (0.0, float(np.linalg.norm(self.grid_hi - self.grid_lo)))
+        self._log_static()
 
-    def _log_meshes(self) -> None:
+    def _log_static(self) -> None:
+        """The blueprint, the world's up axis, the camera intrinsics, the meshes and the curves' legends."""
         scene_ids = self.sim.scene_ids.detach().cpu().numpy()
-        for n in self.env_ids:
-            sc = self.scenes[int(scene_ids[n])]
+        scenes = [self.scenes[int(scene_ids[n])] for n in self.env_ids]
+        centres = [self._t[n] + [0.0, 0.0, 0.5 * self._scale[n] * float(np.max(sc.vertices[:, 2]))]
+                   for n, sc in zip(self.env_ids, scenes)]
+        self.rec.send_blueprint(replay_blueprint(self.env_ids, centres))
+        self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for n, sc in zip(self.env_ids, scenes):
+            self.rec.log(f"{env_root(n)}/camera", self.pinhole, static=True)
             v = _transform_vertices(sc.vertices, self._t[n], float(self._yaw[n]), float(self._scale[n]))
             tri = v[np.asarray(sc.faces).reshape(-1)]  # unshared vertices, so faces keep their own albedo
             grey = np.repeat(np.clip(np.asarray(sc.face_albedo) * 255.0, 0, 255).astype(np.uint8), 3)
             colors = np.repeat(grey[:, None], 3, axis=1)
-            self.rec.log(f"env_{n}/mesh", rr.Mesh3D(vertex_positions=tri,
-                                                     triangle_indices=np.arange(len(tri), dtype=np.uint32).reshape(-1, 3),
-                                                     vertex_colors=colors), static=True)
+            self.rec.log(f"{env_root(n)}/mesh", rr.Mesh3D(
+                vertex_positions=tri, triangle_indices=np.arange(len(tri), dtype=np.uint32).reshape(-1, 3),
+                vertex_colors=colors), static=True)
+            for curve, (label, rgb) in CURVES.items():
+                self.rec.log(f"{curves_root(n)}/{curve}", rr.SeriesLines(names=label, colors=rgb, widths=2.0),
+                             static=True)
 
-    def _cells(self, mask: torch.Tensor):
+    def _log_cells(self, entity: str, mask: torch.Tensor, rgba) -> None:
+        """Boxes at the grid cells where ``mask`` [R, R, R] (z, y, x) is true."""
         kji = torch.nonzero(mask).cpu().numpy()
-        centres = self.grid_lo + (kji[:, ::-1] + 0.5) * self.cell
-        return centres.astype(np.float32)
+        centres = (self.grid_lo + (kji[:, ::-1] + 0.5) * self.cell).astype(np.float32)
+        self.rec.log(entity, rr.Boxes3D(centers=centres, half_sizes=np.broadcast_to(self.cell / 2, centres.shape),
+                                        colors=rgba, radii=CELL_EDGE_RADIUS))
 
     def log_view(self, view: int) -> None:
         """Log the current state of the recorded envs at ``view`` on the ``view`` timeline."""
@@ -130,26 +159,21 @@ class ReplayRecorder:
         scov = sim.surface_coverage[ids].cpu().numpy()
         self.rec.set_time(TIMELINE, sequence=int(view))
         for k, n in enumerate(self.env_ids):
-            root = f"env_{n}"
+            root = env_root(n)
             pos = poses[k, :3]
             self.trajectory[k].append(pos.copy())
             self.rec.log(f"{root}/camera", rr.Transform3D(translation=pos, mat3x3=camera_axes(poses[k])))
-            self.rec.log(f"{root}/camera", rr.Pinhole(fov_y=self.fov, aspect_ratio=1.0, resolution=[self.res, self.res],
-                                                      camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=1.0))
-            self.rec.log(f"{root}/camera/depth", rr.DepthImage(depth_np[k], meter=1.0))
+            self.rec.log(f"{root}/camera/depth", rr.DepthImage(depth_np[k], meter=1.0, colormap="turbo",
+                                                               depth_range=self.depth_range))
             self.rec.log(f"{root}/camera/gray", rr.Image(gray[k], color_model="L"))
-            self.rec.log(f"{root}/trajectory", rr.LineStrips3D([np.stack(self.trajectory[k])]))
-            occ = self._cells(vclass[k] == 2)
-            self.rec.log(f"{root}/occupancy/occupied", rr.Boxes3D(centers=occ, half_sizes=np.broadcast_to(
-                self.cell / 2, occ.shape), colors=OCCUPIED_RGBA))
+            self.rec.log(f"{root}/trajectory", rr.LineStrips3D([np.stack(self.trajectory[k])], colors=TRAJECTORY_RGBA,
+                                                              radii=0.06))
+            self._log_cells(f"{root}/occupancy/occupied", vclass[k] == 2, OCCUPIED_RGBA)
             if self.free_voxels:
-                free = self._cells(vclass[k] == 1)
-                self.rec.log(f"{root}/occupancy/free", rr.Boxes3D(centers=free, half_sizes=np.broadcast_to(
-                    self.cell / 2, free.shape), colors=FREE_RGBA))
+                self._log_cells(f"{root}/occupancy/free", vclass[k] == 1, FREE_RGBA)
             self.rec.log(f"{root}/scan", rr.Points3D(self.scan.points(k).astype(np.float32), radii=0.03))
-            self.rec.log(f"curves/{root}/coverage", rr.Scalars(float(cov[k])))
-            self.rec.log(f"curves/{root}/scanned_coverage", rr.Scalars(float(scan_cov[k])))
-            self.rec.log(f"curves/{root}/surface_coverage", rr.Scalars(float(scov[k])))
+            for curve, values in (("coverage", cov), ("scanned_coverage", scan_cov), ("surface_coverage", scov)):
+                self.rec.log(f"{curves_root(n)}/{curve}", rr.Scalars(float(values[k])))
 
     def close(self) -> None:
         """Flush everything to the file or viewer."""

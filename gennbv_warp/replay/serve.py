@@ -1,0 +1,42 @@
+"""Serve a recording to a browser: rerun's web viewer and its gRPC server, both bound to 127.0.0.1.
+
+For machines without a display, where ``rerun FILE`` cannot open a window. rerun's Python ``serve_grpc`` /
+``serve_web_viewer`` listen on every interface, so this runs rerun's own command line, which takes ``--bind``.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from urllib.parse import quote
+
+HOST = "127.0.0.1"
+WEB_PORT = 9090  # rerun's defaults
+GRPC_PORT = 9876
+
+
+def viewer_url(web_port: int = WEB_PORT, grpc_port: int = GRPC_PORT) -> str:
+    """The page of the web viewer, pointed at the gRPC server that holds the recording."""
+    return f"http://{HOST}:{web_port}/?url={quote(f'rerun+http://{HOST}:{grpc_port}/proxy', safe='')}"
+
+
+def serve_command(path: str, web_port: int = WEB_PORT, grpc_port: int = GRPC_PORT) -> list[str]:
+    """``rerun --serve-web`` of the recording at ``path`` on 127.0.0.1."""
+    return [sys.executable, "-m", "rerun", "--serve-web", "--bind", HOST, "--web-viewer-port", str(web_port),
+            "--port", str(grpc_port), path]
+
+
+def serve_web(path: str, web_port: int = WEB_PORT, grpc_port: int = GRPC_PORT) -> None:
+    """Serve the recording at ``path`` in rerun's web viewer until Ctrl-C; prints the URL to open."""
+    if not os.path.isfile(path):
+        raise ValueError(f"serve_web: no recording at {path}")
+    print(f"serving {path} at {viewer_url(web_port, grpc_port)} (Ctrl-C to stop; from another machine forward both "
+          f"ports: ssh -L {web_port}:{HOST}:{web_port} -L {grpc_port}:{HOST}:{grpc_port})", flush=True)
+    try:
+        code = subprocess.run(serve_command(path, web_port, grpc_port)).returncode
+    except KeyboardInterrupt:
+        return
+    if code not in (0, -2, 130):  # 0: a clean exit; -2, 130: stopped by Ctrl-C
+        raise RuntimeError(f"serve_web: rerun --serve-web exited with code {code} (is port {web_port} or "
+                           f"{grpc_port} taken?)")
