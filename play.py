@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 import time
 
 
@@ -39,6 +40,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     rec = p.add_mutually_exclusive_group()
     rec.add_argument("--rrd", default=None, metavar="FILE", help="write a rerun recording there")
     rec.add_argument("--spawn", action="store_true", help="open the rerun viewer and stream the recording")
+    p.add_argument("--serve", action="store_true", help="then serve the recording (--rrd, or a temporary file) in "
+                   "rerun's web viewer on 127.0.0.1, for machines without a display; Ctrl-C stops it")
     p.add_argument("--record_envs", type=int, nargs="+", default=[0], help="envs logged to rerun")
     p.add_argument("--plot", default=None, metavar="FILE.png", help="write the coverage-vs-views curve there")
     p.add_argument("--compare", nargs="*", default=[], metavar="JSON",
@@ -75,6 +78,10 @@ def main(argv=None) -> dict:
     scenes = load_scenes(args.scenes, count=args.num_scenes)
     env = build_eval_task(scenes, args.views, args.episodes, task, args.device, task_cfg=task_cfg)
     recorder = None
+    if args.serve:
+        if args.spawn:
+            sys.exit("play.py: --serve and --spawn exclude each other")
+        args.rrd = args.rrd or os.path.join(tempfile.mkdtemp(prefix="gennbv_replay_"), "episode.rrd")
     if args.rrd or args.spawn:
         from gennbv_warp.replay import ReplayRecorder
 
@@ -104,7 +111,11 @@ def main(argv=None) -> dict:
         plot_curves(curves, args.plot, title=f"{args.scenes}, {args.views} views", scan_curves=scans)
         print(f"wrote {args.plot}")
     if args.rrd:
-        print(f"wrote {args.rrd} (open with: rerun {args.rrd})")
+        print(f"wrote {args.rrd} (open with: rerun {args.rrd}; without a display: rerun --serve-web {args.rrd})")
+    if args.serve:
+        from gennbv_warp.replay import serve_web
+
+        serve_web(args.rrd)
     return result.to_json()
 
 
