@@ -166,12 +166,12 @@ def test_blueprint_views_and_hidden_free_voxels(episode):
     rows = {}
     for c in episode["blueprint"]:
         rb = c.to_record_batch()
-        rows.setdefault(c.entity_path, {}).update({n: rb.column(n).to_pylist()[-1] for n in rb.schema.names if ":" in n})
+        columns = [n for n in rb.schema.names if ":" in n]  # components, not the row ids and log times
+        rows.setdefault(c.entity_path, {}).update({n: rb.column(n).to_pylist()[-1] for n in columns})
     views = {p: r for p, r in rows.items() if "ViewBlueprint:class_identifier" in r}
     kinds = sorted((r["ViewBlueprint:class_identifier"][0], r["ViewBlueprint:space_origin"][0]) for r in views.values())
-    assert kinds == sorted([("3D", "/"), ("2D", "/env_0/camera"), ("2D", "/env_0/camera"), ("TimeSeries", "/curves/env_0"),
-                            ("3D", "/"), ("2D", "/env_2/camera"), ("2D", "/env_2/camera"),
-                            ("TimeSeries", "/curves/env_2")])
+    assert kinds == sorted(kind for n in (0, 2) for kind in (
+        ("3D", "/"), ("2D", f"/env_{n}/camera"), ("2D", f"/env_{n}/camera"), ("TimeSeries", f"/curves/env_{n}")))
     scene = next(p for p, r in views.items() if r["ViewBlueprint:space_origin"] == ["/"]
                  and "env 2" in r["ViewBlueprint:display_name"][0])
     query = rows[f"{scene}/ViewContents"]["ViewContents:query"]

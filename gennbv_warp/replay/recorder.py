@@ -38,7 +38,7 @@ OCCUPIED_RGBA = (255, 140, 30, 255)
 FREE_RGBA = (80, 160, 255, 40)
 TRAJECTORY_RGBA = (230, 40, 200, 255)
 FRUSTUM_DEPTH = 1.5  # metres from the camera to the drawn image plane
-CELL_EDGE_RADIUS = 0.01  # metres: thin cell edges, the house shows between them  # metres from the camera to the drawn image plane
+CELL_EDGE_RADIUS = 0.01  # metres: thin cell edges, the house shows between them
 CURVES = {  # curve entity -> (legend, colour)
     "coverage": ("CR (occupancy)", (255, 140, 30)),
     "scanned_coverage": ("CR (scanned)", (80, 160, 255)),
@@ -102,8 +102,8 @@ class ReplayRecorder:
         # focal length in pixels of the simulator's square pinhole (vertical = horizontal FOV); rerun's
         # Pinhole(fov_y=, aspect_ratio=) would describe a 1 x 1 pixel image and ignore `resolution`
         focal = 0.5 * self.res / math.tan(0.5 * math.radians(float(cfg.fov_deg)))
-        self.pinhole = rr.Pinhole(focal_length=focal, width=self.res, height=self.res, camera_xyz=rr.ViewCoordinates.RDF,
-                                  image_plane_distance=FRUSTUM_DEPTH)
+        self.pinhole = rr.Pinhole(focal_length=focal, width=self.res, height=self.res,
+                                  camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=FRUSTUM_DEPTH)
         self.grid_lo, self.grid_hi = _vec3(cfg.grid_lo), _vec3(cfg.grid_hi)
         self.grid_res = int(cfg.grid_res)
         self.cell = (self.grid_hi - self.grid_lo) / self.grid_res
