@@ -34,7 +34,7 @@ import warp as wp
 from gennbv_warp.kernels import collision, queries
 from gennbv_warp.kernels.placement import env_placement
 
-from .safe_views import DEFAULT_STANDOFF
+from .safe_views import DEFAULT_STANDOFF, footprint_centers
 
 ELEVATION_RANGE = (math.radians(10.0), math.radians(80.0))
 LAYOUTS = {30: (5, 6), 20: (4, 5)}  # views -> (rings, azimuths per ring), paper Appendix B
@@ -202,9 +202,12 @@ def sim_mesh_ids(sim) -> wp.array:
 
 
 def scene_centers(sim) -> torch.Tensor:
-    """[N, 3] world position of each env's scene origin (the centre of its footprint on the ground)."""
-    t, _, _ = env_transforms(sim)
-    return t.float()
+    """[N, 3] world position of the centre of each env's scene footprint on the ground (the env's transform applied
+    to ``footprint_centers``)."""
+    t, yaw, scale = env_transforms(sim)
+    c = footprint_centers(sim.scenes).to(t.device)[sim.scene_ids.long()] * scale.float()[:, None]
+    cos, sin = torch.cos(yaw.float()), torch.sin(yaw.float())
+    return torch.stack([cos * c[:, 0] - sin * c[:, 1], sin * c[:, 0] + cos * c[:, 1], c[:, 2]], 1) + t.float()
 
 
 # ----------------------------------------------------------------------------------------------------------------------

@@ -30,13 +30,21 @@ def clearance_query(sim, standoff: float):
     return q
 
 
+def footprint_centers(scenes) -> torch.Tensor:
+    """[S, 3] the centre of each scene's bounding box in x, y, on the ground (z = 0), in its scene frame: the origin
+    for fitted scenes, off it for the off-centre structures."""
+    return torch.tensor([[float(b[0, 0] + b[1, 0]) / 2, float(b[0, 1] + b[1, 1]) / 2, 0.0]
+                         for b in (sc.bounds for sc in scenes)], dtype=torch.float32)
+
+
 def scene_extents(sim) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """(footprint radius [N], height [N], bounding radius [N]) in world metres of each env's scene: the largest
-    horizontal distance of a mesh vertex from the scene origin (the footprint centre), the highest vertex and the
-    largest distance of a vertex from the origin, all times the env's scale."""
+    horizontal distance of a mesh vertex from the footprint centre (``footprint_centers``), the highest
+    vertex and the largest distance of a vertex from that centre, all times the env's scale."""
+    centers = footprint_centers(sim.scenes).numpy()
     per_scene = torch.tensor([[float((v[:, :2] ** 2).sum(1).max() ** 0.5), float(v[:, 2].max()),
-                               float((v ** 2).sum(1).max() ** 0.5)] for v in (sc.vertices for sc in sim.scenes)],
-                             dtype=torch.float32)
+                               float((v ** 2).sum(1).max() ** 0.5)]
+                              for v in (sc.vertices - c for sc, c in zip(sim.scenes, centers))], dtype=torch.float32)
     per_env = per_scene.to(sim.scene_ids.device)[sim.scene_ids.long()] * sim.env_scale.float()[:, None]
     return per_env[:, 0], per_env[:, 1], per_env[:, 2]
 
