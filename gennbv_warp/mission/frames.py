@@ -96,26 +96,14 @@ def mesh_frame(path: str | Path, scene, up: str = "auto", meters_per_unit: float
                heading_deg: float = 0.0):
     """The :class:`MeshFrame` of ``scene`` loaded from ``path``, and the file's mesh in the z-up frame (file units).
 
-    The loader's fit is recomputed from the file (``read_mesh`` + ``fit_transform`` with the scene's ``fit``), the
-    same numbers the loader used. ``meters_per_unit`` None: what the file says (USD), else 1 (glTF is metres)."""
-    read_mesh, fit_transform = _scene_api()
-    mesh, _, info = read_mesh(path, scene.meta.get("up", up))
-    fit = scene.meta.get("fit")
-    s, t = fit_transform(np.asarray(mesh.vertices, np.float64), fit)
-    if fit is None:  # the loader scaled the file into metres before recentring it
-        s, t = s * info["meters_per_unit"], t * info["meters_per_unit"]
+    The fit is the loader's own record, ``scene.meta["file_to_scene"]`` (scene = scale * z-up(file) + shift).
+    ``meters_per_unit`` None: what the file says (USD), else 1 (glTF is metres)."""
+    from gennbv_warp.scenes import read_mesh
+
+    fit = scene.meta["file_to_scene"]
+    mesh, _, info = read_mesh(path, fit["up"])
     mpu = float(info["meters_per_unit"] if meters_per_unit is None else meters_per_unit)
-    return MeshFrame(info["up"], float(s), np.asarray(t, np.float64), mpu, float(heading_deg)), mesh
-
-
-def _scene_api():
-    """``read_mesh`` and ``fit_transform``: from the scenes package where it exports them, else from its modules."""
-    try:
-        from gennbv_warp.scenes import fit_transform, read_mesh
-    except ImportError:
-        from gennbv_warp.scenes.houses import fit_transform
-        from gennbv_warp.scenes.loaders import read_mesh
-    return read_mesh, fit_transform
+    return MeshFrame(fit["up"], float(fit["scale"]), np.asarray(fit["shift"], np.float64), mpu, float(heading_deg)), mesh
 
 
 def world_to_scene(p: np.ndarray, translation: np.ndarray, yaw: float, scale: float) -> np.ndarray:

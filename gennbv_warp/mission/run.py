@@ -99,7 +99,7 @@ class PoseLog:
 
 
 def _policy(cfg: MissionCfg):
-    from gennbv_warp.policies import make_policy
+    from gennbv_warp.policies import make_policy, policy_options
 
     if cfg.checkpoint:
         from gennbv_warp.policies.learned import LearnedPolicy
@@ -108,7 +108,8 @@ def _policy(cfg: MissionCfg):
             raise MissionError(f"--checkpoint {cfg.checkpoint}: no such file")
         p = LearnedPolicy.from_checkpoint(cfg.checkpoint, cfg.device)
         return p, p.task_name, p.task_cfg
-    return make_policy(cfg.policy, seed=cfg.seed, views=cfg.views, candidates=cfg.greedy_candidates), None, None
+    shared = {"seed": cfg.seed, "views": cfg.views, "candidates": cfg.greedy_candidates}
+    return make_policy(cfg.policy, **policy_options(cfg.policy, shared)), None, None
 
 
 def plan_views(env, policy, views: int, progress: bool) -> tuple[np.ndarray, int]:
