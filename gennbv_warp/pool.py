@@ -1,4 +1,5 @@
-"""ScenePool: every scene uploaded once to one device (a wp.Mesh each, ground truth concatenated CSR-style)."""
+"""ScenePool: every scene uploaded once to one device (a wp.Mesh each, ground truth concatenated CSR-style, the
+colours and textures on first use)."""
 
 from __future__ import annotations
 
@@ -7,8 +8,10 @@ from typing import Sequence
 import numpy as np
 import warp as wp
 
+from .kernels.camera import SceneColors
 from .kernels.fine_lookup import FineLookup
 from .scenes import Scene
+from .scenes.scene import COLOR_MODES
 
 
 class ScenePool:
@@ -27,6 +30,8 @@ class ScenePool:
             ``fine_keys_ranked[s]`` (host) maps index -> key.
         fine_offset: [S + 1] i32 (CSR counts of fine voxels).
         max_fine: the largest fine voxel count of a scene (sizes the per-env seen bit sets).
+        colors: the scenes' RGB (``Scene.color``) and all their textures in one ``kernels.camera.SceneColors``
+            struct, uploaded on first access (only RGB simulators use it).
     """
 
     def __init__(self, scenes: Sequence[Scene], device: str = "cpu"):
@@ -85,8 +90,52 @@ class ScenePool:
         fl.brick_base = self._i32(np.concatenate(bases + [np.zeros(1, np.int32)]))
         fl.brick_offset = self._i32(offsets([len(m) for m in masks])[:-1])
 
+        self._colors = None
+
     def __len__(self) -> int:
         return len(self.scenes)
+
+    @property
+    def colors(self) -> SceneColors:
+        if self._colors is None:
+            self._colors = self._upload_colors()
+        return self._colors
+
+    def _upload_colors(self) -> SceneColors:
+        """Concatenate every scene's colours (a grey scene: its albedo in all three channels) and textures."""
+        face, corner_rgb, corner_uv, face_tex, textures = [], [], [], [], []
+        mode, corner_offset = [], []
+        corners = {"vertex": 0, "texture": 0}
+        for s in self.scenes:
+            c = s.color
+            if c is not None and c.face_rgb.shape != (len(s.faces), 3):
+                raise ValueError(f"scene {s.name!r}: color.face_rgb has shape {c.face_rgb.shape}, expected "
+                                 f"({len(s.faces)}, 3)")
+            m = "face" if c is None else c.mode
+            mode.append(COLOR_MODES.index(m))
+            face.append(np.repeat(np.asarray(s.face_albedo, np.float32)[:, None], 3, 1) if c is None else c.face_rgb)
+            corner_offset.append(corners.get(m, 0))
+            if m == "vertex":
+                corner_rgb.append(c.corner_rgb.reshape(-1, 3))
+            elif m == "texture":
+                corner_uv.append(c.corner_uv.reshape(-1, 2))
+                face_tex.append(np.where(c.face_texture >= 0, c.face_texture + len(textures), -1))
+                textures += list(c.textures)
+            if m in corners:
+                corners[m] += len(s.faces)
+        sizes = np.array([[t.shape[1], t.shape[0]] for t in textures] or [[1, 1]], np.int32)
+        texels = [np.ascontiguousarray(t[..., :3], np.uint8).reshape(-1) for t in textures] or [np.zeros(3, np.uint8)]
+        dev = self.device
+        col = SceneColors()
+        col.mode, col.face_offset, col.corner_offset = self._i32(mode), self.face_offset, self._i32(corner_offset)
+        col.face_rgb = wp.array(np.concatenate(face).astype(np.float32), dtype=wp.vec3, device=dev)
+        col.corner_rgb = wp.array(_stack(corner_rgb, 3), dtype=wp.vec3, device=dev)
+        col.corner_uv = wp.array(_stack(corner_uv, 2), dtype=wp.vec2, device=dev)
+        col.face_texture = self._i32(np.concatenate(face_tex) if face_tex else np.full(1, -1))
+        col.tex_offset = self._i32(np.concatenate([[0], np.cumsum([len(t) for t in texels])[:-1]]))
+        col.tex_size = wp.array(sizes, dtype=wp.vec2i, device=dev)
+        col.texels = wp.array(np.concatenate(texels), dtype=wp.uint8, device=dev)
+        return col
 
     def _i32(self, a):
         return wp.array(np.asarray(a, np.int32), dtype=wp.int32, device=self.device)
@@ -101,7 +150,15 @@ class ScenePool:
         arrays = [self.face_albedo, self.surf_points, fl.brick_table, fl.brick_mask, fl.brick_base]
         arrays += [m.points for m in self.meshes]
         arrays += [m.indices for m in self.meshes]
+        if self._colors is not None:
+            c = self._colors
+            arrays += [c.face_rgb, c.corner_rgb, c.corner_uv, c.face_texture, c.texels]
         return int(sum(a.capacity for a in arrays))
+
+
+def _stack(parts: list[np.ndarray], width: int) -> np.ndarray:
+    """Concatenated [M, width] float32 rows (one zero row when there are none: a stand-in for the kernels)."""
+    return np.concatenate(parts).astype(np.float32) if parts else np.zeros((1, width), np.float32)
 
 
 def brick_map(keys, dims, brick: int = 4):

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 
 COVERAGE_METRICS = ("occupancy", "scanned")
+COLORS = ("gray", "rgb")
 
 
 @dataclass
@@ -21,7 +22,11 @@ class SimCfg:
     res: int = 64  # camera image is res x res
     fov_deg: float = 90.0  # vertical field of view
     far: float = 40.0  # depth of a miss; hits beyond are misses
-    obs_res: int = 64  # frames (policy input) are obs_res x obs_res box-filtered grey images
+    obs_res: int = 64  # frames (policy input) are obs_res x obs_res box-filtered images
+    # "gray": the grey image (Lambert x the faces' grey albedo) and grey frames [N, K, obs, obs]; "rgb": also the RGB
+    # image ``Simulator.rgb`` [N, 3, res, res] (Lambert x the scenes' face / vertex / texture colour), and the frames
+    # are RGB [N, 3 K, obs, obs] (slot k is channels 3 k .. 3 k + 2).
+    color: str = "gray"
     num_frames: int = 2  # K frames kept, slot 0 the newest
     grid_res: int = 20  # R cells per axis
     grid_lo: tuple = (-10.0, -10.0, 0.0)
@@ -74,6 +79,8 @@ class SimCfg:
             raise ValueError(f"occ_threshold must be in (0, 1), got {self.occ_threshold}")
         if self.coverage_metric not in COVERAGE_METRICS:
             raise ValueError(f"coverage_metric must be one of {COVERAGE_METRICS}, got {self.coverage_metric!r}")
+        if self.color not in COLORS:
+            raise ValueError(f"color must be one of {COLORS}, got {self.color!r}")
         if self.l_min > 0 or self.l_max < 0:
             raise ValueError("need l_min <= 0 <= l_max")
         if any(h <= l for l, h in zip(self.grid_lo, self.grid_hi)):

@@ -30,6 +30,18 @@ def _vec3(t) -> wp.vec3:
     return wp.vec3(*[float(x) for x in t])
 
 
+def _no_colors(device) -> camera.SceneColors:
+    """A SceneColors of 1-element stand-ins, for grey simulators (``cast`` reads no colour without ``write_rgb``)."""
+    c = camera.SceneColors()
+    i32 = wp.zeros(1, dtype=wp.int32, device=device)
+    c.mode = c.face_offset = c.corner_offset = c.face_texture = c.tex_offset = i32
+    c.face_rgb, c.corner_rgb = wp.zeros(1, dtype=wp.vec3, device=device), wp.zeros(1, dtype=wp.vec3, device=device)
+    c.corner_uv = wp.zeros(1, dtype=wp.vec2, device=device)
+    c.tex_size = wp.ones(1, dtype=wp.vec2i, device=device)
+    c.texels = wp.zeros(3, dtype=wp.uint8, device=device)
+    return c
+
+
 class Simulator:
     """N environments, each a placed scene of the pool with its own camera, frames, grid and coverage.
 
@@ -40,7 +52,8 @@ class Simulator:
         device: Warp device ("cpu", "cuda", "cuda:0").
 
     Attributes are zero-copy torch views on ``self.device`` (see docs/architecture.md): ``poses``, ``depth``,
-    ``gray``, ``frames``, ``log_odds``, ``occupancy_coverage``, ``scanned_coverage``, ``coverage`` (one of the two,
+    ``gray``, ``frames`` ([N, K, H, W] grey, or with ``cfg.color = "rgb"`` [N, 3 K, H, W]: slot k is channels
+    3 k .. 3 k + 2), ``rgb`` (``cfg.color = "rgb"`` only: [N, 3, H, W]), ``log_odds``, ``occupancy_coverage``, ``scanned_coverage``, ``coverage`` (one of the two,
     per ``cfg.coverage_metric``), ``surface_coverage``, ``collided``, ``scene_ids``. The optional views ``hits``
     and ``occupancy_prob`` exist when asked for in the config (``store_hits``, ``store_occupancy_prob``: allocated
     here, kept current by every ``reset``/``step``); ``bind_occupancy_prob`` makes the step write the probability
@@ -66,7 +79,9 @@ class Simulator:
         self._chunks = 64 if self._cuda else 4
 
         r, o, k, gr = cfg.res, cfg.obs_res, cfg.num_frames, cfg.grid_res
-        self._gray_in_frames = cfg.res == cfg.obs_res
+        self._image_in_frames = cfg.res == cfg.obs_res
+        self._rgb_mode = cfg.color == "rgb"
+        ch = 3 if self._rgb_mode else 1  # channels of a frame
         self._tan_half = math.tan(math.radians(cfg.fov_deg) / 2.0)
         self._rays_res = cfg.rays_res()
         p = cfg.occ_threshold
@@ -83,8 +98,10 @@ class Simulator:
         self._env_scale = self._alloc("env_scale", (), f32)
         self._cams = self._alloc("cams", (9,), wp.vec3)  # camera frames, see kernels.camera.place_cameras
         self._depth = self._alloc("depth", (r, r), f32)
-        self._frames = self._alloc("frames", (k, o, o), f32)
-        self._gray = self._alloc("gray", (r, r), f32) if not self._gray_in_frames else None
+        self._frames = self._alloc("frames", (k * ch, o, o), f32)
+        gray_in_frames = self._image_in_frames and not self._rgb_mode
+        self._gray = self._alloc("gray", (r, r), f32) if not gray_in_frames else None
+        self._rgb = self._alloc("rgb", (3, r, r), f32) if self._rgb_mode and not self._image_in_frames else None
         self._log_odds = self._alloc("log_odds", (gr, gr, gr), i32)
         self._gt_bits = self._alloc("gt_bits", ((gr**3 + 31) // 32,), i32)
         self._scan_bits = self._alloc("scan_bits", ((gr**3 + 31) // 32,), i32)
@@ -104,7 +121,7 @@ class Simulator:
         self._env_scale.fill_(1.0)
         # flattened [N, M] views for the per-env clears and counts
         self._log_odds_2d = self._log_odds.reshape((n, gr**3))
-        self._frames_2d = self._frames.reshape((n, k * o * o))
+        self._frames_2d = self._frames.reshape((n, k * ch * o * o))
         self._hits = self._alloc("hits", (r, r), wp.vec3) if cfg.store_hits else None
         self._hits_t = wp.to_torch(self._hits) if cfg.store_hits else None
         self._kernel_args()
@@ -121,7 +138,10 @@ class Simulator:
         self.env_scale = t(self._env_scale)
         self.depth = t(self._depth)
         self.frames = t(self._frames)
-        self.gray = self.frames[:, 0] if self._gray_in_frames else t(self._gray)
+        self.gray = self.frames[:, 0] if gray_in_frames else t(self._gray)
+        self._rgb_t = None
+        if self._rgb_mode:
+            self._rgb_t = self.frames[:, :3] if self._image_in_frames else t(self._rgb)
         self.log_odds = t(self._log_odds)
         self.occupancy_coverage = t(self._occupancy_coverage)
         self.scanned_coverage = t(self._scanned_coverage)
@@ -156,8 +176,11 @@ class Simulator:
         im = self._images = camera.Images()
         im.depth, im.frames = self._depth, self._frames
         im.gray = self._gray if self._gray is not None else wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
+        im.rgb = self._rgb if self._rgb is not None else wp.zeros((1, 1, 1, 1), dtype=wp.float32, device=dev)
         im.hits = self._hits if self._hits is not None else wp.zeros((1, 1, 1), dtype=wp.vec3, device=dev)
-        im.gray_in_frames, im.write_hits = int(self._gray_in_frames), int(self._hits is not None)
+        im.image_in_frames, im.write_rgb = int(self._image_in_frames), int(self._rgb_mode)
+        im.write_hits = int(self._hits is not None)
+        self._colors = self.pool.colors if self._rgb_mode else _no_colors(dev)
         blocks = self._ray_blocks = occupancy.RayBlocks()
         blocks.rays_res, blocks.far = self._rays_res, float(cfg.far)
         blocks.integrate_misses, blocks.weight_free = int(cfg.integrate_misses), int(cfg.integrate_weight_free)
@@ -200,12 +223,13 @@ class Simulator:
             ("place_cameras", self._launch(camera.place_cameras, n, [
                 active, self._poses, self._placement, self._tan_half, _ASPECT, _vec3(cfg.light_pos), self._cams])),
             ("cast", self._launch(camera.cast, (n, res, res), [
-                active, self._cams, self._scene_ids, pool.mesh_ids, pool.face_albedo, pool.face_offset,
+                active, self._cams, self._scene_ids, pool.mesh_ids, pool.face_albedo, pool.face_offset, self._colors,
                 float(cfg.far), float(cfg.ambient), self._images])),
         ]
-        if not self._gray_in_frames:
+        if not self._image_in_frames:
+            image = self._rgb if self._rgb_mode else self._gray.reshape((n, 1, res, res))
             cmds.append(("downsample", self._launch(camera.downsample, (n, cfg.obs_res, cfg.obs_res),
-                                                    [active, self._gray, self._frames])))
+                                                    [active, image, self._frames])))
         rr = self._rays_res
         cmds.append(("integrate", self._launch(occupancy.integrate, (n, rr, rr), [
             active, self._cams, self._depth, self._ray_blocks, self._grid, self._log_odds_2d, self._scan_marks,
@@ -267,6 +291,14 @@ class Simulator:
         if self._hits_t is None:
             raise AttributeError("Simulator.hits is off: build the simulator with SimCfg(store_hits=True)")
         return self._hits_t
+
+    @property
+    def rgb(self) -> torch.Tensor:
+        """[N, 3, H, W] f32 in [0, 1]: the RGB image (surface colour x Lambert, 0 on a miss); needs
+        ``SimCfg.color = "rgb"``. At res == obs_res it is the newest frame, ``frames[:, :3]``."""
+        if self._rgb_t is None:
+            raise AttributeError('Simulator.rgb is off: build the simulator with SimCfg(color="rgb")')
+        return self._rgb_t
 
     @property
     def voxel_class(self) -> torch.Tensor:
@@ -399,7 +431,7 @@ class Simulator:
             raise ValueError(f"need {self.num_envs} source env ids, got {ids.numel()}")
         if src.pool is not self.pool and [s.name for s in src.pool.scenes] != [s.name for s in self.pool.scenes]:
             raise ValueError("load_state needs simulators over the same scenes (share the ScenePool)")
-        keys = ("obs_res", "num_frames", "grid_res", "grid_lo", "grid_hi")
+        keys = ("obs_res", "num_frames", "grid_res", "grid_lo", "grid_hi", "color")
         if any(tuple(np.atleast_1d(getattr(self.cfg, k))) != tuple(np.atleast_1d(getattr(src.cfg, k))) for k in keys):
             raise ValueError(f"load_state needs equal {keys} in both configs")
         if self._seen_bits.shape[1] != src._seen_bits.shape[1]:
@@ -409,7 +441,7 @@ class Simulator:
                  "seen_bits", "scan_bits", "gt_count", "seen_count", "scan_count", "occupancy_coverage",
                  "scanned_coverage", "surface_coverage", "collided"]
         if self.cfg.res == src.cfg.res:  # the images only when they have the same size
-            names += ["depth", "gray"]
+            names += ["depth", "gray", "rgb"]
         for name in names:
             if name in self._per_env and name in src._per_env:
                 dst = wp.to_torch(self._per_env[name])

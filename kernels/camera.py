@@ -1,11 +1,13 @@
-"""Pinhole camera: ray generation, batched ray casting into per-env placed meshes, frame downsampling.
+"""Pinhole camera: ray generation, batched ray casting into per-env placed meshes (depth, grey, RGB), frame
+downsampling.
 
 Frames (docs/architecture.md): a pose is (x, y, z, pitch, yaw); forward f = (cos p cos y, cos p sin y, sin p), right
 r = (sin y, -cos y, 0), up u = r x f. The pixel (i, j) ray is d = f + a r + b u with d . f = 1, so a hit at ray
 parameter t has depth t (metres along the optical axis). Env n places its scene with world = t_n + s_n Rz(yaw_n) p;
 rays are moved into the scene frame, where a direction Rz(-yaw) d / s keeps the ray parameter equal to the depth.
 Per env, ``place_cameras`` stores the camera frame once per step (cams [N, 9] vec3, see there), so the per-pixel
-kernels need no trigonometry.
+kernels need no trigonometry. A pixel's RGB is its surface colour (``SceneColors``: the face's, the vertex colours
+interpolated at the hit's barycentric coordinates, or a bilinear texel) under the same Lambert shading as the grey.
 """
 
 import warp as wp
@@ -71,17 +73,100 @@ def cam_ray(cams: wp.array2d(dtype=wp.vec3), n: int, base: int, i: int, j: int, 
 
 
 @wp.struct
+class SceneColors:
+    """The surface colours of all scenes of a pool (S scenes, ``scenes.SurfaceColor`` per scene). ``mode`` [S]:
+    0 face, 1 vertex, 2 texture. ``face_rgb`` [sum F] (from ``face_offset`` [S]; grey scenes: the albedo). Vertex and
+    texture scenes own faces ``corner_offset[s] + f`` of their mode's arrays: ``corner_rgb`` / ``corner_uv`` (3 a
+    face, corner c at 3 f + c) and ``face_texture`` (a global texture index or -1). Texture t is ``tex_size[t]``
+    (width, height) RGB texels, row-major from the top row, from ``texels[tex_offset[t]]`` (uint8, 3 a texel)."""
+
+    mode: wp.array(dtype=wp.int32)
+    face_offset: wp.array(dtype=wp.int32)
+    face_rgb: wp.array(dtype=wp.vec3)
+    corner_offset: wp.array(dtype=wp.int32)
+    corner_rgb: wp.array(dtype=wp.vec3)
+    corner_uv: wp.array(dtype=wp.vec2)
+    face_texture: wp.array(dtype=wp.int32)
+    tex_offset: wp.array(dtype=wp.int32)
+    tex_size: wp.array(dtype=wp.vec2i)
+    texels: wp.array(dtype=wp.uint8)
+
+
+@wp.func
+def _wrap(a: int, n: int):
+    return ((a % n) + n) % n
+
+
+@wp.func
+def texel(colors: SceneColors, t: int, row: int, col: int):
+    w = colors.tex_size[t][0]
+    k = colors.tex_offset[t] + 3 * (row * w + col)
+    tx = colors.texels
+    return wp.vec3(float(tx[k]), float(tx[k + 1]), float(tx[k + 2])) / 255.0
+
+
+@wp.func
+def texture_bilinear(colors: SceneColors, t: int, uv: wp.vec2):
+    """Bilinear texel of texture t at uv (texel centres at (j + 0.5) / w, v = 1 at the top row; repeat wrap)."""
+    w = colors.tex_size[t][0]
+    h = colors.tex_size[t][1]
+    x = uv[0] * float(w) - 0.5
+    y = (1.0 - uv[1]) * float(h) - 0.5
+    x0 = wp.floor(x)
+    y0 = wp.floor(y)
+    fx = x - x0
+    fy = y - y0
+    c0 = _wrap(int(x0), w)
+    c1 = _wrap(int(x0) + 1, w)
+    r0 = _wrap(int(y0), h)
+    r1 = _wrap(int(y0) + 1, h)
+    top = texel(colors, t, r0, c0) * (1.0 - fx) + texel(colors, t, r0, c1) * fx
+    bottom = texel(colors, t, r1, c0) * (1.0 - fx) + texel(colors, t, r1, c1) * fx
+    return top * (1.0 - fy) + bottom * fy
+
+
+@wp.func
+def surface_rgb(colors: SceneColors, sc: int, face: int, u: float, v: float):
+    """Unshaded RGB of scene sc's face at barycentric (u, v): the point is u p0 + v p1 + (1 - u - v) p2."""
+    c = colors.face_rgb[colors.face_offset[sc] + face]
+    mode = colors.mode[sc]
+    if mode != 0:
+        f = colors.corner_offset[sc] + face
+        w = 1.0 - u - v
+        if mode == 1:
+            c = u * colors.corner_rgb[3 * f] + v * colors.corner_rgb[3 * f + 1] + w * colors.corner_rgb[3 * f + 2]
+        else:
+            t = colors.face_texture[f]
+            if t >= 0:
+                uv = u * colors.corner_uv[3 * f] + v * colors.corner_uv[3 * f + 1] + w * colors.corner_uv[3 * f + 2]
+                c = wp.cw_mul(c, texture_bilinear(colors, t, uv))
+    return c
+
+
+@wp.struct
 class Images:
-    """What ``cast`` writes: ``depth`` [N, H, W] (metres, far on a miss); the grey value into ``gray`` [N, H, W], or
-    with ``gray_in_frames`` (res == obs_res) straight into slot 0 of ``frames`` [N, K, H, W]; with ``write_hits``
-    the world point of each pixel into ``hits`` [N, H, W]. An unused array may be a 1-element stand-in."""
+    """What ``cast`` writes: ``depth`` [N, H, W] (metres, far on a miss); the grey value into ``gray`` [N, H, W];
+    with ``write_rgb`` the RGB into ``rgb`` [N, 3, H, W]; with ``image_in_frames`` (res == obs_res) the frame image
+    (grey, or RGB with ``write_rgb``) goes straight into slot 0 of ``frames`` [N, K * C, H, W] (C = 1 or 3; slot k
+    is channels C k .. C k + C - 1) instead of ``gray`` / ``rgb``, except that RGB leaves the grey in ``gray``;
+    with ``write_hits`` the world point of each pixel into ``hits`` [N, H, W]. An unused array may be a 1-element
+    stand-in."""
 
     depth: wp.array3d(dtype=wp.float32)
     gray: wp.array3d(dtype=wp.float32)
+    rgb: wp.array4d(dtype=wp.float32)
     frames: wp.array4d(dtype=wp.float32)
     hits: wp.array3d(dtype=wp.vec3)
-    gray_in_frames: int
+    image_in_frames: int
+    write_rgb: int
     write_hits: int
+
+
+@wp.func
+def shift_ring(frames: wp.array4d(dtype=wp.float32), n: int, i: int, j: int, step: int):
+    """Frame ring of pixel (i, j): channel k <- k - step (slot s <- s - 1 for ``step`` channels a slot)."""
+    for kk in range(frames.shape[1] - 1, step - 1, -1):
+        frames[n, kk, i, j] = frames[n, kk - step, i, j]
 
 
 @wp.kernel
@@ -92,14 +177,15 @@ def cast(
     mesh_ids: wp.array(dtype=wp.uint64),
     face_albedo: wp.array(dtype=wp.float32),
     face_offset: wp.array(dtype=wp.int32),
+    colors: SceneColors,
     far: float,
     ambient: float,
     out: Images,
 ):
-    """One thread per (env, row, col): depth and grey value (Lambert x albedo, 0 on a miss) of the pixel into
-    ``out`` (see ``Images``; into frames[:, 0] after shifting this pixel's frame ring). The fine surface voxels of
-    the hits are marked by ``occupancy.integrate`` (which reads the depth per pixel block anyway), keeping this
-    kernel close to the bare cast."""
+    """One thread per (env, row, col): depth, grey value (Lambert x albedo, 0 on a miss) and with ``write_rgb`` the
+    RGB (Lambert x ``surface_rgb``, 0 on a miss) of the pixel into ``out`` (see ``Images``; into frames[:, 0] after
+    shifting this pixel's frame ring). The fine surface voxels of the hits are marked by ``occupancy.integrate``
+    (which reads the depth per pixel block anyway), keeping this kernel close to the bare cast."""
     n, i, j = wp.tid()
     if active[n] == 0:
         return
@@ -113,6 +199,7 @@ def cast(
     q = wp.mesh_query_ray(mesh_ids[sc], o_s, d_s, far)
     z = far
     g = float(0.0)
+    c = wp.vec3(0.0)
     if q.result:
         z = q.t
         p_s = o_s + q.t * d_s
@@ -120,11 +207,23 @@ def cast(
         if wp.dot(nrm, d_s) > 0.0:
             nrm = -nrm
         lam = wp.max(wp.dot(nrm, wp.normalize(cams[n, 8] - p_s)), 0.0)
-        g = wp.clamp(face_albedo[face_offset[sc] + q.face] * (ambient + (1.0 - ambient) * lam), 0.0, 1.0)
+        shade = ambient + (1.0 - ambient) * lam
+        g = wp.clamp(face_albedo[face_offset[sc] + q.face] * shade, 0.0, 1.0)
+        if out.write_rgb != 0:
+            c = surface_rgb(colors, sc, q.face, q.u, q.v) * shade
+            c = wp.vec3(wp.clamp(c[0], 0.0, 1.0), wp.clamp(c[1], 0.0, 1.0), wp.clamp(c[2], 0.0, 1.0))
     depth[n, i, j] = z
-    if out.gray_in_frames != 0:
-        for kk in range(frames.shape[1] - 1, 0, -1):
-            frames[n, kk, i, j] = frames[n, kk - 1, i, j]
+    if out.write_rgb != 0:
+        out.gray[n, i, j] = g
+        if out.image_in_frames != 0:
+            shift_ring(frames, n, i, j, 3)
+            for ch in range(3):
+                frames[n, ch, i, j] = c[ch]
+        else:
+            for ch in range(3):
+                out.rgb[n, ch, i, j] = c[ch]
+    elif out.image_in_frames != 0:
+        shift_ring(frames, n, i, j, 1)
         frames[n, 0, i, j] = g
     else:
         out.gray[n, i, j] = g
@@ -153,29 +252,31 @@ def cast_depth(
 @wp.kernel
 def downsample(
     active: wp.array(dtype=wp.int32),
-    gray: wp.array3d(dtype=wp.float32),
+    image: wp.array4d(dtype=wp.float32),
     frames: wp.array4d(dtype=wp.float32),
 ):
-    """One thread per (env, obs row, obs col): shift the frame ring (slot k <- k-1) and write the box average of the
-    full-resolution grey image over this output pixel's footprint into slot 0."""
+    """One thread per (env, obs row, obs col): shift the frame ring (slot k <- k-1, C channels a slot) and write the
+    box average of each channel of the full-resolution image [N, C, H, W] (grey: C = 1, RGB: C = 3) over this output
+    pixel's footprint into slot 0."""
     n, i, j = wp.tid()
     if active[n] == 0:
         return
-    h = gray.shape[1]
-    w = gray.shape[2]
+    nc = image.shape[1]
+    h = image.shape[2]
+    w = image.shape[3]
     oh = frames.shape[2]
     ow = frames.shape[3]
     r0 = (i * h) // oh
     r1 = wp.max(((i + 1) * h) // oh, r0 + 1)
     c0 = (j * w) // ow
     c1 = wp.max(((j + 1) * w) // ow, c0 + 1)
-    acc = float(0.0)
-    for r in range(r0, r1):
-        for c in range(c0, c1):
-            acc += gray[n, r, c]
-    for kk in range(frames.shape[1] - 1, 0, -1):
-        frames[n, kk, i, j] = frames[n, kk - 1, i, j]
-    frames[n, 0, i, j] = acc / float((r1 - r0) * (c1 - c0))
+    shift_ring(frames, n, i, j, nc)
+    for ch in range(nc):
+        acc = float(0.0)
+        for r in range(r0, r1):
+            for c in range(c0, c1):
+                acc += image[n, ch, r, c]
+        frames[n, ch, i, j] = acc / float((r1 - r0) * (c1 - c0))
 
 
 @wp.kernel

@@ -23,7 +23,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 import trimesh
 
-from .scene import Scene
+from .scene import Scene, SurfaceColor
 
 FORMAT_VERSION = 2  # 2: every file stores the key it was written under
 _ARRAYS = ("vertices", "faces", "face_albedo", "surface_points", "fine_origin", "fine_dims", "fine_voxels")
@@ -58,11 +58,15 @@ def _digest(*items) -> str:
     return h.hexdigest()[:40]
 
 
-def content_key(vertices: np.ndarray, faces: np.ndarray, albedo: np.ndarray, gt_params: dict) -> str:
-    """Key of a scene: its mesh bytes (float32 vertices, int32 faces), albedo, ground-truth parameters, version."""
+def content_key(vertices: np.ndarray, faces: np.ndarray, albedo: np.ndarray, gt_params: dict,
+                color: SurfaceColor | None = None) -> str:
+    """Key of a scene: its mesh bytes (float32 vertices, int32 faces), albedo, colour (when set: a grey scene keeps
+    its key), ground-truth parameters, version."""
+    items = [] if color is None else [k for kv in sorted(color.arrays().items()) for k in kv]
     return _digest(
         "scene", FORMAT_VERSION, code_hash("ground_truth", "parts"),
         np.asarray(vertices, np.float32), np.asarray(faces, np.int32), np.asarray(albedo, np.float32), gt_params,
+        *items,
     )
 
 
@@ -82,11 +86,13 @@ def load(key: str) -> Scene | None:
             if text.get("key") != key:  # another entry's file under this name
                 return None
             arrays = {k: z[k] for k in _ARRAYS}
+            color = {k[6:]: z[k] for k in z.files if k.startswith("color_")}
     except Exception:  # a truncated or foreign file is a miss
         return None
     return Scene(
         name=text["name"], source=text["source"], meta=text["meta"],
         fine_voxel_size=float(text["fine_voxel_size"]), **arrays,
+        color=SurfaceColor.from_arrays(color) if color else None,
     )
 
 
@@ -112,6 +118,8 @@ def save(key: str, scene: Scene) -> None:
     text = {"key": key, "name": scene.name, "source": scene.source, "meta": scene.meta,
             "fine_voxel_size": scene.fine_voxel_size}
     arrays = {k: getattr(scene, k) for k in _ARRAYS}
+    if scene.color is not None:
+        arrays.update({f"color_{k}": v for k, v in scene.color.arrays().items()})
     try:
         _write_atomic(f"{key}.npz", lambda fh: np.savez(fh, text=np.array(json.dumps(text)), **arrays))
     except OSError as e:
@@ -140,8 +148,9 @@ def remember_source(skey: str, key: str) -> None:
 
 
 class Built(NamedTuple):
-    """What a source builds before ground truth: the scene-frame mesh, albedo [F], meta, and an optional sample
-    rejection and excluded faces (see ``sample_surface``) with a tag that identifies them in the cache key."""
+    """What a source builds before ground truth: the scene-frame mesh, albedo [F], meta, an optional sample
+    rejection and excluded faces (see ``sample_surface``) with a tag that identifies them in the cache key, and the
+    faces' colour (``Scene.color``)."""
 
     mesh: trimesh.Trimesh
     albedo: np.ndarray
@@ -149,6 +158,7 @@ class Built(NamedTuple):
     reject: Callable | None = None
     reject_tag: str | None = None
     exclude_faces: np.ndarray | None = None
+    color: SurfaceColor | None = None
 
 
 def get_or_build(skey: str | None, build: Callable[[], Built], gt_params: dict, name: str, source: str,
@@ -162,10 +172,10 @@ def get_or_build(skey: str | None, build: Callable[[], Built], gt_params: dict, 
         scene = load(key) if key else None
         if scene is not None:
             return dataclasses.replace(scene, name=name, source=source), True
-    mesh, albedo, meta, reject, tag, exclude = build()
+    mesh, albedo, meta, reject, tag, exclude, color = build()
     meta = json.loads(json.dumps(meta))  # the same JSON types on a miss as on a hit
     params = dict(gt_params, reject=tag)
-    key = content_key(mesh.vertices, mesh.faces, albedo, params)
+    key = content_key(mesh.vertices, mesh.faces, albedo, params, color)
     scene = load(key) if use_cache else None
     hit = scene is not None
     if scene is None:
@@ -174,6 +184,7 @@ def get_or_build(skey: str | None, build: Callable[[], Built], gt_params: dict, 
             seed=gt_params["seed"], source=source, drop_base=gt_params["drop_base"], reject=reject, meta=meta,
             exclude_faces=exclude,
         )
+        scene = dataclasses.replace(scene, color=color)
         if use_cache:
             save(key, scene)
     if use_cache and skey is not None:

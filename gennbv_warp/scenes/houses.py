@@ -19,6 +19,7 @@ import trimesh
 
 from .fitting import DEFAULT_FIT, fit_transform
 from .parts import Assembly, Part, assemble, box, hull, prism, ring, transform
+from .scene import SurfaceColor
 
 FOOTPRINTS = ("rectangle", "L", "T", "U", "courtyard")
 ROOFS = ("gable", "hip", "flat", "shed", "pyramid")
@@ -105,6 +106,7 @@ class House:
     assembly: Assembly
     spec: HouseSpec
     scale: float  # fitted = scale * raw + shift
+    color: SurfaceColor | None = None  # the faces' RGB (``house_colors``)
 
     def buried(self, points: np.ndarray, face_index: np.ndarray) -> np.ndarray:
         """[P] bool: samples (on faces ``face_index``) that lie inside another body, hence never visible."""
@@ -603,7 +605,38 @@ def build_house(seed: int, fit=DEFAULT_FIT) -> House:
     s, t = fit_transform(v, fit)
     parts = [Part(p.vertices * s + t, p.faces, p.albedo, p.label) for p in parts]
     asm = assemble(parts)
-    return House(asm.mesh, asm.albedo, asm, spec, s)
+    return House(asm.mesh, asm.albedo, asm, spec, s, house_colors(seed, asm.albedo, spec.palette))
+
+
+# Base colours per palette entry; a house draws one of each (its own seeded stream, apart from the geometry's draws,
+# so the geometry and the grey albedo do not depend on the colours).
+_TINTS = {
+    "wall": [(0.93, 0.87, 0.75), (0.80, 0.45, 0.35), (0.86, 0.86, 0.82), (0.75, 0.80, 0.68), (0.95, 0.80, 0.58)],
+    "roof": [(0.65, 0.28, 0.20), (0.35, 0.38, 0.42), (0.30, 0.40, 0.30), (0.45, 0.30, 0.25)],
+    "window": [(0.35, 0.50, 0.65), (0.30, 0.40, 0.45)],
+    "door": [(0.50, 0.30, 0.15), (0.55, 0.15, 0.15), (0.15, 0.35, 0.25), (0.20, 0.25, 0.45)],
+    "trim": [(0.97, 0.97, 0.95), (0.90, 0.88, 0.80)],
+    "chimney": [(0.70, 0.35, 0.28), (0.55, 0.55, 0.55)],
+    "deck": [(0.60, 0.45, 0.30)],
+}
+_LUMA = np.array([0.2126, 0.7152, 0.0722])
+
+
+def house_colors(seed: int, albedo: np.ndarray, palette: dict) -> SurfaceColor:
+    """Face colours of house ``seed``: each face takes the tint of its palette entry (a face whose albedo is the
+    roof, window, door, trim, chimney or deck value; the rest are walls), scaled so that its luminance is the face's
+    grey albedo (clipped to [0, 1]). Seeded: the same house always gets the same colours."""
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x524742]))
+    tint = {}
+    for name, choices in _TINTS.items():
+        base = np.asarray(choices[int(rng.integers(len(choices)))])
+        tint[name] = base * (1.0 + rng.uniform(-0.06, 0.06, 3))
+    albedo = np.asarray(albedo, np.float32)
+    per_face = np.tile(tint["wall"], (len(albedo), 1))
+    for name in ("roof", "window", "door", "trim", "chimney", "deck"):
+        per_face[albedo == np.float32(palette[name])] = tint[name]
+    rgb = albedo[:, None] * per_face / (per_face @ _LUMA)[:, None]
+    return SurfaceColor(np.clip(rgb, 0.0, 1.0).astype(np.float32))
 
 
 def make_house(seed: int, fit=DEFAULT_FIT) -> tuple[trimesh.Trimesh, np.ndarray]:

@@ -1,5 +1,6 @@
 """Reading mesh files: trimesh (OBJ, PLY, STL, OFF, GLB, GLTF) and usd-core (USD, USDA, USDC) into one z-up mesh
-with per-face albedo, validated; the up-axis guess for files without one."""
+with per-face albedo and colour (face, vertex or texture, ``SurfaceColor``), validated; the up-axis guess for files
+without one."""
 
 from __future__ import annotations
 
@@ -8,6 +9,8 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+
+from .scene import SurfaceColor
 
 TRIMESH_FORMATS = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
 USD_FORMATS = (".usd", ".usda", ".usdc")
@@ -49,9 +52,98 @@ def _face_albedo(mesh: trimesh.Trimesh) -> np.ndarray:
     return np.full(f, DEFAULT_ALBEDO)
 
 
+# ------------------------------------------------------------------------------------------------------------ colour
+def _texture_image(mat) -> np.ndarray | None:
+    """[H, W, 3] uint8 base-colour image of a trimesh material (PBR ``baseColorTexture`` or simple ``image``)."""
+    img = getattr(mat, "baseColorTexture", None)
+    if img is None:
+        img = getattr(mat, "image", None)
+    return None if img is None else np.ascontiguousarray(np.asarray(img.convert("RGB"), np.uint8))
+
+
+def _surface_color(mesh: trimesh.Trimesh) -> SurfaceColor | None:
+    """The colour of a trimesh visual (face colours, vertex colours, or a base-colour texture with uv; a material
+    without an image gives its colour to every face), None for a mesh without any."""
+    f = np.asarray(mesh.faces, np.int64)
+    vis = mesh.visual
+    try:
+        kind = vis.kind
+        if kind == "face":
+            return SurfaceColor(np.asarray(vis.face_colors, np.float32)[:, :3] / 255.0)
+        if kind == "vertex":
+            corner = np.asarray(vis.vertex_colors, np.float32)[f][..., :3] / 255.0
+            return SurfaceColor(corner.mean(1), corner_rgb=corner)
+        if kind == "texture":
+            mat = getattr(vis, "material", None)
+            image = _texture_image(mat)
+            factor = getattr(mat, "baseColorFactor", None)
+            factor = np.ones(3) if factor is None else np.asarray(factor, np.float64)[:3] / 255.0
+            if image is not None and vis.uv is not None and len(vis.uv) == len(mesh.vertices):
+                uv = np.asarray(vis.uv, np.float32)[f]
+                return SurfaceColor(np.tile(factor.astype(np.float32), (len(f), 1)), corner_uv=uv,
+                                    face_texture=np.zeros(len(f), np.int32), textures=(image,))
+            main = getattr(mat, "main_color", None)
+            if main is not None:
+                return SurfaceColor(np.tile(np.asarray(main, np.float32)[:3] / 255.0, (len(f), 1)))
+    except Exception:  # a broken texture or material leaves the mesh uncoloured (grey)
+        pass
+    return None
+
+
+def merge_colors(colors: list[SurfaceColor | None], albedos: list[np.ndarray]) -> SurfaceColor | None:
+    """One SurfaceColor for parts concatenated in order, in the richest mode among them (face < vertex < texture):
+    an uncoloured part gets its grey albedo, a face-colour part repeats its colour at the corners, an untextured part
+    of a textured scene keeps its face colour. None when no part has colour."""
+    if all(c is None for c in colors):
+        return None
+    colors = [SurfaceColor(np.repeat(np.asarray(a, np.float32)[:, None], 3, 1)) if c is None else c
+              for c, a in zip(colors, albedos)]
+    modes = {c.mode for c in colors}
+    face = np.concatenate([c.face_rgb for c in colors]).astype(np.float32)
+    if "texture" in modes:
+        uv, tex, textures = [], [], []
+        for c in colors:
+            n = len(c.face_rgb)
+            uv.append(c.corner_uv if c.corner_uv is not None else np.zeros((n, 3, 2), np.float32))
+            t = c.face_texture if c.face_texture is not None else np.full(n, -1, np.int32)
+            tex.append(np.where(t >= 0, t + len(textures), -1))
+            textures += list(c.textures)
+        return SurfaceColor(face, corner_uv=np.concatenate(uv).astype(np.float32),
+                            face_texture=np.concatenate(tex).astype(np.int32), textures=tuple(textures))
+    if "vertex" in modes:
+        corner = [c.corner_rgb if c.corner_rgb is not None else np.repeat(c.face_rgb[:, None], 3, 1) for c in colors]
+        return SurfaceColor(face, corner_rgb=np.concatenate(corner).astype(np.float32))
+    return SurfaceColor(face)
+
+
+def _usd_color(pv, time, counts, poly, faces, corner, num_points: int, num_corners: int) -> SurfaceColor | None:
+    """The SurfaceColor of a ``primvars:displayColor`` (constant, uniform, vertex / varying or faceVarying) over the
+    fan triangles ``faces`` (of polygons ``poly``, corners ``corner`` into faceVertexIndices), or None."""
+    from pxr import UsdGeom
+
+    if not (pv and pv.HasValue()):
+        return None
+    col = pv.ComputeFlattened(time)
+    if col is None or not len(col):
+        return None
+    rgb = np.clip(np.asarray(col, np.float32).reshape(-1, 3), 0.0, 1.0)
+    interp = pv.GetInterpolation()
+    if interp == UsdGeom.Tokens.constant or len(rgb) == 1:
+        return SurfaceColor(np.tile(rgb[0], (len(faces), 1)))
+    if interp == UsdGeom.Tokens.uniform and len(rgb) == len(counts):
+        return SurfaceColor(rgb[poly])
+    at = None
+    if interp in (UsdGeom.Tokens.vertex, UsdGeom.Tokens.varying) and len(rgb) == num_points:
+        at = rgb[faces]
+    elif interp == UsdGeom.Tokens.faceVarying and len(rgb) == num_corners:
+        at = rgb[corner]
+    return None if at is None else SurfaceColor(at.mean(1), corner_rgb=at)
+
+
 # --------------------------------------------------------------------------------------------------------- reading
-def _read_trimesh(path: Path) -> tuple[list[tuple[np.ndarray, np.ndarray, np.ndarray]], str | None, float]:
-    """Parts (world vertices [V, 3], faces [F, 3], albedo [F]) of a file trimesh reads, its up axis hint, unit."""
+def _read_trimesh(path: Path) -> tuple[list[tuple], str | None, float]:
+    """Parts (world vertices [V, 3], faces [F, 3], albedo [F], SurfaceColor or None) of a file trimesh reads, its up
+    axis hint, unit."""
     try:
         scene = trimesh.load_scene(str(path), process=False)
     except ImportError as e:  # an optional trimesh dependency this file needs (e.g. to decode non-UTF-8 text)
@@ -69,14 +161,25 @@ def _read_trimesh(path: Path) -> tuple[list[tuple[np.ndarray, np.ndarray, np.nda
         with np.errstate(invalid="ignore", over="ignore"):  # NaN / inf are reported by read_mesh
             v = v @ transform[:3, :3].T + transform[:3, 3]
         faces = np.asarray(geom.faces, np.int64)
+        color = _surface_color(geom)
         if np.linalg.det(transform[:3, :3]) < 0:
             faces = faces[:, ::-1]
-        parts.append((v, faces, _face_albedo(geom)))
+            color = _reverse_corners(color)
+        parts.append((v, faces, _face_albedo(geom), color))
     up = "y" if path.suffix.lower() in (".glb", ".gltf") else None  # glTF is y-up by specification
     return parts, up, 1.0
 
 
-def _read_usd(path: Path) -> tuple[list[tuple[np.ndarray, np.ndarray, np.ndarray]], str | None, float]:
+def _reverse_corners(color: SurfaceColor | None) -> SurfaceColor | None:
+    """The colour of faces whose corner order was reversed (``faces[:, ::-1]``)."""
+    if color is None:
+        return None
+    flip = None if color.corner_rgb is None else color.corner_rgb[:, ::-1]
+    uv = None if color.corner_uv is None else color.corner_uv[:, ::-1]
+    return SurfaceColor(color.face_rgb, flip, uv, color.face_texture, color.textures)
+
+
+def _read_usd(path: Path) -> tuple[list[tuple], str | None, float]:
     """Every visible ``UsdGeom.Mesh`` with its world transform and displayColor, the stage's up axis and unit."""
     from pxr import Usd, UsdGeom
 
@@ -127,6 +230,7 @@ def _read_usd(path: Path) -> tuple[list[tuple[np.ndarray, np.ndarray, np.ndarray
             corner = corner[:, ::-1]
         albedo = np.full(len(faces), DEFAULT_ALBEDO)
         pv = UsdGeom.PrimvarsAPI(prim).GetPrimvar("displayColor")
+        color = _usd_color(pv, time, counts, poly, faces, corner, len(pts), len(idx))
         if pv and pv.HasValue():
             col = pv.ComputeFlattened(time)
             if col is not None and len(col):
@@ -140,7 +244,7 @@ def _read_usd(path: Path) -> tuple[list[tuple[np.ndarray, np.ndarray, np.ndarray
                     albedo = lum[faces].mean(1)
                 elif interp == UsdGeom.Tokens.faceVarying and len(lum) == len(idx):
                     albedo = lum[corner].mean(1)
-        parts.append((world, faces, np.clip(albedo, 0.0, 1.0)))
+        parts.append((world, faces, np.clip(albedo, 0.0, 1.0), color))
     return parts, up, mpu
 
 
@@ -190,7 +294,8 @@ def _merge_close_vertices(v: np.ndarray, faces: np.ndarray, size: float) -> tupl
 def read_mesh(path: str | os.PathLike, up: str = "auto") -> tuple[trimesh.Trimesh, np.ndarray, dict]:
     """Read, merge and validate a mesh file, z-up, in metres where the file says (USD metersPerUnit), unfitted.
 
-    Returns (mesh, per-face albedo [F] float32, info {"up": "y"|"z", "meters_per_unit": float}).
+    Returns (mesh, per-face albedo [F] float32, info {"up": "y"|"z", "meters_per_unit": float, "color":
+    SurfaceColor of the faces or None}).
     Raises SceneError naming the file and the reason: missing, unsupported, unreadable, empty, NaN/inf, degenerate.
     """
     path = Path(path)
@@ -211,6 +316,7 @@ def read_mesh(path: str | os.PathLike, up: str = "auto") -> tuple[trimesh.Trimes
     v = np.concatenate([p[0] for p in parts])
     faces = np.concatenate([p[1] + offs[k] for k, p in enumerate(parts)])
     albedo = np.concatenate([p[2] for p in parts]).astype(np.float32)
+    color = merge_colors([p[3] for p in parts], [p[2] for p in parts])
     bad = ~np.isfinite(v).all(1)
     if bad.any():
         raise SceneError(f"{path}: {int(bad.sum())} of {len(v)} vertices are NaN or inf")
@@ -224,11 +330,13 @@ def read_mesh(path: str | os.PathLike, up: str = "auto") -> tuple[trimesh.Trimes
     if not keep.any():
         raise SceneError(f"{path}: degenerate (all {len(faces)} triangles have zero area)")
     faces, albedo = faces[keep], albedo[keep]
+    color = None if color is None else color.subset(keep)
     axis = up if up != "auto" else (up_hint or guess_up(unit_v, faces))
     v, faces = _merge_close_vertices(v, faces, size)
     ok = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
     mesh = trimesh.Trimesh(_to_z_up(v, axis), faces[ok], process=False)
     albedo = albedo[ok]
+    color = None if color is None else color.subset(ok)
     if len(mesh.faces) == 0:
         raise SceneError(f"{path}: degenerate (every triangle collapses when its corners are merged)")
     mesh.remove_unreferenced_vertices()
@@ -236,4 +344,4 @@ def read_mesh(path: str | os.PathLike, up: str = "auto") -> tuple[trimesh.Trimes
     if (ext <= 1e-9 * max(ext.max(), 1e-30)).any():
         flat = "xyz"[int(np.argmin(ext))]
         raise SceneError(f"{path}: degenerate (flat: zero extent along {flat} after making it z-up)")
-    return mesh, albedo, {"up": axis, "meters_per_unit": mpu}
+    return mesh, albedo, {"up": axis, "meters_per_unit": mpu, "color": color}

@@ -79,7 +79,7 @@ def build_file(path: Path, fit, up: str) -> _cache.Built:
         },
         **{k: v for k, v in (dataset_layout(path) or {}).items() if k != "name"},
     }
-    return _cache.Built(mesh, albedo, meta)
+    return _cache.Built(mesh, albedo, meta, color=info["color"])
 
 
 def file_source(path: Path, name: str, fit, up: str, gt: dict):

@@ -81,7 +81,8 @@ def build_procedural(split: str, index: int, fit=DEFAULT_FIT) -> _cache.Built:
     meta.update(split=split, index=int(index), fit=fit, scale=float(obj.scale),
                 size_m=[round(float(e), 3) for e in ext], bodies=len(obj.assembly.labels))
     tag = "buried:" + _cache.source_key(obj.assembly.face_offsets)
-    return _cache.Built(obj.mesh, obj.albedo, meta, obj.buried, tag, obj.assembly.burial.exclude)
+    return _cache.Built(obj.mesh, obj.albedo, meta, obj.buried, tag, obj.assembly.burial.exclude,
+                        getattr(obj, "color", None))
 
 
 def procedural_source(split: str, index: int, fit=DEFAULT_FIT, gt: dict | None = None):
