@@ -56,7 +56,10 @@ class ActionsCfg:
 @dataclass
 class ObservationsCfg:
     use_grid: bool = True  # grid [N, 4, R, R, R]: occupancy probability + voxel-centre xyz in [-1, 1]
-    use_frames: bool = True  # frames [N, K, 64, 64]: the last K grey frames
+    use_frames: bool = True  # frames [N, K, 64, 64]: the last K grey frames ([N, 3 K, 64, 64] with frames="rgb")
+    # "gray" | "rgb": the frames' colour; "rgb" renders with sim.color = "rgb" (the scenes' face / vertex / texture
+    # colours), e.g. the paper's "Scan-RL's representation" row: use_grid=False, use_poses=False, frames="rgb"
+    frames: str = "gray"
     use_poses: bool = True  # poses [N, T, 6]: normalised pose history + valid flag, zero-padded
     pose_history: int | None = None  # T; None: env.max_episode_length + 1 (every pose of a training episode)
     grid_dtype: str = "float32"  # "float16" / "bfloat16" halve the grid's rollout memory

@@ -7,7 +7,8 @@ pose box -> ``Simulator.step`` -> terminations, named rewards, episode statistic
 Observations (a ``TensorDict`` with batch size [N]; each source can be switched off in ``cfg.observations``):
     grid   [N, 4, R, R, R]  channel 0 the occupancy probability (``sim.occupancy_prob``), 1-3 the voxel-centre
                             x, y, z normalised to [-1, 1] (constant); indexed [n, c, k, j, i] (z, y, x).
-    frames [N, K, 64, 64]   the last K grey frames (``sim.frames``), slot 0 the newest.
+    frames [N, K, 64, 64]   the last K grey frames (``sim.frames``), slot 0 the newest; [N, 3 K, 64, 64] RGB with
+                            ``observations.frames = "rgb"`` (slot k is channels 3 k .. 3 k + 2).
     poses  [N, T, 6]        the poses of the episode so far in action units ([-1, 1], ``poses_to_actions``) plus a
                             valid flag, in visiting order, zero-padded to T (= max_episode_length + 1 by default;
                             longer episodes keep overwriting the last slot).
@@ -62,6 +63,13 @@ class NBVTask(BaseTask):
         self.scenes = self.mixture.scenes
         num_envs = int(cfg.env.num_envs)
         max_len = int(cfg.env.eval_views) if self.eval_mode else int(cfg.env.max_episode_length)
+        frames = cfg.observations.frames
+        if frames not in ("gray", "rgb"):
+            raise ValueError(f"observations.frames must be 'gray' or 'rgb', got {frames!r}")
+        if frames == "gray" and cfg.sim.color == "rgb" and cfg.observations.use_frames:
+            raise ValueError("observations.frames is 'gray' but sim.color is 'rgb' (RGB frames): set "
+                             "observations.frames=rgb")
+        cfg.sim.color = "rgb" if frames == "rgb" else cfg.sim.color
         # the grid observation copies the occupancy probability; evaluation gathers the scanned points (hits)
         cfg.sim.store_occupancy_prob = cfg.sim.store_occupancy_prob or cfg.observations.use_grid
         cfg.sim.store_hits = cfg.sim.store_hits or self.eval_mode

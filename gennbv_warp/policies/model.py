@@ -3,7 +3,8 @@
 The observation groups of a model are encoded by shape, each into an ``embed_dim`` (256) vector:
 
 - ``grid``   [B, C, R, R, R] (occupancy + voxel xyz): Conv3d x2 -> Linear(Flatten) (the paper's f^G),
-- ``frames`` [B, K, H, W] (grey frames):            Conv2d x2 -> Linear(Flatten) (f^S),
+- ``frames`` [B, K, H, W] (grey frames) or [B, 3 K, H, W] (RGB frames, ``observations.frames = "rgb"``): Conv2d x2
+  -> Linear(Flatten) (f^S; its first conv takes the K or 3 K channels),
 - ``poses``  [B, T, D] (pose history) or [B, D]:    MLP on the flattened history (the action embedding s^A).
 
 The embeddings are concatenated and fused by a Linear into the 256-d state embedding s_t, which feeds the head MLP
@@ -86,7 +87,8 @@ class GridEncoder(_ConvEncoder):
 
 
 class FrameEncoder(_ConvEncoder):
-    """f^S: Conv2d(k, s4) -> Conv2d(k, s2) -> Flatten -> Linear -> embed. Input [B, K, H, W] grey frames."""
+    """f^S: Conv2d(k, s4) -> Conv2d(k, s2) -> Flatten -> Linear -> embed. Input [B, C, H, W]: K grey frames
+    (C = K) or K RGB frames (C = 3 K, frame k in channels 3 k .. 3 k + 2)."""
 
     def __init__(self, shape: tuple[int, ...], channels=(16, 32), embed_dim: int = 256, activation: str = "elu",
                  kernels=(8, 4), channels_last: bool = False):
