@@ -5,11 +5,13 @@ per-ray atomic DDA over the same rays, same run, same device).
                                 [--integrate_max_block B]
                                 [--grid_res G] [--graph/--no-graph] [--iters I] [--scenes S] [--primitives]
                                 [--per_ray_reference/--no-per_ray_reference] [--obs_grid/--no-obs_grid]
+                                [--color gray|rgb]
 
 ``--integrate_res`` defaults to SimCfg's (32, blocks of at most 8 x 8 px at larger res; 0 = every pixel). With
 ``--per_ray_reference`` (default) a strided integration is checked against the per-ray one (``coverage_delta``).
 With ``--obs_grid`` (default) the occupancy probability is written into a task-like observation buffer
 [N, 4, R, R, R] bound with ``Simulator.bind_occupancy_prob`` (not counted in the simulator's bytes per env).
+``--color rgb`` times the RGB camera (``SimCfg.color``: RGB image and RGB frames; the houses' palettes).
 
 Cameras sit 9-12 m from the scene centre, aimed at it. The step alternates between two such pose sets, so every
 step moves every camera (and the collision check sweeps a real move).
@@ -127,7 +129,7 @@ def run(args) -> dict:
     print(f"[bench] building {args.scenes} scenes ...", flush=True)
     scenes, kind = build_scenes(args.scenes, args.primitives)
     tris = [s.num_triangles for s in scenes]
-    cfg = SimCfg(res=args.res, grid_res=args.grid_res, use_graph=args.graph)
+    cfg = SimCfg(res=args.res, grid_res=args.grid_res, use_graph=args.graph, color=args.color)
     if args.integrate_res is not None:
         cfg = dataclasses.replace(cfg, integrate_res=args.integrate_res or None)
     if args.integrate_max_block is not None:
@@ -213,6 +215,7 @@ def run(args) -> dict:
         "num_envs": n,
         "res": r,
         "obs_res": cfg.obs_res,
+        "color": cfg.color,
         "grid_res": cfg.grid_res,
         "integrate_res": rays_res,
         "integrate_max_block": cfg.integrate_max_block,
@@ -242,7 +245,7 @@ def run(args) -> dict:
 
 def report(out: dict) -> str:
     n, r = out["num_envs"], out["res"]
-    lines = [f"gennbv-warp bench: {out['device_name']}, {n} envs, {r}^2 rays/env (integrate "
+    lines = [f"gennbv-warp bench: {out['device_name']}, {n} envs, {r}^2 rays/env, {out['color']} (integrate "
              f"{out['integrate_res'] or r}^2), grid {out['grid_res']}^3, graph {'on' if out['graph'] else 'off'}, "
              f"{out['scenes']} (~{out['mean_triangles']:.0f} tris), {100 * out['hit_fraction']:.0f}% rays hit",
              f"{'kernel':<14}{'ms':>10}{'rays/s':>14}{'env-steps/s':>14}"]
@@ -281,7 +284,7 @@ def targets(out: dict) -> list[tuple[str, bool]]:
             t.append((">= 20 k env-steps/s at 400^2", out["env_steps_per_s"] >= 2e4))
     if out["coverage_delta"] is not None:
         t.append(("coverage within 1 point of per-ray", out["coverage_delta"] <= 0.01))
-    if out["res"] == 64 and out["grid_res"] == 20:
+    if out["res"] == 64 and out["grid_res"] == 20 and out["color"] == "gray":  # RGB frames are 3 x the grey ones
         t.append(("<= 100 KB per env (simulator buffers)", out["bytes_per_env"] <= 100_000))
     return t
 
@@ -304,6 +307,7 @@ def main(argv=None) -> int:
                     help="check a strided integration's coverage against the per-ray one (coverage_delta)")
     ap.add_argument("--iters", type=int, default=None, help="timed repetitions (default: 50 on CUDA, 5 on CPU)")
     ap.add_argument("--scenes", type=int, default=4)
+    ap.add_argument("--color", choices=("gray", "rgb"), default="gray", help="SimCfg.color: the camera's images")
     ap.add_argument("--primitives", action="store_true", help="merged trimesh primitives instead of houses")
     ap.add_argument("--coverage_envs", type=int, default=256, help="envs for the integrate_res coverage check")
     ap.add_argument("--json", default=None, help="write the results to this file")

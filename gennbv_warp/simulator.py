@@ -423,9 +423,9 @@ class Simulator:
 
     def load_state(self, src: Simulator, src_env_ids) -> None:
         """Copy the per-env state (scene, transform, pose, grid, ground truth, seen flags, scanned cells, coverage,
-        frames; depth and gray too when both have the same ``res``) of ``src``'s envs ``src_env_ids`` (len ==
-        self.num_envs) into this simulator's envs. Both must hold the same scenes and equal obs_res, num_frames and
-        grid config."""
+        frames; depth, gray and rgb too when both have the same ``res``) of ``src``'s envs ``src_env_ids`` (len ==
+        self.num_envs) into this simulator's envs. Both must hold the same scenes and equal obs_res, num_frames,
+        color and grid config."""
         ids = self._ids(src_env_ids)
         if ids.numel() != self.num_envs:
             raise ValueError(f"need {self.num_envs} source env ids, got {ids.numel()}")

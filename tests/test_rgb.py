@@ -143,6 +143,20 @@ def test_rgb_frame_ring_and_downsample():
         torch.testing.assert_close(sim.frames[:, 6:9], first, rtol=0, atol=0)
 
 
+def test_load_state_copies_the_rgb_state():
+    mesh = make_meshes()[1]
+    color = SurfaceColor(np.random.default_rng(8).uniform(0, 1, (len(mesh.faces), 3)).astype(np.float32))
+    scenes = [dataclasses.replace(scene_from_trimesh(mesh, "m", num_samples=1000), color=color)]
+    src = Simulator(scenes, 3, SimCfg(res=16, obs_res=8, color="rgb"))
+    src.reset(poses=np.stack([look_at(np.array([6.0, 1.0 * e, 4.0]), (0, 0, 2)) for e in range(3)]))
+    dst = Simulator(src.pool, 2, SimCfg(res=16, obs_res=8, color="rgb"))
+    dst.load_state(src, [2, 0])
+    torch.testing.assert_close(dst.rgb, src.rgb[[2, 0]], rtol=0, atol=0)
+    torch.testing.assert_close(dst.frames, src.frames[[2, 0]], rtol=0, atol=0)
+    with pytest.raises(ValueError, match="color"):
+        Simulator(src.pool, 2, SimCfg(res=16, obs_res=8)).load_state(src, [0, 1])
+
+
 def test_gray_simulator_has_no_rgb():
     scenes = [scene_from_trimesh(make_meshes()[0], "m", num_samples=500)]
     sim = Simulator(scenes, 1, SimCfg(res=8, obs_res=8))
