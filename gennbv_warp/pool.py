@@ -108,9 +108,8 @@ class ScenePool:
         corners = {"vertex": 0, "texture": 0}
         for s in self.scenes:
             c = s.color
-            if c is not None and c.face_rgb.shape != (len(s.faces), 3):
-                raise ValueError(f"scene {s.name!r}: color.face_rgb has shape {c.face_rgb.shape}, expected "
-                                 f"({len(s.faces)}, 3)")
+            if c is not None:
+                _check_color(s.name, c, len(s.faces))
             m = "face" if c is None else c.mode
             mode.append(COLOR_MODES.index(m))
             face.append(np.repeat(np.asarray(s.face_albedo, np.float32)[:, None], 3, 1) if c is None else c.face_rgb)
@@ -154,6 +153,22 @@ class ScenePool:
             c = self._colors
             arrays += [c.face_rgb, c.corner_rgb, c.corner_uv, c.face_texture, c.texels]
         return int(sum(a.capacity for a in arrays))
+
+
+def _check_color(name: str, c, num_faces: int) -> None:
+    """Raise a one-line ValueError when a scene's SurfaceColor does not fit its faces or its textures."""
+    f = num_faces
+    want = {"face_rgb": (f, 3), "corner_rgb": (f, 3, 3), "corner_uv": (f, 3, 2), "face_texture": (f,)}
+    for key, shape in want.items():
+        a = getattr(c, key)
+        if a is not None and a.shape != shape:
+            raise ValueError(f"scene {name!r}: color.{key} has shape {a.shape}, expected {shape}")
+    if c.mode == "texture":
+        if c.face_texture is None or (c.face_texture >= len(c.textures)).any():
+            raise ValueError(f"scene {name!r}: color.face_texture must index its {len(c.textures)} textures")
+        for t in c.textures:
+            if t.ndim != 3 or t.shape[2] < 3 or t.dtype != np.uint8 or 0 in t.shape:
+                raise ValueError(f"scene {name!r}: a texture must be [H, W, 3] uint8, got {t.shape} {t.dtype}")
 
 
 def _stack(parts: list[np.ndarray], width: int) -> np.ndarray:

@@ -291,3 +291,15 @@ def test_task_rgb_frames_reach_the_frame_encoder_and_export(tmp_path):
     with pytest.raises(ValueError, match="observations.frames"):
         make_task("nbv_houses", num_envs=1, scenes=scenes, sim={"res": 16, "obs_res": 16, "grid_res": 8},
                   observations={"frames": "hsv"})
+
+
+def test_bad_colours_are_refused_in_one_line():
+    base = scene_from_trimesh(make_meshes()[0], "m", num_samples=500)
+    f = len(base.faces)
+    bad = [SurfaceColor(np.zeros((f - 1, 3), np.float32)),
+           SurfaceColor(np.zeros((f, 3), np.float32), corner_uv=np.zeros((f, 3, 2), np.float32),
+                        face_texture=np.ones(f, np.int32), textures=(np.zeros((2, 2, 3), np.uint8),))]
+    for c in bad:
+        with pytest.raises(ValueError, match="scene 'm': color") as e:
+            Simulator([dataclasses.replace(base, color=c)], 1, SimCfg(res=8, obs_res=8, color="rgb"))
+        assert "\n" not in str(e.value)
