@@ -53,11 +53,12 @@ class Simulator:
 
     Attributes are zero-copy torch views on ``self.device`` (see docs/architecture.md): ``poses``, ``depth``,
     ``gray``, ``frames`` ([N, K, H, W] grey, or with ``cfg.color = "rgb"`` [N, 3 K, H, W]: slot k is channels
-    3 k .. 3 k + 2), ``rgb`` (``cfg.color = "rgb"`` only: [N, 3, H, W]), ``log_odds``, ``occupancy_coverage``, ``scanned_coverage``, ``coverage`` (one of the two,
-    per ``cfg.coverage_metric``), ``surface_coverage``, ``collided``, ``scene_ids``. The optional views ``hits``
-    and ``occupancy_prob`` exist when asked for in the config (``store_hits``, ``store_occupancy_prob``: allocated
-    here, kept current by every ``reset``/``step``); ``bind_occupancy_prob`` makes the step write the probability
-    into a caller's buffer instead. ``gt_mask`` and ``voxel_class`` are computed from the state on access.
+    3 k .. 3 k + 2), ``rgb`` (``cfg.color = "rgb"`` only: [N, 3, H, W]), ``log_odds``, ``occupancy_coverage``,
+    ``scanned_coverage``, ``coverage`` (one of the two, per ``cfg.coverage_metric``), ``surface_coverage``,
+    ``collided``, ``scene_ids``. The optional views ``hits`` and ``occupancy_prob`` exist when asked for in the
+    config (``store_hits``, ``store_occupancy_prob``: allocated here, kept current by every ``reset``/``step``);
+    ``bind_occupancy_prob`` makes the step write the probability into a caller's buffer instead. ``gt_mask`` and
+    ``voxel_class`` are computed from the state on access.
     """
 
     def __init__(self, scenes: Sequence[Scene] | ScenePool, num_envs: int, cfg: SimCfg | None = None,

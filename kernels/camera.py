@@ -99,6 +99,7 @@ def _wrap(a: int, n: int):
 
 @wp.func
 def texel(colors: SceneColors, t: int, row: int, col: int):
+    """Texel (row, col) of texture t, in [0, 1]."""
     w = colors.tex_size[t][0]
     k = colors.tex_offset[t] + 3 * (row * w + col)
     tx = colors.texels

@@ -11,7 +11,7 @@ COLOR_MODES = ("face", "vertex", "texture")  # SurfaceColor.mode; the index is t
 
 @dataclass(frozen=True, eq=False)
 class SurfaceColor:
-    """The RGB of a scene's faces (all in [0, 1], linear as read), in one of three modes:
+    """The RGB of a scene's faces (all in [0, 1], the file's values: no colour-space conversion), in one of three modes:
 
     - "face": ``face_rgb`` [F, 3] float32 is the colour of each face;
     - "vertex": ``corner_rgb`` [F, 3, 3] float32, the colour at each face corner (per-vertex or face-varying
