@@ -303,3 +303,19 @@ def test_bad_colours_are_refused_in_one_line():
         with pytest.raises(ValueError, match="scene 'm': color") as e:
             Simulator([dataclasses.replace(base, color=c)], 1, SimCfg(res=8, obs_res=8, color="rgb"))
         assert "\n" not in str(e.value)
+
+
+def test_parts_of_a_glb_share_one_copy_of_their_texture(tmp_path):
+    image = np.random.default_rng(9).integers(0, 256, (4, 4, 3), dtype=np.uint8)
+    a, b = _textured_box(image)[0], _textured_box(image)[0]
+    b.apply_translation((6.0, 0.0, 0.0))
+    plain = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    plain.apply_translation((0.0, 5.0, 0.5))
+    plain.visual.face_colors = [200, 30, 40, 255]
+    trimesh.Scene([a, b, plain]).export(tmp_path / "parts.glb")
+    (scene,) = load_scenes(tmp_path / "parts.glb", fit=None, cache=False, progress=False, num_samples=1000)
+    c = scene.color
+    assert c.mode == "texture" and len(c.textures) == 1
+    np.testing.assert_array_equal(c.textures[0], image)
+    assert (c.face_texture == 0).sum() == 24 and (c.face_texture == -1).sum() == 12
+    np.testing.assert_allclose(c.face_rgb[c.face_texture == -1], [[200 / 255, 30 / 255, 40 / 255]] * 12, atol=1e-6)

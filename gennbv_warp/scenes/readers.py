@@ -4,6 +4,7 @@ without one."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 from pathlib import Path
 
@@ -93,7 +94,7 @@ def _surface_color(mesh: trimesh.Trimesh) -> SurfaceColor | None:
 def merge_colors(colors: list[SurfaceColor | None], albedos: list[np.ndarray]) -> SurfaceColor | None:
     """One SurfaceColor for parts concatenated in order, in the richest mode among them (face < vertex < texture):
     an uncoloured part gets its grey albedo, a face-colour part repeats its colour at the corners, an untextured part
-    of a textured scene keeps its face colour. None when no part has colour."""
+    of a textured scene keeps its face colour; equal images are kept once. None when no part has colour."""
     if all(c is None for c in colors):
         return None
     colors = [SurfaceColor(np.repeat(np.asarray(a, np.float32)[:, None], 3, 1)) if c is None else c
@@ -101,13 +102,19 @@ def merge_colors(colors: list[SurfaceColor | None], albedos: list[np.ndarray]) -
     modes = {c.mode for c in colors}
     face = np.concatenate([c.face_rgb for c in colors]).astype(np.float32)
     if "texture" in modes:
-        uv, tex, textures = [], [], []
+        uv, tex, textures, index = [], [], [], {}  # index: one copy of an image that several parts use
         for c in colors:
             n = len(c.face_rgb)
             uv.append(c.corner_uv if c.corner_uv is not None else np.zeros((n, 3, 2), np.float32))
             t = c.face_texture if c.face_texture is not None else np.full(n, -1, np.int32)
-            tex.append(np.where(t >= 0, t + len(textures), -1))
-            textures += list(c.textures)
+            remap = []
+            for image in c.textures:
+                key = (image.shape, hashlib.sha256(image.tobytes()).digest())
+                if key not in index:
+                    index[key] = len(textures)
+                    textures.append(image)
+                remap.append(index[key])
+            tex.append(np.where(t >= 0, np.asarray(remap + [-1], np.int32)[np.maximum(t, 0)], -1))
         return SurfaceColor(face, corner_uv=np.concatenate(uv).astype(np.float32),
                             face_texture=np.concatenate(tex).astype(np.int32), textures=tuple(textures))
     if "vertex" in modes:
