@@ -87,10 +87,15 @@ def collide(
     collided: wp.array(dtype=wp.int32),
 ):
     """dim N: collided[n] = 1 if the move poses[n] -> target[n] collides; then poses[n] = target[n], unless it
-    collided and reject != 0 (the camera stays)."""
+    collided and reject != 0 (the camera stays). A target with a NaN or infinite component is never stored: it
+    counts as a collision and the camera stays, whatever ``reject``."""
     n = wp.tid()
     if active[n] == 0:
         return
+    for k in range(5):
+        if not wp.isfinite(target[n, k]):
+            collided[n] = 1
+            return
     a = wp.vec3(poses[n, 0], poses[n, 1], poses[n, 2])
     b = wp.vec3(target[n, 0], target[n, 1], target[n, 2])
     hit = move_hits(mesh_ids, placement, n, a, b, rule)

@@ -195,6 +195,24 @@ def test_errors(pool):
         sim.load_state(sim, torch.tensor([0]))
 
 
+@pytest.mark.parametrize("reject", [False, True])
+def test_non_finite_poses_are_never_stored(pool, reject):
+    """A NaN or infinite target counts as a collision and the camera stays where it was (the task sanitizes actions;
+    this holds for direct callers of ``Simulator.step`` too)."""
+    sim = Simulator(pool, 4, SimCfg(res=8, obs_res=8, reject_colliding=reject))
+    before = sim.poses.clone()
+    target = before.clone()
+    target[0, 0] = float("nan")
+    target[1, 3] = float("inf")
+    target[2, 4] = -float("inf")
+    target[3, 2] = 8.0  # a finite, free move
+    sim.step(target)
+    assert sim.collided.tolist() == [1, 1, 1, 0]
+    torch.testing.assert_close(sim.poses[:3], before[:3], rtol=0, atol=0)
+    torch.testing.assert_close(sim.poses[3], target[3], rtol=0, atol=0)
+    assert torch.isfinite(sim.depth).all() and torch.isfinite(sim.coverage).all()
+
+
 def test_integrate_res_rule():
     assert SimCfg().rays_res() == 32  # the default at 64^2: 2 x 2 px blocks
     assert SimCfg(res=16).rays_res() == 16 and SimCfg(integrate_res=None).rays_res() == 64
