@@ -1,0 +1,114 @@
+"""The README's generalization tables from the evaluation JSONs in docs/results/ (python scripts/generalization_table.py).
+
+Prints one summary table per CR (families as columns, Mean AUC / FCR and rejected moves per cell), the learned policy's
+margins, and with ``--family NAME`` that family's full table (both CRs, accuracy, surface coverage, collisions,
+ms / step). A policy without a JSON in a family's folder shows as "–".
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+
+ROOT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "results")
+FAMILIES = {  # name -> (results folder, views)
+    "houses-test": ("houses-test_30", 30),
+    "structures-test": ("structures-test_30", 30),
+    "zeroad-test": ("zeroad-test_30", 30),
+    "houses-messy": ("houses-messy_30", 30),
+    "shapes-test": ("shapes-test_20", 20),
+}
+POLICIES = {  # JSON stem -> label; the learned policy and the oracle last
+    "random": "random",
+    "random_hemisphere": "random hemisphere (safe radius)",
+    "uniform_hemisphere": "uniform hemisphere (safe radius)",
+    "orbit": "orbit",
+    "info_gain": "info gain, occlusion-aware",
+    "info_gain_unobserved": "info gain, unobserved",
+    "nbv_houses": "learned (`checkpoints/nbv_houses.pt`)",
+    "greedy": "greedy (oracle: uses the ground truth)",
+}
+LEARNED, ORACLE = "nbv_houses", "greedy"
+
+
+def load(family: str) -> dict[str, dict]:
+    folder = os.path.join(ROOT, FAMILIES[family][0])
+    out = {}
+    for stem in POLICIES:
+        path = os.path.join(folder, stem + ".json")
+        if os.path.isfile(path):
+            with open(path) as f:
+                out[stem] = json.load(f)
+    return out
+
+
+def _pct(x: float) -> str:
+    return f"{100 * x:.2f}"
+
+
+def summary(scan: bool) -> str:
+    auc, fcr = ("scan_auc", "scan_final_coverage") if scan else ("auc", "final_coverage")
+    data = {f: load(f) for f in FAMILIES}
+    head = "| policy | " + " | ".join(f"{f} ({v} views)" for f, (_, v) in FAMILIES.items()) + " |"
+    lines = [head, "| --- " * (len(FAMILIES) + 1) + "|"]
+    for stem, label in POLICIES.items():
+        cells = []
+        for f in FAMILIES:
+            r = data[f].get(stem)
+            cells.append("–" if r is None else
+                         f"{_pct(r['mean'][auc])} / {_pct(r['mean'][fcr])} ({r['mean']['collisions']:.2f})")
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def margins(scan: bool = True) -> str:
+    """Per family: the learned policy's Mean AUC minus the best non-learned planner's and minus greedy's."""
+    auc = "scan_auc" if scan else "auc"
+    rows = ["| family | best non-learned (Mean AUC) | learned − best non-learned | learned − greedy |",
+            "| --- | --- | --- | --- |"]
+    for f in FAMILIES:
+        d = load(f)
+        if LEARNED not in d:
+            continue
+        planners = {k: v["mean"][auc] for k, v in d.items() if k not in (LEARNED, ORACLE)}
+        best = max(planners, key=planners.get)
+        ours = d[LEARNED]["mean"][auc]
+        gap = f"{100 * (ours - d[ORACLE]['mean'][auc]):+.2f}" if ORACLE in d else "–"
+        rows.append(f"| {f} | {POLICIES[best]}: {_pct(planners[best])} | {100 * (ours - planners[best]):+.2f} | {gap} |")
+    return "\n".join(rows)
+
+
+def family_table(family: str) -> str:
+    d = load(family)
+    lines = ["| policy | Mean AUC ↑ | FCR ↑ | Mean AUC, scan ↑ | FCR, scan ↑ | Acc. (cm) ↓ | surface cov. ↑ | "
+             "collisions / ep | ms / step |", "| --- " * 9 + "|"]
+    for stem, r in d.items():
+        m = r["mean"]
+        acc = "–" if m.get("accuracy_cm") is None else f"{m['accuracy_cm']:.2f}"
+        ms = r.get("ms_per_step")
+        lines.append(f"| {POLICIES[stem]} | {_pct(m['auc'])} % | {_pct(m['final_coverage'])} % | "
+                     f"{_pct(m['scan_auc'])} % | {_pct(m['scan_final_coverage'])} % | {acc} | "
+                     f"{_pct(m['surface_coverage'])} % | {m['collisions']:.2f} | "
+                     f"{'–' if ms is None else f'{ms:.0f}'} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--family", choices=list(FAMILIES), help="print this family's full table instead")
+    args = ap.parse_args(argv)
+    if args.family:
+        print(family_table(args.family))
+        return 0
+    print("Scanned CR, Mean AUC / FCR (%) and rejected moves per episode:\n")
+    print(summary(scan=True))
+    print("\nOccupancy CR:\n")
+    print(summary(scan=False))
+    print("\nMargins (scanned CR, Mean AUC points):\n")
+    print(margins())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
