@@ -1,5 +1,7 @@
-"""A rerun recording of a short episode, read back through rerun's own reader, against trimesh's ray casting."""
+"""A rerun recording of a short episode, read back through rerun's own reader, against trimesh's ray casting; an RGB
+episode's images against the simulator's and its meshes' colours and textures against the scenes' own."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -98,6 +100,7 @@ def test_rrd_has_entities_and_view_timeline(episode):
             assert "view" in by_entity.get(f"{root}/{e}", set()), (e, sorted(by_entity))
         assert "view" in by_entity[f"/curves/{root.strip('/')}/coverage"]
     assert not any(e.startswith("/env_1") for e in by_entity)  # only the envs asked for
+    assert not any(e.endswith("/camera/rgb") for e in by_entity)  # a grey simulator renders no RGB
     for name, ref in (("coverage", sim.occupancy_coverage), ("scanned_coverage", sim.scanned_coverage)):
         values = _rows(chunks, f"/curves/env_2/{name}", "Scalars:scalars")
         assert sorted(values) == [0, 1, 2] and values[2][0] == pytest.approx(float(ref[2]), abs=1e-6), name
@@ -162,12 +165,24 @@ def test_recorded_camera_sees_what_its_images_show(episode):
         assert both.sum() > 40 and np.abs(ref[both] - depth[both]).max() < 0.02, v
 
 
-def test_blueprint_views_and_hidden_free_voxels(episode):
+def _blueprint_rows(chunks) -> dict:
+    """{entity: {component: its last value}} of a blueprint's chunks."""
     rows = {}
-    for c in episode["blueprint"]:
+    for c in chunks:
         rb = c.to_record_batch()
         columns = [n for n in rb.schema.names if ":" in n]  # components, not the row ids and log times
         rows.setdefault(c.entity_path, {}).update({n: rb.column(n).to_pylist()[-1] for n in columns})
+    return rows
+
+
+def _view_queries(rows, origin: str) -> set:
+    """The first content query of each view whose origin is ``origin``."""
+    return {rows[f"{p}/ViewContents"]["ViewContents:query"][0] for p, r in rows.items()
+            if r.get("ViewBlueprint:space_origin") == [origin]}
+
+
+def test_blueprint_views_and_hidden_free_voxels(episode):
+    rows = _blueprint_rows(episode["blueprint"])
     views = {p: r for p, r in rows.items() if "ViewBlueprint:class_identifier" in r}
     kinds = sorted((r["ViewBlueprint:class_identifier"][0], r["ViewBlueprint:space_origin"][0]) for r in views.values())
     assert kinds == sorted(kind for n in (0, 2) for kind in (
@@ -175,15 +190,153 @@ def test_blueprint_views_and_hidden_free_voxels(episode):
     scene = next(p for p, r in views.items() if r["ViewBlueprint:space_origin"] == ["/"]
                  and "env 2" in r["ViewBlueprint:display_name"][0])
     query = rows[f"{scene}/ViewContents"]["ViewContents:query"]
-    for e in ("mesh", "camera/**", "trajectory", "occupancy/**"):
-        assert f"/env_2/{e}" in query
+    for e in ("/env_2/mesh/**", "/env_2/camera/**", "- /env_2/camera/rgb", "/env_2/trajectory", "/env_2/occupancy/**"):
+        assert e in query
     hidden = {p.split("/overrides")[1].removesuffix("/visualizers") for p, r in rows.items()
               if p.startswith(f"{scene}/ViewContents/overrides") and r.get("EntityBehavior:visible") == [False]}
     assert hidden == {"/env_2/occupancy/free", "/env_2/scan"}
-    images = {rows[f"{p}/ViewContents"]["ViewContents:query"][0] for p, r in views.items()
-              if r["ViewBlueprint:space_origin"] == ["/env_2/camera"]}
-    assert images == {"$origin/gray", "$origin/depth"}
+    assert _view_queries(rows, "/env_2/camera") == {"$origin/gray", "$origin/depth"}
     assert rows["/time_panel"]["TimePanelBlueprint:timeline"] == ["view"]
+
+
+def _colors(packed) -> np.ndarray:
+    """[K, 3] RGB of rerun's packed 0xRRGGBBAA colours."""
+    c = np.asarray(packed, np.uint32)[:, None] >> np.array([24, 16, 8], np.uint32)
+    return (c & 255).astype(np.float64)
+
+
+def test_grey_scene_mesh_keeps_its_albedo(episode):
+    scene = episode["scene"]
+    colors = _colors(_rows(episode["chunks"], "/env_2/mesh", "Mesh3D:vertex_colors")[None])
+    expect = np.repeat(np.asarray(scene.face_albedo, np.float64) * 255, 3)
+    assert len(colors) == 3 * len(scene.faces)
+    assert np.abs(colors - expect[:, None]).max() <= 0.5
+
+
+def _textured_scene(tmp_path):
+    """A GLB of a textured box (uv from its x, y in the file) beside an untextured red box; the texture image."""
+    from PIL import Image
+
+    from gennbv_warp.scenes import load_scenes
+
+    image = np.random.default_rng(5).integers(0, 256, (4, 5, 3), dtype=np.uint8)
+    box = trimesh.creation.box(extents=(4.0, 3.0, 2.0))
+    box.apply_translation((0, 0, 1.0))
+    box.visual = trimesh.visual.TextureVisuals(uv=np.c_[(box.vertices[:, 0] + 2) / 4, (box.vertices[:, 1] + 1.5) / 3],
+                                               image=Image.fromarray(image))
+    plain = trimesh.creation.box(extents=(1.0, 1.0, 1.0))
+    plain.apply_translation((0.0, 3.0, 0.5))
+    plain.visual.face_colors = [200, 30, 40, 255]
+    trimesh.Scene([box, plain]).export(tmp_path / "textured.glb")
+    (scene,) = load_scenes(tmp_path / "textured.glb", fit=None, cache=False, progress=False, num_samples=2000)
+    assert scene.color.mode == "texture" and (scene.color.face_texture == -1).sum() == 12
+    return scene, image
+
+
+@pytest.fixture(scope="module")
+def rgb_episode(tmp_path_factory):
+    """Face-coloured, vertex-coloured and textured scenes in envs 0, 1, 2 (env 2 moved), all recorded by an RGB
+    simulator for views 0, 1; the simulator's RGB image at each view."""
+    from gennbv_warp.scenes import scene_from_trimesh
+    from gennbv_warp.scenes.scene import SurfaceColor
+    from gennbv_warp.simulator import SimCfg, Simulator
+
+    tmp = tmp_path_factory.mktemp("replay_rgb")
+    rng = np.random.default_rng(11)
+    mesh = _house_mesh()
+    base = scene_from_trimesh(mesh, "house", num_samples=2000)
+    f = len(mesh.faces)
+    vc = rng.uniform(0, 1, (len(mesh.vertices), 3)).astype(np.float32)
+    face = dataclasses.replace(base, color=SurfaceColor(rng.uniform(0, 1, (f, 3)).astype(np.float32)))
+    vertex = dataclasses.replace(base, color=SurfaceColor(vc[mesh.faces].mean(1), corner_rgb=vc[mesh.faces]))
+    textured, image = _textured_scene(tmp)
+    scenes = [face, vertex, textured]
+    sim = Simulator(scenes, 3, SimCfg(res=16, obs_res=16, color="rgb", store_hits=True))
+    sim.reset(env_ids=[2], yaw=YAW, scale=SCALE, translation=SHIFT)
+    path = tmp / "rgb.rrd"
+    rec = ReplayRecorder(sim, scenes, env_ids=[0, 1, 2], path=str(path))
+    seen = {}
+    rec.log_view(0)
+    seen[0] = sim.rgb.numpy().copy()
+    sim.step(torch.tensor(POSES))
+    rec.log_view(1)
+    seen[1] = sim.rgb.numpy().copy()
+    rec.close()
+    del rec
+    reader = rr.chunk.RrdReader(str(path))
+    chunks = list(reader.stream(store=reader.recordings()[0]).collect().stream())
+    blueprint = list(reader.stream(store=reader.blueprints()[0]).collect().stream())
+    return dict(scenes=scenes, image=image, seen=seen, chunks=chunks, blueprint=blueprint)
+
+
+def test_rgb_images_are_the_simulators_at_each_view(rgb_episode):
+    chunks = rgb_episode["chunks"]
+    for n in range(3):
+        rgb = _rows(chunks, f"/env_{n}/camera/rgb", "Image:buffer")
+        fmt = _rows(chunks, f"/env_{n}/camera/rgb", "Image:format")
+        assert sorted(rgb) == [0, 1] == sorted(_rows(chunks, f"/env_{n}/camera/gray", "Image:buffer"))  # grey too
+        for v, ref in rgb_episode["seen"].items():
+            image = np.asarray(rgb[v][0], np.uint8).reshape(fmt[v][0]["height"], fmt[v][0]["width"], 3)
+            np.testing.assert_array_equal(image, (np.clip(ref[n], 0, 1) * 255).astype(np.uint8).transpose(1, 2, 0))
+            assert (image.max(2) > 0).mean() > 0.03 and np.ptp(image.astype(int), axis=2).max() > 20  # in colour
+    rows = _blueprint_rows(rgb_episode["blueprint"])
+    for n in range(3):
+        assert _view_queries(rows, f"/env_{n}/camera") == {"$origin/rgb", "$origin/depth"}
+        scene = next(p for p, r in rows.items() if r.get("ViewBlueprint:display_name") == [f"env {n}: scene"])
+        assert f"- /env_{n}/camera/gray" in rows[f"{scene}/ViewContents"]["ViewContents:query"]  # the frustum: RGB
+
+
+def test_mesh_colours_are_the_scenes_face_and_vertex_colours(rgb_episode):
+    face, vertex, textured = rgb_episode["scenes"]
+    chunks = rgb_episode["chunks"]
+    for n, expect in ((0, np.repeat(face.color.face_rgb, 3, axis=0)), (1, vertex.color.corner_rgb.reshape(-1, 3)),
+                      (2, np.repeat(textured.color.face_rgb[textured.color.face_texture < 0], 3, axis=0))):
+        colors = _colors(_rows(chunks, f"/env_{n}/mesh", "Mesh3D:vertex_colors")[None])
+        assert colors.shape == expect.shape, n
+        assert np.abs(colors - expect * 255).max() <= 0.5, n
+    positions = np.asarray(_rows(chunks, "/env_0/mesh", "Mesh3D:vertex_positions")[None])  # env 0 is not moved
+    np.testing.assert_allclose(positions, face.vertices[face.faces].reshape(-1, 3), atol=1e-6)
+    np.testing.assert_allclose(colors, [[200, 30, 40]] * 36, atol=0.5)  # the red box of the GLB
+
+
+def _bilinear_top_left(image: np.ndarray, st: np.ndarray) -> np.ndarray:
+    """Bilinear texel lookup in rerun's texture coordinates (origin at the top-left texel corner), repeat wrap."""
+    h, w = image.shape[:2]
+    x, y = st[:, 0] * w - 0.5, st[:, 1] * h - 0.5
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    im = image.astype(np.float64) / 255
+    top = im[y0 % h, x0 % w] * (1 - fx) + im[y0 % h, (x0 + 1) % w] * fx
+    bottom = im[(y0 + 1) % h, x0 % w] * (1 - fx) + im[(y0 + 1) % h, (x0 + 1) % w] * fx
+    return top * (1 - fy) + bottom * fy
+
+
+def test_textured_mesh_shows_the_files_texels(rgb_episode):
+    # at the centres of the faces at file z = 0 and 2, rerun's lookup of the logged texture at the logged texcoords
+    # equals the file's texel there: its uv from the centre's file position, looked up with v = 1 at the top row
+    from test_rgb import bilinear
+
+    textured, image, chunks = rgb_episode["scenes"][2], rgb_episode["image"], rgb_episode["chunks"]
+    entity = "/env_2/mesh/texture_0"
+    buffer, fmt = _rows(chunks, entity, "Mesh3D:albedo_texture_buffer")[None], \
+        _rows(chunks, entity, "Mesh3D:albedo_texture_format")[None]
+    texture = np.asarray(buffer[0], np.uint8).reshape(fmt[0]["height"], fmt[0]["width"], 3)
+    corners = np.asarray(_rows(chunks, entity, "Mesh3D:vertex_positions")[None], np.float64).reshape(-1, 3, 3)
+    st = np.asarray(_rows(chunks, entity, "Mesh3D:vertex_texcoords")[None], np.float64).reshape(-1, 3, 2)
+    factor = _colors(_rows(chunks, entity, "Mesh3D:vertex_colors")[None]).reshape(-1, 3, 3)[:, 0] / 255
+    material = textured.color.face_rgb[textured.color.face_texture == 0]  # the colour factor, 0.4 from trimesh
+    assert len(corners) == 12 and np.abs(factor - material).max() <= 0.5 / 255
+    c, s = math.cos(YAW), math.sin(YAW)
+    in_scene = (corners - SHIFT) @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) / SCALE  # undo env 2's placement
+    fs = textured.meta["file_to_scene"]
+    in_file = (in_scene - fs["shift"]) @ np.asarray(fs["rotation"]) / fs["scale"]
+    flat = np.ptp(in_file[..., 2], axis=1) < 1e-4  # the faces at file z = 0 or 2: uv varies over them
+    assert flat.sum() == 4
+    centre = in_file[flat].mean(1)
+    expect = bilinear(image, np.c_[(centre[:, 0] + 2) / 4, (centre[:, 1] + 1.5) / 3]) * material[flat]
+    shown = _bilinear_top_left(texture, st[flat].mean(1)) * factor[flat]
+    np.testing.assert_allclose(shown, expect, atol=2e-3)
+    assert np.ptp(expect, axis=0).max() > 0.05  # the centres show different texels
 
 
 def test_serve_binds_localhost_only(tmp_path):

@@ -6,10 +6,12 @@ One recording holds, for each recorded env ``n`` (only those asked for, to keep 
 | entity | archetype | content |
 | --- | --- | --- |
 | ``/`` | ViewCoordinates (static) | the world is right-handed, z up |
-| ``env_n/mesh`` | Mesh3D (static) | the scene mesh in the world, faces coloured by albedo |
+| ``env_n/mesh`` | Mesh3D (static) | the scene mesh in the world: face / vertex colours of ``Scene.color``, else grey |
+| ``env_n/mesh/texture_i`` | Mesh3D (static) | texture mode: the faces of texture ``i`` with its image and uvs |
 | ``env_n/camera`` | Transform3D + Pinhole (static) | the camera pose and intrinsics (the frustum) |
 | ``env_n/camera/depth`` | DepthImage | depth along the optical axis, metres (misses are 0, i.e. invalid) |
 | ``env_n/camera/gray`` | Image | the grayscale image (misses, the sky, are 0: the simulator renders no ground) |
+| ``env_n/camera/rgb`` | Image | the RGB image ``sim.rgb``, when the simulator renders it (``SimCfg.color = "rgb"``) |
 | ``env_n/trajectory`` | LineStrips3D | camera positions so far |
 | ``env_n/occupancy/occupied`` | Boxes3D | occupied grid cells (orange) |
 | ``env_n/occupancy/free`` | Boxes3D | free grid cells (translucent blue; the blueprint hides them) |
@@ -17,6 +19,9 @@ One recording holds, for each recorded env ``n`` (only those asked for, to keep 
 | ``curves/env_n/coverage`` | Scalars | coverage ratio (CR of the occupancy grid) |
 | ``curves/env_n/scanned_coverage`` | Scalars | scanned CR (GenNBV's released code) |
 | ``curves/env_n/surface_coverage`` | Scalars | fine surface coverage |
+
+The mesh is coloured from its scene whatever the simulator's ``color``; a grey scene (``Scene.color`` None) shows
+its albedo. In texture mode ``env_n/mesh`` holds the untextured faces.
 
 The recording carries its blueprint (:func:`~gennbv_warp.replay.blueprint.replay_blueprint`), so ``rerun FILE`` and
 the web viewer open on the layout built for it.
@@ -66,12 +71,52 @@ def _vec3(x) -> np.ndarray:
     return np.broadcast_to(np.asarray(x, np.float64), (3,)).copy()
 
 
+def _rgb8(rgb: np.ndarray) -> np.ndarray:
+    """Colours in [0, 1] (any leading shape, last axis 3) as rounded uint8."""
+    return np.clip(np.rint(np.asarray(rgb, np.float64) * 255.0), 0, 255).astype(np.uint8)
+
+
+def _mesh(corners: np.ndarray, rgb: np.ndarray, uv: np.ndarray | None = None, texture=None) -> rr.Mesh3D:
+    """A Mesh3D of unshared vertices (each face keeps its own colours): ``corners`` [F, 3, 3] world positions,
+    ``rgb`` [F, 3, 3] corner colours in [0, 1]; ``uv`` [F, 3, 2] (trimesh's, v = 1 at the top row) and ``texture``
+    [H, W, 3] uint8 for a textured part, whose texels rerun multiplies by the corner colours."""
+    tri = corners.reshape(-1, 3).astype(np.float32)
+    texcoords = None
+    if uv is not None:  # rerun's v runs down from the top row
+        uv = uv.reshape(-1, 2)
+        texcoords = np.stack([uv[:, 0], 1.0 - uv[:, 1]], axis=1).astype(np.float32)
+    return rr.Mesh3D(vertex_positions=tri, triangle_indices=np.arange(len(tri), dtype=np.uint32).reshape(-1, 3),
+                     vertex_colors=_rgb8(rgb.reshape(-1, 3)), vertex_texcoords=texcoords, albedo_texture=texture)
+
+
+def scene_meshes(corners: np.ndarray, face_albedo: np.ndarray, color) -> list[tuple[str, rr.Mesh3D]]:
+    """(entity path under the env's root, Mesh3D) of a scene whose faces' corners are ``corners`` [F, 3, 3]: ``mesh``
+    coloured by the grey albedo (``color`` None), the face or the vertex colours of its ``SurfaceColor``; in texture
+    mode ``mesh`` holds the untextured faces (``face_rgb``) and ``mesh/texture_<i>`` the faces of texture ``i``,
+    their corner colours the material's factor ``face_rgb``."""
+    if color is None:
+        rgb = np.repeat(np.asarray(face_albedo, np.float64)[:, None], 3, axis=1)
+    else:
+        rgb = color.corner_rgb if color.mode == "vertex" else color.face_rgb
+    if rgb.ndim == 2:
+        rgb = np.repeat(rgb[:, None], 3, axis=1)  # one colour per face -> its three corners
+    if color is None or color.mode != "texture":
+        return [("mesh", _mesh(corners, rgb))]
+    untextured = color.face_texture < 0
+    out = [("mesh", _mesh(corners[untextured], rgb[untextured]))] if untextured.any() else []
+    for i, texture in enumerate(color.textures):
+        keep = color.face_texture == i
+        if keep.any():
+            out.append((f"mesh/texture_{i}", _mesh(corners[keep], rgb[keep], color.corner_uv[keep], texture)))
+    return out
+
+
 class ReplayRecorder:
     """Logs the envs ``env_ids`` of a :class:`~gennbv_warp.simulator.Simulator` to rerun.
 
     Args:
-        sim: the simulator (read only: poses, depth, gray, hits, voxel_class, occupancy_coverage,
-            scanned_coverage, surface_coverage).
+        sim: the simulator (read only: poses, depth, gray, rgb if ``cfg.color == "rgb"``, hits, voxel_class,
+            occupancy_coverage, scanned_coverage, surface_coverage).
         scenes: the scenes the simulator was built with (indexed by ``sim.scene_ids``).
         env_ids: envs to record (default: the first).
         path: write an ``.rrd`` file there; ``spawn``: open the rerun viewer instead.
@@ -99,6 +144,7 @@ class ReplayRecorder:
             self.rec.spawn()
         cfg = sim.cfg
         self.res, self.far = int(cfg.res), float(cfg.far)
+        self.rgb = cfg.color == "rgb"
         # focal length in pixels of the simulator's square pinhole (vertical = horizontal FOV); rerun's
         # Pinhole(fov_y=, aspect_ratio=) would describe a 1 x 1 pixel image and ignore `resolution`
         focal = 0.5 * self.res / math.tan(0.5 * math.radians(float(cfg.fov_deg)))
@@ -122,17 +168,13 @@ class ReplayRecorder:
         scenes = [self.scenes[int(scene_ids[n])] for n in self.env_ids]
         centres = [self._t[n] + [0.0, 0.0, 0.5 * self._scale[n] * float(np.max(sc.vertices[:, 2]))]
                    for n, sc in zip(self.env_ids, scenes)]
-        self.rec.send_blueprint(replay_blueprint(self.env_ids, centres))
+        self.rec.send_blueprint(replay_blueprint(self.env_ids, centres, rgb=self.rgb))
         self.rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for n, sc in zip(self.env_ids, scenes):
             self.rec.log(f"{env_root(n)}/camera", self.pinhole, static=True)
             v = _transform_vertices(sc.vertices, self._t[n], float(self._yaw[n]), float(self._scale[n]))
-            tri = v[np.asarray(sc.faces).reshape(-1)]  # unshared vertices, so faces keep their own albedo
-            grey = np.repeat(np.clip(np.asarray(sc.face_albedo) * 255.0, 0, 255).astype(np.uint8), 3)
-            colors = np.repeat(grey[:, None], 3, axis=1)
-            self.rec.log(f"{env_root(n)}/mesh", rr.Mesh3D(
-                vertex_positions=tri, triangle_indices=np.arange(len(tri), dtype=np.uint32).reshape(-1, 3),
-                vertex_colors=colors), static=True)
+            for path, mesh in scene_meshes(v[np.asarray(sc.faces)], sc.face_albedo, sc.color):
+                self.rec.log(f"{env_root(n)}/{path}", mesh, static=True)
             for curve, (label, rgb) in CURVES.items():
                 self.rec.log(f"{curves_root(n)}/{curve}", rr.SeriesLines(names=label, colors=rgb, widths=2.0),
                              static=True)
@@ -153,6 +195,9 @@ class ReplayRecorder:
         self.scan.add(sim.hits[ids], valid)
         depth_np = torch.where(valid, depth, torch.zeros_like(depth)).cpu().numpy()
         gray = (sim.gray[ids].clamp(0, 1) * 255).to(torch.uint8).cpu().numpy()
+        rgb = None  # [n, H, W, 3], rerun's channel order
+        if self.rgb:
+            rgb = (sim.rgb[ids].clamp(0, 1) * 255).to(torch.uint8).permute(0, 2, 3, 1).cpu().numpy()
         vclass = sim.voxel_class[ids]
         cov = sim.occupancy_coverage[ids].cpu().numpy()
         scan_cov = sim.scanned_coverage[ids].cpu().numpy()
@@ -166,6 +211,8 @@ class ReplayRecorder:
             self.rec.log(f"{root}/camera/depth", rr.DepthImage(depth_np[k], meter=1.0, colormap="turbo",
                                                                depth_range=self.depth_range))
             self.rec.log(f"{root}/camera/gray", rr.Image(gray[k], color_model="L"))
+            if rgb is not None:
+                self.rec.log(f"{root}/camera/rgb", rr.Image(rgb[k], color_model="RGB"))
             self.rec.log(f"{root}/trajectory", rr.LineStrips3D([np.stack(self.trajectory[k])], colors=TRAJECTORY_RGBA,
                                                               radii=0.06))
             self._log_cells(f"{root}/occupancy/occupied", vclass[k] == 2, OCCUPIED_RGBA)
