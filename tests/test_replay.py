@@ -318,8 +318,8 @@ def test_textured_mesh_shows_the_files_texels(rgb_episode):
 
     textured, image, chunks = rgb_episode["scenes"][2], rgb_episode["image"], rgb_episode["chunks"]
     entity = "/env_2/mesh/texture_0"
-    buffer, fmt = _rows(chunks, entity, "Mesh3D:albedo_texture_buffer")[None], \
-        _rows(chunks, entity, "Mesh3D:albedo_texture_format")[None]
+    buffer = _rows(chunks, entity, "Mesh3D:albedo_texture_buffer")[None]
+    fmt = _rows(chunks, entity, "Mesh3D:albedo_texture_format")[None]
     texture = np.asarray(buffer[0], np.uint8).reshape(fmt[0]["height"], fmt[0]["width"], 3)
     corners = np.asarray(_rows(chunks, entity, "Mesh3D:vertex_positions")[None], np.float64).reshape(-1, 3, 3)
     st = np.asarray(_rows(chunks, entity, "Mesh3D:vertex_texcoords")[None], np.float64).reshape(-1, 3, 2)
