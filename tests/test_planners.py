@@ -7,6 +7,8 @@ import types
 
 import numpy as np
 import pytest
+
+from gennbv_warp.policies.safe_views import DEFAULT_STANDOFF
 import torch
 import trimesh
 import warp as wp
@@ -156,7 +158,7 @@ def test_baseline_poses_and_moves_keep_clear(building_task, name, kw):
     else:
         with pytest.warns(UserWarning, match="cannot hold"):  # the block
             pol.reset(env)
-    radius = env.cfg.sim.collision_radius
+    radius = env.cfg.sim.collision_radius + DEFAULT_STANDOFF  # what the views and moves must keep from the mesh
     path = [env.sim.poses.clone()]
     for _ in range(12):
         poses = pol.act(env, obs)
@@ -167,7 +169,7 @@ def test_baseline_poses_and_moves_keep_clear(building_task, name, kw):
     path = torch.stack(path, 1).double().numpy()  # [N, 13, 5]
     for e, mesh in enumerate(meshes):
         clear = min(min_clearance(mesh, path[e, v, :3], path[e, v + 1, :3]) for v in range(12))
-        assert clear > radius, (name, e, clear)
+        assert clear > radius - 0.02, (name, e, clear)  # 0.02: the sampling of the segments (every 5 cm)
         moved = np.linalg.norm(np.diff(path[e, :, :3], axis=0), axis=1)
         assert (moved > 1e-3).sum() >= 8  # it flies, rather than staying put
     if name.endswith("hemisphere") and "radius" not in kw:

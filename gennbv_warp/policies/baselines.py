@@ -143,11 +143,13 @@ class CollisionQuery:
         self._out: dict[int, torch.Tensor] = {}
 
     @classmethod
-    def from_sim(cls, sim) -> "CollisionQuery":
-        """Reads the scene meshes, env scene ids and env transforms of a :class:`~gennbv_warp.simulator.Simulator`."""
+    def from_sim(cls, sim, radius: float | None = None) -> "CollisionQuery":
+        """Reads the scene meshes, env scene ids and env transforms of a :class:`~gennbv_warp.simulator.Simulator`;
+        the sphere's ``radius`` is the simulator's collision radius unless given."""
         t, yaw, scale = env_transforms(sim)
         c = sim.cfg
-        return cls(sim_mesh_ids(sim), sim.scene_ids, t, yaw, scale, c.collision_radius, sim.device,
+        radius = c.collision_radius if radius is None else radius
+        return cls(sim_mesh_ids(sim), sim.scene_ids, t, yaw, scale, radius, sim.device,
                    substep=c.collision_substep, pose_lo=c.pose_lo, pose_hi=c.pose_hi)
 
     def __call__(self, start: torch.Tensor, end: torch.Tensor, env_ids: torch.Tensor) -> torch.Tensor:

@@ -25,9 +25,7 @@ def clearance_query(sim, standoff: float):
 
     if standoff < 0.0:
         raise ValueError(f"standoff must be >= 0 metres, got {standoff}")
-    q = CollisionQuery.from_sim(sim)
-    q.radius = float(sim.cfg.collision_radius) + float(standoff)
-    return q
+    return CollisionQuery.from_sim(sim, radius=float(sim.cfg.collision_radius) + float(standoff))
 
 
 def footprint_centers(scenes) -> torch.Tensor:
