@@ -41,15 +41,21 @@ from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, task_names
 from gennbv_warp.tasks.config import apply_overrides, cfg_to_dict
 from gennbv_warp.tasks.runner import NBVOnPolicyRunner
 
-CPU_DEFAULTS = {"num_envs": 16, "max_iterations": 50, "num_scenes": 64}
-CUDA_DEFAULTS = {"num_envs": 4096, "max_iterations": 1500, "num_scenes": None}
+# The CPU quickstart: a run of a few minutes on 2 cores that clearly beats random and the uniform hemisphere on
+# houses-val (docs/training.md, "The CPU quickstart"). ``settings`` are --set items applied before the command's own
+# (which win); on CUDA the task's config is used as it is.
+CPU_DEFAULTS = {"num_envs": 16, "max_iterations": 100, "num_scenes": 16,
+                "settings": ("env.max_episode_length=30", "sim.res=32", "algorithm.use_mixed_precision=false")}
+CUDA_DEFAULTS = {"num_envs": 4096, "max_iterations": 1500, "num_scenes": None, "settings": ()}
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=HelpFormatter)
     p.add_argument("--task", default="nbv_houses", choices=task_names())
-    p.add_argument("--num_envs", type=int, help="parallel envs per process (default 4096 on CUDA, 16 on CPU)")
-    p.add_argument("--max_iterations", type=int, help="PPO iterations to run (default 1500 on CUDA, 50 on CPU)")
+    p.add_argument("--num_envs", type=int, help="parallel envs per process (default "
+                   f"{CUDA_DEFAULTS['num_envs']} on CUDA, {CPU_DEFAULTS['num_envs']} on CPU)")
+    p.add_argument("--max_iterations", type=int, help="PPO iterations to run (default "
+                   f"{CUDA_DEFAULTS['max_iterations']} on CUDA, {CPU_DEFAULTS['max_iterations']} on CPU)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--device", help="cuda, cuda:<i> or cpu (default: cuda if available, else cpu)")
     p.add_argument("--headless", action="store_true", help="accepted for legged_gym compatibility (never renders)")
@@ -67,7 +73,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--logger", choices=["tensorboard", "wandb"], default="tensorboard")
     p.add_argument("--scenes", help="a split name or a mesh folder (nbv_mesh_folder needs one), or a weighted "
                                     "mixture of them, e.g. houses-train:0.5,structures-train:0.5")
-    p.add_argument("--num_scenes", type=int, help="scenes in the pool (default: 64 on CPU, the split's on CUDA)")
+    p.add_argument("--num_scenes", type=int, help="scenes in the pool (default: "
+                   f"{CPU_DEFAULTS['num_scenes']} on CPU, the split's on CUDA)")
     p.add_argument("--up", choices=("auto", "y", "z"), default="auto",
                    help="up axis of mesh files in --scenes (auto: from the file format)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -119,11 +126,12 @@ def configure(args: argparse.Namespace, defaults: dict, rank: int, say) -> tuple
                            logger=args.logger)
     runner_cfg.max_iterations = defaults["max_iterations"] if args.max_iterations is None else args.max_iterations
     task_cfg.env.num_envs = defaults["num_envs"] if args.num_envs is None else args.num_envs
-    if defaults is CPU_DEFAULTS and args.num_envs is None:
-        say(f"Running on CPU: {CPU_DEFAULTS['num_envs']} envs, {CPU_DEFAULTS['max_iterations']} iterations and "
-            f"{CPU_DEFAULTS['num_scenes']} houses by default ({CUDA_DEFAULTS['num_envs']} envs and "
-            f"{CUDA_DEFAULTS['max_iterations']} iterations on CUDA); pass --num_envs / --max_iterations / --num_scenes "
-            "to change.")
+    if defaults is CPU_DEFAULTS:
+        say(f"Running on CPU: the quickstart defaults, {CPU_DEFAULTS['num_envs']} envs, "
+            f"{CPU_DEFAULTS['max_iterations']} iterations, {CPU_DEFAULTS['num_scenes']} houses, "
+            f"--set {' '.join(CPU_DEFAULTS['settings'])} ({CUDA_DEFAULTS['num_envs']} envs, "
+            f"{CUDA_DEFAULTS['max_iterations']} iterations and the task's config on CUDA); --num_envs, "
+            "--max_iterations, --num_scenes and --set override them.")
     if args.scenes:
         task_cfg.scenes.spec = args.scenes
     if args.num_scenes is not None:
@@ -131,7 +139,7 @@ def configure(args: argparse.Namespace, defaults: dict, rank: int, say) -> tuple
     elif task_cfg.scenes.count is None and defaults["num_scenes"] and task_cfg.scenes.spec == "houses-train":
         task_cfg.scenes.count = defaults["num_scenes"]
     task_cfg.env.seed = args.seed + rank
-    for item in args.overrides:
+    for item in (*defaults["settings"], *args.overrides):
         try:
             apply_overrides(task_cfg, runner_cfg, [item])
         except (KeyError, TypeError, ValueError) as err:

@@ -1,0 +1,53 @@
+"""The CPU quickstart's defaults are what the README's quickstart says they are (no training: config only)."""
+
+import os
+import re
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+import train  # noqa: E402
+
+# The README's quickstart sentence, e.g. "on a CPU it says so and uses 16 envs, 16 houses, 30-view episodes at a
+# 32² camera and 100 iterations".
+README_CPU = re.compile(r"on a CPU it says so and uses (\d+) envs, (\d+) houses, (\d+)-view episodes at a (\d+)²"
+                        r"\s+camera and (\d+) iterations")
+
+
+def readme_cpu_numbers() -> dict:
+    with open(os.path.join(ROOT, "README.md")) as f:
+        found = README_CPU.search(f.read())
+    assert found, "README's quickstart no longer says what the CPU run uses"
+    keys = ("num_envs", "num_scenes", "max_episode_length", "res", "max_iterations")
+    return dict(zip(keys, map(int, found.groups())))
+
+
+def configure_cpu(*argv: str):
+    args = train.build_parser().parse_args(list(argv))
+    lines = []
+    task_cfg, runner_cfg = train.configure(args, train.CPU_DEFAULTS, 0, lines.append)
+    return task_cfg, runner_cfg, lines
+
+
+def test_cpu_defaults_are_what_the_readme_says():
+    readme = readme_cpu_numbers()
+    task_cfg, runner_cfg, lines = configure_cpu()
+    assert {"num_envs": task_cfg.env.num_envs, "num_scenes": task_cfg.scenes.count,
+            "max_episode_length": task_cfg.env.max_episode_length, "res": task_cfg.sim.res,
+            "max_iterations": runner_cfg.max_iterations} == readme
+    assert len(lines) == 1 and lines[0].startswith("Running on CPU:")  # said once
+    for setting in train.CPU_DEFAULTS["settings"]:
+        assert setting in lines[0]
+
+
+def test_command_line_overrides_the_cpu_defaults_and_cuda_keeps_the_task_config():
+    task_cfg, runner_cfg, _ = configure_cpu("--num_envs", "4", "--max_iterations", "3", "--num_scenes", "2",
+                                            "--set", "env.max_episode_length=7", "--set", "sim.res=24")
+    assert (task_cfg.env.num_envs, runner_cfg.max_iterations, task_cfg.scenes.count) == (4, 3, 2)
+    assert (task_cfg.env.max_episode_length, task_cfg.sim.res) == (7, 24)
+    args = train.build_parser().parse_args([])
+    lines = []
+    cuda_cfg, cuda_runner = train.configure(args, train.CUDA_DEFAULTS, 0, lines.append)
+    fresh = train.get_task_cfg("nbv_houses")
+    assert lines == [] and cuda_runner.max_iterations == 1500 and cuda_cfg.env.num_envs == 4096
+    assert (cuda_cfg.env.max_episode_length, cuda_cfg.sim.res) == (fresh.env.max_episode_length, fresh.sim.res)
