@@ -44,7 +44,7 @@ from gennbv_warp.tasks.runner import NBVOnPolicyRunner
 # The CPU quickstart: a run of a few minutes on 2 cores that clearly beats random and the uniform hemisphere on
 # houses-val (docs/training.md, "The CPU quickstart"). ``settings`` are --set items applied before the command's own
 # (which win); on CUDA the task's config is used as it is.
-CPU_DEFAULTS = {"num_envs": 16, "max_iterations": 100, "num_scenes": 16,
+CPU_DEFAULTS = {"num_envs": 16, "max_iterations": 150, "num_scenes": 16,
                 "settings": ("env.max_episode_length=30", "sim.res=32", "algorithm.use_mixed_precision=false")}
 CUDA_DEFAULTS = {"num_envs": 4096, "max_iterations": 1500, "num_scenes": None, "settings": ()}
 
