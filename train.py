@@ -41,9 +41,9 @@ from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, task_names
 from gennbv_warp.tasks.config import apply_overrides, cfg_to_dict
 from gennbv_warp.tasks.runner import NBVOnPolicyRunner
 
-# The CPU quickstart: a run of a few minutes on 2 cores that clearly beats random and the uniform hemisphere on
-# houses-val (docs/training.md, "The CPU quickstart"). ``settings`` are --set items applied before the command's own
-# (which win); on CUDA the task's config is used as it is.
+# The CPU quickstart: a run of a few minutes on 2 cores that visibly learns (docs/training.md, "The CPU quickstart"):
+# 30-view episodes (the evaluation's), a 32² camera and an fp32 update (bf16 is ~5x slower on a CPU without bf16
+# units). ``settings`` are --set items applied before the command's own (which win); CUDA keeps the task's config.
 CPU_DEFAULTS = {"num_envs": 16, "max_iterations": 150, "num_scenes": 16,
                 "settings": ("env.max_episode_length=30", "sim.res=32", "algorithm.use_mixed_precision=false")}
 CUDA_DEFAULTS = {"num_envs": 4096, "max_iterations": 1500, "num_scenes": None, "settings": ()}
@@ -127,11 +127,10 @@ def configure(args: argparse.Namespace, defaults: dict, rank: int, say) -> tuple
     runner_cfg.max_iterations = defaults["max_iterations"] if args.max_iterations is None else args.max_iterations
     task_cfg.env.num_envs = defaults["num_envs"] if args.num_envs is None else args.num_envs
     if defaults is CPU_DEFAULTS:
-        say(f"Running on CPU: the quickstart defaults, {CPU_DEFAULTS['num_envs']} envs, "
-            f"{CPU_DEFAULTS['max_iterations']} iterations, {CPU_DEFAULTS['num_scenes']} houses, "
-            f"--set {' '.join(CPU_DEFAULTS['settings'])} ({CUDA_DEFAULTS['num_envs']} envs, "
-            f"{CUDA_DEFAULTS['max_iterations']} iterations and the task's config on CUDA); --num_envs, "
-            "--max_iterations, --num_scenes and --set override them.")
+        say(f"Running on CPU: {CPU_DEFAULTS['num_envs']} envs, {CPU_DEFAULTS['max_iterations']} iterations, "
+            f"{CPU_DEFAULTS['num_scenes']} houses and --set {' '.join(CPU_DEFAULTS['settings'])} by default "
+            f"({CUDA_DEFAULTS['num_envs']} envs, {CUDA_DEFAULTS['max_iterations']} iterations and the task's config "
+            "on CUDA); --num_envs, --max_iterations, --num_scenes and --set override them.")
     if args.scenes:
         task_cfg.scenes.spec = args.scenes
     if args.num_scenes is not None:

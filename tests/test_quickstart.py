@@ -10,8 +10,8 @@ import train  # noqa: E402
 
 # The README's quickstart sentence, e.g. "On a CPU it says so and uses 16 envs, 16 houses, 30-view episodes at a
 # 32² camera and 150 iterations, with an fp32 update".
-README_CPU = re.compile(r"On a CPU it says so and uses (\d+) envs, (\d+) houses, (\d+)-view episodes at a (\d+)² camera "
-                        r"and (\d+) iterations, with an (fp32|bf16) update".replace(" ", r"\s+"))
+README_CPU = re.compile(r"On a CPU it says so and uses (\d+) envs, (\d+) houses, (\d+)-view episodes at a (\d+)² "
+                        r"camera and (\d+) iterations, with an (fp32|bf16) update".replace(" ", r"\s+"))
 
 
 def readme_cpu_numbers() -> dict:
