@@ -127,10 +127,6 @@ class CollisionQuery:
                  substep: float = 0.5, pose_lo=(-1e9, -1e9, -1e9), pose_hi=(1e9, 1e9, 1e9)):
         self.device = wp.get_device(device)
         self.mesh_ids = mesh_ids
-        self.radius = float(radius)
-        self.substep = float(substep)
-        self.pose_lo = wp.vec3(*[float(v) for v in pose_lo[:3]])
-        self.pose_hi = wp.vec3(*[float(v) for v in pose_hi[:3]])
         self._torch_device = wp.device_to_torch(self.device)
         dev = self._torch_device
         self.env_scene = wp.from_torch(torch.as_tensor(env_scene, device=dev).to(torch.int32).contiguous())
@@ -139,16 +135,24 @@ class CollisionQuery:
         self.env_yaw = wp.from_torch(torch.as_tensor(env_yaw, device=dev).float().reshape(-1).contiguous())
         self.env_scale = wp.from_torch(torch.as_tensor(env_scale, device=dev).float().reshape(-1).contiguous())
         self.placement = env_placement(self.env_scene, self.env_yaw, self.env_t, self.env_scale)
-        self.rule = collision.collision_rule(self.radius, self.substep, pose_lo, pose_hi)
+        self.rule = collision.collision_rule(radius, substep, [float(v) for v in pose_lo[:3]],
+                                             [float(v) for v in pose_hi[:3]])
         self._out: dict[int, torch.Tensor] = {}
 
+    @property
+    def radius(self) -> float:
+        """The swept sphere's radius, metres: read from the kernel's rule, which is fixed at construction."""
+        return float(self.rule.radius)
+
     @classmethod
-    def from_sim(cls, sim) -> "CollisionQuery":
-        """Reads the scene meshes, env scene ids and env transforms of a :class:`~gennbv_warp.simulator.Simulator`."""
+    def from_sim(cls, sim, radius: float | None = None, pose_lo=None, pose_hi=None) -> "CollisionQuery":
+        """Reads the scene meshes, env scene ids and env transforms of a :class:`~gennbv_warp.simulator.Simulator`;
+        the radius and the position box are the simulator's unless given."""
         t, yaw, scale = env_transforms(sim)
         c = sim.cfg
-        return cls(sim_mesh_ids(sim), sim.scene_ids, t, yaw, scale, c.collision_radius, sim.device,
-                   substep=c.collision_substep, pose_lo=c.pose_lo, pose_hi=c.pose_hi)
+        return cls(sim_mesh_ids(sim), sim.scene_ids, t, yaw, scale,
+                   c.collision_radius if radius is None else radius, sim.device, substep=c.collision_substep,
+                   pose_lo=c.pose_lo if pose_lo is None else pose_lo, pose_hi=c.pose_hi if pose_hi is None else pose_hi)
 
     def __call__(self, start: torch.Tensor, end: torch.Tensor, env_ids: torch.Tensor) -> torch.Tensor:
         """bool [M]: the move ``start`` [M, 3] -> ``end`` [M, 3] (world metres) of env ``env_ids`` [M] collides: the
@@ -278,7 +282,7 @@ class _Hemisphere:
         from .safe_views import clearance_query, safe_hemisphere_radius
 
         self.center = scene_centers(env.sim)
-        self.query = clearance_query(env.sim, self.standoff)
+        self.query = clearance_query(env, self.standoff)
         n, dev = len(self.center), self.center.device
         if self.radius is None:
             lo, hi = pose_box(env)

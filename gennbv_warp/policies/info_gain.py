@@ -103,7 +103,7 @@ class InfoGainPolicy(_Seeded):
         sim = env.sim
         self.hemisphere.reset(env)
         self.scorer = ViewGainScorer(sim, self.gain, self.rays)
-        self.query = clearance_query(sim, self.standoff)
+        self.query = clearance_query(env, self.standoff)
         self.lo, self.hi = pose_box(env)
         self.center = scene_centers(sim)
         footprint, height, _ = scene_extents(sim)

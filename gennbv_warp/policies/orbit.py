@@ -53,7 +53,7 @@ class OrbitPolicy:
             raise ValueError("orbit needs the view budget: pass views= or use an eval task (eval_views)")
         sim = env.sim
         lo, hi = pose_box(env)
-        self.query = clearance_query(sim, self.standoff)
+        self.query = clearance_query(env, self.standoff)
         clear = self.query.radius
         center = scene_centers(sim)
         footprint, height, _ = scene_extents(sim)

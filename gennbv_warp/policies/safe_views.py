@@ -16,18 +16,23 @@ import warnings
 import torch
 
 DEFAULT_STANDOFF = 0.5  # metres beyond the collision radius
+BOX_TOLERANCE = 1e-3  # metres a tested pose may lie outside the action box (rounding): the clamp moves it no farther
 
 
-def clearance_query(sim, standoff: float):
-    """A :class:`~gennbv_warp.policies.baselines.CollisionQuery` of ``sim``'s envs whose sphere is the collision
-    radius plus ``standoff`` metres (same pose box and ground rule)."""
-    from .baselines import CollisionQuery
+def clearance_query(env, standoff: float):
+    """A :class:`~gennbv_warp.policies.baselines.CollisionQuery` of task ``env``'s envs whose sphere is the collision
+    radius plus ``standoff`` metres and whose position box is the task's action box (``pose_box``, widened by
+    ``BOX_TOLERANCE``), with the simulator's ground rule.
+
+    The action box, not the simulator's wider pose box: the task clamps a pose outside it into it, so the simulator
+    would sweep a move that was never tested (a view above the box top comes down onto the roof)."""
+    from .baselines import CollisionQuery, pose_box
 
     if standoff < 0.0:
         raise ValueError(f"standoff must be >= 0 metres, got {standoff}")
-    q = CollisionQuery.from_sim(sim)
-    q.radius = float(sim.cfg.collision_radius) + float(standoff)
-    return q
+    lo, hi = pose_box(env)
+    return CollisionQuery.from_sim(env.sim, radius=float(env.sim.cfg.collision_radius) + float(standoff),
+                                   pose_lo=(lo[:3] - BOX_TOLERANCE).tolist(), pose_hi=(hi[:3] + BOX_TOLERANCE).tolist())
 
 
 def footprint_centers(scenes) -> torch.Tensor:
