@@ -158,6 +158,30 @@ def block_task():
                      sim={"res": 16, "obs_res": 16})
 
 
+def test_clearance_query_keeps_the_standoff_and_the_action_box(block_task):
+    """The baselines' clearance query: the sphere is the collision radius plus the standoff, and a pose outside the
+    task's action box (which the task would clamp into it, onto a move never tested) collides; the simulator's
+    plain query passes all of these moves."""
+    from gennbv_warp.policies.safe_views import clearance_query
+
+    env = block_task
+    env.reset()
+    assert int(env.sim.scene_ids[0]) == 0 and float(env.sim.env_translation[0].abs().max()) == 0.0  # the 6x6x5 block
+    q, plain = clearance_query(env, 0.5), B.CollisionQuery.from_sim(env.sim)
+    assert q.radius == env.cfg.sim.collision_radius + 0.5 == 1.0
+    with pytest.raises(AttributeError):
+        q.radius = 2.0  # fixed at construction: the kernel's rule holds it
+    top, side = float(env.action_hi[2]), float(env.action_hi[0])
+    assert top + 0.01 < env.cfg.sim.pose_hi[2] and side + 0.01 < env.cfg.sim.pose_hi[0]
+    end = torch.tensor([[0.0, 0, 5.8], [0.0, 0, 6.2], [0.0, 0, top + 0.01], [0.0, 0, top - 0.01],
+                        [side + 0.01, 0, 7], [side - 0.01, 0, 7]])
+    start = torch.tensor([[0.0, 0, 7.0]]).expand(6, 3)
+    env0 = torch.zeros(6, dtype=torch.long)
+    # 0.8 m above the roof (z = 5); 1.2 m above; just above / below the box top; just outside / inside its side
+    assert q(start, end, env0).tolist() == [True, False, True, False, True, False]
+    assert plain(start, end, env0).tolist() == [False] * 6
+
+
 def test_policies_share_interface_and_are_seeded(block_task):
     from gennbv_warp.policies import NBVPolicy, make_policy
 

@@ -134,13 +134,15 @@ def building_task():
     return env, meshes
 
 
-def min_clearance(mesh: trimesh.Trimesh, a: np.ndarray, b: np.ndarray, step: float = 0.05) -> float:
-    """The smallest distance from the mesh of the segment a -> b (sampled every ``step`` metres), metres; negative
-    if a sample lies inside."""
+def min_clearance(mesh: trimesh.Trimesh, a: np.ndarray, b: np.ndarray, step: float = 0.05, signed: bool = True
+                  ) -> float:
+    """The smallest distance from the mesh of the segment a -> b (sampled every ``step`` metres), metres; with
+    ``signed`` (closed meshes) negative if a sample lies inside."""
     k = max(2, int(np.ceil(np.linalg.norm(b - a) / step)) + 1)
     p = a[None] + np.linspace(0, 1, k)[:, None] * (b - a)[None]
     _, dist, _ = trimesh.proximity.closest_point(mesh, p)
-    dist = np.where(mesh.contains(p), -dist, dist)
+    if signed:
+        dist = np.where(mesh.contains(p), -dist, dist)
     return float(dist.min())
 
 
@@ -174,6 +176,51 @@ def test_baseline_poses_and_moves_keep_clear(building_task, name, kw):
         # the house gets a safe radius below the paper's 9 m; the block is counted as unsafe, at the box's radius
         assert pol.unsafe.tolist() == [False, True]
         assert float(pol.env_radius[0]) < 9.0 and float(pol.env_radius[1]) > 9.5
+
+
+def open_house() -> trimesh.Trimesh:
+    """A 14 x 14 x 5 m house as real building meshes come: open (no floor, the +x wall missing), every face also
+    facing inward, a gable roof to 7 m, an interior wall, and a 1.5 m square tower up to 8.4 m beside the ridge."""
+    x, h = 7.0, 5.0
+    v = [(-x, -x, 0), (x, -x, 0), (x, x, 0), (-x, x, 0), (-x, -x, h), (x, -x, h), (x, x, h), (-x, x, h),
+         (-x, 0, 7), (x, 0, 7), (0, -x, 0), (0, x, 0), (0, -x, h), (0, x, h)]
+    quads = [(0, 1, 5, 4), (2, 3, 7, 6), (3, 0, 4, 7), (4, 5, 9, 8), (6, 7, 8, 9), (10, 11, 13, 12)]
+    f = np.array([t for a, b, c, d in quads for t in ((a, b, c), (a, c, d))] + [(4, 8, 7)])
+    house = trimesh.Trimesh(np.array(v, float), np.concatenate([f, f[:, ::-1]]), process=False)
+    tower = trimesh.creation.box(extents=(1.5, 1.5, 8.4))
+    tower.apply_translation((2.5, 0.5, 4.2))
+    return trimesh.util.concatenate([house, tower])
+
+
+@pytest.mark.parametrize("name,kw", [("uniform_hemisphere", {}), ("random_hemisphere", {"seed": 2}), ("orbit", {}),
+                                     ("info_gain", {"candidates": 16, "seed": 1})])
+def test_open_house_moves_are_the_tested_ones(name, kw):
+    """On an open mesh that the box cannot hold a safe hemisphere around, a full 30-view episode: the simulator
+    rejects no move, executes every pose as asked (a pose outside the action box would be clamped onto an untested
+    move), and every executed move keeps the clearance radius (collision radius + standoff, to the query's 0.968
+    sphere-tracing bound) from the mesh (unsigned trimesh distance: an open mesh has no inside)."""
+    from gennbv_warp.scenes import scene_from_trimesh
+    from gennbv_warp.tasks import make_task
+
+    mesh = open_house()
+    assert not mesh.is_watertight
+    env = make_task("nbv_houses", num_envs=1, scenes=[scene_from_trimesh(mesh, "open", num_samples=2000)],
+                    eval_views=30, device="cpu", sim={"res": 16, "obs_res": 16})
+    obs = env.reset()
+    pol = make_policy(name, **kw)
+    with pytest.warns(UserWarning, match="cannot hold"):
+        pol.reset(env)
+    path = [env.sim.poses[0, :3].clone()]
+    for _ in range(30):
+        poses = pol.act(env, obs)
+        obs, _, _, _ = env.step(env.poses_to_actions(poses))
+        assert int(env.sim.collided.sum()) == 0
+        torch.testing.assert_close(env.sim.poses[:, :3], poses[:, :3], atol=1e-4, rtol=0)
+        path.append(env.sim.poses[0, :3].clone())
+    path = torch.stack(path).double().numpy()
+    clear = min(min_clearance(mesh, path[v], path[v + 1], signed=False) for v in range(30))
+    assert clear >= 0.968 * (env.cfg.sim.collision_radius + 0.5) - 1e-3, (name, clear)
+    assert (np.linalg.norm(np.diff(path, axis=0), axis=1) > 1e-3).sum() >= 20  # it flies, rather than staying put
 
 
 def test_orbit_geometry(building_task):
