@@ -20,8 +20,9 @@ The paper's hemisphere is "by-design safe" (Sec. 3.4): its radius exceeds the te
 15 x 15 x 8 m houses cuts through them, so by default both get a per-env radius: the smallest that keeps the
 collision radius plus a standoff (``standoff``, metres) from the mesh at every view (and, for the uniform schedule,
 along every move between consecutive views), inside the pose box (``safe_views``). ``radius=9`` keeps the paper's
-fixed radius. Either way a move that would come within the collision radius plus the standoff of the mesh is
-replaced by a free one, so the simulator rejects none.
+fixed radius. Either way a move that would come within the collision radius plus the standoff of the mesh, or end
+outside the action box (where the task would clamp it onto an untested move), is replaced by a free one, so the
+simulator rejects none.
 """
 
 from __future__ import annotations

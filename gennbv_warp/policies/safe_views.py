@@ -2,9 +2,9 @@
 "first free pose" rule.
 
 Clearance is tested with the simulator's own collision query (``CollisionQuery``) run at an inflated radius, the
-collision radius plus a ``standoff`` (metres): a pose or a straight move that passes it keeps at least
-``0.968 (radius + standoff)`` (the query's sphere-tracing bound) from the mesh, so more than the collision radius for
-any standoff >= 0.02 m.
+collision radius plus a ``standoff`` (metres), inside the task's action box: a pose or a straight move that passes it
+keeps at least ``0.968 (radius + standoff)`` (the query's sphere-tracing bound) from the mesh, so more than the
+collision radius for any standoff >= 0.02 m, and the task executes it unchanged (no clamping into the box).
 """
 
 from __future__ import annotations
