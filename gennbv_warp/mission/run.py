@@ -108,7 +108,8 @@ def _policy(cfg: MissionCfg):
             raise MissionError(f"--checkpoint {cfg.checkpoint}: no such file")
         p = LearnedPolicy.from_checkpoint(cfg.checkpoint, cfg.device)
         return p, p.task_name, p.task_cfg
-    shared = {"seed": cfg.seed, "views": cfg.views, "candidates": cfg.greedy_candidates}
+    # standoff 0: the planning sphere already is --min_standoff (over the sphere-tracing bound), no margin on top
+    shared = {"seed": cfg.seed, "views": cfg.views, "candidates": cfg.greedy_candidates, "standoff": 0.0}
     return make_policy(cfg.policy, **policy_options(cfg.policy, shared)), None, None
 
 
