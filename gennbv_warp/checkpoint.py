@@ -272,7 +272,8 @@ def check_state_dict(module: torch.nn.Module, state_dict: dict, what: str, path:
         lines = ([f"missing: {', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''}"] if missing else []) + (
             [f"unexpected: {', '.join(unexpected[:8])}{' ...' if len(unexpected) > 8 else ''}"] if unexpected else []
         ) + shapes[:8]
-        raise CheckpointMismatchError(f"The {what} weights in {path} do not fit the model:\n  - " + "\n  - ".join(lines))
+        raise CheckpointMismatchError(f"The {what} weights in {path} do not fit the model:\n  - "
+                                      + "\n  - ".join(lines))
 
 
 MODEL_FILE_RE = re.compile(r"^model_(\d+)\.pt$")

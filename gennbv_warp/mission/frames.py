@@ -103,7 +103,8 @@ def mesh_frame(path: str | Path, scene, up: str = "auto", meters_per_unit: float
     fit = scene.meta["file_to_scene"]
     mesh, _, info = read_mesh(path, fit["up"])
     mpu = float(info["meters_per_unit"] if meters_per_unit is None else meters_per_unit)
-    return MeshFrame(fit["up"], float(fit["scale"]), np.asarray(fit["shift"], np.float64), mpu, float(heading_deg)), mesh
+    frame = MeshFrame(fit["up"], float(fit["scale"]), np.asarray(fit["shift"], np.float64), mpu, float(heading_deg))
+    return frame, mesh
 
 
 def world_to_scene(p: np.ndarray, translation: np.ndarray, yaw: float, scale: float) -> np.ndarray:

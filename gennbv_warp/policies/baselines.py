@@ -46,7 +46,8 @@ LAYOUTS = {30: (5, 6), 20: (4, 5)}  # views -> (rings, azimuths per ring), paper
 
 
 def look_at(position: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """(pitch [...], yaw [...]) radians that point the optical axis from ``position`` [..., 3] at ``target`` [..., 3]."""
+    """(pitch [...], yaw [...]) radians that point the optical axis from ``position`` [..., 3] at ``target``
+    [..., 3]."""
     d = target - position
     yaw = torch.atan2(d[..., 1], d[..., 0])
     pitch = torch.atan2(d[..., 2], torch.linalg.norm(d[..., :2], dim=-1))

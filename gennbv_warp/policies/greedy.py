@@ -1,4 +1,5 @@
-"""``greedy`` (beyond the paper): one-step lookahead with the batched simulator, an upper reference for learned policies.
+"""``greedy`` (beyond the paper): one-step lookahead with the batched simulator, an upper reference for learned
+policies.
 
 At every step each env samples K candidate poses in the action box (collision-free, as ``random``), a second
 :class:`~gennbv_warp.simulator.Simulator` with N x K envs over the same ``ScenePool`` copies the state of each env into
