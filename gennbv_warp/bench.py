@@ -272,7 +272,7 @@ def report(out: dict) -> str:
 
 
 def targets(out: dict) -> list[tuple[str, bool]]:
-    """The issue's targets that apply to this run's configuration."""
+    """The performance targets (docs/performance.md) that apply to this run's configuration."""
     t = []
     if out["device"] == "cpu":
         t.append(("CPU step <= 1.5 x bare cast", out["step_to_cast_ratio"] <= 1.5))
