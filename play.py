@@ -21,7 +21,7 @@ import time
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    from gennbv_warp.cli import HelpFormatter
+    from gennbv_warp.cli import HelpFormatter, add_up_arg
     from gennbv_warp.policies import BASELINES, add_policy_args
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
@@ -34,8 +34,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--scenes", default="houses-test", help="a split name (houses-test, shapes-test, ...) or a folder "
                    "of meshes")
     p.add_argument("--num_scenes", type=int, default=None, help="use the first N scenes (default: all of the split)")
-    p.add_argument("--up", choices=("auto", "y", "z"), default="auto",
-                   help="up axis of mesh files in --scenes (auto: from the file format)")
+    add_up_arg(p)
     p.add_argument("--views", type=int, default=30, help="view budget per episode (the paper: 30 houses, 20 omni)")
     p.add_argument("--episodes", type=int, default=1, help="episodes per scene (run as scenes x episodes envs)")
     p.add_argument("--device", default="cpu", help='warp/torch device: "cpu", "cuda", "cuda:0"')

@@ -34,7 +34,8 @@ import torch
 import yaml
 
 from gennbv_warp.checkpoint import find_checkpoint, remove_partial_saves
-from gennbv_warp.cli import HelpFormatter, UsageError, check_settings, quiet_startup, require_at_least, run_cli
+from gennbv_warp.cli import (HelpFormatter, UsageError, add_up_arg, check_settings, quiet_startup, require_at_least,
+                             run_cli)
 from gennbv_warp.policies.model import export_policy
 from gennbv_warp.tasks.mixture import load_mixture
 from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, task_names
@@ -42,8 +43,8 @@ from gennbv_warp.tasks.config import apply_overrides, cfg_to_dict
 from gennbv_warp.tasks.runner import NBVOnPolicyRunner
 
 # The CPU quickstart: a run of a few minutes on 2 cores that visibly learns (docs/training.md, "The CPU quickstart"):
-# 30-view episodes (the evaluation's), a 32² camera and an fp32 update (bf16 is ~5x slower on a CPU without bf16
-# units). ``settings`` are --set items applied before the command's own (which win); CUDA keeps the task's config.
+# 30-view episodes (the evaluation's), a 32² camera and an fp32 update (a CPU without bf16 units has no fast bf16
+# kernels). ``settings`` are --set items applied before the command's own (which win); CUDA keeps the task's config.
 CPU_DEFAULTS = {"num_envs": 16, "max_iterations": 150, "num_scenes": 16,
                 "settings": ("env.max_episode_length=30", "sim.res=32", "algorithm.use_mixed_precision=false")}
 CUDA_DEFAULTS = {"num_envs": 4096, "max_iterations": 1500, "num_scenes": None, "settings": ()}
@@ -75,8 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "mixture of them, e.g. houses-train:0.5,structures-train:0.5")
     p.add_argument("--num_scenes", type=int, help="scenes in the pool (default: "
                    f"{CPU_DEFAULTS['num_scenes']} on CPU, the split's on CUDA)")
-    p.add_argument("--up", choices=("auto", "y", "z"), default="auto",
-                   help="up axis of mesh files in --scenes (auto: from the file format)")
+    add_up_arg(p)
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="config override by dotted key, e.g. sim.res=32 or algorithm.learning_rate=1e-3")
     p.add_argument("--export", action="store_true", help="write exported/policy.pt (TorchScript) and policy.onnx")

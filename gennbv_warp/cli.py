@@ -33,6 +33,12 @@ def run_cli(main: Callable, prog: str, argv: list[str] | None = None) -> int:
     return 0
 
 
+def add_up_arg(parser: argparse.ArgumentParser) -> None:
+    """``--up auto|y|z``: the up axis of the mesh files in ``--scenes`` (train.py, play.py, evaluate)."""
+    parser.add_argument("--up", choices=("auto", "y", "z"), default="auto",
+                        help="up axis of mesh files in --scenes (auto: from the file format)")
+
+
 def require_at_least(args: argparse.Namespace, minimum: float, *names: str) -> None:
     """Raise ``UsageError`` for the first ``--name`` among ``names`` that is set (not None) and below ``minimum``."""
     for name in names:

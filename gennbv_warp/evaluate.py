@@ -331,7 +331,7 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
     from gennbv_warp.policies import BASELINES, add_policy_args, cli_policy
     from gennbv_warp.scenes import load_scenes
 
-    from gennbv_warp.cli import HelpFormatter, quiet_startup, require_at_least
+    from gennbv_warp.cli import HelpFormatter, add_up_arg, quiet_startup, require_at_least
 
     p = argparse.ArgumentParser(prog="python -m gennbv_warp.evaluate", description=__doc__.split("\n\n")[0],
                                 formatter_class=HelpFormatter)
@@ -342,8 +342,7 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
     p.add_argument("--task", default=None, help="task registry key (default nbv_houses)")
     p.add_argument("--scenes", default="houses-test", help="a split name or a folder of meshes")
     p.add_argument("--num_scenes", type=int, default=None, help="use the first N scenes (default all)")
-    p.add_argument("--up", choices=("auto", "y", "z"), default="auto",
-                   help="up axis of mesh files in --scenes (auto: from the file format)")
+    add_up_arg(p)
     p.add_argument("--views", type=int, default=30)
     p.add_argument("--episodes", type=int, default=1)
     p.add_argument("--device", default="cpu")
