@@ -143,6 +143,9 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
         accuracy_voxel: voxel edge (metres) of the scanned cloud for the accuracy.
     """
     sim = env.sim
+    if getattr(env, "orbit", False) and getattr(policy, "name", "") != "learned":
+        raise ValueError(f"policy {policy.name}: a planner's poses are not all moves of the orbit action frame "
+                         "(actions.mode='orbit'); evaluate it on a task with actions.mode='box'")
     views = int(views or env.cfg.env.eval_views)
     scenes = list(sim.scenes)
     n = sim.num_envs

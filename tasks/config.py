@@ -36,7 +36,7 @@ class EnvCfg:
 
 @dataclass
 class ActionsCfg:
-    """Absolute 5D pose actions in [-1, 1], mapped linearly into the box below.
+    """5D pose actions in [-1, 1]: by default absolute, mapped linearly into the box below (``mode``: "orbit").
 
     ``pos_lo`` / ``pos_hi`` None: the simulator's pose box (``sim.pose_lo/hi``, 20 x 20 x 10 m) shrunk by
     ``sim.collision_radius + margin`` so that an in-range action never collides with the box or the ground.
@@ -51,6 +51,17 @@ class ActionsCfg:
     # dimension (x, y, z, pitch, yaw). Positions and pitch include both ends; yaw bins are spaced 2 pi / bins.
     discrete: bool = False
     bins_per_dim: tuple[int, int, int, int, int] = (10, 10, 10, 7, 12)
+    # "box": the absolute pose in the box above (GenNBV's). "orbit": a move around the scene's footprint centre,
+    # relative to the current azimuth (a_0 the azimuth step x orbit_step; a_1 the distance, the footprint radius plus
+    # orbit_gap metres; a_2 the height, orbit_height x the scene's height; a_3 / a_4 pitch / yaw offsets x aim_span
+    # from looking at the aim point, aim_height x the scene's height above the centre); a constant action flies an
+    # orbit (tasks/orbit_actions.py).
+    mode: str = "box"
+    orbit_step: float = math.pi / 4
+    orbit_gap: tuple[float, float] = (1.0, 8.0)
+    orbit_height: tuple[float, float] = (0.2, 1.5)
+    aim_span: tuple[float, float] = (math.pi / 4, math.pi / 4)
+    aim_height: float = 0.5
 
 
 @dataclass

@@ -26,16 +26,19 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 from tensordict import TensorDict
 
 from gennbv_warp.checkpoint import OBS_DTYPES
+from gennbv_warp.policies.safe_views import footprint_centers
 from gennbv_warp.simulator import Simulator
 
 from .base_task import BaseTask
 from .config import NBVTaskCfg
 from .curriculum import SceneCurriculum, scene_complexity
 from .mixture import MixtureSampler, as_mixture
+from .orbit_actions import check_orbit_cfg, orbit_actions, orbit_poses
 
 
 
@@ -105,22 +108,59 @@ class NBVTask(BaseTask):
             raise ValueError(f"actions.bins_per_dim needs 5 values >= 2, got {a.bins_per_dim}")
         self.action_bins = torch.tensor(bins, dtype=torch.float32, device=dev)
         self.action_circular = torch.tensor([False] * 4 + [self.yaw_circular], device=dev)
+        if a.mode not in ("box", "orbit"):
+            raise ValueError(f"actions.mode must be 'box' or 'orbit', got {a.mode!r}")
+        self.orbit = a.mode == "orbit"
+        if self.orbit:
+            check_orbit_cfg(a)
+            # per scene, in its frame: the aim point (footprint centre at aim_height x the height), footprint radius
+            # and height; per env, in world: set at reset by _update_orbit_frame
+            centre = footprint_centers(self.scenes).numpy()
+            self.scene_orbit = torch.tensor(
+                [[c[0], c[1], float(a.aim_height) * float(v[:, 2].max()),
+                  float(np.hypot(v[:, 0] - c[0], v[:, 1] - c[1]).max()), float(v[:, 2].max())]
+                 for c, v in zip(centre, (sc.vertices for sc in self.scenes))], dtype=torch.float32, device=dev)
+            self.aim_points = torch.zeros(self.num_envs, 3, dtype=torch.float32, device=dev)
+            self.scene_sizes = torch.zeros(self.num_envs, 2, dtype=torch.float32, device=dev)
+
+    def _update_orbit_frame(self, env_ids: torch.Tensor) -> None:
+        """The orbit frame's aim points and scene sizes of ``env_ids`` in world (their scene's under the env's
+        placement)."""
+        sim = self.sim
+        c = self.scene_orbit[sim.scene_ids[env_ids].long()] * sim.env_scale[env_ids, None]
+        cos, sin = torch.cos(sim.env_yaw[env_ids]), torch.sin(sim.env_yaw[env_ids])
+        xyz = torch.stack([cos * c[:, 0] - sin * c[:, 1], sin * c[:, 0] + cos * c[:, 1], c[:, 2]], dim=-1)
+        self.aim_points[env_ids] = xyz + sim.env_translation[env_ids]
+        self.scene_sizes[env_ids] = c[:, 3:]
 
     def actions_to_poses(self, actions: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
         """Actions [N, 5] in [-1, 1] (clamped) -> poses [N, 5] (x, y, z metres; pitch, yaw radians) in the box.
 
         With ``cfg.actions.discrete`` the actions are first snapped to the nearest bin per dimension."""
         a = actions.clamp(-1.0, 1.0)
-        if self.cfg.actions.discrete:
-            a = self.snap_actions(a)
-        poses = self.action_lo + (a + 1.0) * 0.5 * (self.action_hi - self.action_lo)
+        if self.orbit:
+            poses = orbit_poses(a, self.sim.poses, self.aim_points, self.scene_sizes, self.action_lo, self.action_hi,
+                                self.cfg.actions)
+        else:
+            if self.cfg.actions.discrete:
+                a = self.snap_actions(a)
+            poses = self.action_lo + (a + 1.0) * 0.5 * (self.action_hi - self.action_lo)
         if out is None:
             return poses
         return out.copy_(poses)
 
     def poses_to_actions(self, poses: torch.Tensor) -> torch.Tensor:
-        """Poses [N, 5] -> actions [N, 5] in [-1, 1] (the inverse of ``actions_to_poses``; yaw wrapped onto the
-        circle when the yaw range is the whole circle, everything else clamped into the box)."""
+        """Poses [N, 5] -> actions [N, 5] in [-1, 1] (the inverse of ``actions_to_poses``; the orbit frame's is
+        relative to the current poses)."""
+        if self.orbit:
+            return orbit_actions(poses, self.sim.poses, self.aim_points, self.scene_sizes, self.action_lo,
+                                 self.action_hi, self.cfg.actions)
+        return self.box_actions(poses)
+
+    def box_actions(self, poses: torch.Tensor) -> torch.Tensor:
+        """Poses [..., 5] -> their place in the action box, in [-1, 1] (yaw wrapped onto the circle when the yaw range
+        is the whole circle, everything else clamped into the box): the box frame's actions, and the pose history's
+        units in every frame."""
         p = poses
         if self.yaw_circular:
             lo = self.action_lo[4]
@@ -236,7 +276,7 @@ class NBVTask(BaseTask):
 
     def _pose_features(self, poses: torch.Tensor) -> torch.Tensor:
         """[M, 5] poses -> [M, 6]: action-space pose + valid flag 1."""
-        return torch.cat([self.poses_to_actions(poses), torch.ones_like(poses[:, :1])], dim=-1)
+        return torch.cat([self.box_actions(poses), torch.ones_like(poses[:, :1])], dim=-1)
 
     # --- reset -------------------------------------------------------------------------------------------------------
     def reset_idx(self, env_ids: torch.Tensor, log: bool = True) -> None:
@@ -265,6 +305,8 @@ class NBVTask(BaseTask):
             scale = dr.scale_range[0] + torch.rand(m, generator=g, device=self.device) * (
                 dr.scale_range[1] - dr.scale_range[0])
         self.sim.reset(env_ids, scene_ids=scene_ids.to(torch.int32), yaw=yaw, scale=scale)
+        if self.orbit:
+            self._update_orbit_frame(env_ids)
         self.episode_length_buf[env_ids] = 0
         self.coverage_sum[env_ids] = 0.0
         self.episode_steps[env_ids] = 0

@@ -9,18 +9,19 @@ sys.path.insert(0, ROOT)
 import train  # noqa: E402
 
 # The README's quickstart sentence, e.g. "On a CPU it says so and uses 16 envs, 16 houses, 30-view episodes at a
-# 32² camera and 150 iterations, with an fp32 update".
+# 32² camera and 150 iterations, with an fp32 update and the orbit action frame".
 README_CPU = re.compile(r"On a CPU it says so and uses (\d+) envs, (\d+) houses, (\d+)-view episodes at a (\d+)² "
-                        r"camera and (\d+) iterations, with an (fp32|bf16) update".replace(" ", r"\s+"))
+                        r"camera and (\d+) iterations, with an (fp32|bf16) update and the (box|orbit) action "
+                        r"frame".replace(" ", r"\s+"))
 
 
 def readme_cpu_numbers() -> dict:
     with open(os.path.join(ROOT, "README.md")) as f:
         found = README_CPU.search(f.read())
     assert found, "README's quickstart no longer says what the CPU run uses"
-    *counts, update = found.groups()
+    *counts, update, frame = found.groups()
     keys = ("num_envs", "num_scenes", "max_episode_length", "res", "max_iterations")
-    return {**dict(zip(keys, map(int, counts))), "bf16": update == "bf16"}
+    return {**dict(zip(keys, map(int, counts))), "bf16": update == "bf16", "frame": frame}
 
 
 def configure_cpu(*argv: str):
@@ -35,7 +36,8 @@ def test_cpu_defaults_are_what_the_readme_says():
     task_cfg, runner_cfg, lines = configure_cpu()
     assert {"num_envs": task_cfg.env.num_envs, "num_scenes": task_cfg.scenes.count,
             "max_episode_length": task_cfg.env.max_episode_length, "res": task_cfg.sim.res,
-            "max_iterations": runner_cfg.max_iterations, "bf16": runner_cfg.algorithm.use_mixed_precision} == readme
+            "max_iterations": runner_cfg.max_iterations, "bf16": runner_cfg.algorithm.use_mixed_precision,
+            "frame": task_cfg.actions.mode} == readme
     assert len(lines) == 1 and lines[0].startswith("Running on CPU:")  # said once
     for setting in train.CPU_DEFAULTS["settings"]:
         assert setting in lines[0]

@@ -291,3 +291,76 @@ def test_the_fixed_first_view_sits_just_above_the_action_box_at_the_collision_fr
     assert z0 - float(env.action_hi[2]) == pytest.approx(env.cfg.actions.margin, abs=1e-5)
     assert not env.sim.collided.any()
     assert env.pose_history[0, 0, 2].item() == 1.0
+
+
+# --- the orbit action frame (actions.mode = "orbit") -----------------------------------------------------------------
+
+def _forward(pitch, yaw):
+    return np.stack([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)], -1)
+
+
+def test_orbit_frame_moves_around_the_aim_point(scenes):
+    """Per-env placement (yaw, translation, scale): a constant action steps the azimuth about each env's aim point
+    (its scene's footprint centre, rotated and moved, at aim_height x the scaled height), at the distance (footprint
+    radius, the box's half-diagonal, plus the gap) and height (a multiple of the box's height) the action asks for,
+    and with zero aim offsets the optical axis passes through the aim point."""
+    env = task(scenes, num_envs=3, eval_views=4, actions={"mode": "orbit"})
+    yaw = torch.tensor([0.0, 1.0, -2.0])
+    trans = torch.tensor([[0.5, -0.5, 0.0], [-1.0, 0.3, 0.0], [0.0, 0.0, 0.0]])
+    scale = torch.tensor([1.0, 0.9, 0.8])
+    env.sim.reset(torch.arange(3), scene_ids=torch.tensor([0, 1, 2], dtype=torch.int32), yaw=yaw, scale=scale,
+                  translation=trans, poses=torch.tensor([[4.0, 0.0, 3.0, 0.0, 0.0]]).repeat(3, 1))
+    env._update_orbit_frame(torch.arange(3))
+    cfg, s = env.cfg.actions, scale.numpy()
+    heights, radii = np.array([4.0, 5.0, 3.0]) * s, np.hypot([3.0, 2.0, 4.0], [2.5, 3.5, 1.5]) * s
+    aim = trans.numpy() + np.array([[0.0, 0.0, cfg.aim_height * h] for h in heights])
+    np.testing.assert_allclose(env.aim_points.numpy(), aim, atol=1e-5)
+    a = torch.tensor([[0.5, -0.2, 0.0, 0.0, 0.0]]).repeat(3, 1)
+    start = env.sim.poses.numpy()[:, :2] - aim[:, :2]
+    poses = env.actions_to_poses(a).numpy()
+    rel = poses[:, :3] - aim
+    g_lo, g_hi = cfg.orbit_gap
+    np.testing.assert_allclose(np.hypot(rel[:, 0], rel[:, 1]), radii + g_lo + 0.4 * (g_hi - g_lo), atol=1e-4)
+    step = np.arctan2(rel[:, 1], rel[:, 0]) - np.arctan2(start[:, 1], start[:, 0])
+    np.testing.assert_allclose(np.remainder(step + np.pi, 2 * np.pi) - np.pi, 0.5 * cfg.orbit_step, atol=1e-5)
+    lo, hi = env.action_lo.numpy(), env.action_hi.numpy()
+    h_lo, h_hi = cfg.orbit_height
+    np.testing.assert_allclose(poses[:, 2], np.clip(heights * (h_lo + h_hi) / 2, lo[2], hi[2]), atol=1e-5)
+    to_aim = -rel / np.linalg.norm(rel, axis=1, keepdims=True)
+    np.testing.assert_allclose(_forward(poses[:, 3], poses[:, 4]), to_aim, atol=1e-5)
+    # the aim offsets turn the axis by a_3 x aim_span[0] in pitch and a_4 x aim_span[1] in yaw
+    turned = env.actions_to_poses(torch.tensor([[0.5, -0.2, 0.0, 0.4, -0.6]]).repeat(3, 1)).numpy()
+    np.testing.assert_allclose(turned[:, 3] - poses[:, 3], 0.4 * cfg.aim_span[0], atol=1e-5)
+    dyaw = np.remainder(turned[:, 4] - poses[:, 4] + np.pi, 2 * np.pi) - np.pi
+    np.testing.assert_allclose(dyaw, -0.6 * cfg.aim_span[1], atol=1e-5)
+
+
+def test_orbit_frame_inverse_and_constant_action_orbit(scenes):
+    """poses_to_actions inverts actions_to_poses for reachable moves, NaN actions keep the pose, and a constant
+    action flown for a whole evaluation episode stays on one circle, stepping the same azimuth every view."""
+    env = task(scenes, num_envs=3, eval_views=8, actions={"mode": "orbit"})
+    g = torch.Generator().manual_seed(0)
+    a = torch.rand(3, 5, generator=g) * 1.6 - 0.8
+    a[:, 1] = torch.rand(3, generator=g) * 0.4 - 0.9  # gaps 1.35-2.75 m: inside the box at any azimuth
+    np.testing.assert_allclose(env.poses_to_actions(env.actions_to_poses(a)).numpy(), a.numpy(), atol=1e-4)
+    const = torch.tensor([[0.25, -0.5, 0.2, 0.0, 0.0]]).repeat(3, 1)
+    env.step(const)  # from the top view (out of the frame's reach) onto the circle
+    before = env.sim.poses.clone()
+    env.step(torch.full((3, 5), float("nan")))  # NaN: the action that keeps the pose
+    np.testing.assert_allclose(env.sim.poses.numpy(), before.numpy(), atol=1e-4)
+    azimuths = []
+    for _ in range(5):
+        env.step(const)
+        rel = (env.sim.poses[:, :2] - env.aim_points[:, :2]).numpy()
+        np.testing.assert_allclose(np.hypot(rel[:, 0], rel[:, 1]), env.scene_sizes[:, 0] + 1.0 + 0.25 * 7.0, atol=1e-4)
+        azimuths.append(np.arctan2(rel[:, 1], rel[:, 0]))
+    steps = np.remainder(np.diff(np.array(azimuths), axis=0) + np.pi, 2 * np.pi) - np.pi
+    np.testing.assert_allclose(steps, 0.25 * math.pi / 4, atol=1e-4)
+    assert float(env.collision_count.sum()) == 0.0
+
+
+def test_orbit_frame_rejects_bad_settings(scenes):
+    for actions, words in [({"mode": "polar"}, "actions.mode"), ({"mode": "orbit", "orbit_gap": (6.0, 2.0)},
+                           "orbit_gap"), ({"mode": "orbit", "discrete": True}, "discrete")]:
+        with pytest.raises(ValueError, match=words):
+            task(scenes, actions=actions)

@@ -1,0 +1,94 @@
+"""The "orbit" action frame: each action is a move around the scene, relative to the camera's current azimuth.
+
+``actions.mode = "orbit"`` (``ActionsCfg``) reads the five actions in [-1, 1] as
+    a_0  the azimuth step about the scene's footprint centre, times ``orbit_step`` radians (+ is counter-clockwise);
+    a_1  the horizontal distance from that centre: the scene's footprint radius plus a gap linear in ``orbit_gap``
+         metres;
+    a_2  the height: the scene's height times a factor linear in ``orbit_height``;
+    a_3  the pitch offset from looking at the aim point, times ``aim_span[0]`` (then clamped to ``pitch_range``);
+    a_4  the yaw offset from looking at the aim point, times ``aim_span[1]`` (wrapped onto the yaw range).
+The aim point is the footprint centre at ``aim_height`` times the scene's height; the footprint radius is the largest
+horizontal distance of a vertex from that centre; both follow the env's scale. The position is clamped into the action
+box. Action 0 keeps the azimuth and looks at the building, a constant action flies an orbit, and distance and height
+scale with the building, which is why a policy learns this frame with far fewer samples than GenNBV's absolute box
+(the CPU quickstart's frame).
+
+Unlike the box frame, the mapping depends on the current pose: ``orbit_poses`` and its inverse ``orbit_actions``
+(exact for poses it can reach) take it as an argument. Pure torch, batched over envs.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+
+def _wrap(angle: torch.Tensor) -> torch.Tensor:
+    """Angles wrapped onto [-pi, pi)."""
+    return torch.remainder(angle + math.pi, 2 * math.pi) - math.pi
+
+
+def _aim(pos: torch.Tensor, aim: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(pitch, yaw) [N] of the optical axis from ``pos`` [N, 3] at ``aim`` [N, 3]."""
+    d = aim - pos
+    return torch.atan2(d[:, 2], torch.linalg.norm(d[:, :2], dim=-1)), torch.atan2(d[:, 1], d[:, 0])
+
+
+def _azimuth(pos: torch.Tensor, aim: torch.Tensor) -> torch.Tensor:
+    return torch.atan2(pos[:, 1] - aim[:, 1], pos[:, 0] - aim[:, 0])
+
+
+def orbit_poses(actions: torch.Tensor, current: torch.Tensor, aim: torch.Tensor, size: torch.Tensor, lo: torch.Tensor,
+                hi: torch.Tensor, cfg) -> torch.Tensor:
+    """Actions [N, 5] in [-1, 1] -> poses [N, 5] (x, y, z, pitch, yaw), given the current poses [N, 5], the aim points
+    [N, 3], the scenes' (footprint radius, height) [N, 2] and the action box ``lo`` / ``hi`` [5] (positions, pitch and
+    yaw ranges); ``cfg`` is the ``ActionsCfg``."""
+    u = (actions + 1.0) * 0.5
+    (g_lo, g_hi), (h_lo, h_hi) = _ranges(cfg)
+    azimuth = _azimuth(current, aim) + actions[:, 0] * float(cfg.orbit_step)
+    distance = size[:, 0] + g_lo + u[:, 1] * (g_hi - g_lo)
+    x = (aim[:, 0] + distance * torch.cos(azimuth)).clamp(lo[0], hi[0])
+    y = (aim[:, 1] + distance * torch.sin(azimuth)).clamp(lo[1], hi[1])
+    z = (size[:, 1] * (h_lo + u[:, 2] * (h_hi - h_lo))).clamp(lo[2], hi[2])
+    pos = torch.stack([x, y, z], dim=-1)
+    pitch0, yaw0 = _aim(pos, aim)
+    pitch = torch.clamp(pitch0 + actions[:, 3] * float(cfg.aim_span[0]), lo[3], hi[3])
+    yaw = lo[4] + torch.remainder(yaw0 + actions[:, 4] * float(cfg.aim_span[1]) - lo[4], 2 * math.pi)
+    return torch.cat([pos, pitch[:, None], yaw[:, None]], dim=-1)
+
+
+def orbit_actions(poses: torch.Tensor, current: torch.Tensor, aim: torch.Tensor, size: torch.Tensor, lo: torch.Tensor,
+                  hi: torch.Tensor, cfg) -> torch.Tensor:
+    """The inverse of :func:`orbit_poses`: the actions [N, 5] in [-1, 1] that move from ``current`` to ``poses``
+    [N, 5] (clamped where a pose is out of the frame's reach: a larger azimuth step, distance, height or aim
+    offset)."""
+    (g_lo, g_hi), (h_lo, h_hi) = _ranges(cfg)
+    step = _wrap(_azimuth(poses, aim) - _azimuth(current, aim)) / float(cfg.orbit_step)
+    gap = torch.linalg.norm(poses[:, :2] - aim[:, :2], dim=-1) - size[:, 0]
+    pitch0, yaw0 = _aim(poses[:, :3], aim)
+    a = torch.stack([step,
+                     (gap - g_lo) / (g_hi - g_lo) * 2.0 - 1.0,
+                     (poses[:, 2] / size[:, 1] - h_lo) / (h_hi - h_lo) * 2.0 - 1.0,
+                     (poses[:, 3] - pitch0) / float(cfg.aim_span[0]),
+                     _wrap(poses[:, 4] - yaw0) / float(cfg.aim_span[1])], dim=-1)
+    return a.clamp(-1.0, 1.0)
+
+
+def _ranges(cfg) -> tuple[tuple[float, float], tuple[float, float]]:
+    return tuple(float(v) for v in cfg.orbit_gap), tuple(float(v) for v in cfg.orbit_height)
+
+
+def check_orbit_cfg(cfg) -> None:
+    """One-line errors for an unusable orbit frame (``ActionsCfg``)."""
+    (g_lo, g_hi), (h_lo, h_hi) = _ranges(cfg)
+    if not g_lo < g_hi:
+        raise ValueError(f"actions.orbit_gap must be (lo, hi) metres with lo < hi, got {cfg.orbit_gap}")
+    if not 0.0 <= h_lo < h_hi:
+        raise ValueError(f"actions.orbit_height must be (lo, hi) with 0 <= lo < hi, got {cfg.orbit_height}")
+    if not 0.0 < float(cfg.orbit_step) <= math.pi:
+        raise ValueError(f"actions.orbit_step must be in (0, pi] radians, got {cfg.orbit_step}")
+    if len(cfg.aim_span) != 2 or min(float(v) for v in cfg.aim_span) <= 0.0:
+        raise ValueError(f"actions.aim_span must be two angles > 0 radians (pitch, yaw), got {cfg.aim_span}")
+    if cfg.discrete:
+        raise ValueError("actions.discrete works with actions.mode='box' only")
