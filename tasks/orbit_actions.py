@@ -9,8 +9,12 @@
     a_4  the yaw offset from looking at the aim point, times ``aim_span[1]`` (wrapped onto the yaw range).
 The aim point is the footprint centre at ``aim_height`` times the scene's height; the footprint radius is the largest
 horizontal distance of a vertex from that centre; both follow the env's scale. The position is clamped into the action
-box. Action 0 keeps the azimuth and looks at the building, a constant action flies an orbit, and distance and height
-scale with the building, which is why a policy learns this frame with far fewer samples than GenNBV's absolute box
+box. A move that leaves from above the building (within ``orbit_clearance`` of its footprint cylinder and at
+least that much higher than the scene) is raised where needed so that its straight path keeps that clearance from
+the cylinder: from the top-down first view the camera cannot ask for a move through a tall building's roof, which
+the simulator would reject again and again (the same observation asks for the same move). Action 0 keeps the
+azimuth and looks at the building, a constant action flies an orbit, and distance and height scale with the
+building, which is why a policy learns this frame with far fewer samples than GenNBV's absolute box
 (the CPU quickstart's frame).
 
 Unlike the box frame, the mapping depends on the current pose: ``orbit_poses`` and its inverse ``orbit_actions``
@@ -50,8 +54,9 @@ def orbit_poses(actions: torch.Tensor, current: torch.Tensor, aim: torch.Tensor,
     distance = size[:, 0] + g_lo + u[:, 1] * (g_hi - g_lo)
     x = (aim[:, 0] + distance * torch.cos(azimuth)).clamp(lo[0], hi[0])
     y = (aim[:, 1] + distance * torch.sin(azimuth)).clamp(lo[1], hi[1])
-    z = (size[:, 1] * (h_lo + u[:, 2] * (h_hi - h_lo))).clamp(lo[2], hi[2])
-    pos = torch.stack([x, y, z], dim=-1)
+    z = size[:, 1] * (h_lo + u[:, 2] * (h_hi - h_lo))
+    z = torch.maximum(z, _roof_clearing_height(current, x, y, aim, size, float(cfg.orbit_clearance)))
+    pos = torch.stack([x, y, z.clamp(lo[2], hi[2])], dim=-1)
     pitch0, yaw0 = _aim(pos, aim)
     pitch = torch.clamp(pitch0 + actions[:, 3] * float(cfg.aim_span[0]), lo[3], hi[3])
     yaw = lo[4] + torch.remainder(yaw0 + actions[:, 4] * float(cfg.aim_span[1]) - lo[4], 2 * math.pi)
@@ -75,6 +80,23 @@ def orbit_actions(poses: torch.Tensor, current: torch.Tensor, aim: torch.Tensor,
     return a.clamp(-1.0, 1.0)
 
 
+def _roof_clearing_height(current: torch.Tensor, x: torch.Tensor, y: torch.Tensor, aim: torch.Tensor,
+                          size: torch.Tensor, clearance: float) -> torch.Tensor:
+    """The lowest target height [N] for the straight move from ``current`` [N, 5] to (x, y) that stays ``clearance``
+    above the scene's height while within ``clearance`` of its footprint cylinder (radius ``size[:, 0]`` about
+    ``aim``); -inf where the move starts outside that or below that height (no constraint)."""
+    h0 = current[:, :2] - aim[:, :2]
+    dh = torch.stack([x, y], dim=-1) - current[:, :2]
+    a, b = (dh * dh).sum(-1), (h0 * dh).sum(-1)
+    c = (h0 * h0).sum(-1) - (size[:, 0] + clearance) ** 2
+    # the fraction of the move at which it leaves the cylinder (1: it ends inside, a vertical move too)
+    leave = (-b + torch.sqrt((b * b - a * c).clamp(min=0.0))) / a.clamp(min=1e-12)
+    leave = torch.where(a > 1e-12, leave, torch.ones_like(leave)).clamp(1e-6, 1.0)
+    top, z0 = size[:, 1] + clearance, current[:, 2]
+    need = z0 - (z0 - top) / leave
+    return torch.where((c < 0.0) & (z0 >= top), need, torch.full_like(need, -math.inf))
+
+
 def _ranges(cfg) -> tuple[tuple[float, float], tuple[float, float]]:
     return tuple(float(v) for v in cfg.orbit_gap), tuple(float(v) for v in cfg.orbit_height)
 
@@ -88,6 +110,8 @@ def check_orbit_cfg(cfg) -> None:
         raise ValueError(f"actions.orbit_height must be (lo, hi) with 0 <= lo < hi, got {cfg.orbit_height}")
     if not 0.0 < float(cfg.orbit_step) <= math.pi:
         raise ValueError(f"actions.orbit_step must be in (0, pi] radians, got {cfg.orbit_step}")
+    if float(cfg.orbit_clearance) < 0.0:
+        raise ValueError(f"actions.orbit_clearance must be >= 0 metres, got {cfg.orbit_clearance}")
     if len(cfg.aim_span) != 2 or min(float(v) for v in cfg.aim_span) <= 0.0:
         raise ValueError(f"actions.aim_span must be two angles > 0 radians (pitch, yaw), got {cfg.aim_span}")
     if cfg.discrete:

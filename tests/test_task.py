@@ -336,13 +336,16 @@ def test_orbit_frame_moves_around_the_aim_point(scenes):
 
 
 def test_orbit_frame_inverse_and_constant_action_orbit(scenes):
-    """poses_to_actions inverts actions_to_poses for reachable moves, NaN actions keep the pose, and a constant
-    action flown for a whole evaluation episode stays on one circle, stepping the same azimuth every view."""
+    """poses_to_actions inverts actions_to_poses for reachable moves (from beside the buildings), NaN actions keep
+    the pose, and a constant action flown for a whole evaluation episode stays on one circle, stepping the same
+    azimuth every view."""
     env = task(scenes, num_envs=3, eval_views=8, actions={"mode": "orbit"})
+    env.sim.reset(torch.arange(3), poses=torch.tensor([[8.0, 1.0, 2.0, 0.0, math.pi]]).repeat(3, 1))
     g = torch.Generator().manual_seed(0)
     a = torch.rand(3, 5, generator=g) * 1.6 - 0.8
     a[:, 1] = torch.rand(3, generator=g) * 0.4 - 0.9  # gaps 1.35-2.75 m: inside the box at any azimuth
     np.testing.assert_allclose(env.poses_to_actions(env.actions_to_poses(a)).numpy(), a.numpy(), atol=1e-4)
+    env.reset()
     const = torch.tensor([[0.25, -0.5, 0.2, 0.0, 0.0]]).repeat(3, 1)
     env.step(const)  # from the top view (out of the frame's reach) onto the circle
     before = env.sim.poses.clone()
@@ -359,8 +362,49 @@ def test_orbit_frame_inverse_and_constant_action_orbit(scenes):
     assert float(env.collision_count.sum()) == 0.0
 
 
+def _path_clearance(start, end, aim, radius, height, clearance, samples=2001):
+    """Brute force: the lowest height above ``height`` [N] along each straight move where it passes within
+    ``radius + clearance`` of the aim point (horizontally); +inf where it never does."""
+    s = np.linspace(0.0, 1.0, samples)[None, :, None]
+    path = start[:, None, :3] + s * (end[:, None, :3] - start[:, None, :3])
+    near = np.hypot(path[..., 0] - aim[:, None, 0], path[..., 1] - aim[:, None, 1]) < (radius + clearance)[:, None]
+    return np.where(near, path[..., 2] - height[:, None], np.inf).min(axis=1)
+
+
+def test_orbit_frame_moves_off_the_roof_keep_clear_of_the_building(scenes):
+    """From above a building (the top-down first view over a tower almost as tall as the box) every move the frame
+    maps to keeps orbit_clearance over the footprint cylinder along its whole straight path (checked at 2,001 points
+    a move), moves that start beside the building are not raised, and asking to descend straight off the roof, which
+    without the rule goes through it, executes without a collision."""
+    tower = trimesh.creation.box(extents=(3.0, 3.0, 8.0))
+    tower.apply_translation((0.5, -0.5, 4.0))
+    env = task([scene_from_trimesh(tower, "tower", num_samples=4000)] + list(scenes[:1]), num_envs=64,
+               eval_views=4, actions={"mode": "orbit"})
+    cfg, n = env.cfg.actions, 64
+    g = torch.Generator().manual_seed(3)
+    a = torch.rand(n, 5, generator=g) * 2.0 - 1.0
+    start = env.sim.poses.clone()
+    poses = env.actions_to_poses(a).numpy()
+    radius, height = env.scene_sizes[:, 0].numpy(), env.scene_sizes[:, 1].numpy()
+    low = _path_clearance(start.numpy(), poses, env.aim_points.numpy(), radius, height, cfg.orbit_clearance)
+    assert np.all(low >= cfg.orbit_clearance - 1e-3), low.min()
+    # beside the building the height is the action's (clamped into the box)
+    env.sim.reset(torch.arange(n), poses=torch.tensor([[9.0, 0.0, 2.0, 0.0, math.pi]]).repeat(n, 1))
+    h_lo, h_hi = cfg.orbit_height
+    want = np.clip(height * (h_lo + (a[:, 2].numpy() + 1) / 2 * (h_hi - h_lo)), *env.action_lo[2:3].numpy(),
+                   *env.action_hi[2:3].numpy())
+    np.testing.assert_allclose(env.actions_to_poses(a).numpy()[:, 2], want, atol=1e-5)
+    # descend off the tower's roof onto the nearest, lowest circle: executed, no collision
+    env.reset()
+    env.step(torch.tensor([[0.0, -1.0, -1.0, 0.0, 0.0]]).repeat(n, 1))
+    assert not env.sim.collided.any()
+    rel = (env.sim.poses[:, :2] - env.aim_points[:, :2]).numpy()
+    np.testing.assert_allclose(np.hypot(rel[:, 0], rel[:, 1]), radius + cfg.orbit_gap[0], atol=1e-4)
+
+
 def test_orbit_frame_rejects_bad_settings(scenes):
     for actions, words in [({"mode": "polar"}, "actions.mode"), ({"mode": "orbit", "orbit_gap": (6.0, 2.0)},
-                           "orbit_gap"), ({"mode": "orbit", "discrete": True}, "discrete")]:
+                           "orbit_gap"), ({"mode": "orbit", "discrete": True}, "discrete"),
+                           ({"mode": "orbit", "orbit_clearance": -1.0}, "orbit_clearance")]:
         with pytest.raises(ValueError, match=words):
             task(scenes, actions=actions)
