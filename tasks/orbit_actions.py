@@ -10,9 +10,10 @@
 The aim point is the footprint centre at ``aim_height`` times the scene's height; the footprint radius is the largest
 horizontal distance of a vertex from that centre; both follow the env's scale. The position is clamped into the action
 box. A move that leaves from above the building (within ``orbit_clearance`` of its footprint cylinder and at
-least that much higher than the scene) is raised where needed so that its straight path keeps that clearance from
-the cylinder: from the top-down first view the camera cannot ask for a move through a tall building's roof, which
-the simulator would reject again and again (the same observation asks for the same move). Action 0 keeps the
+least that much higher than the scene), or that the box clamps onto the footprint (a building whose circle the box
+cannot hold), is raised where needed so that its straight path keeps that clearance over the cylinder: from the
+top-down first view the camera cannot ask for a move through a tall building's roof, which the simulator would
+reject again and again (the same observation asks for the same move). Action 0 keeps the
 azimuth and looks at the building, a constant action flies an orbit, and distance and height scale with the
 building, which is why a policy learns this frame with far fewer samples than GenNBV's absolute box
 (the CPU quickstart's frame).
@@ -82,19 +83,25 @@ def orbit_actions(poses: torch.Tensor, current: torch.Tensor, aim: torch.Tensor,
 
 def _roof_clearing_height(current: torch.Tensor, x: torch.Tensor, y: torch.Tensor, aim: torch.Tensor,
                           size: torch.Tensor, clearance: float) -> torch.Tensor:
-    """The lowest target height [N] for the straight move from ``current`` [N, 5] to (x, y) that stays ``clearance``
-    above the scene's height while within ``clearance`` of its footprint cylinder (radius ``size[:, 0]`` about
-    ``aim``); -inf where the move starts outside that or below that height (no constraint)."""
+    """The lowest target height [N] for the straight move from ``current`` [N, 5] to (x, y) that keeps ``clearance``
+    over the scene's height while within ``clearance`` of its footprint cylinder (radius ``size[:, 0]`` about
+    ``aim``), for the two moves that cross it: one leaving from above the building, and one that ends over the
+    footprint (a circle the action box cannot hold, clamped into it); -inf for every other move (no constraint)."""
     h0 = current[:, :2] - aim[:, :2]
-    dh = torch.stack([x, y], dim=-1) - current[:, :2]
+    h1 = torch.stack([x, y], dim=-1) - aim[:, :2]
+    dh = h1 - h0
     a, b = (dh * dh).sum(-1), (h0 * dh).sum(-1)
     c = (h0 * h0).sum(-1) - (size[:, 0] + clearance) ** 2
-    # the fraction of the move at which it leaves the cylinder (1: it ends inside, a vertical move too)
-    leave = (-b + torch.sqrt((b * b - a * c).clamp(min=0.0))) / a.clamp(min=1e-12)
-    leave = torch.where(a > 1e-12, leave, torch.ones_like(leave)).clamp(1e-6, 1.0)
+    root = torch.sqrt((b * b - a * c).clamp(min=0.0))
+    moving = a > 1e-12
+    # the fractions of the move at which it enters and leaves the cylinder (a vertical move stays where it is)
+    enter = torch.where(moving, (-b - root) / a.clamp(min=1e-12), torch.zeros_like(a)).clamp(1e-6, 1.0)
+    leave = torch.where(moving, (-b + root) / a.clamp(min=1e-12), torch.ones_like(a)).clamp(1e-6, 1.0)
     top, z0 = size[:, 1] + clearance, current[:, 2]
-    need = z0 - (z0 - top) / leave
-    return torch.where((c < 0.0) & (z0 >= top), need, torch.full_like(need, -math.inf))
+    from_roof = (c < 0.0) & (z0 >= top)
+    onto_roof = (c >= 0.0) & ((h1 * h1).sum(-1) < size[:, 0] ** 2)
+    need = torch.where(from_roof, z0 - (z0 - top) / leave, torch.maximum(z0 + (top - z0) / enter, top))
+    return torch.where(from_roof | onto_roof, need, torch.full_like(need, -math.inf))
 
 
 def _ranges(cfg) -> tuple[tuple[float, float], tuple[float, float]]:

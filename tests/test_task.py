@@ -374,8 +374,9 @@ def _path_clearance(start, end, aim, radius, height, clearance, samples=2001):
 def test_orbit_frame_moves_off_the_roof_keep_clear_of_the_building(scenes):
     """From above a building (the top-down first view over a tower almost as tall as the box) every move the frame
     maps to keeps orbit_clearance over the footprint cylinder along its whole straight path (checked at 2,001 points
-    a move), moves that start beside the building are not raised, and asking to descend straight off the roof, which
-    without the rule goes through it, executes without a collision."""
+    a move), moves that start beside the building are not raised, asking to descend straight off the roof, which
+    without the rule goes through it, executes without a collision, and over a hall wider than the box's circle a move
+    that the box clamps onto the footprint keeps the clearance too."""
     tower = trimesh.creation.box(extents=(3.0, 3.0, 8.0))
     tower.apply_translation((0.5, -0.5, 4.0))
     env = task([scene_from_trimesh(tower, "tower", num_samples=4000)] + list(scenes[:1]), num_envs=64,
@@ -400,6 +401,19 @@ def test_orbit_frame_moves_off_the_roof_keep_clear_of_the_building(scenes):
     assert not env.sim.collided.any()
     rel = (env.sim.poses[:, :2] - env.aim_points[:, :2]).numpy()
     np.testing.assert_allclose(np.hypot(rel[:, 0], rel[:, 1]), radius + cfg.orbit_gap[0], atol=1e-4)
+    # a building wider than the box's circle: a move from a corner that the box clamps onto the footprint flies over
+    hall = trimesh.creation.box(extents=(14.0, 14.0, 3.0))
+    hall.apply_translation((0.0, 0.0, 1.5))
+    env = task([scene_from_trimesh(hall, "hall", num_samples=4000)], num_envs=n, eval_views=4,
+               actions={"mode": "orbit"})
+    corner = torch.tensor([[9.4, 9.4, 6.0, 0.0, 0.0]]).repeat(n, 1)
+    env.sim.reset(torch.arange(n), poses=corner)
+    a[:, 0] = 1.0  # azimuth 45 -> 90 degrees: the circle's point (0, > 10.9) is clamped to y = 9.45, over the hall
+    poses = env.actions_to_poses(a).numpy()
+    assert np.all(np.hypot(poses[:, 0], poses[:, 1]) < float(env.scene_sizes[0, 0]))
+    low = _path_clearance(corner.numpy(), poses, env.aim_points.numpy(), env.scene_sizes[:, 0].numpy(),
+                          env.scene_sizes[:, 1].numpy(), cfg.orbit_clearance)
+    assert np.all(low >= cfg.orbit_clearance - 1e-3), low.min()
 
 
 def test_orbit_frame_rejects_bad_settings(scenes):
