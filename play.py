@@ -21,7 +21,7 @@ import time
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    from gennbv_warp.cli import HelpFormatter, add_up_arg
+    from gennbv_warp.cli import HelpFormatter, add_res_arg, add_up_arg
     from gennbv_warp.policies import BASELINES, add_policy_args
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
@@ -51,6 +51,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="earlier --json outputs whose curves join this one in --plot")
     p.add_argument("--greedy_candidates", type=int, default=64,
                    help="K candidate views per step for --policy greedy and info_gain")
+    add_res_arg(p)
     add_policy_args(p)
     p.add_argument("--accuracy_voxel", type=float, default=0.05, help="voxel (m) of the scanned cloud for accuracy")
     p.add_argument("--no_progress", action="store_true", help="no progress bar")
@@ -59,9 +60,9 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> dict:
     args = parse_args(argv)
-    from gennbv_warp.cli import UsageError, quiet_startup, require_at_least
+    from gennbv_warp.cli import UsageError, check_res, quiet_startup, require_at_least
 
-    require_at_least(args, 1, "views", "episodes", "num_scenes", "greedy_candidates")
+    require_at_least(args, 1, "views", "episodes", "num_scenes", "greedy_candidates", "res")
     if not args.accuracy_voxel > 0:
         raise UsageError(f"--accuracy_voxel {args.accuracy_voxel}: must be > 0")
     if args.checkpoint and not os.path.exists(args.checkpoint):
@@ -84,12 +85,14 @@ def main(argv=None) -> dict:
             args.checkpoint = newest_checkpoint(args.checkpoint)
             print(f"Checkpoint: {args.checkpoint} (the newest in the folder)")
         policy = LearnedPolicy.from_checkpoint(args.checkpoint, args.device)
+        check_res(args.res, policy.task_cfg)
         task_cfg, task = policy.task_cfg, args.task or policy.task_name
     else:
         policy = cli_policy(args.policy, args)
 
     scenes = load_scenes(args.scenes, count=args.num_scenes, up=args.up)
-    env = build_eval_task(scenes, args.views, args.episodes, task, args.device, task_cfg=task_cfg)
+    env = build_eval_task(scenes, args.views, args.episodes, task, args.device, task_cfg=task_cfg,
+                          res=None if args.checkpoint else args.res)
     recorder = None
     if args.serve:
         if args.spawn:

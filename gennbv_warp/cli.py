@@ -39,6 +39,21 @@ def add_up_arg(parser: argparse.ArgumentParser) -> None:
                         help="up axis of mesh files in --scenes (auto: from the file format)")
 
 
+def add_res_arg(parser: argparse.ArgumentParser) -> None:
+    """``--res N``: the baselines' camera (play.py, evaluate); a checkpoint keeps the camera it was trained with."""
+    parser.add_argument("--res", type=int, default=None, metavar="N",
+                        help="camera resolution N x N of the baselines (default: the task's, 64); a checkpoint sees "
+                             "through its training camera, so score a CPU-trained one against baselines at its --res")
+
+
+def check_res(res: int | None, task_cfg: dict) -> None:
+    """``UsageError`` where ``--res`` asks a checkpoint for a camera other than the one it was trained with."""
+    trained = int(task_cfg.get("sim", {}).get("res", 64))
+    if res is not None and res != trained:
+        raise UsageError(f"--res {res}: this checkpoint was trained with a {trained}² camera and sees through it "
+                         f"(drop --res, or give --res {trained})")
+
+
 def require_at_least(args: argparse.Namespace, minimum: float, *names: str) -> None:
     """Raise ``UsageError`` for the first ``--name`` among ``names`` that is set (not None) and below ``minimum``."""
     for name in names:

@@ -316,25 +316,42 @@ def seed_everything(seed: int) -> None:
 
 
 def build_eval_task(scenes, views: int, episodes: int = 1, task: str | None = None, device: str = "cpu",
-                    task_cfg=None):
+                    task_cfg=None, res: int | None = None):
     """The eval task over ``scenes`` with ``len(scenes) * episodes`` envs (env i holds scene i % S).
 
     ``task_cfg``: the task cfg saved with a checkpoint (its sim and observation settings are kept; only the eval
-    overrides apply)."""
+    overrides apply). ``res``: the camera's resolution (default: the task's)."""
     from gennbv_warp.tasks import make_task
 
     kw = {}
     if task_cfg is not None:
         kw["cfg"] = task_cfg
+    if res is not None:
+        kw["sim"] = {"res": int(res)}
     return make_task(task or "nbv_houses", num_envs=len(scenes) * episodes, device=device, scenes=scenes,
                      eval_views=views, **kw)
+
+
+def _load_learned(paths: Sequence[str], device: str, res: int | None) -> list:
+    """(file, LearnedPolicy) per checkpoint file or run folder (its newest model), each checked against ``--res``."""
+    from gennbv_warp.checkpoint import newest_checkpoint
+    from gennbv_warp.cli import check_res
+    from gennbv_warp.policies.learned import LearnedPolicy
+
+    out = []
+    for path in paths:
+        path = newest_checkpoint(path) if os.path.isdir(path) else path
+        policy = LearnedPolicy.from_checkpoint(path, device)
+        check_res(res, policy.task_cfg)
+        out.append((path, policy))
+    return out
 
 
 def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
     from gennbv_warp.policies import BASELINES, add_policy_args, cli_policy
     from gennbv_warp.scenes import load_scenes
 
-    from gennbv_warp.cli import HelpFormatter, add_up_arg, quiet_startup, require_at_least
+    from gennbv_warp.cli import HelpFormatter, add_res_arg, add_up_arg, quiet_startup, require_at_least
 
     p = argparse.ArgumentParser(prog="python -m gennbv_warp.evaluate", description=__doc__.split("\n\n")[0],
                                 formatter_class=HelpFormatter)
@@ -351,36 +368,33 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--greedy_candidates", type=int, default=64, help="K candidates per step (greedy, info_gain)")
+    add_res_arg(p)
     add_policy_args(p)
     p.add_argument("--out", default="eval_out", help="folder for <policy>.json and curves.png")
     p.add_argument("--per_scene", action="store_true", help="print the per-scene table of every policy")
     args = p.parse_args(argv)
     if not args.policies and not args.checkpoint:
         p.error("nothing to evaluate: give --policies NAME ... and/or --checkpoint FILE ...")
-    require_at_least(args, 1, "views", "episodes", "num_scenes", "greedy_candidates")
+    require_at_least(args, 1, "views", "episodes", "num_scenes", "greedy_candidates", "res")
     quiet_startup()
 
     seed_everything(args.seed)
+    learned = _load_learned(args.checkpoint, args.device, args.res)  # refused before any baseline runs
     scenes = load_scenes(args.scenes, count=args.num_scenes, up=args.up)
     results = []
     env = None
     for name in args.policies:
         if env is None:
-            env = build_eval_task(scenes, args.views, args.episodes, args.task, args.device)
+            env = build_eval_task(scenes, args.views, args.episodes, args.task, args.device, res=args.res)
         policy = cli_policy(name, args)
         r = evaluate(env, policy, args.views)
         results.append(r)
         write_json(r, os.path.join(args.out, f"{name}.json"))
         if args.per_scene:
             print(format_table(r))
-    for ckpt in args.checkpoint:
-        from gennbv_warp.checkpoint import newest_checkpoint
-        from gennbv_warp.policies.learned import LearnedPolicy
-
-        ckpt = newest_checkpoint(ckpt) if os.path.isdir(ckpt) else ckpt
-        policy = LearnedPolicy.from_checkpoint(ckpt, args.device)
+    for ckpt, policy in learned:
         cenv = build_eval_task(scenes, args.views, args.episodes, args.task or policy.task_name, args.device,
-                               task_cfg=getattr(policy, "task_cfg", None))
+                               task_cfg=policy.task_cfg)
         r = evaluate(cenv, policy, args.views, checkpoint=ckpt)
         results.append(r)
         write_json(r, os.path.join(args.out, f"{os.path.splitext(os.path.basename(ckpt))[0]}.json"))

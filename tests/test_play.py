@@ -102,6 +102,36 @@ def test_checkpoint_end_to_end(mesh_dir, tmp_path):
     assert not math.isnan(out["mean"]["auc"]) and out["mean"]["nonfinite_actions"] == 0
     # a run folder stands for its newest model
     assert play.main(["--checkpoint", run, "--scenes", mesh_dir, *SMALL])["checkpoint"] == ckpt
+    # --res: the checkpoint's own camera is accepted, another one refused in one line
+    same = play.main(["--checkpoint", ckpt, "--scenes", mesh_dir, *SMALL, "--res", "16"])
+    assert [s["coverage_curve"] for s in same["scenes"]] == [s["coverage_curve"] for s in out["scenes"]]
+    from gennbv_warp.cli import UsageError
+
+    with pytest.raises(UsageError, match="--res 32: this checkpoint was trained with a 16"):
+        play.main(["--checkpoint", ckpt, "--scenes", mesh_dir, *SMALL, "--res", "32"])
+    from gennbv_warp import evaluate
+
+    with pytest.raises(UsageError, match="--res 32: this checkpoint"):  # baselines at 32, the checkpoint at 16
+        evaluate.main(["--policies", "orbit", "--checkpoint", ckpt, "--scenes", mesh_dir, "--views", "3", "--res",
+                       "32", "--out", str(tmp_path / "ev")])
+
+
+def test_res_gives_the_baselines_that_camera(mesh_dir):
+    """--res N renders the baselines' views at N x N: the curves are those of the same policy on a task built with
+    sim.res = N, and differ from the default camera's."""
+    from gennbv_warp.evaluate import evaluate
+    from gennbv_warp.policies import make_policy
+    from gennbv_warp.scenes import load_scenes
+    from gennbv_warp.tasks import make_task
+
+    out = play.main(["--policy", "uniform_hemisphere", "--scenes", mesh_dir, *SMALL, "--res", "12"])
+    scenes = load_scenes(mesh_dir)
+    env = make_task("nbv_houses", scenes=scenes, eval_views=3, sim={"res": 12})
+    assert env.sim.depth.shape[-1] == 12
+    ref = evaluate(env, make_policy("uniform_hemisphere", views=3), 3, progress=False)
+    np.testing.assert_allclose([s["coverage_curve"] for s in out["scenes"]], ref.curves, atol=1e-6)
+    default = play.main(["--policy", "uniform_hemisphere", "--scenes", mesh_dir, *SMALL])
+    assert [s["coverage_curve"] for s in default["scenes"]] != [s["coverage_curve"] for s in out["scenes"]]
 
 
 def test_bad_arguments():
