@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # GPU evidence in one go: the README's benchmark configs and train.py runs, then a table (scripts/gpu_summary.py).
 # Run on a CUDA machine where warp-lang imports (README, "Running on a CUDA machine"). Usage:
-#   bash scripts/gpu_session.sh OUT_DIR bench|train|ablate|main [ITERATIONS] [train.py args...]
+#   bash scripts/gpu_session.sh OUT_DIR bench|train|ablate|rgb|mix|main [ITERATIONS] [train.py args...]
+# bench: the README's configs, grey and RGB; ablate: one observation source each; rgb: RGB frames only (Scan-RL's
+# representation); mix: from scratch on the mixture of the three training families in the orbit action frame.
 # Training runs keep their last checkpoint as OUT_DIR/policy_<name>.pt (policy only, ~8.5 MB) and up to KEEP (4)
 # earlier 50-iteration snapshots as policy_<name>_<it>.pt (SNAPSHOTS="150 300": exactly those iterations instead).
 set -u
@@ -33,6 +35,8 @@ case $what in
     bench --num_envs 4096 --res 64 --json "$out/bench_4096_64.json"
     bench --num_envs 256 --res 400 --json "$out/bench_256_400.json"
     bench --num_envs 16384 --res 64 --json "$out/bench_16384_64.json" | tail -n 5
+    bench --num_envs 4096 --res 64 --color rgb --json "$out/bench_4096_64_rgb.json" | tail -n 5
+    bench --num_envs 256 --res 400 --color rgb --json "$out/bench_256_400_rgb.json" | tail -n 5
     ;;
   train) train all "$@" ;;
   ablate)
@@ -40,6 +44,10 @@ case $what in
     train frames_only --set observations.use_grid=false --set observations.use_poses=false "$@"
     train poses_only --set observations.use_grid=false --set observations.use_frames=false "$@"
     ;;
+  rgb) train rgb_frames_only --set observations.use_grid=false --set observations.use_poses=false \
+         --set observations.frames=rgb "$@" ;;
+  mix) train mix_orbit --scenes houses-train:0.4,structures-train:0.3,zeroad-train:0.3 --num_scenes 256 \
+         --set actions.mode=orbit --set algorithm.gamma=0.95 "$@" ;;
   main) train main "$@" ;;
 esac
 python scripts/gpu_summary.py "$out" | tee "$out/summary.txt"

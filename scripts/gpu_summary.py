@@ -11,7 +11,7 @@ def main(folder: str) -> None:
     print(f"{'run':<28}{'step ms':>9}{'env-steps/s':>13}{'rays/s':>10}{'B/env':>9}  notes")
     for path in sorted(glob.glob(os.path.join(folder, "bench_*.json"))):
         b = json.load(open(path))
-        name = f"bench {b['num_envs']}x{b['res']}^2 ir={b.get('integrate_res')}"
+        name = f"bench {b['num_envs']}x{b['res']}^2 {b.get('color', 'gray')} ir={b.get('integrate_res')}"
         notes = f"cast {b['bare_cast_ms']:.2f} dda {b.get('bare_dda_ms', float('nan')):.2f} ms; " \
                 f"dcov {b.get('coverage_delta')}; {b.get('device_name', b['device'])}"
         print(f"{name:<28}{b['step_ms']:>9.2f}{b['env_steps_per_s']:>13.3g}{b['rays_per_s']:>10.3g}"
