@@ -55,8 +55,8 @@ class ActionsCfg:
     # relative to the current azimuth (a_0 the azimuth step x orbit_step; a_1 the distance, the footprint radius plus
     # orbit_gap metres; a_2 the height, orbit_height x the scene's height; a_3 / a_4 pitch / yaw offsets x aim_span
     # from looking at the aim point, aim_height x the scene's height above the centre); a constant action flies an
-    # orbit; a move leaving from above the building keeps orbit_clearance metres over its footprint cylinder
-    # (tasks/orbit_actions.py).
+    # orbit; a move leaving from above the building, or clamped by the box onto its footprint, keeps
+    # orbit_clearance metres over its footprint cylinder (tasks/orbit_actions.py).
     mode: str = "box"
     orbit_step: float = math.pi / 4
     orbit_gap: tuple[float, float] = (1.0, 8.0)

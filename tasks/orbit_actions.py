@@ -9,14 +9,13 @@
     a_4  the yaw offset from looking at the aim point, times ``aim_span[1]`` (wrapped onto the yaw range).
 The aim point is the footprint centre at ``aim_height`` times the scene's height; the footprint radius is the largest
 horizontal distance of a vertex from that centre; both follow the env's scale. The position is clamped into the action
-box. A move that leaves from above the building (within ``orbit_clearance`` of its footprint cylinder and at
-least that much higher than the scene), or that the box clamps onto the footprint (a building whose circle the box
-cannot hold), is raised where needed so that its straight path keeps that clearance over the cylinder: from the
-top-down first view the camera cannot ask for a move through a tall building's roof, which the simulator would
-reject again and again (the same observation asks for the same move). Action 0 keeps the
-azimuth and looks at the building, a constant action flies an orbit, and distance and height scale with the
-building, which is why a policy learns this frame with far fewer samples than GenNBV's absolute box
-(the CPU quickstart's frame).
+box. A move that leaves from above the building (within ``orbit_clearance`` of its footprint cylinder and at least
+that much higher than the scene), or that the box clamps onto the footprint (a building whose circle the box cannot
+hold), is raised where needed so that its straight path keeps that clearance over the cylinder: from the top-down
+first view the camera cannot ask for a move through a tall building's roof, which the simulator would reject again and
+again (the same observation asks for the same move). Action 0 keeps the azimuth and looks at the building, a constant
+action flies an orbit, and distance and height scale with the building, which is why a policy learns this frame with
+far fewer samples than GenNBV's absolute box (the CPU quickstart's frame).
 
 Unlike the box frame, the mapping depends on the current pose: ``orbit_poses`` and its inverse ``orbit_actions``
 (exact for poses it can reach) take it as an argument. Pure torch, batched over envs.
