@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 import trimesh
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
@@ -114,6 +114,9 @@ def _assert_valid(scene, file_vertices):
 @pytest.mark.filterwarnings("error::RuntimeWarning")  # no numpy overflow or invalid-value warnings either
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(arrays_=_mesh_arrays(), suffix=st.sampled_from([".obj", ".off", ".ply", ".stl"]))
+@example(arrays_=(np.array([[0.0, 0.0, 0.0]] * 5 + [[0.0, 1e300, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, -1e300],
+                            [0.0, 0.0, 0.0], [0.0, 0.0, 1e300]]), np.array([[0, 5, 7]])),
+         suffix=".off")  # an extent of 2e300: the vertex merge overflowed (found by hypothesis in CI)
 def test_any_arrays_load_into_a_valid_scene_or_raise_a_one_line_scene_error(tmp_path, arrays_, suffix):
     v, f = arrays_
     path = tmp_path / f"m{suffix}"

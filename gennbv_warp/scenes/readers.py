@@ -288,9 +288,11 @@ def guess_up(vertices: np.ndarray, faces: np.ndarray) -> str:
 def _merge_close_vertices(v: np.ndarray, faces: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
     """Merge vertices within 1e-8 units (trimesh's tolerance; 1e-8 of ``size`` for meshes under one unit), keeping
     the first of each group, in order. Rounded relative to the minimum corner, so that a mesh far from the origin
-    merges like one at it."""
+    merges like one at it. The step is at least 1e-15 of ``size`` (float64's resolution), so that huge coordinates
+    do not overflow."""
     digits = max(8, 8 - int(np.floor(np.log10(size))))
-    q = np.round((v - v.min(0)) * 10.0**digits)
+    step = max(10.0**-digits, 1e-15 * size)
+    q = np.round((v - v.min(0)) / step)
     _, first, inverse = np.unique(q, axis=0, return_index=True, return_inverse=True)
     order = np.argsort(first)
     rank = np.empty_like(order)
