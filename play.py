@@ -60,7 +60,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> dict:
     args = parse_args(argv)
-    from gennbv_warp.cli import UsageError, check_res, quiet_startup, require_at_least
+    from gennbv_warp.cli import UsageError, quiet_startup, require_at_least
 
     require_at_least(args, 1, "views", "episodes", "num_scenes", "greedy_candidates", "res")
     if not args.accuracy_voxel > 0:
@@ -78,14 +78,12 @@ def main(argv=None) -> dict:
     seed_everything(args.seed)
     task_cfg, task = None, args.task
     if args.checkpoint:
-        from gennbv_warp.checkpoint import newest_checkpoint
-        from gennbv_warp.policies.learned import LearnedPolicy
+        from gennbv_warp.evaluate import load_learned
 
-        if os.path.isdir(args.checkpoint):
-            args.checkpoint = newest_checkpoint(args.checkpoint)
-            print(f"Checkpoint: {args.checkpoint} (the newest in the folder)")
-        policy = LearnedPolicy.from_checkpoint(args.checkpoint, args.device)
-        check_res(args.res, policy.task_cfg)
+        path, policy = load_learned(args.checkpoint, args.device, args.res)
+        if path != args.checkpoint:
+            print(f"Checkpoint: {path} (the newest in the folder)")
+        args.checkpoint = path
         task_cfg, task = policy.task_cfg, args.task or policy.task_name
     else:
         policy = cli_policy(args.policy, args)

@@ -48,7 +48,9 @@ def add_res_arg(parser: argparse.ArgumentParser) -> None:
 
 def check_res(res: int | None, task_cfg: dict) -> None:
     """``UsageError`` where ``--res`` asks a checkpoint for a camera other than the one it was trained with."""
-    trained = int(task_cfg.get("sim", {}).get("res", 64))
+    from gennbv_warp.sim_config import SimCfg
+
+    trained = int(task_cfg.get("sim", {}).get("res", SimCfg.res))
     if res is not None and res != trained:
         raise UsageError(f"--res {res}: this checkpoint was trained with a {trained}² camera and sees through it "
                          f"(drop --res, or give --res {trained})")

@@ -332,19 +332,17 @@ def build_eval_task(scenes, views: int, episodes: int = 1, task: str | None = No
                      eval_views=views, **kw)
 
 
-def _load_learned(paths: Sequence[str], device: str, res: int | None) -> list:
-    """(file, LearnedPolicy) per checkpoint file or run folder (its newest model), each checked against ``--res``."""
+def load_learned(path: str, device: str, res: int | None = None) -> tuple:
+    """(file, LearnedPolicy) of a checkpoint file or run folder (its newest model), refused where ``--res`` asks it
+    for another camera than the one it was trained with."""
     from gennbv_warp.checkpoint import newest_checkpoint
     from gennbv_warp.cli import check_res
     from gennbv_warp.policies.learned import LearnedPolicy
 
-    out = []
-    for path in paths:
-        path = newest_checkpoint(path) if os.path.isdir(path) else path
-        policy = LearnedPolicy.from_checkpoint(path, device)
-        check_res(res, policy.task_cfg)
-        out.append((path, policy))
-    return out
+    path = newest_checkpoint(path) if os.path.isdir(path) else path
+    policy = LearnedPolicy.from_checkpoint(path, device)
+    check_res(res, policy.task_cfg)
+    return path, policy
 
 
 def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
@@ -379,7 +377,7 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
     quiet_startup()
 
     seed_everything(args.seed)
-    learned = _load_learned(args.checkpoint, args.device, args.res)  # refused before any baseline runs
+    learned = [load_learned(c, args.device, args.res) for c in args.checkpoint]  # refused before any baseline runs
     scenes = load_scenes(args.scenes, count=args.num_scenes, up=args.up)
     results = []
     env = None
