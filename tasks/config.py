@@ -53,7 +53,8 @@ class ActionsCfg:
     bins_per_dim: tuple[int, int, int, int, int] = (10, 10, 10, 7, 12)
     # "box": the absolute pose in the box above (GenNBV's). "orbit": a move around the scene's footprint centre,
     # relative to the current azimuth (a_0 the azimuth step x orbit_step; a_1 the distance, the footprint radius plus
-    # orbit_gap metres; a_2 the height, orbit_height x the scene's height; a_3 / a_4 pitch / yaw offsets x aim_span
+    # orbit_gap metres; a_2 the height, from orbit_height[0] x the scene's height to orbit_height[1] x the larger of its
+    # height and footprint radius; a_3 / a_4 pitch / yaw offsets x aim_span
     # from looking at the aim point, aim_height x the scene's height above the centre); a constant action flies an
     # orbit; a move leaving from above the building, or clamped by the box onto its footprint, keeps
     # orbit_clearance metres over its footprint cylinder (tasks/orbit_actions.py).

@@ -4,7 +4,9 @@
     a_0  the azimuth step about the scene's footprint centre, times ``orbit_step`` radians (+ is counter-clockwise);
     a_1  the horizontal distance from that centre: the scene's footprint radius plus a gap linear in ``orbit_gap``
          metres;
-    a_2  the height: the scene's height times a factor linear in ``orbit_height``;
+    a_2  the height, linear from ``orbit_height[0]`` times the scene's height to ``orbit_height[1]`` times the larger of
+         its height and footprint radius (over a hall wider than it is tall the camera can still rise to look down
+         on the roof);
     a_3  the pitch offset from looking at the aim point, times ``aim_span[0]`` (then clamped to ``pitch_range``);
     a_4  the yaw offset from looking at the aim point, times ``aim_span[1]`` (wrapped onto the yaw range).
 The aim point is the footprint centre at ``aim_height`` times the scene's height; the footprint radius is the largest
@@ -54,7 +56,8 @@ def orbit_poses(actions: torch.Tensor, current: torch.Tensor, aim: torch.Tensor,
     distance = size[:, 0] + g_lo + u[:, 1] * (g_hi - g_lo)
     x = (aim[:, 0] + distance * torch.cos(azimuth)).clamp(lo[0], hi[0])
     y = (aim[:, 1] + distance * torch.sin(azimuth)).clamp(lo[1], hi[1])
-    z = size[:, 1] * (h_lo + u[:, 2] * (h_hi - h_lo))
+    z_lo, z_hi = _height_range(size, h_lo, h_hi)
+    z = z_lo + u[:, 2] * (z_hi - z_lo)
     z = torch.maximum(z, _roof_clearing_height(current, x, y, aim, size, float(cfg.orbit_clearance)))
     pos = torch.stack([x, y, z.clamp(lo[2], hi[2])], dim=-1)
     pitch0, yaw0 = _aim(pos, aim)
@@ -72,9 +75,10 @@ def orbit_actions(poses: torch.Tensor, current: torch.Tensor, aim: torch.Tensor,
     step = _wrap(_azimuth(poses, aim) - _azimuth(current, aim)) / float(cfg.orbit_step)
     gap = torch.linalg.norm(poses[:, :2] - aim[:, :2], dim=-1) - size[:, 0]
     pitch0, yaw0 = _aim(poses[:, :3], aim)
+    z_lo, z_hi = _height_range(size, h_lo, h_hi)
     a = torch.stack([step,
                      (gap - g_lo) / (g_hi - g_lo) * 2.0 - 1.0,
-                     (poses[:, 2] / size[:, 1] - h_lo) / (h_hi - h_lo) * 2.0 - 1.0,
+                     (poses[:, 2] - z_lo) / (z_hi - z_lo) * 2.0 - 1.0,
                      (poses[:, 3] - pitch0) / float(cfg.aim_span[0]),
                      _wrap(poses[:, 4] - yaw0) / float(cfg.aim_span[1])], dim=-1)
     return a.clamp(-1.0, 1.0)
@@ -101,6 +105,12 @@ def _roof_clearing_height(current: torch.Tensor, x: torch.Tensor, y: torch.Tenso
     onto_roof = (c >= 0.0) & ((h1 * h1).sum(-1) < size[:, 0] ** 2)
     need = torch.where(from_roof, z0 - (z0 - top) / leave, torch.maximum(z0 + (top - z0) / enter, top))
     return torch.where(from_roof | onto_roof, need, torch.full_like(need, -math.inf))
+
+
+def _height_range(size: torch.Tensor, h_lo: float, h_hi: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The heights [N] that actions -1 and +1 of a_2 ask for: ``h_lo`` x the scene's height and ``h_hi`` x the larger
+    of its height and footprint radius (``size`` [N, 2]: radius, height)."""
+    return size[:, 1] * h_lo, torch.maximum(size[:, 1], size[:, 0]) * h_hi
 
 
 def _ranges(cfg) -> tuple[tuple[float, float], tuple[float, float]]:

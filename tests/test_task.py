@@ -325,7 +325,8 @@ def test_orbit_frame_moves_around_the_aim_point(scenes):
     np.testing.assert_allclose(np.remainder(step + np.pi, 2 * np.pi) - np.pi, 0.5 * cfg.orbit_step, atol=1e-5)
     lo, hi = env.action_lo.numpy(), env.action_hi.numpy()
     h_lo, h_hi = cfg.orbit_height
-    np.testing.assert_allclose(poses[:, 2], np.clip(heights * (h_lo + h_hi) / 2, lo[2], hi[2]), atol=1e-5)
+    middle = (heights * h_lo + np.maximum(heights, radii) * h_hi) / 2
+    np.testing.assert_allclose(poses[:, 2], np.clip(middle, lo[2], hi[2]), atol=1e-5)
     to_aim = -rel / np.linalg.norm(rel, axis=1, keepdims=True)
     np.testing.assert_allclose(_forward(poses[:, 3], poses[:, 4]), to_aim, atol=1e-5)
     # the aim offsets turn the axis by a_3 x aim_span[0] in pitch and a_4 x aim_span[1] in yaw
@@ -392,7 +393,8 @@ def test_orbit_frame_moves_off_the_roof_keep_clear_of_the_building(scenes):
     # beside the building the height is the action's (clamped into the box)
     env.sim.reset(torch.arange(n), poses=torch.tensor([[9.0, 0.0, 2.0, 0.0, math.pi]]).repeat(n, 1))
     h_lo, h_hi = cfg.orbit_height
-    want = np.clip(height * (h_lo + (a[:, 2].numpy() + 1) / 2 * (h_hi - h_lo)), *env.action_lo[2:3].numpy(),
+    top = np.maximum(height, radius) * h_hi
+    want = np.clip(height * h_lo + (a[:, 2].numpy() + 1) / 2 * (top - height * h_lo), *env.action_lo[2:3].numpy(),
                    *env.action_hi[2:3].numpy())
     np.testing.assert_allclose(env.actions_to_poses(a).numpy()[:, 2], want, atol=1e-5)
     # descend off the tower's roof onto the nearest, lowest circle: executed, no collision
