@@ -299,6 +299,13 @@ def _forward(pitch, yaw):
     return np.stack([np.cos(pitch) * np.cos(yaw), np.cos(pitch) * np.sin(yaw), np.sin(pitch)], -1)
 
 
+def _orbit_height(height, radius, u, cfg):
+    """Reference for a_2: the height at u in [0, 1] of the way from orbit_height[0] x the scene's height to
+    orbit_height[1] x the larger of its height and footprint radius (before the box's clamp)."""
+    h_lo, h_hi = cfg.orbit_height
+    return height * h_lo + u * (np.maximum(height, radius) * h_hi - height * h_lo)
+
+
 def test_orbit_frame_moves_around_the_aim_point(scenes):
     """Per-env placement (yaw, translation, scale): a constant action steps the azimuth about each env's aim point
     (its scene's footprint centre, rotated and moved, at aim_height x the scaled height), at the distance (footprint
@@ -324,9 +331,7 @@ def test_orbit_frame_moves_around_the_aim_point(scenes):
     step = np.arctan2(rel[:, 1], rel[:, 0]) - np.arctan2(start[:, 1], start[:, 0])
     np.testing.assert_allclose(np.remainder(step + np.pi, 2 * np.pi) - np.pi, 0.5 * cfg.orbit_step, atol=1e-5)
     lo, hi = env.action_lo.numpy(), env.action_hi.numpy()
-    h_lo, h_hi = cfg.orbit_height
-    middle = (heights * h_lo + np.maximum(heights, radii) * h_hi) / 2
-    np.testing.assert_allclose(poses[:, 2], np.clip(middle, lo[2], hi[2]), atol=1e-5)
+    np.testing.assert_allclose(poses[:, 2], np.clip(_orbit_height(heights, radii, 0.5, cfg), lo[2], hi[2]), atol=1e-5)
     to_aim = -rel / np.linalg.norm(rel, axis=1, keepdims=True)
     np.testing.assert_allclose(_forward(poses[:, 3], poses[:, 4]), to_aim, atol=1e-5)
     # the aim offsets turn the axis by a_3 x aim_span[0] in pitch and a_4 x aim_span[1] in yaw
@@ -392,9 +397,7 @@ def test_orbit_frame_moves_off_the_roof_keep_clear_of_the_building(scenes):
     assert np.all(low >= cfg.orbit_clearance - 1e-3), low.min()
     # beside the building the height is the action's (clamped into the box)
     env.sim.reset(torch.arange(n), poses=torch.tensor([[9.0, 0.0, 2.0, 0.0, math.pi]]).repeat(n, 1))
-    h_lo, h_hi = cfg.orbit_height
-    top = np.maximum(height, radius) * h_hi
-    want = np.clip(height * h_lo + (a[:, 2].numpy() + 1) / 2 * (top - height * h_lo), *env.action_lo[2:3].numpy(),
+    want = np.clip(_orbit_height(height, radius, (a[:, 2].numpy() + 1) / 2, cfg), *env.action_lo[2:3].numpy(),
                    *env.action_hi[2:3].numpy())
     np.testing.assert_allclose(env.actions_to_poses(a).numpy()[:, 2], want, atol=1e-5)
     # descend off the tower's roof onto the nearest, lowest circle: executed, no collision
