@@ -5,13 +5,15 @@ per-ray atomic DDA over the same rays, same run, same device).
                                 [--integrate_max_block B]
                                 [--grid_res G] [--graph/--no-graph] [--iters I] [--scenes S] [--primitives]
                                 [--per_ray_reference/--no-per_ray_reference] [--obs_grid/--no-obs_grid]
-                                [--color gray|rgb]
+                                [--color gray|rgb] [--bvh sah|median|lbvh|cubql] [--bvh_leaf_size L]
 
 ``--integrate_res`` defaults to SimCfg's (32, blocks of at most 8 x 8 px at larger res; 0 = every pixel). With
 ``--per_ray_reference`` (default) a strided integration is checked against the per-ray one (``coverage_delta``).
 With ``--obs_grid`` (default) the occupancy probability is written into a task-like observation buffer
 [N, 4, R, R, R] bound with ``Simulator.bind_occupancy_prob`` (not counted in the simulator's bytes per env).
-``--color rgb`` times the RGB camera (``SimCfg.color``: RGB image and RGB frames; the houses' palettes).
+``--color rgb`` times the RGB camera (``SimCfg.color``: RGB image and RGB frames; the houses' palettes). ``--bvh``
+and ``--bvh_leaf_size`` pick how the scenes' BVHs are built (``SimCfg.bvh_constructor``, ``bvh_leaf_size``; the bare
+cast queries the same meshes).
 
 Cameras sit 9-12 m from the scene centre, aimed at it. The step alternates between two such pose sets, so every
 step moves every camera (and the collision check sweeps a real move).
@@ -38,6 +40,7 @@ else:
 
 from .kernels import camera, coverage, occupancy  # noqa: E402
 from .scenes import Scene, scene_from_trimesh  # noqa: E402
+from .sim_config import BVH_CONSTRUCTORS  # noqa: E402
 from .simulator import SimCfg, Simulator  # noqa: E402
 
 
@@ -129,7 +132,8 @@ def run(args) -> dict:
     print(f"[bench] building {args.scenes} scenes ...", flush=True)
     scenes, kind = build_scenes(args.scenes, args.primitives)
     tris = [s.num_triangles for s in scenes]
-    cfg = SimCfg(res=args.res, grid_res=args.grid_res, use_graph=args.graph, color=args.color)
+    cfg = SimCfg(res=args.res, grid_res=args.grid_res, use_graph=args.graph, color=args.color,
+                 bvh_constructor=args.bvh, bvh_leaf_size=args.bvh_leaf_size)
     if args.integrate_res is not None:
         cfg = dataclasses.replace(cfg, integrate_res=args.integrate_res or None)
     if args.integrate_max_block is not None:
@@ -216,6 +220,8 @@ def run(args) -> dict:
         "res": r,
         "obs_res": cfg.obs_res,
         "color": cfg.color,
+        "bvh_constructor": cfg.bvh_constructor or "default",
+        "bvh_leaf_size": cfg.bvh_leaf_size or "default",
         "grid_res": cfg.grid_res,
         "integrate_res": rays_res,
         "integrate_max_block": cfg.integrate_max_block,
@@ -245,7 +251,8 @@ def run(args) -> dict:
 
 def report(out: dict) -> str:
     n, r = out["num_envs"], out["res"]
-    lines = [f"gennbv-warp bench: {out['device_name']}, {n} envs, {r}^2 rays/env, {out['color']} (integrate "
+    lines = [f"gennbv-warp bench: {out['device_name']}, {n} envs, {r}^2 rays/env, {out['color']}, "
+             f"BVH {out['bvh_constructor']}/leaf {out['bvh_leaf_size']} (integrate "
              f"{out['integrate_res'] or r}^2), grid {out['grid_res']}^3, graph {'on' if out['graph'] else 'off'}, "
              f"{out['scenes']} (~{out['mean_triangles']:.0f} tris), {100 * out['hit_fraction']:.0f}% rays hit",
              f"{'kernel':<14}{'ms':>10}{'rays/s':>14}{'env-steps/s':>14}"]
@@ -308,6 +315,9 @@ def main(argv=None) -> int:
     ap.add_argument("--iters", type=int, default=None, help="timed repetitions (default: 50 on CUDA, 5 on CPU)")
     ap.add_argument("--scenes", type=int, default=4)
     ap.add_argument("--color", choices=("gray", "rgb"), default="gray", help="SimCfg.color: the camera's images")
+    ap.add_argument("--bvh", choices=BVH_CONSTRUCTORS, default=None,
+                    help="SimCfg.bvh_constructor (default: Warp's for the device: lbvh on CUDA, sah on the CPU)")
+    ap.add_argument("--bvh_leaf_size", type=int, default=None, help="SimCfg.bvh_leaf_size (default: Warp's)")
     ap.add_argument("--primitives", action="store_true", help="merged trimesh primitives instead of houses")
     ap.add_argument("--coverage_envs", type=int, default=256, help="envs for the integrate_res coverage check")
     ap.add_argument("--json", default=None, help="write the results to this file")

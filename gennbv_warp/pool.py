@@ -34,12 +34,15 @@ class ScenePool:
             struct, uploaded on first access (only RGB simulators use it).
     """
 
-    def __init__(self, scenes: Sequence[Scene], device: str = "cpu"):
+    def __init__(self, scenes: Sequence[Scene], device: str = "cpu", bvh_constructor: str | None = None,
+                 bvh_leaf_size: int | None = None):
         scenes = list(scenes)
         if not scenes:
             raise ValueError("ScenePool needs at least one scene")
         self.scenes = scenes
         self.device = wp.get_device(device)
+        self.bvh = (bvh_constructor, bvh_leaf_size)  # ``SimCfg.bvh_constructor``, ``SimCfg.bvh_leaf_size``
+        mesh_args = _mesh_bvh_args(bvh_constructor, bvh_leaf_size)
         self.meshes = []
         for s in scenes:
             if len(s.faces) == 0:
@@ -48,7 +51,7 @@ class ScenePool:
                 raise ValueError(f"scene {s.name!r}: {len(s.face_albedo)} albedo values for {len(s.faces)} faces")
             points = wp.array(np.asarray(s.vertices, np.float32), dtype=wp.vec3, device=self.device)
             indices = wp.array(np.asarray(s.faces, np.int32).reshape(-1), dtype=wp.int32, device=self.device)
-            self.meshes.append(wp.Mesh(points=points, indices=indices))
+            self.meshes.append(wp.Mesh(points=points, indices=indices, **mesh_args))
         self.mesh_ids = wp.array(np.array([m.id for m in self.meshes], np.uint64), dtype=wp.uint64, device=self.device)
 
         def offsets(counts):
@@ -153,6 +156,14 @@ class ScenePool:
             c = self._colors
             arrays += [c.face_rgb, c.corner_rgb, c.corner_uv, c.face_texture, c.texels]
         return int(sum(a.capacity for a in arrays))
+
+
+def _mesh_bvh_args(constructor: str | None, leaf_size: int | None) -> dict:
+    """``wp.Mesh`` keyword arguments for the BVH (none for Warp's defaults)."""
+    if constructor == "cubql" and tuple(int(v) for v in wp.config.version.split(".")[:2]) < (1, 18):
+        raise ValueError(f"bvh_constructor 'cubql' needs warp-lang >= 1.18 (point queries), got {wp.config.version}")
+    args = {} if constructor is None else {"bvh_constructor": constructor}
+    return args if leaf_size is None else {**args, "bvh_leaf_size": int(leaf_size)}
 
 
 def _check_color(name: str, c, num_faces: int) -> None:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 COVERAGE_METRICS = ("occupancy", "scanned")
 COLORS = ("gray", "rgb")
+BVH_CONSTRUCTORS = ("sah", "median", "lbvh", "cubql")
 
 
 @dataclass
@@ -59,6 +60,11 @@ class SimCfg:
     light_pos: tuple = (20.0, 10.0, 30.0)
     ambient: float = 0.15
     use_graph: bool = True  # on CUDA, replay the step as a captured graph
+    # How the scenes' BVHs are built (``wp.Mesh``'s ``bvh_constructor`` and ``bvh_leaf_size``): None = Warp's choice
+    # for the device ("lbvh", built on the GPU, on CUDA; "sah" on the CPU); "sah" and "median" build on the host and
+    # upload the tree; "cubql" (Warp >= 1.18) builds with cuBQL. Only the queries' speed depends on it, not their hits.
+    bvh_constructor: str | None = None
+    bvh_leaf_size: int | None = None  # triangles per BVH leaf (None: Warp's default for the constructor)
     # Optional per-env buffers, allocated at construction and kept current by every reset / step (off: no memory,
     # no step work, and the view raises): ``Simulator.hits`` (the world points of the pixels, 12 B a pixel) and
     # ``Simulator.occupancy_prob`` (sigmoid of the log-odds, 4 B a cell; ``bind_occupancy_prob`` writes it into a
@@ -81,6 +87,10 @@ class SimCfg:
             raise ValueError(f"coverage_metric must be one of {COVERAGE_METRICS}, got {self.coverage_metric!r}")
         if self.color not in COLORS:
             raise ValueError(f"color must be one of {COLORS}, got {self.color!r}")
+        if self.bvh_constructor is not None and self.bvh_constructor not in BVH_CONSTRUCTORS:
+            raise ValueError(f"bvh_constructor must be None or one of {BVH_CONSTRUCTORS}, got {self.bvh_constructor!r}")
+        if self.bvh_leaf_size is not None and self.bvh_leaf_size < 1:
+            raise ValueError(f"bvh_leaf_size must be >= 1 or None, got {self.bvh_leaf_size}")
         if self.l_min > 0 or self.l_max < 0:
             raise ValueError("need l_min <= 0 <= l_max")
         if any(h <= l for l, h in zip(self.grid_lo, self.grid_hi)):

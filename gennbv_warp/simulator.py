@@ -82,9 +82,13 @@ class Simulator:
         if isinstance(scenes, ScenePool):
             if scenes.device != self.device:
                 raise ValueError(f"ScenePool is on {scenes.device}, simulator on {self.device}")
+            bvh = (cfg.bvh_constructor, cfg.bvh_leaf_size)
+            if bvh != (None, None) and bvh != scenes.bvh:
+                raise ValueError(f"SimCfg's BVH (constructor, leaf size) {bvh} differs from the shared ScenePool's "
+                                 f"{scenes.bvh}")
             self.pool = scenes
         else:
-            self.pool = ScenePool(scenes, self.device)
+            self.pool = ScenePool(scenes, self.device, cfg.bvh_constructor, cfg.bvh_leaf_size)
         self.num_envs = n = int(num_envs)
         self.torch_device = torch.device(wp.device_to_torch(self.device))
         self._cuda = self.device.is_cuda

@@ -53,14 +53,15 @@ def place(mesh, yaw, t, s):
     return m
 
 
-@pytest.fixture(scope="module")
-def setup():
+# the ray cast against trimesh for Warp's default BVH and two others (SimCfg.bvh_constructor: same hits, other speed)
+@pytest.fixture(scope="module", params=[None, "median", "cubql"])
+def setup(request):
     meshes = make_meshes()
     rng = np.random.default_rng(0)
     albedo = [rng.uniform(0.2, 0.9, len(m.faces)).astype(np.float32) for m in meshes]
     scenes = [scene_from_trimesh(m, f"m{i}", face_albedo=albedo[i], num_samples=5000) for i, m in enumerate(meshes)]
     n = 6
-    cfg = SimCfg(res=RES, obs_res=RES, far=30.0, store_hits=True)
+    cfg = SimCfg(res=RES, obs_res=RES, far=30.0, store_hits=True, bvh_constructor=request.param)
     sim = Simulator(scenes, n, cfg)
     yaw = rng.uniform(-math.pi, math.pi, n)
     scale = rng.uniform(0.6, 1.6, n)

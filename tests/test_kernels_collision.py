@@ -4,6 +4,7 @@ against a brute-force segment-to-mesh distance from trimesh."""
 import math
 
 import numpy as np
+import pytest
 import torch
 import trimesh
 
@@ -89,7 +90,9 @@ def test_scaled_and_rotated_envs():
     np.testing.assert_array_equal(got, want)
 
 
-def test_random_moves_against_brute_force_distance():
+# every BVH constructor answers the same point and ray queries (SimCfg.bvh_constructor changes only their speed)
+@pytest.mark.parametrize("bvh", [None, "median", "cubql"])
+def test_random_moves_against_brute_force_distance(bvh):
     rng = np.random.default_rng(4)
     mesh = trimesh.util.concatenate([wall_mesh(), trimesh.creation.icosphere(subdivisions=2, radius=1.5)
                                      .apply_translation((3.0, 1.0, 3.0))])
@@ -105,7 +108,7 @@ def test_random_moves_against_brute_force_distance():
     dmin = dist.reshape(n, -1).min(1)
     step = np.linalg.norm(end - start, axis=1) / 399  # sampling error bound of dmin
     start_clear = dist.reshape(n, -1)[:, 0] > R
-    cfg = SimCfg(res=8, obs_res=8, collision_radius=R)
+    cfg = SimCfg(res=8, obs_res=8, collision_radius=R, bvh_constructor=bvh)
     sim = Simulator([scene_from_trimesh(mesh, "wall+ball", num_samples=2000)], n, cfg)
     got, _ = move(sim, start, end)
     sure_hit = (dmin < 0.95 * R) & start_clear

@@ -186,6 +186,10 @@ def test_errors(pool):
         SimCfg(integrate_res=0).validate()
     with pytest.raises(ValueError):
         SimCfg(integrate_max_block=0).validate()
+    with pytest.raises(ValueError, match="bvh_constructor"):
+        SimCfg(bvh_constructor="octree").validate()
+    with pytest.raises(ValueError, match="shared ScenePool"):
+        Simulator(pool, 2, SimCfg(res=8, obs_res=8, bvh_constructor="median"))
     sim = Simulator(pool, 2, SimCfg(res=8, obs_res=8))
     with pytest.raises(ValueError):
         sim.step(torch.zeros(3, 5))
