@@ -8,23 +8,25 @@ import sys
 
 
 def main(folder: str) -> None:
-    print(f"{'run':<28}{'step ms':>9}{'env-steps/s':>13}{'rays/s':>10}{'B/env':>9}  notes")
+    print(f"{'run':<34}{'step ms':>9}{'env-steps/s':>13}{'rays/s':>10}{'B/env':>9}  notes")
     for path in sorted(glob.glob(os.path.join(folder, "bench_*.json"))):
         b = json.load(open(path))
         name = f"bench {b['num_envs']}x{b['res']}^2 {b.get('color', 'gray')} ir={b.get('integrate_res')}"
+        if b.get("bvh_constructor", "default") != "default":
+            name += f" {b['bvh_constructor']}"
         notes = f"cast {b['bare_cast_ms']:.2f} dda {b.get('bare_dda_ms', float('nan')):.2f} ms; " \
                 f"dcov {b.get('coverage_delta')}; {b.get('device_name', b['device'])}"
-        print(f"{name:<28}{b['step_ms']:>9.2f}{b['env_steps_per_s']:>13.3g}{b['rays_per_s']:>10.3g}"
+        print(f"{name:<34}{b['step_ms']:>9.2f}{b['env_steps_per_s']:>13.3g}{b['rays_per_s']:>10.3g}"
               f"{b['bytes_per_env']:>9.0f}  {notes}")
     for path in sorted(glob.glob(os.path.join(folder, "train_*.log"))):
         lines = [ln for ln in open(path) if ln.startswith("[it ")]
         if not lines:
-            print(f"{os.path.basename(path):<28} no iterations")
+            print(f"{os.path.basename(path):<34} no iterations")
             continue
         fps = [float(re.search(r"([\d,]+) env-steps/s", ln).group(1).replace(",", "")) for ln in lines]
         tail = lines[-1].strip()
         steady = sorted(fps[1:] or fps)[len(fps[1:] or fps) // 2]
-        print(f"{os.path.basename(path):<28}{'':>9}{steady:>13.3g}  median of {len(fps)} its; last: {tail}")
+        print(f"{os.path.basename(path):<34}{'':>9}{steady:>13.3g}  median of {len(fps)} its; last: {tail}")
 
 
 if __name__ == "__main__":
