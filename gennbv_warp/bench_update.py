@@ -18,7 +18,7 @@ Variants (``VARIANTS``; each sets every option it times):
 - ``grid_k2`` / ``patch``: kernel = stride convolutions for the grid / grid and frames (bf16 + shared),
   ``patch_half``, ``patch_cl`` (train.py's defaults on CUDA); ``tanh`` / ``beta``: ``patch_cl`` with the
   tanh-bounded Gaussian mean / the Beta distribution (every other variant: the unbounded Gaussian);
-- ``compile`` / ``patch_compile``: + ``torch.compile``.
+- ``compile`` / ``patch_compile``: + ``torch.compile``; ``patch_cl_compile``: train.py's defaults + ``torch.compile``.
 
 ``--profile V`` prints V's top CUDA kernels in one update. Compare the rows of one run only: they share the card
 and the process.
@@ -64,6 +64,7 @@ VARIANTS = {
     "beta": (True, {**_MP_SHARED, **_PATCH, **_CL, "policy.distribution": "beta"}, torch.float32, None),
     "compile": (True, _MP_SHARED, torch.float16, "default"),
     "patch_compile": (True, {**_MP_SHARED, **_PATCH}, torch.float16, "default"),
+    "patch_cl_compile": (True, {**_MP_SHARED, **_PATCH, **_CL}, torch.float32, "default"),
 }
 
 
