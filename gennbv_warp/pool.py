@@ -18,7 +18,8 @@ class ScenePool:
     """All scenes of a simulator on one device. Built once; several simulators may share one pool.
 
     Attributes (warp arrays, S = number of scenes):
-        meshes: list of ``wp.Mesh`` (kept alive here), ``mesh_ids`` [S] uint64.
+        meshes: list of ``wp.Mesh`` (kept alive here), ``mesh_ids`` [S] uint64; ``bvh``: the (constructor, leaf size)
+            their BVHs were built with (``SimCfg.bvh_constructor``, ``bvh_leaf_size``; None = Warp's default).
         face_albedo: [sum F] f32, ``face_offset`` [S] i32 (first face of each scene).
         surf_points: [sum P] vec3 (scene frame), ``surf_offset`` [S + 1] i32.
         fine_lookup: the fine voxels (``Scene.fine_voxels``) in one ``kernels.fine_lookup.FineLookup`` struct: the
