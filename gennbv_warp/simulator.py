@@ -42,7 +42,7 @@ def grid_struct(cfg: SimCfg, l_occ: int = 0) -> Grid:
 
 
 def _no_colors(device) -> camera.SceneColors:
-    """A SceneColors of 1-element stand-ins, for grey simulators (``cast`` reads no colour without ``write_rgb``)."""
+    """A SceneColors of 1-element stand-ins, for grey simulators (``cast_gray`` reads no colour)."""
     c = camera.SceneColors()
     i32 = wp.zeros(1, dtype=wp.int32, device=device)
     c.mode = c.face_offset = c.corner_offset = c.face_texture = c.tex_offset = i32
@@ -185,7 +185,7 @@ class Simulator:
         im.gray = self._gray if self._gray is not None else wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
         im.rgb = self._rgb if self._rgb is not None else wp.zeros((1, 1, 1, 1), dtype=wp.float32, device=dev)
         im.hits = self._hits if self._hits is not None else wp.zeros((1, 1, 1), dtype=wp.vec3, device=dev)
-        im.image_in_frames, im.write_rgb = int(self._image_in_frames), int(self._rgb_mode)
+        im.image_in_frames = int(self._image_in_frames)
         im.write_hits = int(self._hits is not None)
         self._colors = self.pool.colors if self._rgb_mode else _no_colors(dev)
         blocks = self._ray_blocks = occupancy.RayBlocks()
@@ -229,7 +229,7 @@ class Simulator:
         cmds = [
             ("place_cameras", self._launch(camera.place_cameras, n, [
                 active, self._poses, self._placement, self._tan_half, _ASPECT, _vec3(cfg.light_pos), self._cams])),
-            ("cast", self._launch(camera.cast, (n, res, res), [
+            ("cast", self._launch(camera.cast_rgb if self._rgb_mode else camera.cast_gray, (n, res, res), [
                 active, self._cams, self._scene_ids, pool.mesh_ids, pool.face_albedo, pool.face_offset, self._colors,
                 float(cfg.far), float(cfg.ambient), self._images])),
         ]

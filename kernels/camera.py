@@ -146,11 +146,11 @@ def surface_rgb(colors: SceneColors, sc: int, face: int, u: float, v: float):
 
 @wp.struct
 class Images:
-    """What ``cast`` writes: ``depth`` [N, H, W] (metres, far on a miss); the grey value into ``gray`` [N, H, W];
-    with ``write_rgb`` the RGB into ``rgb`` [N, 3, H, W]; with ``image_in_frames`` (res == obs_res) the frame image
-    (grey, or RGB with ``write_rgb``) goes straight into slot 0 of ``frames`` [N, K * C, H, W] (C = 1 or 3; slot k
-    is channels C k .. C k + C - 1) instead of ``gray`` / ``rgb``, except that RGB leaves the grey in ``gray``;
-    with ``write_hits`` the world point of each pixel into ``hits`` [N, H, W]. An unused array may be a 1-element
+    """What ``cast_gray`` / ``cast_rgb`` write: ``depth`` [N, H, W] (metres, far on a miss); the grey value into
+    ``gray`` [N, H, W]; ``cast_rgb`` also the RGB into ``rgb`` [N, 3, H, W]; with ``image_in_frames`` (res ==
+    obs_res) the frame image (grey, or RGB) goes straight into slot 0 of ``frames`` [N, K * C, H, W] (C = 1 or 3; slot
+    k is channels C k .. C k + C - 1) instead of ``gray`` / ``rgb``, except that RGB leaves the grey in ``gray``; with
+    ``write_hits`` the world point of each pixel into ``hits`` [N, H, W]. An unused array may be a 1-element
     stand-in."""
 
     depth: wp.array3d(dtype=wp.float32)
@@ -159,7 +159,6 @@ class Images:
     frames: wp.array4d(dtype=wp.float32)
     hits: wp.array3d(dtype=wp.vec3)
     image_in_frames: int
-    write_rgb: int
     write_hits: int
 
 
@@ -170,8 +169,32 @@ def shift_ring(frames: wp.array4d(dtype=wp.float32), n: int, i: int, j: int, ste
         frames[n, kk, i, j] = frames[n, kk - step, i, j]
 
 
+@wp.func
+def shaded_hit(cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, h: int, w: int, mesh: wp.uint64, far: float,
+               ambient: float):
+    """Pixel (i, j)'s ray in the scene frame: (hit 0/1, depth, face, barycentric u, v, Lambert shade); a miss has
+    depth ``far`` and shade 0."""
+    o_s = cams[n, 4]
+    d_s = cam_ray(cams, n, 4, i, j, h, w)
+    q = wp.mesh_query_ray(mesh, o_s, d_s, far)
+    if q.result:
+        nrm = q.normal
+        if wp.dot(nrm, d_s) > 0.0:
+            nrm = -nrm
+        lam = wp.max(wp.dot(nrm, wp.normalize(cams[n, 8] - (o_s + q.t * d_s))), 0.0)
+        return 1, q.t, int(q.face), q.u, q.v, ambient + (1.0 - ambient) * lam
+    return 0, far, -1, 0.0, 0.0, 0.0
+
+
+@wp.func
+def store_hit_point(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, z: float):
+    """With ``write_hits``: the world point at depth z of pixel (i, j)."""
+    if out.write_hits != 0:
+        out.hits[n, i, j] = cams[n, 0] + z * cam_ray(cams, n, 0, i, j, out.depth.shape[1], out.depth.shape[2])
+
+
 @wp.kernel
-def cast(
+def cast_gray(
     active: wp.array(dtype=wp.int32),
     cams: wp.array2d(dtype=wp.vec3),
     scene_ids: wp.array(dtype=wp.int32),
@@ -183,53 +206,65 @@ def cast(
     ambient: float,
     out: Images,
 ):
-    """One thread per (env, row, col): depth, grey value (Lambert x albedo, 0 on a miss) and with ``write_rgb`` the
-    RGB (Lambert x ``surface_rgb``, 0 on a miss) of the pixel into ``out`` (see ``Images``; into frames[:, 0] after
-    shifting this pixel's frame ring). The fine surface voxels of the hits are marked by ``occupancy.integrate``
-    (which reads the depth per pixel block anyway), keeping this kernel close to the bare cast."""
+    """One thread per (env, row, col): depth and grey value (Lambert x albedo, 0 on a miss) of the pixel into ``out``
+    (see ``Images``; into frames[:, 0] after shifting this pixel's frame ring). ``colors`` is not read: the grey
+    kernel carries no colour code beside the BVH walk (``cast_rgb`` has the same arguments). The fine surface voxels
+    of the hits are marked by ``occupancy.integrate``, keeping this kernel close to the bare cast."""
     n, i, j = wp.tid()
     if active[n] == 0:
         return
-    depth = out.depth
-    frames = out.frames
-    h = depth.shape[1]
-    w = depth.shape[2]
     sc = scene_ids[n]
-    o_s = cams[n, 4]
-    d_s = cam_ray(cams, n, 4, i, j, h, w)
-    q = wp.mesh_query_ray(mesh_ids[sc], o_s, d_s, far)
-    z = far
+    hit, z, face, u, v, shade = shaded_hit(cams, n, i, j, out.depth.shape[1], out.depth.shape[2], mesh_ids[sc], far,
+                                           ambient)
     g = float(0.0)
-    c = wp.vec3(0.0)
-    if q.result:
-        z = q.t
-        p_s = o_s + q.t * d_s
-        nrm = q.normal
-        if wp.dot(nrm, d_s) > 0.0:
-            nrm = -nrm
-        lam = wp.max(wp.dot(nrm, wp.normalize(cams[n, 8] - p_s)), 0.0)
-        shade = ambient + (1.0 - ambient) * lam
-        g = wp.clamp(face_albedo[face_offset[sc] + q.face] * shade, 0.0, 1.0)
-        if out.write_rgb != 0:
-            c = surface_rgb(colors, sc, q.face, q.u, q.v) * shade
-            c = wp.vec3(wp.clamp(c[0], 0.0, 1.0), wp.clamp(c[1], 0.0, 1.0), wp.clamp(c[2], 0.0, 1.0))
-    depth[n, i, j] = z
-    if out.write_rgb != 0:
-        out.gray[n, i, j] = g
-        if out.image_in_frames != 0:
-            shift_ring(frames, n, i, j, 3)
-            for ch in range(3):
-                frames[n, ch, i, j] = c[ch]
-        else:
-            for ch in range(3):
-                out.rgb[n, ch, i, j] = c[ch]
-    elif out.image_in_frames != 0:
-        shift_ring(frames, n, i, j, 1)
-        frames[n, 0, i, j] = g
+    if hit != 0:
+        g = wp.clamp(face_albedo[face_offset[sc] + face] * shade, 0.0, 1.0)
+    out.depth[n, i, j] = z
+    if out.image_in_frames != 0:
+        shift_ring(out.frames, n, i, j, 1)
+        out.frames[n, 0, i, j] = g
     else:
         out.gray[n, i, j] = g
-    if out.write_hits != 0:
-        out.hits[n, i, j] = cams[n, 0] + z * cam_ray(cams, n, 0, i, j, h, w)
+    store_hit_point(out, cams, n, i, j, z)
+
+
+@wp.kernel
+def cast_rgb(
+    active: wp.array(dtype=wp.int32),
+    cams: wp.array2d(dtype=wp.vec3),
+    scene_ids: wp.array(dtype=wp.int32),
+    mesh_ids: wp.array(dtype=wp.uint64),
+    face_albedo: wp.array(dtype=wp.float32),
+    face_offset: wp.array(dtype=wp.int32),
+    colors: SceneColors,
+    far: float,
+    ambient: float,
+    out: Images,
+):
+    """``cast_gray`` plus the RGB (Lambert x ``surface_rgb``, 0 on a miss) into ``out.rgb``, or into the frame ring
+    with ``image_in_frames``; the grey value then always goes to ``out.gray``."""
+    n, i, j = wp.tid()
+    if active[n] == 0:
+        return
+    sc = scene_ids[n]
+    hit, z, face, u, v, shade = shaded_hit(cams, n, i, j, out.depth.shape[1], out.depth.shape[2], mesh_ids[sc], far,
+                                           ambient)
+    g = float(0.0)
+    c = wp.vec3(0.0)
+    if hit != 0:
+        g = wp.clamp(face_albedo[face_offset[sc] + face] * shade, 0.0, 1.0)
+        c = surface_rgb(colors, sc, face, u, v) * shade
+        c = wp.vec3(wp.clamp(c[0], 0.0, 1.0), wp.clamp(c[1], 0.0, 1.0), wp.clamp(c[2], 0.0, 1.0))
+    out.depth[n, i, j] = z
+    out.gray[n, i, j] = g
+    if out.image_in_frames != 0:
+        shift_ring(out.frames, n, i, j, 3)
+        for ch in range(3):
+            out.frames[n, ch, i, j] = c[ch]
+    else:
+        for ch in range(3):
+            out.rgb[n, ch, i, j] = c[ch]
+    store_hit_point(out, cams, n, i, j, z)
 
 
 @wp.kernel
