@@ -157,6 +157,7 @@ def run(args) -> dict:
     sim.step(pa)
     cams_a = wp.clone(sim._cams)
     hit_fraction = float((sim.depth < cfg.far).float().mean())
+    collided_fraction = float(sim.collided.float().mean())  # of the moves pb -> pa: equal across --bvh runs
 
     # the yardstick: a bare depth-only cast and a bare per-ray atomic DDA over the same rays (both pose sets)
     n, r = args.num_envs, args.res
@@ -230,6 +231,7 @@ def run(args) -> dict:
         "num_scenes": len(scenes),
         "mean_triangles": float(np.mean(tris)),
         "hit_fraction": hit_fraction,
+        "collided_fraction": collided_fraction,
         "kernels": kernels,
         "step_ms": step_ms,
         "bare_cast_ms": bare_cast_ms,
@@ -254,7 +256,8 @@ def report(out: dict) -> str:
     lines = [f"gennbv-warp bench: {out['device_name']}, {n} envs, {r}^2 rays/env, {out['color']}, "
              f"BVH {out['bvh_constructor']}/leaf {out['bvh_leaf_size']} (integrate "
              f"{out['integrate_res'] or r}^2), grid {out['grid_res']}^3, graph {'on' if out['graph'] else 'off'}, "
-             f"{out['scenes']} (~{out['mean_triangles']:.0f} tris), {100 * out['hit_fraction']:.0f}% rays hit",
+             f"{out['scenes']} (~{out['mean_triangles']:.0f} tris), {100 * out['hit_fraction']:.0f}% rays hit, "
+             f"{100 * out['collided_fraction']:.1f}% moves collided",
              f"{'kernel':<14}{'ms':>10}{'rays/s':>14}{'env-steps/s':>14}"]
     rows = list(out["kernels"].items()) + [("STEP", out["step_ms"]), ("bare cast", out["bare_cast_ms"]),
                                            ("bare DDA", out["bare_dda_ms"])]

@@ -300,7 +300,7 @@ def test_bench_json(tmp_path, pool):
     assert out["bytes_per_env"] == out["bytes_per_env_core"]
     assert out["obs_grid_bytes_per_env"] == 4 * 4 * 20**3
     # the cameras are aimed at the scene, and the strided integration stays near the per-ray one
-    assert 0.1 < out["hit_fraction"] < 1.0
+    assert 0.1 < out["hit_fraction"] < 1.0 and 0.0 <= out["collided_fraction"] <= 1.0
     assert 0.0 <= out["coverage_delta"] <= 0.05
     # the targets that apply at 16^2 on the CPU: the step-to-cast ratio and the coverage delta (no memory target)
     assert set(out["targets"]) == {"CPU step <= 1.5 x bare cast", "coverage within 1 point of per-ray"}
