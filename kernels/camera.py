@@ -170,20 +170,23 @@ def shift_ring(frames: wp.array4d(dtype=wp.float32), n: int, i: int, j: int, ste
 
 
 @wp.func
-def shaded_hit(cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, h: int, w: int, mesh: wp.uint64, far: float,
-               ambient: float):
-    """Pixel (i, j)'s ray in the scene frame: (hit 0/1, depth, face, barycentric u, v, Lambert shade); a miss has
-    depth ``far`` and shade 0."""
+def shaded_hit(cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, h: int, w: int, sc: int,
+               mesh_ids: wp.array(dtype=wp.uint64), face_albedo: wp.array(dtype=wp.float32),
+               face_offset: wp.array(dtype=wp.int32), far: float, ambient: float):
+    """Pixel (i, j)'s ray in scene sc's frame: (hit 0/1, depth, face, barycentric u, v, Lambert shade, grey value =
+    shade x the face's albedo); a miss has depth ``far``, shade 0 and grey 0."""
     o_s = cams[n, 4]
     d_s = cam_ray(cams, n, 4, i, j, h, w)
-    q = wp.mesh_query_ray(mesh, o_s, d_s, far)
+    q = wp.mesh_query_ray(mesh_ids[sc], o_s, d_s, far)
     if q.result:
         nrm = q.normal
         if wp.dot(nrm, d_s) > 0.0:
             nrm = -nrm
         lam = wp.max(wp.dot(nrm, wp.normalize(cams[n, 8] - (o_s + q.t * d_s))), 0.0)
-        return 1, q.t, int(q.face), q.u, q.v, ambient + (1.0 - ambient) * lam
-    return 0, far, -1, 0.0, 0.0, 0.0
+        shade = ambient + (1.0 - ambient) * lam
+        g = wp.clamp(face_albedo[face_offset[sc] + q.face] * shade, 0.0, 1.0)
+        return 1, q.t, int(q.face), q.u, q.v, shade, g
+    return 0, far, -1, 0.0, 0.0, 0.0, 0.0
 
 
 @wp.func
@@ -213,12 +216,8 @@ def cast_gray(
     n, i, j = wp.tid()
     if active[n] == 0:
         return
-    sc = scene_ids[n]
-    hit, z, face, u, v, shade = shaded_hit(cams, n, i, j, out.depth.shape[1], out.depth.shape[2], mesh_ids[sc], far,
-                                           ambient)
-    g = float(0.0)
-    if hit != 0:
-        g = wp.clamp(face_albedo[face_offset[sc] + face] * shade, 0.0, 1.0)
+    hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, out.depth.shape[1], out.depth.shape[2], scene_ids[n],
+                                              mesh_ids, face_albedo, face_offset, far, ambient)
     out.depth[n, i, j] = z
     if out.image_in_frames != 0:
         shift_ring(out.frames, n, i, j, 1)
@@ -247,12 +246,10 @@ def cast_rgb(
     if active[n] == 0:
         return
     sc = scene_ids[n]
-    hit, z, face, u, v, shade = shaded_hit(cams, n, i, j, out.depth.shape[1], out.depth.shape[2], mesh_ids[sc], far,
-                                           ambient)
-    g = float(0.0)
+    hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, out.depth.shape[1], out.depth.shape[2], sc, mesh_ids,
+                                              face_albedo, face_offset, far, ambient)
     c = wp.vec3(0.0)
     if hit != 0:
-        g = wp.clamp(face_albedo[face_offset[sc] + face] * shade, 0.0, 1.0)
         c = surface_rgb(colors, sc, face, u, v) * shade
         c = wp.vec3(wp.clamp(c[0], 0.0, 1.0), wp.clamp(c[1], 0.0, 1.0), wp.clamp(c[2], 0.0, 1.0))
     out.depth[n, i, j] = z
