@@ -221,7 +221,7 @@ def run(args) -> dict:
         "res": r,
         "obs_res": cfg.obs_res,
         "color": cfg.color,
-        "bvh_constructor": cfg.bvh_constructor or "default",
+        "bvh_constructor": sim.pool.bvh[0] or "default",
         "bvh_leaf_size": cfg.bvh_leaf_size or "default",
         "grid_res": cfg.grid_res,
         "integrate_res": rays_res,
@@ -319,7 +319,7 @@ def main(argv=None) -> int:
     ap.add_argument("--scenes", type=int, default=4)
     ap.add_argument("--color", choices=("gray", "rgb"), default="gray", help="SimCfg.color: the camera's images")
     ap.add_argument("--bvh", choices=BVH_CONSTRUCTORS, default=None,
-                    help="SimCfg.bvh_constructor (default: Warp's for the device: lbvh on CUDA, sah on the CPU)")
+                    help="SimCfg.bvh_constructor (default: the device's, cubql on CUDA, sah on the CPU)")
     ap.add_argument("--bvh_leaf_size", type=int, default=None, help="SimCfg.bvh_leaf_size (default: Warp's)")
     ap.add_argument("--primitives", action="store_true", help="merged trimesh primitives instead of houses")
     ap.add_argument("--coverage_envs", type=int, default=256, help="envs for the integrate_res coverage check")

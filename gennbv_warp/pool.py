@@ -19,7 +19,7 @@ class ScenePool:
 
     Attributes (warp arrays, S = number of scenes):
         meshes: list of ``wp.Mesh`` (kept alive here), ``mesh_ids`` [S] uint64; ``bvh``: the (constructor, leaf size)
-            their BVHs were built with (``SimCfg.bvh_constructor``, ``bvh_leaf_size``; None = Warp's default).
+            their BVHs were built with (``resolve_bvh_constructor``'s choice; None = Warp's default).
         face_albedo: [sum F] f32, ``face_offset`` [S] i32 (first face of each scene).
         surf_points: [sum P] vec3 (scene frame), ``surf_offset`` [S + 1] i32.
         fine_lookup: the fine voxels (``Scene.fine_voxels``) in one ``kernels.fine_lookup.FineLookup`` struct: the
@@ -42,6 +42,7 @@ class ScenePool:
             raise ValueError("ScenePool needs at least one scene")
         self.scenes = scenes
         self.device = wp.get_device(device)
+        bvh_constructor = resolve_bvh_constructor(bvh_constructor, self.device)
         self.bvh = (bvh_constructor, bvh_leaf_size)  # ``SimCfg.bvh_constructor``, ``SimCfg.bvh_leaf_size``
         mesh_args = _mesh_bvh_args(bvh_constructor, bvh_leaf_size)
         self.meshes = []
@@ -159,10 +160,27 @@ class ScenePool:
         return int(sum(a.capacity for a in arrays))
 
 
+def _warp_has_cubql() -> bool:
+    """This Warp builds cuBQL trees that answer point queries (the collision check): warp-lang >= 1.18, compiled
+    with cuBQL."""
+    if tuple(int(v) for v in wp.config.version.split(".")[:2]) < (1, 18):
+        return False
+    return bool(getattr(wp, "is_cubql_available", lambda: True)())
+
+
+def resolve_bvh_constructor(constructor: str | None, device) -> str | None:
+    """The BVH constructor a pool on ``device`` builds with: ``constructor`` if given; for None, "cubql" on CUDA
+    (the fastest cast and collision check there, docs/performance.md row 7-gpu) when this Warp has it, and Warp's
+    own default otherwise ("lbvh" on CUDA below 1.18, "sah" on the CPU)."""
+    if constructor is None and wp.get_device(device).is_cuda and _warp_has_cubql():
+        return "cubql"
+    return constructor
+
+
 def _mesh_bvh_args(constructor: str | None, leaf_size: int | None) -> dict:
     """``wp.Mesh`` keyword arguments for the BVH (none for Warp's defaults)."""
-    if constructor == "cubql" and tuple(int(v) for v in wp.config.version.split(".")[:2]) < (1, 18):
-        raise ValueError(f"bvh_constructor 'cubql' needs warp-lang >= 1.18 (point queries), got {wp.config.version}")
+    if constructor == "cubql" and not _warp_has_cubql():
+        raise ValueError(f"bvh_constructor 'cubql' needs warp-lang >= 1.18 built with cuBQL, got {wp.config.version}")
     args = {} if constructor is None else {"bvh_constructor": constructor}
     return args if leaf_size is None else {**args, "bvh_leaf_size": int(leaf_size)}
 

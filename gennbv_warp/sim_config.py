@@ -60,9 +60,10 @@ class SimCfg:
     light_pos: tuple = (20.0, 10.0, 30.0)
     ambient: float = 0.15
     use_graph: bool = True  # on CUDA, replay the step as a captured graph
-    # How the scenes' BVHs are built (``wp.Mesh``'s ``bvh_constructor`` and ``bvh_leaf_size``): None = Warp's choice
-    # for the device ("lbvh", built on the GPU, on CUDA; "sah" on the CPU); "sah" and "median" build on the host and
-    # upload the tree; "cubql" (Warp >= 1.18) builds with cuBQL. Only the queries' speed depends on it, not their hits.
+    # How the scenes' BVHs are built (``wp.Mesh``'s ``bvh_constructor`` and ``bvh_leaf_size``): None = the fastest
+    # for the device ("cubql", built with cuBQL, on CUDA with Warp >= 1.18, else Warp's "lbvh"; Warp's "sah" on the
+    # CPU; ``pool.resolve_bvh_constructor``); "sah" and "median" build on the host and upload the tree, "lbvh" on the
+    # device. Only the queries' speed depends on it, not their hits.
     bvh_constructor: str | None = None
     bvh_leaf_size: int | None = None  # triangles per BVH leaf (None: Warp's default for the constructor)
     # Optional per-env buffers, allocated at construction and kept current by every reset / step (off: no memory,

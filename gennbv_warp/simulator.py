@@ -18,7 +18,7 @@ import warp as wp
 from .kernels import camera, collision, coverage, occupancy
 from .kernels.grid import Grid
 from .kernels.placement import env_placement
-from .pool import ScenePool
+from .pool import ScenePool, resolve_bvh_constructor
 from .scenes import Scene
 from .sim_config import COVERAGE_METRICS, SimCfg  # noqa: F401  (re-exported)
 
@@ -82,8 +82,8 @@ class Simulator:
         if isinstance(scenes, ScenePool):
             if scenes.device != self.device:
                 raise ValueError(f"ScenePool is on {scenes.device}, simulator on {self.device}")
-            bvh = (cfg.bvh_constructor, cfg.bvh_leaf_size)
-            if bvh != (None, None) and bvh != scenes.bvh:
+            bvh = (resolve_bvh_constructor(cfg.bvh_constructor, self.device), cfg.bvh_leaf_size)
+            if (cfg.bvh_constructor, cfg.bvh_leaf_size) != (None, None) and bvh != scenes.bvh:
                 raise ValueError(f"SimCfg's BVH (constructor, leaf size) {bvh} differs from the shared ScenePool's "
                                  f"{scenes.bvh}")
             self.pool = scenes

@@ -181,6 +181,25 @@ def test_buffers_views_and_memory(pool):
     assert Simulator(pool, 5, cfg).bytes_per_env() == total  # per env: nothing shared is counted
 
 
+def test_default_bvh_constructor_per_device(monkeypatch):
+    """None builds cuBQL trees on CUDA when Warp has them (>= 1.18), Warp's own default otherwise; a name is kept."""
+    import gennbv_warp.pool as pool_module
+
+    assert pool_module.resolve_bvh_constructor(None, "cpu") is None
+    assert pool_module.resolve_bvh_constructor("median", "cpu") == "median"
+
+    class FakeCuda:
+        is_cuda = True
+
+    monkeypatch.setattr(pool_module.wp, "get_device", lambda device=None: FakeCuda())
+    for version, built_with_cubql, expected in (("1.18.0", True, "cubql"), ("1.20.1", True, "cubql"),
+                                                ("1.20.1", False, None), ("1.17.3", True, None), ("1.9.0", True, None)):
+        monkeypatch.setattr(pool_module.wp.config, "version", version)
+        monkeypatch.setattr(pool_module.wp, "is_cubql_available", lambda: built_with_cubql, raising=False)
+        assert pool_module.resolve_bvh_constructor(None, "cuda:0") == expected, (version, built_with_cubql)
+        assert pool_module.resolve_bvh_constructor("lbvh", "cuda:0") == "lbvh"
+
+
 def test_errors(pool):
     with pytest.raises(ValueError):
         SimCfg(integrate_res=0).validate()
