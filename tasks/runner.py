@@ -4,6 +4,9 @@ What it changes, and why (nothing in rsl-rl is patched):
 - ``save``: atomic (temp file + rename) via ``gennbv_warp.checkpoint``, with ``infos`` holding the task name, the task
   and train cfgs and the observation shapes (plain data, so the file loads with ``weights_only=True``); the file is
   named after the iterations done (rsl-rl names it after the last iteration's 0-based index).
+- Snapshots: after every ``save_interval`` iterations done (``model_50.pt``, ``model_100.pt``, ...) and after the last.
+  rsl-rl saves where the 0-based index is a multiple (after 1, 51, 101 iterations done), so its periodic saves are
+  switched off and the logger's per-iteration hook writes them.
 - ``load``: ``weights_only=True``; a policy-only file is refused with a pointer to ``--init_from``; a checkpoint
   whose observations or model differ from the current ones raises ``CheckpointMismatchError`` listing the
   differences. It loads the actor, critic and optimizer (and the adaptive
@@ -61,6 +64,7 @@ class NBVLogger(Logger):
 
     verbose: bool = False
     deadline: float | None = None  # time.monotonic() after which training stops
+    after_iteration = None  # called with (it, total_it) after each iteration's line (the runner's snapshots)
     _spent: tuple[float, int] = (0.0, 0)  # seconds and iterations of this run so far (for the ETA)
 
     def _budget_spent(self) -> bool:
@@ -75,6 +79,8 @@ class NBVLogger(Logger):
             rnd_weight, print_minimal=False, width=80, pad=40) -> None:
         self._log_line(it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
                        rnd_weight, print_minimal, width, pad)
+        if self.after_iteration is not None:
+            self.after_iteration(it, total_it)
         if self._budget_spent():
             raise TimeBudgetReached(it)
 
@@ -138,17 +144,30 @@ class NBVOnPolicyRunner(OnPolicyRunner):
         )
         self.logger.verbose = verbose_log
         self.last_saved: str | None = None  # the newest checkpoint written by this runner
+        # snapshots by iterations done (``_snapshot``); rsl-rl's own periodic save then fires at index 0 only
+        self.save_every = int(self.cfg["save_interval"])
+        self.cfg["save_interval"] = 2**62
+        self._rsl_periodic_save = False  # True while rsl-rl may still make a periodic (not the final) save
+        self.logger.after_iteration = self._snapshot
 
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
         """rsl-rl's loop; when the logger's wall-clock budget runs out it stops after that iteration and saves it."""
+        self._rsl_periodic_save = num_learning_iterations > 1
         try:
             super().learn(num_learning_iterations, init_at_random_ep_len)
         except TimeBudgetReached:
+            self._rsl_periodic_save = False
             if self.logger.writer is not None:
                 self.save(os.path.join(self.logger.log_dir, "model_0.pt"))  # named by save()
                 self.logger.stop_logging_writer()
                 print(f"Stopped after iteration {self.current_learning_iteration + 1}: the time budget is spent.",
                       flush=True)
+
+    def _snapshot(self, it: int, total_it: int) -> None:
+        """After iteration ``it`` (0-based): a snapshot when ``save_interval`` divides the iterations done."""
+        self._rsl_periodic_save = it + 1 < total_it  # after the last iteration only the final save follows
+        if self.logger.writer is not None and (it + 1) % self.save_every == 0:
+            self.save(os.path.join(self.logger.log_dir, f"model_{it + 1}.pt"))
 
     # --- checkpoints -------------------------------------------------------------------------------------------------
     def checkpoint_infos(self) -> dict:
@@ -158,7 +177,7 @@ class NBVOnPolicyRunner(OnPolicyRunner):
             "format": FORMAT,
             "task": self.task_name,
             "task_cfg": cfg_to_dict(self.env.cfg),
-            "train_cfg": plain(copy.deepcopy(self.cfg)),
+            "train_cfg": {**plain(copy.deepcopy(self.cfg)), "save_interval": self.save_every},
             "obs_shapes": {k: list(v.shape[1:]) for k, v in obs.items()},
             "obs_dtypes": {k: str(v.dtype).replace("torch.", "") for k, v in obs.items()},
             "num_actions": int(self.env.num_actions),
@@ -170,8 +189,12 @@ class NBVOnPolicyRunner(OnPolicyRunner):
         after the iterations done instead (``model_50.pt`` after the line ``[it 50/50]``), its ``iter`` stays rsl-rl's
         index (``iterations done - 1``)."""
         name = os.path.basename(path)
+        if self._rsl_periodic_save and name == f"model_{self.current_learning_iteration}.pt":
+            return  # rsl-rl's periodic save (at index 0; ``_snapshot`` writes the snapshots)
         if MODEL_FILE_RE.match(name):
             path = os.path.join(os.path.dirname(path), f"model_{self.current_learning_iteration + 1}.pt")
+            if path == self.last_saved:
+                return  # the final save of an iteration that was just snapshotted
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
         saved["infos"] = {**self.checkpoint_infos(), **(infos or {})}

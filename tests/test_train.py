@@ -209,6 +209,18 @@ def test_max_minutes_stops_after_the_first_iteration_and_saves_it(tmp_path, caps
     assert "Stopped after iteration 1" in capsys.readouterr().out
 
 
+def test_snapshots_follow_iterations_done(tmp_path):
+    """save_interval=2 over 5 iterations: model_2, model_4 and the final model_5, each holding its own iteration
+    (rsl-rl alone would save after 1, 3 and 5 iterations done); the checkpoint records save_interval=2."""
+    log_dir = train.main([*TINY, "--max_iterations", "5", "--set", "save_interval=2", "--log_root", str(tmp_path)])
+    saved = sorted(f for f in os.listdir(log_dir) if f.startswith("model_"))
+    assert saved == ["model_2.pt", "model_4.pt", "model_5.pt"]
+    data = {f: torch.load(os.path.join(log_dir, f), weights_only=True) for f in saved}
+    assert [data[f]["iter"] for f in saved] == [1, 3, 4]
+    assert [adam_steps(os.path.join(log_dir, f)) for f in saved] == [{n * UPDATES_PER_ITERATION} for n in (2, 4, 5)]
+    assert data["model_5.pt"]["infos"]["train_cfg"]["save_interval"] == 2
+
+
 def test_torchrun_two_cpu_ranks_over_gloo(tmp_path):
     """rsl-rl's multi-process path with CPU ranks (gloo): both ranks step their own envs, rank 0 writes the run."""
     import subprocess
