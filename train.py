@@ -222,6 +222,7 @@ def main(argv: list[str] | None = None) -> str | None:
     with contextlib.redirect_stdout(io.StringIO()) as model_summary:  # rsl-rl prints both models: to model.txt
         runner = NBVOnPolicyRunner(env, train_cfg, log_dir, device=device, task_name=args.task,
                                    verbose_log=args.verbose_log)
+    runner.started = started  # the checkpoints' wall_seconds count from the start of train.py
     runner.add_git_repo_to_log(os.path.abspath(__file__))
     if resume_path is not None:
         runner.load(resume_path)  # before anything is written: a mismatch leaves no empty run folder

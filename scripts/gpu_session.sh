@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # GPU evidence in one go: the README's benchmark configs and train.py runs, then a table (scripts/gpu_summary.py).
 # Run on a CUDA machine where warp-lang imports (README, "Running on a CUDA machine"). Usage:
-#   bash scripts/gpu_session.sh OUT_DIR bench|train|ablate|rgb|mix|main [ITERATIONS] [train.py args...]
+#   bash scripts/gpu_session.sh OUT_DIR bench|train|ablate|rgb|mix|main|ttq [ITERATIONS] [train.py args...]
 # bench: the README's configs, grey and RGB; ablate: one observation source each; rgb: RGB frames only (Scan-RL's
-# representation); mix: from scratch on the mixture of the three training families in the orbit action frame.
+# representation); mix: from scratch on the mixture of the three training families in the orbit action frame;
+# ttq: quality against wall-clock minutes (python -m gennbv_warp.quality_curve).
 # Training runs keep their last checkpoint as OUT_DIR/policy_<name>.pt (policy only, ~8.5 MB) and up to KEEP (4)
 # earlier 50-iteration snapshots as policy_<name>_<it>.pt (SNAPSHOTS="150 300": exactly those iterations instead).
 set -u
@@ -52,6 +53,10 @@ case $what in
   mix) train mix_orbit --scenes houses-train:0.4,structures-train:0.3,zeroad-train:0.3 --num_scenes 256 \
          --set actions.mode=orbit --set algorithm.gamma=0.95 "$@" ;;
   main) train main "$@" ;;
+  ttq)  # time to quality: the defaults with a snapshot every 25 iterations, each scored on houses-val
+    train ttq --set save_interval=25 "$@"
+    python -m gennbv_warp.quality_curve "$(ls -d "$out"/logs/*/*_ttq | tail -n 1)" --device cuda --test houses-test \
+      --out "$out/quality_ttq" ;;
 esac
 python scripts/gpu_summary.py "$out" | tee "$out/summary.txt"
 # logs without the full checkpoints, in one file that is easy to copy off the machine

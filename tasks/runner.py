@@ -149,6 +149,8 @@ class NBVOnPolicyRunner(OnPolicyRunner):
         self.cfg["save_interval"] = 2**62
         self._rsl_periodic_save = False  # True while rsl-rl may still make a periodic (not the final) save
         self.logger.after_iteration = self._snapshot
+        self.started = time.monotonic()  # train.py sets its own start; a checkpoint records the seconds since then
+        self.seconds_before = 0.0  # training seconds of the run this one resumes (``load``)
 
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
         """rsl-rl's loop; when the logger's wall-clock budget runs out it stops after that iteration and saves it."""
@@ -197,10 +199,17 @@ class NBVOnPolicyRunner(OnPolicyRunner):
                 return  # the final save of an iteration that was just snapshotted
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
-        saved["infos"] = {**self.checkpoint_infos(), **(infos or {})}
+        saved["infos"] = {**self.checkpoint_infos(), **self._progress(), **(infos or {})}
         save_checkpoint(path, saved)
         self.last_saved = path
         self.logger.save_model(path, self.current_learning_iteration)
+
+    def _progress(self) -> dict:
+        """How far the run is at a save: env-steps and wall-clock seconds since ``train.py`` started (scene loading
+        included; a resumed run adds the seconds of the checkpoint it resumed)."""
+        steps = self.cfg["num_steps_per_env"] * self.env.num_envs * self.gpu_world_size
+        return {"env_steps": int((self.current_learning_iteration + 1) * steps),
+                "wall_seconds": float(self.seconds_before + time.monotonic() - self.started)}
 
     def load_actor(self, path: str) -> dict:
         """Start from the actor weights of ``path`` (a training or a policy-only checkpoint), for fine-tuning: the
@@ -254,6 +263,7 @@ class NBVOnPolicyRunner(OnPolicyRunner):
             raise CheckpointError(f"Could not restore the training state from {path}: {err}") from err
         if load_iteration:
             self.current_learning_iteration = int(data["iter"]) + 1
+        self.seconds_before = float(infos.get("wall_seconds", 0.0))
         return infos
 
     def _raw_critic(self) -> torch.nn.Module:

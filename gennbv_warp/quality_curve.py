@@ -1,0 +1,152 @@
+"""Quality against training time: every snapshot of one run scored on a validation split, plotted against the
+wall-clock minutes since ``train.py`` started; the best snapshot there (scanned Mean AUC) is then scored once on a
+test split.
+
+    python -m gennbv_warp.quality_curve RUN_DIR [--scenes houses-val] [--views 30] [--test houses-test]
+                                        [--out OUT_DIR] [--device cpu] [--num_scenes N]
+
+Writes ``OUT_DIR/quality.json`` (a row per snapshot: iterations, env-steps, minutes, the validation metrics; the test
+result of the picked snapshot) and ``OUT_DIR/quality.png`` (scanned and occupancy Mean AUC and FCR against minutes,
+the paper's 91.19 / 98.26 % dashed). Snapshots are the run's ``model_<iterations>.pt`` (``save_interval``); a
+checkpoint written without a wall-clock time (before it was recorded) is placed by iterations only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from typing import Sequence
+
+from tqdm import tqdm
+
+from gennbv_warp.checkpoint import CheckpointError, MODEL_FILE_RE, checkpoint_infos, load_checkpoint
+
+PAPER_AUC, PAPER_FCR = 91.19, 98.26  # GenNBV on Houses3K (CVPR 2024, Table 1), the time-to-quality target
+
+
+def run_snapshots(run_dir: str) -> list[tuple[int, str]]:
+    """(iterations, path) of every ``model_<it>.pt`` in ``run_dir``, by iterations; ``CheckpointError`` if none."""
+    if not os.path.isdir(run_dir):
+        raise CheckpointError(f"{run_dir}: no such run folder")
+    found = sorted((int(m.group(1)), os.path.join(run_dir, m.group(0)))
+                   for m in map(MODEL_FILE_RE.match, os.listdir(run_dir)) if m)
+    if not found:
+        raise CheckpointError(f"{run_dir}: no model_<it>.pt snapshot in it")
+    return found
+
+
+def snapshot_progress(path: str) -> dict:
+    """What a snapshot records of its run: ``env_steps`` and ``wall_seconds`` (None when not recorded)."""
+    infos = checkpoint_infos(load_checkpoint(path), path)
+    return {"env_steps": infos.get("env_steps"), "wall_seconds": infos.get("wall_seconds")}
+
+
+def score(path: str, scenes, views: int, device: str) -> dict:
+    """The mean metrics (``EvalResult.mean``, fractions) of the checkpoint at ``path`` on ``scenes``."""
+    from gennbv_warp.evaluate import build_eval_task, evaluate, load_learned
+
+    _, policy = load_learned(path, device)
+    env = build_eval_task(scenes, views, 1, policy.task_name, device, task_cfg=policy.task_cfg)
+    return evaluate(env, policy, views, progress=False, checkpoint=path).mean()
+
+
+def quality_rows(snapshots: Sequence[tuple[int, str]], scenes, views: int, device: str) -> list[dict]:
+    """One row per snapshot: iterations, env-steps, minutes (None if unrecorded) and its metrics on ``scenes``."""
+    rows = []
+    for it, path in tqdm(snapshots, desc="scoring snapshots", unit="snapshot"):
+        progress = snapshot_progress(path)
+        seconds = progress["wall_seconds"]
+        rows.append({"iterations": it, "checkpoint": path, "env_steps": progress["env_steps"],
+                     "minutes": None if seconds is None else seconds / 60.0, **score(path, scenes, views, device)})
+    return rows
+
+
+def plot_quality(rows: Sequence[dict], path: str, title: str) -> None:
+    """Mean AUC and FCR (scanned solid, occupancy dotted) against minutes, or iterations where a row has none."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    timed = all(r["minutes"] is not None for r in rows)
+    x = [r["minutes"] if timed else r["iterations"] for r in rows]
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), dpi=120)
+    for ax, (scan, occ, target, name) in zip(axes, (("scan_auc", "auc", PAPER_AUC, "Mean AUC"),
+                                                     ("scan_final_coverage", "final_coverage", PAPER_FCR, "FCR"))):
+        ax.plot(x, [100 * r[scan] for r in rows], marker="o", label=f"{name}, scanned CR")
+        ax.plot(x, [100 * r[occ] for r in rows], marker=".", linestyle=":", label=f"{name}, occupancy CR")
+        ax.axhline(target, color="grey", linestyle="--", linewidth=1, label=f"GenNBV (paper) {target}")
+        ax.set_xlabel("wall-clock minutes since train.py started" if timed else "iterations")
+        ax.set_ylabel(f"{name} (%)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="lower right")
+        ax.set_title(title)
+    fig.tight_layout()
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def main(argv: Sequence[str] | None = None) -> dict:
+    from gennbv_warp.cli import HelpFormatter, quiet_startup, require_at_least
+    from gennbv_warp.evaluate import seed_everything
+    from gennbv_warp.scenes import load_scenes
+
+    p = argparse.ArgumentParser(prog="python -m gennbv_warp.quality_curve", description=__doc__.split("\n\n")[0],
+                                formatter_class=HelpFormatter)
+    p.add_argument("run_dir", help="a train.py run folder (its model_<it>.pt snapshots)")
+    p.add_argument("--scenes", default="houses-val", help="the split (or mesh folder) every snapshot is scored on")
+    p.add_argument("--num_scenes", type=int, default=None, help="the first N scenes of --scenes (default: all)")
+    p.add_argument("--views", type=int, default=30)
+    p.add_argument("--test", default=None, help="a test split to score the best snapshot on, once")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None, help="output folder (default: RUN_DIR/quality)")
+    args = p.parse_args(argv)
+    require_at_least(args, 1, "views", "num_scenes")
+    quiet_startup()
+    seed_everything(args.seed)
+    snapshots = run_snapshots(args.run_dir)
+    rows = quality_rows(snapshots, load_scenes(args.scenes, count=args.num_scenes), args.views, args.device)
+    best = max(rows, key=lambda r: r["scan_auc"])
+    report = {"run_dir": args.run_dir, "scenes": args.scenes, "views": args.views, "rows": rows,
+              "picked": best["checkpoint"], "test": None}
+    if args.test:
+        report["test"] = {"scenes": args.test, **score(best["checkpoint"], load_scenes(args.test), args.views,
+                                                       args.device)}
+    out = args.out or os.path.join(args.run_dir, "quality")
+    os.makedirs(out, exist_ok=True)
+    with open(os.path.join(out, "quality.json"), "w") as f:
+        json.dump(report, f, indent=1)
+    plot_quality(rows, os.path.join(out, "quality.png"), f"{os.path.basename(os.path.normpath(args.run_dir))}, "
+                 f"{args.scenes}, {args.views} views")
+    print(format_report(report))
+    print(f"wrote {out}/quality.json and {out}/quality.png")
+    return report
+
+
+def format_report(report: dict) -> str:
+    """The rows as a table (scanned / occupancy Mean AUC and FCR, %), then the picked snapshot and its test score."""
+    lines = [f"{'iterations':>10} {'env-steps':>12} {'minutes':>8}  {'AUC scan':>8} {'FCR scan':>8} {'AUC':>7} "
+             f"{'FCR':>7}"]
+    for r in report["rows"]:
+        minutes = "-" if r["minutes"] is None else f"{r['minutes']:.2f}"
+        steps = "-" if r["env_steps"] is None else f"{r['env_steps']:,}"
+        lines.append(f"{r['iterations']:>10} {steps:>12} {minutes:>8}  {100 * r['scan_auc']:>7.2f}% "
+                     f"{100 * r['scan_final_coverage']:>7.2f}% {100 * r['auc']:>6.2f}% {100 * r['final_coverage']:>6.2f}%")
+    lines.append(f"picked on {report['scenes']}: {report['picked']}")
+    if report["test"]:
+        t = report["test"]
+        lines.append(f"{t['scenes']} (once): scanned Mean AUC {100 * t['scan_auc']:.2f} %, FCR "
+                     f"{100 * t['scan_final_coverage']:.2f} %; occupancy {100 * t['auc']:.2f} / "
+                     f"{100 * t['final_coverage']:.2f} %")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    import sys
+
+    from gennbv_warp.cli import run_cli
+
+    sys.exit(run_cli(main, "python -m gennbv_warp.quality_curve"))

@@ -1,0 +1,52 @@
+"""python -m gennbv_warp.quality_curve on a tiny CPU run: every snapshot scored as play.py scores it, placed by the
+wall-clock time and env-steps its checkpoint records, the best one scored once on a test split."""
+
+import json
+import os
+import sys
+
+import pytest
+
+from gennbv_warp import quality_curve
+from gennbv_warp.checkpoint import CheckpointError
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import play  # noqa: E402
+import train  # noqa: E402
+from tests.test_train import TINY  # noqa: E402
+
+VAL = ["--scenes", "houses-val", "--num_scenes", "2", "--views", "3"]
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    root = str(tmp_path_factory.mktemp("logs"))
+    return train.main([*TINY, "--max_iterations", "3", "--set", "save_interval=1", "--log_root", root])
+
+
+def test_rows_match_play_and_the_recorded_progress(run, tmp_path):
+    out = str(tmp_path / "q")
+    report = quality_curve.main([run, *VAL, "--test", "houses-test", "--out", out])
+    rows = report["rows"]
+    assert [r["iterations"] for r in rows] == [1, 2, 3]
+    assert [r["env_steps"] for r in rows] == [n * 4 * 4 for n in (1, 2, 3)]  # iterations x steps x envs
+    minutes = [r["minutes"] for r in rows]
+    assert 0 < minutes[0] < minutes[1] < minutes[2]
+    for r in rows:  # the same numbers as play.py's evaluation of that checkpoint
+        played = play.main(["--checkpoint", r["checkpoint"], *VAL, "--no_progress"])["mean"]
+        assert r["scan_auc"] == pytest.approx(played["scan_auc"]) and r["auc"] == pytest.approx(played["auc"])
+    best = max(rows, key=lambda r: r["scan_auc"])
+    assert report["picked"] == best["checkpoint"]
+    tested = play.main(["--checkpoint", best["checkpoint"], "--scenes", "houses-test", "--views", "3",
+                        "--no_progress"])["mean"]
+    assert report["test"]["scan_auc"] == pytest.approx(tested["scan_auc"])
+    with open(os.path.join(out, "quality.json")) as f:
+        assert json.load(f)["picked"] == best["checkpoint"]
+    assert os.path.getsize(os.path.join(out, "quality.png")) > 10_000
+
+
+def test_errors(tmp_path):
+    with pytest.raises(CheckpointError, match="no such run folder"):
+        quality_curve.run_snapshots(str(tmp_path / "missing"))
+    with pytest.raises(CheckpointError, match="no model_<it>.pt"):
+        quality_curve.run_snapshots(str(tmp_path))
