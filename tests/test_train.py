@@ -67,6 +67,9 @@ def test_resume_continues_iterations_and_optimizer(runs):
     assert os.path.dirname(second) == os.path.dirname(first) and second != first
     data = torch.load(os.path.join(second, "model_4.pt"), weights_only=True)
     assert data["iter"] == 3
+    before = torch.load(os.path.join(first, "model_2.pt"), weights_only=True)["infos"]
+    assert data["infos"]["env_steps"] == 4 * 4 * 4 and before["env_steps"] == 2 * 4 * 4  # iterations x steps x envs
+    assert data["infos"]["wall_seconds"] > before["wall_seconds"] > 0  # the resumed run's time adds up
     assert adam_steps(os.path.join(second, "model_4.pt")) == {4 * UPDATES_PER_ITERATION}  # 2 + 2 iterations
     with open(os.path.join(second, "config.yaml")) as f:
         assert yaml.safe_load(f)["resumed_from"] == os.path.join(first, "model_2.pt")
