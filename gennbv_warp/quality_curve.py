@@ -80,7 +80,7 @@ def plot_quality(rows: Sequence[dict], path: str, title: str) -> None:
         ax.set_xlabel("wall-clock minutes since train.py started" if timed else "iterations")
         ax.set_ylabel(f"{name} (%)")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="lower right")
+        ax.legend(fontsize=8, loc="best")
         ax.set_title(title)
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
@@ -122,6 +122,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     plot_quality(rows, os.path.join(out, "quality.png"), f"{os.path.basename(os.path.normpath(args.run_dir))}, "
                  f"{args.scenes}, {args.views} views")
     print(format_report(report))
+    if any(r["minutes"] is None for r in rows):
+        print("note: some snapshots record no wall-clock time (written before it was recorded): plotted by iterations")
     print(f"wrote {out}/quality.json and {out}/quality.png")
     return report
 
@@ -133,8 +135,9 @@ def format_report(report: dict) -> str:
     for r in report["rows"]:
         minutes = "-" if r["minutes"] is None else f"{r['minutes']:.2f}"
         steps = "-" if r["env_steps"] is None else f"{r['env_steps']:,}"
-        lines.append(f"{r['iterations']:>10} {steps:>12} {minutes:>8}  {100 * r['scan_auc']:>7.2f}% "
-                     f"{100 * r['scan_final_coverage']:>7.2f}% {100 * r['auc']:>6.2f}% {100 * r['final_coverage']:>6.2f}%")
+        pct = [100 * r[k] for k in ("scan_auc", "scan_final_coverage", "auc", "final_coverage")]
+        lines.append(f"{r['iterations']:>10} {steps:>12} {minutes:>8}  {pct[0]:>7.2f}% {pct[1]:>7.2f}% {pct[2]:>6.2f}% "
+                     f"{pct[3]:>6.2f}%")
     lines.append(f"picked on {report['scenes']}: {report['picked']}")
     if report["test"]:
         t = report["test"]
