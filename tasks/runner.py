@@ -64,7 +64,7 @@ class NBVLogger(Logger):
 
     verbose: bool = False
     deadline: float | None = None  # time.monotonic() after which training stops
-    after_iteration = None  # called with (it, total_it) after each iteration's line (the runner's snapshots)
+    after_iteration = None  # called with the iteration's index after its line (the runner's snapshots)
     _spent: tuple[float, int] = (0.0, 0)  # seconds and iterations of this run so far (for the ETA)
 
     def _budget_spent(self) -> bool:
@@ -80,7 +80,7 @@ class NBVLogger(Logger):
         self._log_line(it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
                        rnd_weight, print_minimal, width, pad)
         if self.after_iteration is not None:
-            self.after_iteration(it, total_it)
+            self.after_iteration(it)
         if self._budget_spent():
             raise TimeBudgetReached(it)
 
@@ -147,27 +147,26 @@ class NBVOnPolicyRunner(OnPolicyRunner):
         # snapshots by iterations done (``_snapshot``); rsl-rl's own periodic save then fires at index 0 only
         self.save_every = int(self.cfg["save_interval"])
         self.cfg["save_interval"] = 2**62
-        self._rsl_periodic_save = False  # True while rsl-rl may still make a periodic (not the final) save
+        self._last_index = -1  # rsl-rl's index of the run's last iteration (set by ``learn``)
         self.logger.after_iteration = self._snapshot
         self.started = time.monotonic()  # train.py sets its own start; a checkpoint records the seconds since then
         self.seconds_before = 0.0  # training seconds of the run this one resumes (``load``)
 
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
         """rsl-rl's loop; when the logger's wall-clock budget runs out it stops after that iteration and saves it."""
-        self._rsl_periodic_save = num_learning_iterations > 1
+        self._last_index = self.current_learning_iteration + num_learning_iterations - 1
         try:
             super().learn(num_learning_iterations, init_at_random_ep_len)
         except TimeBudgetReached:
-            self._rsl_periodic_save = False
+            self._last_index = self.current_learning_iteration  # the run ends after this iteration
             if self.logger.writer is not None:
                 self.save(os.path.join(self.logger.log_dir, "model_0.pt"))  # named by save()
                 self.logger.stop_logging_writer()
                 print(f"Stopped after iteration {self.current_learning_iteration + 1}: the time budget is spent.",
                       flush=True)
 
-    def _snapshot(self, it: int, total_it: int) -> None:
+    def _snapshot(self, it: int) -> None:
         """After iteration ``it`` (0-based): a snapshot when ``save_interval`` divides the iterations done."""
-        self._rsl_periodic_save = it + 1 < total_it  # after the last iteration only the final save follows
         if self.logger.writer is not None and (it + 1) % self.save_every == 0:
             self.save(os.path.join(self.logger.log_dir, f"model_{it + 1}.pt"))
 
@@ -191,10 +190,11 @@ class NBVOnPolicyRunner(OnPolicyRunner):
         after the iterations done instead (``model_50.pt`` after the line ``[it 50/50]``), its ``iter`` stays rsl-rl's
         index (``iterations done - 1``)."""
         name = os.path.basename(path)
-        if self._rsl_periodic_save and name == f"model_{self.current_learning_iteration}.pt":
-            return  # rsl-rl's periodic save (at index 0; ``_snapshot`` writes the snapshots)
+        it = self.current_learning_iteration
+        if name == f"model_{it}.pt" and it < self._last_index:
+            return  # rsl-rl's periodic save (at index 0) before the last iteration: ``_snapshot`` writes snapshots
         if MODEL_FILE_RE.match(name):
-            path = os.path.join(os.path.dirname(path), f"model_{self.current_learning_iteration + 1}.pt")
+            path = os.path.join(os.path.dirname(path), f"model_{it + 1}.pt")
             if path == self.last_saved:
                 return  # the final save of an iteration that was just snapshotted
         saved = self.alg.save()
