@@ -20,7 +20,7 @@ from typing import Sequence
 
 from tqdm import tqdm
 
-from gennbv_warp.checkpoint import CheckpointError, MODEL_FILE_RE, checkpoint_infos, load_checkpoint
+from gennbv_warp.checkpoint import CheckpointError, MODEL_FILE_RE
 
 PAPER_AUC, PAPER_FCR = 91.19, 98.26  # GenNBV on Houses3K (CVPR 2024, Table 1), the time-to-quality target
 
@@ -36,29 +36,24 @@ def run_snapshots(run_dir: str) -> list[tuple[int, str]]:
     return found
 
 
-def snapshot_progress(path: str) -> dict:
-    """What a snapshot records of its run: ``env_steps`` and ``wall_seconds`` (None when not recorded)."""
-    infos = checkpoint_infos(load_checkpoint(path), path)
-    return {"env_steps": infos.get("env_steps"), "wall_seconds": infos.get("wall_seconds")}
-
-
-def score(path: str, scenes, views: int, device: str) -> dict:
-    """The mean metrics (``EvalResult.mean``, fractions) of the checkpoint at ``path`` on ``scenes``."""
+def score(path: str, scenes, views: int, device: str) -> tuple[dict, dict]:
+    """The mean metrics (``EvalResult.mean``, fractions) of the checkpoint at ``path`` on ``scenes``, and the infos
+    the checkpoint records (``env_steps``, ``wall_seconds`` where it has them)."""
     from gennbv_warp.evaluate import build_eval_task, evaluate, load_learned
 
     _, policy = load_learned(path, device)
     env = build_eval_task(scenes, views, 1, policy.task_name, device, task_cfg=policy.task_cfg)
-    return evaluate(env, policy, views, progress=False, checkpoint=path).mean()
+    return evaluate(env, policy, views, progress=False, checkpoint=path).mean(), policy.infos
 
 
 def quality_rows(snapshots: Sequence[tuple[int, str]], scenes, views: int, device: str) -> list[dict]:
     """One row per snapshot: iterations, env-steps, minutes (None if unrecorded) and its metrics on ``scenes``."""
     rows = []
     for it, path in tqdm(snapshots, desc="scoring snapshots", unit="snapshot"):
-        progress = snapshot_progress(path)
-        seconds = progress["wall_seconds"]
-        rows.append({"iterations": it, "checkpoint": path, "env_steps": progress["env_steps"],
-                     "minutes": None if seconds is None else seconds / 60.0, **score(path, scenes, views, device)})
+        metrics, infos = score(path, scenes, views, device)
+        seconds = infos.get("wall_seconds")
+        rows.append({"iterations": it, "checkpoint": path, "env_steps": infos.get("env_steps"),
+                     "minutes": None if seconds is None else seconds / 60.0, **metrics})
     return rows
 
 
@@ -113,8 +108,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     report = {"run_dir": args.run_dir, "scenes": args.scenes, "views": args.views, "rows": rows,
               "picked": best["checkpoint"], "test": None}
     if args.test:
-        report["test"] = {"scenes": args.test, **score(best["checkpoint"], load_scenes(args.test), args.views,
-                                                       args.device)}
+        tested, _ = score(best["checkpoint"], load_scenes(args.test), args.views, args.device)
+        report["test"] = {"scenes": args.test, **tested}
     out = args.out or os.path.join(args.run_dir, "quality")
     os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "quality.json"), "w") as f:
