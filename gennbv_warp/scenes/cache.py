@@ -178,13 +178,17 @@ def get_or_build(skey: str | None, build: Callable[[], Built], gt_params: dict, 
     key = content_key(mesh.vertices, mesh.faces, albedo, params, color)
     scene = load(key) if use_cache else None
     hit = scene is not None
+    if hit:
+        meta = {**meta, **{k: v for k, v in scene.meta.items() if k not in meta}}
     if scene is None:
         scene = scene_from_trimesh(
             mesh, name, albedo, num_samples=gt_params["num_samples"], fine_voxel_size=gt_params["fine_voxel_size"],
             seed=gt_params["seed"], source=source, drop_base=gt_params["drop_base"], reject=reject, meta=meta,
             exclude_faces=exclude,
         )
-        scene = dataclasses.replace(scene, color=color)
+        if hasattr(reject, "report"):  # what the rejection dropped, e.g. the hidden share of a file's surface
+            meta = {**meta, **reject.report()}
+        scene = dataclasses.replace(scene, color=color, meta=meta)
         if use_cache:
             save(key, scene)
     if use_cache and skey is not None:

@@ -50,6 +50,7 @@ def load_scenes(
     up: str = "auto",
     seed: int = 0,
     workers: int | None = None,
+    outer_surface: bool = True,
 ) -> list[Scene]:
     """Preprocessed scenes (scene frame, albedo, ground truth) from a split name, a folder or a mesh file.
 
@@ -68,13 +69,16 @@ def load_scenes(
             cache); None uses ``min(os.cpu_count(), misses)`` when more than 8 scenes miss the cache, else 1
             (in-process). Results are identical to in-process ones; without a usable process pool (or when it
             breaks: call from under ``if __name__ == "__main__":`` in scripts) the rest runs in-process.
+        outer_surface: the ground truth of a mesh read from a file (a folder, a file, ``zeroad-*``) is the part
+            of its surface that reaches the open air (``outer_surface``); False keeps every face above the ground.
+            Procedural scenes drop what lies inside another body either way.
 
     Returns scenes in a deterministic order with unique names. A folder skips unusable files with one warning that
     lists them, and raises SceneError only when none is usable.
     """
     from .splits import FILE_SPLITS, SPLITS, file_split_sources, gt_params, procedural_source, split_seeds
 
-    gt = gt_params(num_samples, fine_voxel_size, seed)
+    gt = gt_params(num_samples, fine_voxel_size, seed, outer_surface)
     fit_t = _check_fit(fit)
     if count is not None and int(count) < 0:
         raise ValueError(f"count must be >= 0 (got {count})")

@@ -11,6 +11,7 @@ import numpy as np
 from . import cache as _cache
 from .fitting import fit_points
 from .layouts import dataset_layout
+from .outer_surface import outer_rejection
 from .readers import Z_UP, SceneError, read_mesh
 
 
@@ -54,7 +55,7 @@ def file_fingerprint(path: Path) -> list:
         raise SceneError(f"{path}: could not be read ({e.strerror or e})") from e
 
 
-def build_file(path: Path, fit, up: str) -> _cache.Built:
+def build_file(path: Path, fit, up: str, outer_surface: bool = True) -> _cache.Built:
     """Mesh, albedo and meta of one mesh file in the scene frame (before ground truth); top level, so that
     ``functools.partial(build_file, ...)`` pickles into a process-pool worker.
 
@@ -79,12 +80,12 @@ def build_file(path: Path, fit, up: str) -> _cache.Built:
         },
         **{k: v for k, v in (dataset_layout(path) or {}).items() if k != "name"},
     }
-    return _cache.Built(mesh, albedo, meta, color=info["color"])
+    return _cache.Built(mesh, albedo, meta, color=info["color"], **outer_rejection(mesh, outer_surface))
 
 
 def file_source(path: Path, name: str, fit, up: str, gt: dict):
     """(source key, build function, name, source string) of one mesh file; the build function is a picklable
     ``functools.partial``."""
-    code = _cache.code_hash("sources", "readers", "fitting", "layouts")
+    code = _cache.code_hash("sources", "readers", "fitting", "layouts", "outer_surface")
     skey = _cache.source_key("file", file_fingerprint(path), fit, up, code, gt)
-    return skey, partial(build_file, Path(path), fit, up), name, str(path)
+    return skey, partial(build_file, Path(path), fit, up, gt.get("outer_surface", True)), name, str(path)

@@ -43,14 +43,16 @@ SPLITS: dict[str, Split] = {
 }
 
 
-def gt_params(num_samples: int = 100_000, fine_voxel_size: float = 0.25, seed: int = 0) -> dict:
-    """Validated ground-truth parameters (the part of the cache key that is not the mesh)."""
+def gt_params(num_samples: int = 100_000, fine_voxel_size: float = 0.25, seed: int = 0,
+              outer_surface: bool = True) -> dict:
+    """Validated ground-truth parameters (the part of the cache key that is not the mesh). ``outer_surface``: the
+    ground truth of a mesh read from a file is its outer surface (``outer_surface.OuterSurface``)."""
     if int(num_samples) <= 0:
         raise ValueError(f"num_samples must be > 0 (got {num_samples})")
     if not 0.0 < float(fine_voxel_size) <= 0.25:
         raise ValueError(f"fine_voxel_size must be in (0, 0.25] metres (got {fine_voxel_size})")
     return {"num_samples": int(num_samples), "fine_voxel_size": float(fine_voxel_size), "seed": int(seed),
-            "drop_base": True}
+            "drop_base": True, "outer_surface": bool(outer_surface)}
 
 
 def split_seeds(split: str, count: int | None = None) -> np.ndarray:

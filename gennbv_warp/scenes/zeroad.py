@@ -25,8 +25,9 @@ they are disjoint and stay stable when the game adds or removes meshes.
 
 Scenes: the above-ground part, z-up (the game is left-handed y-up: (x, y, z) -> (x, z, y)), faces turned to agree
 with the file's vertex normals, fitted like any mesh file; constant albedo. ``meta`` reports what was cut or fixed.
-They are open, many-piece meshes with floating parts; ground truth samples every face but the ones lying in the
-ground plane.
+They are open, many-piece meshes with floating parts; ground truth samples their outer surface
+(``outer_surface``: the insides of walls and rooms without an opening are left out, ``meta["hidden_surface_share"]``
+says how much) and none of the faces lying in the ground plane.
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ import trimesh
 from . import SceneError
 from . import cache as _cache
 from .houses import fit_transform
+from .outer_surface import outer_rejection
 from .pmd import PMDError, read_pmd
 
 ZIP_ENV = "GENNBV_ZEROAD_ZIP"
@@ -239,7 +241,7 @@ class Selection:
 
 @lru_cache(maxsize=None)
 def _code() -> str:
-    return _cache.code_hash("pmd", "zeroad")
+    return _cache.code_hash("pmd", "zeroad", "outer_surface")
 
 
 def _zip_stamp(path: Path) -> list:
@@ -307,7 +309,7 @@ def split_names(split: str, path: str | os.PathLike | None = None) -> list[str]:
 
 
 # --------------------------------------------------------------------------------------------------------- scenes
-def build_building(path: str, member: str, fit) -> _cache.Built:
+def build_building(path: str, member: str, fit, outer_surface: bool = True) -> _cache.Built:
     """Mesh, albedo and meta of one building (before ground truth); top level, so that ``functools.partial`` of it
     pickles into a process-pool worker."""
     name = mesh_name(member)
@@ -321,7 +323,8 @@ def build_building(path: str, member: str, fit) -> _cache.Built:
     meta = {"dataset": "zeroad", "mesh": name, "civ": name.split("_")[0], "zip_member": member, "fit": fit,
             "scale": float(s), "raw_size": [round(float(e), 4) for e in raw],
             "size_m": [round(float(e), 3) for e in np.ptp(mesh.vertices, axis=0)], **report}
-    return _cache.Built(mesh, np.full(len(mesh.faces), ALBEDO, np.float32), meta)
+    return _cache.Built(mesh, np.full(len(mesh.faces), ALBEDO, np.float32), meta,
+                        **outer_rejection(mesh, outer_surface))
 
 
 def split_sources(split: str, count: int | None, fit, gt: dict, path: str | os.PathLike | None = None) -> list:
@@ -336,7 +339,8 @@ def split_sources(split: str, count: int | None, fit, gt: dict, path: str | os.P
     for name in names:
         info = infos[name]
         skey = _cache.source_key("zeroad", info.filename, info.CRC, info.file_size, fit, _code(), gt)
-        items.append((skey, partial(build_building, str(zp), info.filename, fit), f"zeroad/{name}",
+        items.append((skey, partial(build_building, str(zp), info.filename, fit, gt.get("outer_surface", True)),
+                      f"zeroad/{name}",
                       f"{zp}:{info.filename}"))
     return items
 
