@@ -43,14 +43,10 @@ from gennbv_warp.tasks.config import apply_overrides, cfg_to_dict
 from gennbv_warp.tasks.runner import NBVOnPolicyRunner
 
 # The CPU quickstart: a run of a few minutes on 2 cores that visibly learns (docs/training.md, "The CPU quickstart"):
-# 30-view episodes (the evaluation's), a 32² camera, an fp32 update (a CPU without bf16 units has no fast bf16
-# kernels), the orbit action frame (moves around the building, aimed at it: tasks/orbit_actions.py), which PPO
-# learns from far fewer samples than the absolute box, and gamma 0.95 (a horizon of about 20 of the 30 views, so the
-# return weighs early coverage as Mean AUC does). ``settings`` are --set items applied before the command's own
-# (which win); CUDA keeps the task's config.
+# 30-view episodes (the evaluation's), a 32² camera and an fp32 update (a CPU without bf16 units has no fast bf16
+# kernels). ``settings`` are --set items applied before the command's own (which win); CUDA keeps the task's config.
 CPU_DEFAULTS = {"num_envs": 16, "max_iterations": 150, "num_scenes": 16,
-                "settings": ("env.max_episode_length=30", "sim.res=32", "algorithm.use_mixed_precision=false",
-                             "actions.mode=orbit", "algorithm.gamma=0.95")}
+                "settings": ("env.max_episode_length=30", "sim.res=32", "algorithm.use_mixed_precision=false")}
 CUDA_DEFAULTS = {"num_envs": 4096, "max_iterations": 1500, "num_scenes": None, "settings": ()}
 
 

@@ -151,15 +151,25 @@ def policy_checkpoint(src: str | os.PathLike, dst: str | os.PathLike) -> int:
     return os.path.getsize(dst)
 
 
+# Task settings whose default changed after checkpoints had been written without them: a saved task cfg that lacks
+# one was trained with the old value (section, key) -> value.
+LEGACY_TASK_DEFAULTS = {("actions", "mode"): "box"}  # the orbit frame came later, and later became the default
+
+
 def checkpoint_infos(data: dict, path: str = "") -> dict:
-    """The ``infos`` of a loaded checkpoint, checked for the fields this package writes."""
+    """The ``infos`` of a loaded checkpoint, checked for the fields this package writes; a task cfg from before a
+    setting existed gets the value it was trained with (``LEGACY_TASK_DEFAULTS``)."""
     infos = data.get("infos")
     if not isinstance(infos, dict) or "obs_shapes" not in infos or "task_cfg" not in infos:
         raise CheckpointError(
             f"Checkpoint {path} has no gennbv-warp infos (task, task_cfg, obs_shapes); it was not written by "
             "train.py of this package."
         )
-    return infos
+    task_cfg = {k: dict(v) if isinstance(v, dict) else v for k, v in infos["task_cfg"].items()}
+    for (section, key), value in LEGACY_TASK_DEFAULTS.items():
+        if isinstance(task_cfg.get(section), dict):
+            task_cfg[section].setdefault(key, value)
+    return {**infos, "task_cfg": task_cfg}
 
 
 def _allowed_classes() -> dict[str, type]:
@@ -228,7 +238,8 @@ _SHAPE_HINTS = {
 
 def compatibility_problems(saved: dict, current: dict) -> list[str]:
     """Differences between two infos dicts that make a checkpoint unusable: observation groups and shapes, the
-    number of actions, and the actor/critic architecture. Returns human-readable lines (empty: compatible)."""
+    number of actions, the action frame, and the actor/critic architecture. Returns human-readable lines (empty:
+    compatible)."""
     problems = []
     s_shapes, c_shapes = saved.get("obs_shapes", {}), current.get("obs_shapes", {})
     if set(s_shapes) != set(c_shapes):
@@ -240,6 +251,9 @@ def compatibility_problems(saved: dict, current: dict) -> list[str]:
                             f"(set by {_SHAPE_HINTS.get(g, 'the task cfg')})")
     if saved.get("num_actions") != current.get("num_actions"):
         problems.append(f"num_actions: checkpoint {saved.get('num_actions')} vs now {current.get('num_actions')}")
+    s_frame, c_frame = (info.get("task_cfg", {}).get("actions", {}).get("mode") for info in (saved, current))
+    if s_frame and c_frame and s_frame != c_frame:  # the same actions would mean other poses
+        problems.append(f"actions.mode: checkpoint {s_frame!r} vs now {c_frame!r} (--set actions.mode={s_frame})")
     for part in ("actor", "critic"):
         s_cfg = saved.get("train_cfg", {}).get(part, {})
         c_cfg = current.get("train_cfg", {}).get(part, {})

@@ -315,17 +315,19 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
+PLANNER_ACTIONS = {"mode": "box"}  # planners choose absolute poses: the task must read actions as GenNBV's box
+
+
 def build_eval_task(scenes, views: int, episodes: int = 1, task: str | None = None, device: str = "cpu",
                     task_cfg=None, res: int | None = None):
     """The eval task over ``scenes`` with ``len(scenes) * episodes`` envs (env i holds scene i % S).
 
     ``task_cfg``: the task cfg saved with a checkpoint (its sim and observation settings are kept; only the eval
-    overrides apply). ``res``: the camera's resolution (default: the task's)."""
+    overrides apply); without one (a planner) the task is in GenNBV's box frame, where the planners place their
+    absolute poses. ``res``: the camera's resolution (default: the task's)."""
     from gennbv_warp.tasks import make_task
 
-    kw = {}
-    if task_cfg is not None:
-        kw["cfg"] = task_cfg
+    kw = {"actions": dict(PLANNER_ACTIONS)} if task_cfg is None else {"cfg": task_cfg}
     if res is not None:
         kw["sim"] = {"res": int(res)}
     return make_task(task or "nbv_houses", num_envs=len(scenes) * episodes, device=device, scenes=scenes,

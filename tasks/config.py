@@ -36,7 +36,8 @@ class EnvCfg:
 
 @dataclass
 class ActionsCfg:
-    """5D pose actions in [-1, 1]: by default absolute, mapped linearly into the box below (``mode``: "orbit").
+    """5D pose actions in [-1, 1]: by default a move about the scene (``mode`` "orbit"), or GenNBV's absolute pose,
+    mapped linearly into the box below (``mode`` "box").
 
     ``pos_lo`` / ``pos_hi`` None: the simulator's pose box (``sim.pose_lo/hi``, 20 x 20 x 10 m) shrunk by
     ``sim.collision_radius + margin`` so that an in-range action never collides with the box or the ground.
@@ -58,7 +59,7 @@ class ActionsCfg:
     # from looking at the aim point, aim_height x the scene's height above the centre); a constant action flies an
     # orbit; a move leaving from above the building, or clamped by the box onto its footprint, keeps
     # orbit_clearance metres over its footprint cylinder (tasks/orbit_actions.py).
-    mode: str = "box"
+    mode: str = "orbit"
     orbit_step: float = math.pi / 4
     orbit_gap: tuple[float, float] = (1.0, 8.0)
     orbit_height: tuple[float, float] = (0.2, 1.5)
@@ -159,7 +160,7 @@ class AlgorithmCfg:
     num_learning_epochs: int = 5
     num_mini_batches: int = 4
     clip_param: float = 0.2
-    gamma: float = 0.99
+    gamma: float = 0.95  # a horizon of about 20 views: the return weighs early coverage as Mean AUC does
     lam: float = 0.95
     value_loss_coef: float = 1.0
     entropy_coef: float = 0.005

@@ -154,7 +154,7 @@ def block_task():
     for m in meshes:
         m.apply_translation((0, 0, m.extents[2] / 2))
     scenes = [scene_from_trimesh(m, f"block{i}", num_samples=2000) for i, m in enumerate(meshes)]
-    return make_task("nbv_houses", num_envs=3, scenes=scenes, eval_views=30, device="cpu",
+    return make_task("nbv_houses", actions={"mode": "box"}, num_envs=3, scenes=scenes, eval_views=30, device="cpu",
                      sim={"res": 16, "obs_res": 16})
 
 
@@ -296,8 +296,9 @@ def test_uniform_hemisphere_steers_clear_of_a_wide_building():
 
     m = trimesh.creation.box(extents=(17, 17, 3))
     m.apply_translation((0, 0, 1.5))
-    env = make_task("nbv_houses", num_envs=1, scenes=[scene_from_trimesh(m, "wide", num_samples=2000)], eval_views=12,
-                    device="cpu", sim={"res": 16, "obs_res": 16})
+    env = make_task("nbv_houses", actions={"mode": "box"}, num_envs=1,
+                    scenes=[scene_from_trimesh(m, "wide", num_samples=2000)], eval_views=12, device="cpu",
+                    sim={"res": 16, "obs_res": 16})
     collisions = {}
     for avoid in (False, True):
         obs = env.reset()

@@ -105,9 +105,10 @@ def test_the_task_resets_envs_into_their_levels():
         exact = trimesh.creation.box(extents=(side, side, side)).area - side ** 2  # the bottom is not ground truth
         assert 0.8 * exact <= area <= 2.5 * exact
     assert areas == sorted(areas)
-    env = make_task("nbv_houses", num_envs=8, scenes=scenes, sim={"res": 16, "obs_res": 16, "grid_res": 8},
-                    env={"max_episode_length": 2}, curriculum={"enabled": True, "num_levels": 3, "max_init_level": 0,
-                                                                "promote_coverage": 0.0, "demote_coverage": 0.0})
+    env = make_task("nbv_houses", actions={"mode": "box"}, num_envs=8, scenes=scenes,
+                    sim={"res": 16, "obs_res": 16, "grid_res": 8}, env={"max_episode_length": 2},
+                    curriculum={"enabled": True, "num_levels": 3, "max_init_level": 0, "promote_coverage": 0.0,
+                                "demote_coverage": 0.0})
     cur = env.curriculum
     assert cur is not None and cur.order.tolist() == [0, 1, 2]
     assert env.sim.scene_ids.tolist() == [0] * 8  # level 0 = the smallest cube
@@ -117,6 +118,6 @@ def test_the_task_resets_envs_into_their_levels():
     assert dones.all()
     assert cur.levels.tolist() == [1] * 8 and env.sim.scene_ids.tolist() == [1] * 8
     assert extras["log"]["Curriculum/mean_level"].item() == 1.0
-    eval_env = make_task("nbv_houses", scenes=scenes, eval_views=2, sim={"res": 16, "obs_res": 16, "grid_res": 8},
-                         curriculum={"enabled": True})
+    eval_env = make_task("nbv_houses", actions={"mode": "box"}, scenes=scenes, eval_views=2,
+                         sim={"res": 16, "obs_res": 16, "grid_res": 8}, curriculum={"enabled": True})
     assert eval_env.curriculum is None  # evaluation keeps env i on scene i

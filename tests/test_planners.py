@@ -131,7 +131,7 @@ def building_task():
     block = trimesh.util.concatenate([c, d])
     meshes = [house, block]
     scenes = [scene_from_trimesh(m, f"b{i}", num_samples=2000) for i, m in enumerate(meshes)]
-    env = make_task("nbv_houses", num_envs=2, scenes=scenes, eval_views=24, device="cpu",
+    env = make_task("nbv_houses", actions={"mode": "box"}, num_envs=2, scenes=scenes, eval_views=24, device="cpu",
                     sim={"res": 16, "obs_res": 16})
     return env, meshes
 
@@ -206,8 +206,9 @@ def test_open_house_moves_are_the_tested_ones(name, kw):
 
     mesh = open_house()
     assert not mesh.is_watertight
-    env = make_task("nbv_houses", num_envs=1, scenes=[scene_from_trimesh(mesh, "open", num_samples=2000)],
-                    eval_views=30, device="cpu", sim={"res": 16, "obs_res": 16})
+    env = make_task("nbv_houses", actions={"mode": "box"}, num_envs=1,
+                    scenes=[scene_from_trimesh(mesh, "open", num_samples=2000)], eval_views=30, device="cpu",
+                    sim={"res": 16, "obs_res": 16})
     obs = env.reset()
     pol = make_policy(name, **kw)
     with pytest.warns(UserWarning, match="cannot hold"):

@@ -126,7 +126,7 @@ def test_res_gives_the_baselines_that_camera(mesh_dir):
 
     out = play.main(["--policy", "uniform_hemisphere", "--scenes", mesh_dir, *SMALL, "--res", "12"])
     scenes = load_scenes(mesh_dir)
-    env = make_task("nbv_houses", scenes=scenes, eval_views=3, sim={"res": 12})
+    env = make_task("nbv_houses", actions={"mode": "box"}, scenes=scenes, eval_views=3, sim={"res": 12})
     assert env.sim.depth.shape[-1] == 12
     ref = evaluate(env, make_policy("uniform_hemisphere", views=3), 3, progress=False)
     np.testing.assert_allclose([s["coverage_curve"] for s in out["scenes"]], ref.curves, atol=1e-6)

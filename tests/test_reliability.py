@@ -237,8 +237,8 @@ def test_nan_weights_warn_and_every_action_counts_as_non_finite(tmp_path, box_sc
 
 @pytest.fixture(scope="module")
 def small_task(box_scene):
-    return make_task("nbv_houses", num_envs=3, scenes=box_scene, sim={"res": 8, "obs_res": 8, "grid_res": 4},
-                     env={"max_episode_length": 4})
+    return make_task("nbv_houses", actions={"mode": "box"}, num_envs=3, scenes=box_scene,
+                     sim={"res": 8, "obs_res": 8, "grid_res": 4}, env={"max_episode_length": 4})
 
 
 _FLOAT32 = st.floats(width=32, allow_nan=True, allow_infinity=True)
@@ -261,3 +261,21 @@ def test_any_float32_action_keeps_observations_and_rewards_finite_and_counted(sm
     excess = np.clip(np.where(finite, np.abs(actions.astype(np.float64)) - 1, 0), 0, 3.0)
     np.testing.assert_allclose(env.action_excess.numpy(), (excess ** 2).sum(axis=1), rtol=1e-5)
 
+
+
+# --- checkpoints from before a setting existed ----------------------------------------------------------------------
+def test_a_checkpoint_from_before_the_orbit_frame_plays_and_resumes_in_the_box_frame(tmp_path):
+    """The orbit frame is the default now; a checkpoint whose task cfg has no ``actions.mode`` was trained in the box
+    frame, so it plays there, and resuming it under the orbit frame is refused with the setting to use."""
+    from gennbv_warp.checkpoint import compatibility_problems
+
+    def edit(data):
+        data["infos"]["task_cfg"]["actions"].pop("mode")
+
+    old = LearnedPolicy.from_checkpoint(shipped_with(tmp_path, "old.pt", edit))
+    assert old.task_cfg["actions"]["mode"] == "box"
+    assert LearnedPolicy.from_checkpoint(SHIPPED).task_cfg["actions"]["mode"] == "orbit"
+    orbit = {**old.infos, "task_cfg": {**old.task_cfg, "actions": {**old.task_cfg["actions"], "mode": "orbit"}}}
+    assert compatibility_problems(old.infos, orbit) == [
+        "actions.mode: checkpoint 'box' vs now 'orbit' (--set actions.mode=box)"]
+    assert compatibility_problems(old.infos, old.infos) == []

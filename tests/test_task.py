@@ -15,7 +15,8 @@ import trimesh
 from gennbv_warp.scenes import scene_from_trimesh
 from gennbv_warp.tasks import NBVTask, get_task_cfg, make_task, set_by_path
 
-SMALL = {"sim": {"res": 16, "obs_res": 16, "grid_res": 8}, "env": {"max_episode_length": 6}}
+# GenNBV's absolute box frame unless a test says otherwise (the task's default is the orbit frame)
+SMALL = {"sim": {"res": 16, "obs_res": 16, "grid_res": 8}, "env": {"max_episode_length": 6}, "actions": {"mode": "box"}}
 HIGH = (0.5, 0.0, 1.0, -0.5, 1.0)  # x = 4.7 m, z = 9.45 m above the boxes, 45 deg down towards -x: never collides
 
 

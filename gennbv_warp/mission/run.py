@@ -214,7 +214,9 @@ def planning_task(scene, frame: MeshFrame, cfg: MissionCfg, task_name: str | Non
     sim = get_task_cfg(name, task_cfg).sim
     guaranteed = math.sqrt(1.0 - float(sim.collision_substep) ** 2 / 4.0)
     radius = (cfg.min_standoff + clearance_step(cfg.min_standoff) / 2) * frame.box_per_meter / guaranteed
-    kw = {"cfg": task_cfg} if task_cfg is not None else {}
+    from gennbv_warp.evaluate import PLANNER_ACTIONS
+
+    kw = {"cfg": task_cfg} if task_cfg is not None else {"actions": dict(PLANNER_ACTIONS)}
     return make_task(name, num_envs=1, device=cfg.device, scenes=[scene], eval_views=cfg.views,
                      sim={"collision_radius": max(float(sim.collision_radius), radius)}, **kw)
 
