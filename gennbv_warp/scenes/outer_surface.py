@@ -39,8 +39,8 @@ def direction_stride(count: int) -> int:
 class OuterSurface:
     """``reject(points [P, 3], face_index [P]) -> [P] bool`` for ``sample_surface``: True where a sample of ``mesh``
     (scene frame, z-up, the ground at its lowest z) reaches outside in none of the directions. The Warp mesh is
-    built on the first call (on the GPU where there is one: about 6 s of CPU time a building), so that the object
-    pickles into a worker process before that."""
+    built on the first call, so that the object pickles into a worker process before that; the test runs on the GPU
+    where there is one (on one CPU core it takes 2-10 s for a building's samples)."""
 
     def __init__(self, mesh: trimesh.Trimesh, directions: int = OUTER_DIRECTIONS):
         v = np.asarray(mesh.vertices, np.float64)
@@ -62,9 +62,8 @@ class OuterSurface:
         """[P] bool: which of the samples ``points`` (on faces ``face_index``) reach outside."""
         import warp as wp
 
-        from ..kernels.visibility import sample_reaches_outside
-
         from ..cli import quiet_startup
+        from ..kernels.visibility import sample_reaches_outside
 
         quiet_startup()  # in a worker process, Warp is not initialised yet
         dev = "cuda:0" if wp.get_cuda_device_count() > 0 else "cpu"
