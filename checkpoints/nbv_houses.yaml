@@ -1,6 +1,14 @@
-# Config of checkpoints/nbv_houses.pt (run 7 in docs/training.md): run 6 (train.py at the defaults, 331 iterations on
-# one H100) fine-tuned by this run (--init_from run 6's policy, 338 iterations at learning rate 1e-4 on one H200).
+# Config of checkpoints/nbv_houses.pt: train.py from scratch on the mixture of the three training families, in the
+# orbit action frame with gamma 0.95, 4096 envs on one H100, in two calls of about 8.5 minutes (the second resumes
+# the first), picked on the validation splits (docs/training.md, "The mixture from scratch"):
+#   python train.py --task nbv_houses --num_envs 4096 --headless --max_minutes 8.6 \
+#     --scenes houses-train:0.4,structures-train:0.3,zeroad-train:0.3 --num_scenes 256 \
+#     --set actions.mode=orbit --set algorithm.gamma=0.95
+#   python train.py ... (the same) --resume --load_run -1 --max_minutes 8.6
+# 871 iterations, 85622784 env-steps, 17.4 minutes of training.
 task: nbv_houses
+iterations: 871
+env_steps: 85622784
 task_cfg:
   env:
     num_envs: 4096
@@ -13,6 +21,7 @@ task_cfg:
     fov_deg: 90.0
     far: 40.0
     obs_res: 64
+    color: gray
     num_frames: 2
     grid_res: 20
     grid_lo:
@@ -29,6 +38,7 @@ task_cfg:
     l_min: -100
     l_max: 100
     occ_threshold: 0.5
+    coverage_metric: occupancy
     integrate_misses: true
     integrate_res: 32
     integrate_max_block: 8
@@ -56,6 +66,10 @@ task_cfg:
     - 30.0
     ambient: 0.15
     use_graph: true
+    bvh_constructor: null
+    bvh_leaf_size: null
+    store_hits: false
+    store_occupancy_prob: true
   actions:
     pos_lo: null
     pos_hi: null
@@ -73,9 +87,23 @@ task_cfg:
     - 10
     - 7
     - 12
+    mode: orbit
+    orbit_step: 0.7853981633974483
+    orbit_gap:
+    - 1.0
+    - 8.0
+    orbit_height:
+    - 0.2
+    - 1.5
+    aim_span:
+    - 0.7853981633974483
+    - 0.7853981633974483
+    aim_height: 0.5
+    orbit_clearance: 1.0
   observations:
     use_grid: true
     use_frames: true
+    frames: gray
     use_poses: true
     pose_history: null
     grid_dtype: float32
@@ -107,67 +135,13 @@ task_cfg:
     promote_coverage: 0.9
     demote_coverage: 0.6
   scenes:
-    spec: houses-train
-    count: null
-runner_cfg:
-  num_steps_per_env: 24
-  max_iterations: 600
-  save_interval: 50
-  experiment_name: nbv_houses
-  run_name: main
-  logger: tensorboard
-  wandb_project: gennbv_warp
-  check_for_nan: true
-  torch_compile_mode: null
-  algorithm:
-    class_name: PPO
-    num_learning_epochs: 5
-    num_mini_batches: 4
-    clip_param: 0.2
-    gamma: 0.99
-    lam: 0.95
-    value_loss_coef: 1.0
-    entropy_coef: 0.005
-    learning_rate: 0.0001
-    max_grad_norm: 1.0
-    optimizer: adam
-    use_clipped_value_loss: true
-    schedule: fixed
-    desired_kl: 0.01
-    share_cnn_encoders: true
-    use_mixed_precision: true
-  policy:
-    class_name: gennbv_warp.policies.model:MultiSourceModel
-    hidden_dims:
-    - 256
-    - 256
-    activation: elu
-    embed_dim: 256
-    grid_channels:
-    - 16
-    - 32
-    frame_channels:
-    - 16
-    - 32
-    pose_hidden_dims:
-    - 256
-    grid_kernels:
-    - 2
-    - 2
-    frame_kernels:
-    - 4
-    - 2
-    channels_last: true
-    distribution: gaussian
-    bounded_mean: false
-    init_std: 0.5
-    std_type: log
-    std_max: null
+    spec: houses-train:0.4,structures-train:0.3,zeroad-train:0.3
+    count: 256
 train_cfg:
   num_steps_per_env: 24
   save_interval: 50
   experiment_name: nbv_houses
-  run_name: main
+  run_name: mix_orbit
   logger: tensorboard
   check_for_nan: true
   obs_groups:
@@ -185,11 +159,11 @@ train_cfg:
     num_learning_epochs: 5
     num_mini_batches: 4
     clip_param: 0.2
-    gamma: 0.99
+    gamma: 0.95
     lam: 0.95
     value_loss_coef: 1.0
     entropy_coef: 0.005
-    learning_rate: 0.0001
+    learning_rate: 0.0003
     max_grad_norm: 1.0
     optimizer: adam
     use_clipped_value_loss: true
@@ -247,34 +221,3 @@ train_cfg:
     - 2
     channels_last: true
   multi_gpu: null
-args:
-  task: nbv_houses
-  num_envs: 4096
-  max_iterations: 600
-  seed: 1
-  device: null
-  headless: true
-  resume: false
-  load_run: '-1'
-  checkpoint: -1
-  init_from: .devpack/b/init6.pt
-  critic_warmup: 5
-  experiment_name: null
-  run_name: main
-  log_root: /root/out/logs
-  logger: tensorboard
-  scenes: null
-  num_scenes: null
-  overrides:
-  - algorithm.learning_rate=1e-4
-  export: false
-  max_minutes: 6.2
-  verbose_log: false
-device: cuda:0
-world_size: 1
-resumed_from: null
-init_from: .devpack/b/init6.pt
-num_scenes: 512
-command: train.py --task nbv_houses --num_envs 4096 --max_iterations 600 --headless
-  --log_root /root/out/logs --run_name main --max_minutes 6.2 --init_from .devpack/b/init6.pt
-  --critic_warmup 5 --set algorithm.learning_rate=1e-4

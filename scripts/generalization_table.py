@@ -26,10 +26,12 @@ POLICIES = {  # JSON stem -> label; the learned policy and the oracle last
     "orbit": "orbit",
     "info_gain": "info gain, occlusion-aware",
     "info_gain_unobserved": "info gain, unobserved",
-    "nbv_houses": "learned (`checkpoints/nbv_houses.pt`)",
+    "houses_only": "learned on houses only (runs 6 + 7, shipped before)",
+    "nbv_houses": "learned (`checkpoints/nbv_houses.pt`, the mixture)",
     "greedy": "greedy (oracle: uses the ground truth)",
 }
 LEARNED, ORACLE = "nbv_houses", "greedy"
+OTHER_LEARNED = ("houses_only",)  # learned policies that are not the shipped one: never a "non-learned" planner
 
 
 def load(family: str) -> dict[str, dict]:
@@ -71,7 +73,7 @@ def margins(scan: bool = True) -> str:
         d = load(f)
         if LEARNED not in d:
             continue
-        planners = {k: v["mean"][auc] for k, v in d.items() if k not in (LEARNED, ORACLE)}
+        planners = {k: v["mean"][auc] for k, v in d.items() if k not in (LEARNED, ORACLE, *OTHER_LEARNED)}
         best = max(planners, key=planners.get)
         ours = d[LEARNED]["mean"][auc]
         gap = f"{100 * (ours - d[ORACLE]['mean'][auc]):+.2f}" if ORACLE in d else "–"

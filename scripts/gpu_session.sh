@@ -3,7 +3,7 @@
 # Run on a CUDA machine where warp-lang imports (README, "Running on a CUDA machine"). Usage:
 #   bash scripts/gpu_session.sh OUT_DIR bench|train|ablate|rgb|mix|main|ttq [ITERATIONS] [train.py args...]
 # bench: the README's configs, grey and RGB; ablate: one observation source each; rgb: RGB frames only (Scan-RL's
-# representation); mix: from scratch on the mixture of the three training families in the orbit action frame;
+# representation); mix: from scratch on the mixture of the three training families (the shipped policy's run);
 # ttq: quality against wall-clock minutes (python -m gennbv_warp.quality_curve).
 # Training runs keep their last checkpoint as OUT_DIR/policy_<name>.pt (policy only, ~8.5 MB) and up to KEEP (4)
 # earlier 50-iteration snapshots as policy_<name>_<it>.pt (SNAPSHOTS="150 300": exactly those iterations instead).
@@ -50,8 +50,7 @@ case $what in
     ;;
   rgb) train rgb_frames_only --set observations.use_grid=false --set observations.use_poses=false \
          --set observations.frames=rgb "$@" ;;
-  mix) train mix_orbit --scenes houses-train:0.4,structures-train:0.3,zeroad-train:0.3 --num_scenes 256 \
-         --set actions.mode=orbit --set algorithm.gamma=0.95 "$@" ;;
+  mix) train mix --scenes houses-train:0.4,structures-train:0.3,zeroad-train:0.3 --num_scenes 256 "$@" ;;
   main) train main "$@" ;;
   ttq)  # time to quality: the defaults with a snapshot every 25 iterations, each scored on houses-val
     train ttq --set save_interval=25 "$@"
