@@ -110,3 +110,20 @@ def test_file_ground_truth_leaves_out_a_hidden_body(tmp_path, monkeypatch, outer
     else:
         assert in_core.mean() == pytest.approx(core_share, abs=0.03)
         assert "hidden_surface_share" not in sc.meta
+
+
+def test_scenes_info_reports_the_hidden_share(tmp_path, monkeypatch, capsys):
+    import json
+
+    from gennbv_warp.scenes.__main__ import main
+
+    monkeypatch.setenv("GENNBV_CACHE", str(tmp_path / "cache"))
+    shell, core = box((4, 4, 3), (0, 0, 1.5)), box((1.5, 1.5, 1.5), (0, 0, 1.2))
+    trimesh.util.concatenate([shell, core]).export(tmp_path / "hidden.ply")
+    assert main(["info", str(tmp_path / "hidden.ply"), "--samples", "3000", "--json"]) == 0
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert row["hidden_surface_share"] == pytest.approx(core.area / (core.area + shell.area - 16), abs=0.04)
+    assert main(["info", str(tmp_path / "hidden.ply"), "--samples", "3000"]) == 0
+    assert f"{100 * row['hidden_surface_share']:.0f}%" in capsys.readouterr().out.splitlines()[1]
+    assert main(["info", "houses-test", "-n", "1", "--samples", "1500", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["hidden_surface_share"] is None  # procedural: no outer-surface test

@@ -102,7 +102,8 @@ def _info(scenes: list, args) -> None:
             "size_m": [round(float(e), 2) for e in ext],
             "raw_size_m": s.meta.get("raw_size_m") or s.meta.get("raw_size"),
             "samples": len(s.surface_points), "fine_voxels": len(s.fine_voxels), "fine_voxel_m": s.fine_voxel_size,
-            "grid_voxels": grid, "kind": _describe(s.meta), "source": s.source,
+            "grid_voxels": grid, "hidden_surface_share": s.meta.get("hidden_surface_share"),
+            "kind": _describe(s.meta), "source": s.source,
         })
     if args.json:
         for r in rows:
@@ -110,11 +111,12 @@ def _info(scenes: list, args) -> None:
         return
     w = max(len(r["name"]) for r in rows)
     print(f"{'name':<{w}}  {'tris':>6}  {'size x*y*z (m)':>17}  {'raw (m)':>17}  {'samples':>8}  "
-          f"{'fine vox':>8}  {f'grid {args.grid_res}^3':>9}  kind")
+          f"{'fine vox':>8}  {f'grid {args.grid_res}^3':>9}  {'hidden':>6}  kind")
     for r in rows:
         raw = "x".join(f"{e:.1f}" for e in r["raw_size_m"]) if r["raw_size_m"] else "-"
+        hidden = "-" if r["hidden_surface_share"] is None else f"{100 * r['hidden_surface_share']:.0f}%"
         print(f"{r['name']:<{w}}  {r['triangles']:>6}  {'x'.join(f'{e:.1f}' for e in r['size_m']):>17}  {raw:>17}  "
-              f"{r['samples']:>8}  {r['fine_voxels']:>8}  {r['grid_voxels']:>9}  {r['kind']}")
+              f"{r['samples']:>8}  {r['fine_voxels']:>8}  {r['grid_voxels']:>9}  {hidden:>6}  {r['kind']}")
     tris = np.array([r["triangles"] for r in rows])
     print(f"{len(rows)} scenes: {tris.sum()} triangles (mean {tris.mean():.0f}), fine voxels of "
           f"{rows[0]['fine_voxel_m']} m, grid over {box[0]:g}x{box[1]:g}x{box[2]:g} m at {args.grid_res}^3")
