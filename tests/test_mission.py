@@ -336,6 +336,27 @@ def test_learned_policy_keeps_its_order(building, tmp_path):
                "--order", "shortest") == 2
 
 
+def test_a_standoff_that_crowds_the_box_fits_the_building_smaller(building, tmp_path):
+    """At 3 m around a 40 m building the sphere must be 1.23 box metres, where the policy trained with 0.5: the box's
+    edge would come within the sphere of the walls. The building is fitted smaller until the gap between its walls
+    and the action box's edge is the one of training, and the learned policy flies every view without a rejection."""
+    from gennbv_warp.mission.run import MissionCfg, planning_scene, planning_task, standoff_radius
+    from gennbv_warp.policies.learned import LearnedPolicy
+
+    cfg = MissionCfg(mesh=building, out=str(tmp_path), geo_origin=ORIGIN, min_standoff=STANDOFF, meters_per_unit=0.01)
+    policy = LearnedPolicy.from_checkpoint("checkpoints/nbv_houses.pt")
+    scene, frame, _ = planning_scene(cfg, policy.task_name, policy.task_cfg)
+    env = planning_task(scene, frame, cfg, policy.task_name, policy.task_cfg)
+    sim, own = env.sim.cfg, 0.5
+    assert frame.box_per_meter < 15.0 / 40.0
+    radius = standoff_radius(cfg, frame, sim)
+    assert sim.collision_radius == pytest.approx(radius) and radius > own
+    x_gap = sim.pose_hi[0] - scene.vertices[:, 0].max() - radius  # x is the building's longest side
+    assert x_gap == pytest.approx(sim.pose_hi[0] - 7.5 - own, abs=1e-3)
+    assert run(building, tmp_path, "--checkpoint", "checkpoints/nbv_houses.pt", "--views", "12") == 0
+    assert read_views(tmp_path)[1]["rejected_views_dropped"] == 0
+
+
 def test_bad_inputs_exit_2(building, tmp_path, capsys):
     assert main([str(tmp_path / "none.glb"), "--policy", "random", "--geo_origin", "1,2,3", "--out",
                  str(tmp_path)]) == 2

@@ -204,21 +204,59 @@ def flight_path(views: np.ndarray, launch: np.ndarray, transit: float, standoff:
     return np.concatenate([[low, up, first], views, [last, up, low]])
 
 
+def standoff_radius(cfg: MissionCfg, frame: MeshFrame, sim) -> float:
+    """The collision radius in box metres that keeps ``--min_standoff`` at ``frame``'s scale: the standoff over the
+    simulator's guaranteed 0.968 of the radius, plus half a clearance sample."""
+    guaranteed = math.sqrt(1.0 - float(sim.collision_substep) ** 2 / 4.0)
+    return (cfg.min_standoff + clearance_step(cfg.min_standoff) / 2) * frame.box_per_meter / guaranteed
+
+
+def planning_scene(cfg: MissionCfg, task_name: str | None, task_cfg):
+    """(scene, frame, z-up file mesh) of the building as the policy plans it. The loader's fit puts it in the box, and
+    the standoff may need a collision sphere larger than the policy's own (a large building, a wide standoff). The
+    building is then fitted smaller, by as much as keeps the room it had in training between its walls and the
+    action box's edge (which stands the sphere's radius inside the pose box): the box's wall gap less the radius."""
+    from gennbv_warp.scenes import DEFAULT_FIT, load_scenes
+    from gennbv_warp.tasks import get_task_cfg
+
+    sim = get_task_cfg(task_name or "nbv_houses", task_cfg).sim
+    scene = load_scenes(cfg.mesh, count=1, up=cfg.up, progress=False)[0]
+    frame, zmesh = mesh_frame(cfg.mesh, scene, cfg.up, cfg.meters_per_unit, cfg.heading_deg)
+    own, needed = float(sim.collision_radius), standoff_radius(cfg, frame, sim)
+    if needed > own:
+        # reach of the fitted building from the box's centre per axis (half the footprint, the whole height); at
+        # scale k the gap to the pose box's edge is pose - k * reach and the sphere's radius k * needed
+        reach = np.array([DEFAULT_FIT[0] / 2, DEFAULT_FIT[1] / 2, DEFAULT_FIT[2]])
+        shrink = float(np.min((reach + own) / (reach + needed)))
+        scene = load_scenes(cfg.mesh, count=1, fit=tuple(shrink * f for f in DEFAULT_FIT), up=cfg.up,
+                            progress=False)[0]
+        frame, zmesh = mesh_frame(cfg.mesh, scene, cfg.up, cfg.meters_per_unit, cfg.heading_deg)
+    return scene, frame, zmesh
+
+
 def planning_task(scene, frame: MeshFrame, cfg: MissionCfg, task_name: str | None, task_cfg):
     """The one-env evaluation task the policy plans in. Its collision sphere is at least the standoff in box metres
-    (over the simulator's guaranteed 0.968 of the radius, plus half a clearance sample), so that the baselines'
-    views and moves, which test the simulator's own rule, and the learned policy's accepted moves keep it."""
+    (``standoff_radius``), so that the baselines' views and moves, which test the simulator's own rule, and the
+    learned policy's accepted moves keep it. A policy in the orbit frame keeps the margins it was trained with: its
+    distance gap and roof clearance grow by as much as the sphere (``orbit_margins``)."""
+    from gennbv_warp.evaluate import PLANNER_ACTIONS
     from gennbv_warp.tasks import get_task_cfg, make_task
 
     name = task_name or "nbv_houses"
-    sim = get_task_cfg(name, task_cfg).sim
-    guaranteed = math.sqrt(1.0 - float(sim.collision_substep) ** 2 / 4.0)
-    radius = (cfg.min_standoff + clearance_step(cfg.min_standoff) / 2) * frame.box_per_meter / guaranteed
-    from gennbv_warp.evaluate import PLANNER_ACTIONS
-
+    trained = get_task_cfg(name, task_cfg)
+    radius = max(float(trained.sim.collision_radius), standoff_radius(cfg, frame, trained.sim))
     kw = {"cfg": task_cfg} if task_cfg is not None else {"actions": dict(PLANNER_ACTIONS)}
+    if task_cfg is not None and trained.actions.mode == "orbit":
+        kw["actions"] = orbit_margins(trained.actions, radius - float(trained.sim.collision_radius))
     return make_task(name, num_envs=1, device=cfg.device, scenes=[scene], eval_views=cfg.views,
-                     sim={"collision_radius": max(float(sim.collision_radius), radius)}, **kw)
+                     sim={"collision_radius": radius}, **kw)
+
+
+def orbit_margins(actions, grown: float) -> dict:
+    """Orbit-frame overrides for a collision sphere ``grown`` box metres larger than in training: the distance gap
+    and the roof clearance grow by as much."""
+    g_lo, g_hi = (float(v) for v in actions.orbit_gap)
+    return {"orbit_gap": (g_lo + grown, g_hi + grown), "orbit_clearance": float(actions.orbit_clearance) + grown}
 
 
 def clearance_step(standoff: float) -> float:
@@ -242,13 +280,11 @@ def choose_order(cfg: MissionCfg, policy_name: str) -> str:
 def plan_mission(cfg: MissionCfg) -> Mission:
     """Plan, map, order, render and check one mission (no files written; see :func:`write_mission`)."""
     from gennbv_warp.evaluate import seed_everything
-    from gennbv_warp.scenes import load_scenes
 
     _check_cfg(cfg)
     seed_everything(cfg.seed)
-    scene = load_scenes(cfg.mesh, count=1, up=cfg.up, progress=False)[0]
-    frame, zmesh = mesh_frame(cfg.mesh, scene, cfg.up, cfg.meters_per_unit, cfg.heading_deg)
     policy, task_name, task_cfg = _policy(cfg)
+    scene, frame, zmesh = planning_scene(cfg, task_name, task_cfg)
     order = choose_order(cfg, policy.name)
     env = planning_task(scene, frame, cfg, task_name, task_cfg)
     world, dropped = plan_views(env, policy, cfg.views, cfg.progress)
