@@ -1,5 +1,5 @@
 # Config of checkpoints/nbv_houses.pt: train.py from scratch on the mixture of the three training families, in the
-# orbit action frame with gamma 0.95, 4096 envs on one H100, in two calls of about 8.5 minutes (the second resumes
+# orbit action frame with gamma 0.95, 4096 envs on one H100, in two runs of about 8.5 minutes (the second resumes
 # the first), picked on the validation splits (docs/training.md, "The mixture from scratch"):
 #   python train.py --task nbv_houses --num_envs 4096 --headless --max_minutes 8.6 \
 #     --scenes houses-train:0.4,structures-train:0.3,zeroad-train:0.3 --num_scenes 256 \
