@@ -94,16 +94,21 @@ def test_inner_box_is_hidden_and_the_ground_blocks_a_low_plate():
     assert list(OuterSurface(mesh).reaches_outside(pts, fi)) == [True, False]
 
 
+def hidden_core_file(folder) -> tuple:
+    """A closed 4 x 4 x 3 m shell with a 1.5 m cube hidden inside, written to ``folder / "hidden.ply"``: (path, the
+    cube's share of the sampled surface; the shell's base is never sampled)."""
+    shell, core = box((4, 4, 3), (0, 0, 1.5)), box((1.5, 1.5, 1.5), (0, 0, 1.2))
+    trimesh.util.concatenate([shell, core]).export(folder / "hidden.ply")
+    return folder / "hidden.ply", core.area / (core.area + shell.area - 16)
+
+
 @pytest.mark.parametrize("outer", [True, False])
 def test_file_ground_truth_leaves_out_a_hidden_body(tmp_path, monkeypatch, outer):
     monkeypatch.setenv("GENNBV_CACHE", str(tmp_path / "cache"))
-    shell, core = box((4, 4, 3), (0, 0, 1.5)), box((1.5, 1.5, 1.5), (0, 0, 1.2))
-    trimesh.util.concatenate([shell, core]).export(tmp_path / "hidden.ply")
-    (sc,) = load_scenes(tmp_path / "hidden.ply", fit=None, up="z", num_samples=4000, progress=False,
-                        outer_surface=outer)
+    path, core_share = hidden_core_file(tmp_path)
+    (sc,) = load_scenes(path, fit=None, up="z", num_samples=4000, progress=False, outer_surface=outer)
     p = sc.surface_points
     in_core = np.all(np.abs(p - np.array([0, 0, 1.2])) < 0.76, axis=1)
-    core_share = core.area / (core.area + shell.area - 16)  # the shell's base is never sampled
     if outer:
         assert not in_core.any()
         assert sc.meta["hidden_surface_share"] == pytest.approx(core_share, abs=0.03)
@@ -118,12 +123,11 @@ def test_scenes_info_reports_the_hidden_share(tmp_path, monkeypatch, capsys):
     from gennbv_warp.scenes.__main__ import main
 
     monkeypatch.setenv("GENNBV_CACHE", str(tmp_path / "cache"))
-    shell, core = box((4, 4, 3), (0, 0, 1.5)), box((1.5, 1.5, 1.5), (0, 0, 1.2))
-    trimesh.util.concatenate([shell, core]).export(tmp_path / "hidden.ply")
-    assert main(["info", str(tmp_path / "hidden.ply"), "--samples", "3000", "--json"]) == 0
+    path, core_share = hidden_core_file(tmp_path)
+    assert main(["info", str(path), "--samples", "3000", "--json"]) == 0
     row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert row["hidden_surface_share"] == pytest.approx(core.area / (core.area + shell.area - 16), abs=0.04)
-    assert main(["info", str(tmp_path / "hidden.ply"), "--samples", "3000"]) == 0
+    assert row["hidden_surface_share"] == pytest.approx(core_share, abs=0.04)
+    assert main(["info", str(path), "--samples", "3000"]) == 0
     assert f"{100 * row['hidden_surface_share']:.0f}%" in capsys.readouterr().out.splitlines()[1]
     assert main(["info", "houses-test", "-n", "1", "--samples", "1500", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["hidden_surface_share"] is None  # procedural: no outer-surface test
