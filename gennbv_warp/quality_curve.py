@@ -4,11 +4,13 @@ test split.
 
     python -m gennbv_warp.quality_curve RUN_DIR [--scenes houses-val] [--views 30] [--test houses-test]
                                         [--out OUT_DIR] [--device cpu] [--num_scenes N]
+    python -m gennbv_warp.quality_curve --compare LABEL=quality.json [--compare ...] --out OUT_DIR
 
 Writes ``OUT_DIR/quality.json`` (a row per snapshot: iterations, env-steps, minutes, the validation metrics; the test
 result of the picked snapshot) and ``OUT_DIR/quality.png`` (scanned and occupancy Mean AUC and FCR against minutes,
 the paper's 91.19 / 98.26 % dashed). Snapshots are the run's ``model_<iterations>.pt`` (``save_interval``); a
-checkpoint written without a wall-clock time (before it was recorded) is placed by iterations only.
+checkpoint written without a wall-clock time (before it was recorded) is placed by iterations only. ``--compare``
+draws several runs' ``quality.json`` curves in one figure (``OUT_DIR/compare.png``), e.g. two settings' runs.
 """
 
 from __future__ import annotations
@@ -57,20 +59,23 @@ def quality_rows(snapshots: Sequence[tuple[int, str]], scenes, views: int, devic
     return rows
 
 
-def plot_quality(rows: Sequence[dict], path: str, title: str) -> None:
-    """Mean AUC and FCR (scanned solid, occupancy dotted) against minutes, or iterations where a row has none."""
+def plot_quality(runs: dict[str, Sequence[dict]], path: str, title: str) -> None:
+    """Mean AUC and FCR against minutes (iterations where a row has none), one line per run: the scanned CR solid,
+    and for a single run its occupancy CR dotted too."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    timed = all(r["minutes"] is not None for r in rows)
-    x = [r["minutes"] if timed else r["iterations"] for r in rows]
+    timed = all(r["minutes"] is not None for rows in runs.values() for r in rows)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4), dpi=120)
     for ax, (scan, occ, target, name) in zip(axes, (("scan_auc", "auc", PAPER_AUC, "Mean AUC"),
                                                      ("scan_final_coverage", "final_coverage", PAPER_FCR, "FCR"))):
-        ax.plot(x, [100 * r[scan] for r in rows], marker="o", label=f"{name}, scanned CR")
-        ax.plot(x, [100 * r[occ] for r in rows], marker=".", linestyle=":", label=f"{name}, occupancy CR")
+        for label, rows in runs.items():
+            x = [r["minutes"] if timed else r["iterations"] for r in rows]
+            ax.plot(x, [100 * r[scan] for r in rows], marker="o", markersize=3, label=f"{label}, scanned CR")
+            if len(runs) == 1:
+                ax.plot(x, [100 * r[occ] for r in rows], marker=".", linestyle=":", label=f"{label}, occupancy CR")
         ax.axhline(target, color="grey", linestyle="--", linewidth=1, label=f"GenNBV (paper) {target}")
         ax.set_xlabel("wall-clock minutes since train.py started" if timed else "iterations")
         ax.set_ylabel(f"{name} (%)")
@@ -83,14 +88,31 @@ def plot_quality(rows: Sequence[dict], path: str, title: str) -> None:
     plt.close(fig)
 
 
+def load_compared(items: Sequence[str]) -> dict[str, dict]:
+    """``LABEL=quality.json`` items -> {label: the report}; ``CheckpointError`` naming a bad item."""
+    reports = {}
+    for item in items:
+        label, sep, path = item.partition("=")
+        if not sep or not label or not path:
+            raise CheckpointError(f"--compare {item}: expected LABEL=PATH/quality.json")
+        try:
+            with open(path) as f:
+                report = json.load(f)
+            report["rows"], report["scenes"], report["views"]  # noqa: B018 (the keys the plot needs)
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            raise CheckpointError(f"--compare {item}: not a quality_curve quality.json ({err!r})") from err
+        reports[label] = report
+    return reports
+
+
 def main(argv: Sequence[str] | None = None) -> dict:
-    from gennbv_warp.cli import HelpFormatter, quiet_startup, require_at_least
+    from gennbv_warp.cli import HelpFormatter, UsageError, quiet_startup, require_at_least
     from gennbv_warp.evaluate import seed_everything
     from gennbv_warp.scenes import load_scenes
 
     p = argparse.ArgumentParser(prog="python -m gennbv_warp.quality_curve", description=__doc__.split("\n\n")[0],
                                 formatter_class=HelpFormatter)
-    p.add_argument("run_dir", help="a train.py run folder (its model_<it>.pt snapshots)")
+    p.add_argument("run_dir", nargs="?", help="a train.py run folder (its model_<it>.pt snapshots)")
     p.add_argument("--scenes", default="houses-val", help="the split (or mesh folder) every snapshot is scored on")
     p.add_argument("--num_scenes", type=int, default=None, help="the first N scenes of --scenes (default: all)")
     p.add_argument("--views", type=int, default=30)
@@ -98,8 +120,22 @@ def main(argv: Sequence[str] | None = None) -> dict:
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="output folder (default: RUN_DIR/quality)")
+    p.add_argument("--compare", action="append", metavar="LABEL=JSON",
+                   help="instead of scoring a run: plot the scanned curves of these runs' quality.json files in one "
+                        "figure, OUT/compare.png (repeat the option, one a run)")
     args = p.parse_args(argv)
     require_at_least(args, 1, "views", "num_scenes")
+    if args.compare:
+        if args.run_dir or not args.out:
+            raise UsageError("--compare plots quality.json files: give --out OUT_DIR and no RUN_DIR")
+        path = os.path.join(args.out, "compare.png")
+        reports = load_compared(args.compare)
+        scored_on = sorted({f"{r['scenes']}, {r['views']} views" for r in reports.values()})
+        plot_quality({label: r["rows"] for label, r in reports.items()}, path, " / ".join(scored_on))
+        print(f"wrote {path}")
+        return {"compare": path}
+    if not args.run_dir:
+        raise UsageError("give a RUN_DIR (a train.py run folder), or --compare LABEL=JSON ... --out OUT_DIR")
     quiet_startup()
     seed_everything(args.seed)
     snapshots = run_snapshots(args.run_dir)
@@ -114,8 +150,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "quality.json"), "w") as f:
         json.dump(report, f, indent=1)
-    plot_quality(rows, os.path.join(out, "quality.png"), f"{os.path.basename(os.path.normpath(args.run_dir))}, "
-                 f"{args.scenes}, {args.views} views")
+    run_name = os.path.basename(os.path.normpath(args.run_dir))
+    plot_quality({run_name: rows}, os.path.join(out, "quality.png"), f"{run_name}, {args.scenes}, {args.views} views")
     print(format_report(report))
     if any(r["minutes"] is None for r in rows):
         print("note: some snapshots record no wall-clock time (written before it was recorded): plotted by iterations")

@@ -9,6 +9,7 @@ import pytest
 
 from gennbv_warp import quality_curve
 from gennbv_warp.checkpoint import CheckpointError
+from gennbv_warp.cli import UsageError
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import play  # noqa: E402
@@ -50,3 +51,22 @@ def test_errors(tmp_path):
         quality_curve.run_snapshots(str(tmp_path / "missing"))
     with pytest.raises(CheckpointError, match="no model_<it>.pt"):
         quality_curve.run_snapshots(str(tmp_path))
+
+
+def test_compare_plots_several_runs_and_names_a_bad_item(run, tmp_path):
+    first = quality_curve.main([run, *VAL, "--out", str(tmp_path / "a")])
+    out = str(tmp_path / "cmp")
+    done = quality_curve.main(["--compare", f"5x4={tmp_path}/a/quality.json", "--compare",
+                               f"2x2={tmp_path}/a/quality.json", "--out", out])
+    assert done["compare"] == os.path.join(out, "compare.png") and os.path.getsize(done["compare"]) > 10_000
+    assert quality_curve.load_compared([f"x={tmp_path}/a/quality.json"])["x"]["rows"] == json.loads(
+        json.dumps(first["rows"]))
+    with pytest.raises(CheckpointError, match=r"--compare nolabel\.json: expected LABEL=PATH"):
+        quality_curve.load_compared(["nolabel.json"])
+    with pytest.raises(CheckpointError, match=r"--compare y=.*missing.json: not a quality_curve quality.json"):
+        quality_curve.load_compared([f"y={tmp_path}/missing.json"])
+    for argv in (["--compare", "x=a.json"], [run, "--compare", "x=a.json", "--out", out]):
+        with pytest.raises(UsageError, match="--compare plots quality.json files"):
+            quality_curve.main(argv)
+    with pytest.raises(UsageError, match="give a RUN_DIR"):
+        quality_curve.main([])
