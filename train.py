@@ -44,10 +44,14 @@ from gennbv_warp.tasks.runner import NBVOnPolicyRunner
 
 # The CPU quickstart: a run of a few minutes on 2 cores that visibly learns (docs/training.md, "The CPU quickstart"):
 # 30-view episodes (the evaluation's), a 32² camera and an fp32 update (a CPU without bf16 units has no fast bf16
-# kernels). ``settings`` are --set items applied before the command's own (which win); CUDA keeps the task's config.
+# kernels). ``settings`` are --set items applied before the command's own (which win).
 CPU_DEFAULTS = {"num_envs": 16, "max_iterations": 150, "num_scenes": 16,
                 "settings": ("env.max_episode_length=30", "sim.res=32", "algorithm.use_mixed_precision=false")}
-CUDA_DEFAULTS = {"num_envs": 4096, "max_iterations": 1500, "num_scenes": None, "settings": ()}
+# CUDA: a PPO update of 2 epochs x 2 mini-batches over the 98 k-sample rollout (the task's 5 x 4 takes 2.7 x as long):
+# with samples this cheap, the shorter update reaches a given quality sooner in wall-clock time (docs/performance.md,
+# T13). The CPU's 384-sample rollouts keep 5 x 4, which learns more from each sample (docs/training.md).
+CUDA_DEFAULTS = {"num_envs": 4096, "max_iterations": 1500, "num_scenes": None,
+                 "settings": ("algorithm.num_learning_epochs=2", "algorithm.num_mini_batches=2")}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -129,8 +133,12 @@ def configure(args: argparse.Namespace, defaults: dict, rank: int, say) -> tuple
     if defaults is CPU_DEFAULTS:
         say(f"Running on CPU: {CPU_DEFAULTS['num_envs']} envs, {CPU_DEFAULTS['max_iterations']} iterations, "
             f"{CPU_DEFAULTS['num_scenes']} houses and --set {' '.join(CPU_DEFAULTS['settings'])} by default "
-            f"({CUDA_DEFAULTS['num_envs']} envs, {CUDA_DEFAULTS['max_iterations']} iterations and the task's config "
-            "on CUDA); --num_envs, --max_iterations, --num_scenes and --set override them.")
+            f"({CUDA_DEFAULTS['num_envs']} envs, {CUDA_DEFAULTS['max_iterations']} iterations and "
+            f"--set {' '.join(CUDA_DEFAULTS['settings'])} on CUDA); --num_envs, --max_iterations, --num_scenes and "
+            "--set override them.")
+    else:
+        say(f"On CUDA: --set {' '.join(defaults['settings'])} by default (a short PPO update of the large rollout; "
+            "the CPU keeps the task's 5 x 4); --set overrides them.")
     if args.scenes:
         task_cfg.scenes.spec = args.scenes
     if args.num_scenes is not None:

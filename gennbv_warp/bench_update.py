@@ -16,9 +16,11 @@ Variants (``VARIANTS``; each sets every option it times):
 - ``shared`` (shared encoders), ``bf16`` (mixed precision), ``bf16_cl``, ``bf16_shared``, ``bf16_shared_half``
   (grid stored as float16), ``cl`` (bf16 + shared + channels-last);
 - ``grid_k2`` / ``patch``: kernel = stride convolutions for the grid / grid and frames (bf16 + shared),
-  ``patch_half``, ``patch_cl`` (train.py's defaults on CUDA); ``tanh`` / ``beta``: ``patch_cl`` with the
-  tanh-bounded Gaussian mean / the Beta distribution (every other variant: the unbounded Gaussian);
-- ``compile`` / ``patch_compile``: + ``torch.compile``; ``patch_cl_compile``: train.py's defaults + ``torch.compile``.
+  ``patch_half``, ``patch_cl`` (train.py's network on CUDA, with the task's update of 5 epochs x 4 mini-batches, as
+  every variant but the next); ``patch_cl_2x2``: train.py's defaults on CUDA (2 epochs x 2 mini-batches);
+  ``tanh`` / ``beta``: ``patch_cl`` with the tanh-bounded Gaussian mean / the Beta distribution (every other
+  variant: the unbounded Gaussian);
+- ``compile`` / ``patch_compile``: + ``torch.compile``; ``patch_cl_compile``: ``patch_cl`` + ``torch.compile``.
 
 ``--profile V`` prints V's top CUDA kernels in one update. Compare the rows of one run only: they share the card
 and the process.
@@ -41,7 +43,8 @@ from gennbv_warp.tasks.config import RunnerCfg, set_by_path
 # every variant states each setting it times (the defaults of RunnerCfg may change)
 _BASE = {"algorithm.use_mixed_precision": False, "algorithm.share_cnn_encoders": False,
          "policy.distribution": "gaussian", "policy.bounded_mean": False, "policy.channels_last": False,
-         "policy.grid_kernels": [3, 3], "policy.frame_kernels": [8, 4]}
+         "policy.grid_kernels": [3, 3], "policy.frame_kernels": [8, 4],
+         "algorithm.num_learning_epochs": 5, "algorithm.num_mini_batches": 4}
 _MP_SHARED = {**_BASE, "algorithm.use_mixed_precision": True, "algorithm.share_cnn_encoders": True}
 _PATCH = {"policy.grid_kernels": [2, 2], "policy.frame_kernels": [4, 2]}
 _CL = {"policy.channels_last": True}
@@ -59,6 +62,9 @@ VARIANTS = {
     "patch": (True, {**_MP_SHARED, **_PATCH}, torch.float32, None),
     "patch_half": (True, {**_MP_SHARED, **_PATCH}, torch.float16, None),
     "patch_cl": (True, {**_MP_SHARED, **_PATCH, **_CL}, torch.float32, None),
+    # train.py's update on CUDA (CUDA_DEFAULTS): 2 epochs x 2 mini-batches
+    "patch_cl_2x2": (True, {**_MP_SHARED, **_PATCH, **_CL, "algorithm.num_learning_epochs": 2,
+                            "algorithm.num_mini_batches": 2}, torch.float32, None),
     "cl": (True, {**_MP_SHARED, **_CL}, torch.float32, None),
     "tanh": (True, {**_MP_SHARED, **_PATCH, **_CL, "policy.bounded_mean": True}, torch.float32, None),
     "beta": (True, {**_MP_SHARED, **_PATCH, **_CL, "policy.distribution": "beta"}, torch.float32, None),

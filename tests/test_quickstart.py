@@ -43,7 +43,7 @@ def test_cpu_defaults_are_what_the_readme_says():
         assert setting in lines[0]
 
 
-def test_command_line_overrides_the_cpu_defaults_and_cuda_keeps_the_task_config():
+def test_command_line_overrides_the_cpu_defaults_and_cuda_changes_only_the_update():
     task_cfg, runner_cfg, _ = configure_cpu("--num_envs", "4", "--max_iterations", "3", "--num_scenes", "2",
                                             "--set", "env.max_episode_length=7", "--set", "sim.res=24")
     assert (task_cfg.env.num_envs, runner_cfg.max_iterations, task_cfg.scenes.count) == (4, 3, 2)
@@ -52,5 +52,10 @@ def test_command_line_overrides_the_cpu_defaults_and_cuda_keeps_the_task_config(
     lines = []
     cuda_cfg, cuda_runner = train.configure(args, train.CUDA_DEFAULTS, 0, lines.append)
     fresh = train.get_task_cfg("nbv_houses")
-    assert lines == [] and cuda_runner.max_iterations == 1500 and cuda_cfg.env.num_envs == 4096
+    assert len(lines) == 1 and lines[0].startswith("On CUDA:")
+    assert cuda_runner.max_iterations == 1500 and cuda_cfg.env.num_envs == 4096
+    # the short PPO update of the large rollout is CUDA's alone; the CPU keeps the task's
+    assert (cuda_runner.algorithm.num_learning_epochs, cuda_runner.algorithm.num_mini_batches) == (2, 2)
+    assert (runner_cfg.algorithm.num_learning_epochs, runner_cfg.algorithm.num_mini_batches) == (
+        train.RunnerCfg().algorithm.num_learning_epochs, train.RunnerCfg().algorithm.num_mini_batches)
     assert (cuda_cfg.env.max_episode_length, cuda_cfg.sim.res) == (fresh.env.max_episode_length, fresh.sim.res)
