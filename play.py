@@ -71,7 +71,7 @@ def main(argv=None) -> dict:
     quiet_startup()
 
     from gennbv_warp.evaluate import (build_eval_task, evaluate, format_table, load_curves, plot_curves,
-                                      seed_everything, write_json)
+                                      planner_frame, seed_everything, write_json)
     from gennbv_warp.policies import cli_policy
     from gennbv_warp.scenes import load_scenes
 
@@ -90,7 +90,7 @@ def main(argv=None) -> dict:
 
     scenes = load_scenes(args.scenes, count=args.num_scenes, up=args.up)
     env = build_eval_task(scenes, args.views, args.episodes, task, args.device, task_cfg=task_cfg,
-                          res=None if args.checkpoint else args.res)
+                          res=None if args.checkpoint else args.res, frame=planner_frame(policy) or "box")
     recorder = None
     if args.serve:
         if args.spawn:

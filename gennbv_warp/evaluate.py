@@ -143,9 +143,10 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
         accuracy_voxel: voxel edge (metres) of the scanned cloud for the accuracy.
     """
     sim = env.sim
-    if getattr(env, "orbit", False) and getattr(policy, "name", "") != "learned":
-        raise ValueError(f"policy {policy.name}: a planner's poses are not all moves of the orbit action frame "
-                         "(actions.mode='orbit'); evaluate it on a task with actions.mode='box'")
+    frame = planner_frame(policy)
+    if frame is not None and getattr(env, "orbit", False) != (frame == "orbit"):
+        raise ValueError(f"policy {policy.name}: its poses are moves of the {frame} action frame; evaluate it on a "
+                         f"task with actions.mode={frame!r}")
     views = int(views or env.cfg.env.eval_views)
     scenes = list(sim.scenes)
     n = sim.num_envs
@@ -318,16 +319,23 @@ def seed_everything(seed: int) -> None:
 PLANNER_ACTIONS = {"mode": "box"}  # planners choose absolute poses: the task must read actions as GenNBV's box
 
 
+def planner_frame(policy) -> str | None:
+    """The action frame a planner's poses are moves of ("box" for the absolute planners, "orbit" for
+    ``greedy_orbit``); None for the learned policy, whose task config says its frame."""
+    return None if getattr(policy, "name", "") == "learned" else getattr(policy, "actions_mode", "box")
+
+
 def build_eval_task(scenes, views: int, episodes: int = 1, task: str | None = None, device: str = "cpu",
-                    task_cfg=None, res: int | None = None):
+                    task_cfg=None, res: int | None = None, frame: str = "box"):
     """The eval task over ``scenes`` with ``len(scenes) * episodes`` envs (env i holds scene i % S).
 
     ``task_cfg``: the task cfg saved with a checkpoint (its sim and observation settings are kept; only the eval
-    overrides apply); without one (a planner) the task is in GenNBV's box frame, where the planners place their
-    absolute poses. ``res``: the camera's resolution (default: the task's)."""
+    overrides apply); without one (a planner) the task is in the action frame ``frame`` (``planner_frame``): GenNBV's
+    box, where the planners place their absolute poses, or the orbit frame of ``greedy_orbit``. ``res``: the
+    camera's resolution (default: the task's)."""
     from gennbv_warp.tasks import make_task
 
-    kw = {"actions": dict(PLANNER_ACTIONS)} if task_cfg is None else {"cfg": task_cfg}
+    kw = {"actions": {**PLANNER_ACTIONS, "mode": frame}} if task_cfg is None else {"cfg": task_cfg}
     if res is not None:
         kw["sim"] = {"res": int(res)}
     return make_task(task or "nbv_houses", num_envs=len(scenes) * episodes, device=device, scenes=scenes,
@@ -382,12 +390,14 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
     learned = [load_learned(c, args.device, args.res) for c in args.checkpoint]  # refused before any baseline runs
     scenes = load_scenes(args.scenes, count=args.num_scenes, up=args.up)
     results = []
-    env = None
+    envs = {}  # one eval task per action frame the planners move in
     for name in args.policies:
-        if env is None:
-            env = build_eval_task(scenes, args.views, args.episodes, args.task, args.device, res=args.res)
         policy = cli_policy(name, args)
-        r = evaluate(env, policy, args.views)
+        frame = planner_frame(policy)
+        if frame not in envs:
+            envs[frame] = build_eval_task(scenes, args.views, args.episodes, args.task, args.device, res=args.res,
+                                          frame=frame)
+        r = evaluate(envs[frame], policy, args.views)
         results.append(r)
         write_json(r, os.path.join(args.out, f"{name}.json"))
         if args.per_scene:

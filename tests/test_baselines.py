@@ -315,3 +315,69 @@ def test_uniform_hemisphere_steers_clear_of_a_wide_building():
         collisions[avoid] = (count, lifted)
     assert collisions[False][0] > 0  # the plain schedule runs into the block
     assert collisions[True][0] == 0 and collisions[True][1] > 0
+
+
+@pytest.fixture(scope="module")
+def orbit_block_task():
+    """``block_task``'s scenes in the orbit frame, with a distance gap small enough that the box never clamps a move
+    (so every candidate is exactly an orbit move, and its actions map back to it)."""
+    from gennbv_warp.scenes import scene_from_trimesh
+    from gennbv_warp.tasks import make_task
+
+    meshes = [trimesh.creation.box(extents=(3, 3, 4)), trimesh.creation.box(extents=(2, 4, 3))]
+    for m in meshes:
+        m.apply_translation((0, 0, m.extents[2] / 2))
+    scenes = [scene_from_trimesh(m, f"block{i}", num_samples=2000) for i, m in enumerate(meshes)]
+    return make_task("nbv_houses", actions={"mode": "orbit", "orbit_gap": (1.0, 3.0)}, num_envs=3, scenes=scenes,
+                     eval_views=30, device="cpu", sim={"res": 16, "obs_res": 16})
+
+
+def orbit_round_trip_error(env, cand: torch.Tensor, current: torch.Tensor, src: torch.Tensor) -> torch.Tensor:
+    """[M] how far each candidate pose lies from the orbit move its own orbit actions give (0: an orbit move)."""
+    from gennbv_warp.tasks.orbit_actions import orbit_actions, orbit_poses
+
+    args = (current, env.aim_points[src], env.scene_sizes[src], env.action_lo, env.action_hi, env.cfg.actions)
+    back = orbit_poses(orbit_actions(cand, *args), *args)
+    angle = torch.atan2(torch.sin(back[:, 3:] - cand[:, 3:]), torch.cos(back[:, 3:] - cand[:, 3:])).abs()
+    return torch.maximum((back[:, :3] - cand[:, :3]).abs().amax(-1), angle.amax(-1))
+
+
+def test_greedy_orbit_takes_the_best_of_the_orbit_frames_moves(orbit_block_task, block_task):
+    from gennbv_warp.policies import make_policy
+
+    env, k = orbit_block_task, 8
+    obs = env.reset()
+    pol = make_policy("greedy_orbit", candidates=k, seed=1)
+    pol.reset(env)
+    drawn = []
+    sample = pol.sample_candidates
+    pol.sample_candidates = lambda e, current: drawn.append((current, sample(e, current))) or drawn[-1][1]
+    for _ in range(3):
+        before = env.sim.coverage.clone()
+        poses = pol.act(env, obs)
+        current, cand = drawn[-1]
+        assert float(orbit_round_trip_error(env, cand, current, pol._src).max()) < 1e-4  # all moves of the frame
+        scored = pol.scorer.coverage.view(env.num_envs, k).clone()
+        obs, _, _, _ = env.step(env.poses_to_actions(poses))
+        torch.testing.assert_close(env.sim.coverage, scored.max(1).values, atol=1e-6, rtol=0)
+        assert bool((env.sim.coverage >= before - 1e-6).all()) and int(env.sim.collided.sum()) == 0
+    # the check tells the box's candidates apart: uniform poses in the box are mostly out of one move's reach
+    box = make_policy("greedy", candidates=k, seed=1)
+    env.reset()
+    box.reset(env)
+    current = env.sim.poses[box._src]
+    error = orbit_round_trip_error(env, box.sample_candidates(env, current), current, box._src)
+    assert float((error > 1e-2).float().mean()) > 0.5
+
+
+def test_planners_are_evaluated_in_their_own_frame(orbit_block_task, block_task):
+    from gennbv_warp.evaluate import evaluate
+    from gennbv_warp.policies import make_policy
+
+    with pytest.raises(ValueError, match="greedy_orbit: its poses are moves of the orbit action frame; evaluate it on "
+                                         "a task with actions.mode='orbit'"):
+        evaluate(block_task, make_policy("greedy_orbit", candidates=4), 2, progress=False)
+    with pytest.raises(ValueError, match="greedy: its poses are moves of the box action frame"):
+        evaluate(orbit_block_task, make_policy("greedy", candidates=4), 2, progress=False)
+    r = evaluate(orbit_block_task, make_policy("greedy_orbit", candidates=4), 3, progress=False)
+    assert r.curves.shape == (3, 3) and float(r.collisions.sum()) == 0

@@ -365,6 +365,13 @@ def test_bad_inputs_exit_2(building, tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         main([building, "--policy", "random", "--geo_origin", "1,2", "--out", str(tmp_path)])
     assert e.value.code == 2
+    with pytest.raises(SystemExit) as e:  # missions plan the baselines in the box frame
+        main([building, "--policy", "greedy_orbit", "--geo_origin", "1,2,3", "--out", str(tmp_path)])
+    assert e.value.code == 2
+    from gennbv_warp.mission.run import MissionCfg, MissionError, _policy
+
+    with pytest.raises(MissionError, match="greedy_orbit: it moves in the orbit action frame"):
+        _policy(MissionCfg(building, str(tmp_path), (1.0, 2.0, 3.0), policy="greedy_orbit"))
 
 
 # ------------------------------------------------------------------------------------------------------ units

@@ -178,3 +178,17 @@ def test_shipped_checkpoint_reproduces_the_published_curve():
     assert out["scenes"][0]["name"] == published["name"]
     for key in ("coverage_curve", "scan_coverage_curve"):
         np.testing.assert_allclose(out["scenes"][0][key], published[key][:6], atol=0.01)
+
+
+def test_greedy_orbit_plays_in_the_orbit_frame(mesh_dir, tmp_path):
+    """play.py and evaluate build greedy_orbit's task in the orbit frame (the box planners' stays the box): both run,
+    with no rejected move, and evaluate's two planners land in one comparison."""
+    out = play.main(["--policy", "greedy_orbit", "--scenes", mesh_dir, *SMALL, "--greedy_candidates", "4"])
+    check_schema(out, "greedy_orbit", 3, 2)
+    assert out["mean"]["collisions"] == 0
+    from gennbv_warp import evaluate
+
+    results = evaluate.main(["--policies", "greedy", "greedy_orbit", "--scenes", mesh_dir, "--views", "3",
+                             "--greedy_candidates", "4", "--out", str(tmp_path / "ev")])
+    assert [r.policy for r in results] == ["greedy", "greedy_orbit"]
+    assert (tmp_path / "ev" / "greedy_orbit.json").is_file()

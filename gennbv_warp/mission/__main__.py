@@ -33,14 +33,15 @@ def _floats(n: int, name: str):
 
 
 def parse_args(argv=None) -> argparse.Namespace:
-    from gennbv_warp.policies import BASELINES
+    from gennbv_warp.policies import BASELINES, ORBIT_FRAME_BASELINES
 
     p = argparse.ArgumentParser(prog="python -m gennbv_warp.mission", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("mesh", help="the building's mesh file (OBJ, PLY, STL, OFF, GLB, GLTF, USD)")
     who = p.add_mutually_exclusive_group(required=True)
     who.add_argument("--checkpoint", help="a train.py checkpoint (.pt); acts with the mean action")
-    who.add_argument("--policy", choices=list(BASELINES), help="a baseline")
+    who.add_argument("--policy", choices=[b for b in BASELINES if b not in ORBIT_FRAME_BASELINES],
+                     help="a baseline (planned in the box frame)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--geo_origin", required=True, type=_floats(3, "--geo_origin"), metavar="LAT,LON,ALT",
                    help="WGS84 position of the mesh file's origin (degrees, metres)")

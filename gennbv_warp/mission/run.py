@@ -99,8 +99,11 @@ class PoseLog:
 
 
 def _policy(cfg: MissionCfg):
-    from gennbv_warp.policies import make_policy, policy_options
+    from gennbv_warp.policies import ORBIT_FRAME_BASELINES, make_policy, policy_options
 
+    if cfg.policy in ORBIT_FRAME_BASELINES:
+        raise MissionError(f"--policy {cfg.policy}: it moves in the orbit action frame; missions plan the baselines "
+                           "in the box frame (use greedy)")
     if cfg.checkpoint:
         from gennbv_warp.policies.learned import LearnedPolicy
 

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from .base import NBVPolicy
 
-BASELINES = ("random", "random_hemisphere", "uniform_hemisphere", "orbit", "info_gain", "greedy")
+BASELINES = ("random", "random_hemisphere", "uniform_hemisphere", "orbit", "info_gain", "greedy", "greedy_orbit")
+ORBIT_FRAME_BASELINES = ("greedy_orbit",)  # their poses are moves of the orbit action frame (evaluated in it)
 
 # the command-line options each baseline takes (keyword names of its constructor)
 CLI_OPTIONS = {
@@ -19,18 +20,19 @@ CLI_OPTIONS = {
     "orbit": ("views", "standoff"),
     "info_gain": ("seed", "gain", "candidates", "travel_cost", "standoff"),
     "greedy": ("seed", "candidates"),
+    "greedy_orbit": ("seed", "candidates"),
 }
 
 
 def _classes() -> dict:
     from .baselines import RandomHemispherePolicy, RandomPolicy, UniformHemispherePolicy
-    from .greedy import GreedyPolicy
+    from .greedy import GreedyPolicy, OrbitGreedyPolicy
     from .info_gain import InfoGainPolicy
     from .orbit import OrbitPolicy
 
     return {"random": RandomPolicy, "random_hemisphere": RandomHemispherePolicy,
             "uniform_hemisphere": UniformHemispherePolicy, "orbit": OrbitPolicy, "info_gain": InfoGainPolicy,
-            "greedy": GreedyPolicy}
+            "greedy": GreedyPolicy, "greedy_orbit": OrbitGreedyPolicy}
 
 
 def make_policy(name: str, **kw) -> NBVPolicy:
@@ -82,4 +84,5 @@ def cli_policy(name: str, args) -> NBVPolicy:
     return make_policy(name, **policy_options(name, shared))
 
 
-__all__ = ["NBVPolicy", "BASELINES", "CLI_OPTIONS", "make_policy", "policy_options", "add_policy_args", "cli_policy"]
+__all__ = ["NBVPolicy", "BASELINES", "ORBIT_FRAME_BASELINES", "CLI_OPTIONS", "make_policy", "policy_options",
+           "add_policy_args", "cli_policy"]

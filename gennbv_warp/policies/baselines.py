@@ -181,15 +181,22 @@ class CollisionQuery:
 def sample_free_poses(query: CollisionQuery, lo, hi, current: torch.Tensor, env_ids: torch.Tensor,
                       generator: torch.Generator, retries: int = 32) -> torch.Tensor:
     """[M, 5] ``random`` poses in the 5D box [lo, hi] for envs ``env_ids`` [M] currently at ``current`` [M, 5]; the
-    ones whose move would collide are resampled, all at once, up to ``retries`` rounds (after that the last sample
-    stands and the simulator rejects it)."""
-    m = len(env_ids)
-    poses = sample_box_poses(lo, hi, m, generator)
+    ones whose move would collide are resampled (``resample_colliding``)."""
+    return resample_colliding(query, current, env_ids, lambda: sample_box_poses(lo, hi, len(env_ids), generator),
+                              retries)
+
+
+def resample_colliding(query: CollisionQuery, current: torch.Tensor, env_ids: torch.Tensor, draw,
+                       retries: int = 32) -> torch.Tensor:
+    """[M, 5] poses from ``draw()`` for envs ``env_ids`` [M] currently at ``current`` [M, 5]; the ones whose move
+    would collide are drawn again, all at once, up to ``retries`` rounds (after that the last draw stands and the
+    simulator rejects it)."""
+    poses = draw()
     for _ in range(retries):
         bad = query(current[:, :3], poses[:, :3], env_ids)
         if not bool(bad.any()):
             break
-        poses = torch.where(bad[:, None], sample_box_poses(lo, hi, m, generator), poses)
+        poses = torch.where(bad[:, None], draw(), poses)
     return poses
 
 

@@ -6,6 +6,10 @@ At every step each env samples K candidate poses in the action box (collision-fr
 its K candidate envs (``load_state``), takes one step to all candidates at once, and the env moves to the candidate
 with the largest coverage (CR) gain (ties: the first). The scorer renders coarser images (``res``, 32 px by default)
 with the main grid, frame and collision settings, so a gain is a slightly lower estimate of the main simulator's.
+
+``greedy_orbit`` does the same over the moves of the orbit action frame (``tasks/orbit_actions.py``): its candidates
+are uniform actions of that frame from each env's current pose, so it is the one-step ceiling of a policy acting in
+that frame, on a task with ``actions.mode = "orbit"`` (its azimuth step, distance and height ranges).
 """
 
 from __future__ import annotations
@@ -14,7 +18,7 @@ import dataclasses
 
 import torch
 
-from .baselines import CollisionQuery, _Seeded, pose_box, sample_free_poses
+from .baselines import CollisionQuery, _Seeded, pose_box, resample_colliding, sample_free_poses
 
 
 class GreedyPolicy(_Seeded):
@@ -27,6 +31,7 @@ class GreedyPolicy(_Seeded):
     """
 
     name = "greedy"
+    actions_mode = "box"  # the action frame its poses are moves of: evaluations build the task in it
 
     def __init__(self, candidates: int = 64, res: int | None = 32, seed: int = 0, retries: int = 32):
         super().__init__(seed)
@@ -59,10 +64,33 @@ class GreedyPolicy(_Seeded):
     def act(self, env, obs) -> torch.Tensor:
         sim, n, k = env.sim, env.sim.num_envs, self.candidates
         current = sim.poses[self._src]
-        cand = sample_free_poses(self.query, self.lo, self.hi, current, self._src, self.generator, self.retries)
+        cand = self.sample_candidates(env, current)
         self.scorer.load_state(sim, self._src)
         self.scorer.step(cand)
         gain = (self.scorer.coverage - sim.coverage[self._src]).view(n, k)
         gain = torch.where(self.scorer.collided.view(n, k).bool(), torch.full_like(gain, -1.0), gain)
         best = gain.argmax(1)
         return cand.view(n, k, 5)[self._rows, best]
+
+    def sample_candidates(self, env, current: torch.Tensor) -> torch.Tensor:
+        """[N K, 5] collision-free candidate poses, K per env, from ``current`` [N K, 5]: uniform in the pose box."""
+        return sample_free_poses(self.query, self.lo, self.hi, current, self._src, self.generator, self.retries)
+
+
+class OrbitGreedyPolicy(GreedyPolicy):
+    """``greedy_orbit``: :class:`GreedyPolicy` over the orbit frame's moves (uniform actions of that frame)."""
+
+    name = "greedy_orbit"
+    actions_mode = "orbit"
+
+    def sample_candidates(self, env, current: torch.Tensor) -> torch.Tensor:
+        from gennbv_warp.tasks.orbit_actions import orbit_poses
+
+        src, gen = self._src, self.generator
+        aim, size, cfg = env.aim_points[src], env.scene_sizes[src], env.cfg.actions
+
+        def draw() -> torch.Tensor:
+            actions = torch.rand(len(src), 5, generator=gen, device=current.device) * 2.0 - 1.0
+            return orbit_poses(actions, current, aim, size, env.action_lo, env.action_hi, cfg)
+
+        return resample_colliding(self.query, current, src, draw, self.retries)
