@@ -89,18 +89,21 @@ def plot_quality(runs: dict[str, Sequence[dict]], path: str, title: str) -> None
 
 
 def load_compared(items: Sequence[str]) -> dict[str, dict]:
-    """``LABEL=quality.json`` items -> {label: the report}; ``CheckpointError`` naming a bad item."""
+    """``LABEL=quality.json`` items -> {label: the report}; ``UsageError`` naming a bad item."""
+    from gennbv_warp.cli import UsageError
+
     reports = {}
     for item in items:
         label, sep, path = item.partition("=")
         if not sep or not label or not path:
-            raise CheckpointError(f"--compare {item}: expected LABEL=PATH/quality.json")
+            raise UsageError(f"--compare {item}: expected LABEL=PATH/quality.json")
         try:
             with open(path) as f:
                 report = json.load(f)
-            report["rows"], report["scenes"], report["views"]  # noqa: B018 (the keys the plot needs)
-        except (OSError, ValueError, KeyError, TypeError) as err:
-            raise CheckpointError(f"--compare {item}: not a quality_curve quality.json ({err!r})") from err
+        except (OSError, ValueError) as err:
+            raise UsageError(f"--compare {item}: cannot read it ({err})") from err
+        if not isinstance(report, dict) or {"rows", "scenes", "views"} - set(report):
+            raise UsageError(f"--compare {item}: not a quality_curve quality.json (it needs rows, scenes and views)")
         reports[label] = report
     return reports
 

@@ -61,10 +61,13 @@ def test_compare_plots_several_runs_and_names_a_bad_item(run, tmp_path):
     assert done["compare"] == os.path.join(out, "compare.png") and os.path.getsize(done["compare"]) > 10_000
     assert quality_curve.load_compared([f"x={tmp_path}/a/quality.json"])["x"]["rows"] == json.loads(
         json.dumps(first["rows"]))
-    with pytest.raises(CheckpointError, match=r"--compare nolabel\.json: expected LABEL=PATH"):
+    with pytest.raises(UsageError, match=r"--compare nolabel\.json: expected LABEL=PATH"):
         quality_curve.load_compared(["nolabel.json"])
-    with pytest.raises(CheckpointError, match=r"--compare y=.*missing.json: not a quality_curve quality.json"):
+    with pytest.raises(UsageError, match=r"--compare y=.*missing.json: cannot read it"):
         quality_curve.load_compared([f"y={tmp_path}/missing.json"])
+    (tmp_path / "other.json").write_text('{"rows": []}')
+    with pytest.raises(UsageError, match=r"--compare z=.*other.json: not a quality_curve quality.json"):
+        quality_curve.load_compared([f"z={tmp_path}/other.json"])
     for argv in (["--compare", "x=a.json"], [run, "--compare", "x=a.json", "--out", out]):
         with pytest.raises(UsageError, match="--compare plots quality.json files"):
             quality_curve.main(argv)
