@@ -49,7 +49,7 @@ CPU_DEFAULTS = {"num_envs": 16, "max_iterations": 150, "num_scenes": 16,
                 "settings": ("env.max_episode_length=30", "sim.res=32", "algorithm.use_mixed_precision=false")}
 # CUDA: a PPO update of 2 epochs x 2 mini-batches over the 98 k-sample rollout (the task's 5 x 4 takes 2.7 x as long):
 # with samples this cheap, the shorter update reaches a given quality sooner in wall-clock time (docs/performance.md,
-# T13). The CPU's 384-sample rollouts keep 5 x 4, which learns more from each sample (docs/training.md).
+# T13-T15). The CPU's 384-sample rollouts keep 5 x 4, which learns more from each sample (docs/training.md).
 CUDA_DEFAULTS = {"num_envs": 4096, "max_iterations": 1500, "num_scenes": None,
                  "settings": ("algorithm.num_learning_epochs=2", "algorithm.num_mini_batches=2")}
 
