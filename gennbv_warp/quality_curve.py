@@ -7,7 +7,7 @@ test split.
     python -m gennbv_warp.quality_curve --compare LABEL=quality.json [--compare ...] --out OUT_DIR
 
 Writes ``OUT_DIR/quality.json`` (a row per snapshot: iterations, env-steps, minutes, the validation metrics; the test
-result of the picked snapshot) and ``OUT_DIR/quality.png`` (scanned and occupancy Mean AUC and FCR against minutes,
+result of the picked snapshot; how the run trained and the device that scored it) and ``OUT_DIR/quality.png`` (scanned and occupancy Mean AUC and FCR against minutes,
 the paper's 91.19 / 98.26 % dashed). Snapshots are the run's ``model_<iterations>.pt`` (``save_interval``); a
 checkpoint written without a wall-clock time (before it was recorded) is placed by iterations only. ``--compare``
 draws several runs' ``quality.json`` curves in one figure (``OUT_DIR/compare.png``), e.g. two settings' runs.
@@ -48,15 +48,28 @@ def score(path: str, scenes, views: int, device: str) -> tuple[dict, dict]:
     return evaluate(env, policy, views, progress=False, checkpoint=path).mean(), policy.infos
 
 
-def quality_rows(snapshots: Sequence[tuple[int, str]], scenes, views: int, device: str) -> list[dict]:
-    """One row per snapshot: iterations, env-steps, minutes (None if unrecorded) and its metrics on ``scenes``."""
-    rows = []
+def quality_rows(snapshots: Sequence[tuple[int, str]], scenes, views: int, device: str) -> tuple[list[dict], dict]:
+    """One row per snapshot: iterations, env-steps, minutes (None if unrecorded) and its metrics on ``scenes``; and
+    the run's training settings (``training_settings`` of the last snapshot)."""
+    rows, infos = [], {}
     for it, path in tqdm(snapshots, desc="scoring snapshots", unit="snapshot"):
         metrics, infos = score(path, scenes, views, device)
         seconds = infos.get("wall_seconds")
         rows.append({"iterations": it, "checkpoint": path, "env_steps": infos.get("env_steps"),
                      "minutes": None if seconds is None else seconds / 60.0, **metrics})
-    return rows
+    return rows, training_settings(infos)
+
+
+def training_settings(infos: dict) -> dict:
+    """What a reader of the curve needs to know of how the run trained, from a checkpoint's infos: envs, scenes,
+    action frame, gamma and the PPO update (rollout steps, epochs, mini-batches)."""
+    task, train = infos.get("task_cfg") or {}, infos.get("train_cfg") or {}
+    algorithm = train.get("algorithm") or {}
+    return {"task": infos.get("task"), "num_envs": (task.get("env") or {}).get("num_envs"),
+            "scenes": (task.get("scenes") or {}).get("spec"), "actions_mode": (task.get("actions") or {}).get("mode"),
+            "gamma": algorithm.get("gamma"), "num_steps_per_env": train.get("num_steps_per_env"),
+            "num_learning_epochs": algorithm.get("num_learning_epochs"),
+            "num_mini_batches": algorithm.get("num_mini_batches")}
 
 
 def plot_quality(runs: dict[str, Sequence[dict]], path: str, title: str) -> None:
@@ -86,6 +99,13 @@ def plot_quality(runs: dict[str, Sequence[dict]], path: str, title: str) -> None
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     fig.savefig(path)
     plt.close(fig)
+
+
+def scoring_device(device: str) -> str:
+    """The card (or "cpu") the snapshots are scored on, by name."""
+    import torch
+
+    return torch.cuda.get_device_name(torch.device(device)) if device.startswith("cuda") else "cpu"
 
 
 def load_compared(items: Sequence[str]) -> dict[str, dict]:
@@ -142,10 +162,10 @@ def main(argv: Sequence[str] | None = None) -> dict:
     quiet_startup()
     seed_everything(args.seed)
     snapshots = run_snapshots(args.run_dir)
-    rows = quality_rows(snapshots, load_scenes(args.scenes, count=args.num_scenes), args.views, args.device)
+    rows, trained = quality_rows(snapshots, load_scenes(args.scenes, count=args.num_scenes), args.views, args.device)
     best = max(rows, key=lambda r: r["scan_auc"])
-    report = {"run_dir": args.run_dir, "scenes": args.scenes, "views": args.views, "rows": rows,
-              "picked": best["checkpoint"], "test": None}
+    report = {"run_dir": args.run_dir, "scenes": args.scenes, "views": args.views, "trained": trained,
+              "scored_on": scoring_device(args.device), "rows": rows, "picked": best["checkpoint"], "test": None}
     if args.test:
         tested, _ = score(best["checkpoint"], load_scenes(args.test), args.views, args.device)
         report["test"] = {"scenes": args.test, **tested}
@@ -172,6 +192,9 @@ def format_report(report: dict) -> str:
         pct = [100 * r[k] for k in ("scan_auc", "scan_final_coverage", "auc", "final_coverage")]
         lines.append(f"{r['iterations']:>10} {steps:>12} {minutes:>8}  {pct[0]:>7.2f}% {pct[1]:>7.2f}% {pct[2]:>6.2f}% "
                      f"{pct[3]:>6.2f}%")
+    if report.get("trained"):
+        lines.append("trained: " + ", ".join(f"{k} {v}" for k, v in report["trained"].items() if v is not None)
+                     + f"; scored on {report['scored_on']}")
     lines.append(f"picked on {report['scenes']}: {report['picked']}")
     if report["test"]:
         t = report["test"]

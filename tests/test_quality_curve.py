@@ -41,6 +41,11 @@ def test_rows_match_play_and_the_recorded_progress(run, tmp_path):
     tested = play.main(["--checkpoint", best["checkpoint"], "--scenes", "houses-test", "--views", "3",
                         "--no_progress"])["mean"]
     assert report["test"]["scan_auc"] == pytest.approx(tested["scan_auc"])
+    # how the run trained (TINY's settings), and where it was scored
+    assert report["trained"] == {"task": "nbv_houses", "num_envs": 4, "scenes": "houses-train", "actions_mode": "orbit",
+                                 "gamma": 0.95, "num_steps_per_env": 4, "num_learning_epochs": 2,
+                                 "num_mini_batches": 2}
+    assert report["scored_on"] == "cpu"
     with open(os.path.join(out, "quality.json")) as f:
         assert json.load(f)["picked"] == best["checkpoint"]
     assert os.path.getsize(os.path.join(out, "quality.png")) > 10_000
