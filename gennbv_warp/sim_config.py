@@ -56,6 +56,10 @@ class SimCfg:
     pose_lo: tuple = (-10.0, -10.0, 0.0)  # leaving [pose_lo, pose_hi] or z < radius collides
     pose_hi: tuple = (10.0, 10.0, 10.0)
     reject_colliding: bool = False  # True: a colliding env stays at its previous pose and renders from there
+    # Points a move passes through on its way (``Simulator.step(poses, via=...)``, [N, K, 3] world metres): the sphere
+    # is swept along the polyline, each point must lie in the pose box; 0: straight moves. Without ``via`` a step
+    # fills them along the straight segment (the same collisions as K = 0).
+    move_waypoints: int = 0
     initial_pose: tuple = (0.0, 0.0, 9.5, -math.pi / 2, 0.0)  # top-down above the centre
     light_pos: tuple = (20.0, 10.0, 30.0)
     ambient: float = 0.15
@@ -78,6 +82,8 @@ class SimCfg:
             raise ValueError("res, obs_res, grid_res and num_frames must be >= 1")
         if not 0.0 < self.fov_deg < 180.0:
             raise ValueError(f"fov_deg must be in (0, 180), got {self.fov_deg}")
+        if self.move_waypoints < 0:
+            raise ValueError(f"move_waypoints must be >= 0, got {self.move_waypoints}")
         if self.integrate_res is not None and self.integrate_res < 1:
             raise ValueError(f"integrate_res must be >= 1 or None, got {self.integrate_res}")
         if self.integrate_max_block is not None and self.integrate_max_block < 1:

@@ -130,6 +130,8 @@ class Simulator:
         self._scanned_coverage = self._alloc("scanned_coverage", (), f32)
         self._surface_coverage = self._alloc("surface_coverage", (), f32)
         self._collided = self._alloc("collided", (), i32)
+        kv = cfg.move_waypoints  # the moves' waypoints (none: a 1 x 1 placeholder the collide kernel never reads)
+        self._via = self._alloc("via", (kv,), wp.vec3) if kv else wp.zeros((1, 1), dtype=wp.vec3, device=self.device)
         self._mask = self._alloc("mask", (), i32)
         self._ones = self._alloc("ones", (), i32)
         self._ones.fill_(1)
@@ -148,6 +150,11 @@ class Simulator:
         t = wp.to_torch
         self.poses = t(self._poses)
         self._target_t = t(self._target)
+        self.via = t(self._via) if kv else None  # [N, K, 3] the step's waypoints (see step)
+        if kv:  # straight-segment waypoints for a step given none: fractions k / (K + 1), and a scratch difference
+            frac = torch.arange(1, kv + 1, dtype=torch.float32, device=self.torch_device) / (kv + 1)
+            self._via_frac = frac[None, :, None]
+            self._via_delta = torch.zeros(n, 1, 3, dtype=torch.float32, device=self.torch_device)
         self.scene_ids = t(self._scene_ids)
         self.env_yaw = t(self._env_yaw)
         self.env_translation = t(self._env_trans)
@@ -251,7 +258,7 @@ class Simulator:
         cfg, n, pool = self.cfg, self.num_envs, self.pool
         self._step_cmds = [("collide", self._launch(collision.collide, n, [
             self._ones, self._target, self._placement, pool.mesh_ids, self._collision_rule,
-            int(cfg.reject_colliding), self._poses, self._collided]))]
+            int(cfg.reject_colliding), self._via, int(cfg.move_waypoints), self._poses, self._collided]))]
         self._step_cmds += self._render_commands(self._ones)
         m = self._mask
         self._reset_cmds = [
@@ -416,11 +423,22 @@ class Simulator:
         for _, cmd in self._reset_cmds:
             cmd.launch()
 
-    def step(self, poses: torch.Tensor) -> None:
+    def step(self, poses: torch.Tensor, via: torch.Tensor | None = None) -> None:
         """Move every env to ``poses`` [N, 5] (collision-checked), then cast, integrate, update coverage and the
-        frames. Launches only: no allocation, no host sync."""
+        frames. With ``cfg.move_waypoints`` = K > 0 a move passes through ``via`` [N, K, 3] (world metres; None:
+        along the straight segment). Launches only: no allocation, no host sync."""
         if tuple(poses.shape) != (self.num_envs, 5):
             raise ValueError(f"poses must be [{self.num_envs}, 5], got {tuple(poses.shape)}")
+        k = self.cfg.move_waypoints
+        if via is not None and (not k or tuple(via.shape) != (self.num_envs, k, 3)):
+            raise ValueError(f"via must be [{self.num_envs}, {k}, 3] (SimCfg.move_waypoints = {k}), got "
+                             f"{tuple(via.shape)}")
+        if k:
+            if via is None:  # along the segment from the current positions
+                torch.sub(poses[:, None, :3], self.poses[:, None, :3], out=self._via_delta)
+                torch.addcmul(self.poses[:, None, :3], self._via_frac, self._via_delta, out=self.via)
+            else:
+                self.via.copy_(via)
         self._target_t.copy_(poses)
         if self._graph is not None:
             wp.capture_launch(self._graph)

@@ -1,4 +1,5 @@
-"""Collision of a camera move: a sphere of radius r swept from the previous position to the new one.
+"""Collision of a camera move: a sphere of radius r swept from the previous position to the new one (through the
+move's waypoints, when it has some).
 
 Against the mesh (in the env's scene frame, radius r / s): the centre line is ray-cast (thin walls), then the sphere
 is sphere-traced along the segment with closest-point queries: from a point at distance D from the mesh the next
@@ -83,12 +84,15 @@ def collide(
     mesh_ids: wp.array(dtype=wp.uint64),
     rule: CollisionRule,
     reject: int,
+    via: wp.array2d(dtype=wp.vec3),
+    num_via: int,
     poses: wp.array2d(dtype=wp.float32),
     collided: wp.array(dtype=wp.int32),
 ):
-    """dim N: collided[n] = 1 if the move poses[n] -> target[n] collides; then poses[n] = target[n], unless it
-    collided and reject != 0 (the camera stays). A target with a NaN or infinite component is never stored: it
-    counts as a collision and the camera stays, whatever ``reject``."""
+    """dim N: collided[n] = 1 if the move poses[n] -> via[n, 0 .. num_via - 1] -> target[n] collides (each point in
+    the pose box, the sphere swept along each segment); then poses[n] = target[n], unless it collided and reject != 0
+    (the camera stays). A target with a NaN or infinite component is never stored: it counts as a collision and the
+    camera stays, whatever ``reject``."""
     n = wp.tid()
     if active[n] == 0:
         return
@@ -98,7 +102,13 @@ def collide(
             return
     a = wp.vec3(poses[n, 0], poses[n, 1], poses[n, 2])
     b = wp.vec3(target[n, 0], target[n, 1], target[n, 2])
-    hit = move_hits(mesh_ids, placement, n, a, b, rule)
+    hit = int(0)
+    for k in range(num_via):  # the polyline a -> via[n, 0] -> ... -> b, segment by segment
+        if hit == 0:
+            hit = move_hits(mesh_ids, placement, n, a, via[n, k], rule)
+            a = via[n, k]
+    if hit == 0:
+        hit = move_hits(mesh_ids, placement, n, a, b, rule)
     collided[n] = hit
     if hit == 0 or reject == 0:
         for k in range(5):

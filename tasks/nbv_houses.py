@@ -38,7 +38,7 @@ from .base_task import BaseTask
 from .config import NBVTaskCfg
 from .curriculum import SceneCurriculum, scene_complexity
 from .mixture import MixtureSampler, as_mixture
-from .orbit_actions import check_orbit_cfg, orbit_actions, orbit_poses
+from .orbit_actions import check_orbit_cfg, orbit_actions, orbit_poses, orbit_waypoints
 
 
 
@@ -242,7 +242,11 @@ class NBVTask(BaseTask):
         self.actions_to_poses(self.actions, out=self.target_poses)
 
     def physics_step(self) -> None:
-        self.sim.step(self.target_poses)
+        via = None  # the box frame's moves are straight; the orbit frame's fly around the building (with waypoints)
+        if self.orbit and self.sim.cfg.move_waypoints:
+            via = orbit_waypoints(self.sim.poses, self.target_poses, self.aim_points, self.action_lo, self.action_hi,
+                                  self.sim.cfg.move_waypoints)
+        self.sim.step(self.target_poses, via=via)
         self.episode_steps += 1
 
     def check_termination(self) -> None:

@@ -19,6 +19,9 @@ again (the same observation asks for the same move). Action 0 keeps the azimuth 
 action flies an orbit, and distance and height scale with the building, which is why a policy learns this frame with
 far fewer samples than GenNBV's absolute box (the CPU quickstart's frame).
 
+With ``sim.move_waypoints`` > 0 a move flies through ``orbit_waypoints``: around the building by its azimuth step,
+so that a wide ``orbit_step`` does not cut across the footprint.
+
 Unlike the box frame, the mapping depends on the current pose: ``orbit_poses`` and its inverse ``orbit_actions``
 (exact for poses it can reach) take it as an argument. Pure torch, batched over envs.
 """
@@ -64,6 +67,23 @@ def orbit_poses(actions: torch.Tensor, current: torch.Tensor, aim: torch.Tensor,
     pitch = torch.clamp(pitch0 + actions[:, 3] * float(cfg.aim_span[0]), lo[3], hi[3])
     yaw = lo[4] + torch.remainder(yaw0 + actions[:, 4] * float(cfg.aim_span[1]) - lo[4], 2 * math.pi)
     return torch.cat([pos, pitch[:, None], yaw[:, None]], dim=-1)
+
+
+def orbit_waypoints(current: torch.Tensor, target: torch.Tensor, aim: torch.Tensor, lo: torch.Tensor, hi: torch.Tensor,
+                    count: int) -> torch.Tensor:
+    """[N, count, 3] points the move from ``current`` to ``target`` [N, 5] flies through: around the aim points [N, 3]
+    by the move's azimuth step, its horizontal distance and height linear in the fraction k / (count + 1), clamped
+    into the action box ``lo`` / ``hi``. A wide step then circles the building instead of cutting across its footprint
+    (the straight chord of a 90° step passes 0.71 x its distance from the centre)."""
+    f = torch.arange(1, count + 1, dtype=target.dtype, device=target.device)[None, :] / (count + 1)
+    az0 = _azimuth(current, aim)
+    azimuth = az0[:, None] + f * _wrap(_azimuth(target, aim) - az0)[:, None]
+    d0 = torch.linalg.norm(current[:, :2] - aim[:, :2], dim=-1)[:, None]
+    distance = d0 + f * (torch.linalg.norm(target[:, :2] - aim[:, :2], dim=-1)[:, None] - d0)
+    z = current[:, 2:3] + f * (target[:, 2:3] - current[:, 2:3])
+    points = torch.stack([aim[:, 0:1] + distance * torch.cos(azimuth), aim[:, 1:2] + distance * torch.sin(azimuth), z],
+                         dim=-1)
+    return torch.maximum(torch.minimum(points, hi[:3]), lo[:3])
 
 
 def orbit_actions(poses: torch.Tensor, current: torch.Tensor, aim: torch.Tensor, size: torch.Tensor, lo: torch.Tensor,

@@ -116,3 +116,35 @@ def test_random_moves_against_brute_force_distance(bvh):
     assert sure_hit.sum() > 10 and sure_clear.sum() > 10
     np.testing.assert_array_equal(got[sure_hit], 1)
     np.testing.assert_array_equal(got[sure_clear], 0)
+
+
+def test_moves_through_waypoints_are_swept_segment_by_segment():
+    """SimCfg.move_waypoints: a move through K points collides exactly when one of its K + 1 segments does, each
+    segment checked by the straight-move kernel; around the wall's end no segment touches it where the straight move
+    goes through; without via a step fills the points along the segment (the straight move's outcome)."""
+    rng = np.random.default_rng(7)
+    n, k = 64, 2
+    start = np.c_[rng.uniform(-4, -1, n), rng.uniform(-5, 5, n), rng.uniform(0.6, 6, n)]
+    end = np.c_[rng.uniform(1, 4, n), rng.uniform(-5, 5, n), rng.uniform(0.6, 6, n)]
+    via = np.stack([np.c_[rng.uniform(-4, 4, n), rng.uniform(-6, 6, n), rng.uniform(0.0, 8, n)] for _ in range(k)], 1)
+    start[:2], end[:2] = (-3.0, 0.0, 3.0), (3.0, 0.0, 3.0)  # straight through the wall
+    via[0] = [[-1.0, 4.0, 3.0], [1.0, 4.0, 3.0]]  # around the wall's end (y = 3) at 1 m
+    via[1] = [[-1.0, 0.0, 3.0], [0.0, 0.0, 3.0]]  # the second point inside the wall
+    cfg = SimCfg(res=8, obs_res=8, collision_radius=R, move_waypoints=k)
+    sim = Simulator([scene_from_trimesh(wall_mesh(), "wall", num_samples=2000)], n, cfg)
+    look = np.tile([-0.3, 0.0], (n, 1))
+    sim.reset(poses=np.c_[start, look])
+    sim.step(torch.as_tensor(np.c_[end, look], dtype=torch.float32), via=torch.as_tensor(via, dtype=torch.float32))
+    got = sim.collided.numpy().copy()
+    points = np.concatenate([start[:, None], via, end[:, None]], axis=1)
+    straight = make_sim(n)
+    segments = np.stack([move(straight, points[:, i], points[:, i + 1])[0] for i in range(k + 1)], 1)
+    np.testing.assert_array_equal(got, segments.max(1))
+    assert got[0] == 0 and got[1] == 1 and 0 < got.mean() < 1
+    np.testing.assert_array_equal(move(make_sim(1), start[:1], end[:1])[0], [1])  # the straight move hits the wall
+    # no via: the points along the segment, the straight move's outcome
+    sim.reset(poses=np.c_[start, look])
+    sim.step(torch.as_tensor(np.c_[end, look], dtype=torch.float32))
+    np.testing.assert_array_equal(sim.collided.numpy(), move(straight, start, end)[0])
+    with pytest.raises(ValueError, match=r"via must be \[64, 2, 3\]"):
+        sim.step(torch.as_tensor(np.c_[end, look], dtype=torch.float32), via=torch.zeros(64, 3, 3))

@@ -428,3 +428,41 @@ def test_orbit_frame_rejects_bad_settings(scenes):
                            ({"mode": "orbit", "orbit_clearance": -1.0}, "orbit_clearance")]:
         with pytest.raises(ValueError, match=words):
             task(scenes, actions=actions)
+
+
+def test_orbit_moves_with_waypoints_fly_around_the_building(scenes):
+    """sim.move_waypoints in the orbit frame: a 90-degree step from the nearest circle, low around a hall, cuts across
+    the footprint as a straight move (most collide) and flies around it through the waypoints (none does); the points
+    lie on the move's arc: azimuth, distance and height linear in the fraction k / (K + 1)."""
+    from gennbv_warp.tasks.orbit_actions import orbit_waypoints
+
+    hall = trimesh.creation.box(extents=(8.0, 8.0, 3.0))
+    hall.apply_translation((0.0, 0.0, 1.5))
+    n, g = 32, torch.Generator().manual_seed(5)
+    a = torch.rand(n, 5, generator=g) * 2.0 - 1.0
+    a[:, 0] = torch.where(a[:, 0] >= 0, 1.0, -1.0)  # the widest steps, either way round
+    a[:, 1:3] = -1.0  # the nearest circle (radius + 1 m), the lowest height (0.6 m)
+    collided = {}
+    for k in (0, 6):
+        env = task([scene_from_trimesh(hall, "hall", num_samples=4000)], num_envs=n, eval_views=4,
+                   actions={"mode": "orbit", "orbit_step": math.pi / 2}, sim={"move_waypoints": k})
+        env.reset()
+        r = float(env.scene_sizes[0, 0])
+        env.sim.reset(torch.arange(n), poses=torch.tensor([[r + 1.0, 0.0, 1.0, 0.0, math.pi]]).repeat(n, 1))
+        start = env.sim.poses.clone()
+        env.step(a)
+        collided[k] = env.sim.collided.clone()
+    assert float(collided[0].float().mean()) > 0.5 and int(collided[6].sum()) == 0
+    # the points of one move: on its arc
+    target = env.sim.poses
+    pts = orbit_waypoints(start, target, env.aim_points, env.action_lo, env.action_hi, 6)
+    f = torch.arange(1, 7, dtype=torch.float32) / 7
+    rel0, rel1, rel = start[:, :2] - env.aim_points[:, :2], target[:, :2] - env.aim_points[:, :2], \
+        pts[..., :2] - env.aim_points[:, None, :2]
+    d0, d1 = rel0.norm(dim=-1), rel1.norm(dim=-1)
+    torch.testing.assert_close(rel.norm(dim=-1), d0[:, None] + f * (d1 - d0)[:, None], atol=1e-4, rtol=0)
+    az0 = torch.atan2(rel0[:, 1], rel0[:, 0])
+    step = torch.remainder(torch.atan2(rel1[:, 1], rel1[:, 0]) - az0 + math.pi, 2 * math.pi) - math.pi
+    torch.testing.assert_close(torch.cos(torch.atan2(rel[..., 1], rel[..., 0]) - az0[:, None] - f * step[:, None]),
+                               torch.ones(n, 6), atol=1e-4, rtol=0)
+    torch.testing.assert_close(pts[..., 2], start[:, 2:3] + f * (target[:, 2:3] - start[:, 2:3]), atol=1e-4, rtol=0)
