@@ -9,6 +9,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
+import torch
 import trimesh
 
 from gennbv_warp.mission import frames, order
@@ -372,6 +373,12 @@ def test_bad_inputs_exit_2(building, tmp_path, capsys):
 
     with pytest.raises(MissionError, match="greedy_orbit: it moves in the orbit action frame"):
         _policy(MissionCfg(building, str(tmp_path), (1.0, 2.0, 3.0), policy="greedy_orbit"))
+    # a policy that planned its moves along arcs (sim.move_waypoints) is refused: a mission flies straight legs
+    ckpt = torch.load("checkpoints/nbv_houses.pt", map_location="cpu", weights_only=True)
+    ckpt["infos"]["task_cfg"]["sim"]["move_waypoints"] = 3
+    torch.save(ckpt, tmp_path / "arcs.pt")
+    with pytest.raises(MissionError, match="trained with sim.move_waypoints"):
+        _policy(MissionCfg(building, str(tmp_path), (1.0, 2.0, 3.0), checkpoint=str(tmp_path / "arcs.pt")))
 
 
 # ------------------------------------------------------------------------------------------------------ units

@@ -110,6 +110,9 @@ def _policy(cfg: MissionCfg):
         if not Path(cfg.checkpoint).is_file():
             raise MissionError(f"--checkpoint {cfg.checkpoint}: no such file")
         p = LearnedPolicy.from_checkpoint(cfg.checkpoint, cfg.device)
+        if int((p.task_cfg.get("sim") or {}).get("move_waypoints") or 0):
+            raise MissionError(f"--checkpoint {cfg.checkpoint}: trained with sim.move_waypoints (moves along arcs), "
+                               "while a mission flies straight legs between its views")
         return p, p.task_name, p.task_cfg
     # standoff 0: the planning sphere already is --min_standoff (over the sphere-tracing bound), no margin on top
     shared = {"seed": cfg.seed, "views": cfg.views, "candidates": cfg.greedy_candidates, "standoff": 0.0}
