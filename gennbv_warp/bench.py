@@ -133,7 +133,7 @@ def run(args) -> dict:
     scenes, kind = build_scenes(args.scenes, args.primitives)
     tris = [s.num_triangles for s in scenes]
     cfg = SimCfg(res=args.res, grid_res=args.grid_res, use_graph=args.graph, color=args.color,
-                 bvh_constructor=args.bvh, bvh_leaf_size=args.bvh_leaf_size)
+                 bvh_constructor=args.bvh, bvh_leaf_size=args.bvh_leaf_size, move_waypoints=args.move_waypoints)
     if args.integrate_res is not None:
         cfg = dataclasses.replace(cfg, integrate_res=args.integrate_res or None)
     if args.integrate_max_block is not None:
@@ -322,6 +322,8 @@ def main(argv=None) -> int:
                     help="SimCfg.bvh_constructor (default: the device's, cubql on CUDA, sah on the CPU)")
     ap.add_argument("--bvh_leaf_size", type=int, default=None, help="SimCfg.bvh_leaf_size (default: Warp's)")
     ap.add_argument("--primitives", action="store_true", help="merged trimesh primitives instead of houses")
+    ap.add_argument("--move_waypoints", type=int, default=0,
+                    help="SimCfg.move_waypoints: points a move is swept through (along its segment here)")
     ap.add_argument("--coverage_envs", type=int, default=256, help="envs for the integrate_res coverage check")
     ap.add_argument("--json", default=None, help="write the results to this file")
     args = ap.parse_args(argv)
