@@ -320,9 +320,14 @@ PLANNER_ACTIONS = {"mode": "box"}  # planners choose absolute poses: the task mu
 
 
 def planner_frame(policy) -> str | None:
-    """The action frame a planner's poses are moves of ("box" for the absolute planners, "orbit" for
-    ``greedy_orbit``); None for the learned policy, whose task config says its frame."""
-    return None if getattr(policy, "name", "") == "learned" else getattr(policy, "actions_mode", "box")
+    """The action frame a planner's poses are moves of ("box" for the absolute planners, "orbit" for those in
+    ``policies.ORBIT_FRAME_BASELINES``); None for the learned policy, whose task config says its frame."""
+    from gennbv_warp.policies import ORBIT_FRAME_BASELINES
+
+    name = getattr(policy, "name", "")
+    if name == "learned":
+        return None
+    return "orbit" if name in ORBIT_FRAME_BASELINES else "box"
 
 
 def build_eval_task(scenes, views: int, episodes: int = 1, task: str | None = None, device: str = "cpu",

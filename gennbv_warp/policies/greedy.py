@@ -31,7 +31,6 @@ class GreedyPolicy(_Seeded):
     """
 
     name = "greedy"
-    actions_mode = "box"  # the action frame its poses are moves of: evaluations build the task in it
 
     def __init__(self, candidates: int = 64, res: int | None = 32, seed: int = 0, retries: int = 32):
         super().__init__(seed)
@@ -84,8 +83,7 @@ class GreedyPolicy(_Seeded):
 class OrbitGreedyPolicy(GreedyPolicy):
     """``greedy_orbit``: :class:`GreedyPolicy` over the orbit frame's moves (uniform actions of that frame)."""
 
-    name = "greedy_orbit"
-    actions_mode = "orbit"
+    name = "greedy_orbit"  # in ORBIT_FRAME_BASELINES: evaluated on a task in the orbit frame
 
     def sample_candidates(self, env, current: torch.Tensor) -> torch.Tensor:
         from gennbv_warp.tasks.orbit_actions import orbit_poses
