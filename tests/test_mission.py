@@ -5,15 +5,19 @@ centimetres, off the file's origin), a full run to OUT/, every file read back an
 import csv
 import json
 import math
+import os
+import sys
 import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-import torch
 import trimesh
 
 from gennbv_warp.mission import frames, order
 from gennbv_warp.mission.__main__ import main
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from tests.test_reliability import shipped_with  # noqa: E402
 
 ORIGIN = (47.3977, 8.5456, 488.0)
 OFFSET = np.array([100.0, 50.0, 0.0])  # the building's place in the file, metres
@@ -374,11 +378,9 @@ def test_bad_inputs_exit_2(building, tmp_path, capsys):
     with pytest.raises(MissionError, match="greedy_orbit: it moves in the orbit action frame"):
         _policy(MissionCfg(building, str(tmp_path), (1.0, 2.0, 3.0), policy="greedy_orbit"))
     # a policy that planned its moves along arcs (sim.move_waypoints) is refused: a mission flies straight legs
-    ckpt = torch.load("checkpoints/nbv_houses.pt", map_location="cpu", weights_only=True)
-    ckpt["infos"]["task_cfg"]["sim"]["move_waypoints"] = 3
-    torch.save(ckpt, tmp_path / "arcs.pt")
+    arcs = shipped_with(tmp_path, "arcs.pt", lambda data: data["infos"]["task_cfg"]["sim"].update(move_waypoints=3))
     with pytest.raises(MissionError, match="trained with sim.move_waypoints"):
-        _policy(MissionCfg(building, str(tmp_path), (1.0, 2.0, 3.0), checkpoint=str(tmp_path / "arcs.pt")))
+        _policy(MissionCfg(building, str(tmp_path), (1.0, 2.0, 3.0), checkpoint=arcs))
 
 
 # ------------------------------------------------------------------------------------------------------ units
