@@ -15,7 +15,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from .kernels import camera, collision, coverage, occupancy
+from .kernels import camera, collision, coverage, occupancy, occupancy_shared
 from .kernels.grid import Grid
 from .kernels.placement import env_placement
 from .pool import ScenePool, resolve_bvh_constructor
@@ -28,6 +28,17 @@ _ASPECT = 1.0  # image width / height: the images are res x res
 
 def _vec3(t) -> wp.vec3:
     return wp.vec3(*[float(x) for x in t])
+
+
+def resolve_integrate_shared(integrate_shared: bool | None, grid_res: int, cuda: bool) -> bool:
+    """``SimCfg.integrate_shared`` for a device: None = on CUDA when the grid fits a block's shared memory."""
+    fits = occupancy_shared.fits_shared(grid_res)
+    if integrate_shared is None:
+        return cuda and fits
+    if integrate_shared and not fits:
+        raise ValueError(f"integrate_shared: a grid of {grid_res}^3 int32 cells does not fit the "
+                         f"{occupancy_shared.SHARED_BYTES} B of a block's shared memory (grid_res <= 23)")
+    return bool(integrate_shared)
 
 
 def grid_struct(cfg: SimCfg, l_occ: int = 0) -> Grid:
@@ -100,6 +111,7 @@ class Simulator:
         ch = 3 if self._rgb_mode else 1  # channels of a frame
         self._tan_half = math.tan(math.radians(cfg.fov_deg) / 2.0)
         self._rays_res = cfg.rays_res()
+        self.integrate_shared = resolve_integrate_shared(cfg.integrate_shared, cfg.grid_res, self._cuda)
         p = cfg.occ_threshold
         self._l_occ = int(math.floor(math.log(p / (1.0 - p)) / cfg.logodds_unit + 1e-9))
         self._grid = grid_struct(cfg, self._l_occ)
@@ -245,9 +257,14 @@ class Simulator:
             cmds.append(("downsample", self._launch(camera.downsample, (n, cfg.obs_res, cfg.obs_res),
                                                     [active, image, self._frames])))
         rr = self._rays_res
-        cmds.append(("integrate", self._launch(occupancy.integrate, (n, rr, rr), [
-            active, self._cams, self._depth, self._ray_blocks, self._grid, self._log_odds_2d, self._scan_marks,
-            self._surface_marks])))
+        integrate_args = [active, self._cams, self._depth, self._ray_blocks, self._grid, self._log_odds_2d,
+                          self._scan_marks, self._surface_marks]
+        if self.integrate_shared:
+            cmds.append(("integrate", wp.launch_tiled(
+                occupancy_shared.integrate_shared_kernel(cfg.grid_res**3), dim=n, inputs=integrate_args,
+                block_dim=occupancy_shared.BLOCK_THREADS, device=self.device, record_cmd=True)))
+        else:
+            cmds.append(("integrate", self._launch(occupancy.integrate, (n, rr, rr), integrate_args)))
         cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
             active, self._log_odds_2d, self._gt_bits, self._grid, self._chunks, self._occ_count, self._prob_out])))
         cmds.append(("update_envs", self._launch(coverage.update_envs, n, [

@@ -97,57 +97,107 @@ def dda_begin(o: wp.vec3, d: wp.vec3, t_end: float, is_hit: int, grid: Grid):
     return s
 
 
+WALKING, AT_LAST, LEFT = 1, 2, 0  # Walk.state: stepping on; stopped before t_last (``lin`` is the last cell); left
+
+
+@wp.struct
+class Walk:
+    """Where a traversal ``Dda`` stands: the next boundary per axis, the cells left before the grid's edge per
+    axis, the linear cell ``lin`` (i + R (j + R k)) and its ``jump`` per axis step, and its ``state``."""
+
+    t_next: wp.vec3
+    left: wp.vec3i
+    jump: wp.vec3i
+    lin: int
+    state: int
+
+
+@wp.func
+def walk_start(s: Dda, res: int):
+    """The walk of traversal s at its first cell (LEFT when s is not alive)."""
+    w = Walk()
+    w.t_next = s.t_max
+    w.left = wp.vec3i(wp.where(s.step[0] > 0, res - 1 - s.cell[0], s.cell[0]),
+                      wp.where(s.step[1] > 0, res - 1 - s.cell[1], s.cell[1]),
+                      wp.where(s.step[2] > 0, res - 1 - s.cell[2], s.cell[2]))
+    w.jump = wp.vec3i(s.step[0], s.step[1] * res, s.step[2] * res * res)
+    w.lin = s.cell[0] + res * (s.cell[1] + res * s.cell[2])
+    w.state = wp.where(s.alive != 0, WALKING, LEFT)
+    return w
+
+
+@wp.func
+def walk_next(w: Walk, s: Dda):
+    """One step of a WALKING walk along the axis of the nearest boundary (ties: x, then y), unless that boundary
+    lies at or after t_last (then AT_LAST). Returns (w, the cell passed, which gets c_free; -1 if none)."""
+    passed = int(-1)
+    if w.state != WALKING:
+        return w, passed
+    t = w.t_next
+    a = int(2)
+    if t[0] <= t[1] and t[0] <= t[2]:
+        a = 0
+    elif t[1] <= t[2]:
+        a = 1
+    # the axis is picked by branches so that the vectors are indexed statically (registers, not local memory)
+    if a == 0:
+        if t[0] >= s.t_last[0]:
+            w.state = AT_LAST
+            return w, passed
+        w.t_next = wp.vec3(t[0] + s.t_delta[0], t[1], t[2])
+        w.left = wp.vec3i(w.left[0] - 1, w.left[1], w.left[2])
+        passed = w.lin
+        w.lin = w.lin + w.jump[0]
+        if w.left[0] < 0:
+            w.state = LEFT
+    elif a == 1:
+        if t[1] >= s.t_last[1]:
+            w.state = AT_LAST
+            return w, passed
+        w.t_next = wp.vec3(t[0], t[1] + s.t_delta[1], t[2])
+        w.left = wp.vec3i(w.left[0], w.left[1] - 1, w.left[2])
+        passed = w.lin
+        w.lin = w.lin + w.jump[1]
+        if w.left[1] < 0:
+            w.state = LEFT
+    else:
+        if t[2] >= s.t_last[2]:
+            w.state = AT_LAST
+            return w, passed
+        w.t_next = wp.vec3(t[0], t[1], t[2] + s.t_delta[2])
+        w.left = wp.vec3i(w.left[0], w.left[1], w.left[2] - 1)
+        passed = w.lin
+        w.lin = w.lin + w.jump[2]
+        if w.left[2] < 0:
+            w.state = LEFT
+    return w, passed
+
+
+@wp.func
+def last_cell_value(w: Walk, s: Dda, c_free: int, c_end: int):
+    """What the walk's last cell ``w.lin`` gets once it stops: c_end when the segment ends in the grid, else c_free
+    (it leaves the grid or ends outside it); 0 once it has left the grid (no last cell)."""
+    if w.state == LEFT:
+        return 0
+    if s.has_end != 0:
+        return c_end
+    return c_free
+
+
 @wp.func
 def walk(s: Dda, res: int, n: int, c_free: int, c_end: int, log_odds: wp.array2d(dtype=wp.int32)):
-    """Run the traversal s of env n: c_free on every cell before the last, then c_end (the segment ends in the
-    grid; nothing when c_end == 0) or c_free (it leaves the grid or ends outside it) on the last. Each branch steps
-    along the axis of the nearest boundary (ties: x, then y) unless that boundary lies at or after t_last."""
-    tx = s.t_max[0]
-    ty = s.t_max[1]
-    tz = s.t_max[2]
-    # cells left before leaving the grid along each axis
-    nx = wp.where(s.step[0] > 0, res - 1 - s.cell[0], s.cell[0])
-    ny = wp.where(s.step[1] > 0, res - 1 - s.cell[1], s.cell[1])
-    nz = wp.where(s.step[2] > 0, res - 1 - s.cell[2], s.cell[2])
-    jx = s.step[0]
-    jy = s.step[1] * res
-    jz = s.step[2] * res * res
-    tlx = s.t_last[0]
-    tly = s.t_last[1]
-    tlz = s.t_last[2]
-    lin = s.cell[0] + res * (s.cell[1] + res * s.cell[2])
+    """Run the traversal s of env n: c_free on every cell before the last, then ``last_cell_value`` on the last
+    (nothing when c_end == 0 and the segment ends in the grid)."""
+    w = walk_start(s, res)
     for _it in range(3 * res + 3):
-        if tx <= ty and tx <= tz:
-            if tx >= tlx:
-                break
-            wp.atomic_add(log_odds, n, lin, c_free)
-            tx += s.t_delta[0]
-            lin += jx
-            nx -= 1
-            if nx < 0:
-                return
-        elif ty <= tz:
-            if ty >= tly:
-                break
-            wp.atomic_add(log_odds, n, lin, c_free)
-            ty += s.t_delta[1]
-            lin += jy
-            ny -= 1
-            if ny < 0:
-                return
-        else:
-            if tz >= tlz:
-                break
-            wp.atomic_add(log_odds, n, lin, c_free)
-            tz += s.t_delta[2]
-            lin += jz
-            nz -= 1
-            if nz < 0:
-                return
-    if s.has_end == 0:
-        wp.atomic_add(log_odds, n, lin, c_free)
-    elif c_end != 0:
-        wp.atomic_add(log_odds, n, lin, c_end)
+        w, passed = walk_next(w, s)
+        if passed >= 0:
+            wp.atomic_add(log_odds, n, passed, c_free)
+        if w.state != WALKING:
+            break
+    v = last_cell_value(w, s, c_free, c_end)
+    if v != 0:
+        wp.atomic_add(log_odds, n, w.lin, v)
 
 
 @wp.func
@@ -255,27 +305,16 @@ def block_hits(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float
         flush_ends(log_odds, n, cells, counts, used, c_occ)
 
 
-@wp.kernel
-def integrate(
-    active: wp.array(dtype=wp.int32),
-    cams: wp.array2d(dtype=wp.vec3),
-    depth: wp.array3d(dtype=wp.float32),
-    blocks: RayBlocks,
-    grid: Grid,
-    log_odds: wp.array2d(dtype=wp.int32),
-    scan: ScanMarks,
-    seen: SurfaceMarks,
-):
-    """One thread per (env, a, b) of the ``blocks`` split of the depth image. log_odds is the grid viewed as
-    [N, R^3] (linear cell i + R (j + R k)).
+@wp.func
+def block_ray(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float32), blocks: RayBlocks, grid: Grid,
+              n: int, a: int, b: int, log_odds: wp.array2d(dtype=wp.int32), scan: ScanMarks, seen: SurfaceMarks):
+    """Block (a, b) of env n (``RayBlocks``): marks its hits (``block_hits``), then returns the traversal of its ray
+    (not alive when there is nothing to carve) and the (c_free, c_end) that ray adds.
 
     Every pixel: the DDA of its ray from the camera adds c_free to the cells before its end cell and c_occ to it.
-    Blocks (rays_res < H): every hit pixel of the block adds c_occ to its end cell (``block_hits``); the block's
+    Blocks (rays_res < H): every hit pixel of the block adds c_occ to its end cell in ``block_hits``; the block's
     centre ray alone is traversed and adds c_free (times the block's pixel count with ``weight_free``) to the
     cells before its end. Either way every hit pixel marks its scanned cell and its seen fine voxel."""
-    n, a, b = wp.tid()
-    if active[n] == 0:
-        return
     h = depth.shape[1]
     w = depth.shape[2]
     rays_res = blocks.rays_res
@@ -299,11 +338,32 @@ def integrate(
     if z < far:
         is_hit = 1
     elif blocks.integrate_misses == 0:
+        none = Dda()
+        none.alive = 0
+        return none, cf, c_end
+    return dda_begin(cams[n, 0], cam_ray(cams, n, 0, i, j, h, w), z, is_hit, grid), cf, c_end
+
+
+@wp.kernel
+def integrate(
+    active: wp.array(dtype=wp.int32),
+    cams: wp.array2d(dtype=wp.vec3),
+    depth: wp.array3d(dtype=wp.float32),
+    blocks: RayBlocks,
+    grid: Grid,
+    log_odds: wp.array2d(dtype=wp.int32),
+    scan: ScanMarks,
+    seen: SurfaceMarks,
+):
+    """One thread per (env, a, b) of the ``blocks`` split of the depth image (``block_ray``), adding to the grid
+    with global atomics. log_odds is the grid viewed as [N, R^3] (linear cell i + R (j + R k)).
+    ``occupancy_shared`` sums the same integers in shared memory instead."""
+    n, a, b = wp.tid()
+    if active[n] == 0:
         return
-    st = dda_begin(cams[n, 0], cam_ray(cams, n, 0, i, j, h, w), z, is_hit, grid)
-    if st.alive == 0:
-        return
-    walk(st, grid.res, n, cf, c_end, log_odds)
+    s, cf, c_end = block_ray(cams, depth, blocks, grid, n, a, b, log_odds, scan, seen)
+    if s.alive != 0:
+        walk(s, grid.res, n, cf, c_end, log_odds)
 
 
 @wp.kernel
@@ -319,68 +379,25 @@ def trace(
 ):
     """The cell list (linear i + R (j + R k)) the DDA visits for each segment o + t d, t in [0, t_end], and which
     of them is the end cell. cells / is_end are [M, max_cells], is_end zero on entry; for inspection and tests.
-    It repeats ``walk`` step for step, recording cells instead of adding to a grid (Warp funcs take no callbacks);
-    the log-odds test replays these lists in numpy against ``integrate``'s grid, so the two cannot drift apart."""
+    It steps with ``walk``'s own ``walk_next``, recording cells instead of adding to a grid; the log-odds test
+    replays these lists in numpy against ``integrate``'s grid."""
     r = wp.tid()
     res = grid.res
     s = dda_begin(origins[r], dirs[r], t_end[r], is_hit[r], grid)
+    w = walk_start(s, res)
     m = int(0)
-    if s.alive != 0:
-        tx = s.t_max[0]
-        ty = s.t_max[1]
-        tz = s.t_max[2]
-        nx = wp.where(s.step[0] > 0, res - 1 - s.cell[0], s.cell[0])
-        ny = wp.where(s.step[1] > 0, res - 1 - s.cell[1], s.cell[1])
-        nz = wp.where(s.step[2] > 0, res - 1 - s.cell[2], s.cell[2])
-        jx = s.step[0]
-        jy = s.step[1] * res
-        jz = s.step[2] * res * res
-        tlx = s.t_last[0]
-        tly = s.t_last[1]
-        tlz = s.t_last[2]
-        lin = s.cell[0] + res * (s.cell[1] + res * s.cell[2])
-        last = int(1)  # the loop ended at t_last (not by leaving the grid): lin is the last cell
-        for _it in range(3 * res + 3):
-            if m >= cells.shape[1] - 1:
-                break
-            if tx <= ty and tx <= tz:
-                if tx >= tlx:
-                    break
-                tx += s.t_delta[0]
-                cells[r, m] = lin
-                m += 1
-                lin += jx
-                nx -= 1
-                if nx < 0:
-                    last = 0
-                    break
-            elif ty <= tz:
-                if ty >= tly:
-                    break
-                ty += s.t_delta[1]
-                cells[r, m] = lin
-                m += 1
-                lin += jy
-                ny -= 1
-                if ny < 0:
-                    last = 0
-                    break
-            else:
-                if tz >= tlz:
-                    break
-                tz += s.t_delta[2]
-                cells[r, m] = lin
-                m += 1
-                lin += jz
-                nz -= 1
-                if nz < 0:
-                    last = 0
-                    break
-        if last != 0:
-            cells[r, m] = lin
-            if s.has_end != 0:
-                is_end[r, m] = 1
+    for _it in range(3 * res + 3):
+        if w.state != WALKING or m >= cells.shape[1] - 1:
+            break
+        w, passed = walk_next(w, s)
+        if passed >= 0:
+            cells[r, m] = passed
             m += 1
+    if w.state != LEFT:  # the walk stopped at t_last (or inside the grid): lin is the last cell
+        cells[r, m] = w.lin
+        if s.has_end != 0:
+            is_end[r, m] = 1
+        m += 1
     count[r] = m
 
 
