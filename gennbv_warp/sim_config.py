@@ -51,9 +51,6 @@ class SimCfg:
     integrate_res: int | None = 32
     integrate_max_block: int | None = 8  # pixels per block side at most (None: no limit)
     integrate_weight_free: bool = True  # with integrate_res: a traversed ray's c_free counts for its pixel block
-    # Sum the free space of an env's rays in shared memory (one thread block per env; ``kernels.occupancy_shared``)
-    # instead of global atomics: the same integers. None: on CUDA when the grid fits (grid_res <= 23).
-    integrate_shared: bool | None = None
     collision_radius: float = 0.5
     collision_substep: float = 0.5  # sphere-tracing floor step, in radii
     pose_lo: tuple = (-10.0, -10.0, 0.0)  # leaving [pose_lo, pose_hi] or z < radius collides

@@ -356,8 +356,7 @@ def integrate(
     seen: SurfaceMarks,
 ):
     """One thread per (env, a, b) of the ``blocks`` split of the depth image (``block_ray``), adding to the grid
-    with global atomics. log_odds is the grid viewed as [N, R^3] (linear cell i + R (j + R k)).
-    ``occupancy_shared`` sums the same integers in shared memory instead."""
+    with global atomics. log_odds is the grid viewed as [N, R^3] (linear cell i + R (j + R k))."""
     n, a, b = wp.tid()
     if active[n] == 0:
         return

@@ -12,7 +12,7 @@ import warp as wp
 from gennbv_warp.kernels import camera, occupancy
 from gennbv_warp.kernels.grid import Grid
 from gennbv_warp.scenes import scene_from_trimesh
-from gennbv_warp.simulator import SimCfg, Simulator, resolve_integrate_shared
+from gennbv_warp.simulator import SimCfg, Simulator
 
 LO = np.array([-10.0, -10.0, 0.0])
 HI = np.array([10.0, 10.0, 10.0])
@@ -193,16 +193,12 @@ def classes(grid, cfg):
 @pytest.mark.parametrize("integrate_res,integrate_misses,grid_res,c_free,weight,max_block", [
     (None, True, 12, -1, True, 8), (6, False, 10, -3, True, 8), (8, True, 12, -1, False, 8),
     (2, True, 12, -1, True, None)])
-@pytest.mark.parametrize("shared", [False, True], ids=["global_atomics", "shared_memory"])
-def test_log_odds_match_numpy_replay(integrate_res, integrate_misses, grid_res, c_free, weight, max_block, shared):
-    """Both integration kernels (global atomics, and the sums in shared memory: on the CPU one lane per block)
-    against the numpy replay of the traced cells."""
+def test_log_odds_match_numpy_replay(integrate_res, integrate_misses, grid_res, c_free, weight, max_block):
     cfg = SimCfg(res=16, obs_res=16, grid_res=grid_res, integrate_res=integrate_res, integrate_misses=integrate_misses,
                  integrate_weight_free=weight, c_free=c_free, c_occ=20, l_min=-30, l_max=45,
                  grid_lo=(-8.0, -8.0, 0.0), grid_hi=(8.0, 8.0, 9.0), integrate_max_block=max_block,
-                 store_occupancy_prob=True, integrate_shared=shared)
+                 store_occupancy_prob=True)
     sim = Simulator(scenes(), 2, cfg)
-    assert sim.integrate_shared == shared
     rr = cfg.rays_res()
     assert rr == (integrate_res or cfg.res)
     rng = np.random.default_rng(2)
@@ -250,12 +246,3 @@ def test_end_on_a_cell_face_lands_on_its_plus_side():
     for (cells, is_end), (i, j, k) in zip(traced, want):
         assert is_end[-1] == 1 and cells[-1] == i + res * (j + res * k)
         assert is_end[:-1].sum() == 0
-
-
-def test_integrate_shared_resolves_per_device_and_refuses_a_grid_too_large():
-    assert not resolve_integrate_shared(None, 20, cuda=False)
-    assert resolve_integrate_shared(None, 23, cuda=True)  # 48.7 KB of int32 cells: fits 48 KiB
-    assert not resolve_integrate_shared(None, 24, cuda=True)  # 55.3 KB: the global kernel
-    assert resolve_integrate_shared(True, 20, cuda=False)
-    with pytest.raises(ValueError, match="grid of 24\\^3 int32 cells does not fit"):
-        resolve_integrate_shared(True, 24, cuda=True)

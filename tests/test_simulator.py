@@ -305,10 +305,9 @@ def test_bench_json(tmp_path, pool):
 
     path = tmp_path / "bench.json"
     assert bench.main(["--device", "cpu", "--num_envs", "3", "--res", "16", "--integrate_res", "8", "--iters", "1",
-                       "--scenes", "1", "--primitives", "--coverage_envs", "2", "--integrate_shared", "on",
-                       "--json", str(path)]) == 0
+                       "--scenes", "1", "--primitives", "--coverage_envs", "2", "--json", str(path)]) == 0
     out = json.loads(path.read_text())
-    assert out["num_envs"] == 3 and out["res"] == 16 and out["integrate_res"] == 8 and out["integrate_shared"]
+    assert out["num_envs"] == 3 and out["res"] == 16 and out["integrate_res"] == 8
     # it times every launch of the step of the configuration it names (a simulator of our own, same config)
     same = Simulator(pool, 3, SimCfg(res=16, integrate_res=8))
     assert set(out["kernels"]) == {name for name, _ in same._step_cmds}
