@@ -15,7 +15,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from .kernels import camera, collision, coverage, occupancy, occupancy_shared
+from .kernels import camera, collision, coverage, occupancy
 from .kernels.grid import Grid
 from .kernels.placement import env_placement
 from .pool import ScenePool, resolve_bvh_constructor
@@ -28,17 +28,6 @@ _ASPECT = 1.0  # image width / height: the images are res x res
 
 def _vec3(t) -> wp.vec3:
     return wp.vec3(*[float(x) for x in t])
-
-
-def resolve_integrate_shared(integrate_shared: bool | None, grid_res: int, cuda: bool) -> bool:
-    """``SimCfg.integrate_shared`` for a device: None = on CUDA when the grid fits a block's shared memory."""
-    fits = occupancy_shared.fits_shared(grid_res)
-    if integrate_shared is None:
-        return cuda and fits
-    if integrate_shared and not fits:
-        raise ValueError(f"integrate_shared: a grid of {grid_res}^3 int32 cells does not fit the "
-                         f"{occupancy_shared.SHARED_BYTES} B of a block's shared memory (grid_res <= 23)")
-    return bool(integrate_shared)
 
 
 def grid_struct(cfg: SimCfg, l_occ: int = 0) -> Grid:
@@ -111,7 +100,6 @@ class Simulator:
         ch = 3 if self._rgb_mode else 1  # channels of a frame
         self._tan_half = math.tan(math.radians(cfg.fov_deg) / 2.0)
         self._rays_res = cfg.rays_res()
-        self.integrate_shared = resolve_integrate_shared(cfg.integrate_shared, cfg.grid_res, self._cuda)
         p = cfg.occ_threshold
         self._l_occ = int(math.floor(math.log(p / (1.0 - p)) / cfg.logodds_unit + 1e-9))
         self._grid = grid_struct(cfg, self._l_occ)
@@ -257,14 +245,9 @@ class Simulator:
             cmds.append(("downsample", self._launch(camera.downsample, (n, cfg.obs_res, cfg.obs_res),
                                                     [active, image, self._frames])))
         rr = self._rays_res
-        integrate_args = [active, self._cams, self._depth, self._ray_blocks, self._grid, self._log_odds_2d,
-                          self._scan_marks, self._surface_marks]
-        if self.integrate_shared:
-            cmds.append(("integrate", wp.launch_tiled(
-                occupancy_shared.integrate_shared_kernel(cfg.grid_res**3), dim=n, inputs=integrate_args,
-                block_dim=occupancy_shared.BLOCK_THREADS, device=self.device, record_cmd=True)))
-        else:
-            cmds.append(("integrate", self._launch(occupancy.integrate, (n, rr, rr), integrate_args)))
+        cmds.append(("integrate", self._launch(occupancy.integrate, (n, rr, rr), [
+            active, self._cams, self._depth, self._ray_blocks, self._grid, self._log_odds_2d, self._scan_marks,
+            self._surface_marks])))
         cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
             active, self._log_odds_2d, self._gt_bits, self._grid, self._chunks, self._occ_count, self._prob_out])))
         cmds.append(("update_envs", self._launch(coverage.update_envs, n, [
@@ -411,12 +394,24 @@ class Simulator:
         return ids.long().flatten()
 
     def _per_env_values(self, value, ids, default, dtype, width=None) -> torch.Tensor:
+        """``value`` (or ``default``: a scalar or a device tensor) broadcast to [len(ids)] or [len(ids), width]."""
         shape = (len(ids),) if width is None else (len(ids), width)
-        if value is None:
-            v = torch.as_tensor(default, dtype=dtype, device=self.torch_device)
-        else:
-            v = torch.as_tensor(value, dtype=dtype, device=self.torch_device)
+        if value is None and not isinstance(default, torch.Tensor):  # a fill: no host-to-device copy
+            return torch.full(shape, default, dtype=dtype, device=self.torch_device)
+        v = torch.as_tensor(default if value is None else value, dtype=dtype, device=self.torch_device)
         return v.expand(shape) if v.shape != shape else v
+
+    def _scene_id_values(self, scene_ids, ids) -> torch.Tensor:
+        """The scene indices for ``ids``, checked: a tensor on the simulator's device by an assert there (no wait for
+        the device: a RuntimeError on the CPU, a device-side assert on CUDA), anything else on the host (ValueError)."""
+        on_device = isinstance(scene_ids, torch.Tensor) and scene_ids.device == self.torch_device
+        host = scene_ids if on_device else torch.as_tensor(scene_ids)
+        if not on_device and host.numel() and (int(host.min()) < 0 or int(host.max()) >= len(self.pool)):
+            raise ValueError(f"scene_ids must be in [0, {len(self.pool)})")
+        sid = self._per_env_values(host, ids, 0, torch.int32)
+        if on_device:
+            torch._assert_async(((sid >= 0) & (sid < len(self.pool))).all(), "scene_ids out of range")
+        return sid
 
     def reset(self, env_ids=None, scene_ids=None, yaw=None, scale=None, poses=None, translation=None) -> None:
         """Start new episodes in ``env_ids`` (long tensor, None = all): clear grid, frames, seen flags and coverage;
@@ -427,16 +422,13 @@ class Simulator:
         if ids.numel() == 0:
             return
         if scene_ids is not None:
-            sid = self._per_env_values(scene_ids, ids, 0, torch.int32)
-            if int(sid.min()) < 0 or int(sid.max()) >= len(self.pool):
-                raise ValueError(f"scene_ids must be in [0, {len(self.pool)})")
-            self.scene_ids[ids] = sid
+            self.scene_ids[ids] = self._scene_id_values(scene_ids, ids)
         self.env_yaw[ids] = self._per_env_values(yaw, ids, 0.0, torch.float32)
         self.env_scale[ids] = self._per_env_values(scale, ids, 1.0, torch.float32)
-        self.env_translation[ids] = self._per_env_values(translation, ids, [0.0, 0.0, 0.0], torch.float32, 3)
+        self.env_translation[ids] = self._per_env_values(translation, ids, 0.0, torch.float32, 3)
         self.poses[ids] = self._per_env_values(poses, ids, self._initial_pose, torch.float32, 5)
         self._mask_t.zero_()
-        self._mask_t[ids] = 1
+        self._mask_t.index_fill_(0, ids, 1)
         for _, cmd in self._reset_cmds:
             cmd.launch()
 

@@ -78,7 +78,7 @@ class BaseTask(VecEnv):
         """Log the finished episodes' per-term sums and clear them for ``env_ids``."""
         for name in self.reward_names:
             self.extras["log"]["Episode_Reward/" + name] = self.episode_sums[name][env_ids].clone()
-            self.episode_sums[name][env_ids] = 0.0
+            self.episode_sums[name].index_fill_(0, env_ids, 0.0)
 
     # --- the step ----------------------------------------------------------------------------------------------------
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:

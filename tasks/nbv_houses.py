@@ -311,15 +311,12 @@ class NBVTask(BaseTask):
         self.sim.reset(env_ids, scene_ids=scene_ids.to(torch.int32), yaw=yaw, scale=scale)
         if self.orbit:
             self._update_orbit_frame(env_ids)
-        self.episode_length_buf[env_ids] = 0
-        self.coverage_sum[env_ids] = 0.0
-        self.episode_steps[env_ids] = 0
-        self.collision_count[env_ids] = 0.0
+        # index_fill_ takes the value as a scalar argument: ``x[ids] = 0`` would copy it to the device and wait
+        for buf in (self.episode_length_buf, self.coverage_sum, self.episode_steps, self.collision_count,
+                    self.pose_history, *(self.episode_sums[name] for name in self.reward_names)):
+            buf.index_fill_(0, env_ids, 0)
         self.prev_coverage[env_ids] = self.sim.coverage[env_ids]
-        self.pose_history[env_ids] = 0.0
         self.pose_history[env_ids, 0] = self._pose_features(self.sim.poses[env_ids])
-        for name in self.reward_names:
-            self.episode_sums[name][env_ids] = 0.0
 
     def _log_episodes(self, env_ids: torch.Tensor) -> None:
         """Per finished episode: final coverage (the task's CR, ``sim.coverage_metric``) and scanned coverage, AUC

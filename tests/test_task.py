@@ -176,6 +176,39 @@ def test_collision_penalty_ends_the_episode_and_resets(scenes):
     torch.testing.assert_close(env.sim.poses[1], torch.tensor(env.cfg.sim.initial_pose, dtype=torch.float32))
 
 
+def test_a_step_with_resets_waits_on_the_device_once(scenes, monkeypatch):
+    """On CUDA a tensor made from host values (``aten::lift_fresh``: ``x[ids] = 0``, ``torch.tensor([...])``) or read
+    back to it (``aten::item``) makes the host wait for the device; a training step may do so once, in the
+    ``nonzero`` that finds the finished envs. Counted on the CPU, where the profiler sees the same calls. The scene
+    check of ``Simulator.reset`` goes through ``torch._assert_async`` (no wait on CUDA; the CPU's own is counted
+    apart)."""
+    from torch.profiler import ProfilerActivity, profile
+
+    asserts = []
+    monkeypatch.setattr(torch, "_assert_async", lambda cond, msg="": asserts.append(cond))
+    env = task(scenes, num_envs=8, env={"max_episode_length": 3})
+    env.reset()
+    env.episode_length_buf[:] = torch.arange(8) % 3  # some envs finish at every step
+    steps, actions = 6, high_actions(8)
+    asserts.clear()
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        for _ in range(steps):
+            env.step(actions)
+    counts = {e.key: e.count for e in prof.key_averages()}
+    assert counts.get("aten::nonzero", 0) == steps
+    for waits in ("aten::lift_fresh", "aten::item", "aten::_local_scalar_dense"):
+        assert counts.get(waits, 0) == 0, waits
+    assert len(asserts) == steps and all(bool(c) for c in asserts)  # one scene check per reset, each passed
+
+
+def test_simulator_reset_checks_scene_ids_in_one_line(scenes):
+    env = task(scenes)
+    with pytest.raises(ValueError, match=r"scene_ids must be in \[0, 3\)"):
+        env.sim.reset([0], scene_ids=[3])
+    with pytest.raises(RuntimeError, match="scene_ids out of range"):  # a tensor on the simulator's device
+        env.sim.reset(torch.tensor([0]), scene_ids=torch.tensor([-1], dtype=torch.int32))
+
+
 def test_time_out_logs_final_coverage_and_auc(scenes):
     env = task(scenes, env={"max_episode_length": 3, "send_timeouts": True})
     env.reset()
