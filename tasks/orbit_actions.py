@@ -109,8 +109,7 @@ def _roof_clearing_height(current: torch.Tensor, x: torch.Tensor, y: torch.Tenso
     """The lowest target height [N] for the straight move from ``current`` [N, 5] to (x, y) that keeps ``clearance``
     over the scene's height while within ``clearance`` of its footprint cylinder (radius ``size[:, 0]`` about
     ``aim``), for the two moves that cross it: one leaving from above the building, and one that ends over the
-    footprint (a circle the action box cannot hold, clamped into it; from within the clearance band beside the
-    building, over the roof from where it enters the footprint circle); -inf for every other move (no constraint)."""
+    footprint (a circle the action box cannot hold, clamped into it); -inf for every other move (no constraint)."""
     h0 = current[:, :2] - aim[:, :2]
     h1 = torch.stack([x, y], dim=-1) - aim[:, :2]
     dh = h1 - h0
@@ -123,13 +122,7 @@ def _roof_clearing_height(current: torch.Tensor, x: torch.Tensor, y: torch.Tenso
     leave = torch.where(moving, (-b + root) / a.clamp(min=1e-12), torch.ones_like(a)).clamp(1e-6, 1.0)
     top, z0 = size[:, 1] + clearance, current[:, 2]
     from_roof = (c < 0.0) & (z0 >= top)
-    onto_roof = ~from_roof & ((h1 * h1).sum(-1) < size[:, 0] ** 2)
-    # a move onto the footprint from within the clearance band beside the building (below its roof: a building
-    # nearly as wide as the box) is over the roof where it enters the footprint circle itself, or from the start
-    c_in = (h0 * h0).sum(-1) - size[:, 0] ** 2
-    root_in = torch.sqrt((b * b - a * c_in).clamp(min=0.0))
-    enter_in = torch.where(moving, (-b - root_in) / a.clamp(min=1e-12), torch.zeros_like(a)).clamp(1e-6, 1.0)
-    enter = torch.where(c >= 0.0, enter, enter_in)
+    onto_roof = (c >= 0.0) & ((h1 * h1).sum(-1) < size[:, 0] ** 2)
     need = torch.where(from_roof, z0 - (z0 - top) / leave, torch.maximum(z0 + (top - z0) / enter, top))
     return torch.where(from_roof | onto_roof, need, torch.full_like(need, -math.inf))
 

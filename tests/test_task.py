@@ -453,22 +453,6 @@ def test_orbit_frame_moves_off_the_roof_keep_clear_of_the_building(scenes):
     low = _path_clearance(corner.numpy(), poses, env.aim_points.numpy(), env.scene_sizes[:, 0].numpy(),
                           env.scene_sizes[:, 1].numpy(), cfg.orbit_clearance)
     assert np.all(low >= cfg.orbit_clearance - 1e-3), low.min()
-    # from low beside that hall (within the clearance band) a 90-degree step the box clamps onto the footprint is
-    # raised over the roof (its target was left low, and the move went through the hall's corner, rejected again and
-    # again, before the rule covered this start); flown along its arc it executes (the straight chord from 1 m up
-    # cannot climb over the corner within the box: that one only rises)
-    for waypoints in (0, 4):
-        env = task([scene_from_trimesh(hall, "hall", num_samples=4000)], num_envs=n, eval_views=4,
-                   actions={"mode": "orbit", "orbit_step": math.pi / 2}, sim={"move_waypoints": waypoints})
-        side = torch.tensor([[9.4, 0.0, 1.0, 0.0, math.pi]]).repeat(n, 1)
-        env.sim.reset(torch.arange(n), poses=side)
-        a[:, 0], a[:, 2] = 1.0, -1.0  # to azimuth 90 degrees, the lowest height: (0, 9.45), inside the circle
-        poses = env.actions_to_poses(a)
-        assert torch.all(torch.hypot(poses[:, 0], poses[:, 1]) < env.scene_sizes[0, 0])
-        assert torch.all(poses[:, 2] >= env.scene_sizes[0, 1] + cfg.orbit_clearance)
-        if waypoints:
-            env.step(a)
-            assert not env.sim.collided.any()
 
 
 def test_orbit_frame_rejects_bad_settings(scenes):
