@@ -180,8 +180,8 @@ def test_a_step_with_resets_waits_on_the_device_once(scenes, monkeypatch):
     """On CUDA a tensor made from host values (``aten::lift_fresh``: ``x[ids] = 0``, ``torch.tensor([...])``) or read
     back to it (``aten::item``) makes the host wait for the device; a training step may do so once, in the
     ``nonzero`` that finds the finished envs. Counted on the CPU, where the profiler sees the same calls. The scene
-    check of ``Simulator.reset`` goes through ``torch._assert_async`` (no wait on CUDA; the CPU's own is counted
-    apart)."""
+    check of ``Simulator.reset`` goes through ``torch._assert_async`` (no wait on CUDA); here a recorder stands in
+    for it, as the CPU's own reads the value back."""
     from torch.profiler import ProfilerActivity, profile
 
     asserts = []
