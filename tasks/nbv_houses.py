@@ -242,12 +242,18 @@ class NBVTask(BaseTask):
         self.actions_to_poses(self.actions, out=self.target_poses)
 
     def physics_step(self) -> None:
-        via = None  # the box frame's moves are straight; the orbit frame's fly around the building (with waypoints)
-        if self.orbit and self.sim.cfg.move_waypoints:
-            via = orbit_waypoints(self.sim.poses, self.target_poses, self.aim_points, self.action_lo, self.action_hi,
-                                  self.sim.cfg.move_waypoints)
-        self.sim.step(self.target_poses, via=via)
+        self.sim.step(self.target_poses, via=self.move_waypoints(self.sim.poses, self.target_poses))
         self.episode_steps += 1
+
+    def move_waypoints(self, current: torch.Tensor, target: torch.Tensor,
+                       env_ids: torch.Tensor | None = None) -> torch.Tensor | None:
+        """The points [M, K, 3] the moves ``current`` -> ``target`` [M, 5] of envs ``env_ids`` (None: all) fly
+        through (``Simulator.step``'s ``via``): around the building in the orbit frame with ``sim.move_waypoints``;
+        None (straight) otherwise."""
+        if not (self.orbit and self.sim.cfg.move_waypoints):
+            return None
+        aim = self.aim_points if env_ids is None else self.aim_points[env_ids]
+        return orbit_waypoints(current, target, aim, self.action_lo, self.action_hi, self.sim.cfg.move_waypoints)
 
     def check_termination(self) -> None:
         r = self.cfg.rewards

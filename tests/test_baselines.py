@@ -370,6 +370,36 @@ def test_greedy_orbit_takes_the_best_of_the_orbit_frames_moves(orbit_block_task,
     assert float((error > 1e-2).float().mean()) > 0.5
 
 
+def test_greedy_scores_its_candidates_along_the_tasks_own_moves(block_task):
+    """The scorer flies each candidate as the task flies a move: through the orbit frame's arc waypoints on a task
+    with sim.move_waypoints (the arcs of those candidates exactly), straight (no waypoints) in the box frame."""
+    from gennbv_warp.policies import make_policy
+    from gennbv_warp.scenes import scene_from_trimesh
+    from gennbv_warp.tasks import make_task
+    from gennbv_warp.tasks.orbit_actions import orbit_waypoints
+
+    hall = trimesh.creation.box(extents=(6, 6, 3))
+    hall.apply_translation((0, 0, 1.5))
+    env = make_task("nbv_houses", actions={"mode": "orbit", "orbit_step": math.pi / 2}, num_envs=2,
+                    scenes=[scene_from_trimesh(hall, "hall", num_samples=2000)], eval_views=4, device="cpu",
+                    sim={"res": 16, "obs_res": 16, "move_waypoints": 3})
+    for task, name in ((env, "greedy_orbit"), (block_task, "greedy")):
+        obs = task.reset()
+        pol = make_policy(name, candidates=4, seed=2)
+        pol.reset(task)
+        flown = []
+        step = pol.scorer.step
+        pol.scorer.step = lambda poses, via=None: flown.append((poses.clone(), via)) or step(poses, via=via)
+        current = task.sim.poses[pol._src].clone()
+        pol.act(task, obs)
+        cand, via = flown[-1]
+        if task is env:
+            want = orbit_waypoints(current, cand, env.aim_points[pol._src], env.action_lo, env.action_hi, 3)
+            torch.testing.assert_close(via, want)
+        else:
+            assert via is None
+
+
 def test_planners_are_evaluated_in_their_own_frame(orbit_block_task, block_task):
     from gennbv_warp.evaluate import evaluate
     from gennbv_warp.policies import make_policy

@@ -65,7 +65,7 @@ class GreedyPolicy(_Seeded):
         current = sim.poses[self._src]
         cand = self.sample_candidates(env, current)
         self.scorer.load_state(sim, self._src)
-        self.scorer.step(cand, via=self.candidate_waypoints(env, current, cand))
+        self.scorer.step(cand, via=env.move_waypoints(current, cand, self._src))  # as the task flies its moves
         gain = (self.scorer.coverage - sim.coverage[self._src]).view(n, k)
         gain = torch.where(self.scorer.collided.view(n, k).bool(), torch.full_like(gain, -1.0), gain)
         best = gain.argmax(1)
@@ -74,10 +74,6 @@ class GreedyPolicy(_Seeded):
     def sample_candidates(self, env, current: torch.Tensor) -> torch.Tensor:
         """[N K, 5] collision-free candidate poses, K per env, from ``current`` [N K, 5]: uniform in the pose box."""
         return sample_free_poses(self.query, self.lo, self.hi, current, self._src, self.generator, self.retries)
-
-    def candidate_waypoints(self, env, current: torch.Tensor, cand: torch.Tensor) -> torch.Tensor | None:
-        """The waypoints the scorer's moves fly through, as the task's would (None: straight moves)."""
-        return None
 
 
 class OrbitGreedyPolicy(GreedyPolicy):
@@ -96,10 +92,3 @@ class OrbitGreedyPolicy(GreedyPolicy):
             return orbit_poses(actions, current, aim, size, env.action_lo, env.action_hi, cfg)
 
         return resample_colliding(self.query, current, src, draw, self.retries)
-
-    def candidate_waypoints(self, env, current: torch.Tensor, cand: torch.Tensor) -> torch.Tensor | None:
-        from gennbv_warp.tasks.orbit_actions import orbit_waypoints
-
-        count = env.sim.cfg.move_waypoints
-        return orbit_waypoints(current, cand, env.aim_points[self._src], env.action_lo, env.action_hi,
-                               count) if count else None
