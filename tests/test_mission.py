@@ -11,6 +11,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
+import torch
 import trimesh
 
 from gennbv_warp.mission import frames, order
@@ -377,11 +378,79 @@ def test_bad_inputs_exit_2(building, tmp_path, capsys):
 
     with pytest.raises(MissionError, match="greedy_orbit: it moves in the orbit action frame"):
         _policy(MissionCfg(building, str(tmp_path), (1.0, 2.0, 3.0), policy="greedy_orbit"))
-    # a policy that planned its moves along arcs (sim.move_waypoints) is refused: a mission flies straight legs
-    arcs = shipped_with(tmp_path, "arcs.pt", lambda data: data["infos"]["task_cfg"]["sim"].update(move_waypoints=3))
-    with pytest.raises(MissionError, match="trained with sim.move_waypoints"):
-        _policy(MissionCfg(building, str(tmp_path), (1.0, 2.0, 3.0), checkpoint=arcs))
 
+
+def similarity(src: np.ndarray, dst: np.ndarray):
+    """The least-squares similarity dst ~ s R src + t of two point sets [K, 3] (Umeyama 1991), as a function."""
+    ms, md = src.mean(0), dst.mean(0)
+    u, d, vt = np.linalg.svd((dst - md).T @ (src - ms) / len(src))
+    e = np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))])
+    r = u @ e @ vt
+    s = np.trace(np.diag(d) @ e) / ((src - ms) ** 2).sum(1).mean()
+    return lambda p: s * (np.asarray(p) @ r.T) + (md - s * r @ ms)
+
+
+def test_a_policy_moving_along_arcs_flies_them(building, tmp_path):
+    """A policy trained with ``sim.move_waypoints`` (90-degree orbit steps flown along their arcs): the mission flies
+    each move through the task's own arc points, mapped to the real building as the views are, checks those legs and
+    re-renders the views along them; the .plan passes through them before each view. Straight legs between the same
+    views would come closer than the standoff."""
+    from pyproj import Geod
+
+    from gennbv_warp.evaluate import evaluate, seed_everything
+    from gennbv_warp.mission.run import MissionCfg, plan_mission, planning_scene, planning_task, write_mission
+    from gennbv_warp.policies.learned import LearnedPolicy
+
+    def arcs(data):
+        data["infos"]["task_cfg"]["sim"].update(move_waypoints=3)
+        data["infos"]["task_cfg"]["actions"].update(orbit_step=math.pi / 2)
+
+    ckpt = shipped_with(tmp_path, "arcs.pt", arcs)
+    views = 20
+    cfg = MissionCfg(building, str(tmp_path / "out"), ORIGIN, checkpoint=ckpt, views=views, min_standoff=STANDOFF,
+                     meters_per_unit=0.01, speed=SPEED, hold_s=HOLD, progress=False)
+    m = plan_mission(cfg)
+    write_mission(m)
+    v_count = len(m.metric)  # the reset's view and one an accepted move
+    assert m.refused is None and m.rerender_rejected == 0 and m.via.shape == (v_count, 3, 3)
+
+    class Poses:  # the reference: the same episode, its poses after each view and the rejected moves
+        def __init__(self, sim):
+            self.sim, self.poses, self.rejected = sim, [], []
+
+        def log_view(self, view):
+            self.poses.append(self.sim.poses[:1].clone())
+            self.rejected.append(bool(view) and bool(self.sim.collided[0]))
+
+        def close(self):
+            pass
+
+    seed_everything(cfg.seed)
+    policy = LearnedPolicy.from_checkpoint(ckpt)
+    scene, frame, _ = planning_scene(cfg, policy.task_name, policy.task_cfg)
+    env = planning_task(scene, frame, cfg, policy.task_name, policy.task_cfg)
+    log = Poses(env.sim)
+    evaluate(env, policy, views, recorder=log, progress=False)
+    box = torch.cat([p for p, r in zip(log.poses, log.rejected) if not r])  # a rejected move stays where it was
+    assert len(box) == v_count and m.dropped == sum(log.rejected)
+    expected = torch.cat([env.move_waypoints(box[v - 1:v], box[v:v + 1]) for v in range(1, v_count)]).numpy()
+    to_metric = similarity(box[:, :3].numpy().astype(np.float64), m.metric)
+    np.testing.assert_allclose(to_metric(box[:, :3].numpy()), m.metric, atol=1e-3)  # the views fit the map
+    np.testing.assert_allclose(to_metric(expected.reshape(-1, 3)).reshape(-1, 3, 3), m.via[1:], atol=2e-3)
+    # the path flies the arcs, which keep the standoff where straight legs between the same views would not
+    assert len(m.report.waypoints) == v_count + 3 * (v_count - 1) + 6 and m.report.min_clearance >= STANDOFF
+    assert m.real.clearance(m.metric[:-1], m.metric[1:], m.report.step).min() < STANDOFF
+    # the .plan: three pass-through waypoints (no hold, heading unchanged) before each view after the first
+    plan = json.loads((tmp_path / "out" / "mission.plan").read_text())
+    items = plan["mission"]["items"]
+    assert [it["command"] for it in items] == [22, 16, 16, 1000] + [16, 16, 16, 16, 1000] * (v_count - 1) + [16, 20]
+    geod, launch = Geod(ellps="WGS84"), json.loads((tmp_path / "out" / "views.json").read_text())["launch_enu"]
+    passing = [it for k, it in enumerate(items[4:-2]) if k % 5 < 3]
+    for it, p in zip(passing, m.frame.metric_to_enu(m.via[1:].reshape(-1, 3)), strict=True):
+        assert it["params"][0] == 0 and it["params"][3] is None
+        az, _, d = geod.inv(ORIGIN[1], ORIGIN[0], it["params"][5], it["params"][4])
+        np.testing.assert_allclose([d * math.sin(math.radians(az)), d * math.cos(math.radians(az))], p[:2], atol=0.05)
+        assert it["params"][6] == pytest.approx(p[2] - launch[2], abs=0.01)
 
 # ------------------------------------------------------------------------------------------------------ units
 def test_mesh_frame_undoes_the_loaders_fit(building):

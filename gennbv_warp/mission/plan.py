@@ -2,8 +2,9 @@
 
 The mission: a take-off at the launch point to the transit altitude and a waypoint above the first view, then per
 view a ``MAV_CMD_NAV_WAYPOINT`` (hold, yaw = the view's compass heading) followed by a
-``MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW`` (the view's pitch, gimbal yaw 0 = straight ahead), then a waypoint above the
-last view at the transit altitude and a return to launch. Positions are WGS84 with altitudes relative to the launch
+``MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW`` (the view's pitch, gimbal yaw 0 = straight ahead), with the pass-through
+waypoints of a move along an arc before its view, then a waypoint above the last view at the transit altitude and a
+return to launch. Positions are WGS84 with altitudes relative to the launch
 point (``MAV_FRAME_GLOBAL_RELATIVE_ALT``).
 """
 
@@ -38,7 +39,8 @@ def _nav_item(seq: int, command: int, params: list, alt: float) -> dict:
 
 
 def qgc_plan(home: np.ndarray, transit: tuple, views_geo: np.ndarray, views_rel_alt: np.ndarray,
-             headings: np.ndarray, pitches: np.ndarray, speed: float, hold_s: float) -> dict:
+             headings: np.ndarray, pitches: np.ndarray, speed: float, hold_s: float,
+             via: np.ndarray | None = None) -> dict:
     """The plan as a dict.
 
     Args:
@@ -49,12 +51,18 @@ def qgc_plan(home: np.ndarray, transit: tuple, views_geo: np.ndarray, views_rel_
         views_geo: [V, 2] lat, lon of the views; views_rel_alt: [V] their altitude above the launch point.
         headings: [V] compass headings (degrees, clockwise from north); pitches: [V] camera pitch (degrees, < 0 down).
         speed: cruise and hover speed, m/s. hold_s: hold time at each view, seconds.
+        via: [V, M, 3] lat, lon and altitude above the launch point of the points each move flies through on its
+            way to its view (moves along arcs), or None (straight legs): a pass-through waypoint each (no hold, the
+            heading left as it is), before views 1 .. V - 1 (the first view is reached from the transit).
     """
     lat0, lon0 = float(home[0]), float(home[1])
     alt, first, last = float(transit[0]), transit[1], transit[2]
     items = [_nav_item(1, MAV_CMD_NAV_TAKEOFF, [0, 0, 0, None, lat0, lon0, alt], alt),
              _nav_item(2, MAV_CMD_NAV_WAYPOINT, [0, 0, 0, None, float(first[0]), float(first[1]), alt], alt)]
-    for (lat, lon), a, yaw, pitch in zip(views_geo, views_rel_alt, headings, pitches):
+    for v, ((lat, lon), a, yaw, pitch) in enumerate(zip(views_geo, views_rel_alt, headings, pitches)):
+        for p_lat, p_lon, p_alt in (via[v] if via is not None and v else ()):
+            items.append(_nav_item(len(items) + 1, MAV_CMD_NAV_WAYPOINT,
+                                   [0, 0, 0, None, float(p_lat), float(p_lon), float(p_alt)], float(p_alt)))
         items.append(_nav_item(len(items) + 1, MAV_CMD_NAV_WAYPOINT,
                                [float(hold_s), 0, 0, float(yaw), float(lat), float(lon), float(a)], float(a)))
         # pitch, yaw (deg; yaw relative to the vehicle), pitch rate, yaw rate (NaN: none), flags, -, gimbal id

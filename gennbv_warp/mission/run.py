@@ -78,21 +78,26 @@ class Mission:
     rerender_rejected: int = 0  # moves of the flight order the simulator rejected (their images are the view before)
     refused: str | None = None
     real: RealMesh | None = None
+    via: np.ndarray | None = None  # [V, M, 3] metric: the points each move flies through (arcs); None: straight legs
     files: dict = field(default_factory=dict)
 
 
 class PoseLog:
-    """An ``evaluate`` recorder that keeps env 0's pose after the reset and after every view, and whether the move to
-    it was rejected."""
+    """An ``evaluate`` recorder that keeps env 0's pose after the reset and after every view, whether the move to it
+    was rejected, and the points it flew through on its way (``Simulator.via``, with ``sim.move_waypoints``)."""
 
     def __init__(self, sim):
         self.sim = sim
         self.poses: list[np.ndarray] = []
         self.rejected: list[bool] = []
+        self.via: list[np.ndarray] = []
 
     def log_view(self, view: int) -> None:
         self.poses.append(self.sim.poses[0].detach().cpu().numpy().astype(np.float64))
         self.rejected.append(bool(view) and bool(self.sim.collided[0].item()))
+        if self.sim.cfg.move_waypoints:  # the reset's view has no move: its own position
+            via = self.sim.via[0] if view else self.sim.poses[0, :3].expand(self.sim.cfg.move_waypoints, 3)
+            self.via.append(via.detach().cpu().numpy().astype(np.float64))
 
     def close(self) -> None:
         pass
@@ -110,28 +115,29 @@ def _policy(cfg: MissionCfg):
         if not Path(cfg.checkpoint).is_file():
             raise MissionError(f"--checkpoint {cfg.checkpoint}: no such file")
         p = LearnedPolicy.from_checkpoint(cfg.checkpoint, cfg.device)
-        if int((p.task_cfg.get("sim") or {}).get("move_waypoints") or 0):
-            raise MissionError(f"--checkpoint {cfg.checkpoint}: trained with sim.move_waypoints (moves along arcs), "
-                               "while a mission flies straight legs between its views")
         return p, p.task_name, p.task_cfg
     # standoff 0: the planning sphere already is --min_standoff (over the sphere-tracing bound), no margin on top
     shared = {"seed": cfg.seed, "views": cfg.views, "candidates": cfg.greedy_candidates, "standoff": 0.0}
     return make_policy(cfg.policy, **policy_options(cfg.policy, shared)), None, None
 
 
-def plan_views(env, policy, views: int, progress: bool) -> tuple[np.ndarray, int]:
-    """World poses [K, 5] of env 0's episode (the reset view first, rejected moves left out) and how many were."""
+def plan_views(env, policy, views: int, progress: bool) -> tuple[np.ndarray, np.ndarray | None, int]:
+    """World poses [K, 5] of env 0's episode (the reset view first, rejected moves left out), the points [K, M, 3]
+    each move flew through on its way to its view (None for straight moves; the first view's are its own position),
+    and how many moves were rejected."""
     from gennbv_warp.evaluate import evaluate
 
     log = PoseLog(env.sim)
     evaluate(env, policy, views, recorder=log, progress=progress)
     keep = ~np.asarray(log.rejected)
-    return np.stack(log.poses)[keep], int((~keep).sum())
+    via = np.stack(log.via)[keep] if log.via else None
+    return np.stack(log.poses)[keep], via, int((~keep).sum())
 
 
-def render_views(sim, poses: np.ndarray) -> dict[str, np.ndarray]:
-    """Fly env 0 of ``sim`` through ``poses`` [V, 5] (world) from a fresh grid: the grey and depth images and both
-    CRs after each view, and the moves the simulator rejected."""
+def render_views(sim, poses: np.ndarray, via: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Fly env 0 of ``sim`` through ``poses`` [V, 5] (world), each move through its ``via`` points [V, M, 3] when
+    given, from a fresh grid: the grey and depth images and both CRs after each view, and the moves the simulator
+    rejected."""
     dev = sim.torch_device
     p = torch.as_tensor(poses, dtype=torch.float32, device=dev)
     ids = torch.zeros(1, dtype=torch.long, device=dev)
@@ -142,7 +148,11 @@ def render_views(sim, poses: np.ndarray) -> dict[str, np.ndarray]:
         if v:
             step = sim.poses.clone()
             step[0] = p[v]
-            sim.step(step)
+            points = None
+            if via is not None:
+                points = sim.via.clone()
+                points[0] = torch.as_tensor(via[v], dtype=torch.float32, device=dev)
+            sim.step(step, points)
         out["gray"].append(sim.gray[0].detach().cpu().numpy().copy())
         out["depth"].append(sim.depth[0].detach().cpu().numpy().copy())
         out["coverage"].append(float(sim.occupancy_coverage[0]))
@@ -199,15 +209,19 @@ def leg_cost(views: np.ndarray, launch: np.ndarray, transit: float) -> np.ndarra
     return cost
 
 
-def flight_path(views: np.ndarray, launch: np.ndarray, transit: float, standoff: float) -> np.ndarray:
-    """[V + 6, 3] the checked path's corners: ``standoff`` over the launch point (lift-off and touch-down below it
-    are the launch point's own), up to the transit height, level to above the first view, down to it, the views, up
-    to the transit height, level to above the launch point, down."""
+def flight_path(views: np.ndarray, launch: np.ndarray, transit: float, standoff: float,
+                via: np.ndarray | None = None) -> np.ndarray:
+    """[V + (V - 1) M + 6, 3] the checked path's corners: ``standoff`` over the launch point (lift-off and touch-down
+    below it are the launch point's own), up to the transit height, level to above the first view, down to it, the
+    views (each after the points ``via`` [V, M, 3] its move flies through, when given; the first view's are not
+    flown), up to the transit height, level to above the launch point, down."""
     low = launch + [0.0, 0.0, standoff]
     up = [launch[0], launch[1], transit]
     first = [views[0, 0], views[0, 1], transit]
     last = [views[-1, 0], views[-1, 1], transit]
-    return np.concatenate([[low, up, first], views, [last, up, low]])
+    tour = views if via is None else np.concatenate([views[:1]] + [np.concatenate([via[v], views[v:v + 1]])
+                                                                   for v in range(1, len(views))])
+    return np.concatenate([[low, up, first], tour, [last, up, low]])
 
 
 def standoff_radius(cfg: MissionCfg, frame: MeshFrame, sim) -> float:
@@ -293,12 +307,17 @@ def plan_mission(cfg: MissionCfg) -> Mission:
     scene, frame, zmesh = planning_scene(cfg, task_name, task_cfg)
     order = choose_order(cfg, policy.name)
     env = planning_task(scene, frame, cfg, task_name, task_cfg)
-    world, dropped = plan_views(env, policy, cfg.views, cfg.progress)
+    world, via_world, dropped = plan_views(env, policy, cfg.views, cfg.progress)
     sim = env.sim
     t_env = sim.env_translation[0].detach().cpu().numpy()
     yaw_env, s_env = float(sim.env_yaw[0]), float(sim.env_scale[0])
     file_xyz = frame.scene_to_file(world_to_scene(world[:, :3], t_env, yaw_env, s_env))
     metric = frame.file_to_metric(file_xyz)
+    via = None
+    if via_world is not None:  # moves along arcs: their points, mapped as the views are
+        flat = frame.file_to_metric(frame.scene_to_file(world_to_scene(via_world.reshape(-1, 3), t_env, yaw_env,
+                                                                       s_env)))
+        via = flat.reshape(via_world.shape)
     real = RealMesh(np.asarray(zmesh.vertices) * frame.meters_per_unit, zmesh.faces, cfg.device)  # z-up metres
     size = float(np.ptp(real.vertices, axis=0).max())
     if not 1.0 <= size <= 2000.0:
@@ -315,13 +334,14 @@ def plan_mission(cfg: MissionCfg) -> Mission:
         radius = float(sim.cfg.collision_radius) / (s_env * frame.box_per_meter)
         cost = leg_cost(metric, launch, transit) + BLOCKED * np.maximum(radius - clear, 0.0)
         idx = shortest_tour(cost)[1:] - 1
-    seen = render_views(sim, world[idx])
-    report = check_path(real, flight_path(metric[idx], launch, transit, cfg.min_standoff), metric[idx], cfg.speed,
-                        cfg.hold_s, step)
+    seen = render_views(sim, world[idx], None if via_world is None else via_world[idx])
+    report = check_path(real, flight_path(metric[idx], launch, transit, cfg.min_standoff,
+                                          None if via is None else via[idx]), metric[idx], cfg.speed, cfg.hold_s, step)
     yaw, pitch = view_angles(world[idx], yaw_env)
     mission = Mission(cfg, frame, policy.name, order, idx, file_xyz[idx], metric[idx], yaw, pitch, seen["coverage"],
                       seen["scan_coverage"], seen["gray"], seen["depth"], launch, report, float(sim.cfg.far), s_env,
-                      float(sim.cfg.fov_deg), dropped, int(seen["rejected"].sum()), real=real)
+                      float(sim.cfg.fov_deg), dropped, int(seen["rejected"].sum()), real=real,
+                      via=None if via is None else via[idx])
     mission.refused = refusal(mission)
     return mission
 
@@ -371,6 +391,7 @@ def summary(m: Mission) -> dict:
     return {
         "mesh": str(m.cfg.mesh), "policy": m.policy, "checkpoint": m.cfg.checkpoint,
         "order": m.order, "views": len(m.metric), "rejected_views_dropped": m.dropped,
+        "waypoints_between_views": 0 if m.via is None else int(m.via.shape[1]),
         "rejected_in_flight_order": m.rerender_rejected,
         "frame": {"up": f.up, "meters_per_unit": f.meters_per_unit, "heading_deg": f.heading_deg,
                   "fit_scale": f.fit_scale, "fit_shift": [float(v) for v in f.fit_shift],
@@ -413,7 +434,11 @@ def write_mission(m: Mission, out: str | Path | None = None) -> dict[str, Path]:
         rel = geo[:, 2] - home[2]
         heading = m.frame.compass_heading(m.yaw)
         transit = (path_geo[1, 2] - home[2], path_geo[2, :2], path_geo[-3, :2])
-        plan = qgc_plan(home, transit, geo[:, :2], rel, heading, m.pitch, m.cfg.speed, m.cfg.hold_s)
+        via = None
+        if m.via is not None:  # lat, lon and the height over the launch point of each move's points
+            via = enu_to_wgs84(m.frame.metric_to_enu(m.via.reshape(-1, 3)), origin).reshape(m.via.shape)
+            via[..., 2] -= home[2]
+        plan = qgc_plan(home, transit, geo[:, :2], rel, heading, m.pitch, m.cfg.speed, m.cfg.hold_s, via)
         files["mission.plan"] = write_plan(plan, out / "mission.plan")
         files["mission.kml"] = write_kml(mission_kml(Path(m.cfg.mesh).stem, path_geo, geo, heading, m.pitch,
                                                      m.coverage), out / "mission.kml")
