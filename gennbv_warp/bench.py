@@ -2,7 +2,7 @@
 per-ray atomic DDA over the same rays, same run, same device).
 
     python -m gennbv_warp.bench [--device D] [--num_envs N] [--res R] [--json FILE] [--integrate_res r]
-                                [--integrate_max_block B]
+                                [--integrate_max_block B] [--integrate_quads]
                                 [--grid_res G] [--graph/--no-graph] [--iters I] [--scenes S] [--primitives]
                                 [--per_ray_reference/--no-per_ray_reference] [--obs_grid/--no-obs_grid]
                                 [--color gray|rgb] [--bvh sah|median|lbvh|cubql] [--bvh_leaf_size L]
@@ -133,7 +133,8 @@ def run(args) -> dict:
     scenes, kind = build_scenes(args.scenes, args.primitives)
     tris = [s.num_triangles for s in scenes]
     cfg = SimCfg(res=args.res, grid_res=args.grid_res, use_graph=args.graph, color=args.color,
-                 bvh_constructor=args.bvh, bvh_leaf_size=args.bvh_leaf_size, move_waypoints=args.move_waypoints)
+                 bvh_constructor=args.bvh, bvh_leaf_size=args.bvh_leaf_size, move_waypoints=args.move_waypoints,
+                 integrate_quads=args.integrate_quads)
     if args.integrate_res is not None:
         cfg = dataclasses.replace(cfg, integrate_res=args.integrate_res or None)
     if args.integrate_max_block is not None:
@@ -226,6 +227,7 @@ def run(args) -> dict:
         "grid_res": cfg.grid_res,
         "integrate_res": rays_res,
         "integrate_max_block": cfg.integrate_max_block,
+        "integrate_quads": cfg.integrate_quads,
         "graph": bool(sim._graph is not None),
         "scenes": kind,
         "num_scenes": len(scenes),
@@ -255,7 +257,7 @@ def report(out: dict) -> str:
     n, r = out["num_envs"], out["res"]
     lines = [f"gennbv-warp bench: {out['device_name']}, {n} envs, {r}^2 rays/env, {out['color']}, "
              f"BVH {out['bvh_constructor']}/leaf {out['bvh_leaf_size']} (integrate "
-             f"{out['integrate_res'] or r}^2), grid {out['grid_res']}^3, graph {'on' if out['graph'] else 'off'}, "
+             f"{out['integrate_res'] or r}^2{', quads' if out['integrate_quads'] else ''}), grid {out['grid_res']}^3, graph {'on' if out['graph'] else 'off'}, "
              f"{out['scenes']} (~{out['mean_triangles']:.0f} tris), {100 * out['hit_fraction']:.0f}% rays hit, "
              f"{100 * out['collided_fraction']:.1f}% moves collided",
              f"{'kernel':<14}{'ms':>10}{'rays/s':>14}{'env-steps/s':>14}"]
@@ -309,6 +311,8 @@ def main(argv=None) -> int:
                          "of at most 8 x 8 px; 0: every pixel)")
     ap.add_argument("--integrate_max_block", type=int, default=None,
                     help="largest pixel block side of the integration (default: SimCfg's 8; 0: no limit)")
+    ap.add_argument("--integrate_quads", action=argparse.BooleanOptionalAction, default=False,
+                    help="SimCfg.integrate_quads: walk 2 x 2 blocks' rays in lockstep in one thread")
     ap.add_argument("--grid_res", type=int, default=20)
     ap.add_argument("--graph", action=argparse.BooleanOptionalAction, default=True, help="CUDA graph (CUDA only)")
     ap.add_argument("--obs_grid", action=argparse.BooleanOptionalAction, default=True,

@@ -245,7 +245,10 @@ class Simulator:
             cmds.append(("downsample", self._launch(camera.downsample, (n, cfg.obs_res, cfg.obs_res),
                                                     [active, image, self._frames])))
         rr = self._rays_res
-        cmds.append(("integrate", self._launch(occupancy.integrate, (n, rr, rr), [
+        kernel, dim = occupancy.integrate, (n, rr, rr)
+        if cfg.integrate_quads:
+            kernel, dim = occupancy.integrate_quads, (n, (rr + 1) // 2, (rr + 1) // 2)
+        cmds.append(("integrate", self._launch(kernel, dim, [
             active, self._cams, self._depth, self._ray_blocks, self._grid, self._log_odds_2d, self._scan_marks,
             self._surface_marks])))
         cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [

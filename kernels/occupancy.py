@@ -185,6 +185,14 @@ def last_cell_value(w: Walk, s: Dda, c_free: int, c_end: int):
 
 
 @wp.func
+def add_last(log_odds: wp.array2d(dtype=wp.int32), n: int, w: Walk, s: Dda, c_free: int, c_end: int):
+    """``last_cell_value`` of a stopped walk added to its last cell."""
+    v = last_cell_value(w, s, c_free, c_end)
+    if v != 0:
+        wp.atomic_add(log_odds, n, w.lin, v)
+
+
+@wp.func
 def walk(s: Dda, res: int, n: int, c_free: int, c_end: int, log_odds: wp.array2d(dtype=wp.int32)):
     """Run the traversal s of env n: c_free on every cell before the last, then ``last_cell_value`` on the last
     (nothing when c_end == 0 and the segment ends in the grid)."""
@@ -195,9 +203,7 @@ def walk(s: Dda, res: int, n: int, c_free: int, c_end: int, log_odds: wp.array2d
             wp.atomic_add(log_odds, n, passed, c_free)
         if w.state != WALKING:
             break
-    v = last_cell_value(w, s, c_free, c_end)
-    if v != 0:
-        wp.atomic_add(log_odds, n, w.lin, v)
+    add_last(log_odds, n, w, s, c_free, c_end)
 
 
 @wp.func
@@ -306,6 +312,42 @@ def block_hits(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float
 
 
 @wp.func
+def block_rows_cols(h: int, w: int, rays_res: int, a: int, b: int):
+    """Pixel rows [r0, r1) and cols [q0, q1) of block (a, b) of an h x w image split into rays_res^2 blocks."""
+    return (a * h) // rays_res, ((a + 1) * h) // rays_res, (b * w) // rays_res, ((b + 1) * w) // rays_res
+
+
+@wp.func
+def block_traversal(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float32), blocks: RayBlocks,
+                    grid: Grid, n: int, a: int, b: int):
+    """The traversal of block (a, b)'s centre ray of env n (not alive when there is nothing to carve, or the block
+    lies outside the image) and the (c_free, c_end) it adds (``block_ray``)."""
+    h = depth.shape[1]
+    w = depth.shape[2]
+    rays_res = blocks.rays_res
+    none = Dda()
+    none.alive = 0
+    c_end = grid.c_occ
+    cf = grid.c_free
+    if a >= rays_res or b >= rays_res:
+        return none, cf, c_end
+    if rays_res < h:
+        c_end = 0
+        if blocks.weight_free != 0:
+            r0, r1, q0, q1 = block_rows_cols(h, w, rays_res, a, b)
+            cf = grid.c_free * (r1 - r0) * (q1 - q0)
+    i = ((2 * a + 1) * h) // (2 * rays_res)
+    j = ((2 * b + 1) * w) // (2 * rays_res)
+    z = depth[n, i, j]
+    is_hit = int(0)
+    if z < blocks.far:
+        is_hit = 1
+    elif blocks.integrate_misses == 0:
+        return none, cf, c_end
+    return dda_begin(cams[n, 0], cam_ray(cams, n, 0, i, j, h, w), z, is_hit, grid), cf, c_end
+
+
+@wp.func
 def block_ray(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float32), blocks: RayBlocks, grid: Grid,
               n: int, a: int, b: int, log_odds: wp.array2d(dtype=wp.int32), scan: ScanMarks, seen: SurfaceMarks):
     """Block (a, b) of env n (``RayBlocks``): marks its hits (``block_hits``), then returns the traversal of its ray
@@ -316,32 +358,9 @@ def block_ray(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float3
     centre ray alone is traversed and adds c_free (times the block's pixel count with ``weight_free``) to the
     cells before its end. Either way every hit pixel marks its scanned cell and its seen fine voxel."""
     h = depth.shape[1]
-    w = depth.shape[2]
-    rays_res = blocks.rays_res
-    far = blocks.far
-    split = rays_res < h
-    c_end = grid.c_occ
-    cf = grid.c_free
-    r0 = (a * h) // rays_res
-    r1 = ((a + 1) * h) // rays_res
-    q0 = (b * w) // rays_res
-    q1 = ((b + 1) * w) // rays_res
-    if split:
-        c_end = 0
-        if blocks.weight_free != 0:
-            cf = grid.c_free * (r1 - r0) * (q1 - q0)
-    block_hits(cams, depth, n, r0, r1, q0, q1, far, split, grid, log_odds, scan, seen)
-    i = ((2 * a + 1) * h) // (2 * rays_res)
-    j = ((2 * b + 1) * w) // (2 * rays_res)
-    z = depth[n, i, j]
-    is_hit = int(0)
-    if z < far:
-        is_hit = 1
-    elif blocks.integrate_misses == 0:
-        none = Dda()
-        none.alive = 0
-        return none, cf, c_end
-    return dda_begin(cams[n, 0], cam_ray(cams, n, 0, i, j, h, w), z, is_hit, grid), cf, c_end
+    r0, r1, q0, q1 = block_rows_cols(h, depth.shape[2], blocks.rays_res, a, b)
+    block_hits(cams, depth, n, r0, r1, q0, q1, blocks.far, blocks.rays_res < h, grid, log_odds, scan, seen)
+    return block_traversal(cams, depth, blocks, grid, n, a, b)
 
 
 @wp.kernel
@@ -363,6 +382,73 @@ def integrate(
     s, cf, c_end = block_ray(cams, depth, blocks, grid, n, a, b, log_odds, scan, seen)
     if s.alive != 0:
         walk(s, grid.res, n, cf, c_end, log_odds)
+
+
+@wp.func
+def add_passed(log_odds: wp.array2d(dtype=wp.int32), n: int, p0: int, p1: int, p2: int, p3: int, c0: int, c1: int,
+               c2: int, c3: int):
+    """The cells p0..p3 (-1: none) four walks passed in one lockstep step, walk k adding ck: one atomic per distinct
+    cell, with the sum of the walks' values (the same integer sums as one atomic per walk)."""
+    if p0 >= 0:
+        v = c0 + wp.where(p1 == p0, c1, 0) + wp.where(p2 == p0, c2, 0) + wp.where(p3 == p0, c3, 0)
+        wp.atomic_add(log_odds, n, p0, v)
+    if p1 >= 0 and p1 != p0:
+        v = c1 + wp.where(p2 == p1, c2, 0) + wp.where(p3 == p1, c3, 0)
+        wp.atomic_add(log_odds, n, p1, v)
+    if p2 >= 0 and p2 != p0 and p2 != p1:
+        v = c2 + wp.where(p3 == p2, c3, 0)
+        wp.atomic_add(log_odds, n, p2, v)
+    if p3 >= 0 and p3 != p0 and p3 != p1 and p3 != p2:
+        wp.atomic_add(log_odds, n, p3, c3)
+
+
+@wp.kernel
+def integrate_quads(
+    active: wp.array(dtype=wp.int32),
+    cams: wp.array2d(dtype=wp.vec3),
+    depth: wp.array3d(dtype=wp.float32),
+    blocks: RayBlocks,
+    grid: Grid,
+    log_odds: wp.array2d(dtype=wp.int32),
+    scan: ScanMarks,
+    seen: SurfaceMarks,
+):
+    """``integrate`` with one thread per (env, 2 x 2 group of blocks), dim (N, ceil(r / 2), ceil(r / 2)): the group's
+    hits at once (``block_hits`` over its pixels), then its four rays walked in lockstep, one atomic per distinct cell
+    a step (``add_passed``). Neighbouring rays from one camera pass the same cells for most of their way (about half
+    the atomics at 64^2 with 2 x 2 px blocks). The same integer sums as ``integrate``."""
+    n, qa, qb = wp.tid()
+    if active[n] == 0:
+        return
+    h = depth.shape[1]
+    w = depth.shape[2]
+    rr = blocks.rays_res
+    a = 2 * qa
+    b = 2 * qb
+    r0, r1, q0, q1 = block_rows_cols(h, w, rr, a, b)
+    r2, r3, q2, q3 = block_rows_cols(h, w, rr, wp.min(a + 1, rr - 1), wp.min(b + 1, rr - 1))
+    block_hits(cams, depth, n, r0, r3, q0, q3, blocks.far, rr < h, grid, log_odds, scan, seen)
+    s0, c0, e0 = block_traversal(cams, depth, blocks, grid, n, a, b)
+    s1, c1, e1 = block_traversal(cams, depth, blocks, grid, n, a, b + 1)
+    s2, c2, e2 = block_traversal(cams, depth, blocks, grid, n, a + 1, b)
+    s3, c3, e3 = block_traversal(cams, depth, blocks, grid, n, a + 1, b + 1)
+    res = grid.res
+    w0 = walk_start(s0, res)
+    w1 = walk_start(s1, res)
+    w2 = walk_start(s2, res)
+    w3 = walk_start(s3, res)
+    for _it in range(3 * res + 3):
+        w0, p0 = walk_next(w0, s0)
+        w1, p1 = walk_next(w1, s1)
+        w2, p2 = walk_next(w2, s2)
+        w3, p3 = walk_next(w3, s3)
+        add_passed(log_odds, n, p0, p1, p2, p3, c0, c1, c2, c3)
+        if w0.state != WALKING and w1.state != WALKING and w2.state != WALKING and w3.state != WALKING:
+            break
+    add_last(log_odds, n, w0, s0, c0, e0)
+    add_last(log_odds, n, w1, s1, c1, e1)
+    add_last(log_odds, n, w2, s2, c2, e2)
+    add_last(log_odds, n, w3, s3, c3, e3)
 
 
 @wp.kernel
