@@ -83,6 +83,7 @@ def report(m) -> str:
     """The command's closing lines: what was flown, safety and cost, the files."""
     r = m.report
     lines = [f"{m.policy}: {len(m.metric)} views, {m.order} order"
+             + (f", each move along its arc through {m.via.shape[1]} waypoints" if m.via is not None else "")
              + (f" ({m.dropped} rejected views dropped)" if m.dropped else "")
              + (f"; the simulator rejected {m.rerender_rejected} moves of this order (their images and coverage are "
                 "the view before's)" if m.rerender_rejected else ""),

@@ -4,8 +4,7 @@ The mission: a take-off at the launch point to the transit altitude and a waypoi
 view a ``MAV_CMD_NAV_WAYPOINT`` (hold, yaw = the view's compass heading) followed by a
 ``MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW`` (the view's pitch, gimbal yaw 0 = straight ahead), with the pass-through
 waypoints of a move along an arc before its view, then a waypoint above the last view at the transit altitude and a
-return to launch. Positions are WGS84 with altitudes relative to the launch
-point (``MAV_FRAME_GLOBAL_RELATIVE_ALT``).
+return to launch. Positions are WGS84 with altitudes relative to the launch point (``MAV_FRAME_GLOBAL_RELATIVE_ALT``).
 """
 
 from __future__ import annotations
