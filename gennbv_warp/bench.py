@@ -2,7 +2,7 @@
 per-ray atomic DDA over the same rays, same run, same device).
 
     python -m gennbv_warp.bench [--device D] [--num_envs N] [--res R] [--json FILE] [--integrate_res r]
-                                [--integrate_max_block B] [--integrate_quads]
+                                [--integrate_max_block B] [--integrate_quads] [--parts]
                                 [--grid_res G] [--graph/--no-graph] [--iters I] [--scenes S] [--primitives]
                                 [--per_ray_reference/--no-per_ray_reference] [--obs_grid/--no-obs_grid]
                                 [--color gray|rgb] [--bvh sah|median|lbvh|cubql] [--bvh_leaf_size L]
@@ -206,6 +206,11 @@ def run(args) -> dict:
     wp.copy(sim._poses, pa_wp)
     kernels.update(timed({k: c.launch for k, c in sim._step_cmds if k != "collide"}, device, args.iters))
     del casts, ddas, grid
+    parts = {}
+    if args.parts:  # last: they add to the simulator's grid and coverage bits
+        from .bench_parts import part_launches
+
+        parts = timed(part_launches(sim), device, args.iters)
 
     cov_delta = None
     if rays_res < r and args.per_ray_reference and args.coverage_envs > 0:
@@ -235,6 +240,7 @@ def run(args) -> dict:
         "hit_fraction": hit_fraction,
         "collided_fraction": collided_fraction,
         "kernels": kernels,
+        "parts": parts,
         "step_ms": step_ms,
         "bare_cast_ms": bare_cast_ms,
         "bare_dda_ms": bare_dda_ms,
@@ -266,6 +272,9 @@ def report(out: dict) -> str:
     for name, ms in rows:
         rate = (f"{n * r * r / ms * 1e3:>14.3g}{n / ms * 1e3:>14.3g}" if ms > 0 else f"{'-':>14}{'-':>14}")
         lines.append(f"{name:<14}{ms:>10.3f}{rate}")
+    if out.get("parts"):
+        lines.append("parts (alone, same buffers): " + ", ".join(f"{k} {ms:.3f}" for k, ms in out["parts"].items())
+                     + " ms")
     lines.append(f"step / bare cast = {out['step_to_cast_ratio']:.2f}; step throughput = "
                  f"{out['step_to_yardstick_throughput']:.2f} x the cast+DDA yardstick "
                  f"({out['yardstick_env_steps_per_s']:.3g} env-steps/s)")
@@ -328,6 +337,8 @@ def main(argv=None) -> int:
     ap.add_argument("--primitives", action="store_true", help="merged trimesh primitives instead of houses")
     ap.add_argument("--move_waypoints", type=int, default=0,
                     help="SimCfg.move_waypoints: points a move is swept through (along its segment here)")
+    ap.add_argument("--parts", action="store_true",
+                    help="also time integrate's hit marking and walks apart, and the cast without the frame ring")
     ap.add_argument("--coverage_envs", type=int, default=256, help="envs for the integrate_res coverage check")
     ap.add_argument("--json", default=None, help="write the results to this file")
     args = ap.parse_args(argv)

@@ -298,6 +298,33 @@ def test_bind_occupancy_prob(pool, cfg):
         b.bind_occupancy_prob(np.zeros((N, g, g, g), np.float32))
 
 
+def test_bench_parts_split_integrate_into_its_marking_and_its_walks(pool):
+    """``bench --parts`` times integrate's hit marking and its walks apart: run one after the other on a cleared grid
+    they give integrate's own log-odds and coverage bits, and the walks without atomics add nothing."""
+    from gennbv_warp.bench_parts import part_launches
+
+    sim = Simulator(pool, 3, SimCfg(res=16, integrate_res=8, grid_res=12))
+    sim.step(torch.tensor([[6.0, 1.0, 5.0, -0.6, math.pi], [-1.0, -6.5, 4.0, -0.4, math.pi / 2],
+                           [0.5, 7.0, 6.0, -0.7, -math.pi / 2]]))
+    bufs = (sim._log_odds_2d, sim._scan_bits, sim._scan_count, sim._seen_bits, sim._seen_count)
+
+    def cleared_then(*launches):
+        for b in bufs:
+            b.zero_()
+        for launch in launches:
+            launch()
+        return [b.numpy().copy() for b in bufs]
+
+    parts = part_launches(sim)
+    whole = cleared_then(dict(sim._step_cmds)["integrate"].launch)
+    assert whole[0].any() and whole[0].min() < 0 and whole[1].any() and whole[3].any()
+    for got, want in zip(cleared_then(parts["integrate: hits only"], parts["integrate: walks only"]), whole):
+        np.testing.assert_array_equal(got, want)
+    assert not any(b.any() for b in cleared_then(parts["integrate: walks, no atomics"]))
+    marks = cleared_then(parts["integrate: hits, no fine voxels"])
+    assert not marks[3].any() and np.array_equal(marks[1], whole[1])  # scanned cells, no seen voxels
+
+
 def test_bench_json(tmp_path, pool):
     import json
 
@@ -305,8 +332,9 @@ def test_bench_json(tmp_path, pool):
 
     path = tmp_path / "bench.json"
     assert bench.main(["--device", "cpu", "--num_envs", "3", "--res", "16", "--integrate_res", "8", "--iters", "1",
-                       "--scenes", "1", "--primitives", "--coverage_envs", "2", "--json", str(path)]) == 0
+                       "--scenes", "1", "--primitives", "--coverage_envs", "2", "--parts", "--json", str(path)]) == 0
     out = json.loads(path.read_text())
+    assert {"integrate: hits only", "integrate: walks only", "cast: no frame ring"} <= set(out["parts"])
     assert out["num_envs"] == 3 and out["res"] == 16 and out["integrate_res"] == 8
     # it times every launch of the step of the configuration it names (a simulator of our own, same config)
     same = Simulator(pool, 3, SimCfg(res=16, integrate_res=8))
