@@ -1,7 +1,8 @@
-"""The step's kernels taken apart for ``python -m gennbv_warp.bench --parts``: ``integrate``'s (one block a thread,
-whatever ``SimCfg.integrate_quads`` says) hit marking and its free-space walks timed alone, the walks without their atomics, and the marking without the fine surface voxels;
-the grey cast without the frame ring. Each runs over the simulator's own buffers at its current view, so the times add
-up against the whole kernels of the same run (profile before changing a kernel: docs/performance.md)."""
+"""The step's kernels taken apart for ``python -m gennbv_warp.bench --parts``: the hit marking and the free-space
+walks of ``integrate`` (one block a thread, whatever ``SimCfg.integrate_quads`` says) timed alone, the walks without
+their atomics, the marking without the fine surface voxels, and the grey cast without the frame ring. Each runs over
+the simulator's own buffers at its current view, so the times add up against the whole kernels of the same run
+(profile before changing a kernel: docs/performance.md)."""
 
 from __future__ import annotations
 
