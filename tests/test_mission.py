@@ -452,6 +452,7 @@ def test_a_policy_moving_along_arcs_flies_them(building, tmp_path):
         np.testing.assert_allclose([d * math.sin(math.radians(az)), d * math.cos(math.radians(az))], p[:2], atol=0.05)
         assert it["params"][6] == pytest.approx(p[2] - launch[2], abs=0.01)
 
+
 # ------------------------------------------------------------------------------------------------------ units
 def test_mesh_frame_undoes_the_loaders_fit(building):
     from gennbv_warp.scenes import load_scenes
