@@ -263,7 +263,8 @@ def report(out: dict) -> str:
     n, r = out["num_envs"], out["res"]
     lines = [f"gennbv-warp bench: {out['device_name']}, {n} envs, {r}^2 rays/env, {out['color']}, "
              f"BVH {out['bvh_constructor']}/leaf {out['bvh_leaf_size']} (integrate "
-             f"{out['integrate_res'] or r}^2{', quads' if out['integrate_quads'] else ''}), grid {out['grid_res']}^3, graph {'on' if out['graph'] else 'off'}, "
+             f"{out['integrate_res'] or r}^2{', quads' if out['integrate_quads'] else ''}), "
+             f"grid {out['grid_res']}^3, graph {'on' if out['graph'] else 'off'}, "
              f"{out['scenes']} (~{out['mean_triangles']:.0f} tris), {100 * out['hit_fraction']:.0f}% rays hit, "
              f"{100 * out['collided_fraction']:.1f}% moves collided",
              f"{'kernel':<14}{'ms':>10}{'rays/s':>14}{'env-steps/s':>14}"]
