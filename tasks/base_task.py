@@ -75,10 +75,9 @@ class BaseTask(VecEnv):
             self.episode_sums[name] += rew
 
     def _log_episode_rewards(self, env_ids: torch.Tensor) -> None:
-        """Log the finished episodes' per-term sums and clear them for ``env_ids``."""
+        """Log the finished episodes' per-term sums for ``env_ids`` (``reset_idx`` clears them, logged or not)."""
         for name in self.reward_names:
             self.extras["log"]["Episode_Reward/" + name] = self.episode_sums[name][env_ids].clone()
-            self.episode_sums[name].index_fill_(0, env_ids, 0.0)
 
     # --- the step ----------------------------------------------------------------------------------------------------
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
@@ -125,7 +124,7 @@ class BaseTask(VecEnv):
 
     @abstractmethod
     def reset_idx(self, env_ids: torch.Tensor, log: bool = True) -> None:
-        """Reset the envs ``env_ids`` (long tensor)."""
+        """Reset the envs ``env_ids`` (long tensor), the per-term episode sums included."""
 
     @abstractmethod
     def compute_observations(self) -> None:

@@ -224,6 +224,8 @@ def test_time_out_logs_final_coverage_and_auc(scenes):
     torch.testing.assert_close(log["Episode/coverage"], final, atol=1e-5, rtol=0)
     torch.testing.assert_close(log["Episode_Reward/coverage"], 10 * (final - c0), atol=1e-4, rtol=0)
     assert log["Episode/length"].tolist() == [3.0] * 4
+    # the new episodes start their per-term sums from zero
+    assert all(not env.episode_sums[name].any() for name in env.reward_names)
 
 
 def test_step_penalty_completion_and_zero_scales(scenes):
