@@ -311,13 +311,12 @@ def plan_mission(cfg: MissionCfg) -> Mission:
     sim = env.sim
     t_env = sim.env_translation[0].detach().cpu().numpy()
     yaw_env, s_env = float(sim.env_yaw[0]), float(sim.env_scale[0])
-    file_xyz = frame.scene_to_file(world_to_scene(world[:, :3], t_env, yaw_env, s_env))
+
+    def to_file(points: np.ndarray) -> np.ndarray:  # box world [K, 3] -> the file's frame
+        return frame.scene_to_file(world_to_scene(points, t_env, yaw_env, s_env))
+
+    file_xyz = to_file(world[:, :3])
     metric = frame.file_to_metric(file_xyz)
-    via = None
-    if via_world is not None:  # moves along arcs: their points, mapped as the views are
-        flat = frame.file_to_metric(frame.scene_to_file(world_to_scene(via_world.reshape(-1, 3), t_env, yaw_env,
-                                                                       s_env)))
-        via = flat.reshape(via_world.shape)
     real = RealMesh(np.asarray(zmesh.vertices) * frame.meters_per_unit, zmesh.faces, cfg.device)  # z-up metres
     size = float(np.ptp(real.vertices, axis=0).max())
     if not 1.0 <= size <= 2000.0:
@@ -334,14 +333,17 @@ def plan_mission(cfg: MissionCfg) -> Mission:
         radius = float(sim.cfg.collision_radius) / (s_env * frame.box_per_meter)
         cost = leg_cost(metric, launch, transit) + BLOCKED * np.maximum(radius - clear, 0.0)
         idx = shortest_tour(cost)[1:] - 1
-    seen = render_views(sim, world[idx], None if via_world is None else via_world[idx])
-    report = check_path(real, flight_path(metric[idx], launch, transit, cfg.min_standoff,
-                                          None if via is None else via[idx]), metric[idx], cfg.speed, cfg.hold_s, step)
+    via_box = via = None
+    if via_world is not None:  # moves along arcs: their points in flight order, mapped as the views are
+        via_box = via_world[idx]
+        via = frame.file_to_metric(to_file(via_box.reshape(-1, 3))).reshape(via_box.shape)
+    seen = render_views(sim, world[idx], via_box)
+    report = check_path(real, flight_path(metric[idx], launch, transit, cfg.min_standoff, via), metric[idx],
+                        cfg.speed, cfg.hold_s, step)
     yaw, pitch = view_angles(world[idx], yaw_env)
     mission = Mission(cfg, frame, policy.name, order, idx, file_xyz[idx], metric[idx], yaw, pitch, seen["coverage"],
                       seen["scan_coverage"], seen["gray"], seen["depth"], launch, report, float(sim.cfg.far), s_env,
-                      float(sim.cfg.fov_deg), dropped, int(seen["rejected"].sum()), real=real,
-                      via=None if via is None else via[idx])
+                      float(sim.cfg.fov_deg), dropped, int(seen["rejected"].sum()), real=real, via=via)
     mission.refused = refusal(mission)
     return mission
 
