@@ -2,7 +2,7 @@
 per-ray atomic DDA over the same rays, same run, same device).
 
     python -m gennbv_warp.bench [--device D] [--num_envs N] [--res R] [--json FILE] [--integrate_res r]
-                                [--integrate_max_block B] [--integrate_quads] [--parts]
+                                [--integrate_max_block B] [--parts]
                                 [--grid_res G] [--graph/--no-graph] [--iters I] [--scenes S] [--primitives]
                                 [--per_ray_reference/--no-per_ray_reference] [--obs_grid/--no-obs_grid]
                                 [--color gray|rgb] [--bvh sah|median|lbvh|cubql] [--bvh_leaf_size L]
@@ -38,7 +38,7 @@ if hasattr(wp, "LOG_WARNING"):
 else:
     wp.config.quiet = True
 
-from .kernels import camera, coverage, occupancy  # noqa: E402
+from .kernels import camera, occupancy  # noqa: E402
 from .scenes import Scene, scene_from_trimesh  # noqa: E402
 from .sim_config import BVH_CONSTRUCTORS  # noqa: E402
 from .simulator import SimCfg, Simulator  # noqa: E402
@@ -133,8 +133,7 @@ def run(args) -> dict:
     scenes, kind = build_scenes(args.scenes, args.primitives)
     tris = [s.num_triangles for s in scenes]
     cfg = SimCfg(res=args.res, grid_res=args.grid_res, use_graph=args.graph, color=args.color,
-                 bvh_constructor=args.bvh, bvh_leaf_size=args.bvh_leaf_size, move_waypoints=args.move_waypoints,
-                 integrate_quads=args.integrate_quads)
+                 bvh_constructor=args.bvh, bvh_leaf_size=args.bvh_leaf_size, move_waypoints=args.move_waypoints)
     if args.integrate_res is not None:
         cfg = dataclasses.replace(cfg, integrate_res=args.integrate_res or None)
     if args.integrate_max_block is not None:
@@ -167,18 +166,13 @@ def run(args) -> dict:
     per_ray = occupancy.RayBlocks()  # every pixel's ray traversed
     per_ray.rays_res, per_ray.far = r, float(cfg.far)
     per_ray.integrate_misses, per_ray.weight_free = int(cfg.integrate_misses), 0
-    no_scan = coverage.ScanMarks()  # no ground-truth cells: the scanned marking only reads
-    no_scan.gt_bits = wp.zeros_like(sim._gt_bits)
-    no_scan.scan_bits, no_scan.scan_count = wp.zeros_like(sim._gt_bits), wp.zeros_like(sim._scan_count)
-    no_seen = coverage.SurfaceMarks()  # no fine surface voxels marked (``mark`` = 0)
-    no_seen.mark = 0
     for cams in (cams_b, cams_a):
         depth = wp.zeros((n, r, r), dtype=wp.float32, device=device)
         casts.append(wp.launch(camera.cast_depth, (n, r, r), [cams, sim._scene_ids, sim.pool.mesh_ids,
                                                               float(cfg.far), depth], device=device, record_cmd=True))
         casts[-1].launch()
-        ddas.append(wp.launch(occupancy.integrate, (n, r, r), [sim._ones, cams, depth, per_ray, sim._grid, grid,
-                                                               no_scan, no_seen], device=device, record_cmd=True))
+        ddas.append(wp.launch(occupancy.integrate_walks, (n, r, r), [sim._ones, cams, depth, per_ray, sim._grid, grid],
+                              device=device, record_cmd=True))
 
     def two(cmds):
         return lambda: [c.launch() for c in cmds]
@@ -232,7 +226,6 @@ def run(args) -> dict:
         "grid_res": cfg.grid_res,
         "integrate_res": rays_res,
         "integrate_max_block": cfg.integrate_max_block,
-        "integrate_quads": cfg.integrate_quads,
         "graph": bool(sim._graph is not None),
         "scenes": kind,
         "num_scenes": len(scenes),
@@ -263,16 +256,16 @@ def report(out: dict) -> str:
     n, r = out["num_envs"], out["res"]
     lines = [f"gennbv-warp bench: {out['device_name']}, {n} envs, {r}^2 rays/env, {out['color']}, "
              f"BVH {out['bvh_constructor']}/leaf {out['bvh_leaf_size']} (integrate "
-             f"{out['integrate_res'] or r}^2{', quads' if out['integrate_quads'] else ''}), "
+             f"{out['integrate_res'] or r}^2), "
              f"grid {out['grid_res']}^3, graph {'on' if out['graph'] else 'off'}, "
              f"{out['scenes']} (~{out['mean_triangles']:.0f} tris), {100 * out['hit_fraction']:.0f}% rays hit, "
              f"{100 * out['collided_fraction']:.1f}% moves collided",
-             f"{'kernel':<14}{'ms':>10}{'rays/s':>14}{'env-steps/s':>14}"]
+             f"{'kernel':<16}{'ms':>10}{'rays/s':>14}{'env-steps/s':>14}"]
     rows = list(out["kernels"].items()) + [("STEP", out["step_ms"]), ("bare cast", out["bare_cast_ms"]),
                                            ("bare DDA", out["bare_dda_ms"])]
     for name, ms in rows:
         rate = (f"{n * r * r / ms * 1e3:>14.3g}{n / ms * 1e3:>14.3g}" if ms > 0 else f"{'-':>14}{'-':>14}")
-        lines.append(f"{name:<14}{ms:>10.3f}{rate}")
+        lines.append(f"{name:<16}{ms:>10.3f}{rate}")
     if out.get("parts"):
         lines.append("parts (alone, same buffers): " + ", ".join(f"{k} {ms:.3f}" for k, ms in out["parts"].items())
                      + " ms")
@@ -321,8 +314,6 @@ def main(argv=None) -> int:
                          "of at most 8 x 8 px; 0: every pixel)")
     ap.add_argument("--integrate_max_block", type=int, default=None,
                     help="largest pixel block side of the integration (default: SimCfg's 8; 0: no limit)")
-    ap.add_argument("--integrate_quads", action=argparse.BooleanOptionalAction, default=False,
-                    help="SimCfg.integrate_quads: walk 2 x 2 blocks' rays in lockstep in one thread")
     ap.add_argument("--grid_res", type=int, default=20)
     ap.add_argument("--graph", action=argparse.BooleanOptionalAction, default=True, help="CUDA graph (CUDA only)")
     ap.add_argument("--obs_grid", action=argparse.BooleanOptionalAction, default=True,

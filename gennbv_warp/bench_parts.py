@@ -1,8 +1,7 @@
-"""The step's kernels taken apart for ``python -m gennbv_warp.bench --parts``: the hit marking and the free-space
-walks of ``integrate`` (one block a thread, whatever ``SimCfg.integrate_quads`` says) timed alone, the walks without
-their atomics, the marking without the fine surface voxels, and the grey cast without the frame ring. Each runs over
-the simulator's own buffers at its current view, so the times add up against the whole kernels of the same run
-(profile before changing a kernel: docs/performance.md)."""
+"""The step's kernels taken apart for ``python -m gennbv_warp.bench --parts``: the free-space walks without their
+atomics, the hit marking without the fine surface voxels, and the grey cast without the frame ring. Each runs over
+the simulator's own buffers at its current view, against the step's own ``integrate_walks``, ``integrate_hits`` and
+``cast`` of the same run (profile before changing a kernel: docs/performance.md)."""
 
 from __future__ import annotations
 
@@ -10,30 +9,9 @@ import warp as wp
 
 from .kernels import camera, coverage
 from .kernels import occupancy as occ
-from .kernels.coverage import ScanMarks, SurfaceMarks
 from .kernels.grid import Grid
 
 wp.set_module_options({"enable_backward": False})
-
-
-@wp.kernel
-def hits_only(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float32), blocks: occ.RayBlocks,
-              grid: Grid, log_odds: wp.array2d(dtype=wp.int32), scan: ScanMarks, seen: SurfaceMarks):
-    """``integrate``'s per-pixel part alone: each block's hits (end cells, scanned cells, seen fine voxels)."""
-    n, a, b = wp.tid()
-    h = depth.shape[1]
-    r0, r1, q0, q1 = occ.block_rows_cols(h, depth.shape[2], blocks.rays_res, a, b)
-    occ.block_hits(cams, depth, n, r0, r1, q0, q1, blocks.far, blocks.rays_res < h, grid, log_odds, scan, seen)
-
-
-@wp.kernel
-def walks_only(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float32), blocks: occ.RayBlocks,
-               grid: Grid, log_odds: wp.array2d(dtype=wp.int32)):
-    """``integrate``'s free-space part alone: each block's ray walked with its atomics."""
-    n, a, b = wp.tid()
-    s, cf, c_end = occ.block_traversal(cams, depth, blocks, grid, n, a, b)
-    if s.alive != 0:
-        occ.walk(s, grid.res, n, cf, c_end, log_odds)
 
 
 @wp.kernel
@@ -53,10 +31,10 @@ def walks_no_atomics(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp
 
 
 def part_launches(sim) -> dict:
-    """{name: launch} of the parts for ``sim`` (a Simulator after a step). The marking and walks add to its grid and
-    coverage bits: time them, then reset the simulator before using its state."""
+    """{name: launch} of the parts for ``sim`` (a Simulator after a step). The marking adds to its grid and coverage
+    bits: time them, then reset the simulator before using its state."""
     n, rr, res, dev = sim.num_envs, sim._rays_res, sim.cfg.res, sim.device
-    grid_args = [sim._cams, sim._depth, sim._ray_blocks, sim._grid]
+    grid_args = [sim._ones, sim._cams, sim._depth, sim._ray_blocks, sim._grid]
     no_seen = coverage.SurfaceMarks()
     no_seen.mark = 0
     sink = wp.zeros((n, rr, rr), dtype=wp.int32, device=dev)
@@ -65,12 +43,9 @@ def part_launches(sim) -> dict:
         return wp.launch(kernel, dim=dim, inputs=inputs, device=dev, record_cmd=True).launch
 
     parts = {
-        "integrate: hits only": launch(hits_only, (n, rr, rr), grid_args + [sim._log_odds_2d, sim._scan_marks,
-                                                                              sim._surface_marks]),
-        "integrate: hits, no fine voxels": launch(hits_only, (n, rr, rr), grid_args + [sim._log_odds_2d,
-                                                                                         sim._scan_marks, no_seen]),
-        "integrate: walks only": launch(walks_only, (n, rr, rr), grid_args + [sim._log_odds_2d]),
-        "integrate: walks, no atomics": launch(walks_no_atomics, (n, rr, rr), grid_args + [sink]),
+        "integrate_hits: no fine voxels": launch(occ.integrate_hits, (n, rr, rr), grid_args + [
+            sim._log_odds_2d, sim._scan_marks, no_seen]),
+        "integrate_walks: no atomics": launch(walks_no_atomics, (n, rr, rr), grid_args[1:] + [sink]),
     }
     if sim.cfg.color == "gray":  # the grey cast writing a full-size grey image instead of shifting the frame ring
         im, no_ring = sim._images, camera.Images()

@@ -51,9 +51,6 @@ class SimCfg:
     integrate_res: int | None = 32
     integrate_max_block: int | None = 8  # pixels per block side at most (None: no limit)
     integrate_weight_free: bool = True  # with integrate_res: a traversed ray's c_free counts for its pixel block
-    # One thread per 2 x 2 group of blocks, its four rays walked in lockstep with one atomic per distinct cell a step
-    # (``occupancy.integrate_quads``): the same integer sums with about half the atomics
-    integrate_quads: bool = False
     collision_radius: float = 0.5
     collision_substep: float = 0.5  # sphere-tracing floor step, in radii
     pose_lo: tuple = (-10.0, -10.0, 0.0)  # leaving [pose_lo, pose_hi] or z < radius collides

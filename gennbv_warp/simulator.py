@@ -1,8 +1,8 @@
 """Simulator: N environments sensing and mapping at once (ray cast, log-odds grid, coverage, collision).
 
 Every buffer is allocated in ``__init__`` and a step is a fixed list of recorded Warp launches over all envs (on CUDA
-optionally replayed as one graph): collide -> place_cameras -> cast -> [downsample] -> integrate -> update_cells
--> update_envs.
+optionally replayed as one graph): collide -> place_cameras -> cast -> [downsample] -> integrate_hits ->
+integrate_walks -> update_cells -> update_envs.
 Frames, units and the views are specified in docs/architecture.md.
 """
 
@@ -229,8 +229,8 @@ class Simulator:
         return wp.launch(kernel, dim=dim, inputs=inputs, device=self.device, record_cmd=True)
 
     def _render_commands(self, active: wp.array) -> list:
-        """(name, Launch) of place_cameras, cast, downsample, integrate, update_cells, update_envs for the envs in
-        ``active``."""
+        """(name, Launch) of place_cameras, cast, downsample, integrate_hits, integrate_walks, update_cells, update_envs
+        for the envs in ``active``."""
         cfg, n, pool = self.cfg, self.num_envs, self.pool
         res = cfg.res
         cmds = [
@@ -245,12 +245,10 @@ class Simulator:
             cmds.append(("downsample", self._launch(camera.downsample, (n, cfg.obs_res, cfg.obs_res),
                                                     [active, image, self._frames])))
         rr = self._rays_res
-        kernel, dim = occupancy.integrate, (n, rr, rr)
-        if cfg.integrate_quads:
-            kernel, dim = occupancy.integrate_quads, (n, (rr + 1) // 2, (rr + 1) // 2)
-        cmds.append(("integrate", self._launch(kernel, dim, [
-            active, self._cams, self._depth, self._ray_blocks, self._grid, self._log_odds_2d, self._scan_marks,
-            self._surface_marks])))
+        grid_args = [active, self._cams, self._depth, self._ray_blocks, self._grid, self._log_odds_2d]
+        marks = [self._scan_marks, self._surface_marks]
+        cmds.append(("integrate_hits", self._launch(occupancy.integrate_hits, (n, rr, rr), grid_args + marks)))
+        cmds.append(("integrate_walks", self._launch(occupancy.integrate_walks, (n, rr, rr), grid_args)))
         cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
             active, self._log_odds_2d, self._gt_bits, self._grid, self._chunks, self._occ_count, self._prob_out])))
         cmds.append(("update_envs", self._launch(coverage.update_envs, n, [

@@ -212,7 +212,7 @@ def cast_gray(
     """One thread per (env, row, col): depth and grey value (Lambert x albedo, 0 on a miss) of the pixel into ``out``
     (see ``Images``; into frames[:, 0] after shifting this pixel's frame ring). ``colors`` is not read: the grey
     kernel carries no colour code beside the BVH walk (``cast_rgb`` has the same arguments). The fine surface voxels
-    of the hits are marked by ``occupancy.integrate``, keeping this kernel close to the bare cast."""
+    of the hits are marked by ``occupancy.integrate_hits``, keeping this kernel close to the bare cast."""
     n, i, j = wp.tid()
     if active[n] == 0:
         return

@@ -261,7 +261,7 @@ def add_end(log_odds: wp.array2d(dtype=wp.int32), n: int, cells: vec_slots, coun
 
 @wp.struct
 class RayBlocks:
-    """How ``integrate`` splits the depth image: ``rays_res`` x ``rays_res`` pixel blocks (single pixels when
+    """How the integration splits the depth image: ``rays_res`` x ``rays_res`` pixel blocks (single pixels when
     rays_res == H), one traversed ray each. A depth >= ``far`` is a miss; with ``integrate_misses`` a miss adds
     c_free until it leaves the grid; with ``weight_free`` (blocks only) the traversed ray's c_free counts once per
     pixel of its block."""
@@ -321,7 +321,7 @@ def block_rows_cols(h: int, w: int, rays_res: int, a: int, b: int):
 def block_traversal(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float32), blocks: RayBlocks,
                     grid: Grid, n: int, a: int, b: int):
     """The traversal of block (a, b)'s centre ray of env n (not alive when there is nothing to carve, or the block
-    lies outside the image) and the (c_free, c_end) it adds (``block_ray``)."""
+    lies outside the image) and the (c_free, c_end) it adds (``integrate_walks``)."""
     h = depth.shape[1]
     w = depth.shape[2]
     rays_res = blocks.rays_res
@@ -347,24 +347,8 @@ def block_traversal(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.
     return dda_begin(cams[n, 0], cam_ray(cams, n, 0, i, j, h, w), z, is_hit, grid), cf, c_end
 
 
-@wp.func
-def block_ray(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float32), blocks: RayBlocks, grid: Grid,
-              n: int, a: int, b: int, log_odds: wp.array2d(dtype=wp.int32), scan: ScanMarks, seen: SurfaceMarks):
-    """Block (a, b) of env n (``RayBlocks``): marks its hits (``block_hits``), then returns the traversal of its ray
-    (not alive when there is nothing to carve) and the (c_free, c_end) that ray adds.
-
-    Every pixel: the DDA of its ray from the camera adds c_free to the cells before its end cell and c_occ to it.
-    Blocks (rays_res < H): every hit pixel of the block adds c_occ to its end cell in ``block_hits``; the block's
-    centre ray alone is traversed and adds c_free (times the block's pixel count with ``weight_free``) to the
-    cells before its end. Either way every hit pixel marks its scanned cell and its seen fine voxel."""
-    h = depth.shape[1]
-    r0, r1, q0, q1 = block_rows_cols(h, depth.shape[2], blocks.rays_res, a, b)
-    block_hits(cams, depth, n, r0, r1, q0, q1, blocks.far, blocks.rays_res < h, grid, log_odds, scan, seen)
-    return block_traversal(cams, depth, blocks, grid, n, a, b)
-
-
 @wp.kernel
-def integrate(
+def integrate_hits(
     active: wp.array(dtype=wp.int32),
     cams: wp.array2d(dtype=wp.vec3),
     depth: wp.array3d(dtype=wp.float32),
@@ -374,81 +358,36 @@ def integrate(
     scan: ScanMarks,
     seen: SurfaceMarks,
 ):
-    """One thread per (env, a, b) of the ``blocks`` split of the depth image (``block_ray``), adding to the grid
-    with global atomics. log_odds is the grid viewed as [N, R^3] (linear cell i + R (j + R k))."""
+    """The integration's first kernel, one thread per (env, a, b) of the ``blocks`` split of the depth image: every
+    hit pixel of the block marks its scanned cell and its seen fine voxel and, with blocks (rays_res < H), adds
+    c_occ to its end cell (``block_hits``). log_odds is the grid viewed as [N, R^3] (linear cell i + R (j + R k))."""
     n, a, b = wp.tid()
     if active[n] == 0:
         return
-    s, cf, c_end = block_ray(cams, depth, blocks, grid, n, a, b, log_odds, scan, seen)
-    if s.alive != 0:
-        walk(s, grid.res, n, cf, c_end, log_odds)
-
-
-@wp.func
-def add_passed(log_odds: wp.array2d(dtype=wp.int32), n: int, p0: int, p1: int, p2: int, p3: int, c0: int, c1: int,
-               c2: int, c3: int):
-    """The cells p0..p3 (-1: none) four walks passed in one lockstep step, walk k adding ck: one atomic per distinct
-    cell, with the sum of the walks' values (the same integer sums as one atomic per walk)."""
-    if p0 >= 0:
-        v = c0 + wp.where(p1 == p0, c1, 0) + wp.where(p2 == p0, c2, 0) + wp.where(p3 == p0, c3, 0)
-        wp.atomic_add(log_odds, n, p0, v)
-    if p1 >= 0 and p1 != p0:
-        v = c1 + wp.where(p2 == p1, c2, 0) + wp.where(p3 == p1, c3, 0)
-        wp.atomic_add(log_odds, n, p1, v)
-    if p2 >= 0 and p2 != p0 and p2 != p1:
-        v = c2 + wp.where(p3 == p2, c3, 0)
-        wp.atomic_add(log_odds, n, p2, v)
-    if p3 >= 0 and p3 != p0 and p3 != p1 and p3 != p2:
-        wp.atomic_add(log_odds, n, p3, c3)
+    h = depth.shape[1]
+    r0, r1, q0, q1 = block_rows_cols(h, depth.shape[2], blocks.rays_res, a, b)
+    block_hits(cams, depth, n, r0, r1, q0, q1, blocks.far, blocks.rays_res < h, grid, log_odds, scan, seen)
 
 
 @wp.kernel
-def integrate_quads(
+def integrate_walks(
     active: wp.array(dtype=wp.int32),
     cams: wp.array2d(dtype=wp.vec3),
     depth: wp.array3d(dtype=wp.float32),
     blocks: RayBlocks,
     grid: Grid,
     log_odds: wp.array2d(dtype=wp.int32),
-    scan: ScanMarks,
-    seen: SurfaceMarks,
 ):
-    """``integrate`` with one thread per (env, 2 x 2 group of blocks), dim (N, ceil(r / 2), ceil(r / 2)): the group's
-    hits at once (``block_hits`` over its pixels), then its four rays walked in lockstep, one atomic per distinct cell
-    a step (``add_passed``). Neighbouring rays from one camera pass the same cells for most of their way (about half
-    the atomics at 64^2 with 2 x 2 px blocks). The same integer sums as ``integrate``."""
-    n, qa, qb = wp.tid()
+    """The second kernel, after ``integrate_hits``: each block's centre ray walked from the camera
+    (``block_traversal``, ``walk``), adding c_free (times the block's pixel count with ``weight_free``) to the cells
+    before its end; every pixel (rays_res == H): c_free before the end cell and c_occ to it. Two kernels rather than
+    one: a walk's thread then holds no end-cell slots, and more of them run at once (docs/performance.md, row 13)."""
+    n, a, b = wp.tid()
     if active[n] == 0:
         return
-    h = depth.shape[1]
-    w = depth.shape[2]
-    rr = blocks.rays_res
-    a = 2 * qa
-    b = 2 * qb
-    r0, r1, q0, q1 = block_rows_cols(h, w, rr, a, b)
-    r2, r3, q2, q3 = block_rows_cols(h, w, rr, wp.min(a + 1, rr - 1), wp.min(b + 1, rr - 1))
-    block_hits(cams, depth, n, r0, r3, q0, q3, blocks.far, rr < h, grid, log_odds, scan, seen)
-    s0, c0, e0 = block_traversal(cams, depth, blocks, grid, n, a, b)
-    s1, c1, e1 = block_traversal(cams, depth, blocks, grid, n, a, b + 1)
-    s2, c2, e2 = block_traversal(cams, depth, blocks, grid, n, a + 1, b)
-    s3, c3, e3 = block_traversal(cams, depth, blocks, grid, n, a + 1, b + 1)
-    res = grid.res
-    w0 = walk_start(s0, res)
-    w1 = walk_start(s1, res)
-    w2 = walk_start(s2, res)
-    w3 = walk_start(s3, res)
-    for _it in range(3 * res + 3):
-        w0, p0 = walk_next(w0, s0)
-        w1, p1 = walk_next(w1, s1)
-        w2, p2 = walk_next(w2, s2)
-        w3, p3 = walk_next(w3, s3)
-        add_passed(log_odds, n, p0, p1, p2, p3, c0, c1, c2, c3)
-        if w0.state != WALKING and w1.state != WALKING and w2.state != WALKING and w3.state != WALKING:
-            break
-    add_last(log_odds, n, w0, s0, c0, e0)
-    add_last(log_odds, n, w1, s1, c1, e1)
-    add_last(log_odds, n, w2, s2, c2, e2)
-    add_last(log_odds, n, w3, s3, c3, e3)
+    s, cf, c_end = block_traversal(cams, depth, blocks, grid, n, a, b)
+    if s.alive != 0:
+        walk(s, grid.res, n, cf, c_end, log_odds)
 
 
 @wp.kernel
@@ -465,7 +404,7 @@ def trace(
     """The cell list (linear i + R (j + R k)) the DDA visits for each segment o + t d, t in [0, t_end], and which
     of them is the end cell. cells / is_end are [M, max_cells], is_end zero on entry; for inspection and tests.
     It steps with ``walk``'s own ``walk_next``, recording cells instead of adding to a grid; the log-odds test
-    replays these lists in numpy against ``integrate``'s grid."""
+    replays these lists in numpy against the integrated grid."""
     r = wp.tid()
     res = grid.res
     s = dda_begin(origins[r], dirs[r], t_end[r], is_hit[r], grid)

@@ -40,10 +40,8 @@ case $what in
     bench --num_envs 4096 --res 64 --color rgb --json "$out/bench_4096_64_rgb.json" | tail -n 5
     bench --num_envs 256 --res 400 --color rgb --json "$out/bench_256_400_rgb.json" | tail -n 5
     bench --num_envs 4096 --res 64 --move_waypoints 4 --no-per_ray_reference --json "$out/bench_4096_64_via4.json" | tail -n 5
-    # integrate's hits and walks apart (--parts), then the lockstep integration (SimCfg.integrate_quads) against it
+    # the walks without atomics, the marking without fine voxels, the cast without the frame ring (--parts)
     bench --num_envs 4096 --res 64 --parts --no-per_ray_reference --json "$out/bench_4096_64_parts.json" | tail -n 14
-    bench --num_envs 4096 --res 64 --integrate_quads --no-per_ray_reference --json "$out/bench_4096_64_quads.json" | tail -n 12
-    bench --num_envs 256 --res 400 --integrate_quads --no-per_ray_reference --json "$out/bench_256_400_quads.json" | tail -n 12
     for b in sah lbvh; do  # SimCfg.bvh_constructor against the CUDA default, cubql
       bench --num_envs 4096 --res 64 --bvh $b --no-per_ray_reference --json "$out/bench_4096_64_$b.json" | tail -n 5
     done

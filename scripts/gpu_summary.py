@@ -14,8 +14,6 @@ def main(folder: str) -> None:
         name = f"bench {b['num_envs']}x{b['res']}^2 {b.get('color', 'gray')} ir={b.get('integrate_res')}"
         if b.get("bvh_constructor", "default") != "default":
             name += f" {b['bvh_constructor']}"
-        if b.get("integrate_quads"):
-            name += " quads"
         hit, collided = (100 * b.get(k, float("nan")) for k in ("hit_fraction", "collided_fraction"))
         notes = f"cast {b['bare_cast_ms']:.2f} dda {b.get('bare_dda_ms', float('nan')):.2f} ms; " \
                 f"hit {hit:.4f}% collided {collided:.2f}%; " \
@@ -23,7 +21,9 @@ def main(folder: str) -> None:
         print(f"{name:<34}{b['step_ms']:>9.2f}{b['env_steps_per_s']:>13.3g}{b['rays_per_s']:>10.3g}"
               f"{b['bytes_per_env']:>9.0f}  {notes}")
         if b.get("parts"):
-            print(f"{'':<34}integrate {b['kernels'].get('integrate', float('nan')):.2f} ms; parts: "
+            kt = b["kernels"]
+            print(f"{'':<34}integrate_hits {kt.get('integrate_hits', float('nan')):.2f}, "
+                  f"integrate_walks {kt.get('integrate_walks', float('nan')):.2f} ms; parts: "
                   + ", ".join(f"{k} {v:.2f}" for k, v in b["parts"].items()))
     for path in sorted(glob.glob(os.path.join(folder, "train_*.log"))):
         lines = [ln for ln in open(path) if ln.startswith("[it ")]

@@ -298,9 +298,10 @@ def test_bind_occupancy_prob(pool, cfg):
         b.bind_occupancy_prob(np.zeros((N, g, g, g), np.float32))
 
 
-def test_bench_parts_split_integrate_into_its_marking_and_its_walks(pool):
-    """``bench --parts`` times integrate's hit marking and its walks apart: run one after the other on a cleared grid
-    they give integrate's own log-odds and coverage bits, and the walks without atomics add nothing."""
+def test_integration_kernels_and_their_bench_parts(pool):
+    """The step integrates in two kernels: ``integrate_hits`` alone gives the scanned and seen bits and (with blocks)
+    no free space, ``integrate_walks`` alone the free space; together the step's own grid. ``bench --parts`` times
+    the walks without atomics (they add nothing) and the marking without fine voxels (the same scanned cells)."""
     from gennbv_warp.bench_parts import part_launches
 
     sim = Simulator(pool, 3, SimCfg(res=16, integrate_res=8, grid_res=12))
@@ -315,13 +316,17 @@ def test_bench_parts_split_integrate_into_its_marking_and_its_walks(pool):
             launch()
         return [b.numpy().copy() for b in bufs]
 
-    parts = part_launches(sim)
-    whole = cleared_then(dict(sim._step_cmds)["integrate"].launch)
-    assert whole[0].any() and whole[0].min() < 0 and whole[1].any() and whole[3].any()
-    for got, want in zip(cleared_then(parts["integrate: hits only"], parts["integrate: walks only"]), whole):
+    cmds = dict(sim._step_cmds)
+    whole = cleared_then(cmds["integrate_hits"].launch, cmds["integrate_walks"].launch)
+    assert whole[0].min() < 0 and whole[0].max() > 0 and whole[1].any() and whole[3].any()
+    hits, walks = cleared_then(cmds["integrate_hits"].launch), cleared_then(cmds["integrate_walks"].launch)
+    assert hits[0].min() >= 0 and walks[0].max() <= 0 and not walks[1].any() and not walks[3].any()
+    np.testing.assert_array_equal(hits[0] + walks[0], whole[0])
+    for got, want in zip(hits[1:], whole[1:]):
         np.testing.assert_array_equal(got, want)
-    assert not any(b.any() for b in cleared_then(parts["integrate: walks, no atomics"]))
-    marks = cleared_then(parts["integrate: hits, no fine voxels"])
+    parts = part_launches(sim)
+    assert not any(b.any() for b in cleared_then(parts["integrate_walks: no atomics"]))
+    marks = cleared_then(parts["integrate_hits: no fine voxels"])
     assert not marks[3].any() and np.array_equal(marks[1], whole[1])  # scanned cells, no seen voxels
 
 
@@ -334,7 +339,7 @@ def test_bench_json(tmp_path, pool):
     assert bench.main(["--device", "cpu", "--num_envs", "3", "--res", "16", "--integrate_res", "8", "--iters", "1",
                        "--scenes", "1", "--primitives", "--coverage_envs", "2", "--parts", "--json", str(path)]) == 0
     out = json.loads(path.read_text())
-    assert {"integrate: hits only", "integrate: walks only", "cast: no frame ring"} <= set(out["parts"])
+    assert {"integrate_walks: no atomics", "integrate_hits: no fine voxels", "cast: no frame ring"} <= set(out["parts"])
     assert out["num_envs"] == 3 and out["res"] == 16 and out["integrate_res"] == 8
     # it times every launch of the step of the configuration it names (a simulator of our own, same config)
     same = Simulator(pool, 3, SimCfg(res=16, integrate_res=8))
