@@ -154,11 +154,14 @@ def policy_checkpoint(src: str | os.PathLike, dst: str | os.PathLike) -> int:
 # Task settings whose default changed after checkpoints had been written without them: a saved task cfg that lacks
 # one was trained with the old value (section, key) -> value.
 LEGACY_TASK_DEFAULTS = {("actions", "mode"): "box"}  # the orbit frame came later, and later became the default
+# Task settings that no longer exist and changed nothing a policy sees (section, key): dropped from a saved task cfg.
+RETIRED_TASK_KEYS = {("sim", "integrate_quads")}  # a kernel choice with the same integer sums (performance.md, 13)
 
 
 def checkpoint_infos(data: dict, path: str = "") -> dict:
     """The ``infos`` of a loaded checkpoint, checked for the fields this package writes; a task cfg from before a
-    setting existed gets the value it was trained with (``LEGACY_TASK_DEFAULTS``)."""
+    setting existed gets the value it was trained with (``LEGACY_TASK_DEFAULTS``), and retired settings are dropped
+    (``RETIRED_TASK_KEYS``)."""
     infos = data.get("infos")
     if not isinstance(infos, dict) or "obs_shapes" not in infos or "task_cfg" not in infos:
         raise CheckpointError(
@@ -169,6 +172,9 @@ def checkpoint_infos(data: dict, path: str = "") -> dict:
     for (section, key), value in LEGACY_TASK_DEFAULTS.items():
         if isinstance(task_cfg.get(section), dict):
             task_cfg[section].setdefault(key, value)
+    for section, key in RETIRED_TASK_KEYS:
+        if isinstance(task_cfg.get(section), dict):
+            task_cfg[section].pop(key, None)
     return {**infos, "task_cfg": task_cfg}
 
 

@@ -193,12 +193,14 @@ def test_command_lines_report_project_errors_in_one_line_with_exit_code_2(tmp_pa
     (tmp_path / "texts").mkdir()
     (tmp_path / "texts" / "a.txt").write_text("not a mesh")
     (tmp_path / "bad.pt").write_text("not a checkpoint")
+    newer = shipped_with(tmp_path, "newer.pt", lambda data: data["infos"]["task_cfg"]["sim"].update(no_such_key=1))
     cases = [
         ("train.py", ["--device", "cpu", "--num_envs", "-5"], "--num_envs -5"),
         ("train.py", ["--device", "cpu", "--task", "nbv_mesh_folder", "--scenes", str(tmp_path / "empty")],
          str(tmp_path / "empty")),
         ("play.py", ["--policy", "random", "--scenes", str(tmp_path / "texts")], str(tmp_path / "texts")),
         ("play.py", ["--checkpoint", str(tmp_path / "bad.pt")], "not a checkpoint"),
+        ("play.py", ["--checkpoint", newer], "sim.no_such_key"),
     ]
     for script, args, expected in cases:
         code, out, err = cli(script, *args, "--log_root" if script == "train.py" else "--no_progress",
@@ -279,3 +281,16 @@ def test_a_checkpoint_from_before_the_orbit_frame_plays_and_resumes_in_the_box_f
     assert compatibility_problems(old.infos, orbit) == [
         "actions.mode: checkpoint 'box' vs now 'orbit' (--set actions.mode=box)"]
     assert compatibility_problems(old.infos, old.infos) == []
+
+
+def test_a_checkpoint_with_a_retired_setting_loads_and_one_with_an_unknown_setting_is_refused(tmp_path):
+    """``sim.integrate_quads`` (a kernel choice, gone since the integration became two kernels) is dropped from the
+    task cfg of a checkpoint that saved it, so the checkpoint loads; an unknown setting is refused in one line."""
+    from gennbv_warp.checkpoint import CheckpointError
+
+    old = LearnedPolicy.from_checkpoint(shipped_with(
+        tmp_path, "quads.pt", lambda data: data["infos"]["task_cfg"]["sim"].update(integrate_quads=False)))
+    assert "integrate_quads" not in old.task_cfg["sim"]
+    with pytest.raises(CheckpointError, match="sim.integrate_max_blocks"):
+        LearnedPolicy.from_checkpoint(shipped_with(
+            tmp_path, "typo.pt", lambda data: data["infos"]["task_cfg"]["sim"].update(integrate_max_blocks=4)))

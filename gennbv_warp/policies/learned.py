@@ -44,8 +44,15 @@ class LearnedPolicy:
     def from_checkpoint(cls, path: str, device: str = "cpu") -> LearnedPolicy:
         """Rebuild the actor from a checkpoint written by train.py: loaded with ``weights_only=True``, its model and
         distribution classes taken from an allow-list only (``checkpoint.resolve_model_cfg``)."""
+        from gennbv_warp.tasks import get_task_cfg
+
         data = load_checkpoint(path, map_location=device)
         infos = checkpoint_infos(data, path)
+        try:  # a setting this version does not have: written by another version
+            get_task_cfg(infos.get("task", "nbv_houses"), infos["task_cfg"])
+        except (KeyError, TypeError, ValueError) as err:
+            raise CheckpointError(f"Checkpoint {path}: its task cfg does not fit this version of gennbv-warp "
+                                  f"({err.args[0] if err.args else err}).") from err
         dtypes = infos.get("obs_dtypes", {})
         obs = TensorDict(
             {g: torch.zeros(1, *shape, dtype=OBS_DTYPES.get(dtypes.get(g, "float32"), torch.float32))
