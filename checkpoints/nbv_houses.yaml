@@ -1,14 +1,14 @@
-# Config of checkpoints/nbv_houses.pt: train.py from scratch on the mixture of the three training families, in the
-# orbit action frame with gamma 0.95, 4096 envs on one H100, in two runs of about 8.5 minutes (the second resumes
-# the first), picked on the validation splits (docs/training.md, "The mixture from scratch"):
-#   python train.py --task nbv_houses --num_envs 4096 --headless --max_minutes 8.6 \
+# Config of checkpoints/nbv_houses.pt: the policy shipped before (the mixture from scratch in the orbit frame with
+# 45-degree steps, 871 iterations, 85.6 M env-steps; docs/training.md, "The mixture from scratch") fine-tuned with
+# 90-degree orbit steps flown along 4 arc points a move, on the same mixture, 4096 envs on one H100, at the CUDA
+# defaults (2 epochs x 2 mini-batches), picked on the three validation splits (docs/training.md, "Seventh session"):
+#   python train.py --task nbv_houses --num_envs 4096 --headless --max_minutes 3 --set save_interval=25 \
 #     --scenes houses-train:0.4,structures-train:0.3,zeroad-train:0.3 --num_scenes 256 \
-#     --set actions.mode=orbit --set algorithm.gamma=0.95
-#   python train.py ... (the same) --resume --load_run -1 --max_minutes 8.6
-# 871 iterations, 85622784 env-steps, 17.4 minutes of training.
+#     --set actions.orbit_step=1.5707963267948966 --set sim.move_waypoints=4 --init_from checkpoints/nbv_houses.pt
+# The snapshot after 50 iterations (4.9 M env-steps, 0.7 minutes of training); env_steps counts both runs.
 task: nbv_houses
-iterations: 871
-env_steps: 85622784
+iterations: 50
+env_steps: 90537984
 task_cfg:
   env:
     num_envs: 4096
@@ -54,6 +54,7 @@ task_cfg:
     - 10.0
     - 10.0
     reject_colliding: false
+    move_waypoints: 4
     initial_pose:
     - 0.0
     - 0.0
@@ -88,7 +89,7 @@ task_cfg:
     - 7
     - 12
     mode: orbit
-    orbit_step: 0.7853981633974483
+    orbit_step: 1.5707963267948966
     orbit_gap:
     - 1.0
     - 8.0
@@ -139,9 +140,9 @@ task_cfg:
     count: 256
 train_cfg:
   num_steps_per_env: 24
-  save_interval: 50
+  save_interval: 25
   experiment_name: nbv_houses
-  run_name: mix_orbit
+  run_name: mix_wide
   logger: tensorboard
   check_for_nan: true
   obs_groups:
@@ -156,8 +157,8 @@ train_cfg:
   torch_compile_mode: null
   algorithm:
     class_name: PPO
-    num_learning_epochs: 5
-    num_mini_batches: 4
+    num_learning_epochs: 2
+    num_mini_batches: 2
     clip_param: 0.2
     gamma: 0.95
     lam: 0.95

@@ -283,7 +283,9 @@ def plot_curves(curves: Mapping[str, np.ndarray], path: str, title: str | None =
     panels = [(curves, "coverage ratio, occupancy (%)")]
     if scan_curves is not None:
         panels.append((scan_curves, "coverage ratio, scanned (%)"))
-    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4), dpi=120, squeeze=False)
+    below = len(curves) > 6  # many lines: the legend goes under the axes, where it hides no curve
+    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4 + 0.22 * len(curves) * below), dpi=120,
+                             squeeze=False)
     for ax, (cs, ylabel) in zip(axes[0], panels):
         for label, c in cs.items():
             c = np.asarray(c, np.float64)
@@ -294,7 +296,10 @@ def plot_curves(curves: Mapping[str, np.ndarray], path: str, title: str | None =
         ax.set_ylabel(ylabel)
         ax.set_ylim(0, 100)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="lower right")
+        if below:
+            ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.16))
+        else:
+            ax.legend(fontsize=8, loc="lower right")
         if title:
             ax.set_title(title)
     fig.tight_layout()

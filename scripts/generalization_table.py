@@ -2,7 +2,8 @@
 
 Prints one summary table per CR (families as columns, Mean AUC / FCR and rejected moves per cell), the learned policy's
 margins, and with ``--family NAME`` that family's full table (both CRs, accuracy, surface coverage, collisions,
-ms / step). A policy without a JSON in a family's folder shows as "–".
+ms / step), and with ``--family NAME --plot`` its curves.png. A policy without a JSON in a family's folder shows as
+"–".
 """
 
 from __future__ import annotations
@@ -26,12 +27,13 @@ POLICIES = {  # JSON stem -> label; the learned policy and the oracle last
     "orbit": "orbit",
     "info_gain": "info gain, occlusion-aware",
     "info_gain_unobserved": "info gain, unobserved",
-    "houses_only": "learned on houses only (runs 6 + 7, shipped before)",
-    "nbv_houses": "learned (`checkpoints/nbv_houses.pt`, the mixture)",
+    "houses_only": "learned on houses only (runs 6 + 7, shipped before that)",
+    "mixture_45": "learned on the mixture, 45° steps (shipped before)",
+    "nbv_houses": "learned (`checkpoints/nbv_houses.pt`, the mixture, 90° arcs)",
     "greedy": "greedy (oracle: uses the ground truth)",
 }
 LEARNED, ORACLE = "nbv_houses", "greedy"
-OTHER_LEARNED = ("houses_only",)  # learned policies that are not the shipped one: never a "non-learned" planner
+OTHER_LEARNED = ("houses_only", "mixture_45")  # learned policies that are not the shipped one: never a "non-learned" planner
 
 
 def load(family: str) -> dict[str, dict]:
@@ -96,10 +98,28 @@ def family_table(family: str) -> str:
     return "\n".join(lines)
 
 
+def plot_family(family: str) -> str:
+    """Write the family's coverage-vs-views curves of every policy with a JSON to its folder's curves.png."""
+    from gennbv_warp.evaluate import load_curves, plot_curves
+
+    folder, views = FAMILIES[family]
+    curves, scans = {}, {}
+    for stem in load(family):
+        label = POLICIES[stem].replace("`", "")
+        _, curves[label], scans[label] = load_curves(os.path.join(ROOT, folder, stem + ".json"))
+    path = os.path.join(ROOT, folder, "curves.png")
+    plot_curves(curves, path, title=f"{family}, {views} views", scan_curves=scans)
+    return path
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--family", choices=list(FAMILIES), help="print this family's full table instead")
+    ap.add_argument("--plot", action="store_true", help="with --family: write its curves.png from the JSONs instead")
     args = ap.parse_args(argv)
+    if args.plot and args.family:
+        print(f"wrote {plot_family(args.family)}")
+        return 0
     if args.family:
         print(family_table(args.family))
         return 0

@@ -393,8 +393,8 @@ def similarity(src: np.ndarray, dst: np.ndarray):
 def test_a_policy_moving_along_arcs_flies_them(building, tmp_path):
     """A policy trained with ``sim.move_waypoints`` (90-degree orbit steps flown along their arcs): the mission flies
     each move through the task's own arc points, mapped to the real building as the views are, checks those legs and
-    re-renders the views along them; the .plan passes through them before each view. Straight legs between the same
-    views would come closer than the standoff."""
+    re-renders the views along them; the .plan passes through them before each view, off the straight legs between
+    the same views."""
     from pyproj import Geod
 
     from gennbv_warp.evaluate import evaluate, seed_everything
@@ -437,9 +437,12 @@ def test_a_policy_moving_along_arcs_flies_them(building, tmp_path):
     to_metric = similarity(box[:, :3].numpy().astype(np.float64), m.metric)
     np.testing.assert_allclose(to_metric(box[:, :3].numpy()), m.metric, atol=1e-3)  # the views fit the map
     np.testing.assert_allclose(to_metric(expected.reshape(-1, 3)).reshape(-1, 3, 3), m.via[1:], atol=2e-3)
-    # the path flies the arcs, which keep the standoff where straight legs between the same views would not
+    # the path flies the arcs, round the building and off the straight legs between the same views
     assert len(m.report.waypoints) == v_count + 3 * (v_count - 1) + 6 and m.report.min_clearance >= STANDOFF
-    assert m.real.clearance(m.metric[:-1], m.metric[1:], m.report.step).min() < STANDOFF
+    a, b = m.metric[:-1, None], m.metric[1:, None]
+    t = np.clip(((m.via[1:] - a) * (b - a)).sum(-1) / np.maximum(((b - a) ** 2).sum(-1), 1e-9), 0, 1)
+    off_chord = np.linalg.norm(m.via[1:] - (a + t[..., None] * (b - a)), axis=-1).max(1)  # per move, metres
+    assert (off_chord > 2.0).sum() >= 2, off_chord  # wide moves bend round; short ones stay near their chords
     # the .plan: three pass-through waypoints (no hold, heading unchanged) before each view after the first
     plan = json.loads((tmp_path / "out" / "mission.plan").read_text())
     items = plan["mission"]["items"]
