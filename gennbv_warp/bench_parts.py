@@ -1,10 +1,12 @@
 """The step's kernels taken apart for ``python -m gennbv_warp.bench --parts``: the free-space walks without their
-atomics, the hit marking without the fine surface voxels, and the grey cast without the frame ring. Each runs over
-the simulator's own buffers at its current view, against the step's own ``integrate_walks``, ``integrate_hits`` and
-``cast`` of the same run (profile before changing a kernel: docs/performance.md)."""
+atomics and with the env index the fastest among the threads, the hit marking without the fine surface voxels, and
+the grey cast without the frame ring and with a per-face normal table. Each runs over the simulator's own buffers at
+its current view, against the step's own ``integrate_walks``, ``integrate_hits`` and ``cast`` of the same run
+(profile before changing a kernel: docs/performance.md)."""
 
 from __future__ import annotations
 
+import numpy as np
 import warp as wp
 
 from .kernels import camera, coverage
@@ -30,6 +32,58 @@ def walks_no_atomics(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp
     sink[n, a, b] = acc + w.lin
 
 
+@wp.kernel
+def walks_env_fastest(active: wp.array(dtype=wp.int32), cams: wp.array2d(dtype=wp.vec3),
+                      depth: wp.array3d(dtype=wp.float32), blocks: occ.RayBlocks, grid: Grid,
+                      log_odds: wp.array2d(dtype=wp.int32)):
+    """``integrate_walks`` with the env index the fastest of the thread indices (dim (r, r, N)): a warp's walks then
+    belong to different envs, so its atomics never address one grid at once (the same sums)."""
+    a, b, n = wp.tid()
+    if active[n] != 0:
+        s, cf, c_end = occ.block_traversal(cams, depth, blocks, grid, n, a, b)
+        if s.alive != 0:
+            occ.walk(s, grid.res, n, cf, c_end, log_odds)
+
+
+@wp.kernel
+def cast_gray_face_normals(cams: wp.array2d(dtype=wp.vec3), scene_ids: wp.array(dtype=wp.int32),
+                           mesh_ids: wp.array(dtype=wp.uint64), face_albedo: wp.array(dtype=wp.float32),
+                           face_offset: wp.array(dtype=wp.int32), face_normal: wp.array(dtype=wp.vec3), far: float,
+                           ambient: float, depth: wp.array3d(dtype=wp.float32), frames: wp.array4d(dtype=wp.float32)):
+    """The grey cast shading with a per-face normal table instead of the query's normal (which Warp computes from
+    the hit face's three vertices; the bare cast, not using it, can skip that): the same depth, the grey value to
+    float rounding."""
+    n, i, j = wp.tid()
+    sc = scene_ids[n]
+    o_s = cams[n, 4]
+    d_s = camera.cam_ray(cams, n, 4, i, j, depth.shape[1], depth.shape[2])
+    q = wp.mesh_query_ray(mesh_ids[sc], o_s, d_s, far)
+    z = far
+    g = float(0.0)
+    if q.result:
+        f = face_offset[sc] + q.face
+        nrm = face_normal[f]
+        if wp.dot(nrm, d_s) > 0.0:
+            nrm = -nrm
+        lam = wp.max(wp.dot(nrm, wp.normalize(cams[n, 8] - (o_s + q.t * d_s))), 0.0)
+        g = wp.clamp(face_albedo[f] * (ambient + (1.0 - ambient) * lam), 0.0, 1.0)
+        z = q.t
+    depth[n, i, j] = z
+    camera.shift_ring(frames, n, i, j, 1)
+    frames[n, 0, i, j] = g
+
+
+def face_normals(pool) -> np.ndarray:
+    """[sum F, 3] float32 unit normals of every scene's faces in the pool's order (``face_offset``), as Warp's ray
+    query computes them: normalize(cross(b - a, c - a))."""
+    out = []
+    for m in pool.meshes:
+        p, f = m.points.numpy(), m.indices.numpy().reshape(-1, 3)
+        c = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
+        out.append(c / np.maximum(np.linalg.norm(c, axis=1, keepdims=True), 1e-30))
+    return np.concatenate(out).astype(np.float32)
+
+
 def part_launches(sim) -> dict:
     """{name: launch} of the parts for ``sim`` (a Simulator after a step). The marking adds to its grid and coverage
     bits: time them, then reset the simulator before using its state."""
@@ -46,7 +100,13 @@ def part_launches(sim) -> dict:
         "integrate_hits: no fine voxels": launch(occ.integrate_hits, (n, rr, rr), grid_args + [
             sim._log_odds_2d, sim._scan_marks, no_seen]),
         "integrate_walks: no atomics": launch(walks_no_atomics, (n, rr, rr), grid_args[1:] + [sink]),
+        "integrate_walks: env-fastest threads": launch(walks_env_fastest, (rr, rr, n), grid_args + [sim._log_odds_2d]),
     }
+    if sim.cfg.color == "gray" and sim._image_in_frames:
+        normals = wp.array(face_normals(sim.pool), dtype=wp.vec3, device=dev)
+        parts["cast: face-normal table"] = launch(cast_gray_face_normals, (n, res, res), [
+            sim._cams, sim._scene_ids, sim.pool.mesh_ids, sim.pool.face_albedo, sim.pool.face_offset, normals,
+            float(sim.cfg.far), float(sim.cfg.ambient), sim._depth, sim._frames])
     if sim.cfg.color == "gray":  # the grey cast writing a full-size grey image instead of shifting the frame ring
         im, no_ring = sim._images, camera.Images()
         no_ring.depth, no_ring.rgb, no_ring.frames, no_ring.hits = im.depth, im.rgb, im.frames, im.hits

@@ -301,10 +301,11 @@ def test_bind_occupancy_prob(pool, cfg):
 def test_integration_kernels_and_their_bench_parts(pool):
     """The step integrates in two kernels: ``integrate_hits`` alone gives the scanned and seen bits and (with blocks)
     no free space, ``integrate_walks`` alone the free space; together the step's own grid. ``bench --parts`` times
-    the walks without atomics (they add nothing) and the marking without fine voxels (the same scanned cells)."""
+    the walks without atomics (they add nothing) and with the env index fastest (the same grid), the marking without
+    fine voxels (the same scanned cells) and the cast with a face-normal table (the same images)."""
     from gennbv_warp.bench_parts import part_launches
 
-    sim = Simulator(pool, 3, SimCfg(res=16, integrate_res=8, grid_res=12))
+    sim = Simulator(pool, 3, SimCfg(res=16, obs_res=16, integrate_res=8, grid_res=12))
     sim.step(torch.tensor([[6.0, 1.0, 5.0, -0.6, math.pi], [-1.0, -6.5, 4.0, -0.4, math.pi / 2],
                            [0.5, 7.0, 6.0, -0.7, -math.pi / 2]]))
     bufs = (sim._log_odds_2d, sim._scan_bits, sim._scan_count, sim._seen_bits, sim._seen_count)
@@ -326,8 +327,15 @@ def test_integration_kernels_and_their_bench_parts(pool):
         np.testing.assert_array_equal(got, want)
     parts = part_launches(sim)
     assert not any(b.any() for b in cleared_then(parts["integrate_walks: no atomics"]))
+    np.testing.assert_array_equal(cleared_then(parts["integrate_walks: env-fastest threads"])[0], walks[0])
     marks = cleared_then(parts["integrate_hits: no fine voxels"])
     assert not marks[3].any() and np.array_equal(marks[1], whole[1])  # scanned cells, no seen voxels
+    depth, frames = sim.depth.clone(), sim.frames.clone()
+    parts["cast: face-normal table"]()
+    np.testing.assert_array_equal(sim.depth.numpy(), depth.numpy())
+    np.testing.assert_allclose(sim.frames[:, 0].numpy(), frames[:, 0].numpy(), atol=1e-5)
+    np.testing.assert_array_equal(sim.frames[:, 1].numpy(), frames[:, 0].numpy())  # the ring shifted once
+    assert frames[:, 0].max() > 0.2
 
 
 def test_bench_json(tmp_path, pool):
