@@ -40,9 +40,7 @@ def walks_env_fastest(active: wp.array(dtype=wp.int32), cams: wp.array2d(dtype=w
     belong to different envs, so its atomics never address one grid at once (the same sums)."""
     a, b, n = wp.tid()
     if active[n] != 0:
-        s, cf, c_end = occ.block_traversal(cams, depth, blocks, grid, n, a, b)
-        if s.alive != 0:
-            occ.walk(s, grid.res, n, cf, c_end, log_odds)
+        occ.walk_block(cams, depth, blocks, grid, n, a, b, log_odds)
 
 
 @wp.kernel
@@ -62,11 +60,7 @@ def cast_gray_face_normals(cams: wp.array2d(dtype=wp.vec3), scene_ids: wp.array(
     g = float(0.0)
     if q.result:
         f = face_offset[sc] + q.face
-        nrm = face_normal[f]
-        if wp.dot(nrm, d_s) > 0.0:
-            nrm = -nrm
-        lam = wp.max(wp.dot(nrm, wp.normalize(cams[n, 8] - (o_s + q.t * d_s))), 0.0)
-        g = wp.clamp(face_albedo[f] * (ambient + (1.0 - ambient) * lam), 0.0, 1.0)
+        _shade, g = camera.lambert_gray(face_normal[f], d_s, o_s + q.t * d_s, cams[n, 8], face_albedo[f], ambient)
         z = q.t
     depth[n, i, j] = z
     camera.shift_ring(frames, n, i, j, 1)
@@ -102,17 +96,19 @@ def part_launches(sim) -> dict:
         "integrate_walks: no atomics": launch(walks_no_atomics, (n, rr, rr), grid_args[1:] + [sink]),
         "integrate_walks: env-fastest threads": launch(walks_env_fastest, (rr, rr, n), grid_args + [sim._log_odds_2d]),
     }
-    if sim.cfg.color == "gray" and sim._image_in_frames:
+    if sim.cfg.color != "gray":
+        return parts
+    if sim._image_in_frames:  # the grey cast shading with a per-face normal table
         normals = wp.array(face_normals(sim.pool), dtype=wp.vec3, device=dev)
         parts["cast: face-normal table"] = launch(cast_gray_face_normals, (n, res, res), [
             sim._cams, sim._scene_ids, sim.pool.mesh_ids, sim.pool.face_albedo, sim.pool.face_offset, normals,
             float(sim.cfg.far), float(sim.cfg.ambient), sim._depth, sim._frames])
-    if sim.cfg.color == "gray":  # the grey cast writing a full-size grey image instead of shifting the frame ring
-        im, no_ring = sim._images, camera.Images()
-        no_ring.depth, no_ring.rgb, no_ring.frames, no_ring.hits = im.depth, im.rgb, im.frames, im.hits
-        no_ring.gray = sim._gray if sim._gray is not None else wp.zeros((n, res, res), dtype=wp.float32, device=dev)
-        no_ring.image_in_frames, no_ring.write_hits = 0, im.write_hits
-        parts["cast: no frame ring"] = launch(camera.cast_gray, (n, res, res), [
-            sim._ones, sim._cams, sim._scene_ids, sim.pool.mesh_ids, sim.pool.face_albedo, sim.pool.face_offset,
-            sim._colors, float(sim.cfg.far), float(sim.cfg.ambient), no_ring])
+    # the grey cast writing a full-size grey image instead of shifting the frame ring
+    im, no_ring = sim._images, camera.Images()
+    no_ring.depth, no_ring.rgb, no_ring.frames, no_ring.hits = im.depth, im.rgb, im.frames, im.hits
+    no_ring.gray = sim._gray if sim._gray is not None else wp.zeros((n, res, res), dtype=wp.float32, device=dev)
+    no_ring.image_in_frames, no_ring.write_hits = 0, im.write_hits
+    parts["cast: no frame ring"] = launch(camera.cast_gray, (n, res, res), [
+        sim._ones, sim._cams, sim._scene_ids, sim.pool.mesh_ids, sim.pool.face_albedo, sim.pool.face_offset,
+        sim._colors, float(sim.cfg.far), float(sim.cfg.ambient), no_ring])
     return parts

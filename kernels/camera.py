@@ -170,6 +170,18 @@ def shift_ring(frames: wp.array4d(dtype=wp.float32), n: int, i: int, j: int, ste
 
 
 @wp.func
+def lambert_gray(nrm: wp.vec3, d: wp.vec3, hit: wp.vec3, light: wp.vec3, albedo: float, ambient: float):
+    """(shade, grey value) of a hit at ``hit`` seen along ``d`` on a face of normal ``nrm`` (turned to face the ray)
+    and ``albedo``: shade = ambient + (1 - ambient) x Lambert towards the point light, grey = albedo x shade in
+    [0, 1]."""
+    if wp.dot(nrm, d) > 0.0:
+        nrm = -nrm
+    lam = wp.max(wp.dot(nrm, wp.normalize(light - hit)), 0.0)
+    shade = ambient + (1.0 - ambient) * lam
+    return shade, wp.clamp(albedo * shade, 0.0, 1.0)
+
+
+@wp.func
 def shaded_hit(cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, h: int, w: int, sc: int,
                mesh_ids: wp.array(dtype=wp.uint64), face_albedo: wp.array(dtype=wp.float32),
                face_offset: wp.array(dtype=wp.int32), far: float, ambient: float):
@@ -179,12 +191,8 @@ def shaded_hit(cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, h: int, 
     d_s = cam_ray(cams, n, 4, i, j, h, w)
     q = wp.mesh_query_ray(mesh_ids[sc], o_s, d_s, far)
     if q.result:
-        nrm = q.normal
-        if wp.dot(nrm, d_s) > 0.0:
-            nrm = -nrm
-        lam = wp.max(wp.dot(nrm, wp.normalize(cams[n, 8] - (o_s + q.t * d_s))), 0.0)
-        shade = ambient + (1.0 - ambient) * lam
-        g = wp.clamp(face_albedo[face_offset[sc] + q.face] * shade, 0.0, 1.0)
+        shade, g = lambert_gray(q.normal, d_s, o_s + q.t * d_s, cams[n, 8], face_albedo[face_offset[sc] + q.face],
+                                ambient)
         return 1, q.t, int(q.face), q.u, q.v, shade, g
     return 0, far, -1, 0.0, 0.0, 0.0, 0.0
 

@@ -347,6 +347,15 @@ def block_traversal(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.
     return dda_begin(cams[n, 0], cam_ray(cams, n, 0, i, j, h, w), z, is_hit, grid), cf, c_end
 
 
+@wp.func
+def walk_block(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float32), blocks: RayBlocks, grid: Grid,
+               n: int, a: int, b: int, log_odds: wp.array2d(dtype=wp.int32)):
+    """Block (a, b) of env n: its centre ray walked through the grid with what it adds (``block_traversal``)."""
+    s, cf, c_end = block_traversal(cams, depth, blocks, grid, n, a, b)
+    if s.alive != 0:
+        walk(s, grid.res, n, cf, c_end, log_odds)
+
+
 @wp.kernel
 def integrate_hits(
     active: wp.array(dtype=wp.int32),
@@ -383,11 +392,8 @@ def integrate_walks(
     before its end; every pixel (rays_res == H): c_free before the end cell and c_occ to it. Two kernels rather than
     one: a walk's thread then holds no end-cell slots, and more of them run at once (docs/performance.md, row 13)."""
     n, a, b = wp.tid()
-    if active[n] == 0:
-        return
-    s, cf, c_end = block_traversal(cams, depth, blocks, grid, n, a, b)
-    if s.alive != 0:
-        walk(s, grid.res, n, cf, c_end, log_odds)
+    if active[n] != 0:
+        walk_block(cams, depth, blocks, grid, n, a, b, log_odds)
 
 
 @wp.kernel

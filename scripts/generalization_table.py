@@ -33,7 +33,8 @@ POLICIES = {  # JSON stem -> label; the learned policy and the oracle last
     "greedy": "greedy (oracle: uses the ground truth)",
 }
 LEARNED, ORACLE = "nbv_houses", "greedy"
-OTHER_LEARNED = ("houses_only", "mixture_45")  # learned policies that are not the shipped one: never a "non-learned" planner
+# learned policies that are not the shipped one: never a "non-learned" planner
+OTHER_LEARNED = ("houses_only", "mixture_45")
 
 
 def load(family: str) -> dict[str, dict]:
