@@ -200,11 +200,13 @@ def run(args) -> dict:
     wp.copy(sim._poses, pa_wp)
     kernels.update(timed({k: c.launch for k, c in sim._step_cmds if k != "collide"}, device, args.iters))
     del casts, ddas, grid
-    parts = {}
+    parts, same = {}, {}
     if args.parts:  # last: they add to the simulator's grid and coverage bits
-        from .bench_parts import part_launches
+        from .bench_parts import part_launches, same_walks
 
-        parts = timed(part_launches(sim), device, args.iters)
+        launches = part_launches(sim)
+        parts = timed(launches, device, args.iters)
+        same = same_walks(sim, launches)
 
     cov_delta = None
     if rays_res < r and args.per_ray_reference and args.coverage_envs > 0:
@@ -234,6 +236,7 @@ def run(args) -> dict:
         "collided_fraction": collided_fraction,
         "kernels": kernels,
         "parts": parts,
+        "parts_same_grid": same,
         "step_ms": step_ms,
         "bare_cast_ms": bare_cast_ms,
         "bare_dda_ms": bare_dda_ms,
@@ -269,6 +272,9 @@ def report(out: dict) -> str:
     if out.get("parts"):
         lines.append("parts (alone, same buffers): " + ", ".join(f"{k} {ms:.3f}" for k, ms in out["parts"].items())
                      + " ms")
+        if out.get("parts_same_grid"):
+            lines.append("  the step's free-space grid from: " + ", ".join(
+                f"{k.split(': ')[1]} {'yes' if ok else 'NO'}" for k, ok in out["parts_same_grid"].items()))
     lines.append(f"step / bare cast = {out['step_to_cast_ratio']:.2f}; step throughput = "
                  f"{out['step_to_yardstick_throughput']:.2f} x the cast+DDA yardstick "
                  f"({out['yardstick_env_steps_per_s']:.3g} env-steps/s)")

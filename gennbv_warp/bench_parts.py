@@ -112,3 +112,20 @@ def part_launches(sim) -> dict:
         sim._ones, sim._cams, sim._scene_ids, sim.pool.mesh_ids, sim.pool.face_albedo, sim.pool.face_offset,
         sim._colors, float(sim.cfg.far), float(sim.cfg.ambient), no_ring])
     return parts
+
+
+def same_walks(sim, parts: dict) -> dict:
+    """{name: True when the part gives the grid of the step's ``integrate_walks``} for the walk variants that add
+    to the grid (run once each from a cleared grid; the grid is left cleared: reset the simulator after)."""
+    grid = sim._log_odds_2d
+
+    def cleared_then(launch):
+        grid.zero_()
+        launch()
+        return grid.numpy().copy()
+
+    want = cleared_then(dict(sim._step_cmds)["integrate_walks"].launch)
+    out = {k: bool(np.array_equal(cleared_then(f), want)) for k, f in parts.items()
+           if k.startswith("integrate_walks:") and "no atomics" not in k}
+    grid.zero_()
+    return out

@@ -301,8 +301,10 @@ def test_bind_occupancy_prob(pool, cfg):
 def test_integration_kernels_and_their_bench_parts(pool):
     """The step integrates in two kernels: ``integrate_hits`` alone gives the scanned and seen bits and (with blocks)
     no free space, ``integrate_walks`` alone the free space; together the step's own grid. ``bench --parts`` times
-    the walks without atomics (they add nothing) and with the env index fastest (the same grid), the marking without
-    fine voxels (the same scanned cells) and the cast with a face-normal table (the same images)."""
+    the walks without atomics (they add nothing) and with the env index fastest (the same grid, as ``same_walks``
+    reports on the bench's device), the marking without fine voxels (the same scanned cells) and the cast with a
+    face-normal table (the same images)."""
+    from gennbv_warp import bench_parts
     from gennbv_warp.bench_parts import part_launches
 
     sim = Simulator(pool, 3, SimCfg(res=16, obs_res=16, integrate_res=8, grid_res=12))
@@ -328,6 +330,7 @@ def test_integration_kernels_and_their_bench_parts(pool):
     parts = part_launches(sim)
     assert not any(b.any() for b in cleared_then(parts["integrate_walks: no atomics"]))
     np.testing.assert_array_equal(cleared_then(parts["integrate_walks: env-fastest threads"])[0], walks[0])
+    assert bench_parts.same_walks(sim, parts) == {"integrate_walks: env-fastest threads": True}
     marks = cleared_then(parts["integrate_hits: no fine voxels"])
     assert not marks[3].any() and np.array_equal(marks[1], whole[1])  # scanned cells, no seen voxels
     depth, frames = sim.depth.clone(), sim.frames.clone()
