@@ -89,6 +89,10 @@ class RewardScales:
     # about -2.5 that the step penalties after step 30 can still cost, so that ending an episode early never pays
     step: float = -0.05  # x 1 per step after step_penalty_after
     completion: float = 5.0  # x 1 when coverage >= completion_coverage (training also ends the episode)
+    # x the coverage increase over the share still uncovered before the step (rewards.remaining_floor at least):
+    # about the coverage term early in an episode, up to 1 / remaining_floor times it late, where the last views
+    # find the few faces left (the FCR)
+    remaining_coverage: float = 0.0
     action_bound: float = -0.1  # x the squared excess of the raw actions over [-1, 1], summed over the 5 dims
 
 
@@ -96,6 +100,7 @@ class RewardScales:
 class RewardsCfg:
     scales: RewardScales = field(default_factory=RewardScales)
     step_penalty_after: int = 30
+    remaining_floor: float = 0.05  # the uncovered share that scales.remaining_coverage divides by, at least
     completion_coverage: float = 0.99
     terminate_on_collision: bool = True
     terminate_on_completion: bool = True

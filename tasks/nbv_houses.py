@@ -61,6 +61,8 @@ class NBVTask(BaseTask):
             cfg.domain_rand.randomize_scene = False
             cfg.domain_rand.randomize_yaw = False
             cfg.domain_rand.randomize_scale = False
+        if not 0.0 < cfg.rewards.remaining_floor <= 1.0:
+            raise ValueError(f"rewards.remaining_floor must be in (0, 1], got {cfg.rewards.remaining_floor}")
         self.auto_reset = not self.eval_mode
         self.mixture = as_mixture(scenes)  # a list of scenes, or a weighted mixture (tasks/mixture.py)
         self.scenes = self.mixture.scenes
@@ -356,6 +358,11 @@ class NBVTask(BaseTask):
     def _reward_coverage(self) -> torch.Tensor:
         """Coverage increase of this step (the paper's r^CR)."""
         return self.sim.coverage - self.prev_coverage
+
+    def _reward_remaining_coverage(self) -> torch.Tensor:
+        """Coverage increase of this step / the share uncovered before it (at least ``rewards.remaining_floor``)."""
+        left = (1.0 - self.prev_coverage).clamp(min=self.cfg.rewards.remaining_floor)
+        return (self.sim.coverage - self.prev_coverage) / left
 
     def _reward_collision(self) -> torch.Tensor:
         """1 on a colliding move (mesh, box or ground)."""

@@ -151,6 +151,30 @@ def test_scanned_coverage_metric_drives_the_reward(scenes):
         assert (rew >= 0).all() and (env.sim.scanned_coverage >= env.sim.occupancy_coverage).all()
 
 
+def test_remaining_coverage_pays_the_gain_over_what_was_uncovered(scenes):
+    """scales.remaining_coverage pays (c - c_prev) / max(1 - c_prev, remaining_floor): hand-computed from the CRs
+    around each step, with the floor reached once c_prev > 1 - floor."""
+    env = task(scenes, sim={"coverage_metric": "scanned"},
+               rewards={"remaining_floor": 0.6, "scales": {"coverage": 0.0, "step": 0.0, "remaining_coverage": 2.0}})
+    env.reset()
+    assert env.reward_names == ["collision", "completion", "remaining_coverage", "action_bound"]
+    rng = torch.Generator().manual_seed(1)
+    floored = 0
+    for _ in range(4):
+        before = env.sim.scanned_coverage.clone()
+        a = high_actions(4)
+        a[:, 4] = torch.rand(4, generator=rng) * 2 - 1
+        _, rew, dones, _ = env.step(a)
+        assert not dones.any()
+        left = [max(1.0 - b, 0.6) for b in before.tolist()]
+        want = [2.0 * (c - b) / l for c, b, l in zip(env.sim.scanned_coverage.tolist(), before.tolist(), left)]
+        torch.testing.assert_close(rew, torch.tensor(want), atol=1e-5, rtol=1e-5)
+        floored += sum(b > 0.4 for b in before.tolist())
+    assert floored > 0  # the floor was used
+    with pytest.raises(ValueError, match="remaining_floor"):
+        task(scenes, rewards={"remaining_floor": 0.0})
+
+
 def test_action_bound_penalizes_the_raw_actions_squared_excess(scenes):
     env = task(scenes, rewards={"scales": {"coverage": 0.0, "action_bound": -0.5}})
     env.reset()
