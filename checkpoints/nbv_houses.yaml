@@ -1,14 +1,18 @@
-# Config of checkpoints/nbv_houses.pt: the policy shipped before (the mixture from scratch in the orbit frame with
-# 45-degree steps, 871 iterations, 85.6 M env-steps; docs/training.md, "The mixture from scratch") fine-tuned with
-# 90-degree orbit steps flown along 4 arc points a move, on the same mixture, 4096 envs on one H100, at the CUDA
-# defaults (2 epochs x 2 mini-batches), picked on the three validation splits (docs/training.md, "Seventh session"):
+# Config of checkpoints/nbv_houses.pt: the policy shipped before (the mixture from scratch with 45-degree steps, then
+# fine-tuned 50 iterations with 90-degree orbit steps flown along 4 arc points a move; docs/training.md, "Seventh
+# session") fine-tuned again on the same mixture with the reward on the scanned CR's gain over the share still
+# uncovered (rewards.scales.remaining_coverage 10 in place of the coverage term), 4096 envs on one H100, at the CUDA
+# defaults (2 epochs x 2 mini-batches), picked on the three validation splits (docs/training.md, "Eighth session"):
 #   python train.py --task nbv_houses --num_envs 4096 --headless --max_minutes 3 --set save_interval=25 \
 #     --scenes houses-train:0.4,structures-train:0.3,zeroad-train:0.3 --num_scenes 256 \
-#     --set actions.orbit_step=1.5707963267948966 --set sim.move_waypoints=4 --init_from checkpoints/nbv_houses.pt
-# The snapshot after 50 iterations (4.9 M env-steps, 0.7 minutes of training); env_steps counts both runs.
+#     --set actions.orbit_step=1.5707963267948966 --set sim.move_waypoints=4 --init_from checkpoints/nbv_houses.pt \
+#     --set sim.coverage_metric=scanned --set rewards.scales.coverage=0 --set rewards.scales.remaining_coverage=10 \
+#     --critic_warmup 10
+# then continued with --resume for 4.5 more minutes (--set save_interval=50). The snapshot after 300 iterations
+# (29.5 M env-steps, about 5 minutes of training); env_steps counts all three runs.
 task: nbv_houses
-iterations: 50
-env_steps: 90537984
+iterations: 300
+env_steps: 120029184
 task_cfg:
   env:
     num_envs: 4096
@@ -38,7 +42,7 @@ task_cfg:
     l_min: -100
     l_max: 100
     occ_threshold: 0.5
-    coverage_metric: occupancy
+    coverage_metric: scanned
     integrate_misses: true
     integrate_res: 32
     integrate_max_block: 8
@@ -110,12 +114,14 @@ task_cfg:
     grid_dtype: float32
   rewards:
     scales:
-      coverage: 10.0
+      coverage: 0.0
       collision: -5.0
       step: -0.05
       completion: 5.0
+      remaining_coverage: 10.0
       action_bound: -0.1
     step_penalty_after: 30
+    remaining_floor: 0.05
     completion_coverage: 0.99
     terminate_on_collision: true
     terminate_on_completion: true
@@ -140,9 +146,9 @@ task_cfg:
     count: 256
 train_cfg:
   num_steps_per_env: 24
-  save_interval: 25
+  save_interval: 50
   experiment_name: nbv_houses
-  run_name: mix_wide
+  run_name: remain2
   logger: tensorboard
   check_for_nan: true
   obs_groups:

@@ -286,11 +286,12 @@ def plot_curves(curves: Mapping[str, np.ndarray], path: str, title: str | None =
     below = len(curves) > 6  # many lines: the legend goes under the axes, where it hides no curve
     fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4 + 0.22 * len(curves) * below), dpi=120,
                              squeeze=False)
+    colors = plt.get_cmap("tab10" if len(curves) <= 10 else "tab20")  # one colour a line
     for ax, (cs, ylabel) in zip(axes[0], panels):
-        for label, c in cs.items():
+        for k, (label, c) in enumerate(cs.items()):
             c = np.asarray(c, np.float64)
             x = np.arange(1, len(c) + 1)
-            ax.plot(x, 100 * c, marker="o", markersize=2.5,
+            ax.plot(x, 100 * c, marker="o", markersize=2.5, color=colors(k % colors.N),
                     label=f"{label} (AUC {100 * c.mean():.1f}%, FCR {100 * c[-1]:.1f}%)")
         ax.set_xlabel("views")
         ax.set_ylabel(ylabel)

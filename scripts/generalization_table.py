@@ -28,13 +28,14 @@ POLICIES = {  # JSON stem -> label; the learned policy and the oracle last
     "info_gain": "info gain, occlusion-aware",
     "info_gain_unobserved": "info gain, unobserved",
     "houses_only": "learned on houses only (runs 6 + 7, shipped before that)",
-    "mixture_45": "learned on the mixture, 45° steps (shipped before)",
-    "nbv_houses": "learned (`checkpoints/nbv_houses.pt`, the mixture, 90° arcs)",
+    "mixture_45": "learned, 45° steps (shipped two before)",
+    "arcs_90": "learned, 90° arcs, coverage reward (shipped before)",
+    "nbv_houses": "learned (`checkpoints/nbv_houses.pt`, remaining-coverage reward)",
     "greedy": "greedy (oracle: uses the ground truth)",
 }
 LEARNED, ORACLE = "nbv_houses", "greedy"
 # learned policies that are not the shipped one: never a "non-learned" planner
-OTHER_LEARNED = ("houses_only", "mixture_45")
+OTHER_LEARNED = ("houses_only", "mixture_45", "arcs_90")
 
 
 def load(family: str) -> dict[str, dict]:
