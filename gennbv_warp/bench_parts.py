@@ -1,8 +1,8 @@
 """The step's kernels taken apart for ``python -m gennbv_warp.bench --parts``: the free-space walks without their
 atomics and with the env index the fastest among the threads, the hit marking without the fine surface voxels, and
-the grey cast without the frame ring and with a per-face normal table. Each runs over the simulator's own buffers at
-its current view, against the step's own ``integrate_walks``, ``integrate_hits`` and ``cast`` of the same run
-(profile before changing a kernel: docs/performance.md)."""
+the grey cast without the frame ring. Each runs over the simulator's own buffers at its current view, against the
+step's own ``integrate_walks``, ``integrate_hits`` and ``cast`` of the same run (profile before changing a kernel:
+docs/performance.md)."""
 
 from __future__ import annotations
 
@@ -43,41 +43,6 @@ def walks_env_fastest(active: wp.array(dtype=wp.int32), cams: wp.array2d(dtype=w
         occ.walk_block(cams, depth, blocks, grid, n, a, b, log_odds)
 
 
-@wp.kernel
-def cast_gray_face_normals(cams: wp.array2d(dtype=wp.vec3), scene_ids: wp.array(dtype=wp.int32),
-                           mesh_ids: wp.array(dtype=wp.uint64), face_albedo: wp.array(dtype=wp.float32),
-                           face_offset: wp.array(dtype=wp.int32), face_normal: wp.array(dtype=wp.vec3), far: float,
-                           ambient: float, depth: wp.array3d(dtype=wp.float32), frames: wp.array4d(dtype=wp.float32)):
-    """The grey cast shading with a per-face normal table instead of the query's normal (which Warp computes from
-    the hit face's three vertices; the bare cast, not using it, can skip that): the same depth, the grey value to
-    float rounding."""
-    n, i, j = wp.tid()
-    sc = scene_ids[n]
-    o_s = cams[n, 4]
-    d_s = camera.cam_ray(cams, n, 4, i, j, depth.shape[1], depth.shape[2])
-    q = wp.mesh_query_ray(mesh_ids[sc], o_s, d_s, far)
-    z = far
-    g = float(0.0)
-    if q.result:
-        f = face_offset[sc] + q.face
-        _shade, g = camera.lambert_gray(face_normal[f], d_s, o_s + q.t * d_s, cams[n, 8], face_albedo[f], ambient)
-        z = q.t
-    depth[n, i, j] = z
-    camera.shift_ring(frames, n, i, j, 1)
-    frames[n, 0, i, j] = g
-
-
-def face_normals(pool) -> np.ndarray:
-    """[sum F, 3] float32 unit normals of every scene's faces in the pool's order (``face_offset``), as Warp's ray
-    query computes them: normalize(cross(b - a, c - a))."""
-    out = []
-    for m in pool.meshes:
-        p, f = m.points.numpy(), m.indices.numpy().reshape(-1, 3)
-        c = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
-        out.append(c / np.maximum(np.linalg.norm(c, axis=1, keepdims=True), 1e-30))
-    return np.concatenate(out).astype(np.float32)
-
-
 def part_launches(sim) -> dict:
     """{name: launch} of the parts for ``sim`` (a Simulator after a step). The marking adds to its grid and coverage
     bits: time them, then reset the simulator before using its state."""
@@ -98,31 +63,28 @@ def part_launches(sim) -> dict:
     }
     if sim.cfg.color != "gray":
         return parts
-    if sim._image_in_frames:  # the grey cast shading with a per-face normal table
-        normals = wp.array(face_normals(sim.pool), dtype=wp.vec3, device=dev)
-        parts["cast: face-normal table"] = launch(cast_gray_face_normals, (n, res, res), [
-            sim._cams, sim._scene_ids, sim.pool.mesh_ids, sim.pool.face_albedo, sim.pool.face_offset, normals,
-            float(sim.cfg.far), float(sim.cfg.ambient), sim._depth, sim._frames])
     # the grey cast writing a full-size grey image instead of shifting the frame ring
     im, no_ring = sim._images, camera.Images()
     no_ring.depth, no_ring.rgb, no_ring.frames, no_ring.hits = im.depth, im.rgb, im.frames, im.hits
     no_ring.gray = sim._gray if sim._gray is not None else wp.zeros((n, res, res), dtype=wp.float32, device=dev)
     no_ring.image_in_frames, no_ring.write_hits = 0, im.write_hits
     parts["cast: no frame ring"] = launch(camera.cast_gray, (n, res, res), [
-        sim._ones, sim._cams, sim._scene_ids, sim.pool.mesh_ids, sim.pool.face_albedo, sim.pool.face_offset,
-        sim._colors, float(sim.cfg.far), float(sim.cfg.ambient), no_ring])
+        sim._ones, sim._cams, sim._scene_ids, sim.pool.mesh_ids, sim.pool.face_albedo, sim.pool.face_normal,
+        sim.pool.face_offset, sim._colors, float(sim.cfg.far), float(sim.cfg.ambient), no_ring])
     return parts
 
 
 def same_walks(sim, parts: dict) -> dict:
-    """{name: True when the part gives the grid of the step's ``integrate_walks``} for the walk variants that add
-    to the grid (run once each from a cleared grid; the grid is left cleared: reset the simulator after)."""
+    """{name: True when the part gives the clamped grid of the step's ``integrate_walks``} for the walk variants
+    that add to the grid (run once each from a cleared grid; the grid is left cleared: reset the simulator after).
+    Clamped at l_min, as ``update_cells`` does: which adds to cells already at l_min the walks skip depends on the
+    order the threads run in."""
     grid = sim._log_odds_2d
 
     def cleared_then(launch):
         grid.zero_()
         launch()
-        return grid.numpy().copy()
+        return np.maximum(grid.numpy(), sim.cfg.l_min)
 
     want = cleared_then(dict(sim._step_cmds)["integrate_walks"].launch)
     out = {k: bool(np.array_equal(cleared_then(f), want)) for k, f in parts.items()

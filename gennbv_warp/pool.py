@@ -20,7 +20,8 @@ class ScenePool:
     Attributes (warp arrays, S = number of scenes):
         meshes: list of ``wp.Mesh`` (kept alive here), ``mesh_ids`` [S] uint64; ``bvh``: the (constructor, leaf size)
             their BVHs were built with (``resolve_bvh_constructor``'s choice; None = Warp's default).
-        face_albedo: [sum F] f32, ``face_offset`` [S] i32 (first face of each scene).
+        face_albedo: [sum F] f32, ``face_normal`` [sum F] vec3 (``face_normals``), ``face_offset`` [S] i32 (first face
+            of each scene).
         surf_points: [sum P] vec3 (scene frame), ``surf_offset`` [S + 1] i32.
         fine_lookup: the fine voxels (``Scene.fine_voxels``) in one ``kernels.fine_lookup.FineLookup`` struct: the
             lattice (``origin`` [S] vec3, ``size`` [S] f32, ``dims`` [S] vec3i) and a brick map of 4^3-voxel bricks
@@ -61,6 +62,8 @@ class ScenePool:
 
         self.face_offset = self._i32(offsets([len(s.faces) for s in scenes])[:-1])
         self.face_albedo = self._f32(np.concatenate([np.asarray(s.face_albedo, np.float32) for s in scenes]))
+        self.face_normal = wp.array(np.concatenate([face_normals(s.vertices, s.faces) for s in scenes]),
+                                    dtype=wp.vec3, device=self.device)
         self.surf_offset = self._i32(offsets([len(s.surface_points) for s in scenes]))
         self.surf_points = wp.array(
             np.concatenate([np.asarray(s.surface_points, np.float32).reshape(-1, 3) for s in scenes]),
@@ -151,13 +154,24 @@ class ScenePool:
     def nbytes(self) -> int:
         """Device bytes of the concatenated arrays (not counting the BVHs)."""
         fl = self.fine_lookup
-        arrays = [self.face_albedo, self.surf_points, fl.brick_table, fl.brick_mask, fl.brick_base]
+        arrays = [self.face_albedo, self.face_normal, self.surf_points, fl.brick_table, fl.brick_mask, fl.brick_base]
         arrays += [m.points for m in self.meshes]
         arrays += [m.indices for m in self.meshes]
         if self._colors is not None:
             c = self._colors
             arrays += [c.face_rgb, c.corner_rgb, c.corner_uv, c.face_texture, c.texels]
         return int(sum(a.capacity for a in arrays))
+
+
+def face_normals(vertices, faces) -> np.ndarray:
+    """[F, 3] float32 unit normals normalize(cross(b - a, c - a)) of the faces (a, b, c), in float32 as Warp's ray
+    query computes its hit normal (zero for a degenerate face): the cast shades with this table, one load a hit in
+    place of the query's three vertex loads."""
+    p = np.asarray(vertices, np.float32)
+    f = np.asarray(faces, np.int64).reshape(-1, 3)
+    c = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
+    norm = np.sqrt((c * c).sum(1, dtype=np.float32))[:, None]
+    return np.where(norm > 0, c / np.maximum(norm, np.float32(1e-30)), 0).astype(np.float32)
 
 
 def _warp_has_cubql() -> bool:

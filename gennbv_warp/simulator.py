@@ -237,8 +237,8 @@ class Simulator:
             ("place_cameras", self._launch(camera.place_cameras, n, [
                 active, self._poses, self._placement, self._tan_half, _ASPECT, _vec3(cfg.light_pos), self._cams])),
             ("cast", self._launch(camera.cast_rgb if self._rgb_mode else camera.cast_gray, (n, res, res), [
-                active, self._cams, self._scene_ids, pool.mesh_ids, pool.face_albedo, pool.face_offset, self._colors,
-                float(cfg.far), float(cfg.ambient), self._images])),
+                active, self._cams, self._scene_ids, pool.mesh_ids, pool.face_albedo, pool.face_normal, pool.face_offset,
+                self._colors, float(cfg.far), float(cfg.ambient), self._images])),
         ]
         if not self._image_in_frames:
             image = self._rgb if self._rgb_mode else self._gray.reshape((n, 1, res, res))

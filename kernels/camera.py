@@ -184,15 +184,17 @@ def lambert_gray(nrm: wp.vec3, d: wp.vec3, hit: wp.vec3, light: wp.vec3, albedo:
 @wp.func
 def shaded_hit(cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, h: int, w: int, sc: int,
                mesh_ids: wp.array(dtype=wp.uint64), face_albedo: wp.array(dtype=wp.float32),
-               face_offset: wp.array(dtype=wp.int32), far: float, ambient: float):
+               face_normal: wp.array(dtype=wp.vec3), face_offset: wp.array(dtype=wp.int32), far: float,
+               ambient: float):
     """Pixel (i, j)'s ray in scene sc's frame: (hit 0/1, depth, face, barycentric u, v, Lambert shade, grey value =
-    shade x the face's albedo); a miss has depth ``far``, shade 0 and grey 0."""
+    shade x the face's albedo); a miss has depth ``far``, shade 0 and grey 0. The face's normal comes from the
+    pool's table (``pool.face_normals``), not from the query, which would load the face's three vertices."""
     o_s = cams[n, 4]
     d_s = cam_ray(cams, n, 4, i, j, h, w)
     q = wp.mesh_query_ray(mesh_ids[sc], o_s, d_s, far)
     if q.result:
-        shade, g = lambert_gray(q.normal, d_s, o_s + q.t * d_s, cams[n, 8], face_albedo[face_offset[sc] + q.face],
-                                ambient)
+        f = face_offset[sc] + q.face
+        shade, g = lambert_gray(face_normal[f], d_s, o_s + q.t * d_s, cams[n, 8], face_albedo[f], ambient)
         return 1, q.t, int(q.face), q.u, q.v, shade, g
     return 0, far, -1, 0.0, 0.0, 0.0, 0.0
 
@@ -211,6 +213,7 @@ def cast_gray(
     scene_ids: wp.array(dtype=wp.int32),
     mesh_ids: wp.array(dtype=wp.uint64),
     face_albedo: wp.array(dtype=wp.float32),
+    face_normal: wp.array(dtype=wp.vec3),
     face_offset: wp.array(dtype=wp.int32),
     colors: SceneColors,
     far: float,
@@ -225,7 +228,7 @@ def cast_gray(
     if active[n] == 0:
         return
     hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, out.depth.shape[1], out.depth.shape[2], scene_ids[n],
-                                              mesh_ids, face_albedo, face_offset, far, ambient)
+                                              mesh_ids, face_albedo, face_normal, face_offset, far, ambient)
     out.depth[n, i, j] = z
     if out.image_in_frames != 0:
         shift_ring(out.frames, n, i, j, 1)
@@ -242,6 +245,7 @@ def cast_rgb(
     scene_ids: wp.array(dtype=wp.int32),
     mesh_ids: wp.array(dtype=wp.uint64),
     face_albedo: wp.array(dtype=wp.float32),
+    face_normal: wp.array(dtype=wp.vec3),
     face_offset: wp.array(dtype=wp.int32),
     colors: SceneColors,
     far: float,
@@ -255,7 +259,7 @@ def cast_rgb(
         return
     sc = scene_ids[n]
     hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, out.depth.shape[1], out.depth.shape[2], sc, mesh_ids,
-                                              face_albedo, face_offset, far, ambient)
+                                              face_albedo, face_normal, face_offset, far, ambient)
     c = wp.vec3(0.0)
     if hit != 0:
         c = surface_rgb(colors, sc, face, u, v) * shade

@@ -5,7 +5,8 @@ A ray o + t d, t in [0, t_end], adds ``c_free`` to every cell of the world grid 
 ``c_free`` to every cell until it leaves the grid. Cells the segment only touches (zero-length overlap: an edge, a
 corner, or a face it starts on while moving away) are not visited. The end cell is the cell holding the end point
 shifted by END_BIAS cells towards +x, +y, +z: a hit on a cell face lands on the face's + side, like a ground-truth
-surface point on that face (floor), whichever side the ray comes from. Log-odds are int32, so atomics are exact.
+surface point on that face (floor), whichever side the ray comes from. Log-odds are int32, so atomics are exact;
+the walks skip the free-space adds to cells already at l_min, which leaves the clamped grid the same (``walk``).
 """
 
 import warp as wp
@@ -18,6 +19,7 @@ wp.set_module_options({"enable_backward": False})
 
 BIG = 1.0e30
 END_BIAS = 1.0e-3  # cells
+NO_FLOOR = wp.constant(-2147483648)  # ``walk``'s floor that skips nothing
 
 
 @wp.struct
@@ -185,25 +187,32 @@ def last_cell_value(w: Walk, s: Dda, c_free: int, c_end: int):
 
 
 @wp.func
-def add_last(log_odds: wp.array2d(dtype=wp.int32), n: int, w: Walk, s: Dda, c_free: int, c_end: int):
-    """``last_cell_value`` of a stopped walk added to its last cell."""
-    v = last_cell_value(w, s, c_free, c_end)
-    if v != 0:
-        wp.atomic_add(log_odds, n, w.lin, v)
+def add_cell(log_odds: wp.array2d(dtype=wp.int32), n: int, cell: int, v: int, floor: int):
+    """log_odds[n, cell] += v, skipped when v < 0 and the cell already holds <= ``floor`` (see ``walk``)."""
+    if v < 0:
+        if log_odds[n, cell] <= floor:
+            return
+    wp.atomic_add(log_odds, n, cell, v)
 
 
 @wp.func
-def walk(s: Dda, res: int, n: int, c_free: int, c_end: int, log_odds: wp.array2d(dtype=wp.int32)):
+def walk(s: Dda, res: int, n: int, c_free: int, c_end: int, floor: int, log_odds: wp.array2d(dtype=wp.int32)):
     """Run the traversal s of env n: c_free on every cell before the last, then ``last_cell_value`` on the last
-    (nothing when c_end == 0 and the segment ends in the grid)."""
+    (nothing when c_end == 0 and the segment ends in the grid). A negative add to a cell already at or below
+    ``floor`` is skipped: with ``floor`` = l_min, and no positive add left in the kernel (blocks: the hits were
+    added before), the cell ends at or below l_min either way, which ``update_cells`` clamps to l_min, so the step's
+    grid is the same while most free-space atomics, those to cells already free, are saved. Every pixel
+    (positive end-cell adds among the walks) passes the lowest int32 instead: nothing is skipped."""
     w = walk_start(s, res)
     for _it in range(3 * res + 3):
         w, passed = walk_next(w, s)
         if passed >= 0:
-            wp.atomic_add(log_odds, n, passed, c_free)
+            add_cell(log_odds, n, passed, c_free, floor)
         if w.state != WALKING:
             break
-    add_last(log_odds, n, w, s, c_free, c_end)
+    v = last_cell_value(w, s, c_free, c_end)
+    if v != 0:
+        add_cell(log_odds, n, w.lin, v, floor)
 
 
 @wp.func
@@ -352,8 +361,11 @@ def walk_block(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float
                n: int, a: int, b: int, log_odds: wp.array2d(dtype=wp.int32)):
     """Block (a, b) of env n: its centre ray walked through the grid with what it adds (``block_traversal``)."""
     s, cf, c_end = block_traversal(cams, depth, blocks, grid, n, a, b)
+    floor = NO_FLOOR
+    if blocks.rays_res < depth.shape[1]:
+        floor = grid.l_min
     if s.alive != 0:
-        walk(s, grid.res, n, cf, c_end, log_odds)
+        walk(s, grid.res, n, cf, c_end, floor, log_odds)
 
 
 @wp.kernel

@@ -302,12 +302,13 @@ def test_integration_kernels_and_their_bench_parts(pool):
     """The step integrates in two kernels: ``integrate_hits`` alone gives the scanned and seen bits and (with blocks)
     no free space, ``integrate_walks`` alone the free space; together the step's own grid. ``bench --parts`` times
     the walks without atomics (they add nothing) and with the env index fastest (the same grid, as ``same_walks``
-    reports on the bench's device), the marking without fine voxels (the same scanned cells) and the cast with a
-    face-normal table (the same images)."""
+    reports on the bench's device), the marking without fine voxels (the same scanned cells) and the cast without the
+    frame ring (the same depth, the frames untouched)."""
     from gennbv_warp import bench_parts
     from gennbv_warp.bench_parts import part_launches
 
-    sim = Simulator(pool, 3, SimCfg(res=16, obs_res=16, integrate_res=8, grid_res=12))
+    # l_min out of reach: the walks skip no add (``occupancy.walk``), so the kernels' raw sums add up
+    sim = Simulator(pool, 3, SimCfg(res=16, obs_res=16, integrate_res=8, grid_res=12, l_min=-10**4))
     sim.step(torch.tensor([[6.0, 1.0, 5.0, -0.6, math.pi], [-1.0, -6.5, 4.0, -0.4, math.pi / 2],
                            [0.5, 7.0, 6.0, -0.7, -math.pi / 2]]))
     bufs = (sim._log_odds_2d, sim._scan_bits, sim._scan_count, sim._seen_bits, sim._seen_count)
@@ -331,14 +332,30 @@ def test_integration_kernels_and_their_bench_parts(pool):
     assert not any(b.any() for b in cleared_then(parts["integrate_walks: no atomics"]))
     np.testing.assert_array_equal(cleared_then(parts["integrate_walks: env-fastest threads"])[0], walks[0])
     assert bench_parts.same_walks(sim, parts) == {"integrate_walks: env-fastest threads": True}
+    sim._log_odds_2d.fill_(sim.cfg.l_min)  # every cell already at l_min: the walks skip every add
+    cmds["integrate_walks"].launch()
+    assert (sim._log_odds_2d.numpy() == sim.cfg.l_min).all()
     marks = cleared_then(parts["integrate_hits: no fine voxels"])
     assert not marks[3].any() and np.array_equal(marks[1], whole[1])  # scanned cells, no seen voxels
     depth, frames = sim.depth.clone(), sim.frames.clone()
-    parts["cast: face-normal table"]()
+    parts["cast: no frame ring"]()
     np.testing.assert_array_equal(sim.depth.numpy(), depth.numpy())
-    np.testing.assert_allclose(sim.frames[:, 0].numpy(), frames[:, 0].numpy(), atol=1e-5)
-    np.testing.assert_array_equal(sim.frames[:, 1].numpy(), frames[:, 0].numpy())  # the ring shifted once
+    np.testing.assert_array_equal(sim.frames.numpy(), frames.numpy())  # the grey image went elsewhere
     assert frames[:, 0].max() > 0.2
+
+
+def test_face_normal_table_matches_trimesh(pool):
+    """The cast shades with ``pool.face_normal``: every scene's unit face normals in the pool's face order, as
+    trimesh computes them (float64), zero for a degenerate face."""
+    from gennbv_warp.pool import face_normals
+
+    got = pool.face_normal.numpy()
+    offsets = pool.face_offset.numpy()
+    for s, scene in enumerate(pool.scenes):
+        m = trimesh.Trimesh(scene.vertices, scene.faces, process=False)
+        np.testing.assert_allclose(got[offsets[s]:offsets[s] + len(scene.faces)], m.face_normals, atol=1e-5)
+    tri = np.array([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 1, 0]], np.float32)
+    np.testing.assert_array_equal(face_normals(tri, [[0, 1, 2], [0, 1, 3]]), [[0, 0, 0], [0, 0, 1]])
 
 
 def test_bench_json(tmp_path, pool):
