@@ -4,7 +4,8 @@
 Trains the multi-source policy with rsl-rl PPO on the first ``--scenes`` houses of ``houses-train`` (reduced camera
 resolution for CPU speed), then evaluates, on the same scenes in evaluation mode (``--views`` views, colliding moves
 rejected and counted), the trained policy's mean action (through ``LearnedPolicy.from_checkpoint``) and its sampled
-actions against a random policy (actions uniform in [-1, 1]; ``--episodes`` seeded episodes per scene for both).
+actions against a random policy (actions uniform in [-1, 1] of the same action frame; ``--episodes`` seeded episodes
+per scene for both).
 Prints the mean final coverages and exits 1 if PPO's mean action does not beat random.
 
     PYTHONPATH=. python scripts/learning_check.py [--iterations 50] [--num_envs 32] [--scenes 8] [--views 10]
@@ -31,7 +32,10 @@ from gennbv_warp.tasks.runner import NBVOnPolicyRunner
 
 
 class ActionPolicy:
-    """An ``NBVPolicy`` from a function ``act(env, obs) -> actions [N, 5]`` in [-1, 1] (for ``evaluate``)."""
+    """An ``NBVPolicy`` from a function ``act(env, obs) -> actions [N, 5]`` in [-1, 1] (for ``evaluate``), in the
+    task's own action frame, as the trained policy's."""
+
+    task_frame = True
 
     def __init__(self, name: str, act) -> None:
         self.name, self._act = name, act

@@ -269,3 +269,23 @@ def test_the_rsl_rl_internals_this_package_relies_on_exist():
     assert "self._store_code_state()" in inspect.getsource(Logger)
     assert "self.git_status_repos" in inspect.getsource(Logger.__init__)
     assert {"ep_extras", "rewbuffer"} <= set(inspect.getsource(Logger.__init__).replace("self.", " ").split())
+
+
+def test_learning_check_script_runs_in_the_task_frame(tmp_path):
+    """scripts/learning_check.py at a tiny budget: it trains, then scores the mean action, the sampled actions and
+    random actions, all in the task's own (orbit) frame, and writes its JSON; its exit code says whether PPO beat
+    random. (The random and sampled policies once failed evaluate's frame check, named like box-frame planners.)"""
+    import importlib.util
+    import json
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    spec = importlib.util.spec_from_file_location("learning_check", os.path.join(root, "scripts", "learning_check.py"))
+    check = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(check)
+    out = tmp_path / "check.json"
+    rc = check.main(["--iterations", "1", "--num_envs", "4", "--scenes", "2", "--views", "2", "--episodes", "1",
+                     "--log_dir", str(tmp_path / "run"), "--json", str(out)])
+    r = json.loads(out.read_text())
+    assert rc == (0 if r["ppo_beats_random"] else 1)
+    for name in ("ppo", "ppo_sampled", "random"):
+        assert 0.0 < r[name]["final_coverage"] <= 1.0 and len(r[name]["per_scene_final_coverage"]) == 2
