@@ -327,13 +327,13 @@ PLANNER_ACTIONS = {"mode": "box"}  # planners choose absolute poses: the task mu
 
 def planner_frame(policy) -> str | None:
     """The action frame a planner's poses are moves of ("box" for the absolute planners, "orbit" for those in
-    ``policies.ORBIT_FRAME_BASELINES``); None for the learned policy, whose task config says its frame, and for any
-    policy with ``task_frame = True`` (its actions go through the task's own ``actions_to_poses``)."""
+    ``policies.ORBIT_FRAME_BASELINES``); None for a policy with ``task_frame = True`` (the learned one: its actions
+    go through the task's own ``actions_to_poses``, in the frame its task config says)."""
     from gennbv_warp.policies import ORBIT_FRAME_BASELINES
 
-    name = getattr(policy, "name", "")
-    if name == "learned" or getattr(policy, "task_frame", False):
+    if getattr(policy, "task_frame", False):
         return None
+    name = getattr(policy, "name", "")
     return "orbit" if name in ORBIT_FRAME_BASELINES else "box"
 
 

@@ -199,10 +199,10 @@ def add_cell(log_odds: wp.array2d(dtype=wp.int32), n: int, cell: int, v: int, fl
 def walk(s: Dda, res: int, n: int, c_free: int, c_end: int, floor: int, log_odds: wp.array2d(dtype=wp.int32)):
     """Run the traversal s of env n: c_free on every cell before the last, then ``last_cell_value`` on the last
     (nothing when c_end == 0 and the segment ends in the grid). A negative add to a cell already at or below
-    ``floor`` is skipped: with ``floor`` = l_min, and no positive add left in the kernel (blocks: the hits were
-    added before), the cell ends at or below l_min either way, which ``update_cells`` clamps to l_min, so the step's
-    grid is the same while most free-space atomics, those to cells already free, are saved. Every pixel
-    (positive end-cell adds among the walks) passes the lowest int32 instead: nothing is skipped."""
+    ``floor`` is skipped: with ``floor`` = l_min, and no positive add left in the kernel (c_end <= 0, as with
+    blocks, whose hits were added before), the cell ends at or below l_min either way, which ``update_cells`` clamps
+    to l_min, so the step's grid is the same while most free-space atomics, those to cells already free, are saved.
+    With positive end-cell adds among the walks (every pixel) the caller passes NO_FLOOR: nothing is skipped."""
     w = walk_start(s, res)
     for _it in range(3 * res + 3):
         w, passed = walk_next(w, s)
@@ -361,11 +361,8 @@ def walk_block(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float
                n: int, a: int, b: int, log_odds: wp.array2d(dtype=wp.int32)):
     """Block (a, b) of env n: its centre ray walked through the grid with what it adds (``block_traversal``)."""
     s, cf, c_end = block_traversal(cams, depth, blocks, grid, n, a, b)
-    floor = NO_FLOOR
-    if blocks.rays_res < depth.shape[1]:
-        floor = grid.l_min
-    if s.alive != 0:
-        walk(s, grid.res, n, cf, c_end, floor, log_odds)
+    if s.alive != 0:  # c_end is the walks' one positive add (every pixel; 0 with blocks): ``walk``'s floor rule
+        walk(s, grid.res, n, cf, c_end, wp.where(c_end <= 0, grid.l_min, NO_FLOOR), log_odds)
 
 
 @wp.kernel

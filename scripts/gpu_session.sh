@@ -41,8 +41,8 @@ case $what in
     bench --num_envs 4096 --res 64 --color rgb --json "$out/bench_4096_64_rgb.json" | tail -n 5
     bench --num_envs 256 --res 400 --color rgb --json "$out/bench_256_400_rgb.json" | tail -n 5
     bench --num_envs 4096 --res 64 --move_waypoints 4 --no-per_ray_reference --json "$out/bench_4096_64_via4.json" | tail -n 5
-    # the walks without atomics and env-fastest, the marking without fine voxels, the cast without the frame ring and
-    # with a face-normal table (--parts)
+    # the walks without atomics and env-fastest, the marking without fine voxels, the cast without the frame ring
+    # (--parts)
     bench --num_envs 4096 --res 64 --parts --no-per_ray_reference --json "$out/bench_4096_64_parts.json" | tail -n 14
     bench --num_envs 256 --res 400 --parts --no-per_ray_reference --json "$out/bench_256_400_parts.json" | tail -n 14
     for b in sah lbvh; do  # SimCfg.bvh_constructor against the CUDA default, cubql

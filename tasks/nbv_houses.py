@@ -362,7 +362,7 @@ class NBVTask(BaseTask):
     def _reward_remaining_coverage(self) -> torch.Tensor:
         """Coverage increase of this step / the share uncovered before it (at least ``rewards.remaining_floor``)."""
         left = (1.0 - self.prev_coverage).clamp(min=self.cfg.rewards.remaining_floor)
-        return (self.sim.coverage - self.prev_coverage) / left
+        return self._reward_coverage() / left
 
     def _reward_collision(self) -> torch.Tensor:
         """1 on a colliding move (mesh, box or ground)."""

@@ -30,6 +30,7 @@ class LearnedPolicy:
     """
 
     name = "learned"
+    task_frame = True  # its actions are moves of its task's own frame (``evaluate.planner_frame``)
 
     def __init__(self, model: torch.nn.Module, infos: dict, device: str = "cpu", path: str = "") -> None:
         self.model = model.to(device).eval()
