@@ -5,7 +5,7 @@ per-ray atomic DDA over the same rays, same run, same device).
                                 [--integrate_max_block B] [--parts]
                                 [--grid_res G] [--graph/--no-graph] [--iters I] [--scenes S] [--primitives]
                                 [--per_ray_reference/--no-per_ray_reference] [--obs_grid/--no-obs_grid]
-                                [--color gray|rgb] [--bvh sah|median|lbvh|cubql] [--bvh_leaf_size L]
+                                [--color gray|rgb] [--bvh sah|median|lbvh|cubql] [--bvh_leaf_size L] [--cast_tiles]
 
 ``--integrate_res`` defaults to SimCfg's (32, blocks of at most 8 x 8 px at larger res; 0 = every pixel). With
 ``--per_ray_reference`` (default) a strided integration is checked against the per-ray one (``coverage_delta``).
@@ -13,7 +13,8 @@ With ``--obs_grid`` (default) the occupancy probability is written into a task-l
 [N, 4, R, R, R] bound with ``Simulator.bind_occupancy_prob`` (not counted in the simulator's bytes per env).
 ``--color rgb`` times the RGB camera (``SimCfg.color``: RGB image and RGB frames; the houses' palettes). ``--bvh``
 and ``--bvh_leaf_size`` pick how the scenes' BVHs are built (``SimCfg.bvh_constructor``, ``bvh_leaf_size``; the bare
-cast queries the same meshes).
+cast queries the same meshes). ``--cast_tiles`` runs the casts' threads in 4 x 8 pixel tiles (``SimCfg.cast_tiles``; the
+bare cast in the same order).
 
 Cameras sit 9-12 m from the scene centre, aimed at it. The step alternates between two such pose sets, so every
 step moves every camera (and the collision check sweeps a real move).
@@ -133,7 +134,8 @@ def run(args) -> dict:
     scenes, kind = build_scenes(args.scenes, args.primitives)
     tris = [s.num_triangles for s in scenes]
     cfg = SimCfg(res=args.res, grid_res=args.grid_res, use_graph=args.graph, color=args.color,
-                 bvh_constructor=args.bvh, bvh_leaf_size=args.bvh_leaf_size, move_waypoints=args.move_waypoints)
+                 bvh_constructor=args.bvh, bvh_leaf_size=args.bvh_leaf_size, move_waypoints=args.move_waypoints,
+                 cast_tiles=args.cast_tiles)
     if args.integrate_res is not None:
         cfg = dataclasses.replace(cfg, integrate_res=args.integrate_res or None)
     if args.integrate_max_block is not None:
@@ -168,8 +170,9 @@ def run(args) -> dict:
     per_ray.integrate_misses, per_ray.weight_free = int(cfg.integrate_misses), 0
     for cams in (cams_b, cams_a):
         depth = wp.zeros((n, r, r), dtype=wp.float32, device=device)
-        casts.append(wp.launch(camera.cast_depth, (n, r, r), [cams, sim._scene_ids, sim.pool.mesh_ids,
-                                                              float(cfg.far), depth], device=device, record_cmd=True))
+        casts.append(wp.launch(camera.cast_depth, (n, camera.cast_threads(r, r, cfg.cast_tiles)), [
+            cams, sim._scene_ids, sim.pool.mesh_ids, float(cfg.far), int(cfg.cast_tiles), depth], device=device,
+            record_cmd=True))
         casts[-1].launch()
         ddas.append(wp.launch(occupancy.integrate_walks, (n, r, r), [sim._ones, cams, depth, per_ray, sim._grid, grid],
                               device=device, record_cmd=True))
@@ -225,6 +228,7 @@ def run(args) -> dict:
         "color": cfg.color,
         "bvh_constructor": sim.pool.bvh[0] or "default",
         "bvh_leaf_size": cfg.bvh_leaf_size or "default",
+        "cast_tiles": cfg.cast_tiles,
         "grid_res": cfg.grid_res,
         "integrate_res": rays_res,
         "integrate_max_block": cfg.integrate_max_block,
@@ -259,7 +263,7 @@ def report(out: dict) -> str:
     n, r = out["num_envs"], out["res"]
     lines = [f"gennbv-warp bench: {out['device_name']}, {n} envs, {r}^2 rays/env, {out['color']}, "
              f"BVH {out['bvh_constructor']}/leaf {out['bvh_leaf_size']} (integrate "
-             f"{out['integrate_res'] or r}^2), "
+             f"{out['integrate_res'] or r}^2), {'casts in 4 x 8 tiles, ' if out.get('cast_tiles') else ''}"
              f"grid {out['grid_res']}^3, graph {'on' if out['graph'] else 'off'}, "
              f"{out['scenes']} (~{out['mean_triangles']:.0f} tris), {100 * out['hit_fraction']:.0f}% rays hit, "
              f"{100 * out['collided_fraction']:.1f}% moves collided",
@@ -332,6 +336,8 @@ def main(argv=None) -> int:
     ap.add_argument("--bvh", choices=BVH_CONSTRUCTORS, default=None,
                     help="SimCfg.bvh_constructor (default: the device's, cubql on CUDA, sah on the CPU)")
     ap.add_argument("--bvh_leaf_size", type=int, default=None, help="SimCfg.bvh_leaf_size (default: Warp's)")
+    ap.add_argument("--cast_tiles", action="store_true",
+                    help="SimCfg.cast_tiles: the casts' threads (the bare cast's too) in 4 x 8 pixel tiles")
     ap.add_argument("--primitives", action="store_true", help="merged trimesh primitives instead of houses")
     ap.add_argument("--move_waypoints", type=int, default=0,
                     help="SimCfg.move_waypoints: points a move is swept through (along its segment here)")

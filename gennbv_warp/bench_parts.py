@@ -1,6 +1,6 @@
 """The step's kernels taken apart for ``python -m gennbv_warp.bench --parts``: the free-space walks without their
-atomics and with the env index the fastest among the threads, the hit marking without the fine surface voxels, and
-the grey cast without the frame ring. Each runs over the simulator's own buffers at its current view, against the
+atomics, the hit marking without the fine surface voxels, both in the casts' 4 x 8 tile order, and the grey cast
+without the frame ring. Each runs over the simulator's own buffers at its current view, against the
 step's own ``integrate_walks``, ``integrate_hits`` and ``cast`` of the same run (profile before changing a kernel:
 docs/performance.md)."""
 
@@ -33,14 +33,29 @@ def walks_no_atomics(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp
 
 
 @wp.kernel
-def walks_env_fastest(active: wp.array(dtype=wp.int32), cams: wp.array2d(dtype=wp.vec3),
-                      depth: wp.array3d(dtype=wp.float32), blocks: occ.RayBlocks, grid: Grid,
-                      log_odds: wp.array2d(dtype=wp.int32)):
-    """``integrate_walks`` with the env index the fastest of the thread indices (dim (r, r, N)): a warp's walks then
-    belong to different envs, so its atomics never address one grid at once (the same sums)."""
-    a, b, n = wp.tid()
+def walks_tiled(active: wp.array(dtype=wp.int32), cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float32),
+                blocks: occ.RayBlocks, grid: Grid, log_odds: wp.array2d(dtype=wp.int32)):
+    """``integrate_walks`` in 4 x 8 tiles of blocks (dim (N, ``camera.cast_threads(r, r, True)``)): a warp's 32 walks
+    are a 4 x 8 tile of blocks (``camera.tile_pixel``) rather than 32 blocks of one row, so their lengths and cells
+    are more alike (the same sums)."""
+    n, t = wp.tid()
+    a, b = camera.tile_pixel(t, blocks.rays_res)
     if active[n] != 0:
         occ.walk_block(cams, depth, blocks, grid, n, a, b, log_odds)
+
+
+@wp.kernel
+def hits_tiled(active: wp.array(dtype=wp.int32), cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float32),
+               blocks: occ.RayBlocks, grid: Grid, log_odds: wp.array2d(dtype=wp.int32), scan: coverage.ScanMarks,
+               seen: coverage.SurfaceMarks):
+    """``integrate_hits`` in 4 x 8 tiles of blocks, as ``walks_tiled`` (the same marks and sums)."""
+    n, t = wp.tid()
+    rr = blocks.rays_res
+    a, b = camera.tile_pixel(t, rr)
+    if active[n] != 0 and a < rr and b < rr:
+        h = depth.shape[1]
+        r0, r1, q0, q1 = occ.block_rows_cols(h, depth.shape[2], rr, a, b)
+        occ.block_hits(cams, depth, n, r0, r1, q0, q1, blocks.far, rr < h, grid, log_odds, scan, seen)
 
 
 def part_launches(sim) -> dict:
@@ -59,7 +74,10 @@ def part_launches(sim) -> dict:
         "integrate_hits: no fine voxels": launch(occ.integrate_hits, (n, rr, rr), grid_args + [
             sim._log_odds_2d, sim._scan_marks, no_seen]),
         "integrate_walks: no atomics": launch(walks_no_atomics, (n, rr, rr), grid_args[1:] + [sink]),
-        "integrate_walks: env-fastest threads": launch(walks_env_fastest, (rr, rr, n), grid_args + [sim._log_odds_2d]),
+        "integrate_hits: 4 x 8 tiles": launch(hits_tiled, (n, camera.cast_threads(rr, rr, True)), grid_args + [
+            sim._log_odds_2d, sim._scan_marks, sim._surface_marks]),
+        "integrate_walks: 4 x 8 tiles": launch(walks_tiled, (n, camera.cast_threads(rr, rr, True)),
+                                               grid_args + [sim._log_odds_2d]),
     }
     if sim.cfg.color != "gray":
         return parts
@@ -67,8 +85,9 @@ def part_launches(sim) -> dict:
     im, no_ring = sim._images, camera.Images()
     no_ring.depth, no_ring.rgb, no_ring.frames, no_ring.hits = im.depth, im.rgb, im.frames, im.hits
     no_ring.gray = sim._gray if sim._gray is not None else wp.zeros((n, res, res), dtype=wp.float32, device=dev)
-    no_ring.image_in_frames, no_ring.write_hits = 0, im.write_hits
-    parts["cast: no frame ring"] = launch(camera.cast_gray, (n, res, res), [
+    no_ring.image_in_frames, no_ring.write_hits, no_ring.pixel_tiles = 0, im.write_hits, im.pixel_tiles
+    threads = camera.cast_threads(res, res, sim.cfg.cast_tiles)
+    parts["cast: no frame ring"] = launch(camera.cast_gray, (n, threads), [
         sim._ones, sim._cams, sim._scene_ids, sim.pool.mesh_ids, sim.pool.face_albedo, sim.pool.face_normal,
         sim.pool.face_offset, sim._colors, float(sim.cfg.far), float(sim.cfg.ambient), no_ring])
     return parts

@@ -70,6 +70,9 @@ class SimCfg:
     # device. Only the queries' speed depends on it, not their hits.
     bvh_constructor: str | None = None
     bvh_leaf_size: int | None = None  # triangles per BVH leaf (None: Warp's default for the constructor)
+    # The casts' threads in 4 x 8 pixel tiles, so that a warp's 32 rays span 8 columns of 4 rows rather than 32
+    # columns of one row (``camera.cast_pixel``): only the speed changes, not the images (docs/performance.md, row 18).
+    cast_tiles: bool = False
     # Optional per-env buffers, allocated at construction and kept current by every reset / step (off: no memory,
     # no step work, and the view raises): ``Simulator.hits`` (the world points of the pixels, 12 B a pixel) and
     # ``Simulator.occupancy_prob`` (sigmoid of the log-odds, 4 B a cell; ``bind_occupancy_prob`` writes it into a

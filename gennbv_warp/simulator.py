@@ -194,6 +194,7 @@ class Simulator:
         im.hits = self._hits if self._hits is not None else wp.zeros((1, 1, 1), dtype=wp.vec3, device=dev)
         im.image_in_frames = int(self._image_in_frames)
         im.write_hits = int(self._hits is not None)
+        im.pixel_tiles = int(self.cfg.cast_tiles)
         self._colors = self.pool.colors if self._rgb_mode else _no_colors(dev)
         blocks = self._ray_blocks = occupancy.RayBlocks()
         blocks.rays_res, blocks.far = self._rays_res, float(cfg.far)
@@ -233,10 +234,11 @@ class Simulator:
         for the envs in ``active``."""
         cfg, n, pool = self.cfg, self.num_envs, self.pool
         res = cfg.res
+        cast = camera.cast_rgb if self._rgb_mode else camera.cast_gray
         cmds = [
             ("place_cameras", self._launch(camera.place_cameras, n, [
                 active, self._poses, self._placement, self._tan_half, _ASPECT, _vec3(cfg.light_pos), self._cams])),
-            ("cast", self._launch(camera.cast_rgb if self._rgb_mode else camera.cast_gray, (n, res, res), [
+            ("cast", self._launch(cast, (n, camera.cast_threads(res, res, cfg.cast_tiles)), [
                 active, self._cams, self._scene_ids, pool.mesh_ids, pool.face_albedo, pool.face_normal, pool.face_offset,
                 self._colors, float(cfg.far), float(cfg.ambient), self._images])),
         ]

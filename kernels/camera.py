@@ -72,6 +72,31 @@ def cam_ray(cams: wp.array2d(dtype=wp.vec3), n: int, base: int, i: int, j: int, 
     return cams[n, base + 1] + a * cams[n, base + 2] + b * cams[n, base + 3]
 
 
+def cast_threads(h: int, w: int, tiles: bool = False) -> int:
+    """Threads per env of a cast over an h x w image (its launch is (N, cast_threads)): h w in row-major order, or
+    with ``tiles`` ceil(h / 4) x ceil(w / 8) tiles of 4 x 8 pixels, 32 threads a tile (``cast_pixel``)."""
+    return -(-h // 4) * -(-w // 8) * 32 if tiles else h * w
+
+
+@wp.func
+def tile_pixel(t: int, w: int):
+    """(row, col) of thread t of a launch in 4 x 8 pixel tiles: pixel t % 32 (row-major) of tile t // 32, ceil(w / 8)
+    tiles to a row. A warp's 32 rays then span 8 columns of 4 rows instead of 32 columns of one row (half the image at
+    64^2), so they may take more alike paths through the BVH. Edge tiles reach past the image (i >= h or j >= w)."""
+    tw = (w + 7) // 8
+    m = t // 32
+    k = t - 32 * m
+    return (m // tw) * 4 + k // 8, (m % tw) * 8 + k - 8 * (k // 8)
+
+
+@wp.func
+def cast_pixel(t: int, w: int, tiles: int):
+    """(row, col) of a cast's thread t: row-major (tiles 0), or in 4 x 8 pixel tiles (``tile_pixel``)."""
+    if tiles != 0:
+        return tile_pixel(t, w)
+    return t // w, t - w * (t // w)
+
+
 @wp.struct
 class SceneColors:
     """The surface colours of all scenes of a pool (S scenes, ``scenes.SurfaceColor`` per scene). ``mode`` [S]:
@@ -150,8 +175,8 @@ class Images:
     ``gray`` [N, H, W]; ``cast_rgb`` also the RGB into ``rgb`` [N, 3, H, W]; with ``image_in_frames`` (res ==
     obs_res) the frame image (grey, or RGB) goes straight into slot 0 of ``frames`` [N, K * C, H, W] (C = 1 or 3; slot
     k is channels C k .. C k + C - 1) instead of ``gray`` / ``rgb``, except that RGB leaves the grey in ``gray``; with
-    ``write_hits`` the world point of each pixel into ``hits`` [N, H, W]. An unused array may be a 1-element
-    stand-in."""
+    ``write_hits`` the world point of each pixel into ``hits`` [N, H, W]. ``pixel_tiles``: the threads' pixel order
+    (``cast_pixel``, ``SimCfg.cast_tiles``). An unused array may be a 1-element stand-in."""
 
     depth: wp.array3d(dtype=wp.float32)
     gray: wp.array3d(dtype=wp.float32)
@@ -160,6 +185,7 @@ class Images:
     hits: wp.array3d(dtype=wp.vec3)
     image_in_frames: int
     write_hits: int
+    pixel_tiles: int
 
 
 @wp.func
@@ -220,15 +246,19 @@ def cast_gray(
     ambient: float,
     out: Images,
 ):
-    """One thread per (env, row, col): depth and grey value (Lambert x albedo, 0 on a miss) of the pixel into ``out``
-    (see ``Images``; into frames[:, 0] after shifting this pixel's frame ring). ``colors`` is not read: the grey
-    kernel carries no colour code beside the BVH walk (``cast_rgb`` has the same arguments). The fine surface voxels
-    of the hits are marked by ``occupancy.integrate_hits``, keeping this kernel close to the bare cast."""
-    n, i, j = wp.tid()
-    if active[n] == 0:
+    """One thread per (env, pixel), launched (N, ``cast_threads``; pixel order ``cast_pixel``): depth and grey value
+    (Lambert x albedo, 0 on a miss) of the pixel into ``out`` (see ``Images``; into frames[:, 0] after shifting this
+    pixel's frame ring). ``colors`` is not read: the grey kernel carries no colour code beside the BVH
+    walk (``cast_rgb`` has the same arguments). The fine surface voxels of the hits are marked by
+    ``occupancy.integrate_hits``, keeping this kernel close to the bare cast."""
+    n, t = wp.tid()
+    h = out.depth.shape[1]
+    w = out.depth.shape[2]
+    i, j = cast_pixel(t, w, out.pixel_tiles)
+    if active[n] == 0 or i >= h or j >= w:
         return
-    hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, out.depth.shape[1], out.depth.shape[2], scene_ids[n],
-                                              mesh_ids, face_albedo, face_normal, face_offset, far, ambient)
+    hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, h, w, scene_ids[n], mesh_ids, face_albedo, face_normal,
+                                              face_offset, far, ambient)
     out.depth[n, i, j] = z
     if out.image_in_frames != 0:
         shift_ring(out.frames, n, i, j, 1)
@@ -254,12 +284,15 @@ def cast_rgb(
 ):
     """``cast_gray`` plus the RGB (Lambert x ``surface_rgb``, 0 on a miss) into ``out.rgb``, or into the frame ring
     with ``image_in_frames``; the grey value then always goes to ``out.gray``."""
-    n, i, j = wp.tid()
-    if active[n] == 0:
+    n, t = wp.tid()
+    h = out.depth.shape[1]
+    w = out.depth.shape[2]
+    i, j = cast_pixel(t, w, out.pixel_tiles)
+    if active[n] == 0 or i >= h or j >= w:
         return
     sc = scene_ids[n]
-    hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, out.depth.shape[1], out.depth.shape[2], sc, mesh_ids,
-                                              face_albedo, face_normal, face_offset, far, ambient)
+    hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, h, w, sc, mesh_ids, face_albedo, face_normal,
+                                              face_offset, far, ambient)
     c = wp.vec3(0.0)
     if hit != 0:
         c = surface_rgb(colors, sc, face, u, v) * shade
@@ -282,12 +315,18 @@ def cast_depth(
     scene_ids: wp.array(dtype=wp.int32),
     mesh_ids: wp.array(dtype=wp.uint64),
     far: float,
+    tiles: int,
     depth: wp.array3d(dtype=wp.float32),
 ):
-    """The bare ray cast (depth only) of the same rays as ``cast``: the benchmark's yardstick."""
-    n, i, j = wp.tid()
-    q = wp.mesh_query_ray(mesh_ids[scene_ids[n]], cams[n, 4], cam_ray(cams, n, 4, i, j, depth.shape[1],
-                                                                      depth.shape[2]), far)
+    """The bare ray cast (depth only) of the same rays as ``cast_gray``, in its thread order (``cast_pixel``): the
+    benchmark's yardstick."""
+    n, t = wp.tid()
+    h = depth.shape[1]
+    w = depth.shape[2]
+    i, j = cast_pixel(t, w, tiles)
+    if i >= h or j >= w:
+        return
+    q = wp.mesh_query_ray(mesh_ids[scene_ids[n]], cams[n, 4], cam_ray(cams, n, 4, i, j, h, w), far)
     z = far
     if q.result:
         z = q.t

@@ -11,7 +11,7 @@ from trimesh.ray.ray_triangle import RayMeshIntersector
 from gennbv_warp.scenes import scene_from_trimesh
 from gennbv_warp.simulator import SimCfg, Simulator
 
-RES = 24
+RES = 22  # not a multiple of the cast's 4 x 8 pixel tiles: its edge tiles reach past the image
 
 
 def make_meshes():
@@ -53,15 +53,18 @@ def place(mesh, yaw, t, s):
     return m
 
 
-# the ray cast against trimesh for Warp's default BVH and two others (SimCfg.bvh_constructor: same hits, other speed)
-@pytest.fixture(scope="module", params=[None, "median", "cubql"])
+# the ray cast against trimesh for Warp's default BVH and two others (SimCfg.bvh_constructor: same hits, other speed),
+# and with the threads in 4 x 8 pixel tiles (SimCfg.cast_tiles: the same images)
+@pytest.fixture(scope="module", params=[(None, False), ("median", False), ("cubql", False), (None, True)],
+                ids=["default", "median", "cubql", "tiles"])
 def setup(request):
     meshes = make_meshes()
     rng = np.random.default_rng(0)
     albedo = [rng.uniform(0.2, 0.9, len(m.faces)).astype(np.float32) for m in meshes]
     scenes = [scene_from_trimesh(m, f"m{i}", face_albedo=albedo[i], num_samples=5000) for i, m in enumerate(meshes)]
     n = 6
-    cfg = SimCfg(res=RES, obs_res=RES, far=30.0, store_hits=True, bvh_constructor=request.param)
+    bvh, tiles = request.param
+    cfg = SimCfg(res=RES, obs_res=RES, far=30.0, store_hits=True, bvh_constructor=bvh, cast_tiles=tiles)
     sim = Simulator(scenes, n, cfg)
     yaw = rng.uniform(-math.pi, math.pi, n)
     scale = rng.uniform(0.6, 1.6, n)

@@ -301,9 +301,9 @@ def test_bind_occupancy_prob(pool, cfg):
 def test_integration_kernels_and_their_bench_parts(pool):
     """The step integrates in two kernels: ``integrate_hits`` alone gives the scanned and seen bits and (with blocks)
     no free space, ``integrate_walks`` alone the free space; together the step's own grid. ``bench --parts`` times
-    the walks without atomics (they add nothing) and with the env index fastest (the same grid, as ``same_walks``
-    reports on the bench's device), the marking without fine voxels (the same scanned cells) and the cast without the
-    frame ring (the same depth, the frames untouched)."""
+    the walks without atomics (they add nothing), the walks and the marking in the casts' 4 x 8 tile order (the same
+    grid and marks; ``same_walks`` reports the walks' on the bench's device), the marking without fine voxels (the
+    same scanned cells) and the cast without the frame ring (the same depth, the frames untouched)."""
     from gennbv_warp import bench_parts
     from gennbv_warp.bench_parts import part_launches
 
@@ -330,8 +330,10 @@ def test_integration_kernels_and_their_bench_parts(pool):
         np.testing.assert_array_equal(got, want)
     parts = part_launches(sim)
     assert not any(b.any() for b in cleared_then(parts["integrate_walks: no atomics"]))
-    np.testing.assert_array_equal(cleared_then(parts["integrate_walks: env-fastest threads"])[0], walks[0])
-    assert bench_parts.same_walks(sim, parts) == {"integrate_walks: env-fastest threads": True}
+    np.testing.assert_array_equal(cleared_then(parts["integrate_walks: 4 x 8 tiles"])[0], walks[0])
+    assert bench_parts.same_walks(sim, parts) == {"integrate_walks: 4 x 8 tiles": True}
+    for got, want in zip(cleared_then(parts["integrate_hits: 4 x 8 tiles"]), hits):
+        np.testing.assert_array_equal(got, want)
     sim._log_odds_2d.fill_(sim.cfg.l_min)  # every cell already at l_min: the walks skip every add
     cmds["integrate_walks"].launch()
     assert (sim._log_odds_2d.numpy() == sim.cfg.l_min).all()
