@@ -199,17 +199,21 @@ def run(args) -> dict:
 
     fns = {"restore": lambda: wp.copy(sim._poses, pa_wp), "collide": collide}
     kernels = timed(fns, device, args.iters)
-    kernels["collide"] = max(kernels.pop("collide") - kernels.pop("restore"), 0.0)
+    restore_ms = kernels.pop("restore")
+    kernels["collide"] = max(kernels.pop("collide") - restore_ms, 0.0)
     wp.copy(sim._poses, pa_wp)
     kernels.update(timed({k: c.launch for k, c in sim._step_cmds if k != "collide"}, device, args.iters))
     del casts, ddas, grid
-    parts, same = {}, {}
+    parts, same, same_moves = {}, {}, {}
     if args.parts:  # last: they add to the simulator's grid and coverage bits
-        from .bench_parts import part_launches, same_walks
+        from .bench_parts import part_launches, same_collisions, same_walks
 
         launches = part_launches(sim)
         parts = timed(launches, device, args.iters)
         same = same_walks(sim, launches)
+        for k in [k for k in parts if k.startswith("collide:")]:  # restores the poses first, as ``collide`` above
+            parts[k] = max(parts[k] - restore_ms, 0.0)
+            same_moves[k] = same_collisions(sim, launches[k])
 
     cov_delta = None
     if rays_res < r and args.per_ray_reference and args.coverage_envs > 0:
@@ -241,6 +245,7 @@ def run(args) -> dict:
         "kernels": kernels,
         "parts": parts,
         "parts_same_grid": same,
+        "parts_same_collisions": same_moves,
         "step_ms": step_ms,
         "bare_cast_ms": bare_cast_ms,
         "bare_dda_ms": bare_dda_ms,
@@ -279,6 +284,8 @@ def report(out: dict) -> str:
         if out.get("parts_same_grid"):
             lines.append("  the step's free-space grid from: " + ", ".join(
                 f"{k.split(': ')[1]} {'yes' if ok else 'NO'}" for k, ok in out["parts_same_grid"].items()))
+        for k, share in out.get("parts_same_collisions", {}).items():
+            lines.append(f"  {k}: the step's collision outcome on {100 * share:.2f} % of the moves")
     lines.append(f"step / bare cast = {out['step_to_cast_ratio']:.2f}; step throughput = "
                  f"{out['step_to_yardstick_throughput']:.2f} x the cast+DDA yardstick "
                  f"({out['yardstick_env_steps_per_s']:.3g} env-steps/s)")

@@ -1,6 +1,6 @@
 """The step's kernels taken apart for ``python -m gennbv_warp.bench --parts``: the free-space walks without their
-atomics, the hit marking without the fine surface voxels, both in the casts' 4 x 8 tile order, and the grey cast
-without the frame ring. Each runs over the simulator's own buffers at its current view, against the
+atomics, the hit marking without the fine surface voxels, both in the casts' 4 x 8 tile order, the collision test
+split over 8 threads a segment, and the grey cast without the frame ring. Each runs over the simulator's own buffers at its current view, against the
 step's own ``integrate_walks``, ``integrate_hits`` and ``cast`` of the same run (profile before changing a kernel:
 docs/performance.md)."""
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from .kernels import camera, coverage
+from .kernels import camera, collision, coverage
 from .kernels import occupancy as occ
 from .kernels.grid import Grid
 
@@ -58,6 +58,94 @@ def hits_tiled(active: wp.array(dtype=wp.int32), cams: wp.array2d(dtype=wp.vec3)
         occ.block_hits(cams, depth, n, r0, r1, q0, q1, blocks.far, rr < h, grid, log_odds, scan, seen)
 
 
+COLLIDE_PIECES = 8  # threads a segment of a move in the split collision part
+
+
+@wp.kernel
+def collide_pieces(active: wp.array(dtype=wp.int32), target: wp.array2d(dtype=wp.float32),
+                   placement: collision.EnvPlacement, mesh_ids: wp.array(dtype=wp.uint64),
+                   rule: collision.CollisionRule, via: wp.array2d(dtype=wp.vec3), num_via: int,
+                   poses: wp.array2d(dtype=wp.float32), pieces: int, hit: wp.array(dtype=wp.int32)):
+    """``collision.collide``'s test over (N, (num_via + 1) pieces) threads: thread (n, m) sweeps the sphere along
+    piece m % pieces of segment m // pieces of env n's move, the last piece also tests the segment's end against the
+    pose box and the ground, and a collision raises hit[n]. The sphere trace restarts at each piece: the same
+    guarantee, other sample points. 4096 moves are 4096 threads: the step's kernel is one long chain of BVH queries
+    a thread, at low occupancy."""
+    n, m = wp.tid()
+    if active[n] == 0:
+        return
+    s = m // pieces
+    a = wp.vec3(poses[n, 0], poses[n, 1], poses[n, 2])
+    if s > 0:
+        a = via[n, s - 1]
+    b = wp.vec3(target[n, 0], target[n, 1], target[n, 2])
+    if s < num_via:
+        b = via[n, s]
+    k = m - s * pieces
+    pa = a + (b - a) * (float(k) / float(pieces))
+    pb = a + (b - a) * (float(k + 1) / float(pieces))
+    c = collision.sweep_hits(mesh_ids, placement, n, pa, pb, rule)
+    if k == pieces - 1 and collision.outside_rule_box(b, rule) != 0:
+        c = 1
+    if c != 0:
+        wp.atomic_max(hit, n, 1)
+
+
+@wp.kernel
+def apply_moves(active: wp.array(dtype=wp.int32), target: wp.array2d(dtype=wp.float32), reject: int,
+                hit: wp.array(dtype=wp.int32), poses: wp.array2d(dtype=wp.float32),
+                collided: wp.array(dtype=wp.int32)):
+    """After ``collide_pieces``: collided[n] = hit[n] (hit cleared for the next step) and the move applied as
+    ``collision.collide`` does (a non-finite target collides and is never stored)."""
+    n = wp.tid()
+    if active[n] == 0:
+        return
+    c = hit[n]
+    hit[n] = 0
+    finite = int(1)
+    for k in range(5):
+        if not wp.isfinite(target[n, k]):
+            finite = 0
+    if finite == 0:
+        c = 1
+    collided[n] = c
+    if finite != 0 and (c == 0 or reject == 0):
+        for k in range(5):
+            poses[n, k] = target[n, k]
+
+
+def split_collision(sim):
+    """A callable running ``collide_pieces`` then ``apply_moves`` on ``sim``'s move from its current poses (restored
+    before each run, as the bench does for ``collide``, whose restore time it subtracts)."""
+    n, cfg, dev = sim.num_envs, sim.cfg, sim.device
+    hit = wp.zeros(n, dtype=wp.int32, device=dev)
+    start = wp.clone(sim._poses)
+    segments = int(cfg.move_waypoints) + 1
+    pieces = wp.launch(collide_pieces, dim=(n, segments * COLLIDE_PIECES), inputs=[
+        sim._ones, sim._target, sim._placement, sim.pool.mesh_ids, sim._collision_rule, sim._via,
+        int(cfg.move_waypoints), sim._poses, COLLIDE_PIECES, hit], device=dev, record_cmd=True)
+    apply = wp.launch(apply_moves, dim=n, inputs=[sim._ones, sim._target, int(cfg.reject_colliding), hit, sim._poses,
+                                                  sim._collided], device=dev, record_cmd=True)
+
+    def run():
+        wp.copy(sim._poses, start)
+        pieces.launch()
+        apply.launch()
+    run.start = start
+    return run
+
+
+def same_collisions(sim, run) -> float:
+    """The share of the moves on which ``split_collision``'s ``run`` decides as the step's ``collide``, both from
+    the poses it restores (the sphere traces sample other points: a move passing 0.97-1 r from the mesh may differ).
+    The poses are left at the step's outcome."""
+    run()
+    split = sim._collided.numpy().copy()
+    wp.copy(sim._poses, run.start)
+    dict(sim._step_cmds)["collide"].launch()
+    return float((sim._collided.numpy() == split).mean())
+
+
 def part_launches(sim) -> dict:
     """{name: launch} of the parts for ``sim`` (a Simulator after a step). The marking adds to its grid and coverage
     bits: time them, then reset the simulator before using its state."""
@@ -79,6 +167,7 @@ def part_launches(sim) -> dict:
         "integrate_walks: 4 x 8 tiles": launch(walks_tiled, (n, camera.cast_threads(rr, rr, True)),
                                                grid_args + [sim._log_odds_2d]),
     }
+    parts[f"collide: {COLLIDE_PIECES} threads a segment"] = split_collision(sim)
     if sim.cfg.color != "gray":
         return parts
     # the grey cast writing a full-size grey image instead of shifting the frame ring

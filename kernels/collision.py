@@ -62,18 +62,33 @@ def sphere_sweep_hits(mesh: wp.uint64, a: wp.vec3, b: wp.vec3, r: float, h: floa
 
 
 @wp.func
-def move_hits(mesh_ids: wp.array(dtype=wp.uint64), placement: EnvPlacement, n: int, a: wp.vec3, b: wp.vec3,
-              rule: CollisionRule):
-    """1 if env n's world move a -> b collides under ``rule``: b outside the pose box or below ``radius`` above the
-    ground, or the sphere swept along the segment touches the env's mesh (in its scene frame)."""
+def outside_rule_box(b: wp.vec3, rule: CollisionRule):
+    """1 if the world point b lies outside the pose box or below ``radius`` above the ground."""
     for k in range(3):
         if b[k] < rule.pose_lo[k] or b[k] > rule.pose_hi[k]:
             return 1
     if b[2] < rule.radius:
         return 1
+    return 0
+
+
+@wp.func
+def sweep_hits(mesh_ids: wp.array(dtype=wp.uint64), placement: EnvPlacement, n: int, a: wp.vec3, b: wp.vec3,
+               rule: CollisionRule):
+    """1 if the sphere of ``rule`` swept along env n's world segment a -> b touches its mesh (in its scene frame)."""
     rs = rule.radius / placement.scale[n]
     return sphere_sweep_hits(mesh_ids[placement.scene[n]], env_to_scene_point(placement, n, a),
                              env_to_scene_point(placement, n, b), rs, rule.substep * rs)
+
+
+@wp.func
+def move_hits(mesh_ids: wp.array(dtype=wp.uint64), placement: EnvPlacement, n: int, a: wp.vec3, b: wp.vec3,
+              rule: CollisionRule):
+    """1 if env n's world move a -> b collides under ``rule``: b outside the pose box or below ``radius`` above the
+    ground, or the sphere swept along the segment touches the env's mesh (in its scene frame)."""
+    if outside_rule_box(b, rule) != 0:
+        return 1
+    return sweep_hits(mesh_ids, placement, n, a, b, rule)
 
 
 @wp.kernel

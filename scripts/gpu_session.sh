@@ -41,10 +41,10 @@ case $what in
     bench --num_envs 4096 --res 64 --color rgb --json "$out/bench_4096_64_rgb.json" | tail -n 5
     bench --num_envs 256 --res 400 --color rgb --json "$out/bench_256_400_rgb.json" | tail -n 5
     bench --num_envs 4096 --res 64 --move_waypoints 4 --no-per_ray_reference --json "$out/bench_4096_64_via4.json" | tail -n 5
-    # the walks without atomics, the marking without fine voxels, both in 4 x 8 tiles, the cast without the frame ring
-    # (--parts)
-    bench --num_envs 4096 --res 64 --parts --no-per_ray_reference --json "$out/bench_4096_64_parts.json" | tail -n 14
-    bench --num_envs 256 --res 400 --parts --no-per_ray_reference --json "$out/bench_256_400_parts.json" | tail -n 14
+    # the walks without atomics, the marking without fine voxels, both in 4 x 8 tiles, the collision test over 8
+    # threads a segment, the cast without the frame ring (--parts)
+    bench --num_envs 4096 --res 64 --parts --no-per_ray_reference --json "$out/bench_4096_64_parts.json" | tail -n 16
+    bench --num_envs 256 --res 400 --parts --no-per_ray_reference --json "$out/bench_256_400_parts.json" | tail -n 16
     # SimCfg.cast_tiles: the casts (and the bare cast) in 4 x 8 pixel tiles (docs/performance.md, row 18)
     bench --num_envs 4096 --res 64 --cast_tiles --no-per_ray_reference --json "$out/bench_4096_64_tiles.json" | tail -n 12
     bench --num_envs 256 --res 400 --cast_tiles --no-per_ray_reference --json "$out/bench_256_400_tiles.json" | tail -n 12

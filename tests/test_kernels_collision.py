@@ -8,6 +8,7 @@ import pytest
 import torch
 import trimesh
 
+from gennbv_warp import bench_parts
 from gennbv_warp.scenes import scene_from_trimesh
 from gennbv_warp.simulator import SimCfg, Simulator
 
@@ -116,6 +117,13 @@ def test_random_moves_against_brute_force_distance(bvh):
     assert sure_hit.sum() > 10 and sure_clear.sum() > 10
     np.testing.assert_array_equal(got[sure_hit], 1)
     np.testing.assert_array_equal(got[sure_clear], 0)
+    # bench --parts' split collision (8 threads a segment) from the same starts to the step's targets
+    sim.reset(poses=np.c_[start, np.tile([-0.3, 0.0], (n, 1))])
+    bench_parts.split_collision(sim)()
+    split = sim.collided.numpy()
+    np.testing.assert_array_equal(split[sure_hit], 1)
+    np.testing.assert_array_equal(split[sure_clear], 0)
+    np.testing.assert_allclose(sim.poses.numpy()[:, :3], end, atol=1e-5)  # reject_colliding off: every move made
 
 
 def test_moves_through_waypoints_are_swept_segment_by_segment():
@@ -141,6 +149,8 @@ def test_moves_through_waypoints_are_swept_segment_by_segment():
     segments = np.stack([move(straight, points[:, i], points[:, i + 1])[0] for i in range(k + 1)], 1)
     np.testing.assert_array_equal(got, segments.max(1))
     assert got[0] == 0 and got[1] == 1 and 0 < got.mean() < 1
+    sim.reset(poses=np.c_[start, look])  # bench --parts' split collision: the segments' pieces, the same outcomes
+    assert bench_parts.same_collisions(sim, bench_parts.split_collision(sim)) == 1.0
     np.testing.assert_array_equal(move(make_sim(1), start[:1], end[:1])[0], [1])  # the straight move hits the wall
     # no via: the points along the segment, the straight move's outcome
     sim.reset(poses=np.c_[start, look])
