@@ -1,15 +1,20 @@
-"""Quality against training time: every snapshot of one run scored on a validation split, plotted against the
-wall-clock minutes since ``train.py`` started; the best snapshot there (scanned Mean AUC) is then scored once on a
-test split.
+"""Quality against training time: every snapshot of one run scored on a validation split, or on a validation
+mixture of several, plotted against the wall-clock minutes since ``train.py`` started; the best snapshot there
+(scanned Mean AUC, over a mixture its weighted mean) is then scored once on each test split.
 
     python -m gennbv_warp.quality_curve RUN_DIR [--scenes houses-val] [--views 30] [--test houses-test]
-                                        [--out OUT_DIR] [--device cpu] [--num_scenes N]
+                                        [--out OUT_DIR] [--device cpu] [--num_scenes N] [--from_iteration I]
+    python -m gennbv_warp.quality_curve RUN_DIR --scenes houses-val,structures-val,zeroad-val \
+                                        --test houses-test,structures-test,zeroad-test
     python -m gennbv_warp.quality_curve --compare LABEL=quality.json [--compare ...] --out OUT_DIR
 
-Writes ``OUT_DIR/quality.json`` (a row per snapshot: iterations, env-steps, minutes, the validation metrics; the test
-result of the picked snapshot; how the run trained and the device that scored it) and ``OUT_DIR/quality.png`` (scanned and occupancy Mean AUC and FCR against minutes,
-the paper's 91.19 / 98.26 % dashed). Snapshots are the run's ``model_<iterations>.pt`` (``save_interval``); a
-checkpoint written without a wall-clock time (before it was recorded) is placed by iterations only. ``--compare``
+``--scenes`` is a split or mesh folder, or a mixture of them as train.py takes it (``name:weight,...``; without
+weights, equal ones). Writes ``OUT_DIR/quality.json`` (a row per snapshot: iterations, env-steps, minutes, the
+validation metrics, over a mixture their weighted means with each split's own under ``splits``; the test results of
+the picked snapshot; how the run trained and the device that scored it) and ``OUT_DIR/quality.png`` (scanned and
+occupancy Mean AUC and FCR against minutes, the paper's 91.19 / 98.26 % dashed). Snapshots are the run's
+``model_<iterations>.pt`` (``save_interval``); a checkpoint written without a wall-clock time (before it was
+recorded) is placed by iterations only. ``--compare``
 draws several runs' ``quality.json`` curves in one figure (``OUT_DIR/compare.png``), e.g. two settings' runs.
 """
 
@@ -48,15 +53,38 @@ def score(path: str, scenes, views: int, device: str) -> tuple[dict, dict]:
     return evaluate(env, policy, views, progress=False, checkpoint=path).mean(), policy.infos
 
 
-def quality_rows(snapshots: Sequence[tuple[int, str]], scenes, views: int, device: str) -> tuple[list[dict], dict]:
-    """One row per snapshot: iterations, env-steps, minutes (None if unrecorded) and its metrics on ``scenes``; and
-    the run's training settings (``training_settings`` of the last snapshot)."""
+def validation_mixture(spec: str) -> list[tuple[str, float]]:
+    """``--scenes``: [(split or folder, weight)], the weights normalised; several entries without weights weigh the
+    same. ``SceneError`` naming a bad entry (``tasks.mixture.parse_mixture``)."""
+    from gennbv_warp.tasks.mixture import parse_mixture
+
+    entries = [e.strip() for e in str(spec).split(",")]
+    if len(entries) > 1 and not any(":" in e for e in entries):
+        spec = ",".join(f"{e}:1" for e in entries)
+    return parse_mixture(spec)
+
+
+def mixture_mean(by_split: dict[str, dict], weights: dict[str, float]) -> dict:
+    """The weighted mean of each metric the splits all report (a single split: its own metrics)."""
+    first = next(iter(by_split.values()))
+    keys = [k for k in first if all(isinstance(m.get(k), (int, float)) for m in by_split.values())]
+    return {k: sum(weights[s] * m[k] for s, m in by_split.items()) for k in keys}
+
+
+def quality_rows(snapshots: Sequence[tuple[int, str]], splits: dict[str, list], weights: dict[str, float], views: int,
+                 device: str) -> tuple[list[dict], dict]:
+    """One row per snapshot: iterations, env-steps, minutes (None if unrecorded), its metrics over the ``splits``
+    ({name: scenes}) weighted by ``weights`` and, under ``splits``, each split's own; and the run's training settings
+    (``training_settings`` of the last snapshot)."""
     rows, infos = [], {}
     for it, path in tqdm(snapshots, desc="scoring snapshots", unit="snapshot"):
-        metrics, infos = score(path, scenes, views, device)
+        by_split = {}
+        for name, scenes in splits.items():
+            by_split[name], infos = score(path, scenes, views, device)
         seconds = infos.get("wall_seconds")
         rows.append({"iterations": it, "checkpoint": path, "env_steps": infos.get("env_steps"),
-                     "minutes": None if seconds is None else seconds / 60.0, **metrics})
+                     "minutes": None if seconds is None else seconds / 60.0, **mixture_mean(by_split, weights),
+                     "splits": by_split})
     return rows, training_settings(infos)
 
 
@@ -136,10 +164,13 @@ def main(argv: Sequence[str] | None = None) -> dict:
     p = argparse.ArgumentParser(prog="python -m gennbv_warp.quality_curve", description=__doc__.split("\n\n")[0],
                                 formatter_class=HelpFormatter)
     p.add_argument("run_dir", nargs="?", help="a train.py run folder (its model_<it>.pt snapshots)")
-    p.add_argument("--scenes", default="houses-val", help="the split (or mesh folder) every snapshot is scored on")
-    p.add_argument("--num_scenes", type=int, default=None, help="the first N scenes of --scenes (default: all)")
+    p.add_argument("--scenes", default="houses-val",
+                   help="the split (or mesh folder) every snapshot is scored on, or a validation mixture of them "
+                        "(a,b,c or a:w,b:w: picked by the weighted mean)")
+    p.add_argument("--num_scenes", type=int, default=None, help="the first N scenes of each split (default: all)")
     p.add_argument("--views", type=int, default=30)
-    p.add_argument("--test", default=None, help="a test split to score the best snapshot on, once")
+    p.add_argument("--from_iteration", type=int, default=0, metavar="I", help="score only snapshots from I on")
+    p.add_argument("--test", default=None, help="test splits to score the best snapshot on, once each (a,b,c)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="output folder (default: RUN_DIR/quality)")
@@ -159,16 +190,20 @@ def main(argv: Sequence[str] | None = None) -> dict:
         return {"compare": path}
     if not args.run_dir:
         raise UsageError("give a RUN_DIR (a train.py run folder), or --compare LABEL=JSON ... --out OUT_DIR")
+    weights = dict(validation_mixture(args.scenes))
+    tests = [t.strip() for t in args.test.split(",")] if args.test else []
     quiet_startup()
     seed_everything(args.seed)
-    snapshots = run_snapshots(args.run_dir)
-    rows, trained = quality_rows(snapshots, load_scenes(args.scenes, count=args.num_scenes), args.views, args.device)
+    snapshots = [(it, path) for it, path in run_snapshots(args.run_dir) if it >= args.from_iteration]
+    if not snapshots:
+        raise UsageError(f"--from_iteration {args.from_iteration}: no snapshot of {args.run_dir} from there on")
+    splits = {name: load_scenes(name, count=args.num_scenes) for name in weights}
+    rows, trained = quality_rows(snapshots, splits, weights, args.views, args.device)
     best = max(rows, key=lambda r: r["scan_auc"])
-    report = {"run_dir": args.run_dir, "scenes": args.scenes, "views": args.views, "trained": trained,
-              "scored_on": scoring_device(args.device), "rows": rows, "picked": best["checkpoint"], "test": None}
-    if args.test:
-        tested, _ = score(best["checkpoint"], load_scenes(args.test), args.views, args.device)
-        report["test"] = {"scenes": args.test, **tested}
+    report = {"run_dir": args.run_dir, "scenes": args.scenes, "weights": weights, "views": args.views,
+              "trained": trained, "scored_on": scoring_device(args.device), "rows": rows, "picked": best["checkpoint"],
+              "test": [{"scenes": t, **score(best["checkpoint"], load_scenes(t), args.views, args.device)[0]}
+                       for t in tests]}
     out = args.out or os.path.join(args.run_dir, "quality")
     os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "quality.json"), "w") as f:
@@ -183,21 +218,24 @@ def main(argv: Sequence[str] | None = None) -> dict:
 
 
 def format_report(report: dict) -> str:
-    """The rows as a table (scanned / occupancy Mean AUC and FCR, %), then the picked snapshot and its test score."""
+    """The rows as a table (scanned / occupancy Mean AUC and FCR, %; over a mixture the weighted means, then each
+    split's scanned Mean AUC / FCR), then the picked snapshot and its test scores."""
+    several = list(report.get("weights", {})) if len(report.get("weights", {})) > 1 else []
     lines = [f"{'iterations':>10} {'env-steps':>12} {'minutes':>8}  {'AUC scan':>8} {'FCR scan':>8} {'AUC':>7} "
-             f"{'FCR':>7}"]
+             f"{'FCR':>7}" + "".join(f"  {s + ' (scan)':>22}" for s in several)]
     for r in report["rows"]:
         minutes = "-" if r["minutes"] is None else f"{r['minutes']:.2f}"
         steps = "-" if r["env_steps"] is None else f"{r['env_steps']:,}"
         pct = [100 * r[k] for k in ("scan_auc", "scan_final_coverage", "auc", "final_coverage")]
+        per_split = "".join(f"  {100 * r['splits'][s]['scan_auc']:>13.2f} / "
+                            f"{100 * r['splits'][s]['scan_final_coverage']:.2f}" for s in several)
         lines.append(f"{r['iterations']:>10} {steps:>12} {minutes:>8}  {pct[0]:>7.2f}% {pct[1]:>7.2f}% {pct[2]:>6.2f}% "
-                     f"{pct[3]:>6.2f}%")
+                     f"{pct[3]:>6.2f}%" + per_split)
     if report.get("trained"):
         lines.append("trained: " + ", ".join(f"{k} {v}" for k, v in report["trained"].items() if v is not None)
                      + f"; scored on {report['scored_on']}")
     lines.append(f"picked on {report['scenes']}: {report['picked']}")
-    if report["test"]:
-        t = report["test"]
+    for t in report["test"]:
         lines.append(f"{t['scenes']} (once): scanned Mean AUC {100 * t['scan_auc']:.2f} %, FCR "
                      f"{100 * t['scan_final_coverage']:.2f} %; occupancy {100 * t['auc']:.2f} / "
                      f"{100 * t['final_coverage']:.2f} %")

@@ -40,7 +40,8 @@ def test_rows_match_play_and_the_recorded_progress(run, tmp_path):
     assert report["picked"] == best["checkpoint"]
     tested = play.main(["--checkpoint", best["checkpoint"], "--scenes", "houses-test", "--views", "3",
                         "--no_progress"])["mean"]
-    assert report["test"]["scan_auc"] == pytest.approx(tested["scan_auc"])
+    assert [t["scenes"] for t in report["test"]] == ["houses-test"]
+    assert report["test"][0]["scan_auc"] == pytest.approx(tested["scan_auc"])
     # how the run trained (TINY's settings), and where it was scored
     assert report["trained"] == {"task": "nbv_houses", "num_envs": 4, "scenes": "houses-train", "actions_mode": "orbit",
                                  "gamma": 0.95, "num_steps_per_env": 4, "num_learning_epochs": 2,
@@ -49,6 +50,31 @@ def test_rows_match_play_and_the_recorded_progress(run, tmp_path):
     with open(os.path.join(out, "quality.json")) as f:
         assert json.load(f)["picked"] == best["checkpoint"]
     assert os.path.getsize(os.path.join(out, "quality.png")) > 10_000
+
+
+def test_a_validation_mixture_picks_by_the_weighted_mean(run, tmp_path):
+    """--scenes a:w,b:w scores every snapshot on each split (as play.py does) and picks by the weighted mean of the
+    scanned Mean AUC; without weights the splits weigh the same; --test a,b scores the pick once on each."""
+    mix = ["--num_scenes", "2", "--views", "3", "--from_iteration", "2"]
+    report = quality_curve.main([run, "--scenes", "houses-val:3,structures-val:1", *mix, "--test",
+                                 "houses-test,structures-test", "--out", str(tmp_path / "m")])
+    assert report["weights"] == {"houses-val": 0.75, "structures-val": 0.25}
+    rows = report["rows"]
+    assert [r["iterations"] for r in rows] == [2, 3]
+    for r in rows:
+        for split in ("houses-val", "structures-val"):
+            played = play.main(["--checkpoint", r["checkpoint"], "--scenes", split, "--num_scenes", "2", "--views",
+                                "3", "--no_progress"])["mean"]
+            assert r["splits"][split]["scan_auc"] == pytest.approx(played["scan_auc"])
+        for k in ("scan_auc", "final_coverage", "accuracy_cm"):
+            assert r[k] == pytest.approx(0.75 * r["splits"]["houses-val"][k] + 0.25 * r["splits"]["structures-val"][k])
+    assert report["picked"] == max(rows, key=lambda r: r["scan_auc"])["checkpoint"]
+    assert [t["scenes"] for t in report["test"]] == ["houses-test", "structures-test"]
+    assert "structures-val (scan)" in quality_curve.format_report(report)
+    assert quality_curve.validation_mixture("houses-val,structures-val") == [("houses-val", 0.5),
+                                                                            ("structures-val", 0.5)]
+    with pytest.raises(UsageError, match="--from_iteration 9: no snapshot"):
+        quality_curve.main([run, *VAL, "--from_iteration", "9"])
 
 
 def test_errors(tmp_path):
