@@ -40,7 +40,7 @@ case $what in
     bench --num_envs 16384 --res 64 --json "$out/bench_16384_64.json" | tail -n 5
     bench --num_envs 4096 --res 64 --color rgb --json "$out/bench_4096_64_rgb.json" | tail -n 5
     bench --num_envs 256 --res 400 --color rgb --json "$out/bench_256_400_rgb.json" | tail -n 5
-    bench --num_envs 4096 --res 64 --move_waypoints 4 --no-per_ray_reference --json "$out/bench_4096_64_via4.json" | tail -n 5
+    bench --num_envs 4096 --res 64 --move_waypoints 4 --parts --no-per_ray_reference --json "$out/bench_4096_64_via4.json" | tail -n 16
     # the walks without atomics, the marking without fine voxels, both in 4 x 8 tiles, the collision test over 8
     # threads a segment, the cast without the frame ring (--parts)
     bench --num_envs 4096 --res 64 --parts --no-per_ray_reference --json "$out/bench_4096_64_parts.json" | tail -n 16
