@@ -51,11 +51,31 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="earlier --json outputs whose curves join this one in --plot")
     p.add_argument("--greedy_candidates", type=int, default=64,
                    help="K candidate views per step for --policy greedy and info_gain")
+    p.add_argument("--frame_of", default=None, metavar="CHECKPOINT",
+                   help="with --policy greedy_orbit: move in this checkpoint's action frame (its orbit step and arc "
+                        "points), the oracle over the moves that policy can make")
     add_res_arg(p)
     add_policy_args(p)
     p.add_argument("--accuracy_voxel", type=float, default=0.05, help="voxel (m) of the scanned cloud for accuracy")
     p.add_argument("--no_progress", action="store_true", help="no progress bar")
     return p.parse_args(argv)
+
+
+def checkpoint_frame(path: str, policy, device: str) -> tuple[dict, str]:
+    """(task config, task name) of the checkpoint at ``path``, for an orbit-frame baseline to move in its action
+    frame (``--frame_of``); ``UsageError`` for a baseline that places absolute poses, or a checkpoint not in the
+    orbit frame."""
+    from gennbv_warp.cli import UsageError
+    from gennbv_warp.evaluate import load_learned, planner_frame
+
+    if planner_frame(policy) != "orbit":
+        raise UsageError(f"--frame_of: {policy.name} places absolute poses in the box; only the orbit-frame "
+                         "baselines (greedy_orbit) move in a checkpoint's frame")
+    _, ref = load_learned(path, device)
+    mode = (ref.task_cfg.get("actions") or {}).get("mode")
+    if mode != "orbit":
+        raise UsageError(f"--frame_of {path}: that checkpoint acts in the {mode!r} frame, not the orbit frame")
+    return ref.task_cfg, ref.task_name
 
 
 def main(argv=None) -> dict:
@@ -65,6 +85,8 @@ def main(argv=None) -> dict:
     require_at_least(args, 1, "views", "episodes", "num_scenes", "greedy_candidates", "res")
     if not args.accuracy_voxel > 0:
         raise UsageError(f"--accuracy_voxel {args.accuracy_voxel}: must be > 0")
+    if args.frame_of and args.checkpoint:
+        raise UsageError("--frame_of goes with --policy greedy_orbit: a --checkpoint acts in its own frame")
     if args.checkpoint and not os.path.exists(args.checkpoint):
         raise UsageError(f"--checkpoint {args.checkpoint}: no such file or folder")
     t0 = time.perf_counter()
@@ -87,6 +109,9 @@ def main(argv=None) -> dict:
         task_cfg, task = policy.task_cfg, args.task or policy.task_name
     else:
         policy = cli_policy(args.policy, args)
+        if args.frame_of:
+            task_cfg, ref_task = checkpoint_frame(args.frame_of, policy, args.device)
+            task = args.task or ref_task
 
     scenes = load_scenes(args.scenes, count=args.num_scenes, up=args.up)
     env = build_eval_task(scenes, args.views, args.episodes, task, args.device, task_cfg=task_cfg,
@@ -104,6 +129,8 @@ def main(argv=None) -> dict:
 
     result = evaluate(env, policy, args.views, recorder=recorder, progress=not args.no_progress,
                       accuracy_voxel=args.accuracy_voxel, checkpoint=args.checkpoint)
+    if args.frame_of:
+        result.extra["frame_of"] = args.frame_of
     if recorder is not None:
         recorder.close()
     print(format_table(result))

@@ -106,11 +106,11 @@ class EvalResult:
         return np.mean([r[key] for r in self.per_scene()], axis=0)
 
     def to_json(self) -> dict:
-        """The ``--json`` record: ``{"policy", "checkpoint", "views", "scenes": [...], "mean": {...}}``; coverage values
-        are fractions, accuracy in cm (``null`` where nothing was scanned)."""
+        """The ``--json`` record: ``{"policy", "checkpoint", "views", "ms_per_step", **extra, "scenes": [...], "mean":
+        {...}}``; coverage values are fractions, accuracy in cm (``null`` where nothing was scanned)."""
         rows = self.per_scene()
         return _nan_to_none({"policy": self.policy, "checkpoint": self.checkpoint, "views": self.views,
-                             "ms_per_step": self.ms_per_step, "scenes": rows, "mean": self.mean(rows)})
+                             "ms_per_step": self.ms_per_step, **self.extra, "scenes": rows, "mean": self.mean(rows)})
 
 
 def _nan_to_none(x):

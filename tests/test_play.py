@@ -180,6 +180,36 @@ def test_shipped_checkpoint_reproduces_the_published_curve():
         np.testing.assert_allclose(out["scenes"][0][key], published[key][:6], atol=0.01)
 
 
+def test_frame_of_moves_greedy_orbit_in_a_checkpoints_frame(mesh_dir):
+    """--frame_of CHECKPOINT: greedy_orbit moves in the shipped checkpoint's frame (90° steps along 4 arc points), as
+    in a task built from that checkpoint's config, and not as in the default frame (45° straight steps)."""
+    from gennbv_warp.cli import UsageError
+    from gennbv_warp.evaluate import build_eval_task, evaluate, load_learned, seed_everything
+    from gennbv_warp.policies import make_policy
+    from gennbv_warp.scenes import load_scenes
+
+    ckpt = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "checkpoints", "nbv_houses.pt")
+    args = ["--policy", "greedy_orbit", "--scenes", mesh_dir, *SMALL, "--greedy_candidates", "4"]
+    framed = play.main([*args, "--frame_of", ckpt])
+    assert framed.pop("frame_of") == ckpt
+    check_schema(framed, "greedy_orbit", 3, 2)
+    seed_everything(0)
+    _, ref = load_learned(ckpt, "cpu")
+    assert ref.task_cfg["actions"]["orbit_step"] == pytest.approx(math.pi / 2)
+    assert ref.task_cfg["sim"]["move_waypoints"] == 4
+    env = build_eval_task(load_scenes(mesh_dir), 3, 1, ref.task_name, "cpu", task_cfg=ref.task_cfg)
+    direct = evaluate(env, make_policy("greedy_orbit", candidates=4, seed=0), 3, progress=False).to_json()
+    own = play.main(args)
+    for s, d, o in zip(framed["scenes"], direct["scenes"], own["scenes"]):
+        assert s["scan_coverage_curve"] == pytest.approx(d["scan_coverage_curve"])
+    assert any(s["scan_coverage_curve"] != pytest.approx(o["scan_coverage_curve"])
+               for s, o in zip(framed["scenes"], own["scenes"]))
+    with pytest.raises(UsageError, match="greedy places absolute poses in the box"):
+        play.main(["--policy", "greedy", "--scenes", mesh_dir, *SMALL, "--frame_of", ckpt])
+    with pytest.raises(UsageError, match="--frame_of goes with --policy greedy_orbit"):
+        play.main(["--checkpoint", ckpt, "--scenes", mesh_dir, *SMALL, "--frame_of", ckpt])
+
+
 def test_greedy_orbit_plays_in_the_orbit_frame(mesh_dir, tmp_path):
     """play.py and evaluate build greedy_orbit's task in the orbit frame (the box planners' stays the box): both run,
     with no rejected move, and evaluate's two planners land in one comparison."""
