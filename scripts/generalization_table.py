@@ -20,7 +20,7 @@ FAMILIES = {  # name -> (results folder, views)
     "houses-messy": ("houses-messy_30", 30),
     "shapes-test": ("shapes-test_20", 20),
 }
-POLICIES = {  # JSON stem -> label; the learned policy and the oracle last
+POLICIES = {  # JSON stem -> label; the learned policy and the oracles last
     "random": "random",
     "random_hemisphere": "random hemisphere (safe radius)",
     "uniform_hemisphere": "uniform hemisphere (safe radius)",
@@ -32,8 +32,9 @@ POLICIES = {  # JSON stem -> label; the learned policy and the oracle last
     "arcs_90": "learned, 90° arcs, coverage reward (shipped before)",
     "nbv_houses": "learned (`checkpoints/nbv_houses.pt`, remaining-coverage reward)",
     "greedy": "greedy (oracle: uses the ground truth)",
+    "greedy_orbit": "greedy over the shipped policy's moves (oracle: its 90° arcs)",
 }
-LEARNED, ORACLE = "nbv_houses", "greedy"
+LEARNED, ORACLE, ORACLE_OWN_MOVES = "nbv_houses", "greedy", "greedy_orbit"
 # learned policies that are not the shipped one: never a "non-learned" planner
 OTHER_LEARNED = ("houses_only", "mixture_45", "arcs_90")
 
@@ -69,19 +70,22 @@ def summary(scan: bool) -> str:
 
 
 def margins(scan: bool = True) -> str:
-    """Per family: the learned policy's Mean AUC minus the best non-learned planner's and minus greedy's."""
+    """Per family: the learned policy's Mean AUC minus the best non-learned planner's, minus greedy's and minus
+    greedy's over the policy's own moves."""
     auc = "scan_auc" if scan else "auc"
-    rows = ["| family | best non-learned (Mean AUC) | learned − best non-learned | learned − greedy |",
-            "| --- | --- | --- | --- |"]
+    rows = ["| family | best non-learned (Mean AUC) | learned − best non-learned | learned − greedy | "
+            "learned − greedy over its moves |", "| --- | --- | --- | --- | --- |"]
     for f in FAMILIES:
         d = load(f)
         if LEARNED not in d:
             continue
-        planners = {k: v["mean"][auc] for k, v in d.items() if k not in (LEARNED, ORACLE, *OTHER_LEARNED)}
+        planners = {k: v["mean"][auc] for k, v in d.items()
+                    if k not in (LEARNED, ORACLE, ORACLE_OWN_MOVES, *OTHER_LEARNED)}
         best = max(planners, key=planners.get)
         ours = d[LEARNED]["mean"][auc]
-        gap = f"{100 * (ours - d[ORACLE]['mean'][auc]):+.2f}" if ORACLE in d else "–"
-        rows.append(f"| {f} | {POLICIES[best]}: {_pct(planners[best])} | {100 * (ours - planners[best]):+.2f} | {gap} |")
+        gaps = [f"{100 * (ours - d[o]['mean'][auc]):+.2f}" if o in d else "–" for o in (ORACLE, ORACLE_OWN_MOVES)]
+        rows.append(f"| {f} | {POLICIES[best]}: {_pct(planners[best])} | {100 * (ours - planners[best]):+.2f} | "
+                    f"{' | '.join(gaps)} |")
     return "\n".join(rows)
 
 
