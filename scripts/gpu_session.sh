@@ -7,8 +7,10 @@
 # mixwide: the same with 90-degree orbit steps flown along their arcs; mixremain: mixwide paid by the remaining-coverage
 # reward on the scanned CR;
 # ttq: quality against wall-clock minutes (python -m gennbv_warp.quality_curve).
-# Training runs keep their last checkpoint as OUT_DIR/policy_<name>.pt (policy only, ~8.5 MB) and up to KEEP (4)
-# earlier 50-iteration snapshots as policy_<name>_<it>.pt (SNAPSHOTS="150 300": exactly those iterations instead).
+# Training runs keep their last checkpoint and up to KEEP (4) earlier 50-iteration snapshots (SNAPSHOTS="150 300":
+# exactly those iterations instead) as OUT_DIR/snapshots_<name>/model_<it>.pt (policy only, ~8.5 MB each), a folder
+# quality_curve scores and picks from: python -m gennbv_warp.quality_curve OUT_DIR/snapshots_<name>
+# --scenes houses-val,structures-val,zeroad-val --test houses-test,structures-test,zeroad-test
 set -u
 out=${1:?OUT_DIR}; what=${2:-bench}; iters=${3:-40}; shift $(( $# < 3 ? $# : 3 ))
 mkdir -p "$out"
@@ -20,16 +22,17 @@ train() {  # name, extra train.py args...
   grep "^\[it" "$out/train_$name.log" | tail -n 2
   grep -i -A3 "error\|traceback" "$out/train_$name.log" | head -n 20
   local last; last=$(ls -t "$out"/logs/*/*"$name"/model_*.pt 2>/dev/null | head -n 1)
-  [ -n "$last" ] && python -m gennbv_warp.checkpoint policy "$last" "$out/policy_$name.pt"
-  # snapshots every 50 iterations from 50 on (the last KEEP of them), to pick the best by evaluation
+  # the last, and snapshots every 50 iterations from 50 on (the last KEEP of them), to pick the best by evaluation
   local snap it
   local keep=$(( ${KEEP:-4} + 1 )); [ -n "${SNAPSHOTS:-}" ] && keep=100000
   for snap in $(ls "$out"/logs/*/*"$name"/model_*.pt 2>/dev/null | awk -F'model_' '{print $NF+0, $0}' | sort -n | cut -d' ' -f2- | tail -n "$keep"); do
-    [ "$snap" = "$last" ] && continue
     it=$(basename "$snap" .pt); it=${it#model_}
-    if [ -n "${SNAPSHOTS:-}" ]; then [[ " $SNAPSHOTS " == *" $it "* ]] || continue
-    else [ "$it" -gt 0 ] && [ $((it % 50)) -eq 0 ] || continue; fi
-    python -m gennbv_warp.checkpoint policy "$snap" "$out/policy_${name}_$it.pt"
+    if [ "$snap" != "$last" ]; then
+      if [ -n "${SNAPSHOTS:-}" ]; then [[ " $SNAPSHOTS " == *" $it "* ]] || continue
+      else [ "$it" -gt 0 ] && [ $((it % 50)) -eq 0 ] || continue; fi
+    fi
+    mkdir -p "$out/snapshots_$name"
+    python -m gennbv_warp.checkpoint policy "$snap" "$out/snapshots_$name/model_$it.pt"
   done
 }
 bench() { python -m gennbv_warp.bench --device cuda "$@" 2>&1 | grep -v "^Module\|^Warp\|^   "; }
