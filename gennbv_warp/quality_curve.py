@@ -191,7 +191,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     if not args.run_dir:
         raise UsageError("give a RUN_DIR (a train.py run folder), or --compare LABEL=JSON ... --out OUT_DIR")
     weights = dict(validation_mixture(args.scenes))
-    tests = [t.strip() for t in args.test.split(",")] if args.test else []
+    tests = [name for name, _ in validation_mixture(args.test)] if args.test else []  # names checked before scoring
     quiet_startup()
     seed_everything(args.seed)
     snapshots = [(it, path) for it, path in run_snapshots(args.run_dir) if it >= args.from_iteration]

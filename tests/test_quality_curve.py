@@ -10,6 +10,7 @@ import pytest
 from gennbv_warp import quality_curve
 from gennbv_warp.checkpoint import CheckpointError
 from gennbv_warp.cli import UsageError
+from gennbv_warp.scenes import SceneError
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import play  # noqa: E402
@@ -75,6 +76,8 @@ def test_a_validation_mixture_picks_by_the_weighted_mean(run, tmp_path):
                                                                             ("structures-val", 0.5)]
     with pytest.raises(UsageError, match="--from_iteration 9: no snapshot"):
         quality_curve.main([run, *VAL, "--from_iteration", "9"])
+    with pytest.raises(SceneError, match="'houses-tset' is not a split name"):  # before any snapshot is scored
+        quality_curve.main([run, *VAL, "--test", "houses-test,houses-tset"])
 
 
 def test_errors(tmp_path):
