@@ -14,8 +14,10 @@ def main(folder: str) -> None:
         name = f"bench {b['num_envs']}x{b['res']}^2 {b.get('color', 'gray')} ir={b.get('integrate_res')}"
         if b.get("bvh_constructor", "default") != "default":
             name += f" {b['bvh_constructor']}"
+        if b.get("cast_tiles"):
+            name += " tiles"
         hit, collided = (100 * b.get(k, float("nan")) for k in ("hit_fraction", "collided_fraction"))
-        notes = f"cast {b['bare_cast_ms']:.2f} dda {b.get('bare_dda_ms', float('nan')):.2f} ms; " \
+        notes = f"cast {b['kernels'].get('cast', float('nan')):.2f} bare cast {b['bare_cast_ms']:.2f} dda {b.get('bare_dda_ms', float('nan')):.2f} ms; " \
                 f"hit {hit:.4f}% collided {collided:.2f}%; " \
                 f"dcov {b.get('coverage_delta')}; {b.get('device_name', b['device'])}"
         print(f"{name:<34}{b['step_ms']:>9.2f}{b['env_steps_per_s']:>13.3g}{b['rays_per_s']:>10.3g}"
@@ -24,7 +26,9 @@ def main(folder: str) -> None:
             kt = b["kernels"]
             print(f"{'':<34}integrate_hits {kt.get('integrate_hits', float('nan')):.2f}, "
                   f"integrate_walks {kt.get('integrate_walks', float('nan')):.2f} ms; parts: "
-                  + ", ".join(f"{k} {v:.2f}" for k, v in b["parts"].items()))
+                  + ", ".join(f"{k} {v:.2f}" for k, v in b["parts"].items())
+                  + "".join(f"; {k}: the step's outcome on {100 * v:.2f} % of the moves"
+                            for k, v in b.get("parts_same_collisions", {}).items()))
     for path in sorted(glob.glob(os.path.join(folder, "train_*.log"))):
         lines = [ln for ln in open(path) if ln.startswith("[it ")]
         if not lines:
