@@ -1,8 +1,8 @@
 """The step's kernels taken apart for ``python -m gennbv_warp.bench --parts``: the free-space walks without their
 atomics, the hit marking without the fine surface voxels, both in the casts' 4 x 8 tile order, the collision test
-split over 8 threads a segment, and the grey cast without the frame ring. Each runs over the simulator's own buffers at its current view, against the
-step's own ``integrate_walks``, ``integrate_hits`` and ``cast`` of the same run (profile before changing a kernel:
-docs/performance.md)."""
+split over 8 threads a segment, and the grey cast without the frame ring. Each runs over the simulator's own buffers
+at its current view, against the step's own ``integrate_walks``, ``integrate_hits`` and ``cast`` of the same run
+(profile before changing a kernel: docs/performance.md)."""
 
 from __future__ import annotations
 
@@ -51,8 +51,8 @@ def hits_tiled(active: wp.array(dtype=wp.int32), cams: wp.array2d(dtype=wp.vec3)
     """``integrate_hits`` in 4 x 8 tiles of blocks, as ``walks_tiled`` (the same marks and sums)."""
     n, t = wp.tid()
     rr = blocks.rays_res
-    a, b = camera.tile_pixel(t, rr)
-    if active[n] != 0 and a < rr and b < rr:
+    a, b, inside = camera.cast_pixel(t, rr, rr, 1)
+    if active[n] != 0 and inside:
         h = depth.shape[1]
         r0, r1, q0, q1 = occ.block_rows_cols(h, depth.shape[2], rr, a, b)
         occ.block_hits(cams, depth, n, r0, r1, q0, q1, blocks.far, rr < h, grid, log_odds, scan, seen)
@@ -102,16 +102,10 @@ def apply_moves(active: wp.array(dtype=wp.int32), target: wp.array2d(dtype=wp.fl
         return
     c = hit[n]
     hit[n] = 0
-    finite = int(1)
-    for k in range(5):
-        if not wp.isfinite(target[n, k]):
-            finite = 0
-    if finite == 0:
-        c = 1
-    collided[n] = c
-    if finite != 0 and (c == 0 or reject == 0):
-        for k in range(5):
-            poses[n, k] = target[n, k]
+    if collision.target_finite(target, n) == 0:
+        collided[n] = 1
+        return
+    collision.store_move(target, n, c, reject, poses, collided)
 
 
 def split_collision(sim):

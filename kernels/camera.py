@@ -90,11 +90,14 @@ def tile_pixel(t: int, w: int):
 
 
 @wp.func
-def cast_pixel(t: int, w: int, tiles: int):
-    """(row, col) of a cast's thread t: row-major (tiles 0), or in 4 x 8 pixel tiles (``tile_pixel``)."""
+def cast_pixel(t: int, h: int, w: int, tiles: int):
+    """(row, col, inside) of a cast's thread t over an h x w image: row-major (tiles 0), or in 4 x 8 pixel tiles
+    (``tile_pixel``); inside is False for the threads of edge tiles past the image."""
+    i = t // w
+    j = t - w * i
     if tiles != 0:
-        return tile_pixel(t, w)
-    return t // w, t - w * (t // w)
+        i, j = tile_pixel(t, w)
+    return i, j, i < h and j < w
 
 
 @wp.struct
@@ -254,8 +257,8 @@ def cast_gray(
     n, t = wp.tid()
     h = out.depth.shape[1]
     w = out.depth.shape[2]
-    i, j = cast_pixel(t, w, out.pixel_tiles)
-    if active[n] == 0 or i >= h or j >= w:
+    i, j, inside = cast_pixel(t, h, w, out.pixel_tiles)
+    if active[n] == 0 or not inside:
         return
     hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, h, w, scene_ids[n], mesh_ids, face_albedo, face_normal,
                                               face_offset, far, ambient)
@@ -287,8 +290,8 @@ def cast_rgb(
     n, t = wp.tid()
     h = out.depth.shape[1]
     w = out.depth.shape[2]
-    i, j = cast_pixel(t, w, out.pixel_tiles)
-    if active[n] == 0 or i >= h or j >= w:
+    i, j, inside = cast_pixel(t, h, w, out.pixel_tiles)
+    if active[n] == 0 or not inside:
         return
     sc = scene_ids[n]
     hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, h, w, sc, mesh_ids, face_albedo, face_normal,
@@ -323,8 +326,8 @@ def cast_depth(
     n, t = wp.tid()
     h = depth.shape[1]
     w = depth.shape[2]
-    i, j = cast_pixel(t, w, tiles)
-    if i >= h or j >= w:
+    i, j, inside = cast_pixel(t, h, w, tiles)
+    if not inside:
         return
     q = wp.mesh_query_ray(mesh_ids[scene_ids[n]], cams[n, 4], cam_ray(cams, n, 4, i, j, h, w), far)
     z = far

@@ -91,6 +91,25 @@ def move_hits(mesh_ids: wp.array(dtype=wp.uint64), placement: EnvPlacement, n: i
     return sweep_hits(mesh_ids, placement, n, a, b, rule)
 
 
+@wp.func
+def target_finite(target: wp.array2d(dtype=wp.float32), n: int):
+    """1 if every component of env n's target pose is finite."""
+    for k in range(5):
+        if not wp.isfinite(target[n, k]):
+            return 0
+    return 1
+
+
+@wp.func
+def store_move(target: wp.array2d(dtype=wp.float32), n: int, hit: int, reject: int,
+               poses: wp.array2d(dtype=wp.float32), collided: wp.array(dtype=wp.int32)):
+    """collided[n] = hit; poses[n] = target[n], unless the move hit and ``reject`` != 0 (the camera stays)."""
+    collided[n] = hit
+    if hit == 0 or reject == 0:
+        for k in range(5):
+            poses[n, k] = target[n, k]
+
+
 @wp.kernel
 def collide(
     active: wp.array(dtype=wp.int32),
@@ -111,10 +130,9 @@ def collide(
     n = wp.tid()
     if active[n] == 0:
         return
-    for k in range(5):
-        if not wp.isfinite(target[n, k]):
-            collided[n] = 1
-            return
+    if target_finite(target, n) == 0:
+        collided[n] = 1
+        return
     a = wp.vec3(poses[n, 0], poses[n, 1], poses[n, 2])
     b = wp.vec3(target[n, 0], target[n, 1], target[n, 2])
     hit = int(0)
@@ -124,7 +142,4 @@ def collide(
             a = via[n, k]
     if hit == 0:
         hit = move_hits(mesh_ids, placement, n, a, b, rule)
-    collided[n] = hit
-    if hit == 0 or reject == 0:
-        for k in range(5):
-            poses[n, k] = target[n, k]
+    store_move(target, n, hit, reject, poses, collided)

@@ -17,7 +17,8 @@ def main(folder: str) -> None:
         if b.get("cast_tiles"):
             name += " tiles"
         hit, collided = (100 * b.get(k, float("nan")) for k in ("hit_fraction", "collided_fraction"))
-        notes = f"cast {b['kernels'].get('cast', float('nan')):.2f} bare cast {b['bare_cast_ms']:.2f} dda {b.get('bare_dda_ms', float('nan')):.2f} ms; " \
+        notes = f"cast {b['kernels'].get('cast', float('nan')):.2f} bare cast {b['bare_cast_ms']:.2f} " \
+                f"dda {b.get('bare_dda_ms', float('nan')):.2f} ms; " \
                 f"hit {hit:.4f}% collided {collided:.2f}%; " \
                 f"dcov {b.get('coverage_delta')}; {b.get('device_name', b['device'])}"
         print(f"{name:<34}{b['step_ms']:>9.2f}{b['env_steps_per_s']:>13.3g}{b['rays_per_s']:>10.3g}"
