@@ -5,7 +5,8 @@ per-ray atomic DDA over the same rays, same run, same device).
                                 [--integrate_max_block B] [--parts]
                                 [--grid_res G] [--graph/--no-graph] [--iters I] [--scenes S] [--primitives]
                                 [--per_ray_reference/--no-per_ray_reference] [--obs_grid/--no-obs_grid]
-                                [--color gray|rgb] [--bvh sah|median|lbvh|cubql] [--bvh_leaf_size L] [--cast_tiles]
+                                [--color gray|rgb] [--bvh sah|median|lbvh|cubql] [--bvh_leaf_size L]
+                                [--cast_tiles/--no-cast_tiles] [--collision_pieces P]
 
 ``--integrate_res`` defaults to SimCfg's (32, blocks of at most 8 x 8 px at larger res; 0 = every pixel). With
 ``--per_ray_reference`` (default) a strided integration is checked against the per-ray one (``coverage_delta``).
@@ -13,8 +14,9 @@ With ``--obs_grid`` (default) the occupancy probability is written into a task-l
 [N, 4, R, R, R] bound with ``Simulator.bind_occupancy_prob`` (not counted in the simulator's bytes per env).
 ``--color rgb`` times the RGB camera (``SimCfg.color``: RGB image and RGB frames; the houses' palettes). ``--bvh``
 and ``--bvh_leaf_size`` pick how the scenes' BVHs are built (``SimCfg.bvh_constructor``, ``bvh_leaf_size``; the bare
-cast queries the same meshes). ``--cast_tiles`` runs the casts' threads in 4 x 8 pixel tiles (``SimCfg.cast_tiles``; the
-bare cast in the same order).
+cast queries the same meshes). ``--no-cast_tiles`` runs the casts' threads row-major instead of in 4 x 8 pixel tiles
+(``SimCfg.cast_tiles``; the bare cast in the same order). ``--collision_pieces`` sets the threads a segment of a move
+in the collision test (``SimCfg.collision_pieces``; 1: one thread a move).
 
 Cameras sit 9-12 m from the scene centre, aimed at it. The step alternates between two such pose sets, so every
 step moves every camera (and the collision check sweeps a real move).
@@ -39,10 +41,11 @@ if hasattr(wp, "LOG_WARNING"):
 else:
     wp.config.quiet = True
 
+from .bench_parts import collision_threads, part_launches, same_collisions, same_walks  # noqa: E402
 from .kernels import camera, occupancy  # noqa: E402
 from .scenes import Scene, scene_from_trimesh  # noqa: E402
 from .sim_config import BVH_CONSTRUCTORS  # noqa: E402
-from .simulator import SimCfg, Simulator  # noqa: E402
+from .simulator import COLLISION_LAUNCHES, SimCfg, Simulator  # noqa: E402
 
 
 def primitive_house(seed: int) -> Scene:
@@ -135,7 +138,7 @@ def run(args) -> dict:
     tris = [s.num_triangles for s in scenes]
     cfg = SimCfg(res=args.res, grid_res=args.grid_res, use_graph=args.graph, color=args.color,
                  bvh_constructor=args.bvh, bvh_leaf_size=args.bvh_leaf_size, move_waypoints=args.move_waypoints,
-                 cast_tiles=args.cast_tiles)
+                 cast_tiles=args.cast_tiles, collision_pieces=args.collision_pieces)
     if args.integrate_res is not None:
         cfg = dataclasses.replace(cfg, integrate_res=args.integrate_res or None)
     if args.integrate_max_block is not None:
@@ -180,8 +183,8 @@ def run(args) -> dict:
     def two(cmds):
         return lambda: [c.launch() for c in cmds]
 
-    # the whole step alternates between the two pose sets; each kernel runs on its own at pose set a (collide
-    # sweeps a -> b from a restored pose buffer: its time is less that of the restoring copy)
+    # the whole step alternates between the two pose sets; each kernel runs on its own at pose set a (the collision
+    # launches sweep a -> b from a restored pose buffer: their times are less that of the restoring copy)
     def two_steps():
         sim.step(pb)
         sim.step(pa)
@@ -189,29 +192,28 @@ def run(args) -> dict:
     print(f"[bench] timing ({args.iters} iterations, best of 3 rounds) ...", flush=True)
     t = timed({"step": two_steps, "cast": two(casts), "dda": two(ddas)}, device, max(1, args.iters // 2))
     step_ms, bare_cast_ms, bare_dda_ms = t["step"] / 2.0, t["cast"] / 2.0, t["dda"] / 2.0
-    cmds = dict(sim._step_cmds)
     sim._target_t.copy_(pb)
     pa_wp = wp.from_torch(pa.contiguous())
+    moves = [(k, c) for k, c in sim._step_cmds if k in COLLISION_LAUNCHES]
 
-    def collide():
-        wp.copy(sim._poses, pa_wp)
-        cmds["collide"].launch()
+    def restored(cmd):
+        return lambda: (wp.copy(sim._poses, pa_wp), cmd.launch())
 
-    fns = {"restore": lambda: wp.copy(sim._poses, pa_wp), "collide": collide}
-    kernels = timed(fns, device, args.iters)
+    kernels = timed({"restore": lambda: wp.copy(sim._poses, pa_wp), **{k: restored(c) for k, c in moves}}, device,
+                    args.iters)
     restore_ms = kernels.pop("restore")
-    kernels["collide"] = max(kernels.pop("collide") - restore_ms, 0.0)
+    kernels = {k: max(ms - restore_ms, 0.0) for k, ms in kernels.items()}
+    for _, c in moves:  # the whole test once: apply_moves clears the flags collide_pieces raised
+        c.launch()
     wp.copy(sim._poses, pa_wp)
-    kernels.update(timed({k: c.launch for k, c in sim._step_cmds if k != "collide"}, device, args.iters))
+    kernels.update(timed({k: c.launch for k, c in sim._step_cmds if k not in COLLISION_LAUNCHES}, device, args.iters))
     del casts, ddas, grid
     parts, same, same_moves = {}, {}, {}
     if args.parts:  # last: they add to the simulator's grid and coverage bits
-        from .bench_parts import part_launches, same_collisions, same_walks
-
         launches = part_launches(sim)
         parts = timed(launches, device, args.iters)
         same = same_walks(sim, launches)
-        for k in [k for k in parts if k.startswith("collide:")]:  # restores the poses first, as ``collide`` above
+        for k in [k for k in parts if k.startswith("collide:")]:  # restores the poses first, as the step's test above
             parts[k] = max(parts[k] - restore_ms, 0.0)
             same_moves[k] = same_collisions(sim, launches[k])
 
@@ -233,6 +235,7 @@ def run(args) -> dict:
         "bvh_constructor": sim.pool.bvh[0] or "default",
         "bvh_leaf_size": cfg.bvh_leaf_size or "default",
         "cast_tiles": cfg.cast_tiles,
+        "collision_pieces": cfg.collision_pieces,
         "grid_res": cfg.grid_res,
         "integrate_res": rays_res,
         "integrate_max_block": cfg.integrate_max_block,
@@ -268,7 +271,8 @@ def report(out: dict) -> str:
     n, r = out["num_envs"], out["res"]
     lines = [f"gennbv-warp bench: {out['device_name']}, {n} envs, {r}^2 rays/env, {out['color']}, "
              f"BVH {out['bvh_constructor']}/leaf {out['bvh_leaf_size']} (integrate "
-             f"{out['integrate_res'] or r}^2), {'casts in 4 x 8 tiles, ' if out.get('cast_tiles') else ''}"
+             f"{out['integrate_res'] or r}^2), casts {'in 4 x 8 tiles' if out.get('cast_tiles') else 'row-major'}, "
+             f"collision {collision_threads(out.get('collision_pieces', 1))}, "
              f"grid {out['grid_res']}^3, graph {'on' if out['graph'] else 'off'}, "
              f"{out['scenes']} (~{out['mean_triangles']:.0f} tris), {100 * out['hit_fraction']:.0f}% rays hit, "
              f"{100 * out['collided_fraction']:.1f}% moves collided",
@@ -343,13 +347,17 @@ def main(argv=None) -> int:
     ap.add_argument("--bvh", choices=BVH_CONSTRUCTORS, default=None,
                     help="SimCfg.bvh_constructor (default: the device's, cubql on CUDA, sah on the CPU)")
     ap.add_argument("--bvh_leaf_size", type=int, default=None, help="SimCfg.bvh_leaf_size (default: Warp's)")
-    ap.add_argument("--cast_tiles", action="store_true",
-                    help="SimCfg.cast_tiles: the casts' threads (the bare cast's too) in 4 x 8 pixel tiles")
+    ap.add_argument("--cast_tiles", action=argparse.BooleanOptionalAction, default=SimCfg.cast_tiles,
+                    help="SimCfg.cast_tiles: the casts' threads (the bare cast's too) in 4 x 8 pixel tiles (or not: "
+                         "row-major)")
+    ap.add_argument("--collision_pieces", type=int, default=SimCfg.collision_pieces,
+                    help="SimCfg.collision_pieces: threads a segment of a move in the collision test (1: one a move)")
     ap.add_argument("--primitives", action="store_true", help="merged trimesh primitives instead of houses")
     ap.add_argument("--move_waypoints", type=int, default=0,
                     help="SimCfg.move_waypoints: points a move is swept through (along its segment here)")
     ap.add_argument("--parts", action="store_true",
-                    help="also time integrate's hit marking and walks apart, and the cast without the frame ring")
+                    help="also time the variants of bench_parts: the collision test and the cast order the step does "
+                         "not use, the cast without the frame ring, integrate's parts without atomics / fine voxels")
     ap.add_argument("--coverage_envs", type=int, default=256, help="envs for the integrate_res coverage check")
     ap.add_argument("--json", default=None, help="write the results to this file")
     args = ap.parse_args(argv)

@@ -1,8 +1,9 @@
 """The step's kernels taken apart for ``python -m gennbv_warp.bench --parts``: the free-space walks without their
 atomics, the hit marking without the fine surface voxels, both in the casts' 4 x 8 tile order, the collision test
-split over 8 threads a segment, and the grey cast without the frame ring. Each runs over the simulator's own buffers
-at its current view, against the step's own ``integrate_walks``, ``integrate_hits`` and ``cast`` of the same run
-(profile before changing a kernel: docs/performance.md)."""
+the step does not run (one thread a move, or a thread a piece of a segment: ``SimCfg.collision_pieces``), and the
+grey cast in the other thread order (``SimCfg.cast_tiles``) and without the frame ring. Each runs over the
+simulator's own buffers at its current view, against the step's own launches of the same run (profile before
+changing a kernel: docs/performance.md)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import warp as wp
 from .kernels import camera, collision, coverage
 from .kernels import occupancy as occ
 from .kernels.grid import Grid
+from .simulator import COLLISION_LAUNCHES
 
 wp.set_module_options({"enable_backward": False})
 
@@ -58,86 +60,59 @@ def hits_tiled(active: wp.array(dtype=wp.int32), cams: wp.array2d(dtype=wp.vec3)
         occ.block_hits(cams, depth, n, r0, r1, q0, q1, blocks.far, rr < h, grid, log_odds, scan, seen)
 
 
-COLLIDE_PIECES = 8  # threads a segment of a move in the split collision part
+def collision_threads(pieces: int) -> str:
+    """How the collision test of ``pieces`` (``SimCfg.collision_pieces``) is spread, in words."""
+    return "one thread a move" if pieces == 1 else f"{pieces} threads a segment"
 
 
-@wp.kernel
-def collide_pieces(active: wp.array(dtype=wp.int32), target: wp.array2d(dtype=wp.float32),
-                   placement: collision.EnvPlacement, mesh_ids: wp.array(dtype=wp.uint64),
-                   rule: collision.CollisionRule, via: wp.array2d(dtype=wp.vec3), num_via: int,
-                   poses: wp.array2d(dtype=wp.float32), pieces: int, hit: wp.array(dtype=wp.int32)):
-    """``collision.collide``'s test over (N, (num_via + 1) pieces) threads: thread (n, m) sweeps the sphere along
-    piece m % pieces of segment m // pieces of env n's move, the last piece also tests the segment's end against the
-    pose box and the ground, and a collision raises hit[n]. The sphere trace restarts at each piece: the same
-    guarantee, other sample points. 4096 moves are 4096 threads: the step's kernel is one long chain of BVH queries
-    a thread, at low occupancy."""
-    n, m = wp.tid()
-    if active[n] == 0:
-        return
-    s = m // pieces
-    a = wp.vec3(poses[n, 0], poses[n, 1], poses[n, 2])
-    if s > 0:
-        a = via[n, s - 1]
-    b = wp.vec3(target[n, 0], target[n, 1], target[n, 2])
-    if s < num_via:
-        b = via[n, s]
-    k = m - s * pieces
-    pa = a + (b - a) * (float(k) / float(pieces))
-    pb = a + (b - a) * (float(k + 1) / float(pieces))
-    c = collision.sweep_hits(mesh_ids, placement, n, pa, pb, rule)
-    if k == pieces - 1 and collision.outside_rule_box(b, rule) != 0:
-        c = 1
-    if c != 0:
-        wp.atomic_max(hit, n, 1)
-
-
-@wp.kernel
-def apply_moves(active: wp.array(dtype=wp.int32), target: wp.array2d(dtype=wp.float32), reject: int,
-                hit: wp.array(dtype=wp.int32), poses: wp.array2d(dtype=wp.float32),
-                collided: wp.array(dtype=wp.int32)):
-    """After ``collide_pieces``: collided[n] = hit[n] (hit cleared for the next step) and the move applied as
-    ``collision.collide`` does (a non-finite target collides and is never stored)."""
-    n = wp.tid()
-    if active[n] == 0:
-        return
-    c = hit[n]
-    hit[n] = 0
-    if collision.target_finite(target, n) == 0:
-        collided[n] = 1
-        return
-    collision.store_move(target, n, c, reject, poses, collided)
-
-
-def split_collision(sim):
-    """A callable running ``collide_pieces`` then ``apply_moves`` on ``sim``'s move from its current poses (restored
-    before each run, as the bench does for ``collide``, whose restore time it subtracts)."""
-    n, cfg, dev = sim.num_envs, sim.cfg, sim.device
-    hit = wp.zeros(n, dtype=wp.int32, device=dev)
+def other_collision(sim) -> tuple[str, object]:
+    """(name, callable) of the collision test the step does not run: the one-thread-a-move ``collide`` beside
+    ``collide_pieces`` + ``apply_moves`` (``SimCfg.collision_pieces``), or those with ``collision.COLLISION_PIECES``
+    beside ``collide``. It runs from ``sim``'s current poses, restored before each run, as the bench does for the
+    step's test, whose restore time it subtracts."""
+    cfg = sim.cfg
+    pieces = 1 if cfg.collision_pieces > 1 else collision.COLLISION_PIECES
+    other = collision.collision_rule(cfg.collision_radius, cfg.collision_substep, cfg.pose_lo, cfg.pose_hi, pieces)
+    hit = wp.zeros(sim.num_envs, dtype=wp.int32, device=sim.device) if pieces > 1 else None
+    cmds = [c for _, c in sim._collision_commands(other, hit)]
     start = wp.clone(sim._poses)
-    segments = int(cfg.move_waypoints) + 1
-    pieces = wp.launch(collide_pieces, dim=(n, segments * COLLIDE_PIECES), inputs=[
-        sim._ones, sim._target, sim._placement, sim.pool.mesh_ids, sim._collision_rule, sim._via,
-        int(cfg.move_waypoints), sim._poses, COLLIDE_PIECES, hit], device=dev, record_cmd=True)
-    apply = wp.launch(apply_moves, dim=n, inputs=[sim._ones, sim._target, int(cfg.reject_colliding), hit, sim._poses,
-                                                  sim._collided], device=dev, record_cmd=True)
 
     def run():
         wp.copy(sim._poses, start)
-        pieces.launch()
-        apply.launch()
+        for c in cmds:
+            c.launch()
     run.start = start
-    return run
+    return ("collide: one thread a move" if pieces == 1 else f"collide: {pieces} threads a segment"), run
 
 
 def same_collisions(sim, run) -> float:
-    """The share of the moves on which ``split_collision``'s ``run`` decides as the step's ``collide``, both from
-    the poses it restores (the sphere traces sample other points: a move passing 0.97-1 r from the mesh may differ).
-    The poses are left at the step's outcome."""
+    """The share of the moves on which ``other_collision``'s ``run`` decides as the step's test, both from the poses
+    it restores (the sphere traces sample other points: a move passing 0.97-1 r from the mesh may differ). The poses
+    are left at the step's outcome."""
     run()
-    split = sim._collided.numpy().copy()
+    other = sim._collided.numpy().copy()
     wp.copy(sim._poses, run.start)
-    dict(sim._step_cmds)["collide"].launch()
-    return float((sim._collided.numpy() == split).mean())
+    for name, cmd in sim._step_cmds:
+        if name in COLLISION_LAUNCHES:
+            cmd.launch()
+    return float((sim._collided.numpy() == other).mean())
+
+
+def images_copy(images: camera.Images) -> camera.Images:
+    """A new ``camera.Images`` with the same fields (a struct's fields are packed when a launch is recorded)."""
+    out = camera.Images()
+    for name in camera.Images.vars:
+        setattr(out, name, getattr(images, name))
+    return out
+
+
+def cast_launch(sim, images: camera.Images, tiles: bool):
+    """The step's grey cast into ``images``, its threads in 4 x 8 pixel tiles or row-major (``tiles``)."""
+    n, res, pool = sim.num_envs, sim.cfg.res, sim.pool
+    images.pixel_tiles = int(tiles)
+    return wp.launch(camera.cast_gray, (n, camera.cast_threads(res, res, tiles)), [
+        sim._ones, sim._cams, sim._scene_ids, pool.mesh_ids, pool.face_albedo, pool.face_normal, pool.face_offset,
+        sim._colors, float(sim.cfg.far), float(sim.cfg.ambient), images], device=sim.device, record_cmd=True).launch
 
 
 def part_launches(sim) -> dict:
@@ -161,18 +136,15 @@ def part_launches(sim) -> dict:
         "integrate_walks: 4 x 8 tiles": launch(walks_tiled, (n, camera.cast_threads(rr, rr, True)),
                                                grid_args + [sim._log_odds_2d]),
     }
-    parts[f"collide: {COLLIDE_PIECES} threads a segment"] = split_collision(sim)
+    name, parts[name] = other_collision(sim)
     if sim.cfg.color != "gray":
         return parts
-    # the grey cast writing a full-size grey image instead of shifting the frame ring
-    im, no_ring = sim._images, camera.Images()
-    no_ring.depth, no_ring.rgb, no_ring.frames, no_ring.hits = im.depth, im.rgb, im.frames, im.hits
+    # the grey cast in the other thread order, and writing a full-size grey image instead of shifting the frame ring
+    tiles, no_ring = sim.cfg.cast_tiles, images_copy(sim._images)
     no_ring.gray = sim._gray if sim._gray is not None else wp.zeros((n, res, res), dtype=wp.float32, device=dev)
-    no_ring.image_in_frames, no_ring.write_hits, no_ring.pixel_tiles = 0, im.write_hits, im.pixel_tiles
-    threads = camera.cast_threads(res, res, sim.cfg.cast_tiles)
-    parts["cast: no frame ring"] = launch(camera.cast_gray, (n, threads), [
-        sim._ones, sim._cams, sim._scene_ids, sim.pool.mesh_ids, sim.pool.face_albedo, sim.pool.face_normal,
-        sim.pool.face_offset, sim._colors, float(sim.cfg.far), float(sim.cfg.ambient), no_ring])
+    no_ring.image_in_frames = 0
+    parts["cast: row order" if tiles else "cast: 4 x 8 tiles"] = cast_launch(sim, images_copy(sim._images), not tiles)
+    parts["cast: no frame ring"] = cast_launch(sim, no_ring, tiles)
     return parts
 
 

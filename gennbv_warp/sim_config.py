@@ -60,6 +60,11 @@ class SimCfg:
     # is swept along the polyline, each point must lie in the pose box; 0: straight moves. Without ``via`` a step
     # fills them along the straight segment (the same collisions as K = 0).
     move_waypoints: int = 0
+    # Threads a segment of a move in the step's collision test: each sweeps the sphere along its own piece of the
+    # segment (``collision.collide_pieces``, then ``apply_moves``): 4096 moves 0.26 -> 0.09 ms on an H100
+    # (docs/performance.md, row 19-gpu). 1: one thread a move (``collision.collide``). The same guarantee, other
+    # sample points: only a move passing 0.968-1 r from the mesh may be decided otherwise.
+    collision_pieces: int = 8
     initial_pose: tuple = (0.0, 0.0, 9.5, -math.pi / 2, 0.0)  # top-down above the centre
     light_pos: tuple = (20.0, 10.0, 30.0)
     ambient: float = 0.15
@@ -71,8 +76,9 @@ class SimCfg:
     bvh_constructor: str | None = None
     bvh_leaf_size: int | None = None  # triangles per BVH leaf (None: Warp's default for the constructor)
     # The casts' threads in 4 x 8 pixel tiles, so that a warp's 32 rays span 8 columns of 4 rows rather than 32
-    # columns of one row (``camera.cast_pixel``): only the speed changes, not the images (docs/performance.md, row 18).
-    cast_tiles: bool = False
+    # columns of one row (``camera.cast_pixel``; False: row-major): only the speed changes, not the images. On an H100
+    # the step 4.20 -> 3.82 ms at 4096 envs x 64^2, 5.03 -> 4.29 at 256 x 400^2 (docs/performance.md, row 18-gpu).
+    cast_tiles: bool = True
     # Optional per-env buffers, allocated at construction and kept current by every reset / step (off: no memory,
     # no step work, and the view raises): ``Simulator.hits`` (the world points of the pixels, 12 B a pixel) and
     # ``Simulator.occupancy_prob`` (sigmoid of the log-odds, 4 B a cell; ``bind_occupancy_prob`` writes it into a
@@ -85,6 +91,9 @@ class SimCfg:
             raise ValueError("res, obs_res, grid_res and num_frames must be >= 1")
         if not 0.0 < self.fov_deg < 180.0:
             raise ValueError(f"fov_deg must be in (0, 180), got {self.fov_deg}")
+        if type(self.collision_pieces) is not int or self.collision_pieces < 1:
+            raise ValueError(f"collision_pieces must be an int >= 1 (threads a segment of a move), got "
+                             f"{self.collision_pieces!r}")
         if self.move_waypoints < 0:
             raise ValueError(f"move_waypoints must be >= 0, got {self.move_waypoints}")
         if self.integrate_res is not None and self.integrate_res < 1:

@@ -1,8 +1,8 @@
 """Simulator: N environments sensing and mapping at once (ray cast, log-odds grid, coverage, collision).
 
 Every buffer is allocated in ``__init__`` and a step is a fixed list of recorded Warp launches over all envs (on CUDA
-optionally replayed as one graph): collide -> place_cameras -> cast -> [downsample] -> integrate_hits ->
-integrate_walks -> update_cells -> update_envs.
+optionally replayed as one graph): collide_pieces -> apply_moves (or collide) -> place_cameras -> cast ->
+[downsample] -> integrate_hits -> integrate_walks -> update_cells -> update_envs.
 Frames, units and the views are specified in docs/architecture.md.
 """
 
@@ -24,6 +24,7 @@ from .sim_config import COVERAGE_METRICS, SimCfg  # noqa: F401  (re-exported)
 
 
 _ASPECT = 1.0  # image width / height: the images are res x res
+COLLISION_LAUNCHES = ("collide", "collide_pieces", "apply_moves")  # the step's launches before place_cameras
 
 
 def _vec3(t) -> wp.vec3:
@@ -130,6 +131,8 @@ class Simulator:
         self._scanned_coverage = self._alloc("scanned_coverage", (), f32)
         self._surface_coverage = self._alloc("surface_coverage", (), f32)
         self._collided = self._alloc("collided", (), i32)
+        # collide_pieces' per-env flag, cleared by apply_moves (none for the one-thread collide)
+        self._move_hit = self._alloc("move_hit", (), i32) if cfg.collision_pieces > 1 else None
         kv = cfg.move_waypoints  # the moves' waypoints (none: a 1 x 1 placeholder the collide kernel never reads)
         self._via = self._alloc("via", (kv,), wp.vec3) if kv else wp.zeros((1, 1), dtype=wp.vec3, device=self.device)
         self._mask = self._alloc("mask", (), i32)
@@ -186,7 +189,7 @@ class Simulator:
         cfg, dev = self.cfg, self.device
         self._placement = env_placement(self._scene_ids, self._env_yaw, self._env_trans, self._env_scale)
         self._collision_rule = collision.collision_rule(cfg.collision_radius, cfg.collision_substep, cfg.pose_lo,
-                                                        cfg.pose_hi)
+                                                        cfg.pose_hi, cfg.collision_pieces)
         im = self._images = camera.Images()
         im.depth, im.frames = self._depth, self._frames
         im.gray = self._gray if self._gray is not None else wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
@@ -257,11 +260,23 @@ class Simulator:
             active, self._scene_ids, pool.fine_offset, self._counts])))
         return cmds
 
+    def _collision_commands(self, rule: collision.CollisionRule, hit: wp.array | None) -> list:
+        """(name, Launch) of the move's test under ``rule``: ``collide_pieces`` (a thread a piece, raising ``hit``)
+        then ``apply_moves``, or with ``hit`` None the one-thread-a-move ``collide``."""
+        cfg, n, pool = self.cfg, self.num_envs, self.pool
+        kv, reject = int(cfg.move_waypoints), int(cfg.reject_colliding)
+        if hit is None:
+            return [("collide", self._launch(collision.collide, n, [
+                self._ones, self._target, self._placement, pool.mesh_ids, rule, reject, self._via, kv, self._poses,
+                self._collided]))]
+        return [("collide_pieces", self._launch(collision.collide_pieces, (n, (kv + 1) * rule.pieces), [
+                    self._ones, self._target, self._placement, pool.mesh_ids, rule, self._via, kv, self._poses, hit])),
+                ("apply_moves", self._launch(collision.apply_moves, n, [
+                    self._ones, self._target, reject, hit, self._poses, self._collided]))]
+
     def _build_commands(self) -> None:
         cfg, n, pool = self.cfg, self.num_envs, self.pool
-        self._step_cmds = [("collide", self._launch(collision.collide, n, [
-            self._ones, self._target, self._placement, pool.mesh_ids, self._collision_rule,
-            int(cfg.reject_colliding), self._via, int(cfg.move_waypoints), self._poses, self._collided]))]
+        self._step_cmds = self._collision_commands(self._collision_rule, self._move_hit)
         self._step_cmds += self._render_commands(self._ones)
         m = self._mask
         self._reset_cmds = [

@@ -44,13 +44,15 @@ case $what in
     bench --num_envs 4096 --res 64 --color rgb --json "$out/bench_4096_64_rgb.json" | tail -n 5
     bench --num_envs 256 --res 400 --color rgb --json "$out/bench_256_400_rgb.json" | tail -n 5
     bench --num_envs 4096 --res 64 --move_waypoints 4 --parts --no-per_ray_reference --json "$out/bench_4096_64_via4.json" | tail -n 16
-    # the walks without atomics, the marking without fine voxels, both in 4 x 8 tiles, the collision test over 8
-    # threads a segment, the cast without the frame ring (--parts)
+    # the walks without atomics, the marking without fine voxels, both in 4 x 8 tiles, the one-thread collision test,
+    # the cast row-major and without the frame ring (--parts)
     bench --num_envs 4096 --res 64 --parts --no-per_ray_reference --json "$out/bench_4096_64_parts.json" | tail -n 16
     bench --num_envs 256 --res 400 --parts --no-per_ray_reference --json "$out/bench_256_400_parts.json" | tail -n 16
-    # SimCfg.cast_tiles: the casts (and the bare cast) in 4 x 8 pixel tiles (docs/performance.md, row 18)
-    bench --num_envs 4096 --res 64 --cast_tiles --no-per_ray_reference --json "$out/bench_4096_64_tiles.json" | tail -n 12
-    bench --num_envs 256 --res 400 --cast_tiles --no-per_ray_reference --json "$out/bench_256_400_tiles.json" | tail -n 12
+    # the step before row 20 (docs/performance.md): row-major casts, one thread a move in the collision test
+    bench --num_envs 4096 --res 64 --no-cast_tiles --collision_pieces 1 --no-per_ray_reference \
+      --json "$out/bench_4096_64_old.json" | tail -n 12
+    bench --num_envs 256 --res 400 --no-cast_tiles --collision_pieces 1 --no-per_ray_reference \
+      --json "$out/bench_256_400_old.json" | tail -n 12
     for b in sah lbvh; do  # SimCfg.bvh_constructor against the CUDA default, cubql
       bench --num_envs 4096 --res 64 --bvh $b --no-per_ray_reference --json "$out/bench_4096_64_$b.json" | tail -n 5
     done

@@ -14,8 +14,10 @@ def main(folder: str) -> None:
         name = f"bench {b['num_envs']}x{b['res']}^2 {b.get('color', 'gray')} ir={b.get('integrate_res')}"
         if b.get("bvh_constructor", "default") != "default":
             name += f" {b['bvh_constructor']}"
-        if b.get("cast_tiles"):
-            name += " tiles"
+        if "collision_pieces" not in b:  # before row 20 (docs/performance.md): row-major casts were the default
+            name += " tiles" if b.get("cast_tiles") else ""
+        else:
+            name += ("" if b["cast_tiles"] else " rows") + ("" if b["collision_pieces"] > 1 else " collide1")
         hit, collided = (100 * b.get(k, float("nan")) for k in ("hit_fraction", "collided_fraction"))
         notes = f"cast {b['kernels'].get('cast', float('nan')):.2f} bare cast {b['bare_cast_ms']:.2f} " \
                 f"dda {b.get('bare_dda_ms', float('nan')):.2f} ms; " \

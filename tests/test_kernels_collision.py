@@ -1,5 +1,6 @@
 """Swept-sphere collision: constructed cases (through a wall, grazing, clear, box exit, ground) and random moves
-against a brute-force segment-to-mesh distance from trimesh."""
+against a brute-force segment-to-mesh distance from trimesh, with the step's test a thread a piece of a segment
+(``SimCfg.collision_pieces``, the default 8) and one thread a move (1)."""
 
 import math
 
@@ -7,8 +8,10 @@ import numpy as np
 import pytest
 import torch
 import trimesh
+import warp as wp
 
 from gennbv_warp import bench_parts
+from gennbv_warp.kernels import collision, queries
 from gennbv_warp.scenes import scene_from_trimesh
 from gennbv_warp.simulator import SimCfg, Simulator
 
@@ -22,9 +25,12 @@ def wall_mesh():
     return w
 
 
-def make_sim(n, reject=False, substep=0.5):
+PIECES = [8, 1]  # SimCfg.collision_pieces: collide_pieces + apply_moves, and the one-thread collide
+
+
+def make_sim(n, reject=False, substep=0.5, pieces=8):
     cfg = SimCfg(res=8, obs_res=8, collision_radius=R, collision_substep=substep, reject_colliding=reject,
-                 pose_lo=(-10.0, -10.0, 0.0), pose_hi=(10.0, 10.0, 10.0))
+                 pose_lo=(-10.0, -10.0, 0.0), pose_hi=(10.0, 10.0, 10.0), collision_pieces=pieces)
     return Simulator([scene_from_trimesh(wall_mesh(), "wall", num_samples=2000)], n, cfg)
 
 
@@ -42,7 +48,8 @@ def move(sim, start, end, **reset):
     return sim.collided.numpy().copy(), sim.poses.numpy()[:, :3].copy()
 
 
-def test_constructed_cases():
+@pytest.mark.parametrize("pieces", PIECES)
+def test_constructed_cases(pieces):
     # (start, end, collides): the wall's end face is the plane y = 3, its side faces x = +-0.05
     cases = [
         ((-3.0, 0.0, 3.0), (3.0, 0.0, 3.0), 1),  # straight through the wall, both ends clear
@@ -61,11 +68,11 @@ def test_constructed_cases():
     start = np.array([c[0] for c in cases])
     end = np.array([c[1] for c in cases])
     want = np.array([c[2] for c in cases])
-    sim = make_sim(len(cases))
+    sim = make_sim(len(cases), pieces=pieces)
     got, poses = move(sim, start, end)
     np.testing.assert_array_equal(got, want)
     np.testing.assert_allclose(poses, end, atol=1e-6)  # not rejected: every env moved
-    sim = make_sim(len(cases), reject=True)
+    sim = make_sim(len(cases), reject=True, pieces=pieces)
     got, poses = move(sim, start, end)
     np.testing.assert_array_equal(got, want)
     np.testing.assert_allclose(poses, np.where(want[:, None] == 1, start, end), atol=1e-6)
@@ -75,7 +82,24 @@ def test_constructed_cases():
     assert torch.equal(sim.depth, fresh.depth)
 
 
-def test_scaled_and_rotated_envs():
+def test_the_flag_of_a_collision_is_cleared_for_the_next_step():
+    """collide_pieces raises a per-env flag that apply_moves reads and clears, also in a replayed graph: a clear move
+    after a collision does not collide; the flag buffer is allocated once, for the pieces only."""
+    sim = make_sim(2)
+    assert sim._move_hit is not None and make_sim(1, pieces=1)._move_hit is None
+    sim.capture_graph()
+    look = np.tile([-0.3, 0.0], (2, 1))
+    sim.reset(poses=np.c_[[[-3.0, 0.0, 3.0], [-3.0, 5.0, 3.0]], look])
+    for end, want in (([[3.0, 0.0, 3.0], [-6.0, 8.0, 9.0]], [1, 0]), ([[3.0, -5.0, 3.0], [-3.0, 5.0, 3.0]], [0, 0])):
+        sim.step(torch.as_tensor(np.c_[end, look], dtype=torch.float32))
+        assert sim.collided.tolist() == want
+    assert not sim._move_hit.numpy().any()
+    # a rule built without pieces (the pose samplers' CollisionQuery) sweeps as the default step
+    assert collision.collision_rule(R, 0.5, (0, 0, 0), (1, 1, 1)).pieces == SimCfg().collision_pieces
+
+
+@pytest.mark.parametrize("pieces", PIECES)
+def test_scaled_and_rotated_envs(pieces):
     """The same grazing cases with the wall placed by yaw / translation / scale: distances are world metres."""
     yaw, t, s = 0.7, (1.5, -2.0, 0.0), 1.7
     offsets = [0.8, 0.95, 1.05, 1.3]
@@ -86,14 +110,24 @@ def test_scaled_and_rotated_envs():
         y = 3.0 + off * R / s
         start.append(to_world((-2.0, y, 2.0), yaw, t, s))
         end.append(to_world((2.0, y, 2.0), yaw, t, s))
-    sim = make_sim(len(offsets))
+    sim = make_sim(len(offsets), pieces=pieces)
     got, _ = move(sim, np.array(start), np.array(end), yaw=yaw, translation=t, scale=s)
     np.testing.assert_array_equal(got, want)
 
 
+def query_collides(sim, start, end) -> np.ndarray:
+    """``queries.move_collides`` (the pose samplers' test) under the step's rule, env n's move start[n] -> end[n]."""
+    n, dev = sim.num_envs, sim.device
+    out = wp.zeros(n, dtype=wp.int32, device=dev)
+    wp.launch(queries.move_collides, n, [sim.pool.mesh_ids, sim._placement, wp.array(np.arange(n, dtype=np.int32)),
+                                         wp.array(start, dtype=wp.vec3), wp.array(end, dtype=wp.vec3),
+                                         sim._collision_rule, out], device=dev)
+    return out.numpy()
+
+
 # every BVH constructor answers the same point and ray queries (SimCfg.bvh_constructor changes only their speed)
-@pytest.mark.parametrize("bvh", [None, "median", "cubql"])
-def test_random_moves_against_brute_force_distance(bvh):
+@pytest.mark.parametrize("bvh, pieces", [(None, 8), (None, 1), ("median", 8), ("cubql", 8)])
+def test_random_moves_against_brute_force_distance(bvh, pieces):
     rng = np.random.default_rng(4)
     mesh = trimesh.util.concatenate([wall_mesh(), trimesh.creation.icosphere(subdivisions=2, radius=1.5)
                                      .apply_translation((3.0, 1.0, 3.0))])
@@ -109,7 +143,7 @@ def test_random_moves_against_brute_force_distance(bvh):
     dmin = dist.reshape(n, -1).min(1)
     step = np.linalg.norm(end - start, axis=1) / 399  # sampling error bound of dmin
     start_clear = dist.reshape(n, -1)[:, 0] > R
-    cfg = SimCfg(res=8, obs_res=8, collision_radius=R, bvh_constructor=bvh)
+    cfg = SimCfg(res=8, obs_res=8, collision_radius=R, bvh_constructor=bvh, collision_pieces=pieces)
     sim = Simulator([scene_from_trimesh(mesh, "wall+ball", num_samples=2000)], n, cfg)
     got, _ = move(sim, start, end)
     sure_hit = (dmin < 0.95 * R) & start_clear
@@ -117,16 +151,20 @@ def test_random_moves_against_brute_force_distance(bvh):
     assert sure_hit.sum() > 10 and sure_clear.sum() > 10
     np.testing.assert_array_equal(got[sure_hit], 1)
     np.testing.assert_array_equal(got[sure_clear], 0)
-    # bench --parts' split collision (8 threads a segment) from the same starts to the step's targets
+    # the pose samplers' query decides every move as the step does (the same pieces)
+    np.testing.assert_array_equal(query_collides(sim, start, end), got)
+    # bench --parts' other test (one thread a move beside the pieces, or 8 pieces beside one thread) from the same
+    # starts to the step's targets: the same on the sure cases
     sim.reset(poses=np.c_[start, np.tile([-0.3, 0.0], (n, 1))])
-    bench_parts.split_collision(sim)()
-    split = sim.collided.numpy()
-    np.testing.assert_array_equal(split[sure_hit], 1)
-    np.testing.assert_array_equal(split[sure_clear], 0)
+    bench_parts.other_collision(sim)[1]()
+    other = sim.collided.numpy()
+    np.testing.assert_array_equal(other[sure_hit], 1)
+    np.testing.assert_array_equal(other[sure_clear], 0)
     np.testing.assert_allclose(sim.poses.numpy()[:, :3], end, atol=1e-5)  # reject_colliding off: every move made
 
 
-def test_moves_through_waypoints_are_swept_segment_by_segment():
+@pytest.mark.parametrize("pieces", PIECES)
+def test_moves_through_waypoints_are_swept_segment_by_segment(pieces):
     """SimCfg.move_waypoints: a move through K points collides exactly when one of its K + 1 segments does, each
     segment checked by the straight-move kernel; around the wall's end no segment touches it where the straight move
     goes through; without via a step fills the points along the segment (the straight move's outcome)."""
@@ -138,19 +176,19 @@ def test_moves_through_waypoints_are_swept_segment_by_segment():
     start[:2], end[:2] = (-3.0, 0.0, 3.0), (3.0, 0.0, 3.0)  # straight through the wall
     via[0] = [[-1.0, 4.0, 3.0], [1.0, 4.0, 3.0]]  # around the wall's end (y = 3) at 1 m
     via[1] = [[-1.0, 0.0, 3.0], [0.0, 0.0, 3.0]]  # the second point inside the wall
-    cfg = SimCfg(res=8, obs_res=8, collision_radius=R, move_waypoints=k)
+    cfg = SimCfg(res=8, obs_res=8, collision_radius=R, move_waypoints=k, collision_pieces=pieces)
     sim = Simulator([scene_from_trimesh(wall_mesh(), "wall", num_samples=2000)], n, cfg)
     look = np.tile([-0.3, 0.0], (n, 1))
     sim.reset(poses=np.c_[start, look])
     sim.step(torch.as_tensor(np.c_[end, look], dtype=torch.float32), via=torch.as_tensor(via, dtype=torch.float32))
     got = sim.collided.numpy().copy()
     points = np.concatenate([start[:, None], via, end[:, None]], axis=1)
-    straight = make_sim(n)
+    straight = make_sim(n, pieces=pieces)
     segments = np.stack([move(straight, points[:, i], points[:, i + 1])[0] for i in range(k + 1)], 1)
     np.testing.assert_array_equal(got, segments.max(1))
     assert got[0] == 0 and got[1] == 1 and 0 < got.mean() < 1
-    sim.reset(poses=np.c_[start, look])  # bench --parts' split collision: the segments' pieces, the same outcomes
-    assert bench_parts.same_collisions(sim, bench_parts.split_collision(sim)) == 1.0
+    sim.reset(poses=np.c_[start, look])  # bench --parts' other test: the same outcomes here
+    assert bench_parts.same_collisions(sim, bench_parts.other_collision(sim)[1]) == 1.0
     np.testing.assert_array_equal(move(make_sim(1), start[:1], end[:1])[0], [1])  # the straight move hits the wall
     # no via: the points along the segment, the straight move's outcome
     sim.reset(poses=np.c_[start, look])

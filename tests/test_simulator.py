@@ -207,6 +207,9 @@ def test_errors(pool):
         SimCfg(integrate_max_block=0).validate()
     with pytest.raises(ValueError, match="bvh_constructor"):
         SimCfg(bvh_constructor="octree").validate()
+    for pieces in (0, 2.0):
+        with pytest.raises(ValueError, match="collision_pieces must be an int >= 1"):
+            SimCfg(collision_pieces=pieces).validate()
     with pytest.raises(ValueError, match="shared ScenePool"):
         Simulator(pool, 2, SimCfg(res=8, obs_res=8, bvh_constructor="median"))
     sim = Simulator(pool, 2, SimCfg(res=8, obs_res=8))
@@ -303,7 +306,8 @@ def test_integration_kernels_and_their_bench_parts(pool):
     no free space, ``integrate_walks`` alone the free space; together the step's own grid. ``bench --parts`` times
     the walks without atomics (they add nothing), the walks and the marking in the casts' 4 x 8 tile order (the same
     grid and marks; ``same_walks`` reports the walks' on the bench's device), the marking without fine voxels (the
-    same scanned cells) and the cast without the frame ring (the same depth, the frames untouched)."""
+    same scanned cells), the cast without the frame ring (the same depth, the frames untouched) and row-major (the
+    same images)."""
     from gennbv_warp import bench_parts
     from gennbv_warp.bench_parts import part_launches
 
@@ -344,6 +348,10 @@ def test_integration_kernels_and_their_bench_parts(pool):
     np.testing.assert_array_equal(sim.depth.numpy(), depth.numpy())
     np.testing.assert_array_equal(sim.frames.numpy(), frames.numpy())  # the grey image went elsewhere
     assert frames[:, 0].max() > 0.2
+    sim.depth.zero_()
+    parts["cast: row order"]()  # the step's cast in tiles (the default), this one row-major: the same images
+    np.testing.assert_array_equal(sim.depth.numpy(), depth.numpy())
+    np.testing.assert_array_equal(sim.frames.numpy()[:, 0], frames.numpy()[:, 0])
 
 
 def test_face_normal_table_matches_trimesh(pool):
