@@ -11,8 +11,8 @@ Writes ``<log_root>/<experiment>/<date>_<run>/``: ``model_<it>.pt`` checkpoints 
 done), ``config.yaml`` (the resolved task and training config), ``model.txt`` (the actor and critic) and TensorBoard
 events; prints one line per iteration (with an ETA), and at the end the model's path and the play.py command for it.
 Bad arguments and the project's errors end it with one line and exit code 2. ``--set`` overrides any config value by
-dotted key: task sections (``env. sim. actions. observations. rewards. domain_rand. curriculum.
-scenes.``) or the runner (``num_steps_per_env``, ``save_interval``, ``algorithm.<PPO arg>``, ``policy.<model arg>``).
+dotted key: task sections (``env. sim. actions. observations. rewards. domain_rand. curriculum. scenes. teacher.``) or
+the runner (``num_steps_per_env``, ``save_interval``, ``algorithm.<PPO arg>``, ``policy.<model arg>``).
 
 Multi-GPU: ``torchrun --nproc_per_node=K train.py ...`` runs rsl-rl's multi-GPU path, every rank with its own envs
 on ``cuda:<LOCAL_RANK>`` (NCCL); with ``--device cpu`` the ranks are CPU processes over gloo.

@@ -90,6 +90,12 @@ def check_settings(task_cfg, runner_cfg) -> None:
         if not low_ok:
             shown = key.removeprefix("runner.")
             raise UsageError(f"{shown}={value}: must be {'>= 1' if key in _AT_LEAST_ONE else '> 0'}")
+    if runner_cfg.algorithm.teacher_coef < 0:
+        raise UsageError(f"algorithm.teacher_coef={runner_cfg.algorithm.teacher_coef}: must be >= 0")
+    if (runner_cfg.algorithm.teacher_coef > 0) != (task_cfg.teacher.envs > 0):
+        raise UsageError(f"algorithm.teacher_coef={runner_cfg.algorithm.teacher_coef} and "
+                         f"teacher.envs={task_cfg.teacher.envs}: the teacher's labels and their loss go together "
+                         "(set both > 0, or neither)")
 
 
 def _get(task_cfg, runner_cfg, key: str):

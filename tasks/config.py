@@ -1,9 +1,9 @@
 """Task and training configuration: legged_gym-style nested dataclasses, with dict / dotted-key overrides.
 
 ``NBVTaskCfg`` has the sections ``env``, ``sim`` (the ``SimCfg`` of the simulator), ``actions``, ``observations``,
-``rewards`` (with ``scales``), ``domain_rand``, ``curriculum`` and ``scenes``. ``RunnerCfg`` holds rsl-rl's runner,
-PPO and model settings and turns them into the dict ``OnPolicyRunner`` takes. Every length is in metres, every
-angle in radians.
+``rewards`` (with ``scales``), ``domain_rand``, ``curriculum``, ``scenes`` and ``teacher``. ``RunnerCfg`` holds
+rsl-rl's runner, PPO and model settings and turns them into the dict ``OnPolicyRunner`` takes. Every length is in
+metres, every angle in radians.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from gennbv_warp.sim_config import SimCfg
 # the rsl-rl model class of the actor and critic (``gennbv_warp.policies.model.MODEL_CLASS``; spelled out here so
 # that this config module imports neither torch nor rsl-rl)
 MODEL_CLASS = "gennbv_warp.policies.model:MultiSourceModel"
+TEACHER_PPO_CLASS = "gennbv_warp.tasks.teacher:TeacherPPO"  # PPO with the teacher's imitation term
 
 
 @dataclass
@@ -138,6 +139,16 @@ class ScenesCfg:
 
 
 @dataclass
+class TeacherCfg:
+    """The ground-truth teacher's labels (``tasks/teacher.py``; training only, read by ``algorithm.teacher_coef``)."""
+
+    envs: int = 0  # envs labelled each step (the first ones); 0: no teacher
+    candidates: int = 16  # the executed action and candidates - 1 perturbations of it
+    sigma: float = 0.3  # the perturbations' std, action units
+    res: int = 32  # image pixels of the scoring simulator
+
+
+@dataclass
 class NBVTaskCfg:
     env: EnvCfg = field(default_factory=EnvCfg)
     sim: SimCfg = field(default_factory=SimCfg)
@@ -147,6 +158,7 @@ class NBVTaskCfg:
     domain_rand: DomainRandCfg = field(default_factory=DomainRandCfg)
     curriculum: CurriculumCfg = field(default_factory=CurriculumCfg)
     scenes: ScenesCfg = field(default_factory=ScenesCfg)
+    teacher: TeacherCfg = field(default_factory=TeacherCfg)
 
 
 # the top-level keys of NBVTaskCfg: a dotted override whose first key is one of these targets the task cfg
@@ -181,6 +193,9 @@ class AlgorithmCfg:
     # critic then reuses the actor's embeddings of the same batch, which halves the encoder compute.
     share_cnn_encoders: bool = True
     use_mixed_precision: bool = True  # bf16 autocast of the update's forward pass and loss (rsl-rl's option)
+    # > 0: PPO plus this x the squared error of the actor's mean against the task's teacher labels (tasks/teacher.py,
+    # TeacherPPO; needs teacher.envs > 0)
+    teacher_coef: float = 0.0
 
 
 @dataclass
@@ -250,10 +265,18 @@ class RunnerCfg:
             "check_for_nan": self.check_for_nan,
             "obs_groups": {"actor": list(obs_groups), "critic": list(obs_groups)},
             "torch_compile_mode": self.torch_compile_mode,
-            "algorithm": cfg_to_dict(self.algorithm),
+            "algorithm": self._algorithm_dict(),
             "actor": actor,
             "critic": dict(model),
         }
+
+    def _algorithm_dict(self) -> dict:
+        """PPO's arguments; with ``teacher_coef`` > 0 the class is ``TeacherPPO``, which takes it."""
+        alg = cfg_to_dict(self.algorithm)
+        coef = alg.pop("teacher_coef")
+        if coef > 0.0:
+            alg.update(class_name=TEACHER_PPO_CLASS, teacher_coef=coef)
+        return alg
 
 
 # ---------------------------------------------------------------------------------------------------------------------

@@ -39,6 +39,7 @@ from .config import NBVTaskCfg
 from .curriculum import SceneCurriculum, scene_complexity
 from .mixture import MixtureSampler, as_mixture
 from .orbit_actions import check_orbit_cfg, orbit_actions, orbit_poses, orbit_waypoints
+from .teacher import TEACHER_GROUP, OneStepTeacher
 
 
 
@@ -89,6 +90,9 @@ class NBVTask(BaseTask):
                                               self.device, self.generator, self.mixture.source, self.mixture.weights)
         self._init_action_space()
         self._init_buffers()
+        self.teacher = None
+        if int(cfg.teacher.envs) > 0 and not self.eval_mode:
+            self.teacher = OneStepTeacher(self, cfg.teacher)
         self.reset()
 
     # --- actions -----------------------------------------------------------------------------------------------------
@@ -135,14 +139,17 @@ class NBVTask(BaseTask):
         self.aim_points[env_ids] = xyz + sim.env_translation[env_ids]
         self.scene_sizes[env_ids] = c[:, 3:]
 
-    def actions_to_poses(self, actions: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
+    def actions_to_poses(self, actions: torch.Tensor, out: torch.Tensor | None = None,
+                         env_ids: torch.Tensor | None = None) -> torch.Tensor:
         """Actions [N, 5] in [-1, 1] (clamped) -> poses [N, 5] (x, y, z metres; pitch, yaw radians) in the box.
+        ``env_ids`` [M]: actions [M, 5] of those envs (repeats allowed; the orbit frame's moves start at their poses).
 
         With ``cfg.actions.discrete`` the actions are first snapped to the nearest bin per dimension."""
         a = actions.clamp(-1.0, 1.0)
         if self.orbit:
-            poses = orbit_poses(a, self.sim.poses, self.aim_points, self.scene_sizes, self.action_lo, self.action_hi,
-                                self.cfg.actions)
+            ids = slice(None) if env_ids is None else env_ids
+            poses = orbit_poses(a, self.sim.poses[ids], self.aim_points[ids], self.scene_sizes[ids], self.action_lo,
+                                self.action_hi, self.cfg.actions)
         else:
             if self.cfg.actions.discrete:
                 a = self.snap_actions(a)
@@ -236,12 +243,17 @@ class NBVTask(BaseTask):
                 groups["poses"] = torch.zeros_like(self.pose_history)
             self._obs_bufs.append(TensorDict(groups, batch_size=[n], device=dev))
         self._obs_index = 0
-        self.obs_groups = list(self._obs_bufs[0].keys())
+        self.obs_groups = list(self._obs_bufs[0].keys())  # the models' inputs
+        if int(self.cfg.teacher.envs) > 0 and not self.eval_mode:  # labels stored beside their states, no input
+            for obs in self._obs_bufs:
+                obs[TEACHER_GROUP] = torch.zeros(n, 6, dtype=torch.float32, device=dev)
 
     # --- step --------------------------------------------------------------------------------------------------------
     def pre_physics_step(self, actions: torch.Tensor) -> None:
         self.sanitize_actions(actions)
         self.actions_to_poses(self.actions, out=self.target_poses)
+        if self.teacher is not None:  # into the observations of the state these actions were taken in
+            self.teacher.label(self.actions, self.get_observations()[TEACHER_GROUP])
 
     def physics_step(self) -> None:
         self.sim.step(self.target_poses, via=self.move_waypoints(self.sim.poses, self.target_poses))

@@ -95,6 +95,7 @@ class NBVLogger(Logger):
         seconds, done = self._spent[0] + collect_time + learn_time, self._spent[1] + 1
         self._spent = (seconds, done)
         eta = tqdm.format_interval(seconds / done * max(total_it - it - 1, 0))
+        teacher = f" | teacher {loss_dict['teacher']:.4f}" if "teacher" in loss_dict else ""  # TeacherPPO's loss
         if self.verbose:
             super().log(it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
                         rnd_weight, print_minimal, width, pad)
@@ -105,6 +106,7 @@ class NBVLogger(Logger):
         print(
             f"[it {it + 1}/{total_it}] {fps:,.0f} env-steps/s | coverage {means['Episode/coverage']:.3f} | "
             f"AUC {means['Episode/auc']:.3f} | reward {reward:.2f} | collisions/ep {means['Episode/collisions']:.2f}"
+            f"{teacher}"
             f" | lr {learning_rate:.1e} | {collect_time + learn_time:.2f} s (collect {collect_time:.2f}, learn "
             f"{learn_time:.2f}) | ETA {eta}",
             flush=True,
@@ -179,8 +181,8 @@ class NBVOnPolicyRunner(OnPolicyRunner):
             "task": self.task_name,
             "task_cfg": cfg_to_dict(self.env.cfg),
             "train_cfg": {**plain(copy.deepcopy(self.cfg)), "save_interval": self.save_every},
-            "obs_shapes": {k: list(v.shape[1:]) for k, v in obs.items()},
-            "obs_dtypes": {k: str(v.dtype).replace("torch.", "") for k, v in obs.items()},
+            "obs_shapes": {k: list(obs[k].shape[1:]) for k in self.env.obs_groups},
+            "obs_dtypes": {k: str(obs[k].dtype).replace("torch.", "") for k in self.env.obs_groups},
             "num_actions": int(self.env.num_actions),
             "version": gennbv_warp.__version__,
         }

@@ -41,17 +41,11 @@ class GreedyPolicy(_Seeded):
         self._scorer_for = None  # (main simulator, K) the scorer was built for
 
     def reset(self, env) -> None:
-        from gennbv_warp.simulator import Simulator
-
         sim = env.sim
         n, k = sim.num_envs, self.candidates
         dev = sim.poses.device
         if self._scorer_for is None or self._scorer_for[0] is not sim or self._scorer_for[1] != k:  # once per sim
-            res = sim.cfg.res if self.res is None else min(int(self.res), sim.cfg.res)
-            ir = sim.cfg.integrate_res if sim.cfg.integrate_res is None else min(sim.cfg.integrate_res, res)
-            cfg = dataclasses.replace(sim.cfg, res=res, integrate_res=ir, store_hits=False,
-                                      store_occupancy_prob=False)  # the scorer reads coverage only
-            self.scorer = Simulator(sim.pool, n * k, cfg=cfg, device=sim.device)
+            self.scorer = scorer_simulator(sim, n * k, self.res)
             self._scorer_for = (sim, k)
         self.query = CollisionQuery.from_sim(sim)
         self.lo, self.hi = pose_box(env)
@@ -64,10 +58,7 @@ class GreedyPolicy(_Seeded):
         sim, n, k = env.sim, env.sim.num_envs, self.candidates
         current = sim.poses[self._src]
         cand = self.sample_candidates(env, current)
-        self.scorer.load_state(sim, self._src)
-        self.scorer.step(cand, via=env.move_waypoints(current, cand, self._src))  # as the task flies its moves
-        gain = (self.scorer.coverage - sim.coverage[self._src]).view(n, k)
-        gain = torch.where(self.scorer.collided.view(n, k).bool(), torch.full_like(gain, -1.0), gain)
+        gain = one_step_gain(self.scorer, env, self._src, current, cand).view(n, k)
         best = gain.argmax(1)
         return cand.view(n, k, 5)[self._rows, best]
 
@@ -92,3 +83,25 @@ class OrbitGreedyPolicy(GreedyPolicy):
             return orbit_poses(actions, current, aim, size, env.action_lo, env.action_hi, cfg)
 
         return resample_colliding(self.query, current, src, draw, self.retries)
+
+
+def scorer_simulator(sim, num_envs: int, res: int | None):
+    """A second simulator of ``num_envs`` envs over ``sim``'s scenes, for one-step lookahead: ``sim``'s config with
+    images of ``res`` pixels (None: ``sim``'s; never more) and no stored hits or occupancy probability (it reads
+    coverage only)."""
+    from gennbv_warp.simulator import Simulator
+
+    res = sim.cfg.res if res is None else min(int(res), sim.cfg.res)
+    ir = sim.cfg.integrate_res if sim.cfg.integrate_res is None else min(sim.cfg.integrate_res, res)
+    cfg = dataclasses.replace(sim.cfg, res=res, integrate_res=ir, store_hits=False, store_occupancy_prob=False)
+    return Simulator(sim.pool, num_envs, cfg=cfg, device=sim.device)
+
+
+def one_step_gain(scorer, env, src: torch.Tensor, current: torch.Tensor, cand: torch.Tensor) -> torch.Tensor:
+    """[M] the coverage (CR) gain of moving env ``src[i]`` of ``env`` from ``current[i]`` to ``cand[i]`` (poses [M, 5]),
+    flown as the task flies its moves, -1 where the move collides. ``scorer`` has M envs (``scorer_simulator``); its
+    state is overwritten."""
+    scorer.load_state(env.sim, src)
+    scorer.step(cand, via=env.move_waypoints(current, cand, src))
+    gain = scorer.coverage - env.sim.coverage[src]
+    return torch.where(scorer.collided.bool(), torch.full_like(gain, -1.0), gain)

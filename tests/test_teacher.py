@@ -1,0 +1,129 @@
+"""The ground-truth teacher (tasks/teacher.py): its labels against a brute-force search over its candidates, one
+simulator step each; the labels reaching rsl-rl's rollout storage beside their own states; the imitation loss against
+a hand-computed masked mean; and the checks around it."""
+
+import inspect
+
+import pytest
+import torch
+import trimesh
+from tensordict import TensorDict
+
+from gennbv_warp.cli import UsageError, check_settings
+from gennbv_warp.scenes import scene_from_trimesh
+from gennbv_warp.simulator import Simulator
+from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task
+from gennbv_warp.tasks.runner import NBVOnPolicyRunner
+from gennbv_warp.tasks.teacher import TEACHER_GROUP, TeacherImitation
+
+SMALL = {"sim": {"res": 16, "obs_res": 16, "grid_res": 8}, "env": {"max_episode_length": 6}}
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    out = []
+    for i, (sx, sy, sz) in enumerate([(6.0, 5.0, 4.0), (4.0, 7.0, 5.0)]):
+        m = trimesh.creation.box(extents=(sx, sy, sz))
+        m.apply_translation((0.0, 0.0, sz / 2))
+        out.append(scene_from_trimesh(m, f"box{i}", num_samples=4000))
+    return out
+
+
+def teacher_task(scenes, envs=3, candidates=6, sigma=0.5):
+    teacher = {"envs": envs, "candidates": candidates, "sigma": sigma, "res": 16}
+    return make_task("nbv_houses", num_envs=4, scenes=scenes, **SMALL, teacher=teacher)
+
+
+def brute_force_gains(env, candidates):
+    """[m, k] coverage gain of each candidate action from each env's state: one 1-env simulator step each."""
+    one = Simulator(env.sim.pool, 1, cfg=env.teacher.scorer.cfg, device="cpu")  # its image size
+    m, k, _ = candidates.shape
+    gains = torch.zeros(m, k)
+    for i in range(m):
+        for j in range(k):
+            ids = torch.tensor([i])
+            pose = env.actions_to_poses(candidates[i, j][None], env_ids=ids)
+            one.load_state(env.sim, ids)
+            one.step(pose, via=env.move_waypoints(env.sim.poses[ids], pose, ids))
+            gains[i, j] = -1.0 if bool(one.collided[0]) else float(one.coverage[0] - env.sim.coverage[i])
+    return gains
+
+
+def test_labels_are_the_best_candidate_by_a_brute_force_search(scenes):
+    env = teacher_task(scenes)
+    obs = env.get_observations()
+    torch.manual_seed(0)
+    for _ in range(3):
+        actions = torch.rand(env.num_envs, 5) * 2.4 - 1.2  # some out of range: the label starts from the sanitized
+        state = obs.clone()  # the pre-step observation, to find the labels in
+        before = (env.sim.poses.clone(), env.sim.coverage.clone())
+        label = obs[TEACHER_GROUP]
+        env.teacher.label(env.sanitize_actions(actions.clone()), label)
+        cand = env.teacher.candidates.clone()
+        torch.testing.assert_close(cand[:, 0], actions[:3].clamp(-1, 1))
+        gains = brute_force_gains(env, cand)
+        best = gains.argmax(1)
+        torch.testing.assert_close(label[:3, :5], cand[torch.arange(3), best])
+        assert label[:3, 5].tolist() == [1.0] * 3 and label[3].tolist() == [0.0] * 6
+        assert torch.equal(env.sim.poses, before[0]) and torch.equal(env.sim.coverage, before[1])  # state untouched
+        assert torch.equal(state["grid"], obs["grid"])
+        obs, *_ = env.step(actions)
+
+
+def test_labels_reach_the_rollout_storage_beside_their_states(scenes, tmp_path):
+    """A teacher with a tiny sigma labels (almost) the action taken: the stored label must match the stored action of
+    the same transition (a label one step off would differ by a whole policy sample)."""
+    env = teacher_task(scenes, envs=2, candidates=3, sigma=1e-4)
+    runner_cfg = RunnerCfg()
+    for key, value in {"num_steps_per_env": 5, "save_interval": 100}.items():
+        setattr(runner_cfg, key, value)
+    runner_cfg.algorithm.teacher_coef = 1.0
+    runner_cfg.algorithm.use_mixed_precision = False
+    runner_cfg.policy.hidden_dims, runner_cfg.policy.embed_dim = (32, 32), 32
+    runner = NBVOnPolicyRunner(env, runner_cfg.to_rsl(env.obs_groups), str(tmp_path), device="cpu")
+    assert type(runner.alg).__name__ == "TeacherPPO"
+    runner.learn(1)
+    storage = runner.alg.storage
+    label = storage.observations[TEACHER_GROUP]  # [steps, envs, 6]
+    assert torch.all(label[:, :2, 5] == 1.0) and torch.all(label[:, 2:] == 0.0)
+    torch.testing.assert_close(label[:, :2, :5], storage.actions[:, :2].clamp(-1, 1), atol=1e-3, rtol=0)
+    infos = runner.checkpoint_infos()
+    assert TEACHER_GROUP not in infos["obs_shapes"] and TEACHER_GROUP not in runner.cfg["obs_groups"]["actor"]
+
+
+def test_the_imitation_loss_is_the_masked_mean_squared_error():
+    class Actor:
+        output_mean = torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 1.0, 1.0, 1.0], [0.5, 0, 0, 0, 0]])
+
+    labels = torch.tensor([[1.0, 0, 0, 0, 0, 1], [9.0, 9, 9, 9, 9, 0], [0.0, 0, 0, 0, 1, 1]])
+    batch = type("Batch", (), {"observations": TensorDict({TEACHER_GROUP: labels}, batch_size=[3])})()
+    loss = TeacherImitation(2.0).compute_loss(Actor(), batch, 3)
+    assert loss.item() == pytest.approx(((1.0 / 5) + (0.25 + 1.0) / 5) / 2)  # the unlabelled row left out
+
+
+def test_the_teacher_and_its_loss_go_together_and_not_into_evaluation(scenes):
+    task_cfg, runner_cfg = get_task_cfg("nbv_houses"), RunnerCfg()
+    task_cfg.teacher.envs = 4
+    with pytest.raises(UsageError, match="teacher.envs=4"):
+        check_settings(task_cfg, runner_cfg)
+    runner_cfg.algorithm.teacher_coef = -0.5
+    with pytest.raises(UsageError, match="teacher_coef=-0.5: must be >= 0"):
+        check_settings(task_cfg, runner_cfg)
+    runner_cfg.algorithm.teacher_coef = 0.5
+    check_settings(task_cfg, runner_cfg)
+    assert runner_cfg.to_rsl(["grid"])["algorithm"]["class_name"].endswith("TeacherPPO")
+    assert RunnerCfg().to_rsl(["grid"])["algorithm"]["class_name"] == "PPO"
+    env = make_task("nbv_houses", num_envs=2, scenes=scenes, eval_views=3, **SMALL, teacher={"envs": 2})
+    assert env.teacher is None and TEACHER_GROUP not in env.get_observations().keys()
+
+
+def test_the_rsl_rl_hooks_the_teacher_relies_on_exist():
+    """PPO.update adds the symmetry slot's loss, and the storage copies whole observation TensorDicts."""
+    from rsl_rl.algorithms import PPO
+    from rsl_rl.storage import RolloutStorage
+
+    update = inspect.getsource(PPO.update)
+    assert "self.symmetry.augment_batch(batch, original_batch_size)" in update
+    assert "loss = loss + self.symmetry.mirror_loss_coeff * symmetry_loss" in update
+    assert "self.observations[self.step].copy_(transition.observations)" in inspect.getsource(
+        RolloutStorage.add_transition)
