@@ -123,10 +123,12 @@ class CollisionQuery:
         env_scene: [N] int scene index per env; env_t [N, 3] metres; env_yaw [N] radians; env_scale [N].
         radius: the collision sphere radius, metres; substep: the sphere-tracing floor step in radii.
         pose_lo, pose_hi: [3] the position box; leaving it collides, as ending below z = radius does.
+        pieces: the sphere traces a segment is split into (``SimCfg.collision_pieces``: the step's own test).
     """
 
     def __init__(self, mesh_ids: wp.array, env_scene, env_t, env_yaw, env_scale, radius: float, device,
-                 substep: float = 0.5, pose_lo=(-1e9, -1e9, -1e9), pose_hi=(1e9, 1e9, 1e9)):
+                 substep: float = 0.5, pose_lo=(-1e9, -1e9, -1e9), pose_hi=(1e9, 1e9, 1e9),
+                 pieces: int = collision.COLLISION_PIECES):
         self.device = wp.get_device(device)
         self.mesh_ids = mesh_ids
         self._torch_device = wp.device_to_torch(self.device)
@@ -138,7 +140,7 @@ class CollisionQuery:
         self.env_scale = wp.from_torch(torch.as_tensor(env_scale, device=dev).float().reshape(-1).contiguous())
         self.placement = env_placement(self.env_scene, self.env_yaw, self.env_t, self.env_scale)
         self.rule = collision.collision_rule(radius, substep, [float(v) for v in pose_lo[:3]],
-                                             [float(v) for v in pose_hi[:3]])
+                                             [float(v) for v in pose_hi[:3]], pieces)
         self._out: dict[int, torch.Tensor] = {}
 
     @property
@@ -154,7 +156,8 @@ class CollisionQuery:
         c = sim.cfg
         return cls(sim_mesh_ids(sim), sim.scene_ids, t, yaw, scale,
                    c.collision_radius if radius is None else radius, sim.device, substep=c.collision_substep,
-                   pose_lo=c.pose_lo if pose_lo is None else pose_lo, pose_hi=c.pose_hi if pose_hi is None else pose_hi)
+                   pose_lo=c.pose_lo if pose_lo is None else pose_lo, pose_hi=c.pose_hi if pose_hi is None else pose_hi,
+                   pieces=c.collision_pieces)
 
     def __call__(self, start: torch.Tensor, end: torch.Tensor, env_ids: torch.Tensor) -> torch.Tensor:
         """bool [M]: the move ``start`` [M, 3] -> ``end`` [M, 3] (world metres) of env ``env_ids`` [M] collides: the
