@@ -123,12 +123,14 @@ class CollisionQuery:
         env_scene: [N] int scene index per env; env_t [N, 3] metres; env_yaw [N] radians; env_scale [N].
         radius: the collision sphere radius, metres; substep: the sphere-tracing floor step in radii.
         pose_lo, pose_hi: [3] the position box; leaving it collides, as ending below z = radius does.
-        pieces: the sphere traces a segment is split into (``SimCfg.collision_pieces``: the step's own test).
+        pieces: the sphere traces a segment is split into. 1 (one sweep a move) by default, while the step sweeps
+            ``SimCfg.collision_pieces`` (8): both find any approach under 0.968 r and none over r, so they differ only
+            on moves passing 0.968-1 r from a mesh, and the baselines' stored results stay those of one sweep.
     """
 
     def __init__(self, mesh_ids: wp.array, env_scene, env_t, env_yaw, env_scale, radius: float, device,
                  substep: float = 0.5, pose_lo=(-1e9, -1e9, -1e9), pose_hi=(1e9, 1e9, 1e9),
-                 pieces: int = collision.COLLISION_PIECES):
+                 pieces: int = 1):
         self.device = wp.get_device(device)
         self.mesh_ids = mesh_ids
         self._torch_device = wp.device_to_torch(self.device)
@@ -156,8 +158,7 @@ class CollisionQuery:
         c = sim.cfg
         return cls(sim_mesh_ids(sim), sim.scene_ids, t, yaw, scale,
                    c.collision_radius if radius is None else radius, sim.device, substep=c.collision_substep,
-                   pose_lo=c.pose_lo if pose_lo is None else pose_lo, pose_hi=c.pose_hi if pose_hi is None else pose_hi,
-                   pieces=c.collision_pieces)
+                   pose_lo=c.pose_lo if pose_lo is None else pose_lo, pose_hi=c.pose_hi if pose_hi is None else pose_hi)
 
     def __call__(self, start: torch.Tensor, end: torch.Tensor, env_ids: torch.Tensor) -> torch.Tensor:
         """bool [M]: the move ``start`` [M, 3] -> ``end`` [M, 3] (world metres) of env ``env_ids`` [M] collides: the
