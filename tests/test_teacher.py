@@ -2,6 +2,7 @@
 simulator step each; the labels reaching rsl-rl's rollout storage beside their own states; the imitation loss against
 a hand-computed masked mean; and the checks around it."""
 
+import copy
 import inspect
 
 import pytest
@@ -70,23 +71,31 @@ def test_labels_are_the_best_candidate_by_a_brute_force_search(scenes):
         obs, *_ = env.step(actions)
 
 
-def test_labels_reach_the_rollout_storage_beside_their_states(scenes, tmp_path):
+def test_labels_reach_the_rollout_storage_beside_their_states_and_the_update_imitates_them(scenes, tmp_path):
     """A teacher with a tiny sigma labels (almost) the action taken: the stored label must match the stored action of
-    the same transition (a label one step off would differ by a whole policy sample)."""
+    the same transition (a label one step off would differ by a whole policy sample). With a large coefficient the
+    update then moves the actor's mean towards the stored labels."""
+    torch.manual_seed(0)
     env = teacher_task(scenes, envs=2, candidates=3, sigma=1e-4)
     runner_cfg = RunnerCfg()
     for key, value in {"num_steps_per_env": 5, "save_interval": 100}.items():
         setattr(runner_cfg, key, value)
-    runner_cfg.algorithm.teacher_coef = 1.0
+    runner_cfg.algorithm.teacher_coef, runner_cfg.algorithm.learning_rate = 1000.0, 1e-2  # 20 steps: fit 10 labels
     runner_cfg.algorithm.use_mixed_precision = False
     runner_cfg.policy.hidden_dims, runner_cfg.policy.embed_dim = (32, 32), 32
     runner = NBVOnPolicyRunner(env, runner_cfg.to_rsl(env.obs_groups), str(tmp_path), device="cpu")
     assert type(runner.alg).__name__ == "TeacherPPO"
+    before = copy.deepcopy(runner.alg.get_policy())
     runner.learn(1)
     storage = runner.alg.storage
     label = storage.observations[TEACHER_GROUP]  # [steps, envs, 6]
     assert torch.all(label[:, :2, 5] == 1.0) and torch.all(label[:, 2:] == 0.0)
     torch.testing.assert_close(label[:, :2, :5], storage.actions[:, :2].clamp(-1, 1), atol=1e-3, rtol=0)
+    obs = storage.observations[:, :2].flatten(0, 1)
+    with torch.no_grad():
+        errors = [(policy(obs) - label[:, :2, :5].flatten(0, 1)).square().mean().item()
+                  for policy in (before, runner.alg.get_policy())]
+    assert errors[1] < 0.6 * errors[0], errors  # the term detached: 0.25 -> 0.30
     infos = runner.checkpoint_infos()
     assert TEACHER_GROUP not in infos["obs_shapes"] and TEACHER_GROUP not in runner.cfg["obs_groups"]["actor"]
 
