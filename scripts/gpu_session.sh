@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # GPU evidence in one go: the README's benchmark configs and train.py runs, then a table (scripts/gpu_summary.py).
 # Run on a CUDA machine where warp-lang imports (README, "Running on a CUDA machine"). Usage:
-#   bash scripts/gpu_session.sh OUT_DIR bench|train|ablate|rgb|mix|mixwide|mixremain|main|ttq [ITERATIONS] [train.py args...]
+#   bash scripts/gpu_session.sh OUT_DIR bench|train|ablate|rgb|mix|mixwide|mixremain|mixteacher|main|ttq [ITERATIONS]
+#     [train.py args...]
 # bench: the README's configs, grey and RGB; ablate: one observation source each; rgb: RGB frames only (Scan-RL's
 # representation); mix: from scratch on the mixture of the three training families (the shipped policy's run);
 # mixwide: the same with 90-degree orbit steps flown along their arcs; mixremain: mixwide paid by the remaining-coverage
-# reward on the scanned CR;
+# reward on the scanned CR; mixteacher: mixremain with the ground-truth teacher's labels and loss (TEACHER_ENVS, 1024;
+# TEACHER_COEF, 1);
 # ttq: quality against wall-clock minutes (python -m gennbv_warp.quality_curve).
 # Training runs keep their last checkpoint and up to KEEP (4) earlier 50-iteration snapshots (SNAPSHOTS="150 300":
 # exactly those iterations instead) as OUT_DIR/snapshots_<name>/model_<it>.pt (policy only, ~8.5 MB each), a folder
@@ -73,6 +75,11 @@ case $what in
     train mix_remain --scenes houses-train:0.4,structures-train:0.3,zeroad-train:0.3 --num_scenes 256 \
       --set actions.orbit_step=1.5707963267948966 --set sim.move_waypoints=4 --set sim.coverage_metric=scanned \
       --set rewards.scales.coverage=0 --set rewards.scales.remaining_coverage=10 "$@" ;;
+  mixteacher)  # mixremain plus the ground-truth teacher (docs/training.md, "Tenth session"); TEACHER_COEF (1)
+    train mix_teacher --scenes houses-train:0.4,structures-train:0.3,zeroad-train:0.3 --num_scenes 256 \
+      --set actions.orbit_step=1.5707963267948966 --set sim.move_waypoints=4 --set sim.coverage_metric=scanned \
+      --set rewards.scales.coverage=0 --set rewards.scales.remaining_coverage=10 \
+      --set teacher.envs=${TEACHER_ENVS:-1024} --set algorithm.teacher_coef=${TEACHER_COEF:-1} "$@" ;;
   main) train main "$@" ;;
   ttq)  # time to quality: the defaults with a snapshot every 25 iterations, each scored on houses-val
     train ttq --set save_interval=25 "$@"
