@@ -82,7 +82,7 @@ def other_collision(sim) -> tuple[str, object]:
         for c in cmds:
             c.launch()
     run.start = start
-    return ("collide: one thread a move" if pieces == 1 else f"collide: {pieces} threads a segment"), run
+    return f"collide: {collision_threads(pieces)}", run
 
 
 def same_collisions(sim, run) -> float:
