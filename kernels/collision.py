@@ -10,8 +10,9 @@ reported. Leaving the pose box [pose_lo, pose_hi] or ending below z = r (the gro
 Each segment is swept in ``CollisionRule.pieces`` equal pieces, each trace starting afresh (the same guarantee, other
 sample points). The step launches ``collide_pieces`` (a thread a piece: on the GPU 4096 moves are otherwise 4096
 threads, each one long chain of BVH queries) then ``apply_moves``; ``collide`` is the one-thread-a-move kernel
-(``SimCfg.collision_pieces = 1``). Whichever runs, a rule decides every move alike: ``move_hits`` (the pose samplers'
-``queries.move_collides``) sweeps the same pieces in a loop.
+(``SimCfg.collision_pieces = 1``). Whichever runs, a rule decides every move alike: ``move_hits`` (behind
+``queries.move_collides``) sweeps the rule's pieces in a loop. The baselines' ``CollisionQuery`` builds its rule with
+one piece (``policies/baselines.py``).
 """
 
 import warp as wp
@@ -20,7 +21,7 @@ from .placement import EnvPlacement, env_to_scene_point
 
 wp.set_module_options({"enable_backward": False})
 
-COLLISION_PIECES = 8  # SimCfg.collision_pieces' default: a rule built without ``pieces`` decides as the step does
+COLLISION_PIECES = 8  # SimCfg.collision_pieces' default: a rule built without ``pieces`` decides as the default step
 
 
 @wp.struct

@@ -90,9 +90,8 @@ class NBVTask(BaseTask):
                                               self.device, self.generator, self.mixture.source, self.mixture.weights)
         self._init_action_space()
         self._init_buffers()
-        self.teacher = None
-        if int(cfg.teacher.envs) > 0 and not self.eval_mode:
-            self.teacher = OneStepTeacher(self, cfg.teacher)
+        labelled = TEACHER_GROUP in self._obs_bufs[0].keys()  # _init_buffers' decision (training with teacher.envs)
+        self.teacher = OneStepTeacher(self, cfg.teacher) if labelled else None
         self.reset()
 
     # --- actions -----------------------------------------------------------------------------------------------------
