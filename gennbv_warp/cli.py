@@ -81,7 +81,10 @@ _POSITIVE = (
 
 def check_settings(task_cfg, runner_cfg) -> None:
     """Raise ``UsageError`` naming the first setting of ``_AT_LEAST_ONE`` / ``_POSITIVE`` that is out of range (a
-    zero save interval or mini-batch count would otherwise fail deep inside rsl-rl)."""
+    zero save interval or mini-batch count would otherwise fail deep inside rsl-rl), or a teacher setting out of
+    place."""
+    from gennbv_warp.tasks.config import TEACHER_TARGETS, TEACHER_WEIGHTS
+
     for key in _AT_LEAST_ONE + _POSITIVE:
         value = _get(task_cfg, runner_cfg, key)
         if value is None or isinstance(value, bool):
@@ -90,10 +93,15 @@ def check_settings(task_cfg, runner_cfg) -> None:
         if not low_ok:
             shown = key.removeprefix("runner.")
             raise UsageError(f"{shown}={value}: must be {'>= 1' if key in _AT_LEAST_ONE else '> 0'}")
-    if runner_cfg.algorithm.teacher_coef < 0:
-        raise UsageError(f"algorithm.teacher_coef={runner_cfg.algorithm.teacher_coef}: must be >= 0")
-    if (runner_cfg.algorithm.teacher_coef > 0) != (task_cfg.teacher.envs > 0):
-        raise UsageError(f"algorithm.teacher_coef={runner_cfg.algorithm.teacher_coef} and "
+    alg = runner_cfg.algorithm
+    if alg.teacher_coef < 0:
+        raise UsageError(f"algorithm.teacher_coef={alg.teacher_coef}: must be >= 0")
+    for key, value, choices in (("teacher_target", alg.teacher_target, TEACHER_TARGETS),
+                                ("teacher_weight", alg.teacher_weight, TEACHER_WEIGHTS)):
+        if value not in choices:
+            raise UsageError(f"algorithm.{key}={value!r}: must be one of {', '.join(choices)}")
+    if (alg.teacher_coef > 0) != (task_cfg.teacher.envs > 0):
+        raise UsageError(f"algorithm.teacher_coef={alg.teacher_coef} and "
                          f"teacher.envs={task_cfg.teacher.envs}: the teacher's labels and their loss go together "
                          "(set both > 0, or neither)")
 

@@ -7,7 +7,7 @@
 # representation); mix: from scratch on the mixture of the three training families (the shipped policy's run);
 # mixwide: the same with 90-degree orbit steps flown along their arcs; mixremain: mixwide paid by the remaining-coverage
 # reward on the scanned CR; mixteacher: mixremain with the ground-truth teacher's labels and loss (TEACHER_ENVS, 1024;
-# TEACHER_COEF, 1);
+# TEACHER_COEF, 1; TEACHER_TARGET, label; TEACHER_WEIGHT, flag);
 # ttq: quality against wall-clock minutes (python -m gennbv_warp.quality_curve).
 # Training runs keep their last checkpoint and up to KEEP (4) earlier 50-iteration snapshots (SNAPSHOTS="150 300":
 # exactly those iterations instead) as OUT_DIR/snapshots_<name>/model_<it>.pt (policy only, ~8.5 MB each), a folder
@@ -79,7 +79,8 @@ case $what in
     train mix_teacher --scenes houses-train:0.4,structures-train:0.3,zeroad-train:0.3 --num_scenes 256 \
       --set actions.orbit_step=1.5707963267948966 --set sim.move_waypoints=4 --set sim.coverage_metric=scanned \
       --set rewards.scales.coverage=0 --set rewards.scales.remaining_coverage=10 \
-      --set teacher.envs=${TEACHER_ENVS:-1024} --set algorithm.teacher_coef=${TEACHER_COEF:-1} "$@" ;;
+      --set teacher.envs=${TEACHER_ENVS:-1024} --set algorithm.teacher_coef=${TEACHER_COEF:-1} \
+      --set algorithm.teacher_target=${TEACHER_TARGET:-label} --set algorithm.teacher_weight=${TEACHER_WEIGHT:-flag} "$@" ;;
   main) train main "$@" ;;
   ttq)  # time to quality: the defaults with a snapshot every 25 iterations, each scored on houses-val
     train ttq --set save_interval=25 "$@"

@@ -21,6 +21,7 @@ from gennbv_warp.sim_config import SimCfg
 # that this config module imports neither torch nor rsl-rl)
 MODEL_CLASS = "gennbv_warp.policies.model:MultiSourceModel"
 TEACHER_PPO_CLASS = "gennbv_warp.tasks.teacher:TeacherPPO"  # PPO with the teacher's imitation term
+TEACHER_TARGETS, TEACHER_WEIGHTS = ("label", "shift"), ("flag", "gain")  # algorithm.teacher_target / teacher_weight
 
 
 @dataclass
@@ -196,6 +197,8 @@ class AlgorithmCfg:
     # > 0: PPO plus this x the squared error of the actor's mean against the task's teacher labels (tasks/teacher.py,
     # TeacherPPO; needs teacher.envs > 0)
     teacher_coef: float = 0.0
+    teacher_target: str = "label"  # the mean's goal: "label" (the teacher's pick) or "shift" (the old mean moved by it)
+    teacher_weight: str = "flag"  # "flag": labelled samples alike; "gain": by the pick's gain over the executed action
 
 
 @dataclass
@@ -271,11 +274,11 @@ class RunnerCfg:
         }
 
     def _algorithm_dict(self) -> dict:
-        """PPO's arguments; with ``teacher_coef`` > 0 the class is ``TeacherPPO``, which takes it."""
+        """PPO's arguments; with ``teacher_coef`` > 0 the class is ``TeacherPPO``, which takes the ``teacher_*``."""
         alg = cfg_to_dict(self.algorithm)
-        coef = alg.pop("teacher_coef")
-        if coef > 0.0:
-            alg.update(class_name=TEACHER_PPO_CLASS, teacher_coef=coef)
+        teacher = {k: alg.pop(k) for k in ("teacher_coef", "teacher_target", "teacher_weight")}
+        if teacher["teacher_coef"] > 0.0:
+            alg.update(class_name=TEACHER_PPO_CLASS, **teacher)
         return alg
 
 

@@ -39,7 +39,7 @@ from .config import NBVTaskCfg
 from .curriculum import SceneCurriculum, scene_complexity
 from .mixture import MixtureSampler, as_mixture
 from .orbit_actions import check_orbit_cfg, orbit_actions, orbit_poses, orbit_waypoints
-from .teacher import TEACHER_GROUP, OneStepTeacher
+from .teacher import TEACHER_COLUMNS, TEACHER_GROUP, OneStepTeacher
 
 
 
@@ -245,7 +245,7 @@ class NBVTask(BaseTask):
         self.obs_groups = list(self._obs_bufs[0].keys())  # the models' inputs
         if int(self.cfg.teacher.envs) > 0 and not self.eval_mode:  # labels stored beside their states, no input
             for obs in self._obs_bufs:
-                obs[TEACHER_GROUP] = torch.zeros(n, 6, dtype=torch.float32, device=dev)
+                obs[TEACHER_GROUP] = torch.zeros(n, TEACHER_COLUMNS, dtype=torch.float32, device=dev)
 
     # --- step --------------------------------------------------------------------------------------------------------
     def pre_physics_step(self, actions: torch.Tensor) -> None:

@@ -9,20 +9,32 @@ the teacher scores K alternatives of the same state, which is a low-variance, on
   executed action and ``candidates - 1`` Gaussian perturbations of it (``sigma``, action units) are flown in a
   second simulator (``policies.greedy.scorer_simulator``, ``res`` pixels) from a copy of the env's state; the
   candidate with the largest coverage (CR) gain is the label (ties: the executed action; a colliding move scores
-  -1). The label and a valid flag go into the observation TensorDict of the state the action was taken in (group
-  ``teacher`` [N, 6], which no encoder reads), so rsl-rl's rollout storage keeps each label beside its state.
-- ``TeacherPPO`` (``algorithm.teacher_coef`` > 0): rsl-rl's PPO plus ``teacher_coef`` x the mean squared error
-  between the actor's mean and the label over the labelled samples of each mini-batch.
+  -1). The label, a valid flag, the label's gain over the executed action's and the label minus the executed action
+  go into the observation TensorDict of the state the action was taken in (group ``teacher`` [N, TEACHER_COLUMNS],
+  which no encoder reads), so rsl-rl's rollout storage keeps each label beside its state.
+- ``TeacherPPO`` (``algorithm.teacher_coef`` > 0): rsl-rl's PPO plus ``teacher_coef`` x the weighted mean squared
+  error between the actor's mean and a goal over the labelled samples of each mini-batch. ``teacher_target``:
+  "label", the goal is the label; "shift", the goal is the mean the action was sampled from moved by the label minus
+  the executed action, so the policy's own sampling noise is not imitated (a state whose executed action was the
+  best asks for no change). ``teacher_weight``: "flag", every labelled state alike; "gain", each by its label's gain
+  over the executed action (clipped at 0 below), so near-ties, where the label is a coin toss, weigh little.
 """
 
 from __future__ import annotations
 
 import torch
 from rsl_rl.algorithms import PPO
+from rsl_rl.modules.distribution import GaussianDistribution
 
 from gennbv_warp.policies.greedy import one_step_gain, scorer_simulator
 
-TEACHER_GROUP = "teacher"  # the observation group of the labels: [N, 5] action + valid flag
+from .config import TEACHER_TARGETS, TEACHER_WEIGHTS
+
+TEACHER_GROUP = "teacher"  # the observation group of the labels: [N, TEACHER_COLUMNS]
+# the group's columns: the label (5 action units), the valid flag, the label's gain over the executed action's, and
+# the label minus the executed action (5)
+LABEL, FLAG, GAIN, SHIFT = slice(0, 5), 5, 6, slice(7, 12)
+TEACHER_COLUMNS = 12
 
 
 class OneStepTeacher:
@@ -47,9 +59,9 @@ class OneStepTeacher:
 
     @torch.no_grad()
     def label(self, actions: torch.Tensor, out: torch.Tensor) -> None:
-        """Write into ``out`` [N, 6] the label of each labelled env's current state (``actions`` [N, 5] the ones it is
-        about to fly, sanitized) and flag 1 (the other rows keep the buffer's zeros). Call before the simulator's
-        step."""
+        """Write into ``out`` [N, TEACHER_COLUMNS] each labelled env's row (module docstring) for its current state
+        (``actions`` [N, 5] the ones it is about to fly, sanitized); the other rows keep the buffer's zeros. Call
+        before the simulator's step."""
         m, a = self.m, self.candidates
         a.copy_(actions[:m, None].expand_as(a))
         torch.randn(self.noise.shape, generator=self.generator, device=a.device, out=self.noise)
@@ -57,9 +69,12 @@ class OneStepTeacher:
         flat = a.view(m * self.k, 5)
         current = self.task.sim.poses[self.src]
         poses = self.task.actions_to_poses(flat, env_ids=self.src)
-        best = one_step_gain(self.scorer, self.task, self.src, current, poses).view(m, self.k).argmax(1)
-        out[:m, :5] = a[self.rows, best]
-        out[:m, 5] = 1.0
+        gain = one_step_gain(self.scorer, self.task, self.src, current, poses).view(m, self.k)
+        top, best = gain.max(1)
+        out[:m, LABEL] = a[self.rows, best]
+        out[:m, FLAG] = 1.0
+        out[:m, GAIN] = top - gain[:, 0].clamp(min=0.0)
+        out[:m, SHIFT] = out[:m, LABEL] - a[:, 0]
 
 
 class TeacherImitation:
@@ -70,29 +85,42 @@ class TeacherImitation:
     use_data_augmentation = False
     use_mirror_loss = True
 
-    def __init__(self, coef: float) -> None:
+    def __init__(self, coef: float, target: str = "label", weight: str = "flag") -> None:
+        if target not in TEACHER_TARGETS or weight not in TEACHER_WEIGHTS:
+            raise ValueError(f"algorithm.teacher_target={target!r} and teacher_weight={weight!r}: the target must be "
+                             f"one of {TEACHER_TARGETS}, the weight one of {TEACHER_WEIGHTS}")
         self.mirror_loss_coeff = float(coef)
+        self.target, self.weight = target, weight
 
     def augment_batch(self, batch, original_batch_size: int) -> None:
         """No augmentation."""
 
     def compute_loss(self, actor, batch, original_batch_size: int) -> torch.Tensor:
-        """Mean over the labelled samples of the squared error between the actor's mean (of the mini-batch's forward
-        pass, which ``PPO.update`` has just run) and the label, averaged over the 5 action dimensions."""
-        label = batch.observations[TEACHER_GROUP].float()
-        flag = label[:, 5]
-        err = (actor.output_mean.float() - label[:, :5]).square().mean(-1)
-        return (err * flag).sum() / flag.sum().clamp(min=1.0)
+        """Weighted mean over the labelled samples of the squared error between the actor's mean (of the mini-batch's
+        forward pass, which ``PPO.update`` has just run) and the goal (module docstring), averaged over the 5 action
+        dimensions; 0 for a mini-batch of zero weight."""
+        row = batch.observations[TEACHER_GROUP].float()
+        if self.target == "label":
+            goal = row[:, LABEL]
+        else:  # the old mean: the Gaussian's first parameter (TeacherPPO checks the distribution)
+            goal = batch.old_distribution_params[0].float() + row[:, SHIFT]
+        w = row[:, FLAG] if self.weight == "flag" else row[:, GAIN] * row[:, FLAG]
+        err = (actor.output_mean.float() - goal).square().mean(-1)
+        return (err * w).sum() / w.sum().clamp(min=1e-12)
 
 
 class TeacherPPO(PPO):
     """rsl-rl's PPO with the imitation term (``TeacherImitation``); its loss is logged as ``teacher``."""
 
-    def __init__(self, *args, teacher_coef: float = 1.0, **kwargs) -> None:
+    def __init__(self, *args, teacher_coef: float = 1.0, teacher_target: str = "label", teacher_weight: str = "flag",
+                 **kwargs) -> None:
         if kwargs.get("symmetry_cfg"):
             raise ValueError("algorithm.teacher_coef and rsl-rl's symmetry extension cannot be combined")
         super().__init__(*args, **kwargs)
-        self.symmetry = TeacherImitation(teacher_coef)
+        self.symmetry = TeacherImitation(teacher_coef, teacher_target, teacher_weight)
+        if teacher_target == "shift" and not isinstance(self.actor.distribution, GaussianDistribution):
+            raise ValueError("algorithm.teacher_target='shift' needs policy.distribution='gaussian' (it moves the "
+                             "Gaussian's mean)")
 
     def update(self) -> dict[str, float]:
         losses = super().update()

@@ -15,7 +15,7 @@ from gennbv_warp.scenes import scene_from_trimesh
 from gennbv_warp.simulator import Simulator
 from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task
 from gennbv_warp.tasks.runner import NBVOnPolicyRunner
-from gennbv_warp.tasks.teacher import TEACHER_GROUP, TeacherImitation
+from gennbv_warp.tasks.teacher import TEACHER_COLUMNS, TEACHER_GROUP, TeacherImitation
 
 SMALL = {"sim": {"res": 16, "obs_res": 16, "grid_res": 8}, "env": {"max_episode_length": 6}}
 
@@ -63,12 +63,40 @@ def test_labels_are_the_best_candidate_by_a_brute_force_search(scenes):
         cand = env.teacher.candidates.clone()
         torch.testing.assert_close(cand[:, 0], actions[:3].clamp(-1, 1))
         gains = brute_force_gains(env, cand)
-        best = gains.argmax(1)
+        top, best = gains.max(1)
         torch.testing.assert_close(label[:3, :5], cand[torch.arange(3), best])
-        assert label[:3, 5].tolist() == [1.0] * 3 and label[3].tolist() == [0.0] * 6
+        torch.testing.assert_close(label[:3, 6], top - gains[:, 0].clamp(min=0), atol=1e-6, rtol=0)
+        torch.testing.assert_close(label[:3, 7:], label[:3, :5] - cand[:, 0])
+        assert label[:3, 5].tolist() == [1.0] * 3 and label[3].tolist() == [0.0] * TEACHER_COLUMNS
         assert torch.equal(env.sim.poses, before[0]) and torch.equal(env.sim.coverage, before[1])  # state untouched
         assert torch.equal(state["grid"], obs["grid"])
         obs, *_ = env.step(actions)
+
+
+def teacher_runner(env, tmp_path, **algorithm):
+    """A small TeacherPPO runner whose update all but fits the teacher's goals (coefficient 1000, lr 1e-2)."""
+    runner_cfg = RunnerCfg()
+    for key, value in {"num_steps_per_env": 5, "save_interval": 100}.items():
+        setattr(runner_cfg, key, value)
+    runner_cfg.algorithm.teacher_coef, runner_cfg.algorithm.learning_rate = 1000.0, 1e-2  # 20 steps: fit 10 labels
+    runner_cfg.algorithm.use_mixed_precision = False
+    for key, value in algorithm.items():
+        setattr(runner_cfg.algorithm, key, value)
+    runner_cfg.policy.hidden_dims, runner_cfg.policy.embed_dim = (32, 32), 32
+    runner = NBVOnPolicyRunner(env, runner_cfg.to_rsl(env.obs_groups), str(tmp_path), device="cpu")
+    assert type(runner.alg).__name__ == "TeacherPPO"
+    return runner
+
+
+def fit_errors(runner, goals):
+    """The actor's mean squared error to ``goals`` [steps, 2, 5] on the first 2 envs' stored states, before and after
+    one learning iteration (which collects the states)."""
+    before = copy.deepcopy(runner.alg.get_policy())
+    runner.learn(1)
+    obs = runner.alg.storage.observations[:, :2].flatten(0, 1)
+    with torch.no_grad():
+        return [(policy(obs) - goals(runner.alg.storage).flatten(0, 1)).square().mean().item()
+                for policy in (before, runner.alg.get_policy())]
 
 
 def test_labels_reach_the_rollout_storage_beside_their_states_and_the_update_imitates_them(scenes, tmp_path):
@@ -77,37 +105,60 @@ def test_labels_reach_the_rollout_storage_beside_their_states_and_the_update_imi
     update then moves the actor's mean towards the stored labels."""
     torch.manual_seed(0)
     env = teacher_task(scenes, envs=2, candidates=3, sigma=1e-4)
-    runner_cfg = RunnerCfg()
-    for key, value in {"num_steps_per_env": 5, "save_interval": 100}.items():
-        setattr(runner_cfg, key, value)
-    runner_cfg.algorithm.teacher_coef, runner_cfg.algorithm.learning_rate = 1000.0, 1e-2  # 20 steps: fit 10 labels
-    runner_cfg.algorithm.use_mixed_precision = False
-    runner_cfg.policy.hidden_dims, runner_cfg.policy.embed_dim = (32, 32), 32
-    runner = NBVOnPolicyRunner(env, runner_cfg.to_rsl(env.obs_groups), str(tmp_path), device="cpu")
-    assert type(runner.alg).__name__ == "TeacherPPO"
-    before = copy.deepcopy(runner.alg.get_policy())
-    runner.learn(1)
+    runner = teacher_runner(env, tmp_path)
+    errors = fit_errors(runner, lambda storage: storage.observations[TEACHER_GROUP][:, :2, :5])
+    assert errors[1] < 0.6 * errors[0], errors  # the term detached: 0.25 -> 0.30
     storage = runner.alg.storage
-    label = storage.observations[TEACHER_GROUP]  # [steps, envs, 6]
+    label = storage.observations[TEACHER_GROUP]  # [steps, envs, TEACHER_COLUMNS]
     assert torch.all(label[:, :2, 5] == 1.0) and torch.all(label[:, 2:] == 0.0)
     torch.testing.assert_close(label[:, :2, :5], storage.actions[:, :2].clamp(-1, 1), atol=1e-3, rtol=0)
-    obs = storage.observations[:, :2].flatten(0, 1)
-    with torch.no_grad():
-        errors = [(policy(obs) - label[:, :2, :5].flatten(0, 1)).square().mean().item()
-                  for policy in (before, runner.alg.get_policy())]
-    assert errors[1] < 0.6 * errors[0], errors  # the term detached: 0.25 -> 0.30
     infos = runner.checkpoint_infos()
     assert TEACHER_GROUP not in infos["obs_shapes"] and TEACHER_GROUP not in runner.cfg["obs_groups"]["actor"]
 
 
-def test_the_imitation_loss_is_the_masked_mean_squared_error():
+def test_the_shift_target_moves_the_sampling_mean_by_the_teachers_correction(scenes, tmp_path):
+    """``teacher_target = "shift"``: the goal is the stored mean of each transition plus its label minus its executed
+    action, which the update fits, and which differs from the label itself by the policy's sampling noise."""
+    torch.manual_seed(0)
+    env = teacher_task(scenes, envs=2, candidates=4, sigma=0.5)
+    runner = teacher_runner(env, tmp_path, teacher_target="shift")
+
+    def goals(storage):
+        return storage.distribution_params[0][:, :2] + storage.observations[TEACHER_GROUP][:, :2, 7:]
+
+    errors = fit_errors(runner, goals)
+    assert errors[1] < 0.6 * errors[0], errors
+    storage = runner.alg.storage
+    label = storage.observations[TEACHER_GROUP][:, :2]
+    assert (label[..., 7:].abs().sum(-1) > 0).any()  # some perturbation won
+    off = (goals(storage) - label[..., :5]).square().mean().item()
+    assert off > 4 * errors[1], (off, errors)  # the fitted goal is not the label
+
+
+def test_the_imitation_loss_is_the_weighted_mean_squared_error_to_its_goal():
     class Actor:
         output_mean = torch.tensor([[0.0, 0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 1.0, 1.0, 1.0], [0.5, 0, 0, 0, 0]])
 
-    labels = torch.tensor([[1.0, 0, 0, 0, 0, 1], [9.0, 9, 9, 9, 9, 0], [0.0, 0, 0, 0, 1, 1]])
-    batch = type("Batch", (), {"observations": TensorDict({TEACHER_GROUP: labels}, batch_size=[3])})()
-    loss = TeacherImitation(2.0).compute_loss(Actor(), batch, 3)
-    assert loss.item() == pytest.approx(((1.0 / 5) + (0.25 + 1.0) / 5) / 2)  # the unlabelled row left out
+    # rows: label (5), flag, gain over the executed action, label - executed (5)
+    rows = torch.tensor([[1.0, 0, 0, 0, 0, 1, 0.03, 0.5, 0, 0, 0, 0],
+                         [9.0, 9, 9, 9, 9, 0, 0.00, 9.0, 9, 9, 9, 9],
+                         [0.0, 0, 0, 0, 1, 1, 0.01, 0.0, 0, 0, 0, -0.5]])
+    old_mean = torch.tensor([[0.2, 0, 0, 0, 0], [0.0, 0, 0, 0, 0], [0.5, 0, 0, 0, 0.5]])
+    batch = type("Batch", (), {"observations": TensorDict({TEACHER_GROUP: rows}, batch_size=[3]),
+                               "old_distribution_params": (old_mean, torch.ones(3, 5))})()
+
+    def loss(target="label", weight="flag"):
+        return TeacherImitation(2.0, target, weight).compute_loss(Actor(), batch, 3).item()
+
+    label_err, shift_err = [1.0 / 5, (0.25 + 1.0) / 5], [0.7**2 / 5, 0.0]  # rows 0 and 2; row 1 is unlabelled
+    assert loss() == pytest.approx(sum(label_err) / 2)
+    assert loss(weight="gain") == pytest.approx((0.03 * label_err[0] + 0.01 * label_err[1]) / 0.04)
+    assert loss("shift") == pytest.approx(sum(shift_err) / 2)
+    assert loss("shift", "gain") == pytest.approx(0.03 * shift_err[0] / 0.04)
+    batch.observations[TEACHER_GROUP][:, 6] = 0.0
+    assert loss(weight="gain") == 0.0  # no gain anywhere: no pull
+    with pytest.raises(ValueError, match="teacher_target='mean'"):
+        TeacherImitation(1.0, "mean")
 
 
 def test_the_teacher_and_its_loss_go_together_and_not_into_evaluation(scenes):
@@ -120,6 +171,10 @@ def test_the_teacher_and_its_loss_go_together_and_not_into_evaluation(scenes):
         check_settings(task_cfg, runner_cfg)
     runner_cfg.algorithm.teacher_coef = 0.5
     check_settings(task_cfg, runner_cfg)
+    runner_cfg.algorithm.teacher_weight = "gains"
+    with pytest.raises(UsageError, match="algorithm.teacher_weight='gains': must be one of flag, gain"):
+        check_settings(task_cfg, runner_cfg)
+    runner_cfg.algorithm.teacher_weight = "gain"
     assert runner_cfg.to_rsl(["grid"])["algorithm"]["class_name"].endswith("TeacherPPO")
     assert RunnerCfg().to_rsl(["grid"])["algorithm"]["class_name"] == "PPO"
     env = make_task("nbv_houses", num_envs=2, scenes=scenes, eval_views=3, **SMALL, teacher={"envs": 2})
