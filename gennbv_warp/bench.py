@@ -357,8 +357,7 @@ def main(argv=None) -> int:
                     help="SimCfg.move_waypoints: points a move is swept through (along its segment here)")
     ap.add_argument("--parts", action="store_true",
                     help="also time the variants of bench_parts: the collision test and the cast order the step does "
-                         "not use, the cast without the frame ring, integrate's parts without atomics / fine voxels, "
-                         "the walks summed in a shared tile per env")
+                         "not use, the cast without the frame ring, integrate's parts without atomics / fine voxels")
     ap.add_argument("--coverage_envs", type=int, default=256, help="envs for the integrate_res coverage check")
     ap.add_argument("--json", default=None, help="write the results to this file")
     args = ap.parse_args(argv)

@@ -1,6 +1,5 @@
 """The step's kernels taken apart for ``python -m gennbv_warp.bench --parts``: the free-space walks without their
-atomics, the hit marking without the fine surface voxels, both in the casts' 4 x 8 tile order, the walks summed in
-shared memory (a block per env: ``kernels/occupancy_shared.py``), the collision test
+atomics, the hit marking without the fine surface voxels, both in the casts' 4 x 8 tile order, the collision test
 the step does not run (one thread a move, or a thread a piece of a segment: ``SimCfg.collision_pieces``), and the
 grey cast in the other thread order (``SimCfg.cast_tiles``) and without the frame ring. Each runs over the
 simulator's own buffers at its current view, against the step's own launches of the same run (profile before
@@ -13,13 +12,10 @@ import warp as wp
 
 from .kernels import camera, collision, coverage
 from .kernels import occupancy as occ
-from .kernels import occupancy_shared
 from .kernels.grid import Grid
 from .simulator import COLLISION_LAUNCHES
 
 wp.set_module_options({"enable_backward": False})
-
-SHARED_BLOCK_DIMS = (occupancy_shared.SHARED_BLOCK_DIM, 1024)  # lanes an env of the shared-tile walks' parts
 
 
 @wp.kernel
@@ -131,11 +127,6 @@ def part_launches(sim) -> dict:
     def launch(kernel, dim, inputs):
         return wp.launch(kernel, dim=dim, inputs=inputs, device=dev, record_cmd=True).launch
 
-    def shared(block_dim):  # the walks summed in a shared tile per env, ``block_dim`` lanes an env
-        return wp.launch_tiled(occupancy_shared.integrate_walks_shared(sim.cfg.grid_res, block_dim), dim=[n],
-                               inputs=grid_args + [sim._log_odds_2d], block_dim=block_dim, device=dev,
-                               record_cmd=True).launch
-
     parts = {
         "integrate_hits: no fine voxels": launch(occ.integrate_hits, (n, rr, rr), grid_args + [
             sim._log_odds_2d, sim._scan_marks, no_seen]),
@@ -144,7 +135,6 @@ def part_launches(sim) -> dict:
             sim._log_odds_2d, sim._scan_marks, sim._surface_marks]),
         "integrate_walks: 4 x 8 tiles": launch(walks_tiled, (n, camera.cast_threads(rr, rr, True)),
                                                grid_args + [sim._log_odds_2d]),
-        **{f"integrate_walks: shared tile x {b}": shared(b) for b in SHARED_BLOCK_DIMS},
     }
     name, parts[name] = other_collision(sim)
     if sim.cfg.color != "gray":
