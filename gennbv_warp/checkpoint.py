@@ -151,6 +151,45 @@ def policy_checkpoint(src: str | os.PathLike, dst: str | os.PathLike) -> int:
     return os.path.getsize(dst)
 
 
+def soup_checkpoint(srcs, dst: str | os.PathLike) -> int:
+    """Write to ``dst`` the policy whose actor weights are the mean of the actors in ``srcs`` (a uniform "model soup",
+    Wortsman et al. 2022): for fine-tunes of one policy, which share its architecture and observations. The first
+    source gives the infos, minus its run's ``env_steps`` / ``wall_seconds``, plus ``soup``: each source's file name
+    and iteration. ``CheckpointError`` naming the source that does not fit. Returns the bytes written."""
+    paths = [os.fspath(p) for p in srcs]
+    if len(paths) < 2:
+        raise CheckpointError(f"a soup needs at least 2 checkpoints, got {len(paths)}")
+    datas = [load_checkpoint(p) for p in paths]
+    infos = [checkpoint_infos(d, p) for d, p in zip(datas, paths)]
+    first = datas[0]["actor_state_dict"]
+    for path, data, info in zip(paths[1:], datas[1:], infos[1:]):
+        problems = compatibility_problems(infos[0], info) + _state_dict_differences(first, data["actor_state_dict"])
+        if problems:
+            raise CheckpointMismatchError(f"{path} does not fit {paths[0]} in a soup: {'; '.join(problems)}")
+    soup = {}
+    for key, ref in first.items():
+        weights = [d["actor_state_dict"][key] for d in datas]
+        soup[key] = torch.stack([w.float() for w in weights]).mean(0).to(ref.dtype) if ref.is_floating_point() \
+            else ref
+    out_infos = {k: v for k, v in infos[0].items() if k not in ("env_steps", "wall_seconds")}
+    out_infos["soup"] = [{"file": os.path.basename(p), "iter": int(d.get("iter", 0))} for p, d in zip(paths, datas)]
+    save_checkpoint(dst, {"actor_state_dict": soup, "iter": int(datas[0].get("iter", 0)), "infos": out_infos})
+    return os.path.getsize(dst)
+
+
+def _state_dict_differences(a: dict, b: dict) -> list[str]:
+    """Keys, shapes and integer tensors (which a soup cannot average) of actor state dict b that differ from a's."""
+    if set(a) != set(b):
+        return [f"actor weights {sorted(set(a) ^ set(b))[:4]} in one and not the other"]
+    out = []
+    for k in sorted(a):
+        if a[k].shape != b[k].shape:
+            out.append(f"{k}: {list(b[k].shape)} vs {list(a[k].shape)}")
+        elif not a[k].is_floating_point() and not torch.equal(a[k], b[k]):
+            out.append(f"{k}: integer values differ")
+    return out
+
+
 # Task settings whose default changed after checkpoints had been written without them: a saved task cfg that lacks
 # one was trained with the old value (section, key) -> value.
 LEGACY_TASK_DEFAULTS = {("actions", "mode"): "box"}  # the orbit frame came later, and later became the default
@@ -344,7 +383,8 @@ def _models(run_dir: str) -> set[int]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m gennbv_warp.checkpoint policy SRC DST``: write the policy-only checkpoint of SRC to DST."""
+    """``python -m gennbv_warp.checkpoint policy SRC DST``: write the policy-only checkpoint of SRC to DST;
+    ``python -m gennbv_warp.checkpoint soup DST SRC SRC [...]``: the policy whose actor is the mean of the SRCs'."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m gennbv_warp.checkpoint", description=main.__doc__)
@@ -352,9 +392,15 @@ def main(argv: list[str] | None = None) -> int:
     pol = sub.add_parser("policy", help="keep only what acting needs (actor, iteration, infos)")
     pol.add_argument("src")
     pol.add_argument("dst")
+    soup = sub.add_parser("soup", help="average the actor weights of fine-tunes of one policy (a model soup)")
+    soup.add_argument("dst")
+    soup.add_argument("srcs", nargs="+", metavar="src")
     args = parser.parse_args(argv)
     try:
-        size = policy_checkpoint(args.src, args.dst)
+        if args.command == "soup":
+            size = soup_checkpoint(args.srcs, args.dst)
+        else:
+            size = policy_checkpoint(args.src, args.dst)
     except CheckpointError as err:
         print(f"error: {err}")
         return 2

@@ -4,6 +4,7 @@ errors, and the checkpoint helpers (atomic save, weights_only load, run lookup),
 import os
 import sys
 
+import numpy as np
 import pytest
 import torch
 import trimesh
@@ -14,7 +15,9 @@ from gennbv_warp.checkpoint import (
     CheckpointMismatchError,
     find_checkpoint,
     load_checkpoint,
+    newest_checkpoint,
     save_checkpoint,
+    soup_checkpoint,
 )
 from gennbv_warp.cli import UsageError
 from gennbv_warp.policies.learned import LearnedPolicy
@@ -170,6 +173,32 @@ def test_policy_checkpoint_keeps_the_actions_and_drops_training_state(runs, tmp_
     obs = env.reset()
     torch.testing.assert_close(full.act(env, obs), small.act(env, obs), rtol=0, atol=0)
     assert checkpoint_main(["policy", str(tmp_path / "missing.pt"), dst]) == 2
+
+
+def test_a_soup_averages_the_actors_of_one_policys_fine_tunes(runs, tmp_path):
+    """checkpoint soup: every actor weight is the mean of the sources' (numpy), the infos name the sources; a source
+    of another architecture, or a single source, is refused with exit code 2."""
+    from gennbv_warp.checkpoint import main as checkpoint_main
+
+    _, first, second = runs
+    srcs = [os.path.join(first, "model_2.pt"), newest_checkpoint(second)]
+    dst = str(tmp_path / "soup.pt")
+    assert checkpoint_main(["soup", dst, *srcs]) == 0
+    soup = torch.load(dst, weights_only=True)
+    actors = [torch.load(p, weights_only=True)["actor_state_dict"] for p in srcs]
+    for key, value in soup["actor_state_dict"].items():
+        np.testing.assert_allclose(value.numpy(), np.mean([a[key].numpy() for a in actors], axis=0), rtol=1e-6,
+                                   atol=1e-7)
+    assert [s["file"] for s in soup["infos"]["soup"]] == [os.path.basename(p) for p in srcs]
+    assert "env_steps" not in soup["infos"] and soup["infos"]["obs_shapes"]
+    LearnedPolicy.from_checkpoint(dst)  # it loads and acts as any policy file
+    other = torch.load(srcs[1], weights_only=True)
+    other["actor_state_dict"] = {k: v[..., :1] if k.endswith("mlp.0.weight") else v
+                                 for k, v in other["actor_state_dict"].items()}
+    torch.save(other, tmp_path / "other.pt")
+    with pytest.raises(CheckpointError, match=r"other.pt does not fit .* in a soup: .*mlp.0.weight"):
+        soup_checkpoint([srcs[0], tmp_path / "other.pt"], dst)
+    assert checkpoint_main(["soup", dst, srcs[0]]) == 2
 
 
 def test_init_from_an_actor_fine_tunes_after_a_critic_warmup(runs, tmp_path):
