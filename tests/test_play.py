@@ -180,6 +180,34 @@ def test_shipped_checkpoint_reproduces_the_published_curve():
         np.testing.assert_allclose(out["scenes"][0][key], published[key][:6], atol=0.01)
 
 
+def test_a_rejected_move_is_followed_by_a_sample_of_the_policy_not_its_mean_again():
+    """LearnedPolicy.act: envs whose last move was rejected (sim.collided) get torch.normal(mean, std) of the actor's
+    Gaussian (the same global seed), the others its mean."""
+    import torch
+    from tensordict import TensorDict
+
+    from gennbv_warp.policies.learned import LearnedPolicy
+
+    ckpt = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "checkpoints", "nbv_houses.pt")
+    policy = LearnedPolicy.from_checkpoint(ckpt)
+    torch.manual_seed(1)
+    obs = TensorDict({g: torch.rand(3, *shape) for g, shape in policy.obs_shapes.items()}, batch_size=[3])
+    env = type("Env", (), {"sim": type("Sim", (), {"collided": torch.tensor([0, 1, 0], dtype=torch.int32)})(),
+                           "device": "cpu", "actions_to_poses": staticmethod(lambda a: a)})()
+    with torch.no_grad():
+        mean = policy.model(obs)
+        std = policy.model.distribution.log_std_param.exp()
+    torch.manual_seed(7)
+    acted = policy.act(env, obs)
+    torch.manual_seed(7)
+    sample = torch.normal(mean, std.expand_as(mean))
+    torch.testing.assert_close(acted[[0, 2]], mean[[0, 2]], rtol=0, atol=0)
+    torch.testing.assert_close(acted[1], sample[1])
+    assert (acted[1] - mean[1]).abs().max() > 1e-3
+    env.sim.collided = torch.zeros(3, dtype=torch.int32)
+    torch.testing.assert_close(policy.act(env, obs), mean, rtol=0, atol=0)
+
+
 def test_frame_of_moves_greedy_orbit_in_a_checkpoints_frame(mesh_dir):
     """--frame_of CHECKPOINT: greedy_orbit moves in the shipped checkpoint's frame (90° steps along 4 arc points), as
     in a task built from that checkpoint's config, and not as in the default frame (45° straight steps)."""

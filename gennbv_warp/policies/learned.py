@@ -1,4 +1,9 @@
-"""The learned NBV policy: a trained ``MultiSourceModel`` actor from a train.py checkpoint, acting with its mean."""
+"""The learned NBV policy: a trained ``MultiSourceModel`` actor from a train.py checkpoint, acting with its mean.
+
+An env whose last move was rejected (``sim.collided``: the camera stayed) gets a sample of the actor's own
+distribution instead: from nearly the same observation the mean would ask for the same move again, and a policy can
+stall asking for it (a mission's standoff grows the collision sphere beyond the trained one). Episodes without a
+rejected move are the mean's alone."""
 
 from __future__ import annotations
 
@@ -88,6 +93,11 @@ class LearnedPolicy:
 
     @torch.inference_mode()
     def act(self, env, obs: TensorDict) -> torch.Tensor:
-        """Poses [N, 5] (world; metres, radians) from the actor's mean action."""
-        actions = self.model(obs.to(self.device))
+        """Poses [N, 5] (world; metres, radians) from the actor's mean action, or where the env's last move was
+        rejected from a sample of its distribution (torch's global generator; module docstring)."""
+        obs = obs.to(self.device)
+        actions = self.model(obs)
+        rejected = env.sim.collided.to(self.device).bool()[:, None]
+        if bool(rejected.any()):
+            actions = torch.where(rejected, self.model(obs, stochastic_output=True), actions)
         return env.actions_to_poses(actions.to(env.device))
