@@ -27,16 +27,17 @@ POLICIES = {  # JSON stem -> label; the learned policy and the oracles last
     "orbit": "orbit",
     "info_gain": "info gain, occlusion-aware",
     "info_gain_unobserved": "info gain, unobserved",
-    "houses_only": "learned on houses only (runs 6 + 7, shipped before that)",
-    "mixture_45": "learned, 45° steps (shipped two before)",
-    "arcs_90": "learned, 90° arcs, coverage reward (shipped before)",
-    "nbv_houses": "learned (`checkpoints/nbv_houses.pt`, remaining-coverage reward)",
+    "houses_only": "learned on houses only (runs 6 + 7, shipped four before)",
+    "mixture_45": "learned, 45° steps (shipped three before)",
+    "arcs_90": "learned, 90° arcs, coverage reward (shipped two before)",
+    "remaining": "learned, remaining-coverage reward (shipped before)",
+    "nbv_houses": "learned (`checkpoints/nbv_houses.pt`, a soup of remaining-coverage fine-tunes)",
     "greedy": "greedy (oracle: uses the ground truth)",
     "greedy_orbit": "greedy over the shipped policy's moves (oracle: its 90° arcs)",
 }
 LEARNED, ORACLE, ORACLE_OWN_MOVES = "nbv_houses", "greedy", "greedy_orbit"
 # learned policies that are not the shipped one: never a "non-learned" planner
-OTHER_LEARNED = ("houses_only", "mixture_45", "arcs_90")
+OTHER_LEARNED = ("houses_only", "mixture_45", "arcs_90", "remaining")
 
 
 def load(family: str) -> dict[str, dict]:
