@@ -80,7 +80,8 @@ case $what in
       --set actions.orbit_step=1.5707963267948966 --set sim.move_waypoints=4 --set sim.coverage_metric=scanned \
       --set rewards.scales.coverage=0 --set rewards.scales.remaining_coverage=10 \
       --set teacher.envs=${TEACHER_ENVS:-1024} --set algorithm.teacher_coef=${TEACHER_COEF:-1} \
-      --set algorithm.teacher_target=${TEACHER_TARGET:-label} --set algorithm.teacher_weight=${TEACHER_WEIGHT:-flag} "$@" ;;
+      --set algorithm.teacher_target=${TEACHER_TARGET:-label} \
+      --set algorithm.teacher_weight=${TEACHER_WEIGHT:-flag} "$@" ;;
   main) train main "$@" ;;
   ttq)  # time to quality: the defaults with a snapshot every 25 iterations, each scored on houses-val
     train ttq --set save_interval=25 "$@"
