@@ -6,7 +6,7 @@ per-ray atomic DDA over the same rays, same run, same device).
                                 [--grid_res G] [--graph/--no-graph] [--iters I] [--scenes S] [--primitives]
                                 [--per_ray_reference/--no-per_ray_reference] [--obs_grid/--no-obs_grid]
                                 [--color gray|rgb] [--bvh sah|median|lbvh|cubql] [--bvh_leaf_size L]
-                                [--cast_tiles/--no-cast_tiles] [--collision_pieces P] [--hits_row_groups G]
+                                [--cast_tiles/--no-cast_tiles] [--collision_pieces P]
 
 ``--integrate_res`` defaults to SimCfg's (32, blocks of at most 8 x 8 px at larger res; 0 = every pixel). With
 ``--per_ray_reference`` (default) a strided integration is checked against the per-ray one (``coverage_delta``).
@@ -16,8 +16,7 @@ With ``--obs_grid`` (default) the occupancy probability is written into a task-l
 and ``--bvh_leaf_size`` pick how the scenes' BVHs are built (``SimCfg.bvh_constructor``, ``bvh_leaf_size``; the bare
 cast queries the same meshes). ``--no-cast_tiles`` runs the casts' threads row-major instead of in 4 x 8 pixel tiles
 (``SimCfg.cast_tiles``; the bare cast in the same order). ``--collision_pieces`` sets the threads a segment of a move
-in the collision test (``SimCfg.collision_pieces``; 1: one thread a move), ``--hits_row_groups`` the threads a
-pixel block's rows are shared by in ``integrate_hits`` (``SimCfg.hits_row_groups``).
+in the collision test (``SimCfg.collision_pieces``; 1: one thread a move).
 
 Cameras sit 9-12 m from the scene centre, aimed at it. The step alternates between two such pose sets, so every
 step moves every camera (and the collision check sweeps a real move).
@@ -139,8 +138,7 @@ def run(args) -> dict:
     tris = [s.num_triangles for s in scenes]
     cfg = SimCfg(res=args.res, grid_res=args.grid_res, use_graph=args.graph, color=args.color,
                  bvh_constructor=args.bvh, bvh_leaf_size=args.bvh_leaf_size, move_waypoints=args.move_waypoints,
-                 cast_tiles=args.cast_tiles, collision_pieces=args.collision_pieces,
-                 hits_row_groups=args.hits_row_groups)
+                 cast_tiles=args.cast_tiles, collision_pieces=args.collision_pieces)
     if args.integrate_res is not None:
         cfg = dataclasses.replace(cfg, integrate_res=args.integrate_res or None)
     if args.integrate_max_block is not None:
@@ -238,7 +236,6 @@ def run(args) -> dict:
         "bvh_leaf_size": cfg.bvh_leaf_size or "default",
         "cast_tiles": cfg.cast_tiles,
         "collision_pieces": cfg.collision_pieces,
-        "hits_row_groups": cfg.hits_row_groups,
         "grid_res": cfg.grid_res,
         "integrate_res": rays_res,
         "integrate_max_block": cfg.integrate_max_block,
@@ -355,8 +352,6 @@ def main(argv=None) -> int:
                          "row-major)")
     ap.add_argument("--collision_pieces", type=int, default=SimCfg.collision_pieces,
                     help="SimCfg.collision_pieces: threads a segment of a move in the collision test (1: one a move)")
-    ap.add_argument("--hits_row_groups", type=int, default=SimCfg.hits_row_groups,
-                    help="SimCfg.hits_row_groups: threads a pixel block's rows are shared by in integrate_hits")
     ap.add_argument("--primitives", action="store_true", help="merged trimesh primitives instead of houses")
     ap.add_argument("--move_waypoints", type=int, default=0,
                     help="SimCfg.move_waypoints: points a move is swept through (along its segment here)")

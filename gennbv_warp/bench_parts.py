@@ -1,6 +1,5 @@
 """The step's kernels taken apart for ``python -m gennbv_warp.bench --parts``: the free-space walks without their
-atomics, the hit marking without the fine surface voxels, both in the casts' 4 x 8 tile order, the marking with a
-block's rows shared by other numbers of threads (``SimCfg.hits_row_groups``), the collision test
+atomics, the hit marking without the fine surface voxels, both in the casts' 4 x 8 tile order, the collision test
 the step does not run (one thread a move, or a thread a piece of a segment: ``SimCfg.collision_pieces``), and the
 grey cast in the other thread order (``SimCfg.cast_tiles``) and without the frame ring. Each runs over the
 simulator's own buffers at its current view, against the step's own launches of the same run (profile before
@@ -59,9 +58,6 @@ def hits_tiled(active: wp.array(dtype=wp.int32), cams: wp.array2d(dtype=wp.vec3)
         h = depth.shape[1]
         r0, r1, q0, q1 = occ.block_rows_cols(h, depth.shape[2], rr, a, b)
         occ.block_hits(cams, depth, n, r0, r1, q0, q1, blocks.far, rr < h, grid, log_odds, scan, seen)
-
-
-HITS_ROW_GROUPS = (1, 2, 4, 8)  # ``SimCfg.hits_row_groups`` timed by the ``integrate_hits: rows in G`` parts
 
 
 def collision_threads(pieces: int) -> str:
@@ -131,20 +127,15 @@ def part_launches(sim) -> dict:
     def launch(kernel, dim, inputs):
         return wp.launch(kernel, dim=dim, inputs=inputs, device=dev, record_cmd=True).launch
 
-    groups = sim.cfg.hits_row_groups
     parts = {
-        "integrate_hits: no fine voxels": launch(occ.integrate_hits, (n, groups, rr, rr), grid_args + [
-            sim._log_odds_2d, sim._scan_marks, no_seen, groups]),
+        "integrate_hits: no fine voxels": launch(occ.integrate_hits, (n, rr, rr), grid_args + [
+            sim._log_odds_2d, sim._scan_marks, no_seen]),
         "integrate_walks: no atomics": launch(walks_no_atomics, (n, rr, rr), grid_args[1:] + [sink]),
         "integrate_hits: 4 x 8 tiles": launch(hits_tiled, (n, camera.cast_threads(rr, rr, True)), grid_args + [
             sim._log_odds_2d, sim._scan_marks, sim._surface_marks]),
         "integrate_walks: 4 x 8 tiles": launch(walks_tiled, (n, camera.cast_threads(rr, rr, True)),
                                                grid_args + [sim._log_odds_2d]),
     }
-    for g in HITS_ROW_GROUPS:  # the step's marking with a block's rows shared by g threads (at most one a row)
-        if g != groups and g <= -(-res // rr):
-            parts[f"integrate_hits: rows in {g}"] = launch(occ.integrate_hits, (n, g, rr, rr), grid_args + [
-                sim._log_odds_2d, sim._scan_marks, sim._surface_marks, g])
     name, parts[name] = other_collision(sim)
     if sim.cfg.color != "gray":
         return parts

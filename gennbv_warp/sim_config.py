@@ -50,9 +50,6 @@ class SimCfg:
     # ~0.3 point of per-ray), and blocks of at most 8 x 8 px at larger res (400^2: 50^2 rays). Smaller res: every pixel.
     integrate_res: int | None = 32
     integrate_max_block: int | None = 8  # pixels per block side at most (None: no limit)
-    # Threads a pixel block's rows are shared by in ``integrate_hits`` (each marks the hits of its rows): more threads
-    # with fewer pixels each, against more end-cell atomics; the same marks and sums at any setting.
-    hits_row_groups: int = 1
     integrate_weight_free: bool = True  # with integrate_res: a traversed ray's c_free counts for its pixel block
     collision_radius: float = 0.5
     collision_substep: float = 0.5  # sphere-tracing floor step, in radii
@@ -97,9 +94,6 @@ class SimCfg:
         if type(self.collision_pieces) is not int or self.collision_pieces < 1:
             raise ValueError(f"collision_pieces must be an int >= 1 (threads a segment of a move), got "
                              f"{self.collision_pieces!r}")
-        if type(self.hits_row_groups) is not int or self.hits_row_groups < 1:
-            raise ValueError(f"hits_row_groups must be an int >= 1 (threads a pixel block's rows are shared by), got "
-                             f"{self.hits_row_groups!r}")
         if self.move_waypoints < 0:
             raise ValueError(f"move_waypoints must be >= 0, got {self.move_waypoints}")
         if self.integrate_res is not None and self.integrate_res < 1:

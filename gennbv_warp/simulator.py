@@ -252,9 +252,7 @@ class Simulator:
         rr = self._rays_res
         grid_args = [active, self._cams, self._depth, self._ray_blocks, self._grid, self._log_odds_2d]
         marks = [self._scan_marks, self._surface_marks]
-        groups = cfg.hits_row_groups
-        cmds.append(("integrate_hits", self._launch(occupancy.integrate_hits, (n, groups, rr, rr),
-                                                    grid_args + marks + [groups])))
+        cmds.append(("integrate_hits", self._launch(occupancy.integrate_hits, (n, rr, rr), grid_args + marks)))
         cmds.append(("integrate_walks", self._launch(occupancy.integrate_walks, (n, rr, rr), grid_args)))
         cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
             active, self._log_odds_2d, self._gt_bits, self._grid, self._chunks, self._occ_count, self._prob_out])))

@@ -375,21 +375,16 @@ def integrate_hits(
     log_odds: wp.array2d(dtype=wp.int32),
     scan: ScanMarks,
     seen: SurfaceMarks,
-    row_groups: int,
 ):
-    """The integration's first kernel, one thread per (env, g, a, b) of the ``blocks`` split of the depth image: row
-    group g of ``row_groups`` of block (a, b)'s pixel rows; every hit pixel there marks its scanned cell and its seen
-    fine voxel and, with blocks (rays_res < H), adds c_occ to its end cell (``block_hits``). More row groups: more
-    threads with fewer pixels each, and more end-cell atomics; the same marks and sums (``SimCfg.hits_row_groups``).
-    log_odds is the grid viewed as [N, R^3] (linear cell i + R (j + R k))."""
-    n, g, a, b = wp.tid()
+    """The integration's first kernel, one thread per (env, a, b) of the ``blocks`` split of the depth image: every
+    hit pixel of the block marks its scanned cell and its seen fine voxel and, with blocks (rays_res < H), adds
+    c_occ to its end cell (``block_hits``). log_odds is the grid viewed as [N, R^3] (linear cell i + R (j + R k))."""
+    n, a, b = wp.tid()
     if active[n] == 0:
         return
     h = depth.shape[1]
     r0, r1, q0, q1 = block_rows_cols(h, depth.shape[2], blocks.rays_res, a, b)
-    s0 = r0 + (g * (r1 - r0)) // row_groups
-    s1 = r0 + ((g + 1) * (r1 - r0)) // row_groups
-    block_hits(cams, depth, n, s0, s1, q0, q1, blocks.far, blocks.rays_res < h, grid, log_odds, scan, seen)
+    block_hits(cams, depth, n, r0, r1, q0, q1, blocks.far, blocks.rays_res < h, grid, log_odds, scan, seen)
 
 
 @wp.kernel

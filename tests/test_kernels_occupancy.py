@@ -189,16 +189,15 @@ def classes(grid, cfg):
     return np.where(occ, 2, np.where(grid != 0, 1, 0))
 
 
-# (integrate_res 2, no block limit: 8 x 8 px blocks with more distinct end cells than the END_SLOTS registers; their
-# 5 x 5 blocks of 3-4 rows marked by 3 threads each, 2 x 2 blocks by 2: SimCfg.hits_row_groups)
-@pytest.mark.parametrize("integrate_res,integrate_misses,grid_res,c_free,weight,max_block,row_groups", [
-    (None, True, 12, -1, True, 8, 1), (6, False, 10, -3, True, 8, 1), (8, True, 12, -1, False, 8, 2),
-    (2, True, 12, -1, True, None, 1), (5, True, 12, -1, True, 8, 3)])
-def test_log_odds_match_numpy_replay(integrate_res, integrate_misses, grid_res, c_free, weight, max_block, row_groups):
+# (integrate_res 2, no block limit: 8 x 8 px blocks with more distinct end cells than the END_SLOTS registers)
+@pytest.mark.parametrize("integrate_res,integrate_misses,grid_res,c_free,weight,max_block", [
+    (None, True, 12, -1, True, 8), (6, False, 10, -3, True, 8), (8, True, 12, -1, False, 8),
+    (2, True, 12, -1, True, None), (5, True, 12, -1, True, 8)])
+def test_log_odds_match_numpy_replay(integrate_res, integrate_misses, grid_res, c_free, weight, max_block):
     cfg = SimCfg(res=16, obs_res=16, grid_res=grid_res, integrate_res=integrate_res, integrate_misses=integrate_misses,
                  integrate_weight_free=weight, c_free=c_free, c_occ=20, l_min=-30, l_max=45,
                  grid_lo=(-8.0, -8.0, 0.0), grid_hi=(8.0, 8.0, 9.0), integrate_max_block=max_block,
-                 store_occupancy_prob=True, hits_row_groups=row_groups)
+                 store_occupancy_prob=True)
     sim = Simulator(scenes(), 2, cfg)
     rr = cfg.rays_res()
     assert rr == (integrate_res or cfg.res)

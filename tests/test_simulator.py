@@ -305,8 +305,7 @@ def test_integration_kernels_and_their_bench_parts(pool):
     """The step integrates in two kernels: ``integrate_hits`` alone gives the scanned and seen bits and (with blocks)
     no free space, ``integrate_walks`` alone the free space; together the step's own grid. ``bench --parts`` times
     the walks without atomics (they add nothing), the walks and the marking in the casts' 4 x 8 tile order (the same
-    grid and marks; ``same_walks`` reports the walks' on the bench's device), the marking with a block's rows shared by
-two threads (the same marks and sums), the marking without fine voxels (the
+    grid and marks; ``same_walks`` reports the walks' on the bench's device), the marking without fine voxels (the
     same scanned cells), the cast without the frame ring (the same depth, the frames untouched) and row-major (the
     same images)."""
     from gennbv_warp import bench_parts
@@ -337,10 +336,8 @@ two threads (the same marks and sums), the marking without fine voxels (the
     assert not any(b.any() for b in cleared_then(parts["integrate_walks: no atomics"]))
     np.testing.assert_array_equal(cleared_then(parts["integrate_walks: 4 x 8 tiles"])[0], walks[0])
     assert bench_parts.same_walks(sim, parts) == {"integrate_walks: 4 x 8 tiles": True}
-    assert "integrate_hits: rows in 2" in parts and "integrate_hits: rows in 4" not in parts  # blocks of 2 rows
-    for name in ("integrate_hits: 4 x 8 tiles", "integrate_hits: rows in 2"):
-        for got, want in zip(cleared_then(parts[name]), hits):
-            np.testing.assert_array_equal(got, want)
+    for got, want in zip(cleared_then(parts["integrate_hits: 4 x 8 tiles"]), hits):
+        np.testing.assert_array_equal(got, want)
     sim._log_odds_2d.fill_(sim.cfg.l_min)  # every cell already at l_min: the walks skip every add
     cmds["integrate_walks"].launch()
     assert (sim._log_odds_2d.numpy() == sim.cfg.l_min).all()
