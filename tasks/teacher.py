@@ -9,7 +9,7 @@ the teacher scores K alternatives of the same state, which is a low-variance, on
   executed action and ``candidates - 1`` Gaussian perturbations of it (``sigma``, action units) are flown in a
   second simulator (``policies.greedy.scorer_simulator``, ``res`` pixels) from a copy of the env's state; the
   candidate with the largest coverage (CR) gain is the label (ties: the executed action; a colliding move scores
-  -1). The label, a valid flag, the label's gain over the executed action's and the label minus the executed action
+  -1, and a state whose candidates all collide gets no label). The label, a valid flag, the label's gain over the executed action's and the label minus the executed action
   go into the observation TensorDict of the state the action was taken in (group ``teacher`` [N, TEACHER_COLUMNS],
   which no encoder reads), so rsl-rl's rollout storage keeps each label beside its state.
 - ``TeacherPPO`` (``algorithm.teacher_coef`` > 0): rsl-rl's PPO plus ``teacher_coef`` x the weighted mean squared
@@ -72,8 +72,8 @@ class OneStepTeacher:
         gain = one_step_gain(self.scorer, self.task, self.src, current, poses).view(m, self.k)
         top, best = gain.max(1)
         out[:m, LABEL] = a[self.rows, best]
-        out[:m, FLAG] = 1.0
-        out[:m, GAIN] = top - gain[:, 0].clamp(min=0.0)
+        out[:m, FLAG] = (top > -1.0).float()  # every candidate collides: no label (it would teach a rejected move)
+        out[:m, GAIN] = (top - gain[:, 0].clamp(min=0.0)).clamp(min=0.0)
         out[:m, SHIFT] = out[:m, LABEL] - a[:, 0]
 
 

@@ -65,12 +65,26 @@ def test_labels_are_the_best_candidate_by_a_brute_force_search(scenes):
         gains = brute_force_gains(env, cand)
         top, best = gains.max(1)
         torch.testing.assert_close(label[:3, :5], cand[torch.arange(3), best])
-        torch.testing.assert_close(label[:3, 6], top - gains[:, 0].clamp(min=0), atol=1e-6, rtol=0)
+        torch.testing.assert_close(label[:3, 6], (top - gains[:, 0].clamp(min=0)).clamp(min=0), atol=1e-6, rtol=0)
         torch.testing.assert_close(label[:3, 7:], label[:3, :5] - cand[:, 0])
-        assert label[:3, 5].tolist() == [1.0] * 3 and label[3].tolist() == [0.0] * TEACHER_COLUMNS
+        assert label[:3, 5].tolist() == (top > -1).float().tolist() and label[3].tolist() == [0.0] * TEACHER_COLUMNS
         assert torch.equal(env.sim.poses, before[0]) and torch.equal(env.sim.coverage, before[1])  # state untouched
         assert torch.equal(state["grid"], obs["grid"])
         obs, *_ = env.step(actions)
+
+
+def test_no_label_where_every_candidate_collides_and_no_negative_gain(scenes, monkeypatch):
+    """A state whose candidates all collide (gain -1 each) gets no label, and a label whose gain over the executed
+    action is below 0 (every candidate loses coverage) weighs 0, so the "gain" weight never pushes the mean away."""
+    import sys
+
+    env = teacher_task(scenes, candidates=4)
+    gains = torch.tensor([[-1.0, -1.0, -1.0, -1.0], [-0.02, -0.01, -0.03, -0.05], [0.01, 0.04, -1.0, 0.02]])
+    monkeypatch.setattr(sys.modules[type(env.teacher).__module__], "one_step_gain", lambda *args: gains.flatten())
+    label = torch.zeros(env.num_envs, TEACHER_COLUMNS)
+    env.teacher.label(torch.zeros(env.num_envs, 5), label)
+    assert label[:3, 5].tolist() == [0.0, 1.0, 1.0]
+    torch.testing.assert_close(label[:3, 6], torch.tensor([0.0, 0.0, 0.03]))
 
 
 def teacher_runner(env, tmp_path, **algorithm):
