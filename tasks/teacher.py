@@ -9,9 +9,10 @@ the teacher scores K alternatives of the same state, which is a low-variance, on
   executed action and ``candidates - 1`` Gaussian perturbations of it (``sigma``, action units) are flown in a
   second simulator (``policies.greedy.scorer_simulator``, ``res`` pixels) from a copy of the env's state; the
   candidate with the largest coverage (CR) gain is the label (ties: the executed action; a colliding move scores
-  -1, and a state whose candidates all collide gets no label). The label, a valid flag, the label's gain over the executed action's and the label minus the executed action
-  go into the observation TensorDict of the state the action was taken in (group ``teacher`` [N, TEACHER_COLUMNS],
-  which no encoder reads), so rsl-rl's rollout storage keeps each label beside its state.
+  -1, and a state whose candidates all collide gets no label). The label, a valid flag, the label's gain over the
+  executed action's (at least 0) and the label minus the executed action go into the observation TensorDict of the
+  state the action was taken in (group ``teacher`` [N, TEACHER_COLUMNS], which no encoder reads), so rsl-rl's
+  rollout storage keeps each label beside its state.
 - ``TeacherPPO`` (``algorithm.teacher_coef`` > 0): rsl-rl's PPO plus ``teacher_coef`` x the weighted mean squared
   error between the actor's mean and a goal over the labelled samples of each mini-batch. ``teacher_target``:
   "label", the goal is the label; "shift", the goal is the mean the action was sampled from moved by the label minus
