@@ -344,8 +344,9 @@ def test_learned_policy_keeps_its_order(building, tmp_path):
 
 def test_a_standoff_that_crowds_the_box_fits_the_building_smaller(building, tmp_path):
     """At 3 m around a 40 m building the sphere must be 1.23 box metres, where the policy trained with 0.5: the box's
-    edge would come within the sphere of the walls. The building is fitted smaller until the gap between its walls
-    and the action box's edge is the one of training, and the learned policy flies every view without a rejection."""
+    edge would come within the sphere of the walls. The building is fitted smaller until the gap between the sphere
+    around its walls and the action box's edge (the sphere's radius inside the pose box) is the one of training, and
+    the learned policy flies every view without a rejection."""
     from gennbv_warp.mission.run import MissionCfg, planning_scene, planning_task, standoff_radius
     from gennbv_warp.policies.learned import LearnedPolicy
 
@@ -357,8 +358,8 @@ def test_a_standoff_that_crowds_the_box_fits_the_building_smaller(building, tmp_
     assert frame.box_per_meter < 15.0 / 40.0
     radius = standoff_radius(cfg, frame, sim)
     assert sim.collision_radius == pytest.approx(radius) and radius > own
-    x_gap = sim.pose_hi[0] - scene.vertices[:, 0].max() - radius  # x is the building's longest side
-    assert x_gap == pytest.approx(sim.pose_hi[0] - 7.5 - own, abs=1e-3)
+    x_gap = sim.pose_hi[0] - radius - (scene.vertices[:, 0].max() + radius)  # x is the building's longest side
+    assert x_gap == pytest.approx(sim.pose_hi[0] - own - (7.5 + own), abs=1e-3)
     assert run(building, tmp_path, "--checkpoint", "checkpoints/nbv_houses.pt", "--views", "12") == 0
     assert read_views(tmp_path)[1]["rejected_views_dropped"] == 0
 
@@ -378,6 +379,32 @@ def test_bad_inputs_exit_2(building, tmp_path, capsys):
 
     with pytest.raises(MissionError, match="greedy_orbit: it moves in the orbit action frame"):
         _policy(MissionCfg(building, str(tmp_path), (1.0, 2.0, 3.0), policy="greedy_orbit"))
+    not_a_checkpoint = tmp_path / "notes.pt"
+    not_a_checkpoint.write_text("not a checkpoint")
+    capsys.readouterr()
+    for extra, reason in [(["--checkpoint", str(not_a_checkpoint)], "notes.pt"),
+                          (["--policy", "random", "--speed", "inf"], "--speed inf: must be a finite number > 0"),
+                          (["--policy", "greedy", "--greedy_candidates", "0"], "--greedy_candidates 0: must be"),
+                          (["--policy", "random", "--hold_s", "nan"], "--hold_s nan: must be a finite number")]:
+        assert main([building, *extra, "--geo_origin", "1,2,3", "--out", str(tmp_path)]) == 2
+        err = capsys.readouterr().err
+        assert reason in err and "Traceback" not in err
+    assert not (tmp_path / "views.json").exists()  # refused before anything is written
+
+
+def test_a_small_building_keeps_its_views(tmp_path):
+    """A 10 x 8 x 6 m shed at the default 3 m standoff: the loader's fit makes it larger than real, so the sphere
+    grows to ~4 box metres and the building is fitted much smaller. The room between the sphere around its walls and
+    the action box's edge (the same radius inside the pose box) stays the one of training, so views are flown, not
+    dropped (before, the sphere around the walls reached past the action box's edge and every move was rejected)."""
+    shed = trimesh.creation.box((10, 8, 6), trimesh.transformations.translation_matrix((0, 0, 3)))
+    path = tmp_path / "shed.obj"
+    shed.export(path)
+    out = tmp_path / "out"
+    assert main([str(path), "--policy", "random", "--views", "8", "--geo_origin", "1,2,3", "--out", str(out),
+                 "--no_progress"]) == 0
+    meta = read_views(out)[1]
+    assert meta["rejected_views_dropped"] <= 1 and meta["views"] >= 8
 
 
 def similarity(src: np.ndarray, dst: np.ndarray):

@@ -54,7 +54,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--heading_deg", type=float, default=0.0,
                    help="compass bearing of the mesh's +y axis (z-up; a y-up file: -z): 0 puts +x east, +y north")
     p.add_argument("--launch", type=_floats(2, "--launch"), metavar="EAST,NORTH", default=None,
-                   help="launch point, metres from the geo origin (default: 2 standoffs south of the building)")
+                   help="launch point, metres from the geo origin (default: 2 standoffs from the building on the "
+                        "mesh's -y side, south at --heading_deg 0)")
     p.add_argument("--min_standoff", type=float, default=3.0, help="refuse paths closer to the building (metres)")
     p.add_argument("--allow_close", action="store_true", help="write the mission even if it comes closer")
     p.add_argument("--speed", type=float, default=5.0, help="flight speed (m/s) for the time estimate and the plan")
@@ -97,17 +98,19 @@ def report(m) -> str:
 
 
 def main(argv=None) -> int:
-    from gennbv_warp.checkpoint import CheckpointMismatchError
-    from gennbv_warp.scenes import SceneError
+    from gennbv_warp.cli import project_errors
 
     args = parse_args(argv)
     try:
         m = plan_mission(config(args))
         write_mission(m)
-    except (MissionError, SceneError, CheckpointMismatchError) as e:
+    except (MissionError, *project_errors()) as e:
         print(f"mission: {e}", file=sys.stderr)
         return 2
     print(report(m))
+    if 2 * m.dropped > m.cfg.views:
+        print(f"mission: warning: {m.dropped} of the policy's {m.cfg.views} views were rejected (their moves came "
+              f"within --min_standoff {m.cfg.min_standoff:g} m of the building) and are not flown", file=sys.stderr)
     if m.refused is not None:
         print(f"mission: refused: {m.refused}; no mission.plan written (--allow_close writes it)"
               if not m.cfg.allow_close else f"mission: warning: {m.refused} (--allow_close)", file=sys.stderr)

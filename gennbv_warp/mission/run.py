@@ -112,9 +112,12 @@ def _policy(cfg: MissionCfg):
     if cfg.checkpoint:
         from gennbv_warp.policies.learned import LearnedPolicy
 
-        if not Path(cfg.checkpoint).is_file():
-            raise MissionError(f"--checkpoint {cfg.checkpoint}: no such file")
-        p = LearnedPolicy.from_checkpoint(cfg.checkpoint, cfg.device)
+        from gennbv_warp.checkpoint import newest_checkpoint
+
+        path = Path(cfg.checkpoint)
+        if not path.exists():
+            raise MissionError(f"--checkpoint {cfg.checkpoint}: no such file or folder")
+        p = LearnedPolicy.from_checkpoint(newest_checkpoint(path) if path.is_dir() else str(path), cfg.device)
         return p, p.task_name, p.task_cfg
     # standoff 0: the planning sphere already is --min_standoff (over the sphere-tracing bound), no margin on top
     shared = {"seed": cfg.seed, "views": cfg.views, "candidates": cfg.greedy_candidates, "standoff": 0.0}
@@ -234,8 +237,9 @@ def standoff_radius(cfg: MissionCfg, frame: MeshFrame, sim) -> float:
 def planning_scene(cfg: MissionCfg, task_name: str | None, task_cfg):
     """(scene, frame, z-up file mesh) of the building as the policy plans it. The loader's fit puts it in the box, and
     the standoff may need a collision sphere larger than the policy's own (a large building, a wide standoff). The
-    building is then fitted smaller, by as much as keeps the room it had in training between its walls and the
-    action box's edge (which stands the sphere's radius inside the pose box): the box's wall gap less the radius."""
+    building is then fitted smaller, by as much as keeps the room it had in training between the sphere around its
+    walls and the action box's edge, which itself stands the sphere's radius (plus ``actions.margin``) inside the
+    pose box: the pose box's wall gap less two radii."""
     from gennbv_warp.scenes import DEFAULT_FIT, load_scenes
     from gennbv_warp.tasks import get_task_cfg
 
@@ -245,9 +249,10 @@ def planning_scene(cfg: MissionCfg, task_name: str | None, task_cfg):
     own, needed = float(sim.collision_radius), standoff_radius(cfg, frame, sim)
     if needed > own:
         # reach of the fitted building from the box's centre per axis (half the footprint, the whole height); at
-        # scale k the gap to the pose box's edge is pose - k * reach and the sphere's radius k * needed
+        # scale k the sphere's radius is k * needed, and the sphere around the walls (k * reach + k * needed) must
+        # end as far inside the action box's edge (pose - k * needed - margin) as in training (reach + 2 own)
         reach = np.array([DEFAULT_FIT[0] / 2, DEFAULT_FIT[1] / 2, DEFAULT_FIT[2]])
-        shrink = float(np.min((reach + own) / (reach + needed)))
+        shrink = float(np.min((reach + 2 * own) / (reach + 2 * needed)))
         scene = load_scenes(cfg.mesh, count=1, fit=tuple(shrink * f for f in DEFAULT_FIT), up=cfg.up,
                             progress=False)[0]
         frame, zmesh = mesh_frame(cfg.mesh, scene, cfg.up, cfg.meters_per_unit, cfg.heading_deg)
@@ -367,13 +372,14 @@ def _check_cfg(cfg: MissionCfg) -> None:
     lat, lon, _ = cfg.geo_origin
     if not (-90 <= lat <= 90 and -180 <= lon <= 180) or not all(map(math.isfinite, cfg.geo_origin)):
         raise MissionError(f"--geo_origin {cfg.geo_origin}: latitude must be in [-90, 90], longitude in [-180, 180]")
-    for name in ("views", "min_standoff", "speed"):
-        if not getattr(cfg, name) > 0:
-            raise MissionError(f"--{name} {getattr(cfg, name)}: must be > 0")
+    for name in ("views", "min_standoff", "speed", "greedy_candidates"):
+        value = getattr(cfg, name)
+        if not (value > 0 and math.isfinite(value)):
+            raise MissionError(f"--{name} {value}: must be a finite number > 0")
     if cfg.meters_per_unit is not None and not cfg.meters_per_unit > 0:
         raise MissionError(f"--meters_per_unit {cfg.meters_per_unit}: must be > 0")
-    if cfg.hold_s < 0:
-        raise MissionError(f"--hold_s {cfg.hold_s}: must be >= 0")
+    if not (cfg.hold_s >= 0 and math.isfinite(cfg.hold_s)):
+        raise MissionError(f"--hold_s {cfg.hold_s}: must be a finite number >= 0")
 
 
 def _rows(m: Mission) -> list[dict]:
