@@ -80,9 +80,14 @@ def checkpoint_frame(path: str, policy, device: str) -> tuple[dict, str]:
 
 def main(argv=None) -> dict:
     args = parse_args(argv)
-    from gennbv_warp.cli import UsageError, quiet_startup, require_at_least
+    from gennbv_warp.cli import UsageError, check_device, check_task, quiet_startup, require_at_least
 
     require_at_least(args, 1, "views", "episodes", "num_scenes", "greedy_candidates", "res")
+    if args.serve and args.spawn:
+        raise UsageError("--serve and --spawn exclude each other")
+    missing = [p for p in args.compare if not os.path.isfile(p)]
+    if missing:
+        raise UsageError(f"--compare {missing[0]}: no such file")
     if not args.accuracy_voxel > 0:
         raise UsageError(f"--accuracy_voxel {args.accuracy_voxel}: must be > 0")
     if args.frame_of and args.checkpoint:
@@ -91,6 +96,8 @@ def main(argv=None) -> dict:
         raise UsageError(f"--checkpoint {args.checkpoint}: no such file or folder")
     t0 = time.perf_counter()
     quiet_startup()
+    check_device(args.device)
+    check_task(args.task)
 
     from gennbv_warp.evaluate import (build_eval_task, evaluate, format_table, load_curves, plot_curves,
                                       planner_frame, seed_everything, write_json)
@@ -118,8 +125,6 @@ def main(argv=None) -> dict:
                           res=None if args.checkpoint else args.res, frame=planner_frame(policy) or "box")
     recorder = None
     if args.serve:
-        if args.spawn:
-            sys.exit("play.py: --serve and --spawn exclude each other")
         args.rrd = args.rrd or os.path.join(tempfile.mkdtemp(prefix="gennbv_replay_"), "episode.rrd")
     if args.rrd or args.spawn:
         from gennbv_warp.replay import ReplayRecorder

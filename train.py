@@ -34,8 +34,8 @@ import torch
 import yaml
 
 from gennbv_warp.checkpoint import find_checkpoint, remove_partial_saves
-from gennbv_warp.cli import (HelpFormatter, UsageError, add_up_arg, check_settings, quiet_startup, require_at_least,
-                             run_cli)
+from gennbv_warp.cli import (HelpFormatter, UsageError, add_up_arg, check_device, check_settings, quiet_startup,
+                             require_at_least, run_cli)
 from gennbv_warp.policies.model import export_policy
 from gennbv_warp.tasks.mixture import load_mixture
 from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, task_names
@@ -97,14 +97,11 @@ def resolve_device(requested: str | None, local_rank: int, world_size: int) -> t
         device, why = ("cuda", "CUDA is available") if cuda else ("cpu", "CUDA is not available here")
     else:
         device, why = requested, "--device"
+    check_device(device)
     if device.startswith("cuda"):
-        if not torch.cuda.is_available():
-            raise UsageError(f"--device {device}: CUDA is not available here; use --device cpu.")
         if world_size > 1:
             return f"cuda:{local_rank}", f"{why}; rank {local_rank} of {world_size}"
         return ("cuda:0" if device == "cuda" else device), why
-    if device != "cpu":
-        raise UsageError(f"--device {device}: expected cuda, cuda:<i> or cpu")
     return device, why
 
 

@@ -64,6 +64,28 @@ def require_at_least(args: argparse.Namespace, minimum: float, *names: str) -> N
             raise UsageError(f"--{name} {value}: must be >= {minimum}")
 
 
+def check_device(device: str) -> None:
+    """``UsageError`` for a ``--device`` this machine cannot run: CUDA where there is none, or not cpu / cuda /
+    cuda:<i>."""
+    import torch
+
+    if device.startswith("cuda"):
+        if device != "cuda" and not (device[4] == ":" and device[5:].isdigit()):
+            raise UsageError(f"--device {device}: expected cuda, cuda:<i> or cpu")
+        if not torch.cuda.is_available():
+            raise UsageError(f"--device {device}: CUDA is not available here; use --device cpu.")
+    elif device != "cpu":
+        raise UsageError(f"--device {device}: expected cuda, cuda:<i> or cpu")
+
+
+def check_task(name: str | None) -> None:
+    """``UsageError`` for a ``--task`` that is not in the registry (None: the default)."""
+    from gennbv_warp.tasks import task_names
+
+    if name is not None and name not in task_names():
+        raise UsageError(f"--task {name}: no such task; registered: {', '.join(task_names())}")
+
+
 # --set keys that must be >= 1 (a count, a size or an interval), and those that must be > 0.
 _AT_LEAST_ONE = (
     "env.num_envs", "env.max_episode_length", "sim.res", "sim.obs_res", "sim.grid_res", "sim.num_frames",

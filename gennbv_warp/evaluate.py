@@ -371,7 +371,8 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
     from gennbv_warp.policies import BASELINES, add_policy_args, cli_policy
     from gennbv_warp.scenes import load_scenes
 
-    from gennbv_warp.cli import HelpFormatter, add_res_arg, add_up_arg, quiet_startup, require_at_least
+    from gennbv_warp.cli import (HelpFormatter, add_res_arg, add_up_arg, check_device, check_task, quiet_startup,
+                                 require_at_least)
 
     p = argparse.ArgumentParser(prog="python -m gennbv_warp.evaluate", description=__doc__.split("\n\n")[0],
                                 formatter_class=HelpFormatter)
@@ -397,6 +398,8 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
         p.error("nothing to evaluate: give --policies NAME ... and/or --checkpoint FILE ...")
     require_at_least(args, 1, "views", "episodes", "num_scenes", "greedy_candidates", "res")
     quiet_startup()
+    check_device(args.device)
+    check_task(args.task)
 
     seed_everything(args.seed)
     learned = [load_learned(c, args.device, args.res) for c in args.checkpoint]  # refused before any baseline runs

@@ -4,10 +4,12 @@ seeding, and a checkpoint policy (a 1-iteration train.py run)."""
 import json
 import math
 import os
+import re
 import sys
 
 import numpy as np
 import pytest
+import torch
 import trimesh
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -143,6 +145,16 @@ def test_bad_arguments():
         play.main(["--policy", "random", "--checkpoint", "x.pt"])  # one or the other
     with pytest.raises(UsageError, match="no such file"):
         play.main(["--checkpoint", "/no/such/model.pt"])
+    # each refused before any scene is loaded or episode run (a wrong one would need it: no such split)
+    for extra, reason in [(["--task", "nope"], "--task nope: no such task; registered: nbv_houses"),
+                          (["--serve", "--spawn"], "--serve and --spawn exclude each other"),
+                          (["--compare", "/no/such.json"], "--compare /no/such.json: no such file"),
+                          (["--device", "tpu"], "--device tpu: expected cuda, cuda:<i> or cpu")]:
+        with pytest.raises(UsageError, match=re.escape(reason)):
+            play.main(["--policy", "random", "--scenes", "no-such-split", *extra])
+    if not torch.cuda.is_available():
+        with pytest.raises(UsageError, match="--device cuda: CUDA is not available here"):
+            play.main(["--policy", "random", "--scenes", "no-such-split", "--device", "cuda"])
 
 
 def test_help_gives_each_default_once(capsys):
