@@ -86,6 +86,8 @@ def check_task(name: str | None) -> None:
         raise UsageError(f"--task {name}: no such task; registered: {', '.join(task_names())}")
 
 
+LR_SCHEDULES = ("fixed", "adaptive")  # rsl-rl's PPO learning-rate schedules (any other name would act as "fixed")
+
 # --set keys that must be >= 1 (a count, a size or an interval), and those that must be > 0.
 _AT_LEAST_ONE = (
     "env.num_envs", "env.max_episode_length", "sim.res", "sim.obs_res", "sim.grid_res", "sim.num_frames",
@@ -103,8 +105,8 @@ _POSITIVE = (
 
 def check_settings(task_cfg, runner_cfg) -> None:
     """Raise ``UsageError`` naming the first setting of ``_AT_LEAST_ONE`` / ``_POSITIVE`` that is out of range (a
-    zero save interval or mini-batch count would otherwise fail deep inside rsl-rl), or a teacher setting out of
-    place."""
+    zero save interval or mini-batch count would otherwise fail deep inside rsl-rl), a teacher setting out of place,
+    or a learning-rate schedule rsl-rl does not know."""
     from gennbv_warp.tasks.config import TEACHER_TARGETS, TEACHER_WEIGHTS
 
     for key in _AT_LEAST_ONE + _POSITIVE:
@@ -119,7 +121,8 @@ def check_settings(task_cfg, runner_cfg) -> None:
     if alg.teacher_coef < 0:
         raise UsageError(f"algorithm.teacher_coef={alg.teacher_coef}: must be >= 0")
     for key, value, choices in (("teacher_target", alg.teacher_target, TEACHER_TARGETS),
-                                ("teacher_weight", alg.teacher_weight, TEACHER_WEIGHTS)):
+                                ("teacher_weight", alg.teacher_weight, TEACHER_WEIGHTS),
+                                ("schedule", alg.schedule, LR_SCHEDULES)):
         if value not in choices:
             raise UsageError(f"algorithm.{key}={value!r}: must be one of {', '.join(choices)}")
     if (alg.teacher_coef > 0) != (task_cfg.teacher.envs > 0):

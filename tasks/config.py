@@ -307,7 +307,8 @@ def update_cfg(cfg, overrides: dict, prefix: str = ""):
     Unknown keys raise ``KeyError`` naming the full dotted key; values are coerced to the field's current type
     (lists to tuples, ints to floats, YAML strings like "16", "true", "[1, 2]" parsed).
     """
-    names = {f.name for f in dataclasses.fields(cfg)}
+    types = {f.name: str(f.type) for f in dataclasses.fields(cfg)}
+    names = set(types)
     for key, value in overrides.items():
         if key not in names:
             raise KeyError(f"Unknown config key '{prefix}{key}'; valid keys here: {sorted(names)}")
@@ -319,7 +320,7 @@ def update_cfg(cfg, overrides: dict, prefix: str = ""):
                 raise TypeError(f"Config key '{prefix}{key}' is a section; give a dict, not {value!r}")
             update_cfg(current, value, f"{prefix}{key}.")
         else:
-            setattr(cfg, key, _coerce(value, current, f"{prefix}{key}"))
+            setattr(cfg, key, _coerce(value, current, f"{prefix}{key}", types[key]))
     return cfg
 
 
@@ -347,7 +348,21 @@ def cfg_from_dict(cls, data: dict):
     return update_cfg(cls(), copy.deepcopy(data))
 
 
-def _coerce(value, current, key: str):
+def _annotated_default(annotation: str):
+    """A stand-in default of the type a field's annotation names before ``| None`` (for a field whose default is
+    None): 0 for int, 0.0 for float, a tuple of its fixed length for tuple[...] (() for ``tuple[x, ...]``), else
+    None (no check)."""
+    base = annotation.split("|")[0].strip()
+    if base in ("int", "float"):
+        return 0 if base == "int" else 0.0
+    if base.startswith("tuple[") and "..." not in base:
+        return (0.0,) * len(base[len("tuple["):-1].split(","))
+    return None
+
+
+def _coerce(value, current, key: str, annotation: str = ""):
+    if isinstance(value, str) and value == "null" and "None" in annotation:
+        return None
     if isinstance(value, str) and not isinstance(current, str):
         text, value = value, yaml.safe_load(value)
         if isinstance(value, str):  # YAML 1.1 reads "1e-4" (no dot) as a string; Python's float does not
@@ -355,8 +370,14 @@ def _coerce(value, current, key: str):
                 value = float(text)
             except ValueError:
                 pass
-    if current is None or value is None:
-        return tuple(value) if isinstance(value, list) else value
+    if value is None:
+        if current is not None and "None" not in annotation:
+            raise TypeError(f"Config key '{key}' cannot be null")
+        return None
+    if current is None:
+        current = _annotated_default(annotation)
+        if current is None:
+            return tuple(value) if isinstance(value, list) else value
     if isinstance(current, bool):
         if not isinstance(value, bool):
             raise TypeError(f"Config key '{key}' expects true/false, got {value!r}")
@@ -370,5 +391,7 @@ def _coerce(value, current, key: str):
     if isinstance(current, tuple):
         if not isinstance(value, (list, tuple)):
             raise TypeError(f"Config key '{key}' expects a list, got {value!r}")
+        if current and "..." not in annotation and len(value) != len(current):
+            raise TypeError(f"Config key '{key}' expects a list of {len(current)} values, got {list(value)!r}")
         return tuple(value)
     return value

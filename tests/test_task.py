@@ -13,7 +13,7 @@ import torch
 import trimesh
 
 from gennbv_warp.scenes import scene_from_trimesh
-from gennbv_warp.tasks import NBVTask, get_task_cfg, make_task, set_by_path
+from gennbv_warp.tasks import NBVTask, RunnerCfg, get_task_cfg, make_task, set_by_path
 
 # GenNBV's absolute box frame unless a test says otherwise (the task's default is the orbit frame)
 SMALL = {"sim": {"res": 16, "obs_res": 16, "grid_res": 8}, "env": {"max_episode_length": 6}, "actions": {"mode": "box"}}
@@ -338,6 +338,24 @@ def test_registry_and_overrides(scenes):
     assert cfg.rewards.scales.coverage == 10.0 and cfg.env.num_envs == 2000
     with pytest.raises(TypeError, match="expects an integer"):
         set_by_path(cfg, "env.num_envs", "2.5")
+    # fixed-length lists keep their length; null only where the field may be None; a None default's type still holds
+    for key, value, reason in [("actions.pitch_range", "[1]", "expects a list of 2 values"),
+                               ("sim.pose_lo", "[1, 2]", "expects a list of 3 values"),
+                               ("actions.pos_lo", "[1, 2]", "expects a list of 3 values"),
+                               ("actions.pos_lo", "5", "expects a list"),
+                               ("observations.pose_history", "abc", "expects a number"),
+                               ("sim.res", "null", "cannot be null")]:
+        with pytest.raises(TypeError, match=f"'{key}' {reason}"):
+            set_by_path(cfg, key, value)
+    for key, value, want in [("actions.pos_lo", "[-5, -5, 1]", (-5, -5, 1)), ("sim.integrate_res", "null", None),
+                             ("scenes.spec", "null", None), ("observations.pose_history", "31", 31)]:
+        set_by_path(cfg, key, value)
+        section, name = key.split(".")
+        assert getattr(getattr(cfg, section), name) == want
+    runner = RunnerCfg()
+    set_by_path(runner, "policy.hidden_dims", "[64, 64, 64]")  # tuple[int, ...]: any length
+    set_by_path(runner, "torch_compile_mode", "null")
+    assert runner.policy.hidden_dims == (64, 64, 64) and runner.torch_compile_mode is None
 
 
 def test_the_fixed_first_view_sits_just_above_the_action_box_at_the_collision_free_limit(scenes):

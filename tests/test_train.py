@@ -283,6 +283,11 @@ def test_overrides_go_to_the_task_or_the_runner_and_bad_items_are_refused():
         apply_overrides(task_cfg, runner_cfg, ["sim.res"])
     with pytest.raises(KeyError):
         apply_overrides(task_cfg, runner_cfg, ["sim.nope=1"])
+    from gennbv_warp.cli import UsageError, check_settings
+
+    apply_overrides(task_cfg, runner_cfg, ["algorithm.schedule=adaptve"])  # rsl-rl would run it as "fixed"
+    with pytest.raises(UsageError, match="algorithm.schedule='adaptve': must be one of fixed, adaptive"):
+        check_settings(task_cfg, runner_cfg)
 
 
 def test_the_rsl_rl_internals_this_package_relies_on_exist():

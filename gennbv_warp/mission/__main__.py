@@ -98,10 +98,11 @@ def report(m) -> str:
 
 
 def main(argv=None) -> int:
-    from gennbv_warp.cli import project_errors
+    from gennbv_warp.cli import check_device, project_errors
 
     args = parse_args(argv)
     try:
+        check_device(args.device)
         m = plan_mission(config(args))
         write_mission(m)
     except (MissionError, *project_errors()) as e:
