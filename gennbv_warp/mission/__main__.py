@@ -98,9 +98,10 @@ def report(m) -> str:
 
 
 def main(argv=None) -> int:
-    from gennbv_warp.cli import check_device, project_errors
+    from gennbv_warp.cli import check_device, project_errors, quiet_startup
 
     args = parse_args(argv)
+    quiet_startup()
     try:
         check_device(args.device)
         m = plan_mission(config(args))
