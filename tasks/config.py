@@ -350,8 +350,8 @@ def cfg_from_dict(cls, data: dict):
 
 def _annotated_default(annotation: str):
     """A stand-in default of the type a field's annotation names before ``| None`` (for a field whose default is
-    None): 0 for int, 0.0 for float, a tuple of its fixed length for tuple[...] (() for ``tuple[x, ...]``), else
-    None (no check)."""
+    None): 0 for int, 0.0 for float, a tuple of its fixed length for tuple[...], else None (no check; also for a
+    ``tuple[x, ...]`` of any length)."""
     base = annotation.split("|")[0].strip()
     if base in ("int", "float"):
         return 0 if base == "int" else 0.0

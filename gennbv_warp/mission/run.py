@@ -110,9 +110,8 @@ def _policy(cfg: MissionCfg):
         raise MissionError(f"--policy {cfg.policy}: it moves in the orbit action frame; missions plan the baselines "
                            "in the box frame (use greedy)")
     if cfg.checkpoint:
-        from gennbv_warp.policies.learned import LearnedPolicy
-
         from gennbv_warp.checkpoint import newest_checkpoint
+        from gennbv_warp.policies.learned import LearnedPolicy
 
         path = Path(cfg.checkpoint)
         if not path.exists():
