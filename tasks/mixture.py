@@ -53,6 +53,8 @@ def parse_mixture(spec: str) -> list[tuple[str, float]]:
     entries = [e.strip() for e in str(spec).split(",")]
     out: list[tuple[str, float]] = []
     for entry in entries:
+        if not entry:
+            raise _error(spec, "an entry is empty (a comma too many?)")
         name, sep, tail = entry.rpartition(":")
         if not sep or (entry in known or Path(entry).expanduser().exists()):
             if len(entries) > 1:

@@ -390,6 +390,12 @@ def test_bad_inputs_exit_2(building, tmp_path, capsys):
         err = capsys.readouterr().err
         assert reason in err and "Traceback" not in err
     assert not (tmp_path / "views.json").exists()  # refused before anything is written
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    assert main([building, "--policy", "random", "--views", "1", "--geo_origin", "1,2,3", "--out", str(a_file),
+                 "--no_progress"]) == 2  # an --out that cannot be a folder: one line, no traceback
+    err = capsys.readouterr().err
+    assert "a_file" in err and "Traceback" not in err
 
 
 def test_a_small_building_keeps_its_views(tmp_path):

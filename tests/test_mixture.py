@@ -36,6 +36,7 @@ def test_parse_folder_entries(tmp_path):
     ("houses-train:1,structures-train", "entry 'structures-train' has no weight"),
     ("houses-train:1,houses-train:2", "'houses-train' is listed twice"),
     ("houses-train:1,:2", "an entry has no name"),
+    ("houses-train:0.5,", "an entry is empty (a comma too many?)"),
     ("/no/such/folder", "'/no/such/folder' is not a split name"),
 ])
 def test_parse_errors_are_one_line(spec, why):

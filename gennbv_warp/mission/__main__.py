@@ -106,7 +106,7 @@ def main(argv=None) -> int:
         check_device(args.device)
         m = plan_mission(config(args))
         write_mission(m)
-    except (MissionError, *project_errors()) as e:
+    except (MissionError, OSError, *project_errors()) as e:  # OSError: an --out or --rrd path that cannot be written
         print(f"mission: {e}", file=sys.stderr)
         return 2
     print(report(m))
