@@ -190,7 +190,9 @@ class NBVTask(BaseTask):
 
     def sanitize_actions(self, actions: torch.Tensor) -> torch.Tensor:
         """Write finite, in-range actions into ``self.actions``: NaN entries take the current pose's value (the
-        camera stays on that axis), +-inf and out-of-range entries are clamped to +-1. Counted in the step's log."""
+        camera stays on that axis where its pose lies in the action frame; the fixed first view above the action box
+        does not, so from it a NaN entry moves to the frame's nearest value), +-inf and out-of-range entries are
+        clamped to +-1. Counted in the step's log."""
         actions = actions.to(device=self.device, dtype=torch.float32)
         nan = torch.isnan(actions)
         finite = torch.isfinite(actions)
