@@ -69,13 +69,12 @@ def check_device(device: str) -> None:
     cuda:<i>."""
     import torch
 
-    if device.startswith("cuda"):
-        if device != "cuda" and not (device[4] == ":" and device[5:].isdigit()):
-            raise UsageError(f"--device {device}: expected cuda, cuda:<i> or cpu")
-        if not torch.cuda.is_available():
-            raise UsageError(f"--device {device}: CUDA is not available here; use --device cpu.")
-    elif device != "cpu":
+    if device == "cpu":
+        return
+    if not (device == "cuda" or (device.startswith("cuda:") and device[5:].isdigit())):
         raise UsageError(f"--device {device}: expected cuda, cuda:<i> or cpu")
+    if not torch.cuda.is_available():
+        raise UsageError(f"--device {device}: CUDA is not available here; use --device cpu.")
 
 
 def check_task(name: str | None) -> None:

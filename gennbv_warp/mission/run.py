@@ -110,13 +110,11 @@ def _policy(cfg: MissionCfg):
         raise MissionError(f"--policy {cfg.policy}: it moves in the orbit action frame; missions plan the baselines "
                            "in the box frame (use greedy)")
     if cfg.checkpoint:
-        from gennbv_warp.checkpoint import newest_checkpoint
-        from gennbv_warp.policies.learned import LearnedPolicy
+        from gennbv_warp.evaluate import load_learned
 
-        path = Path(cfg.checkpoint)
-        if not path.exists():
+        if not Path(cfg.checkpoint).exists():
             raise MissionError(f"--checkpoint {cfg.checkpoint}: no such file or folder")
-        p = LearnedPolicy.from_checkpoint(newest_checkpoint(path) if path.is_dir() else str(path), cfg.device)
+        _, p = load_learned(cfg.checkpoint, cfg.device)  # a run folder: its newest model
         return p, p.task_name, p.task_cfg
     # standoff 0: the planning sphere already is --min_standoff (over the sphere-tracing bound), no margin on top
     shared = {"seed": cfg.seed, "views": cfg.views, "candidates": cfg.greedy_candidates, "standoff": 0.0}
