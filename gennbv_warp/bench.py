@@ -7,6 +7,8 @@ per-ray atomic DDA over the same rays, same run, same device).
                                 [--per_ray_reference/--no-per_ray_reference] [--obs_grid/--no-obs_grid]
                                 [--color gray|rgb] [--bvh sah|median|lbvh|cubql] [--bvh_leaf_size L]
                                 [--cast_tiles/--no-cast_tiles] [--collision_pieces P]
+                                [--fuse_hit_marking/--no-fuse_hit_marking] [--cast_max_registers C]
+                                [--walk_max_registers C]
 
 ``--integrate_res`` defaults to SimCfg's (32, blocks of at most 8 x 8 px at larger res; 0 = every pixel). With
 ``--per_ray_reference`` (default) a strided integration is checked against the per-ray one (``coverage_delta``).
@@ -16,7 +18,10 @@ With ``--obs_grid`` (default) the occupancy probability is written into a task-l
 and ``--bvh_leaf_size`` pick how the scenes' BVHs are built (``SimCfg.bvh_constructor``, ``bvh_leaf_size``; the bare
 cast queries the same meshes). ``--no-cast_tiles`` runs the casts' threads row-major instead of in 4 x 8 pixel tiles
 (``SimCfg.cast_tiles``; the bare cast in the same order). ``--collision_pieces`` sets the threads a segment of a move
-in the collision test (``SimCfg.collision_pieces``; 1: one thread a move).
+in the collision test (``SimCfg.collision_pieces``; 1: one thread a move). ``--fuse_hit_marking`` has the cast mark
+its hits (``SimCfg.fuse_hit_marking``; no ``integrate_hits`` launch); ``--cast_max_registers`` and
+``--walk_max_registers`` cap the casts' (the bare cast's too) and the walks' (the bare DDA's too) registers a thread
+on CUDA (``SimCfg.cast_max_registers``, ``walk_max_registers``; 0: no cap).
 
 Cameras sit 9-12 m from the scene centre, aimed at it. The step alternates between two such pose sets, so every
 step moves every camera (and the collision check sweeps a real move).
@@ -28,6 +33,7 @@ import argparse
 import dataclasses
 import json
 import math
+import os
 import sys
 import time
 
@@ -42,7 +48,9 @@ else:
     wp.config.quiet = True
 
 from .bench_parts import collision_threads, part_launches, same_collisions, same_walks  # noqa: E402
+from .cli import UsageError, check_device, require_at_least, run_cli  # noqa: E402
 from .kernels import camera, occupancy  # noqa: E402
+from .kernels.register_cap import register_capped  # noqa: E402
 from .scenes import Scene, scene_from_trimesh  # noqa: E402
 from .sim_config import BVH_CONSTRUCTORS  # noqa: E402
 from .simulator import COLLISION_LAUNCHES, SimCfg, Simulator  # noqa: E402
@@ -138,7 +146,9 @@ def run(args) -> dict:
     tris = [s.num_triangles for s in scenes]
     cfg = SimCfg(res=args.res, grid_res=args.grid_res, use_graph=args.graph, color=args.color,
                  bvh_constructor=args.bvh, bvh_leaf_size=args.bvh_leaf_size, move_waypoints=args.move_waypoints,
-                 cast_tiles=args.cast_tiles, collision_pieces=args.collision_pieces)
+                 cast_tiles=args.cast_tiles, collision_pieces=args.collision_pieces,
+                 fuse_hit_marking=args.fuse_hit_marking, cast_max_registers=args.cast_max_registers or None,
+                 walk_max_registers=args.walk_max_registers or None)
     if args.integrate_res is not None:
         cfg = dataclasses.replace(cfg, integrate_res=args.integrate_res or None)
     if args.integrate_max_block is not None:
@@ -173,11 +183,13 @@ def run(args) -> dict:
     per_ray.integrate_misses, per_ray.weight_free = int(cfg.integrate_misses), 0
     for cams in (cams_b, cams_a):
         depth = wp.zeros((n, r, r), dtype=wp.float32, device=device)
-        casts.append(wp.launch(camera.cast_depth, (n, camera.cast_threads(r, r, cfg.cast_tiles)), [
+        bare_cast = register_capped(camera.cast_depth, cfg.cast_max_registers)  # the step's casts' budget
+        casts.append(wp.launch(bare_cast, (n, camera.cast_threads(r, r, cfg.cast_tiles)), [
             cams, sim._scene_ids, sim.pool.mesh_ids, float(cfg.far), int(cfg.cast_tiles), depth], device=device,
             record_cmd=True))
         casts[-1].launch()
-        ddas.append(wp.launch(occupancy.integrate_walks, (n, r, r), [sim._ones, cams, depth, per_ray, sim._grid, grid],
+        bare_dda = register_capped(occupancy.integrate_walks, cfg.walk_max_registers)
+        ddas.append(wp.launch(bare_dda, (n, r, r), [sim._ones, cams, depth, per_ray, sim._grid, grid],
                               device=device, record_cmd=True))
 
     def two(cmds):
@@ -236,6 +248,9 @@ def run(args) -> dict:
         "bvh_leaf_size": cfg.bvh_leaf_size or "default",
         "cast_tiles": cfg.cast_tiles,
         "collision_pieces": cfg.collision_pieces,
+        "fuse_hit_marking": cfg.fuse_hit_marking,
+        "cast_max_registers": cfg.cast_max_registers,
+        "walk_max_registers": cfg.walk_max_registers,
         "grid_res": cfg.grid_res,
         "integrate_res": rays_res,
         "integrate_max_block": cfg.integrate_max_block,
@@ -273,6 +288,9 @@ def report(out: dict) -> str:
              f"BVH {out['bvh_constructor']}/leaf {out['bvh_leaf_size']} (integrate "
              f"{out['integrate_res'] or r}^2), casts {'in 4 x 8 tiles' if out.get('cast_tiles') else 'row-major'}, "
              f"collision {collision_threads(out.get('collision_pieces', 1))}, "
+             f"{'hits marked in the cast' if out.get('fuse_hit_marking') else 'hits marked by integrate_hits'}, "
+             f"at most {out.get('cast_max_registers') or 'any number of'} registers a cast (the bare one too) and "
+             f"{out.get('walk_max_registers') or 'any number of'} a walk (the bare DDA too), "
              f"grid {out['grid_res']}^3, graph {'on' if out['graph'] else 'off'}, "
              f"{out['scenes']} (~{out['mean_triangles']:.0f} tris), {100 * out['hit_fraction']:.0f}% rays hit, "
              f"{100 * out['collided_fraction']:.1f}% moves collided",
@@ -325,6 +343,18 @@ def targets(out: dict) -> list[tuple[str, bool]]:
     return t
 
 
+def check_args(args: argparse.Namespace) -> None:
+    """``UsageError`` for a count or size out of range, a device this machine lacks, or a ``--json`` path whose
+    folder does not exist, before any scene is built (the simulator's own settings are checked by ``SimCfg``)."""
+    check_device(args.device)
+    require_at_least(args, 1, "num_envs", "res", "grid_res", "iters", "scenes", "coverage_envs", "collision_pieces")
+    require_at_least(args, 0, "integrate_res", "integrate_max_block", "move_waypoints", "cast_max_registers",
+                     "walk_max_registers")
+    folder = os.path.dirname(os.path.abspath(args.json)) if args.json else None
+    if folder is not None and not os.path.isdir(folder):
+        raise UsageError(f"--json {args.json}: the folder {folder} does not exist")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m gennbv_warp.bench", description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda" if wp.is_cuda_available() else "cpu")
@@ -341,7 +371,7 @@ def main(argv=None) -> int:
                     help="write the grid observation (occupancy probability) into a bound task-like buffer")
     ap.add_argument("--per_ray_reference", action=argparse.BooleanOptionalAction, default=True,
                     help="check a strided integration's coverage against the per-ray one (coverage_delta)")
-    ap.add_argument("--iters", type=int, default=None, help="timed repetitions (default: 50 on CUDA, 5 on CPU)")
+    ap.add_argument("--iters", type=int, default=None, help="timed repetitions (default: 50 on CUDA, 4 on CPU)")
     ap.add_argument("--scenes", type=int, default=4)
     ap.add_argument("--color", choices=("gray", "rgb"), default="gray", help="SimCfg.color: the camera's images")
     ap.add_argument("--bvh", choices=BVH_CONSTRUCTORS, default=None,
@@ -352,6 +382,14 @@ def main(argv=None) -> int:
                          "row-major)")
     ap.add_argument("--collision_pieces", type=int, default=SimCfg.collision_pieces,
                     help="SimCfg.collision_pieces: threads a segment of a move in the collision test (1: one a move)")
+    ap.add_argument("--fuse_hit_marking", action=argparse.BooleanOptionalAction, default=SimCfg.fuse_hit_marking,
+                    help="SimCfg.fuse_hit_marking: the cast marks its hits (no integrate_hits launch)")
+    ap.add_argument("--cast_max_registers", type=int, default=SimCfg.cast_max_registers,
+                    help="SimCfg.cast_max_registers: the casts' (the bare cast's too) registers a thread at most on CUDA "
+                         "(0: no cap)")
+    ap.add_argument("--walk_max_registers", type=int, default=SimCfg.walk_max_registers,
+                    help="SimCfg.walk_max_registers: the walks' (the bare DDA's too) registers a thread at most on "
+                         "CUDA (0: no cap)")
     ap.add_argument("--primitives", action="store_true", help="merged trimesh primitives instead of houses")
     ap.add_argument("--move_waypoints", type=int, default=0,
                     help="SimCfg.move_waypoints: points a move is swept through (along its segment here)")
@@ -361,6 +399,7 @@ def main(argv=None) -> int:
     ap.add_argument("--coverage_envs", type=int, default=256, help="envs for the integrate_res coverage check")
     ap.add_argument("--json", default=None, help="write the results to this file")
     args = ap.parse_args(argv)
+    check_args(args)
     wp.init()
     cuda = wp.get_device(args.device).is_cuda
     if args.num_envs is None:
@@ -377,4 +416,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_cli(main, "python -m gennbv_warp.bench"))

@@ -1,18 +1,20 @@
 """The step's kernels taken apart for ``python -m gennbv_warp.bench --parts``: the free-space walks without their
 atomics, the hit marking without the fine surface voxels, both in the casts' 4 x 8 tile order, the collision test
 the step does not run (one thread a move, or a thread a piece of a segment: ``SimCfg.collision_pieces``), and the
-grey cast in the other thread order (``SimCfg.cast_tiles``) and without the frame ring. Each runs over the
-simulator's own buffers at its current view, against the step's own launches of the same run (profile before
-changing a kernel: docs/performance.md)."""
+grey cast in the other thread order (``SimCfg.cast_tiles``) and without the frame ring, the grey cast with the hits
+marked in it (``SimCfg.fuse_hit_marking``) or without, and the grey and bare casts compiled with a cap on their
+registers (more warps resident against spills). Each runs over the simulator's own buffers at its current view,
+against the step's own launches of the same run (profile before changing a kernel: docs/performance.md)."""
 
 from __future__ import annotations
 
 import numpy as np
 import warp as wp
 
-from .kernels import camera, collision, coverage
+from .kernels import camera, cast_marked, collision, coverage
 from .kernels import occupancy as occ
 from .kernels.grid import Grid
+from .kernels.register_cap import register_capped
 from .simulator import COLLISION_LAUNCHES
 
 wp.set_module_options({"enable_backward": False})
@@ -115,6 +117,40 @@ def cast_launch(sim, images: camera.Images, tiles: bool):
         sim._colors, float(sim.cfg.far), float(sim.cfg.ambient), images], device=sim.device, record_cmd=True).launch
 
 
+# the register caps tried besides the step's (``SimCfg.cast_max_registers``, ``walk_max_registers``): sm_90 with
+# 256-thread blocks holds 3 blocks an SM at <= 80 registers, 4 at <= 64, 5 at <= 48, 6 at <= 40, 8 at <= 32
+PART_REGISTER_CAPS = {"cast + hit marking": (None, 56), "cast": (None,), "bare cast": (None,),
+                      "integrate_walks": (None, 48, 32)}
+
+
+def register_variants(sim) -> dict:
+    """{name: launch} of the grey cast the step does not run (with its hits marked in it, or without), and of the
+    casts (the bare one into a scratch image) and walks at other register caps (``PART_REGISTER_CAPS``)."""
+    n, res, pool, cfg = sim.num_envs, sim.cfg.res, sim.pool, sim.cfg
+    dim = (n, camera.cast_threads(res, res, cfg.cast_tiles))
+    base = [sim._ones, sim._cams, sim._scene_ids, pool.mesh_ids, pool.face_albedo, pool.face_normal, pool.face_offset,
+            sim._colors, float(cfg.far), float(cfg.ambient), sim._images]
+    marked, plain = (cast_marked.cast_gray_marked, base + [sim._hit_marks]), (camera.cast_gray, base)
+    scratch = wp.zeros((n, res, res), dtype=wp.float32, device=sim.device)
+    bare = (camera.cast_depth, [sim._cams, sim._scene_ids, pool.mesh_ids, float(cfg.far), int(cfg.cast_tiles),
+                                scratch])
+    rr = sim._rays_res
+    walks = (occ.integrate_walks, [sim._ones, sim._cams, sim._depth, sim._ray_blocks, sim._grid, sim._log_odds_2d])
+    kernels = {"cast + hit marking": marked, "cast": plain, "bare cast": bare, "integrate_walks": walks}
+    step_cast = "cast + hit marking" if cfg.fuse_hit_marking else "cast"
+    out = {}
+    for name, (kernel, inputs) in kernels.items():
+        step_cap = cfg.walk_max_registers if name == "integrate_walks" else cfg.cast_max_registers
+        in_step = name in (step_cast, "integrate_walks", "bare cast")  # the bench times these at the step's cap
+        for cap in dict.fromkeys(PART_REGISTER_CAPS[name] + (() if in_step else (step_cap,))):
+            if in_step and cap == step_cap:
+                continue
+            launch = wp.launch(register_capped(kernel, cap), (n, rr, rr) if name == "integrate_walks" else dim,
+                               inputs, device=sim.device, record_cmd=True).launch
+            out[f"{name}: {'any number of' if cap is None else f'<= {cap}'} registers"] = launch
+    return out
+
+
 def part_launches(sim) -> dict:
     """{name: launch} of the parts for ``sim`` (a Simulator after a step). The marking adds to its grid and coverage
     bits: time them, then reset the simulator before using its state."""
@@ -145,6 +181,8 @@ def part_launches(sim) -> dict:
     no_ring.image_in_frames = 0
     parts["cast: row order" if tiles else "cast: 4 x 8 tiles"] = cast_launch(sim, images_copy(sim._images), not tiles)
     parts["cast: no frame ring"] = cast_launch(sim, no_ring, tiles)
+    if sim.device.is_cuda:  # the register caps are CUDA's (``__maxnreg__``)
+        parts.update(register_variants(sim))
     return parts
 
 

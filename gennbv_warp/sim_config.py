@@ -79,6 +79,15 @@ class SimCfg:
     # columns of one row (``camera.cast_pixel``; False: row-major): only the speed changes, not the images. On an H100
     # the step 4.20 -> 3.82 ms at 4096 envs x 64^2, 5.03 -> 4.29 at 256 x 400^2 (docs/performance.md, row 18-gpu).
     cast_tiles: bool = True
+    # The cast marks its own hits (``kernels.cast_marked``: a warp's threads with the same end cell or fine voxel
+    # share one atomic) instead of a second kernel, ``occupancy.integrate_hits``, reading the depth back: the same
+    # grid, bits and counts (docs/performance.md, row 23).
+    fuse_hit_marking: bool = True
+    # Registers a thread the casts (and the benchmark's bare cast) and the free-space walks (and its bare DDA) are
+    # compiled with on CUDA at most (``kernels.register_cap``; None: as many as the compiler takes, 71-87 and 56):
+    # a few spill, and more warps wait on their BVH walks and atomics at once. Only the speed changes (row 23).
+    cast_max_registers: int | None = 64
+    walk_max_registers: int | None = 32
     # Optional per-env buffers, allocated at construction and kept current by every reset / step (off: no memory,
     # no step work, and the view raises): ``Simulator.hits`` (the world points of the pixels, 12 B a pixel) and
     # ``Simulator.occupancy_prob`` (sigmoid of the log-odds, 4 B a cell; ``bind_occupancy_prob`` writes it into a
@@ -94,6 +103,10 @@ class SimCfg:
         if type(self.collision_pieces) is not int or self.collision_pieces < 1:
             raise ValueError(f"collision_pieces must be an int >= 1 (threads a segment of a move), got "
                              f"{self.collision_pieces!r}")
+        for name in ("cast_max_registers", "walk_max_registers"):
+            cap = getattr(self, name)
+            if cap is not None and (type(cap) is not int or not 16 <= cap <= 255):
+                raise ValueError(f"{name} must be None or an int in [16, 255] (CUDA's registers a thread), got {cap!r}")
         if self.move_waypoints < 0:
             raise ValueError(f"move_waypoints must be >= 0, got {self.move_waypoints}")
         if self.integrate_res is not None and self.integrate_res < 1:

@@ -2,7 +2,8 @@
 
 Every buffer is allocated in ``__init__`` and a step is a fixed list of recorded Warp launches over all envs (on CUDA
 optionally replayed as one graph): collide_pieces -> apply_moves (or collide) -> place_cameras -> cast ->
-[downsample] -> integrate_hits -> integrate_walks -> update_cells -> update_envs.
+[downsample] -> [integrate_hits] -> integrate_walks -> update_cells -> update_envs (integrate_hits only with
+``SimCfg.fuse_hit_marking`` off; by default the cast marks its own hits).
 Frames, units and the views are specified in docs/architecture.md.
 """
 
@@ -15,9 +16,10 @@ import numpy as np
 import torch
 import warp as wp
 
-from .kernels import camera, collision, coverage, occupancy
+from .kernels import camera, cast_marked, collision, coverage, occupancy
 from .kernels.grid import Grid
 from .kernels.placement import env_placement
+from .kernels.register_cap import register_capped
 from .pool import ScenePool, resolve_bvh_constructor
 from .scenes import Scene
 from .sim_config import COVERAGE_METRICS, SimCfg  # noqa: F401  (re-exported)
@@ -207,6 +209,9 @@ class Simulator:
         seen = self._surface_marks = coverage.SurfaceMarks()
         seen.mark, seen.scene_ids, seen.fine = 1, self._scene_ids, self.pool.fine_lookup
         seen.seen_bits, seen.seen_count = self._seen_bits, self._seen_count
+        marks = self._hit_marks = cast_marked.HitMarks()
+        marks.grid, marks.log_odds, marks.add_occ = self._grid, self._log_odds_2d, int(self._rays_res < cfg.res)
+        marks.scan, marks.seen = scan, seen
         c = self._counts = coverage.CoverageCounts()
         c.gt, c.seen, c.occ, c.scan = self._gt_count, self._seen_count, self._occ_count, self._scan_count
         c.occupancy, c.scanned, c.surface = self._occupancy_coverage, self._scanned_coverage, self._surface_coverage
@@ -237,13 +242,18 @@ class Simulator:
         for the envs in ``active``."""
         cfg, n, pool = self.cfg, self.num_envs, self.pool
         res = cfg.res
-        cast = camera.cast_rgb if self._rgb_mode else camera.cast_gray
+        fused = cfg.fuse_hit_marking
+        if fused:
+            cast = cast_marked.cast_rgb_marked if self._rgb_mode else cast_marked.cast_gray_marked
+        else:
+            cast = camera.cast_rgb if self._rgb_mode else camera.cast_gray
+        cast = register_capped(cast, cfg.cast_max_registers)
         cmds = [
             ("place_cameras", self._launch(camera.place_cameras, n, [
                 active, self._poses, self._placement, self._tan_half, _ASPECT, _vec3(cfg.light_pos), self._cams])),
             ("cast", self._launch(cast, (n, camera.cast_threads(res, res, cfg.cast_tiles)), [
                 active, self._cams, self._scene_ids, pool.mesh_ids, pool.face_albedo, pool.face_normal, pool.face_offset,
-                self._colors, float(cfg.far), float(cfg.ambient), self._images])),
+                self._colors, float(cfg.far), float(cfg.ambient), self._images] + ([self._hit_marks] if fused else []))),
         ]
         if not self._image_in_frames:
             image = self._rgb if self._rgb_mode else self._gray.reshape((n, 1, res, res))
@@ -252,8 +262,10 @@ class Simulator:
         rr = self._rays_res
         grid_args = [active, self._cams, self._depth, self._ray_blocks, self._grid, self._log_odds_2d]
         marks = [self._scan_marks, self._surface_marks]
-        cmds.append(("integrate_hits", self._launch(occupancy.integrate_hits, (n, rr, rr), grid_args + marks)))
-        cmds.append(("integrate_walks", self._launch(occupancy.integrate_walks, (n, rr, rr), grid_args)))
+        if not fused:
+            cmds.append(("integrate_hits", self._launch(occupancy.integrate_hits, (n, rr, rr), grid_args + marks)))
+        walks = register_capped(occupancy.integrate_walks, cfg.walk_max_registers)
+        cmds.append(("integrate_walks", self._launch(walks, (n, rr, rr), grid_args)))
         cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
             active, self._log_odds_2d, self._gt_bits, self._grid, self._chunks, self._occ_count, self._prob_out])))
         cmds.append(("update_envs", self._launch(coverage.update_envs, n, [

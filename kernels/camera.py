@@ -235,6 +235,53 @@ def store_hit_point(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int
         out.hits[n, i, j] = cams[n, 0] + z * cam_ray(cams, n, 0, i, j, out.depth.shape[1], out.depth.shape[2])
 
 
+@wp.func
+def render_gray(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, sc: int,
+                mesh_ids: wp.array(dtype=wp.uint64), face_albedo: wp.array(dtype=wp.float32),
+                face_normal: wp.array(dtype=wp.vec3), face_offset: wp.array(dtype=wp.int32), far: float,
+                ambient: float):
+    """``cast_gray``'s pixel (i, j) of env n: depth and grey value into ``out``; returns (hit 0/1, depth)."""
+    h = out.depth.shape[1]
+    w = out.depth.shape[2]
+    hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, h, w, sc, mesh_ids, face_albedo, face_normal,
+                                              face_offset, far, ambient)
+    out.depth[n, i, j] = z
+    if out.image_in_frames != 0:
+        shift_ring(out.frames, n, i, j, 1)
+        out.frames[n, 0, i, j] = g
+    else:
+        out.gray[n, i, j] = g
+    store_hit_point(out, cams, n, i, j, z)
+    return hit, z
+
+
+@wp.func
+def render_rgb(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, sc: int,
+               mesh_ids: wp.array(dtype=wp.uint64), face_albedo: wp.array(dtype=wp.float32),
+               face_normal: wp.array(dtype=wp.vec3), face_offset: wp.array(dtype=wp.int32), colors: SceneColors,
+               far: float, ambient: float):
+    """``cast_rgb``'s pixel (i, j) of env n: depth, grey and RGB into ``out``; returns (hit 0/1, depth)."""
+    h = out.depth.shape[1]
+    w = out.depth.shape[2]
+    hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, h, w, sc, mesh_ids, face_albedo, face_normal,
+                                              face_offset, far, ambient)
+    c = wp.vec3(0.0)
+    if hit != 0:
+        c = surface_rgb(colors, sc, face, u, v) * shade
+        c = wp.vec3(wp.clamp(c[0], 0.0, 1.0), wp.clamp(c[1], 0.0, 1.0), wp.clamp(c[2], 0.0, 1.0))
+    out.depth[n, i, j] = z
+    out.gray[n, i, j] = g
+    if out.image_in_frames != 0:
+        shift_ring(out.frames, n, i, j, 3)
+        for ch in range(3):
+            out.frames[n, ch, i, j] = c[ch]
+    else:
+        for ch in range(3):
+            out.rgb[n, ch, i, j] = c[ch]
+    store_hit_point(out, cams, n, i, j, z)
+    return hit, z
+
+
 @wp.kernel
 def cast_gray(
     active: wp.array(dtype=wp.int32),
@@ -252,23 +299,12 @@ def cast_gray(
     """One thread per (env, pixel), launched (N, ``cast_threads``; pixel order ``cast_pixel``): depth and grey value
     (Lambert x albedo, 0 on a miss) of the pixel into ``out`` (see ``Images``; into frames[:, 0] after shifting this
     pixel's frame ring). ``colors`` is not read: the grey kernel carries no colour code beside the BVH
-    walk (``cast_rgb`` has the same arguments). The fine surface voxels of the hits are marked by
-    ``occupancy.integrate_hits``, keeping this kernel close to the bare cast."""
+    walk (``cast_rgb`` has the same arguments). The hits are marked by ``cast_marked.cast_gray_marked``, this
+    kernel plus the marking (``SimCfg.fuse_hit_marking``, the default), or else by ``occupancy.integrate_hits``."""
     n, t = wp.tid()
-    h = out.depth.shape[1]
-    w = out.depth.shape[2]
-    i, j, inside = cast_pixel(t, h, w, out.pixel_tiles)
-    if active[n] == 0 or not inside:
-        return
-    hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, h, w, scene_ids[n], mesh_ids, face_albedo, face_normal,
-                                              face_offset, far, ambient)
-    out.depth[n, i, j] = z
-    if out.image_in_frames != 0:
-        shift_ring(out.frames, n, i, j, 1)
-        out.frames[n, 0, i, j] = g
-    else:
-        out.gray[n, i, j] = g
-    store_hit_point(out, cams, n, i, j, z)
+    i, j, inside = cast_pixel(t, out.depth.shape[1], out.depth.shape[2], out.pixel_tiles)
+    if active[n] != 0 and inside:
+        render_gray(out, cams, n, i, j, scene_ids[n], mesh_ids, face_albedo, face_normal, face_offset, far, ambient)
 
 
 @wp.kernel
@@ -288,28 +324,10 @@ def cast_rgb(
     """``cast_gray`` plus the RGB (Lambert x ``surface_rgb``, 0 on a miss) into ``out.rgb``, or into the frame ring
     with ``image_in_frames``; the grey value then always goes to ``out.gray``."""
     n, t = wp.tid()
-    h = out.depth.shape[1]
-    w = out.depth.shape[2]
-    i, j, inside = cast_pixel(t, h, w, out.pixel_tiles)
-    if active[n] == 0 or not inside:
-        return
-    sc = scene_ids[n]
-    hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, h, w, sc, mesh_ids, face_albedo, face_normal,
-                                              face_offset, far, ambient)
-    c = wp.vec3(0.0)
-    if hit != 0:
-        c = surface_rgb(colors, sc, face, u, v) * shade
-        c = wp.vec3(wp.clamp(c[0], 0.0, 1.0), wp.clamp(c[1], 0.0, 1.0), wp.clamp(c[2], 0.0, 1.0))
-    out.depth[n, i, j] = z
-    out.gray[n, i, j] = g
-    if out.image_in_frames != 0:
-        shift_ring(out.frames, n, i, j, 3)
-        for ch in range(3):
-            out.frames[n, ch, i, j] = c[ch]
-    else:
-        for ch in range(3):
-            out.rgb[n, ch, i, j] = c[ch]
-    store_hit_point(out, cams, n, i, j, z)
+    i, j, inside = cast_pixel(t, out.depth.shape[1], out.depth.shape[2], out.pixel_tiles)
+    if active[n] != 0 and inside:
+        render_rgb(out, cams, n, i, j, scene_ids[n], mesh_ids, face_albedo, face_normal, face_offset, colors, far,
+                   ambient)
 
 
 @wp.kernel

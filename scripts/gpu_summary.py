@@ -27,8 +27,8 @@ def main(folder: str) -> None:
               f"{b['bytes_per_env']:>9.0f}  {notes}")
         if b.get("parts"):
             kt = b["kernels"]
-            print(f"{'':<34}integrate_hits {kt.get('integrate_hits', float('nan')):.2f}, "
-                  f"integrate_walks {kt.get('integrate_walks', float('nan')):.2f} ms; parts: "
+            marks = ", ".join(f"{k} {kt[k]:.2f}" for k in ("integrate_hits", "integrate_walks") if k in kt)
+            print(f"{'':<34}{marks} ms; parts: "
                   + ", ".join(f"{k} {v:.2f}" for k, v in b["parts"].items())
                   + "".join(f"; {k}: the step's outcome on {100 * v:.2f} % of the moves"
                             for k, v in b.get("parts_same_collisions", {}).items()))

@@ -302,7 +302,7 @@ def test_bind_occupancy_prob(pool, cfg):
 
 
 def test_integration_kernels_and_their_bench_parts(pool):
-    """The step integrates in two kernels: ``integrate_hits`` alone gives the scanned and seen bits and (with blocks)
+    """Without ``fuse_hit_marking`` the step integrates in two kernels: ``integrate_hits`` alone gives the scanned and seen bits and (with blocks)
     no free space, ``integrate_walks`` alone the free space; together the step's own grid. ``bench --parts`` times
     the walks without atomics (they add nothing), the walks and the marking in the casts' 4 x 8 tile order (the same
     grid and marks; ``same_walks`` reports the walks' on the bench's device), the marking without fine voxels (the
@@ -312,7 +312,8 @@ def test_integration_kernels_and_their_bench_parts(pool):
     from gennbv_warp.bench_parts import part_launches
 
     # l_min out of reach: the walks skip no add (``occupancy.walk``), so the kernels' raw sums add up
-    sim = Simulator(pool, 3, SimCfg(res=16, obs_res=16, integrate_res=8, grid_res=12, l_min=-10**4))
+    sim = Simulator(pool, 3, SimCfg(res=16, obs_res=16, integrate_res=8, grid_res=12, l_min=-10**4,
+                                    fuse_hit_marking=False))
     sim.step(torch.tensor([[6.0, 1.0, 5.0, -0.6, math.pi], [-1.0, -6.5, 4.0, -0.4, math.pi / 2],
                            [0.5, 7.0, 6.0, -0.7, -math.pi / 2]]))
     bufs = (sim._log_odds_2d, sim._scan_bits, sim._scan_count, sim._seen_bits, sim._seen_count)
@@ -352,6 +353,55 @@ def test_integration_kernels_and_their_bench_parts(pool):
     parts["cast: row order"]()  # the step's cast in tiles (the default), this one row-major: the same images
     np.testing.assert_array_equal(sim.depth.numpy(), depth.numpy())
     np.testing.assert_array_equal(sim.frames.numpy()[:, 0], frames.numpy()[:, 0])
+
+
+FUSED_CASES = {  # (res, obs_res, integrate_res, color, cast_tiles)
+    "blocks": (20, 10, 10, "gray", True),
+    "every pixel": (16, 16, None, "gray", True),
+    "rgb blocks": (20, 20, 7, "rgb", True),
+    "row-major, warps across envs": (22, 11, 11, "gray", False),
+}
+
+
+def check_fused_marking(case: str, device: str) -> None:
+    """Steps a simulator with the hits marked in the cast at the default register caps and one with
+    ``integrate_hits`` and no caps side by side; every state array must be equal."""
+    res, obs_res, integrate_res, color, tiles = FUSED_CASES[case]
+    pool = ScenePool(make_scenes(), device=device)
+    base = SimCfg(res=res, obs_res=obs_res, grid_res=12, num_frames=2, integrate_res=integrate_res, color=color,
+                  cast_tiles=tiles)
+    sims = [Simulator(pool, N, replace(base, fuse_hit_marking=False, cast_max_registers=None,
+                                               walk_max_registers=None), device=device),
+            Simulator(pool, N, replace(base, fuse_hit_marking=True), device=device)]
+    assert "integrate_hits" not in dict(sims[1]._step_cmds) and "integrate_hits" in dict(sims[0]._step_cmds)
+    for k in range(4):
+        poses = orbit(k)
+        if k == 1:
+            poses[1, :3] = torch.tensor([0.5, 0.0, 2.0])  # env 1 flies into its ball
+        for sim in sims:
+            if k == 0:
+                sim.reset(**RESET)
+            if k == 3:
+                sim.reset(env_ids=torch.tensor([2]), scene_ids=[0])
+            sim.step(poses.to(sim.poses.device))
+        a, b = (state(sim) for sim in sims)
+        for key in STATE:
+            assert torch.equal(a[key], b[key]), (device, k, key)
+        for e in range(N):
+            np.testing.assert_array_equal(sims[0].seen_fine_voxels(e), sims[1].seen_fine_voxels(e))
+        assert torch.equal(sims[0].gt_mask, sims[1].gt_mask)
+        assert k != 1 or int(sims[1].collided[1]) == 1
+    assert float(sims[1].scanned_coverage.min()) > 0.05 and float(sims[1].surface_coverage.min()) > 0.02
+
+
+@pytest.mark.parametrize("case", list(FUSED_CASES))
+def test_fused_hit_marking_equals_the_hits_kernel(case):
+    """``SimCfg.fuse_hit_marking``: the cast marks its hits (``kernels.cast_marked``) and ``integrate_hits`` is not
+    launched; every image, grid cell, scanned and seen bit and coverage is the two-kernel step's, over steps with a
+    collision and a partial reset (``check_fused_marking``). On CUDA, where a warp's threads share their atomics,
+    the same check runs on the device (when present)."""
+    for device in ["cpu"] + (["cuda:0"] if torch.cuda.is_available() else []):
+        check_fused_marking(case, device)
 
 
 def test_face_normal_table_matches_trimesh(pool):
@@ -394,3 +444,23 @@ def test_bench_json(tmp_path, pool):
     assert 0.0 <= out["coverage_delta"] <= 0.05
     # the targets that apply at 16^2 on the CPU: the step-to-cast ratio and the coverage delta (no memory target)
     assert set(out["targets"]) == {"CPU step <= 1.5 x bare cast", "coverage within 1 point of per-ray"}
+
+
+@pytest.mark.parametrize("args, named", [
+    (["--iters", "0"], "--iters 0: must be >= 1"),
+    (["--num_envs", "-2"], "--num_envs -2: must be >= 1"),
+    (["--integrate_res", "-3"], "--integrate_res -3: must be >= 0"),
+    (["--device", "cuda:x"], "--device cuda:x: expected cuda, cuda:<i> or cpu"),
+    (["--json", "no/such/folder/b.json"], "the folder"),
+    (["--bvh_leaf_size", "0"], "bvh_leaf_size must be >= 1"),
+])
+def test_bench_refuses_bad_inputs_in_one_line(args, named):
+    """Before any scene is built (the simulator's settings through ``SimCfg``), exit 2 and one line on stderr."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "gennbv_warp.bench", "--device", "cpu", "--num_envs", "2",
+                          "--res", "8", "--iters", "1", "--scenes", "1", "--primitives", "--no-per_ray_reference",
+                          *args], capture_output=True, text=True)
+    assert out.returncode == 2, out.stderr
+    assert named in out.stderr and "Traceback" not in out.stderr
