@@ -86,6 +86,8 @@ def check_task(name: str | None) -> None:
 
 
 LR_SCHEDULES = ("fixed", "adaptive")  # rsl-rl's PPO learning-rate schedules (any other name would act as "fixed")
+LOGGERS = ("tensorboard", "wandb")  # RunnerCfg.logger
+COMPILE_MODES = (None, "default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")  # torch.compile's
 
 # --set keys that must be >= 1 (a count, a size or an interval), and those that must be > 0.
 _AT_LEAST_ONE = (
@@ -105,7 +107,8 @@ _POSITIVE = (
 def check_settings(task_cfg, runner_cfg) -> None:
     """Raise ``UsageError`` naming the first setting of ``_AT_LEAST_ONE`` / ``_POSITIVE`` that is out of range (a
     zero save interval or mini-batch count would otherwise fail deep inside rsl-rl), a teacher setting out of place,
-    or a learning-rate schedule rsl-rl does not know."""
+    a name rsl-rl or torch does not know (schedule, logger, compile mode), a network the observations cannot feed
+    (``check_network``) or a negative curriculum start level."""
     from gennbv_warp.tasks.config import TEACHER_TARGETS, TEACHER_WEIGHTS
 
     for key in _AT_LEAST_ONE + _POSITIVE:
@@ -119,15 +122,40 @@ def check_settings(task_cfg, runner_cfg) -> None:
     alg = runner_cfg.algorithm
     if alg.teacher_coef < 0:
         raise UsageError(f"algorithm.teacher_coef={alg.teacher_coef}: must be >= 0")
-    for key, value, choices in (("teacher_target", alg.teacher_target, TEACHER_TARGETS),
-                                ("teacher_weight", alg.teacher_weight, TEACHER_WEIGHTS),
-                                ("schedule", alg.schedule, LR_SCHEDULES)):
+    for key, value, choices in (("algorithm.teacher_target", alg.teacher_target, TEACHER_TARGETS),
+                                ("algorithm.teacher_weight", alg.teacher_weight, TEACHER_WEIGHTS),
+                                ("algorithm.schedule", alg.schedule, LR_SCHEDULES),
+                                ("logger", runner_cfg.logger, LOGGERS),
+                                ("torch_compile_mode", runner_cfg.torch_compile_mode, COMPILE_MODES)):
         if value not in choices:
-            raise UsageError(f"algorithm.{key}={value!r}: must be one of {', '.join(choices)}")
+            raise UsageError(f"{key}={value!r}: must be one of {', '.join(map(str, choices))}")
     if (alg.teacher_coef > 0) != (task_cfg.teacher.envs > 0):
         raise UsageError(f"algorithm.teacher_coef={alg.teacher_coef} and "
                          f"teacher.envs={task_cfg.teacher.envs}: the teacher's labels and their loss go together "
                          "(set both > 0, or neither)")
+    check_network(task_cfg, runner_cfg.policy)
+    if task_cfg.curriculum.max_init_level < 0:
+        raise UsageError(f"curriculum.max_init_level={task_cfg.curriculum.max_init_level}: must be >= 0")
+
+
+def check_network(task_cfg, policy) -> None:
+    """``UsageError`` for a network the observations cannot feed: conv kernels that leave nothing of
+    ``sim.grid_res`` / ``sim.obs_res`` (or pad negatively), a layer of no units, or a std cap of 0 or below."""
+    from gennbv_warp.policies.model import FrameEncoder, GridEncoder, conv_problem
+
+    obs, sim = task_cfg.observations, task_cfg.sim
+    convs = (("grid_kernels", "sim.grid_res", sim.grid_res, GridEncoder.strides, obs.use_grid),
+             ("frame_kernels", "sim.obs_res", sim.obs_res, FrameEncoder.strides, obs.use_frames and sim.obs_res >= 8))
+    for key, size_key, size, strides, used in convs:  # frames under 8 px go to an MLP (``model.make_encoder``)
+        problem = conv_problem(size, getattr(policy, key), strides) if used else None
+        if problem is not None:
+            raise UsageError(f"policy.{key}={list(getattr(policy, key))} with {size_key}={size}: {problem}")
+    for key in ("hidden_dims", "pose_hidden_dims", "grid_channels", "frame_channels"):
+        units = list(getattr(policy, key))
+        if not units or min(units) < 1:
+            raise UsageError(f"policy.{key}={units}: needs at least one layer, each of >= 1 units")
+    if policy.std_max is not None and not policy.std_max > 0:
+        raise UsageError(f"policy.std_max={policy.std_max}: must be > 0 (or null: no cap)")
 
 
 def _get(task_cfg, runner_cfg, key: str):

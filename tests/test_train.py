@@ -2,6 +2,7 @@
 errors, and the checkpoint helpers (atomic save, weights_only load, run lookup), plus LearnedPolicy."""
 
 import os
+import re
 import sys
 
 import numpy as np
@@ -288,6 +289,47 @@ def test_overrides_go_to_the_task_or_the_runner_and_bad_items_are_refused():
     apply_overrides(task_cfg, runner_cfg, ["algorithm.schedule=adaptve"])  # rsl-rl would run it as "fixed"
     with pytest.raises(UsageError, match="algorithm.schedule='adaptve': must be one of fixed, adaptive"):
         check_settings(task_cfg, runner_cfg)
+
+
+@pytest.mark.parametrize("item, named", [
+    ("sim.grid_res=3", "policy.grid_kernels=[2, 2] with sim.grid_res=3"),
+    ("policy.frame_kernels=[2,2]", "kernel 2 of conv layer 1 must be >= 3"),
+    ("policy.grid_channels=[0,16]", "policy.grid_channels=[0, 16]"),
+    ("policy.hidden_dims=[]", "policy.hidden_dims=[]"),
+    ("policy.std_max=0", "policy.std_max=0"),
+    ("logger=foo", "logger='foo': must be one of tensorboard, wandb"),
+    ("torch_compile_mode=fast", "torch_compile_mode='fast'"),
+    ("curriculum.max_init_level=-1", "curriculum.max_init_level=-1"),
+])
+def test_settings_the_network_or_torch_cannot_take_are_refused(item, named):
+    """Each of these used to pass ``--set`` and end in a traceback while the network or the logger was built."""
+    from gennbv_warp.cli import UsageError, check_settings
+    from gennbv_warp.tasks import RunnerCfg, get_task_cfg
+    from gennbv_warp.tasks.config import apply_overrides
+
+    task_cfg, runner_cfg = get_task_cfg("nbv_houses"), RunnerCfg()
+    check_settings(task_cfg, runner_cfg)  # the defaults pass
+    apply_overrides(task_cfg, runner_cfg, [item])
+    with pytest.raises(UsageError, match=re.escape(named)):
+        check_settings(task_cfg, runner_cfg)
+
+
+def test_the_conv_size_rule_is_torchs():
+    """``model.conv_problem`` refuses exactly the input sizes and kernels for which the encoder's layers fail in
+    torch (grids of 1-9 cells, kernels 1-5, both encoders' strides)."""
+    import torch.nn as nn
+
+    from gennbv_warp.policies.model import FrameEncoder, GridEncoder, _conv_stack, conv_problem
+
+    for strides in (GridEncoder.strides, FrameEncoder.strides):
+        for size in range(1, 10):
+            for kernels in [(a, b) for a in range(1, 6) for b in range(1, 6)]:
+                try:
+                    _conv_stack(nn.Conv2d, 1, (2, 2), kernels, strides, "elu")(torch.zeros(1, 1, size, size))
+                    builds = True
+                except RuntimeError:
+                    builds = False
+                assert (conv_problem(size, kernels, strides) is None) == builds, (strides, size, kernels)
 
 
 def test_the_rsl_rl_internals_this_package_relies_on_exist():

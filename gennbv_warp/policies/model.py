@@ -43,6 +43,18 @@ def _out_dim(module: nn.Module, shape: tuple[int, ...]) -> int:
         return int(module(torch.zeros(1, *shape)).flatten(1).shape[1])
 
 
+def conv_problem(size: int, kernels, strides) -> str | None:
+    """Why ``_conv_stack``'s layers of ``kernels`` / ``strides`` (padding (k - s + 1) // 2) cannot take an input
+    ``size`` wide, or None."""
+    for layer, (k, st) in enumerate(zip(kernels, strides), 1):
+        if k < max(1, st - 1):
+            return f"kernel {k} of conv layer {layer} must be >= {max(1, st - 1)} (its stride is {st})"
+        size = (size + 2 * ((k - st + 1) // 2) - k) // st + 1
+        if size < 1:
+            return f"conv layer {layer} (kernel {k}, stride {st}) leaves nothing of the input"
+    return None
+
+
 def _conv_stack(conv, in_channels: int, channels, kernels, strides, activation: str) -> nn.Sequential:
     """Two conv layers (``conv`` = nn.Conv2d / nn.Conv3d) with padding (k - s + 1) // 2, each followed by the
     activation, then Flatten. Kernel = stride makes a layer a patch embedding (a plain GEMM on the GPU)."""
@@ -64,6 +76,9 @@ class _ConvEncoder(nn.Module):
     def __init__(self, shape: tuple[int, ...], channels, embed_dim: int, activation: str, kernels,
                  channels_last: bool = False):
         super().__init__()
+        problem = conv_problem(min(shape[1:]), kernels, self.strides)
+        if problem is not None:
+            raise ValueError(f"{type(self).__name__}: an input of {list(shape)}: {problem}")
         self.conv = _conv_stack(self.conv_class, shape[0], channels, kernels, self.strides, activation)
         self.linear = nn.Sequential(nn.Linear(_out_dim(self.conv, shape), embed_dim), resolve_nn_activation(activation))
         self.channels_last = bool(channels_last)  # the input only: weights stay contiguous (collectives need it)
