@@ -103,6 +103,11 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device | 
     files you trust).
     """
     path = os.fspath(path)
+    if os.path.isdir(path):
+        models = _models(path)
+        raise CheckpointError(f"{path}: a folder without a model_<it>.pt, not a checkpoint file" if not models else
+                              f"{path}: a folder, not a checkpoint file; give one of its model_<it>.pt "
+                              f"(the newest: {os.path.join(path, f'model_{max(models)}.pt')})")
     if not os.path.isfile(path):
         raise CheckpointError(f"Checkpoint not found: {path}")
     if not _looks_like_torch_file(path):
@@ -143,7 +148,8 @@ def _first_line(err: BaseException) -> str:
 def policy_checkpoint(src: str | os.PathLike, dst: str | os.PathLike) -> int:
     """Write the acting part of a training checkpoint (actor weights, iteration, infos) to ``dst`` atomically: what
     ``play.py --checkpoint`` needs, without the critic and optimizer (a quarter of the size). Returns its bytes.
-    It cannot be resumed from."""
+    It cannot be resumed from. ``CheckpointError`` where ``dst`` would destroy an input (``check_destination``)."""
+    check_destination(dst, [src])
     data = load_checkpoint(src)
     checkpoint_infos(data, os.fspath(src))
     save_checkpoint(dst, {"actor_state_dict": data["actor_state_dict"], "iter": data.get("iter", 0),
@@ -159,11 +165,14 @@ def soup_checkpoint(srcs, dst: str | os.PathLike) -> int:
     paths = [os.fspath(p) for p in srcs]
     if len(paths) < 2:
         raise CheckpointError(f"a soup needs at least 2 checkpoints, got {len(paths)}")
+    check_destination(dst, paths)
     datas = [load_checkpoint(p) for p in paths]
     infos = [checkpoint_infos(d, p) for d, p in zip(datas, paths)]
     first = datas[0]["actor_state_dict"]
     for path, data, info in zip(paths[1:], datas[1:], infos[1:]):
-        problems = compatibility_problems(infos[0], info) + _state_dict_differences(first, data["actor_state_dict"])
+        names = (path, paths[0])  # each difference: this source's value vs the first's
+        problems = compatibility_problems(info, infos[0], names) \
+            + _state_dict_differences(data["actor_state_dict"], first, names)
         if problems:
             raise CheckpointMismatchError(f"{path} does not fit {paths[0]} in a soup: {'; '.join(problems)}")
     soup = {}
@@ -177,17 +186,42 @@ def soup_checkpoint(srcs, dst: str | os.PathLike) -> int:
     return os.path.getsize(dst)
 
 
-def _state_dict_differences(a: dict, b: dict) -> list[str]:
-    """Keys, shapes and integer tensors (which a soup cannot average) of actor state dict b that differ from a's."""
-    if set(a) != set(b):
-        return [f"actor weights {sorted(set(a) ^ set(b))[:4]} in one and not the other"]
+def _state_dict_differences(a: dict, b: dict, names: tuple[str, str]) -> list[str]:
+    """Keys, shapes and integer tensors (which a soup cannot average) that differ between actor state dicts a and b,
+    each shape as ``names[0] <a's> vs names[1] <b's>``."""
+    only = [(name, sorted(set(x) - set(y))) for name, x, y in ((names[0], a, b), (names[1], b, a))]
+    if any(keys for _, keys in only):
+        return [f"actor weights only in {name}: {keys[:4]}" for name, keys in only if keys]
     out = []
     for k in sorted(a):
         if a[k].shape != b[k].shape:
-            out.append(f"{k}: {list(b[k].shape)} vs {list(a[k].shape)}")
+            out.append(f"{k}: {names[0]} {list(a[k].shape)} vs {names[1]} {list(b[k].shape)}")
         elif not a[k].is_floating_point() and not torch.equal(a[k], b[k]):
             out.append(f"{k}: integer values differ")
     return out
+
+
+def check_destination(dst: str | os.PathLike, srcs) -> None:
+    """``CheckpointError`` where writing ``dst`` would destroy an input: ``dst`` is one of ``srcs`` (the same file by
+    any path or link, existing or not), or it is a training checkpoint (its critic and optimizer are what
+    ``--resume`` needs, and ``policy`` / ``soup`` write policy-only files)."""
+    dst = os.fspath(dst)
+    for src in map(os.fspath, srcs):
+        same = os.path.samefile(dst, src) if os.path.exists(dst) and os.path.exists(src) else \
+            os.path.realpath(dst) == os.path.realpath(src)
+        if same:
+            raise CheckpointError(f"{dst}: is the source {src}; write the result to another file")
+    if os.path.isfile(dst) and _is_training_checkpoint(dst):
+        raise CheckpointError(f"{dst}: is a training checkpoint (it has the critic and optimizer that --resume "
+                              "needs); refusing to overwrite it with a policy-only file, write to another file")
+
+
+def _is_training_checkpoint(path: str) -> bool:
+    try:
+        data = load_checkpoint(path)
+    except CheckpointError:  # not a checkpoint at all: nothing to resume from
+        return False
+    return "critic_state_dict" in data or "optimizer_state_dict" in data
 
 
 # Task settings whose default changed after checkpoints had been written without them: a saved task cfg that lacks
@@ -281,31 +315,31 @@ _SHAPE_HINTS = {
 }
 
 
-def compatibility_problems(saved: dict, current: dict) -> list[str]:
+def compatibility_problems(saved: dict, current: dict, names: tuple[str, str] = ("checkpoint", "now")) -> list[str]:
     """Differences between two infos dicts that make a checkpoint unusable: observation groups and shapes, the
     number of actions, the action frame, and the actor/critic architecture. Returns human-readable lines (empty:
-    compatible)."""
-    problems = []
+    compatible), each value labelled: ``names[0] <saved's> vs names[1] <current's>``."""
+    problems, (s_name, c_name) = [], names
     s_shapes, c_shapes = saved.get("obs_shapes", {}), current.get("obs_shapes", {})
     if set(s_shapes) != set(c_shapes):
-        problems.append(f"observation groups: checkpoint {sorted(s_shapes)} vs now {sorted(c_shapes)} "
+        problems.append(f"observation groups: {s_name} {sorted(s_shapes)} vs {c_name} {sorted(c_shapes)} "
                         "(observations.use_grid / use_frames / use_poses)")
     for g in sorted(set(s_shapes) & set(c_shapes)):
         if list(s_shapes[g]) != list(c_shapes[g]):
-            problems.append(f"observation '{g}' shape: checkpoint {list(s_shapes[g])} vs now {list(c_shapes[g])} "
-                            f"(set by {_SHAPE_HINTS.get(g, 'the task cfg')})")
+            problems.append(f"observation '{g}' shape: {s_name} {list(s_shapes[g])} vs {c_name} "
+                            f"{list(c_shapes[g])} (set by {_SHAPE_HINTS.get(g, 'the task cfg')})")
     if saved.get("num_actions") != current.get("num_actions"):
-        problems.append(f"num_actions: checkpoint {saved.get('num_actions')} vs now {current.get('num_actions')}")
+        problems.append(f"num_actions: {s_name} {saved.get('num_actions')} vs {c_name} {current.get('num_actions')}")
     s_frame, c_frame = (info.get("task_cfg", {}).get("actions", {}).get("mode") for info in (saved, current))
     if s_frame and c_frame and s_frame != c_frame:  # the same actions would mean other poses
-        problems.append(f"actions.mode: checkpoint {s_frame!r} vs now {c_frame!r} (--set actions.mode={s_frame})")
+        problems.append(f"actions.mode: {s_name} {s_frame!r} vs {c_name} {c_frame!r} (--set actions.mode={s_frame})")
     for part in ("actor", "critic"):
         s_cfg = saved.get("train_cfg", {}).get(part, {})
         c_cfg = current.get("train_cfg", {}).get(part, {})
         for key in _MODEL_KEYS:
             s_val, c_val = (plain(cfg.get(key, _MODEL_DEFAULTS.get(key))) for cfg in (s_cfg, c_cfg))
             if s_val != c_val:
-                problems.append(f"{part}.{key}: checkpoint {s_val!r} vs now {c_val!r}")
+                problems.append(f"{part}.{key}: {s_name} {s_val!r} vs {c_name} {c_val!r}")
     return problems
 
 
@@ -385,6 +419,13 @@ def _models(run_dir: str) -> set[int]:
 def main(argv: list[str] | None = None) -> int:
     """``python -m gennbv_warp.checkpoint policy SRC DST``: write the policy-only checkpoint of SRC to DST;
     ``python -m gennbv_warp.checkpoint soup DST SRC SRC [...]``: the policy whose actor is the mean of the SRCs'."""
+    from gennbv_warp.cli import run_cli
+
+    return run_cli(_main, "python -m gennbv_warp.checkpoint", argv)
+
+
+def _main(argv: list[str] | None) -> None:
+    """``main``'s work; the project's errors are raised (``run_cli`` prints them as one line, exit code 2)."""
     import argparse
 
     parser = argparse.ArgumentParser(prog="python -m gennbv_warp.checkpoint", description=main.__doc__)
@@ -396,17 +437,14 @@ def main(argv: list[str] | None = None) -> int:
     soup.add_argument("dst")
     soup.add_argument("srcs", nargs="+", metavar="src")
     args = parser.parse_args(argv)
-    try:
-        if args.command == "soup":
-            size = soup_checkpoint(args.srcs, args.dst)
-        else:
-            size = policy_checkpoint(args.src, args.dst)
-    except CheckpointError as err:
-        print(f"error: {err}")
-        return 2
+    if args.command == "soup":
+        size = soup_checkpoint(args.srcs, args.dst)
+    else:
+        size = policy_checkpoint(args.src, args.dst)
     print(f"wrote {args.dst} ({size / 1e6:.1f} MB)")
-    return 0
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+if __name__ == "__main__":  # run the package's main: its errors are the classes run_cli catches, not __main__'s
+    from gennbv_warp.checkpoint import main as package_main
+
+    raise SystemExit(package_main())

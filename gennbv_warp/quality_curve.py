@@ -136,6 +136,18 @@ def scoring_device(device: str) -> str:
     return torch.cuda.get_device_name(torch.device(device)) if device.startswith("cuda") else "cpu"
 
 
+def output_folder(path: str) -> str:
+    """Create the folder ``path`` (where it is not one yet) and return it; ``UsageError`` naming it where it cannot be
+    (a file there, no permission), before any snapshot is scored."""
+    from gennbv_warp.cli import UsageError
+
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as err:
+        raise UsageError(f"{path}: cannot be the output folder ({err.strerror or err})") from err
+    return path
+
+
 def load_compared(items: Sequence[str]) -> dict[str, dict]:
     """``LABEL=quality.json`` items -> {label: the report}; ``UsageError`` naming a bad item."""
     from gennbv_warp.cli import UsageError
@@ -157,7 +169,7 @@ def load_compared(items: Sequence[str]) -> dict[str, dict]:
 
 
 def main(argv: Sequence[str] | None = None) -> dict:
-    from gennbv_warp.cli import HelpFormatter, UsageError, quiet_startup, require_at_least
+    from gennbv_warp.cli import HelpFormatter, UsageError, check_device, quiet_startup, require_at_least
     from gennbv_warp.evaluate import seed_everything
     from gennbv_warp.scenes import load_scenes
 
@@ -182,14 +194,15 @@ def main(argv: Sequence[str] | None = None) -> dict:
     if args.compare:
         if args.run_dir or not args.out:
             raise UsageError("--compare plots quality.json files: give --out OUT_DIR and no RUN_DIR")
-        path = os.path.join(args.out, "compare.png")
         reports = load_compared(args.compare)
+        path = os.path.join(output_folder(args.out), "compare.png")
         scored_on = sorted({f"{r['scenes']}, {r['views']} views" for r in reports.values()})
         plot_quality({label: r["rows"] for label, r in reports.items()}, path, " / ".join(scored_on))
         print(f"wrote {path}")
         return {"compare": path}
     if not args.run_dir:
         raise UsageError("give a RUN_DIR (a train.py run folder), or --compare LABEL=JSON ... --out OUT_DIR")
+    check_device(args.device)
     weights = dict(validation_mixture(args.scenes))
     tests = [name for name, _ in validation_mixture(args.test)] if args.test else []  # names checked before scoring
     quiet_startup()
@@ -197,6 +210,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     snapshots = [(it, path) for it, path in run_snapshots(args.run_dir) if it >= args.from_iteration]
     if not snapshots:
         raise UsageError(f"--from_iteration {args.from_iteration}: no snapshot of {args.run_dir} from there on")
+    out = output_folder(args.out or os.path.join(args.run_dir, "quality"))
     splits = {name: load_scenes(name, count=args.num_scenes) for name in weights}
     rows, trained = quality_rows(snapshots, splits, weights, args.views, args.device)
     best = max(rows, key=lambda r: r["scan_auc"])
@@ -204,8 +218,6 @@ def main(argv: Sequence[str] | None = None) -> dict:
               "trained": trained, "scored_on": scoring_device(args.device), "rows": rows, "picked": best["checkpoint"],
               "test": [{"scenes": t, **score(best["checkpoint"], load_scenes(t), args.views, args.device)[0]}
                        for t in tests]}
-    out = args.out or os.path.join(args.run_dir, "quality")
-    os.makedirs(out, exist_ok=True)
     with open(os.path.join(out, "quality.json"), "w") as f:
         json.dump(report, f, indent=1)
     run_name = os.path.basename(os.path.normpath(args.run_dir))

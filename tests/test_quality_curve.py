@@ -107,3 +107,36 @@ def test_compare_plots_several_runs_and_names_a_bad_item(run, tmp_path):
             quality_curve.main(argv)
     with pytest.raises(UsageError, match="give a RUN_DIR"):
         quality_curve.main([])
+
+
+def test_a_bad_device_or_output_folder_is_refused_before_a_scene_is_loaded(run, tmp_path, monkeypatch):
+    """--device this machine cannot run, and an --out that cannot be a folder (a file there), end in one line before
+    any scene is loaded or snapshot scored (they used to fail after all the scoring, or as "not a readable
+    checkpoint")."""
+    import subprocess
+
+    import torch
+
+    def never(*args, **kwargs):
+        raise AssertionError("scenes loaded or snapshots scored before the arguments were checked")
+
+    monkeypatch.setattr("gennbv_warp.scenes.load_scenes", never)
+    monkeypatch.setattr(quality_curve, "quality_rows", never)
+    with pytest.raises(UsageError, match="--device foo: expected cuda"):
+        quality_curve.main([run, *VAL, "--device", "foo"])
+    if not torch.cuda.is_available():
+        with pytest.raises(UsageError, match="--device cuda: CUDA is not available"):
+            quality_curve.main([run, *VAL, "--device", "cuda"])
+    taken = tmp_path / "taken"
+    taken.write_text("not a folder")
+    with pytest.raises(UsageError, match=f"{taken}: cannot be the output folder"):
+        quality_curve.main([run, *VAL, "--out", str(taken)])
+    (tmp_path / "q.json").write_text('{"rows": [], "scenes": "houses-val", "views": 3}')
+    with pytest.raises(UsageError, match=f"{taken}: cannot be the output folder"):
+        quality_curve.main(["--compare", f"x={tmp_path}/q.json", "--out", str(taken)])
+    assert taken.read_text() == "not a folder"
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    done = subprocess.run([sys.executable, "-m", "gennbv_warp.quality_curve", run, *VAL, "--device", "foo"],
+                          env=dict(os.environ, PYTHONPATH=repo), capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2 and done.stderr.strip().splitlines() == [
+        "python -m gennbv_warp.quality_curve: error: --device foo: expected cuda, cuda:<i> or cpu"], done.stderr

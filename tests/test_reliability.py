@@ -155,6 +155,76 @@ def test_a_save_killed_midway_never_leaves_a_partial_newest_model_and_the_next_s
     assert not [n for n in os.listdir(run) if n.startswith(".tmp_")] and "partial checkpoint" in said[0]
 
 
+# --- the checkpoint tool (python -m gennbv_warp.checkpoint) ------------------------------------------------------
+def _training(data):
+    """Give a policy-only checkpoint what a training checkpoint has besides: a critic and an optimizer."""
+    data["critic_state_dict"] = dict(data["actor_state_dict"])
+    data["optimizer_state_dict"] = {"state": {}, "param_groups": []}
+
+
+def test_the_checkpoint_tool_refuses_to_overwrite_a_source_or_a_training_checkpoint(tmp_path, capsys):
+    """policy / soup never write over one of their sources (by any path or link) nor over a training checkpoint:
+    one line on stderr, exit code 2, every file as it was. Overwriting a policy-only output is still allowed."""
+    from gennbv_warp.checkpoint import main as checkpoint_main
+
+    train_pt = shipped_with(tmp_path, "train.pt", _training)
+    a, b = (shipped_with(tmp_path, name, lambda data: None) for name in ("a.pt", "b.pt"))
+    (tmp_path / "link.pt").symlink_to(a)
+    link, hard = str(tmp_path / "link.pt"), str(tmp_path / "hard.pt")
+    os.link(b, hard)
+    before = {p: open(p, "rb").read() for p in (train_pt, a, b)}
+    cases = [(["soup", a, a, b], f"{a}: is the source {a}"), (["soup", link, b, a], f"{link}: is the source {a}"),
+             (["soup", hard, a, b], f"{hard}: is the source {b}"),
+             (["policy", a, a], f"{a}: is the source {a}"), (["policy", train_pt, train_pt], "is the source"),
+             (["soup", train_pt, a, b], f"{train_pt}: is a training checkpoint"),
+             (["policy", a, train_pt], f"{train_pt}: is a training checkpoint")]
+    for argv, expected in cases:
+        assert checkpoint_main(argv) == 2, argv
+        out, err = capsys.readouterr()
+        assert out == "" and err.startswith("python -m gennbv_warp.checkpoint: error: ") and expected in err, err
+        assert len(err.strip().splitlines()) == 1
+    assert {p: open(p, "rb").read() for p in before} == before
+    assert checkpoint_main(["policy", train_pt, str(tmp_path / "new.pt")]) == 0
+    assert checkpoint_main(["policy", train_pt, str(tmp_path / "new.pt")]) == 0  # a policy-only file: rewritten
+    done = subprocess.run([sys.executable, "-m", "gennbv_warp.checkpoint", "soup", train_pt, a, b], capture_output=True,
+                          text=True, timeout=300, env=dict(os.environ, PYTHONPATH=REPO))
+    assert done.returncode == 2 and "Traceback" not in done.stderr and done.stdout == "", done.stderr
+    assert set(torch.load(train_pt, weights_only=True)) >= {"critic_state_dict", "optimizer_state_dict"}
+
+
+def test_the_checkpoint_tool_says_what_a_folder_lacks(tmp_path, capsys):
+    from gennbv_warp.checkpoint import main as checkpoint_main
+
+    run = tmp_path / "run"
+    run.mkdir()
+    assert checkpoint_main(["policy", str(run), str(tmp_path / "p.pt")]) == 2
+    assert f"error: {run}: a folder without a model_<it>.pt, not a checkpoint file" in capsys.readouterr().err
+    save_checkpoint(run / "model_3.pt", torch.load(SHIPPED, weights_only=True))
+    assert checkpoint_main(["policy", str(run), str(tmp_path / "p.pt")]) == 2
+    assert f"the newest: {run / 'model_3.pt'}" in capsys.readouterr().err
+
+
+def test_a_soups_mismatch_labels_each_value_with_its_file(tmp_path):
+    """A source that does not fit the first: each value is shown after the name of the file it is from."""
+    from gennbv_warp.checkpoint import CheckpointMismatchError, soup_checkpoint
+
+    def edit(data):
+        data["infos"]["obs_shapes"]["frames"] = [3, 64, 64]
+        data["actor_state_dict"]["mlp.4.bias"] = data["actor_state_dict"]["mlp.4.bias"][:4]
+
+    ref, other = shipped_with(tmp_path, "ref.pt", lambda data: None), shipped_with(tmp_path, "other.pt", edit)
+    with pytest.raises(CheckpointMismatchError) as err:
+        soup_checkpoint([ref, other], tmp_path / "soup.pt")
+    message = str(err.value)
+    assert message.startswith(f"{other} does not fit {ref} in a soup: ")
+    assert f"observation 'frames' shape: {other} [3, 64, 64] vs {ref} [2, 64, 64]" in message
+    assert f"mlp.4.bias: {other} [4] vs {ref} [5]" in message
+    fewer = shipped_with(tmp_path, "fewer.pt", lambda data: data["actor_state_dict"].pop("mlp.4.bias"))
+    with pytest.raises(CheckpointMismatchError, match=rf"actor weights only in {ref}: \['mlp.4.bias'\]"):
+        soup_checkpoint([ref, fewer], tmp_path / "soup.pt")
+    assert not os.path.exists(tmp_path / "soup.pt")
+
+
 # --- arguments -------------------------------------------------------------------------------------------------------
 @pytest.mark.parametrize("args, message", [
     (["--num_envs", "0"], "--num_envs 0: must be >= 1"),
