@@ -88,3 +88,41 @@ def test_export_and_info_default_to_the_whole_split(tmp_path, capsys):
     assert len(capsys.readouterr().out.splitlines()) == 20
     assert main(["preview", "shapes-test", "--samples", "500", "-o", str(tmp_path / "p.png")]) == 0
     assert "(16 scenes)" in capsys.readouterr().out  # a sheet: 16 tiles unless --num
+
+
+def test_preview_prints_the_file_it_writes(tmp_path, capsys):
+    """A name without a suffix gets .png and an existing folder gets scenes.png inside it; the line says which."""
+    base = ["preview", "houses-test", "-n", "1", "--samples", "500"]
+    assert main([*base, "--out", str(tmp_path / "new" / "p")]) == 0
+    assert f"wrote {tmp_path / 'new' / 'p.png'} " in capsys.readouterr().out
+    assert (tmp_path / "new" / "p.png").stat().st_size > 1000 and not (tmp_path / "new" / "p").exists()
+    assert main([*base, "--out", str(tmp_path / "new")]) == 0
+    assert f"wrote {tmp_path / 'new' / 'scenes.png'} " in capsys.readouterr().out
+    assert (tmp_path / "new" / "scenes.png").is_file() and not (tmp_path / "new.png").exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["preview", "--out", "{tmp}/p.txt"], "--out {tmp}/p.txt: '.txt' is not an image format matplotlib can write"),
+    (["preview", "--out", "{tmp}/file/p.png"], "{tmp}/file is a file, not a folder"),
+    (["preview", "--cols", "-1"], "--cols -1: must be >= 1"),
+    (["preview", "--cols", "0"], "--cols 0: must be >= 1"),
+    (["export", "--out", "{tmp}/file"], "--out {tmp}/file: it is a file, not a folder"),
+    (["export", "--out", "{tmp}/file/sub"], "--out {tmp}/file/sub: {tmp}/file is a file, not a folder"),
+    (["info", "--grid-res", "0"], "--grid-res 0: must be >= 1"),
+    (["info", "--grid-res", "-3"], "--grid-res -3: must be >= 1"),
+    (["info", "--grid-box", "0", "0", "0"], "--grid-box 0 0 0: each extent must be a positive number of metres"),
+    (["info", "--grid-box", "20", "20", "-1"], "--grid-box 20 20 -1: each extent must be a positive"),
+])
+def test_bad_outputs_and_numbers_are_refused_before_any_scene_is_loaded(args, message, tmp_path, capsys,
+                                                                        monkeypatch):
+    def no_loading(*a, **k):
+        raise AssertionError("scenes loaded before the arguments were checked")
+
+    monkeypatch.setattr("gennbv_warp.scenes.__main__.load_scenes", no_loading)
+    (tmp_path / "file").write_text("not a folder")
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    assert main([argv[0], "houses-test", "-n", "1", *argv[1:]]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith("python -m gennbv_warp.scenes: error: ") and message.replace("{tmp}", str(tmp_path)) in err
+    assert (tmp_path / "file").read_text() == "not a folder" and sorted(p.name for p in tmp_path.iterdir()) == ["file"]

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from gennbv_warp.scenes import build_house
-from gennbv_warp.scenes.preview import rasterize, render, fit_view
+from gennbv_warp.scenes.preview import contact_sheet, fit_view, rasterize, render, sheet_path
 
 
 def _first_hit(vertices: np.ndarray, faces: np.ndarray, origins: np.ndarray, direction: np.ndarray) -> np.ndarray:
@@ -55,3 +55,29 @@ def test_buried_faces_never_show():
         assert buried.sum() > 50 and (ids >= 0).mean() > 0.25
         assert not buried[ids[ids >= 0]].any()
         assert img.shape == (160, 160) and np.all((img >= 0) & (img <= 1)) and np.all(img[ids < 0] == 1.0)
+
+
+def test_sheet_path_rule(tmp_path):
+    """What ``contact_sheet`` writes for an ``out``: the folder rule, the .png default, any suffix matplotlib writes."""
+    (tmp_path / "folder").mkdir()
+    assert sheet_path(tmp_path / "folder") == str(tmp_path / "folder" / "scenes.png")
+    assert sheet_path(f"{tmp_path}/new/") == str(tmp_path / "new" / "scenes.png")
+    assert sheet_path(tmp_path / "sheet") == str(tmp_path / "sheet.png")
+    for name in ("a.png", "a.PDF", "a.svg", "a.jpg"):
+        assert sheet_path(tmp_path / name) == str(tmp_path / name)
+    for name in ("a.txt", "v1.0", "a.tar.gz"):
+        with pytest.raises(ValueError, match="is not an image format matplotlib can write .supported: .*png"):
+            sheet_path(tmp_path / name)
+    (tmp_path / "folder" / "scenes.png").mkdir()
+    with pytest.raises(ValueError, match="scenes.png is a folder"):
+        sheet_path(tmp_path / "folder")
+
+
+def test_contact_sheet_checks_cols_and_out_before_rendering(tmp_path):
+    never_drawn = [object()]  # not a Scene: drawing it would fail differently
+    for cols in (0, -1):
+        with pytest.raises(ValueError, match=f"cols={cols}: must be >= 1"):
+            contact_sheet(never_drawn, tmp_path / "a.png", cols=cols)
+    with pytest.raises(ValueError, match="'.txt' is not an image format"):
+        contact_sheet(never_drawn, tmp_path / "a.txt")
+    assert not any(tmp_path.iterdir())

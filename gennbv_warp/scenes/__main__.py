@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cli import UsageError
 from .ground_truth import grid_surface_voxels
 from .export import EXPORT_FORMATS, export_scene
 from .fitting import DEFAULT_FIT
@@ -23,9 +24,12 @@ from .readers import SceneError
 from .splits import SPLITS
 
 
+PROG = "python -m gennbv_warp.scenes"
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="python -m gennbv_warp.scenes",
+        prog=PROG,
         description="Preview, export and inspect gennbv-warp scenes: procedural splits "
         f"({', '.join(SPLITS)}), a folder of meshes, or one mesh file.",
     )
@@ -49,21 +53,28 @@ def _parser() -> argparse.ArgumentParser:
 
     pv = sub.add_parser("preview", help="render a contact sheet PNG (16 tiles unless --num)")
     common(pv, 16)
-    pv.add_argument("--out", "-o", default="scenes.png", help="PNG path (default: %(default)s)")
-    pv.add_argument("--cols", type=int, default=None, help="tiles per row")
+    pv.add_argument("--out", "-o", default="scenes.png",
+                    help="image file (default: %(default)s); a name without a suffix gets .png, an existing folder "
+                         "(or a path ending in /) gets scenes.png inside it, and any other suffix must be a format "
+                         "matplotlib writes (png, jpg, pdf, svg, ...); an existing file is overwritten")
+    pv.add_argument("--cols", type=int, default=None,
+                    help="tiles per row, >= 1 (default: about the square root of --num)")
     pv.add_argument("--elev", type=float, default=28.0, help="view elevation, degrees")
     pv.add_argument("--azim", type=float, default=-58.0, help="view azimuth, degrees")
 
     ex = sub.add_parser("export", help="write meshes")
     common(ex, None)
-    ex.add_argument("--out", "-o", default="scenes_export", help="output folder (default: %(default)s)")
+    ex.add_argument("--out", "-o", default="scenes_export",
+                    help="output folder, made if missing; files of the same names in it are overwritten "
+                         "(default: %(default)s)")
     ex.add_argument("--format", "-f", default="obj", choices=[s[1:] for s in EXPORT_FORMATS])
 
     inf = sub.add_parser("info", help="print triangles, sizes and ground-truth counts")
     common(inf, None)
-    inf.add_argument("--grid-res", type=int, default=20, help="coarse grid cells per axis")
+    inf.add_argument("--grid-res", type=int, default=20, help="coarse grid cells per axis, >= 1")
     inf.add_argument("--grid-box", type=float, nargs=3, default=(20.0, 20.0, 10.0), metavar=("X", "Y", "Z"),
-                     help="coarse grid box in metres, centred in x, y, from z = 0 (the simulator's default grid)")
+                     help="coarse grid box in metres, each > 0: X by Y centred in x, y, from z = 0 to Z "
+                          "(default: the simulator's grid, 20 20 10)")
     inf.add_argument("--json", action="store_true", help="one JSON object per scene instead of a table")
     return p
 
@@ -122,16 +133,43 @@ def _info(scenes: list, args) -> None:
           f"{rows[0]['fine_voxel_m']} m, grid over {box[0]:g}x{box[1]:g}x{box[2]:g} m at {args.grid_res}^3")
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    try:
-        scenes = _load(args)
-    except (SceneError, ValueError, KeyError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+def _check_folder(folder: Path, option: str) -> None:
+    """``UsageError`` where ``folder`` (to be made if missing) is a file, or the nearest of its parents that exists
+    is."""
+    for p in (folder, *folder.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise UsageError(f"{option} {folder}: {'it' if p == folder else p} is a file, not a folder")
+            return
+
+
+def _check_args(args) -> None:
+    """Refuse, before any scene is loaded, what would fail after the slow work or print nonsense; give preview's
+    ``--out`` the path it will be written to."""
+    if args.cmd == "preview":
+        from .preview import sheet_path
+
+        if args.cols is not None and args.cols < 1:
+            raise UsageError(f"--cols {args.cols}: must be >= 1")
+        try:
+            args.out = sheet_path(args.out)
+        except ValueError as e:
+            raise UsageError(f"--out {e}") from None
+    elif args.cmd == "export":
+        _check_folder(Path(args.out), "--out")
+    else:
+        if args.grid_res < 1:
+            raise UsageError(f"--grid-res {args.grid_res}: must be >= 1")
+        if not all(np.isfinite(e) and e > 0 for e in args.grid_box):
+            box = " ".join(f"{e:g}" for e in args.grid_box)
+            raise UsageError(f"--grid-box {box}: each extent must be a positive number of metres")
+
+
+def _run(args) -> None:
+    _check_args(args)
+    scenes = _load(args)
     if not scenes:
-        print("error: no scenes", file=sys.stderr)
-        return 2
+        raise UsageError(f"{args.spec or args.split}: no scenes")
     if args.cmd == "preview":
         from .preview import contact_sheet
 
@@ -144,6 +182,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"wrote {len(scenes)} .{args.format} files to {folder}")
     else:
         _info(scenes, args)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Exit code 2 with one line ``<prog>: error: <input>: <reason>`` for the project's errors (``UsageError`` is a
+    ValueError; the classes of ``cli.project_errors`` less ``CheckpointError``, whose import costs torch and which
+    no scenes command raises), and for an output path the system cannot write (OSError)."""
+    args = _parser().parse_args(argv)
+    try:
+        _run(args)
+    except (SceneError, ValueError, KeyError, OSError) as e:
+        msg = e.args[0] if isinstance(e, KeyError) and e.args else e
+        print(f"{PROG}: error: {msg}", file=sys.stderr)
+        return 2
     return 0
 
 

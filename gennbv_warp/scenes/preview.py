@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -133,9 +134,39 @@ def draw_scene(ax, vertices, faces, albedo, title: str = "", elev: float = 28.0,
     ax.set_title(title, fontsize=8)
 
 
+SHEET_NAME = "scenes.png"  # the file a contact sheet gets inside a folder given as ``out``
+
+
+def sheet_path(out: str | os.PathLike) -> str:
+    """The file ``contact_sheet`` writes for ``out``: an existing folder, or a path ending in a separator, gets
+    ``scenes.png`` inside it; a name without a suffix gets ``.png``; any other suffix must be a format matplotlib can
+    write. ``ValueError`` naming ``out`` otherwise, or where a file stands in the way of its folder."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    text = os.fspath(out)
+    path = Path(text)
+    if path.is_dir() or text.endswith((os.sep, "/")):
+        path = path / SHEET_NAME
+    elif not path.suffix:
+        path = path.with_name(path.name + ".png")
+    formats = FigureCanvasBase.get_supported_filetypes()
+    if path.suffix[1:].lower() not in formats:
+        raise ValueError(f"{text}: '{path.suffix}' is not an image format matplotlib can write "
+                         f"(supported: {', '.join(sorted(formats))})")
+    if path.is_dir():
+        raise ValueError(f"{text}: {path} is a folder, not a file that a contact sheet can be written to")
+    for parent in path.parents:  # the nearest one that exists must be a folder
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValueError(f"{text}: {parent} is a file, not a folder")
+            break
+    return os.fspath(path)
+
+
 def contact_sheet(scenes: list[Scene], out: str | os.PathLike, cols: int | None = None, tile: float = 2.6,
                   dpi: int = 110, max_faces: int = 12000, elev: float = 28.0, azim: float = -58.0) -> str:
-    """Render ``scenes`` into one PNG grid at ``out`` (one tile per scene, titled with name and triangle count)."""
+    """Render ``scenes`` into one image grid (one tile per scene, titled with name and triangle count) at
+    ``sheet_path(out)``, checked before rendering, and return that path."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -143,6 +174,9 @@ def contact_sheet(scenes: list[Scene], out: str | os.PathLike, cols: int | None 
 
     if not scenes:
         raise ValueError("contact_sheet: no scenes to render")
+    if cols is not None and cols < 1:
+        raise ValueError(f"contact_sheet: cols={cols}: must be >= 1")
+    out = sheet_path(out)
     cols = cols or max(1, math.ceil(math.sqrt(len(scenes))))
     rows = math.ceil(len(scenes) / cols)
     fig = plt.figure(figsize=(cols * tile, rows * tile), dpi=dpi)
@@ -152,7 +186,6 @@ def contact_sheet(scenes: list[Scene], out: str | os.PathLike, cols: int | None 
         draw_scene(ax, s.vertices, s.faces, s.face_albedo, f"{s.name}\n{s.num_triangles} tris, {size} m",
                    elev=elev, azim=azim, max_faces=max_faces, size=int(tile * dpi * 0.88))
     fig.subplots_adjust(left=0, right=1, bottom=0, top=1 - 0.12 / rows, wspace=0.02, hspace=0.12)
-    out = os.fspath(out)
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     fig.savefig(out, facecolor="white")
     plt.close(fig)
