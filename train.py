@@ -116,6 +116,8 @@ def check_args(args: argparse.Namespace) -> None:
         raise UsageError("--init_from starts a new run from an actor; --resume continues a run: give one of them.")
     if args.critic_warmup and not args.init_from:
         raise UsageError("--critic_warmup needs --init_from (a fresh actor has nothing to keep frozen).")
+    if not args.resume and (args.load_run != "-1" or args.checkpoint != -1):
+        raise UsageError("--load_run and --checkpoint choose what --resume continues: give --resume too.")
     if args.init_from and not os.path.isfile(args.init_from):
         raise UsageError(f"--init_from {args.init_from}: no such file.")
 
@@ -252,6 +254,8 @@ def main(argv: list[str] | None = None) -> str | None:
         say(f"Exported {paths['jit']} and {paths['onnx']}")
     if world_size > 1 and torch.distributed.is_initialized():
         torch.distributed.destroy_process_group()
+    if runner.logger.interrupted:
+        raise SystemExit(130)  # saved, but stopped by Ctrl-C: the shell's code for an interrupt
     return log_dir
 
 
@@ -275,4 +279,8 @@ def write_run_config(log_dir, args, argv, env, runner, runner_cfg, device, world
 
 
 if __name__ == "__main__":
-    sys.exit(run_cli(main, "train.py"))
+    try:
+        sys.exit(run_cli(main, "train.py"))
+    except KeyboardInterrupt:  # a second Ctrl-C (the first stops after the iteration and saves it)
+        print("\ntrain.py: interrupted; nothing saved since the last snapshot.", file=sys.stderr)
+        sys.exit(130)

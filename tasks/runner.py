@@ -30,7 +30,9 @@ import copy
 import io
 import math
 import os
+import signal
 import statistics
+import threading
 import time
 
 import torch
@@ -55,7 +57,8 @@ from .config import cfg_to_dict
 
 
 class TimeBudgetReached(Exception):
-    """Raised after the iteration during which the wall-clock budget (``train.py --max_minutes``) ran out."""
+    """Raised after the iteration during which the wall-clock budget (``train.py --max_minutes``) ran out, or during
+    which Ctrl-C was pressed (``NBVLogger.interrupted``); the runner saves that iteration and stops."""
 
 
 class NBVLogger(Logger):
@@ -64,13 +67,16 @@ class NBVLogger(Logger):
 
     verbose: bool = False
     deadline: float | None = None  # time.monotonic() after which training stops
+    interrupted: bool = False  # Ctrl-C was pressed: stop after this iteration (``NBVOnPolicyRunner.learn``)
     after_iteration = None  # called with the iteration's index after its line (the runner's snapshots)
     _spent: tuple[float, int] = (0.0, 0)  # seconds and iterations of this run so far (for the ETA)
 
     def _budget_spent(self) -> bool:
-        if self.deadline is None:
-            return False
-        spent = torch.tensor([float(time.monotonic() >= self.deadline)], device=self.device)
+        """The time budget is spent or Ctrl-C was pressed, on any rank."""
+        if self.deadline is None and self.gpu_world_size <= 1:
+            return self.interrupted
+        late = self.deadline is not None and time.monotonic() >= self.deadline
+        spent = torch.tensor([float(late or self.interrupted)], device=self.device)
         if self.gpu_world_size > 1:
             torch.distributed.all_reduce(spent, op=torch.distributed.ReduceOp.MAX)
         return bool(spent.item())
@@ -92,6 +98,11 @@ class NBVLogger(Logger):
         steps = self.cfg["num_steps_per_env"] * self.num_envs * self.gpu_world_size
         fps = steps / max(collect_time + learn_time, 1e-9)
         reward = statistics.mean(self.rewbuffer) if len(self.rewbuffer) else math.nan
+        if math.isnan(means["Episode/coverage"]):  # no episode ended yet (the first iterations of a resumed run)
+            episodes = "no episode ended yet"
+        else:
+            episodes = (f"coverage {means['Episode/coverage']:.3f} | AUC {means['Episode/auc']:.3f} | reward "
+                        f"{reward:.2f} | collisions/ep {means['Episode/collisions']:.2f}")
         seconds, done = self._spent[0] + collect_time + learn_time, self._spent[1] + 1
         self._spent = (seconds, done)
         eta = tqdm.format_interval(seconds / done * max(total_it - it - 1, 0))
@@ -104,9 +115,7 @@ class NBVLogger(Logger):
                 super().log(it, start_it, total_it, collect_time, learn_time, loss_dict, learning_rate, action_std,
                             rnd_weight, print_minimal, width, pad)
         print(
-            f"[it {it + 1}/{total_it}] {fps:,.0f} env-steps/s | coverage {means['Episode/coverage']:.3f} | "
-            f"AUC {means['Episode/auc']:.3f} | reward {reward:.2f} | collisions/ep {means['Episode/collisions']:.2f}"
-            f"{teacher}"
+            f"[it {it + 1}/{total_it}] {fps:,.0f} env-steps/s | {episodes}{teacher}"
             f" | lr {learning_rate:.1e} | {collect_time + learn_time:.2f} s (collect {collect_time:.2f}, learn "
             f"{learn_time:.2f}) | ETA {eta}",
             flush=True,
@@ -125,6 +134,27 @@ class NBVLogger(Logger):
         values = [torch.as_tensor(e[key], dtype=torch.float32).flatten().cpu() for e in self.ep_extras if key in e]
         values = torch.cat(values) if values else torch.zeros(0)
         return float(values.mean()) if values.numel() else math.nan
+
+
+@contextlib.contextmanager
+def stop_on_first_interrupt(logger: NBVLogger):
+    """While inside: the first SIGINT (Ctrl-C) sets ``logger.interrupted`` and says so, and the iteration in progress
+    finishes; the next one raises KeyboardInterrupt as usual. Outside the main thread nothing changes."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def first(signum, frame):
+        logger.interrupted = True
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        print("\nCtrl-C: stopping after this iteration and saving it (Ctrl-C again to quit at once, unsaved).",
+              flush=True)
+
+    previous = signal.signal(signal.SIGINT, first)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 class NBVOnPolicyRunner(OnPolicyRunner):
@@ -155,17 +185,19 @@ class NBVOnPolicyRunner(OnPolicyRunner):
         self.seconds_before = 0.0  # training seconds of the run this one resumes (``load``)
 
     def learn(self, num_learning_iterations: int, init_at_random_ep_len: bool = False) -> None:
-        """rsl-rl's loop; when the logger's wall-clock budget runs out it stops after that iteration and saves it."""
+        """rsl-rl's loop; when the logger's wall-clock budget runs out, or after a first Ctrl-C, it stops after that
+        iteration and saves it (a second Ctrl-C stops at once, saving nothing)."""
         self._last_index = self.current_learning_iteration + num_learning_iterations - 1
-        try:
-            super().learn(num_learning_iterations, init_at_random_ep_len)
-        except TimeBudgetReached:
-            self._last_index = self.current_learning_iteration  # the run ends after this iteration
-            if self.logger.writer is not None:
-                self.save(os.path.join(self.logger.log_dir, "model_0.pt"))  # named by save()
-                self.logger.stop_logging_writer()
-                print(f"Stopped after iteration {self.current_learning_iteration + 1}: the time budget is spent.",
-                      flush=True)
+        with stop_on_first_interrupt(self.logger):
+            try:
+                super().learn(num_learning_iterations, init_at_random_ep_len)
+            except TimeBudgetReached:
+                self._last_index = self.current_learning_iteration  # the run ends after this iteration
+                if self.logger.writer is not None:
+                    self.save(os.path.join(self.logger.log_dir, "model_0.pt"))  # named by save()
+                    self.logger.stop_logging_writer()
+                    why = "interrupted (Ctrl-C)" if self.logger.interrupted else "the time budget is spent"
+                    print(f"Stopped after iteration {self.current_learning_iteration + 1}: {why}.", flush=True)
 
     def _snapshot(self, it: int) -> None:
         """After iteration ``it`` (0-based): a snapshot when ``save_interval`` divides the iterations done."""

@@ -98,6 +98,62 @@ def test_per_iteration_line_and_cpu_defaults(tmp_path, capsys):
                                      f"Evaluate it with: python play.py --checkpoint {model}"]
 
 
+def test_a_resumed_runs_first_lines_say_no_episode_ended_instead_of_nan(runs, tmp_path, capsys):
+    """A resumed run starts every env at step 0 (no random episode lengths), so its first iteration (4 steps of
+    8-step episodes) ends no episode: the line says so rather than printing NaN for every episode statistic."""
+    _, first, _ = runs
+    train.main([*TINY, "--log_root", str(tmp_path), "--resume", "--load_run", first])  # the shared root untouched
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("[it ")]
+    assert "no episode ended yet" in lines[0] and "nan" not in lines[0]
+    assert "coverage" in lines[1] and "nan" not in lines[1]
+
+
+def test_load_run_and_checkpoint_need_resume(tmp_path):
+    for extra in (["--load_run", "nosuchrun"], ["--checkpoint", "99"]):
+        with pytest.raises(UsageError, match="give --resume too"):
+            train.main([*TINY, "--log_root", str(tmp_path), *extra])
+    assert not os.listdir(tmp_path)  # refused before a run folder exists
+
+
+def test_a_first_ctrl_c_finishes_the_iteration_and_a_second_stops_at_once():
+    import signal
+
+    from gennbv_warp.tasks.runner import stop_on_first_interrupt
+
+    class Logger:
+        interrupted = False
+
+    logger = Logger()
+    with stop_on_first_interrupt(logger):
+        os.kill(os.getpid(), signal.SIGINT)
+        assert logger.interrupted
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_ctrl_c_saves_the_iteration_it_stops_after_and_exits_130(tmp_path):
+    """train.py under Ctrl-C: it finishes the iteration in progress, saves it as ``model_<it>.pt``, says so in one
+    line and exits with 130, the shell's code for an interrupt."""
+    import signal
+    import subprocess
+
+    script = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "train.py")
+    proc = subprocess.Popen([sys.executable, script, *TINY, "--max_iterations", "100000", "--log_root", str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for line in proc.stdout:
+        if line.startswith("[it 1/"):
+            proc.send_signal(signal.SIGINT)
+            break
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    stop = [ln for ln in out.splitlines() if ln.startswith("Stopped after iteration")]
+    assert stop and stop[0].endswith(": interrupted (Ctrl-C).") and "Traceback" not in err
+    it = int(stop[0].split()[3].rstrip(":"))
+    run = os.path.join(str(tmp_path), "nbv_houses", os.listdir(os.path.join(str(tmp_path), "nbv_houses"))[0])
+    assert os.path.isfile(os.path.join(run, f"model_{it}.pt"))
+
+
 def test_mismatched_config_gives_a_clear_error(runs):
     root, first, _ = runs
     with pytest.raises(CheckpointMismatchError) as err:
