@@ -395,7 +395,11 @@ def find_checkpoint(log_root: str, experiment: str, load_run: str | int = -1, ch
     else:
         run_dir = os.path.join(root, load_run)
         if not os.path.isdir(run_dir):
-            raise CheckpointError(f"Run folder not found: {run_dir}")
+            runs = sorted(os.listdir(root)) if os.path.isdir(root) else []
+            named = [d for d in runs if d.endswith(f"_{load_run}")]  # the folder is <date>_<run_name>
+            hint = f"; did you mean {named[-1]}?" if named else \
+                (f"; runs there: {', '.join(runs[-5:])}" if runs else "; that experiment has no runs")
+            raise CheckpointError(f"Run folder not found: {run_dir}{hint}")
     models = _models(run_dir)
     if not models:
         raise CheckpointError(f"No model_<it>.pt in {run_dir}.")

@@ -211,6 +211,11 @@ def test_atomic_save_and_safe_load(tmp_path):
     assert find_checkpoint(str(tmp_path), "exp", "2026-01-01_00-00-00", 0).endswith("model_0.pt")
     with pytest.raises(CheckpointError, match="available"):
         find_checkpoint(str(tmp_path), "exp", "2026-01-01_00-00-00", 7)
+    os.makedirs(tmp_path / "exp" / "2026-01-03_00-00-00_mine")
+    with pytest.raises(CheckpointError, match="did you mean 2026-01-03_00-00-00_mine"):  # --load_run <run_name>
+        find_checkpoint(str(tmp_path), "exp", "mine")
+    with pytest.raises(CheckpointError, match="runs there: 2026-01-01_00-00-00, 2026-01-02_00-00-00"):
+        find_checkpoint(str(tmp_path), "exp", "nope")
 
 
 def test_policy_checkpoint_keeps_the_actions_and_drops_training_state(runs, tmp_path):
