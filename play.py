@@ -18,6 +18,9 @@ import os
 import sys
 import tempfile
 import time
+import warnings
+
+_PYTHON_FORMATWARNING = warnings.formatwarning
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -45,7 +48,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     rec.add_argument("--spawn", action="store_true", help="open the rerun viewer and stream the recording")
     p.add_argument("--serve", action="store_true", help="then serve the recording (--rrd, or a temporary file) in "
                    "rerun's web viewer on 127.0.0.1, for machines without a display; Ctrl-C stops it")
-    p.add_argument("--record_envs", type=int, nargs="+", default=[0], help="envs logged to rerun")
+    p.add_argument("--record_envs", type=int, nargs="+", default=None,
+                   help="envs logged to rerun, with --rrd, --spawn or --serve (default: 0)")
     p.add_argument("--plot", default=None, metavar="FILE.png", help="write the coverage-vs-views curve there")
     p.add_argument("--compare", nargs="*", default=[], metavar="JSON",
                    help="earlier --json outputs whose curves join this one in --plot")
@@ -78,6 +82,49 @@ def checkpoint_frame(path: str, policy, device: str) -> tuple[dict, str]:
     return ref.task_cfg, ref.task_name
 
 
+def check_output(flag: str, path: str) -> None:
+    """``UsageError`` naming ``flag`` for an output file that cannot be written: an existing folder (or a path ending
+    in a separator), or one under a file. A missing folder is fine: it is created when the file is written."""
+    from gennbv_warp.cli import UsageError
+
+    if os.path.isdir(path) or path.endswith(("/", os.sep)):
+        raise UsageError(f"{flag} {path}: names a folder, not a file to write")
+    above = os.path.dirname(os.path.abspath(path))
+    while not os.path.exists(above):
+        above = os.path.dirname(above)
+    if not os.path.isdir(above):
+        raise UsageError(f"{flag} {path}: {above} is a file, not a folder")
+
+
+def check_outputs(args: argparse.Namespace) -> None:
+    """The output files (``--json``, ``--plot`` and the file it writes, ``--rrd``) checked before anything is
+    evaluated, and ``--record_envs`` refused where nothing is recorded."""
+    from gennbv_warp.cli import UsageError
+    from gennbv_warp.evaluate import plot_path
+
+    if args.record_envs is not None and not (args.rrd or args.spawn or args.serve):
+        raise UsageError("--record_envs goes with --rrd, --spawn or --serve: without one nothing is recorded")
+    for flag in ("json", "plot", "rrd"):
+        if getattr(args, flag):
+            check_output(f"--{flag}", getattr(args, flag))
+    if args.plot:
+        try:
+            written = plot_path(args.plot)
+        except ValueError as err:
+            raise UsageError(f"--plot {err}") from None
+        check_output("--plot", written)
+
+
+def warning_line(message, category, filename, lineno, line=None) -> str:
+    """``warnings.formatwarning`` of the command line: the project's own warnings as one line ``warning: <message>``
+    (not the file, line and source that raised them); other packages' as Python formats them."""
+    import gennbv_warp
+
+    if os.path.abspath(filename).startswith(tuple(os.path.join(os.path.abspath(p), "") for p in gennbv_warp.__path__)):
+        return f"warning: {message}\n"
+    return _PYTHON_FORMATWARNING(message, category, filename, lineno, line)
+
+
 def main(argv=None) -> dict:
     args = parse_args(argv)
     from gennbv_warp.cli import UsageError, check_device, check_task, quiet_startup, require_at_least
@@ -98,6 +145,7 @@ def main(argv=None) -> dict:
     quiet_startup()
     check_device(args.device)
     check_task(args.task)
+    check_outputs(args)
 
     from gennbv_warp.evaluate import (build_eval_task, evaluate, format_table, load_curves, plot_curves,
                                       planner_frame, seed_everything, write_json)
@@ -129,7 +177,7 @@ def main(argv=None) -> dict:
     if args.rrd or args.spawn:
         from gennbv_warp.replay import ReplayRecorder
 
-        recorder = ReplayRecorder(env.sim, scenes, env_ids=args.record_envs, path=args.rrd, spawn=args.spawn)
+        recorder = ReplayRecorder(env.sim, scenes, env_ids=args.record_envs or [0], path=args.rrd, spawn=args.spawn)
     t_setup = time.perf_counter() - t0
 
     result = evaluate(env, policy, args.views, recorder=recorder, progress=not args.no_progress,
@@ -158,8 +206,8 @@ def main(argv=None) -> dict:
         scans[label] = result.mean_curve("scan_coverage_curve")
         if any(c is None for c in scans.values()):  # a compared JSON from before the scanned CR: one panel
             scans = None
-        plot_curves(curves, args.plot, title=f"{args.scenes}, {args.views} views", scan_curves=scans)
-        print(f"wrote {args.plot}")
+        written = plot_curves(curves, args.plot, title=f"{args.scenes}, {args.views} views", scan_curves=scans)
+        print(f"wrote {written}")
     if args.rrd:
         print(f"wrote {args.rrd} (open with: rerun {args.rrd}; without a display: rerun --serve-web {args.rrd})")
     if args.serve:
@@ -172,4 +220,5 @@ def main(argv=None) -> dict:
 if __name__ == "__main__":
     from gennbv_warp.cli import run_cli
 
+    warnings.formatwarning = warning_line  # the command line's own: one line a warning
     sys.exit(run_cli(main, "play.py"))

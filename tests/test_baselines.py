@@ -317,6 +317,26 @@ def test_uniform_hemisphere_steers_clear_of_a_wide_building():
     assert collisions[True][0] == 0 and collisions[True][1] > 0
 
 
+def test_info_gains_hemisphere_warns_under_the_policys_name():
+    """The box cannot hold a safe hemisphere around a 17 x 17 m block: info_gain's warning names info_gain (the
+    policy the user chose), not the random_hemisphere sampler inside it; random_hemisphere's names itself."""
+    from gennbv_warp.policies import make_policy
+    from gennbv_warp.scenes import scene_from_trimesh
+    from gennbv_warp.tasks import make_task
+
+    m = trimesh.creation.box(extents=(17, 17, 3))
+    m.apply_translation((0, 0, 1.5))
+    env = make_task("nbv_houses", actions={"mode": "box"}, num_envs=1,
+                    scenes=[scene_from_trimesh(m, "wide", num_samples=2000)], eval_views=12, device="cpu",
+                    sim={"res": 16, "obs_res": 16})
+    env.reset()
+    for name, kw in (("info_gain", {}), ("info_gain (rear_side)", {"gain": "rear_side"}),
+                     ("random_hemisphere", {})):
+        with pytest.warns(UserWarning) as caught:
+            make_policy(name.split()[0], **kw).reset(env)
+        assert [str(w.message).split(": the pose box cannot hold")[0] for w in caught] == [name]
+
+
 @pytest.fixture(scope="module")
 def orbit_block_task():
     """``block_task``'s scenes in the orbit frame, with a distance gap small enough that the box never clamps a move

@@ -157,6 +157,62 @@ def test_bad_arguments():
             play.main(["--policy", "random", "--scenes", "no-such-split", "--device", "cuda"])
 
 
+def test_output_files_are_checked_before_any_scene_is_loaded(tmp_path, capsys):
+    """--json, --plot (and the file it writes: .png added to a name without a suffix) and --rrd that name a folder or
+    lie under a file, a --plot suffix matplotlib cannot write, and --record_envs with nothing recording are refused
+    in one line before a scene is loaded (no such split here), not after the evaluation."""
+    from gennbv_warp.cli import UsageError, run_cli
+
+    (tmp_path / "file").write_text("x")
+    (tmp_path / "c.png").mkdir()
+    d, f = str(tmp_path), str(tmp_path / "file")
+    for extra, reason in [(["--json", d], f"--json {d}: names a folder, not a file to write"),
+                          (["--json", f"{d}/new/"], f"--json {d}/new/: names a folder"),
+                          (["--json", f"{f}/r.json"], f"--json {f}/r.json: {f} is a file, not a folder"),
+                          (["--plot", d], f"--plot {d}: names a folder"),
+                          (["--plot", f"{d}/c"], f"--plot {d}/c.png: names a folder"),
+                          (["--plot", f"{d}/c.v1"], f"--plot {d}/c.v1: '.v1' is not an image format matplotlib"),
+                          (["--rrd", d], f"--rrd {d}: names a folder"),
+                          (["--rrd", f"{f}/a/r.rrd"], f"--rrd {f}/a/r.rrd: {f} is a file, not a folder"),
+                          (["--record_envs", "1"], "--record_envs goes with --rrd, --spawn or --serve")]:
+        with pytest.raises(UsageError, match="^" + re.escape(reason)):
+            play.main(["--policy", "random", "--scenes", "no-such-split", *extra])
+    capsys.readouterr()
+    assert run_cli(play.main, "play.py", ["--policy", "random", "--scenes", "no-such-split", "--json", d]) == 2
+    assert capsys.readouterr().err == f"play.py: error: --json {d}: names a folder, not a file to write\n"
+
+
+def test_outputs_go_into_new_folders_and_the_plot_line_names_the_file_written(mesh_dir, tmp_path, capsys):
+    """--json, --plot and --rrd into folders that do not exist yet create them; --plot without a suffix writes (and
+    says it wrote) NAME.png."""
+    new = tmp_path / "new" / "deep"
+    play.main(["--policy", "random", "--scenes", mesh_dir, "--num_scenes", "1", *SMALL, "--json", str(new / "r.json"),
+               "--plot", str(new / "curves"), "--rrd", str(new / "rec" / "r.rrd")])
+    lines = capsys.readouterr().out.splitlines()
+    assert f"wrote {new / 'curves.png'}" in lines and (new / "curves.png").stat().st_size > 1000
+    assert not (new / "curves").exists() and (new / "r.json").is_file()
+    assert (new / "rec" / "r.rrd").stat().st_size > 1000
+
+
+def test_a_baselines_warning_is_one_line_naming_the_policy_chosen(mesh_dir):
+    """The command line shows the project's warnings as one line ``warning: <message>`` (no file, line or source), and
+    info_gain's "cannot hold a hemisphere" names info_gain, not the random_hemisphere sampler inside it; other
+    packages' warnings keep Python's format."""
+    import subprocess
+    import warnings
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    proc = subprocess.run([sys.executable, os.path.join(root, "play.py"), "--policy", "info_gain", "--scenes", mesh_dir,
+                           "--views", "1", "--greedy_candidates", "4", "--no_progress"],
+                          capture_output=True, text=True, timeout=300, cwd=root)
+    assert proc.returncode == 0, proc.stderr
+    held = [line for line in proc.stderr.splitlines() if "cannot hold" in line]
+    assert len(held) == 1 and held[0].startswith("warning: info_gain: the pose box cannot hold a hemisphere"), held
+    assert "UserWarning" not in proc.stderr and "_reset_hemisphere" not in proc.stderr
+    args = ("m", UserWarning, "/elsewhere/x.py", 3, "src")
+    assert play.warning_line(*args) == warnings.formatwarning(*args)
+
+
 def test_help_gives_each_default_once(capsys):
     with pytest.raises(SystemExit):
         play.main(["--help"])

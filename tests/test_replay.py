@@ -3,6 +3,7 @@ episode's images against the simulator's and its meshes' colours and textures ag
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -67,6 +68,24 @@ def episode(tmp_path_factory):
     chunks = list(reader.stream(store=reader.recordings()[0]).collect().stream())
     blueprint = list(reader.stream(store=reader.blueprints()[0]).collect().stream())
     return dict(sim=sim, scene=scene, mesh=mesh, seen=seen, chunks=chunks, blueprint=blueprint)
+
+
+def test_a_recording_goes_into_new_folders_and_a_folder_is_refused(episode, tmp_path):
+    """``path`` in folders that do not exist yet: they are created (as --json does); a folder, or a path under a
+    file, is refused in one line naming it (rerun itself says only "Failed to create file")."""
+    sim, scene = episode["sim"], episode["scene"]
+    path = tmp_path / "new" / "deep" / "r.rrd"
+    rec = ReplayRecorder(sim, [scene], path=str(path))
+    rec.log_view(0)
+    rec.close()
+    del rec
+    assert path.stat().st_size > 1000
+    (tmp_path / "file").write_text("x")
+    for bad, reason in ((tmp_path, "names a folder"), (f"{tmp_path}/later/", "names a folder"),
+                        (tmp_path / "file" / "sub" / "r.rrd", f"{tmp_path / 'file'} is a file, not a folder")):
+        with pytest.raises(ValueError, match=f"^{re.escape(str(bad))}: {re.escape(reason)}"):
+            ReplayRecorder(sim, [scene], path=str(bad))
+    assert not (tmp_path / "later").exists()
 
 
 def _rows(chunks, entity: str, column: str) -> dict:

@@ -280,6 +280,7 @@ class _Hemisphere:
     cannot hold one get the box's radius, with one warning, counted in ``unsafe``); a float: that fixed radius."""
 
     name = "hemisphere"
+    owner: str | None = None  # the policy this hemisphere samples for (info_gain's candidates): its warning names it
 
     def __init__(self, radius: float | None, standoff: float, elevation_range):
         if radius is not None and radius <= 0.0:
@@ -301,7 +302,7 @@ class _Hemisphere:
             lo, hi = pose_box(env)
             safe = safe_hemisphere_radius(self.query, env.sim, self.center, elevation.to(dev), azimuth.to(dev),
                                           lo, hi, self.elevation_range, chords)
-            safe.warn_once(self.name)
+            safe.warn_once(self.owner or self.name)
             self.env_radius, self.unsafe = safe.radius, safe.unsafe
         else:
             self.env_radius = torch.full((n,), self.radius, device=dev)

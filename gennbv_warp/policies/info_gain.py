@@ -98,6 +98,7 @@ class InfoGainPolicy(_Seeded):
             self.name = f"info_gain ({gain})"
         self.travel_cost, self.standoff = float(travel_cost), float(standoff)
         self.hemisphere = RandomHemispherePolicy(seed=seed + 1, standoff=standoff)
+        self.hemisphere.owner = self.name  # its "cannot hold a hemisphere" warning names the policy the user chose
 
     def reset(self, env) -> None:
         sim = env.sim

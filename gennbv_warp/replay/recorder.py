@@ -30,6 +30,7 @@ the web viewer open on the layout built for it.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 
 import numpy as np
@@ -111,6 +112,25 @@ def scene_meshes(corners: np.ndarray, face_albedo: np.ndarray, color) -> list[tu
     return out
 
 
+def prepare_rrd_path(path: str) -> None:
+    """Create the folders above the recording file ``path``; ``ValueError`` naming it where it is a folder or a file
+    stands where one of its folders would go (rerun's own error says only "Failed to create file")."""
+    path = os.fspath(path)
+    if os.path.isdir(path) or path.endswith(("/", os.sep)):
+        raise ValueError(f"{path}: names a folder, not a recording file "
+                         f"(give e.g. {os.path.join(path, 'episode.rrd')})")
+    folder = os.path.dirname(os.path.abspath(path))
+    above = folder
+    while not os.path.exists(above):
+        above = os.path.dirname(above)
+    if not os.path.isdir(above):
+        raise ValueError(f"{path}: {above} is a file, not a folder")
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"{path}: cannot create its folder {folder}: {err.strerror}") from err
+
+
 class ReplayRecorder:
     """Logs the envs ``env_ids`` of a :class:`~gennbv_warp.simulator.Simulator` to rerun.
 
@@ -119,7 +139,8 @@ class ReplayRecorder:
             occupancy_coverage, scanned_coverage, surface_coverage).
         scenes: the scenes the simulator was built with (indexed by ``sim.scene_ids``).
         env_ids: envs to record (default: the first).
-        path: write an ``.rrd`` file there; ``spawn``: open the rerun viewer instead.
+        path: write an ``.rrd`` file there (its folders are created; a folder is refused); ``spawn``: open the rerun
+            viewer instead.
         scan_voxel: voxel edge (metres) of the recorded scanned cloud.
         free_voxels: log free cells too (can be many on fine grids).
     """
@@ -139,6 +160,7 @@ class ReplayRecorder:
         self.free_voxels = free_voxels
         self.rec = rr.RecordingStream(application_id)
         if path is not None:
+            prepare_rrd_path(path)
             self.rec.save(path)
         else:
             self.rec.spawn()
