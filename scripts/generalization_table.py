@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 
 ROOT = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "docs", "results")
 FAMILIES = {  # name -> (results folder, views)
@@ -124,7 +125,10 @@ def main(argv=None) -> int:
     ap.add_argument("--family", choices=list(FAMILIES), help="print this family's full table instead")
     ap.add_argument("--plot", action="store_true", help="with --family: write its curves.png from the JSONs instead")
     args = ap.parse_args(argv)
-    if args.plot and args.family:
+    if args.plot and not args.family:
+        print(f"{ap.prog}: error: --plot needs --family NAME (one of {', '.join(FAMILIES)})", file=sys.stderr)
+        return 2
+    if args.plot:
         print(f"wrote {plot_family(args.family)}")
         return 0
     if args.family:

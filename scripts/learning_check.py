@@ -6,7 +6,7 @@ resolution for CPU speed), then evaluates, on the same scenes in evaluation mode
 rejected and counted), the trained policy's mean action (through ``LearnedPolicy.from_checkpoint``) and its sampled
 actions against a random policy (actions uniform in [-1, 1] of the same action frame; ``--episodes`` seeded episodes
 per scene for both).
-Prints the mean final coverages and exits 1 if PPO's mean action does not beat random.
+Prints the mean final coverages and exits 1 if PPO's mean action does not beat random (2 on a bad argument).
 
     PYTHONPATH=. python scripts/learning_check.py [--iterations 50] [--num_envs 32] [--scenes 8] [--views 10]
 """
@@ -14,7 +14,10 @@ Prints the mean final coverages and exits 1 if PPO's mean action does not beat r
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
+import os
 import random
 import sys
 import tempfile
@@ -23,6 +26,7 @@ import time
 import numpy as np
 import torch
 
+from gennbv_warp.cli import UsageError, check_device, check_settings, project_errors, quiet_startup, require_at_least
 from gennbv_warp.evaluate import build_eval_task, evaluate
 from gennbv_warp.policies.learned import LearnedPolicy
 from gennbv_warp.scenes import load_scenes
@@ -75,12 +79,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="config overrides as in train.py (sim.res=..., algorithm.learning_rate=...)")
     args = p.parse_args(argv)
-
-    random.seed(args.seed)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
-    start = time.time()
-    scenes = load_scenes("houses-train", count=args.scenes)
+    require_at_least(args, 1, "iterations", "num_envs", "scenes", "views", "episodes")
+    check_device(args.device)
+    quiet_startup()  # as train.py: no Warp banner or CUDA-driver notice (nor Warp's per-module load lines)
 
     task = "nbv_houses"
     cfg = get_task_cfg(task)
@@ -90,11 +91,27 @@ def main(argv: list[str] | None = None) -> int:
     cfg.sim.res = 32  # CPU budget: 32 x 32 camera and frames, the default 20^3 grid
     cfg.sim.obs_res = 32
     runner_cfg = RunnerCfg(num_steps_per_env=16, save_interval=10_000, experiment_name="learning_check")
-    apply_overrides(cfg, runner_cfg, args.overrides)
+    for item in args.overrides:
+        try:
+            apply_overrides(cfg, runner_cfg, [item])
+        except (KeyError, TypeError, ValueError) as err:
+            raise UsageError(f"--set {item}: {err.args[0] if isinstance(err, KeyError) else err}") from err
+    check_settings(cfg, runner_cfg)
+
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.manual_seed(args.seed)
+    start = time.time()
+    scenes = load_scenes("houses-train", count=args.scenes)
 
     env = make_task(task, device=args.device, scenes=scenes, cfg=cfg)
     log_dir = args.log_dir or tempfile.mkdtemp(prefix="gennbv_learning_check_")
-    runner = NBVOnPolicyRunner(env, runner_cfg.to_rsl(env.obs_groups), log_dir, device=args.device, task_name=task)
+    with contextlib.redirect_stdout(io.StringIO()) as model_summary:  # rsl-rl prints both models: to model.txt
+        runner = NBVOnPolicyRunner(env, runner_cfg.to_rsl(env.obs_groups), log_dir, device=args.device,
+                                   task_name=task)
+    os.makedirs(log_dir, exist_ok=True)
+    with open(os.path.join(log_dir, "model.txt"), "w") as f:
+        f.write(model_summary.getvalue())
     runner.learn(args.iterations, init_at_random_ep_len=True)
     train_s = time.time() - start
     checkpoint = runner.last_saved
@@ -131,5 +148,15 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if result["ppo_beats_random"] else 1
 
 
+def run(argv: list[str] | None = None) -> int:
+    """``main``'s exit code (0: PPO beats random, 1: it does not); a bad argument or setting is one line on stderr
+    and exit code 2."""
+    try:
+        return main(argv)
+    except project_errors() as err:
+        print(f"learning_check.py: error: {err}", file=sys.stderr)
+        return 2
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run())

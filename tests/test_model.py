@@ -1,6 +1,11 @@
 """The multi-source actor-critic: structure, rsl-rl construction, ablations, and exports that keep the encoders."""
 
+import logging
 import math
+import os
+import subprocess
+import sys
+import warnings
 
 import onnx
 import pytest
@@ -11,7 +16,10 @@ from rsl_rl.models.mlp_model import _TorchMLPModel
 from rsl_rl.utils import resolve_class
 from tensordict import TensorDict
 
-from gennbv_warp.policies.model import MODEL_CLASS, ExportablePolicy, MultiSourceModel, export_policy
+from gennbv_warp.policies.model import (_ONNX_REGISTRY_LOGGER, MODEL_CLASS, ExportablePolicy, MultiSourceModel,
+                                        export_policy)
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 GAUSS = {"class_name": "GaussianDistribution", "init_std": 0.5, "std_type": "log"}
 
@@ -146,6 +154,53 @@ def test_exported_policy_keeps_the_encoders_and_matches_the_live_model(tmp_path)
     # the runner's own TorchScript path (OnPolicyRunner.export_policy_to_jit scripts as_jit()) works too
     scripted = torch.jit.script(m.as_jit())
     torch.testing.assert_close(scripted(inputs), live, rtol=1e-5, atol=1e-6)
+
+
+# what torch.onnx.export (dynamo, torch 2.13) says on every export without the filters of ``export_policy``
+ONNX_NOISE = ("torchvision is not installed", "LeafSpec", "The axis name")
+
+
+def test_export_keeps_the_onnx_exporters_harmless_notices_out_of_the_console(tmp_path):
+    """As ``train.py --export`` does it, in a fresh interpreter (torch's logging handlers hold the stderr they found
+    at import, and warnings show once a process): only what the caller prints reaches the console."""
+    probe = (
+        "import sys, torch\n"
+        f"sys.path.insert(0, {os.path.join(ROOT, 'tests')!r})\n"
+        "from test_model import actor, make_obs\n"
+        "from gennbv_warp.policies.model import export_policy\n"
+        f"paths = export_policy(actor(make_obs(b=2)).eval(), {str(tmp_path)!r})\n"
+        "print('Exported', paths['jit'], paths['onnx'])\n"
+    )
+    env = dict(os.environ, PYTHONPATH=ROOT)
+    env.pop("PYTHONWARNINGS", None)
+    done = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == ""
+    assert done.stdout == f"Exported {tmp_path / 'policy.pt'} {tmp_path / 'policy.onnx'}\n"
+    assert os.path.isfile(tmp_path / "policy.onnx")
+
+
+def test_export_silences_only_its_own_notices_and_only_meanwhile(tmp_path):
+    """The filters are the exporter's known messages, gone again afterwards: warnings and torch.onnx logging of the
+    caller keep working."""
+    registry_log = logging.getLogger(_ONNX_REGISTRY_LOGGER)
+    filters_before, log_filters_before = list(warnings.filters), list(registry_log.filters)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        export_policy(actor(make_obs(b=2)).eval(), str(tmp_path))
+    assert not [w for w in caught if any(n in str(w.message) for n in ONNX_NOISE)], [str(w.message) for w in caught]
+    assert warnings.filters == filters_before and registry_log.filters == log_filters_before
+    with pytest.warns(UserWarning, match="The axis name"):
+        warnings.warn("# The axis name: batch will not be used", UserWarning)
+    seen = []
+    handler = logging.Handler()
+    handler.emit = seen.append
+    registry_log.addHandler(handler)
+    try:
+        registry_log.warning("torchvision is not installed. Skipping torchvision::nms")
+    finally:
+        registry_log.removeHandler(handler)
+    assert len(seen) == 1
 
 
 def test_bad_configurations_are_refused():

@@ -22,8 +22,11 @@ from ``{"class_name": "gennbv_warp.policies.model:MultiSourceModel", ...}``. rsl
 ``export_policy`` below export the whole network.
 """
 
+import contextlib
 import copy
+import logging
 import os
+import warnings
 from typing import List
 
 import torch
@@ -318,12 +321,42 @@ class OnnxPolicy(nn.Module):
         return tuple(torch.zeros(2, *s) for s in self.policy.input_shapes)
 
 
+# What torch.onnx.export (dynamo) says on every export that is harmless here: its op registry's note that torchvision
+# (whose detection ops this network does not use) is absent, torch.export's own use of the deprecated ``LeafSpec``,
+# and that the inputs' shared batch axis keeps one name. ``_quiet_onnx_export`` drops only these, only meanwhile.
+_ONNX_REGISTRY_LOGGER = "torch.onnx._internal.exporter._registration"
+_HARMLESS_ONNX_WARNINGS = (
+    (FutureWarning, r"`isinstance\(treespec, LeafSpec\)` is deprecated"),
+    (UserWarning, r"# The axis name: .* will not be used, since it shares the same shape constraints"),
+)
+
+
+class _DropTorchvisionNotice(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith("torchvision is not installed")
+
+
+@contextlib.contextmanager
+def _quiet_onnx_export():
+    """Within: ``torch.onnx.export``'s known-harmless warnings and torchvision notices are dropped (nothing else)."""
+    log, notice = logging.getLogger(_ONNX_REGISTRY_LOGGER), _DropTorchvisionNotice()
+    log.addFilter(notice)
+    try:
+        with warnings.catch_warnings():
+            for category, message in _HARMLESS_ONNX_WARNINGS:
+                warnings.filterwarnings("ignore", message=message, category=category)
+            yield
+    finally:
+        log.removeFilter(notice)
+
+
 def export_policy(model: MultiSourceModel, directory: str, jit_name: str = "policy.pt",
                   onnx_name: str | None = "policy.onnx") -> dict[str, str]:
     """Write the deterministic policy with its encoders as TorchScript (and ONNX, opset 18, dynamic batch).
 
     Returns {"jit": path, "onnx": path}. The TorchScript module takes a list of tensors in ``input_names`` order;
-    the ONNX graph has one input per observation group, named after it, and the output ``actions``.
+    the ONNX graph has one input per observation group, named after it, and the output ``actions``. The ONNX
+    exporter's known-harmless notices (``_quiet_onnx_export``) are kept out of the console.
     """
     os.makedirs(directory, exist_ok=True)
     paths = {}
@@ -334,16 +367,17 @@ def export_policy(model: MultiSourceModel, directory: str, jit_name: str = "poli
         onnx_model = OnnxPolicy(model).to("cpu").eval()
         paths["onnx"] = os.path.join(directory, onnx_name)
         batch = torch.export.Dim("batch", min=1)
-        torch.onnx.export(
-            onnx_model,
-            onnx_model.get_dummy_inputs(),
-            paths["onnx"],
-            input_names=onnx_model.input_names,
-            output_names=onnx_model.output_names,
-            opset_version=18,
-            dynamo=True,
-            verbose=False,
-            external_data=False,
-            dynamic_shapes=(tuple({0: batch} for _ in onnx_model.input_names),),
-        )
+        with _quiet_onnx_export():
+            torch.onnx.export(
+                onnx_model,
+                onnx_model.get_dummy_inputs(),
+                paths["onnx"],
+                input_names=onnx_model.input_names,
+                output_names=onnx_model.output_names,
+                opset_version=18,
+                dynamo=True,
+                verbose=False,
+                external_data=False,
+                dynamic_shapes=(tuple({0: batch} for _ in onnx_model.input_names),),
+            )
     return paths
