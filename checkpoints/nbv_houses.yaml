@@ -1,18 +1,18 @@
-# Config of checkpoints/nbv_houses.pt: the policy shipped before (the mixture from scratch with 45-degree steps, then
-# fine-tuned 50 iterations with 90-degree orbit steps flown along 4 arc points a move; docs/training.md, "Seventh
-# session") fine-tuned again on the same mixture with the reward on the scanned CR's gain over the share still
-# uncovered (rewards.scales.remaining_coverage 10 in place of the coverage term), 4096 envs on one H100, at the CUDA
-# defaults (2 epochs x 2 mini-batches), picked on the three validation splits (docs/training.md, "Eighth session"):
+# Config of checkpoints/nbv_houses.pt: a model soup (`python -m gennbv_warp.checkpoint soup`), the mean of the actor
+# weights of four policies from one start and with one config (below): the policy shipped before it, the mixture
+# fine-tuned with the reward on the scanned CR's gain over the share still uncovered (docs/training.md, "Eighth
+# session"; 300 iterations, 120.0 M env-steps since the mixture's start), and three fine-tunes of that policy with the
+# ground-truth teacher (docs/training.md, "Tenth session" and "Eleventh session"), 133.5 M env-steps in all. The
+# checkpoint's infos["soup"] names the sources. The start's fine-tune:
 #   python train.py --task nbv_houses --num_envs 4096 --headless --max_minutes 3 --set save_interval=25 \
 #     --scenes houses-train:0.4,structures-train:0.3,zeroad-train:0.3 --num_scenes 256 \
 #     --set actions.orbit_step=1.5707963267948966 --set sim.move_waypoints=4 --init_from checkpoints/nbv_houses.pt \
 #     --set sim.coverage_metric=scanned --set rewards.scales.coverage=0 --set rewards.scales.remaining_coverage=10 \
 #     --critic_warmup 10
-# then continued with --resume for 4.5 more minutes (--set save_interval=50). The snapshot after 300 iterations
-# (29.5 M env-steps, about 5 minutes of training); env_steps counts all three runs.
+# then continued with --resume for 4.5 more minutes (--set save_interval=50).
 task: nbv_houses
 iterations: 300
-env_steps: 120029184
+env_steps: 120029184  # the start's; the soup's sources add 13.5 M
 task_cfg:
   env:
     num_envs: 4096
