@@ -431,3 +431,20 @@ def test_planners_are_evaluated_in_their_own_frame(orbit_block_task, block_task)
         evaluate(orbit_block_task, make_policy("greedy", candidates=4), 2, progress=False)
     r = evaluate(orbit_block_task, make_policy("greedy_orbit", candidates=4), 3, progress=False)
     assert r.curves.shape == (3, 3) and float(r.collisions.sum()) == 0
+
+
+@pytest.mark.parametrize("flag, value", [("--standoff", "nan"), ("--standoff", "-1"), ("--hemisphere_radius", "inf"),
+                                         ("--hemisphere_radius", "0"), ("--travel_cost", "nan")])
+def test_the_baselines_metres_must_be_finite(flag, value, capsys):
+    """NaN or infinite metres used to be taken: the cameras never moved (or the policy was blamed for non-finite
+    actions). argparse now refuses them in one line with exit code 2, before anything loads."""
+    import argparse
+
+    from gennbv_warp.policies import add_policy_args
+
+    parser = argparse.ArgumentParser(prog="play.py")
+    add_policy_args(parser)
+    assert parser.parse_args([flag, "2.5"]) is not None
+    with pytest.raises(SystemExit) as stop:
+        parser.parse_args([flag, value])
+    assert stop.value.code == 2 and f"argument {flag}: {value}: must be a finite number" in capsys.readouterr().err

@@ -60,18 +60,32 @@ def policy_options(name: str, options: dict) -> dict:
     return {k: options[k] for k in CLI_OPTIONS[name] if options.get(k) is not None}
 
 
+def _metres(low: float, strict: bool):
+    """An argparse ``type``: a finite float above ``low`` (``strict``) or at least ``low``, else argparse's one-line
+    error (exit code 2) before anything is loaded; NaN and infinity left the cameras standing still."""
+    import argparse
+    import math
+
+    def parse(text: str) -> float:
+        value = float(text)
+        if not math.isfinite(value) or value < low or (strict and value == low):
+            raise argparse.ArgumentTypeError(f"{text}: must be a finite number {'>' if strict else '>='} {low:g}")
+        return value
+    return parse
+
+
 def add_policy_args(parser) -> None:
     """The baselines' command-line options (``--hemisphere_radius --standoff --gain --travel_cost``), shared by
     ``play.py`` and ``python -m gennbv_warp.evaluate``; each defaults to the policy's own default."""
-    parser.add_argument("--hemisphere_radius", type=float, default=None, metavar="M",
+    parser.add_argument("--hemisphere_radius", type=_metres(0.0, strict=True), default=None, metavar="M",
                         help="fixed hemisphere radius (m) of random_hemisphere / uniform_hemisphere (default: per "
                              "scene, the smallest safe one; 9 = the paper's)")
-    parser.add_argument("--standoff", type=float, default=None, metavar="M",
+    parser.add_argument("--standoff", type=_metres(0.0, strict=False), default=None, metavar="M",
                         help="metres beyond the collision radius that hemisphere, orbit and info_gain views and "
                              "moves keep from the mesh (default 0.5)")
     parser.add_argument("--gain", default=None, choices=["unobserved", "rear_side", "occlusion_aware"],
                         help="info_gain's gain (default occlusion_aware)")
-    parser.add_argument("--travel_cost", type=float, default=None,
+    parser.add_argument("--travel_cost", type=_metres(0.0, strict=False), default=None,
                         help="info_gain: gain units subtracted per metre of travel (default 0)")
 
 
