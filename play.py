@@ -20,7 +20,7 @@ import tempfile
 import time
 import warnings
 
-_PYTHON_FORMATWARNING = warnings.formatwarning
+from gennbv_warp.cli import warning_line  # noqa: F401  (play.warning_line: the project's warnings as one line)
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -115,14 +115,23 @@ def check_outputs(args: argparse.Namespace) -> None:
         check_output("--plot", written)
 
 
-def warning_line(message, category, filename, lineno, line=None) -> str:
-    """``warnings.formatwarning`` of the command line: the project's own warnings as one line ``warning: <message>``
-    (not the file, line and source that raised them); other packages' as Python formats them."""
-    import gennbv_warp
+def plot_with_compared(args: argparse.Namespace, result) -> str:
+    """``--plot``: this run's curves and those of the ``--compare`` JSONs, one line each; curves that share a label
+    (two ``random`` runs, say) get distinct ones (``random #2``), with one warning line saying which is which."""
+    from gennbv_warp.evaluate import distinct, load_curves, plot_curves, result_label
 
-    if os.path.abspath(filename).startswith(tuple(os.path.join(os.path.abspath(p), "") for p in gennbv_warp.__path__)):
-        return f"warning: {message}\n"
-    return _PYTHON_FORMATWARNING(message, category, filename, lineno, line)
+    loaded = [load_curves(p) for p in args.compare]
+    labels = [name for name, _, _ in loaded] + [result_label(result)]
+    shown = distinct(labels)
+    if shown != labels:
+        sources = [*args.compare, "this run"]
+        pairs = ", ".join(f"{src} as '{new}'" for src, old, new in zip(sources, labels, shown) if labels.count(old) > 1)
+        print(f"warning: --plot: curves share a label; drawn as {pairs}", file=sys.stderr)
+    curves = dict(zip(shown, [c for _, c, _ in loaded] + [result.mean_curve()]))
+    scans = dict(zip(shown, [c for _, _, c in loaded] + [result.mean_curve("scan_coverage_curve")]))
+    if any(c is None for c in scans.values()):  # a compared JSON from before the scanned CR: one panel
+        scans = None
+    return plot_curves(curves, args.plot, title=f"{args.scenes}, {args.views} views", scan_curves=scans)
 
 
 def main(argv=None) -> dict:
@@ -147,8 +156,7 @@ def main(argv=None) -> dict:
     check_task(args.task)
     check_outputs(args)
 
-    from gennbv_warp.evaluate import (build_eval_task, evaluate, format_table, load_curves, plot_curves,
-                                      planner_frame, seed_everything, write_json)
+    from gennbv_warp.evaluate import build_eval_task, evaluate, format_table, planner_frame, seed_everything, write_json
     from gennbv_warp.policies import cli_policy
     from gennbv_warp.scenes import load_scenes
 
@@ -198,15 +206,7 @@ def main(argv=None) -> dict:
         write_json(result, args.json)
         print(f"wrote {args.json}")
     if args.plot:
-        label = result.policy if not args.checkpoint else f"{result.policy} ({os.path.basename(args.checkpoint)})"
-        loaded = [load_curves(p) for p in args.compare]
-        curves = {name: c for name, c, _ in loaded}
-        curves[label] = result.mean_curve()
-        scans = {name: c for name, _, c in loaded}
-        scans[label] = result.mean_curve("scan_coverage_curve")
-        if any(c is None for c in scans.values()):  # a compared JSON from before the scanned CR: one panel
-            scans = None
-        written = plot_curves(curves, args.plot, title=f"{args.scenes}, {args.views} views", scan_curves=scans)
+        written = plot_with_compared(args, result)
         print(f"wrote {written}")
     if args.rrd:
         print(f"wrote {args.rrd} (open with: rerun {args.rrd}; without a display: rerun --serve-web {args.rrd})")

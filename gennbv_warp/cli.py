@@ -7,7 +7,10 @@ import argparse
 import os
 import sys
 import tempfile
+import warnings
 from typing import Callable
+
+_PYTHON_FORMATWARNING = warnings.formatwarning
 
 
 class UsageError(ValueError):
@@ -83,6 +86,27 @@ def check_task(name: str | None) -> None:
 
     if name is not None and name not in task_names():
         raise UsageError(f"--task {name}: no such task; registered: {', '.join(task_names())}")
+
+
+def check_output_folder(flag: str, path: str) -> None:
+    """``UsageError`` naming ``flag`` for an output folder that cannot be one: an existing file, or a path under a
+    file. A folder that does not exist yet is fine: it is created when the first file is written."""
+    target = above = os.path.abspath(path)
+    while not os.path.exists(above):
+        above = os.path.dirname(above)
+    if not os.path.isdir(above):
+        reason = "is a file, not a folder" if above == target else f"{above} is a file, not a folder"
+        raise UsageError(f"{flag} {path}: {reason}")
+
+
+def warning_line(message, category, filename, lineno, line=None) -> str:
+    """``warnings.formatwarning`` of the command lines: the project's own warnings as one line ``warning: <message>``
+    (not the file, line and source that raised them); other packages' as Python formats them."""
+    import gennbv_warp
+
+    if os.path.abspath(filename).startswith(tuple(os.path.join(os.path.abspath(p), "") for p in gennbv_warp.__path__)):
+        return f"warning: {message}\n"
+    return _PYTHON_FORMATWARNING(message, category, filename, lineno, line)
 
 
 LR_SCHEDULES = ("fixed", "adaptive")  # rsl-rl's PPO learning-rate schedules (any other name would act as "fixed")

@@ -18,6 +18,7 @@ import argparse
 import json
 import math
 import os
+import re
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -163,9 +164,11 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
     scan_curves = torch.zeros(n, views, dtype=torch.float32)
     collisions = torch.zeros(n, dtype=torch.int64)
     nonfinite = torch.zeros(n, dtype=torch.int64, device=env.device)
-    bar = tqdm(range(views), desc=f"{policy.name} ({n} envs)", unit="view", disable=not progress, leave=True)
+    # updated by hand, not iterated: an iterated bar closes when the views end, and the accuracy step after them
+    # (a KD-tree query per env, up to half the time) would run with no sign of life
+    bar = tqdm(total=views, desc=f"{policy.name} ({n} envs)", unit="view", disable=not progress, leave=True)
     act_seconds = 0.0
-    for v in bar:
+    for v in range(views):
         t_act = time.perf_counter()
         poses = policy.act(env, obs)
         if poses.is_cuda:
@@ -180,10 +183,13 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
         scan.add(sim.hits, sim.depth < far)
         if recorder is not None:
             recorder.log_view(v + 1)
-        bar.set_postfix(coverage=f"{float(curves[:, v].mean()):.3f}")
-    bar.close()
+        bar.set_postfix(coverage=f"{float(curves[:, v].mean()):.3f}", refresh=False)
+        bar.update(1)
     env_scene = sim.scene_ids.detach().cpu().numpy().astype(np.int64)
+    bar.set_postfix_str(f"coverage={float(curves[:, -1].mean()):.3f}, accuracy of {n} envs (KD-tree queries) ...")
     accuracy = scan.accuracy_cm([sc.surface_points for sc in scenes], env_scene)
+    bar.set_postfix(coverage=f"{float(curves[:, -1].mean()):.3f}", accuracy="done")
+    bar.close()
     seconds = time.perf_counter() - start
     return EvalResult(
         policy=policy.name, checkpoint=checkpoint, views=views, scene_names=[sc.name for sc in scenes],
@@ -230,23 +236,60 @@ def format_table(result: EvalResult, per_scene: bool = True) -> str:
     return "\n".join(lines)
 
 
-def policy_label(policy: str, checkpoint: str | None) -> str:
-    """A baseline's name, or ``learned (<checkpoint file>)``, so that several checkpoints stay apart."""
-    return f"{policy} ({os.path.basename(checkpoint)})" if checkpoint else policy
+def policy_label(policy: str, checkpoint: str | None, frame_of: str | None = None, folder: bool = False) -> str:
+    """A baseline's name, or ``learned (<checkpoint file>)``; a ``model_<it>.pt`` file (every run folder has one of
+    that name) is named with its run folder, ``learned (<run>/model_<it>.pt)``. ``frame_of`` (an orbit-frame baseline
+    moved in a checkpoint's frame) gives ``greedy_orbit (frame of <checkpoint file>)``. Labels of several results can
+    still meet (two ``random`` runs, two ``ckpt.pt`` of two folders): ``folder`` names every checkpoint with its
+    folder, and :func:`distinct` tells the rest apart."""
+    if frame_of:
+        return f"{policy} (frame of {_checkpoint_name(frame_of, folder)})"
+    return f"{policy} ({_checkpoint_name(checkpoint, folder)})" if checkpoint else policy
+
+
+def _checkpoint_name(path: str, folder: bool = False) -> str:
+    """The file name of ``path``, after its folder's name where ``folder`` or the file is a run's ``model_<it>.pt``."""
+    name = os.path.basename(path)
+    above = os.path.basename(os.path.dirname(os.path.abspath(path)))
+    return f"{above}/{name}" if (folder or re.fullmatch(r"model_\d+\.pt", name)) and above else name
+
+
+def distinct(names: Sequence[str], fallbacks: Sequence[str] | None = None, suffix: str = " #{}") -> list[str]:
+    """``names`` made distinct: a name shared by several entries becomes that entry's fallback (same position), and a
+    name still taken gets ``suffix`` with a count (``"random"``, ``"random #2"``)."""
+    names = list(names)
+    if fallbacks is not None:
+        shared = {n for n in names if names.count(n) > 1}
+        names = [f if n in shared else n for n, f in zip(names, fallbacks)]
+    out: list[str] = []
+    for name in names:
+        pick, k = name, 1
+        while pick in out or (pick != name and pick in names):
+            k += 1
+            pick = name + suffix.format(k)
+        out.append(pick)
+    return out
 
 
 def result_label(result: EvalResult) -> str:
-    return policy_label(result.policy, result.checkpoint)
+    return policy_label(result.policy, result.checkpoint, result.extra.get("frame_of"))
+
+
+def result_labels(results: Sequence[EvalResult]) -> list[str]:
+    """:func:`result_label` of each result, distinct (:func:`distinct`): the comparison's rows and the plot's lines."""
+    return distinct([result_label(r) for r in results],
+                    [policy_label(r.policy, r.checkpoint, r.extra.get("frame_of"), folder=True) for r in results])
 
 
 def format_comparison(results: Sequence[EvalResult]) -> str:
     """One row per policy: the means over scenes, and the evaluation time."""
-    width = max(len(result_label(r)) for r in results)
+    labels = result_labels(results)
+    width = max(len(label) for label in labels)
     head = (f"{'policy':<{width}}  {'Mean AUC':>8}  {'FCR':>8}  {'AUC scan':>8}  {'FCR scan':>8}  {'surf.cov':>8}  "
             f"{'Acc.(cm)':>8}  {'collisions':>10}  {'non-finite':>10}  {'time (s)':>8}  {'ms/step':>8}")
     lines = [head, "-" * len(head)]
-    for r in results:
-        lines.append(f"{result_label(r):<{width}}  {_metrics_row(r.mean())}  {r.seconds:>8.1f}  {r.ms_per_step:>8.1f}")
+    for label, r in zip(labels, results):
+        lines.append(f"{label:<{width}}  {_metrics_row(r.mean())}  {r.seconds:>8.1f}  {r.ms_per_step:>8.1f}")
     lines.append("Mean AUC / FCR: CR of the occupancy grid (the paper's text); scan: CR of the scanned cells (GenNBV's "
                  "released code, which gave the paper's numbers)")
     return "\n".join(lines)
@@ -268,7 +311,8 @@ def load_curves(path: str) -> tuple[str, np.ndarray, np.ndarray | None]:
     def mean(key):
         return np.mean([s[key] for s in d["scenes"]], axis=0) if all(key in s for s in d["scenes"]) else None
 
-    return policy_label(d["policy"], d.get("checkpoint")), mean("coverage_curve"), mean("scan_coverage_curve")
+    label = policy_label(d["policy"], d.get("checkpoint"), d.get("frame_of"))
+    return label, mean("coverage_curve"), mean("scan_coverage_curve")
 
 
 def plot_path(path: str) -> str:
@@ -296,6 +340,7 @@ def plot_curves(curves: Mapping[str, np.ndarray], path: str, title: str | None =
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     panels = [(curves, "coverage ratio, occupancy (%)")]
     if scan_curves is not None:
@@ -311,6 +356,7 @@ def plot_curves(curves: Mapping[str, np.ndarray], path: str, title: str | None =
             ax.plot(x, 100 * c, marker="o", markersize=2.5, color=colors(k % colors.N),
                     label=f"{label} (AUC {100 * c.mean():.1f}%, FCR {100 * c[-1]:.1f}%)")
         ax.set_xlabel("views")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # views are counted: no tick at 2.5 views
         ax.set_ylabel(ylabel)
         ax.set_ylim(0, 100)
         ax.grid(alpha=0.3)
@@ -385,12 +431,18 @@ def load_learned(path: str, device: str, res: int | None = None) -> tuple:
     return path, policy
 
 
-def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
-    from gennbv_warp.policies import BASELINES, add_policy_args, cli_policy
-    from gennbv_warp.scenes import load_scenes
+def json_names(policies: Sequence[str], checkpoints: Sequence[str]) -> list[str]:
+    """The ``--out`` file of each baseline (``<policy>.json``) then each checkpoint (``<file stem>.json``), distinct:
+    a shared stem becomes ``<run folder>_<stem>``, one still taken gets ``_2``, ``_3``."""
+    stems = [os.path.splitext(os.path.basename(c))[0] for c in checkpoints]
+    folders = [os.path.basename(os.path.dirname(os.path.abspath(c))) for c in checkpoints]
+    return [f"{n}.json" for n in distinct([*policies, *stems], [*policies, *(f"{d}_{n}" for d, n in
+                                                                          zip(folders, stems))], "_{}")]
 
-    from gennbv_warp.cli import (HelpFormatter, add_res_arg, add_up_arg, check_device, check_task, quiet_startup,
-                                 require_at_least)
+
+def _parser() -> argparse.ArgumentParser:
+    from gennbv_warp.cli import HelpFormatter, add_res_arg, add_up_arg
+    from gennbv_warp.policies import BASELINES, add_policy_args
 
     p = argparse.ArgumentParser(prog="python -m gennbv_warp.evaluate", description=__doc__.split("\n\n")[0],
                                 formatter_class=HelpFormatter)
@@ -407,51 +459,124 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
     p.add_argument("--device", default="cpu")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--greedy_candidates", type=int, default=64, help="K candidates per step (greedy, info_gain)")
+    p.add_argument("--frame_of", default=None, metavar="CHECKPOINT",
+                   help="greedy_orbit moves in this checkpoint's action frame (default: the --checkpoint's, where "
+                        "exactly one in the orbit frame is given; else the default orbit frame)")
     add_res_arg(p)
     add_policy_args(p)
     p.add_argument("--out", default="eval_out", help="folder for <policy>.json and curves.png")
     p.add_argument("--per_scene", action="store_true", help="print the per-scene table of every policy")
-    args = p.parse_args(argv)
-    if not args.policies and not args.checkpoint:
-        p.error("nothing to evaluate: give --policies NAME ... and/or --checkpoint FILE ...")
+    return p
+
+
+def _check_args(args: argparse.Namespace) -> None:
+    """The checks that need nothing loaded: counts, repeated policies, ``--frame_of`` without an orbit-frame
+    baseline, ``--out`` (``cli.check_output_folder``), device and task."""
+    from gennbv_warp.cli import UsageError, check_device, check_output_folder, check_task, require_at_least
+    from gennbv_warp.policies import ORBIT_FRAME_BASELINES
+
     require_at_least(args, 1, "views", "episodes", "num_scenes", "greedy_candidates", "res")
-    quiet_startup()
+    twice = sorted({n for n in args.policies if args.policies.count(n) > 1})
+    if twice:
+        raise UsageError(f"--policies {' '.join(args.policies)}: {', '.join(twice)} given twice (each runs once)")
+    if args.frame_of and not any(n in ORBIT_FRAME_BASELINES for n in args.policies):
+        raise UsageError(f"--frame_of {args.frame_of}: goes with --policies {' '.join(ORBIT_FRAME_BASELINES)}, the "
+                         "baselines that move in a checkpoint's action frame")
+    check_output_folder("--out", args.out)
     check_device(args.device)
     check_task(args.task)
 
+
+def _check_out_files(args: argparse.Namespace, names: Sequence[str], learned: Sequence[tuple]) -> None:
+    """``UsageError`` for a checkpoint given twice, or a file to write under ``--out`` that is a folder."""
+    from gennbv_warp.cli import UsageError
+
+    real = [os.path.realpath(c) for c, _ in learned]
+    for i, (c, _) in enumerate(learned):
+        if real.index(real[i]) != i:
+            raise UsageError(f"--checkpoint {c}: given twice (as {learned[real.index(real[i])][0]} too)")
+    for name in [*names, "curves.png"]:
+        if os.path.isdir(os.path.join(args.out, name)):
+            raise UsageError(f"--out {args.out}: {os.path.join(args.out, name)} is a folder, not a file to write")
+
+
+def orbit_frame(args: argparse.Namespace, learned: Sequence[tuple]) -> tuple | None:
+    """(checkpoint, task cfg, task name) whose action frame the orbit-frame baselines move in: ``--frame_of``'s, else
+    that of the only ``--checkpoint`` where it acts in the orbit frame; None: the default orbit frame."""
+    from gennbv_warp.cli import UsageError
+
+    if args.frame_of:
+        path, ref = load_learned(args.frame_of, args.device)
+    elif len(learned) == 1:
+        path, ref = learned[0]
+    else:
+        return None
+    mode = (ref.task_cfg.get("actions") or {}).get("mode")
+    if mode == "orbit":
+        return path, ref.task_cfg, ref.task_name
+    if args.frame_of:
+        raise UsageError(f"--frame_of {args.frame_of}: that checkpoint acts in the {mode!r} frame, not the orbit "
+                         "frame")
+    return None
+
+
+def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
+    from gennbv_warp.cli import quiet_startup
+    from gennbv_warp.policies import ORBIT_FRAME_BASELINES, cli_policy
+    from gennbv_warp.scenes import load_scenes
+
+    p = _parser()
+    args = p.parse_args(argv)
+    if not args.policies and not args.checkpoint:
+        p.error("nothing to evaluate: give --policies NAME ... and/or --checkpoint FILE ...")
+    _check_args(args)
+    quiet_startup()
     seed_everything(args.seed)
     learned = [load_learned(c, args.device, args.res) for c in args.checkpoint]  # refused before any baseline runs
+    names = json_names(args.policies, [c for c, _ in learned])
+    _check_out_files(args, names, learned)
+    framed = orbit_frame(args, learned) if any(n in ORBIT_FRAME_BASELINES for n in args.policies) else None
+    if any(n in ORBIT_FRAME_BASELINES for n in args.policies):
+        print(f"greedy_orbit moves in the action frame of {framed[0]}" if framed else
+              "greedy_orbit moves in the default orbit frame (--frame_of CHECKPOINT: in a checkpoint's)")
     scenes = load_scenes(args.scenes, count=args.num_scenes, up=args.up)
     results = []
     envs = {}  # one eval task per action frame the planners move in
-    for name in args.policies:
+    for name, file in zip(args.policies, names):
         policy = cli_policy(name, args)
         frame = planner_frame(policy)
+        cfg, task = (framed[1], args.task or framed[2]) if framed and frame == "orbit" else (None, args.task)
         if frame not in envs:
-            envs[frame] = build_eval_task(scenes, args.views, args.episodes, args.task, args.device, res=args.res,
-                                          frame=frame)
+            envs[frame] = build_eval_task(scenes, args.views, args.episodes, task, args.device, res=args.res,
+                                          frame=frame, task_cfg=cfg)
         r = evaluate(envs[frame], policy, args.views)
+        if cfg is not None:
+            r.extra["frame_of"] = framed[0]
         results.append(r)
-        write_json(r, os.path.join(args.out, f"{name}.json"))
+        write_json(r, os.path.join(args.out, file))
         if args.per_scene:
             print(format_table(r))
-    for ckpt, policy in learned:
+    for (ckpt, policy), file in zip(learned, names[len(args.policies):]):
         cenv = build_eval_task(scenes, args.views, args.episodes, args.task or policy.task_name, args.device,
                                task_cfg=policy.task_cfg)
         r = evaluate(cenv, policy, args.views, checkpoint=ckpt)
         results.append(r)
-        write_json(r, os.path.join(args.out, f"{os.path.splitext(os.path.basename(ckpt))[0]}.json"))
+        write_json(r, os.path.join(args.out, file))
     print(format_comparison(results))
-    plot_curves({result_label(r): r.mean_curve() for r in results},
+    labels = result_labels(results)
+    plot_curves(dict(zip(labels, (r.mean_curve() for r in results))),
                 os.path.join(args.out, "curves.png"), title=f"{args.scenes}, {args.views} views",
-                scan_curves={result_label(r): r.mean_curve("scan_coverage_curve") for r in results})
-    print(f"wrote {args.out}/*.json and {args.out}/curves.png")
+                scan_curves=dict(zip(labels, (r.mean_curve("scan_coverage_curve") for r in results))))
+    print(f"wrote {', '.join(os.path.join(args.out, n) for n in names)} and {os.path.join(args.out, 'curves.png')}")
     return results
 
 
 if __name__ == "__main__":
     import sys
 
-    from gennbv_warp.cli import run_cli
+    import warnings
 
+    from gennbv_warp.cli import run_cli, warning_line
+
+    warnings.formatwarning = warning_line  # the command line's own: one line a warning
     sys.exit(run_cli(main, "python -m gennbv_warp.evaluate"))

@@ -318,3 +318,24 @@ def test_greedy_orbit_plays_in_the_orbit_frame(mesh_dir, tmp_path):
                              "--greedy_candidates", "4", "--out", str(tmp_path / "ev")])
     assert [r.policy for r in results] == ["greedy", "greedy_orbit"]
     assert (tmp_path / "ev" / "greedy_orbit.json").is_file()
+
+
+def test_compared_curves_that_share_a_label_are_drawn_apart_with_one_warning_line(mesh_dir, tmp_path, capsys,
+                                                                                   monkeypatch):
+    """Two earlier ``random`` runs (other seeds) and this one: three lines ``random``, ``random #2``, ``random #3``,
+    and one line on stderr saying which file is which (a dict keyed by label kept one curve)."""
+    from gennbv_warp import evaluate
+
+    runs = [tmp_path / "s1.json", tmp_path / "s2.json"]
+    for seed, js in enumerate(runs, 1):
+        play.main(["--policy", "random", "--scenes", mesh_dir, "--num_scenes", "1", *SMALL, "--seed", str(seed),
+                   "--json", str(js)])
+    drawn = {}
+    monkeypatch.setattr(evaluate, "plot_curves", lambda curves, path, **k: drawn.update(curves) or path)
+    capsys.readouterr()
+    play.main(["--policy", "random", "--scenes", mesh_dir, "--num_scenes", "1", *SMALL, "--plot",
+               str(tmp_path / "c.png"), "--compare", *map(str, runs)])
+    assert list(drawn) == ["random", "random #2", "random #3"]
+    warned = [line for line in capsys.readouterr().err.splitlines() if "share a label" in line]
+    assert warned == [f"warning: --plot: curves share a label; drawn as {runs[0]} as 'random', {runs[1]} as "
+                      "'random #2', this run as 'random #3'"]

@@ -88,6 +88,13 @@ def test_a_recording_goes_into_new_folders_and_a_folder_is_refused(episode, tmp_
     assert not (tmp_path / "later").exists()
 
 
+def test_an_env_given_twice_is_recorded_once(episode, tmp_path):
+    """``--record_envs 2 0 2``: envs 2 and 0, in that order, each once (not two tabs and two logs of env 2)."""
+    rec = ReplayRecorder(episode["sim"], [episode["scene"]], env_ids=[2, 0, 2], path=str(tmp_path / "r.rrd"))
+    assert rec.env_ids == [2, 0]
+    rec.close()
+
+
 def _rows(chunks, entity: str, column: str) -> dict:
     """{view (or None if static): value} of ``column`` (e.g. "DepthImage:buffer") logged at ``entity``."""
     out = {}

@@ -138,7 +138,7 @@ class ReplayRecorder:
         sim: the simulator (read only: poses, depth, gray, rgb if ``cfg.color == "rgb"``, hits, voxel_class,
             occupancy_coverage, scanned_coverage, surface_coverage).
         scenes: the scenes the simulator was built with (indexed by ``sim.scene_ids``).
-        env_ids: envs to record (default: the first).
+        env_ids: envs to record (default: the first); one given twice is recorded once.
         path: write an ``.rrd`` file there (its folders are created; a folder is refused); ``spawn``: open the rerun
             viewer instead.
         scan_voxel: voxel edge (metres) of the recorded scanned cloud.
@@ -153,7 +153,7 @@ class ReplayRecorder:
         if path is None and not spawn:
             raise ValueError("ReplayRecorder needs a path (.rrd) or spawn=True")
         self.sim, self.scenes = sim, scenes
-        self.env_ids = [int(e) for e in env_ids]
+        self.env_ids = list(dict.fromkeys(int(e) for e in env_ids))  # each env once, in the order given
         bad = [e for e in self.env_ids if not 0 <= e < sim.num_envs]
         if bad:
             raise ValueError(f"record_envs {bad} out of range: the simulator has {sim.num_envs} envs")
