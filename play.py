@@ -85,22 +85,19 @@ def checkpoint_frame(path: str, policy, device: str) -> tuple[dict, str]:
 def check_output(flag: str, path: str) -> None:
     """``UsageError`` naming ``flag`` for an output file that cannot be written: an existing folder (or a path ending
     in a separator), or one under a file. A missing folder is fine: it is created when the file is written."""
-    from gennbv_warp.cli import UsageError
+    from gennbv_warp.cli import UsageError, file_in_the_way
 
     if os.path.isdir(path) or path.endswith(("/", os.sep)):
         raise UsageError(f"{flag} {path}: names a folder, not a file to write")
-    above = os.path.dirname(os.path.abspath(path))
-    while not os.path.exists(above):
-        above = os.path.dirname(above)
-    if not os.path.isdir(above):
+    above = file_in_the_way(os.path.dirname(os.path.abspath(path)))
+    if above is not None:
         raise UsageError(f"{flag} {path}: {above} is a file, not a folder")
 
 
 def check_outputs(args: argparse.Namespace) -> None:
     """The output files (``--json``, ``--plot`` and the file it writes, ``--rrd``) checked before anything is
     evaluated, and ``--record_envs`` refused where nothing is recorded."""
-    from gennbv_warp.cli import UsageError
-    from gennbv_warp.evaluate import plot_path
+    from gennbv_warp.cli import UsageError, image_path
 
     if args.record_envs is not None and not (args.rrd or args.spawn or args.serve):
         raise UsageError("--record_envs goes with --rrd, --spawn or --serve: without one nothing is recorded")
@@ -109,7 +106,7 @@ def check_outputs(args: argparse.Namespace) -> None:
             check_output(f"--{flag}", getattr(args, flag))
     if args.plot:
         try:
-            written = plot_path(args.plot)
+            written = image_path(args.plot)
         except ValueError as err:
             raise UsageError(f"--plot {err}") from None
         check_output("--plot", written)

@@ -88,13 +88,40 @@ def check_task(name: str | None) -> None:
         raise UsageError(f"--task {name}: no such task; registered: {', '.join(task_names())}")
 
 
+def file_in_the_way(folder: str) -> str | None:
+    """The file that stops ``folder`` from being (or being made) a folder: ``folder`` itself, or the nearest of its
+    parents that exists, when that is not a folder; else None. Paths keep the form given (relative or absolute)."""
+    above = os.fspath(folder)
+    while above and not os.path.exists(above):
+        parent = os.path.dirname(above)
+        if parent == above:
+            return None
+        above = parent
+    return above if above and not os.path.isdir(above) else None
+
+
+def image_path(path: str, shown: str | None = None) -> str:
+    """The image file matplotlib writes for ``path``: ``path + ".png"`` where its name has no suffix (matplotlib's
+    default format), else ``path``, whose suffix must be a format matplotlib writes (``ValueError`` naming ``shown``,
+    or ``path``)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    suffix = os.path.splitext(path)[1]
+    if not suffix:
+        return path + ".png"
+    formats = FigureCanvasBase.get_supported_filetypes()
+    if suffix[1:].lower() not in formats:
+        raise ValueError(f"{shown or path}: '{suffix}' is not an image format matplotlib can write "
+                         f"(supported: {', '.join(sorted(formats))})")
+    return path
+
+
 def check_output_folder(flag: str, path: str) -> None:
     """``UsageError`` naming ``flag`` for an output folder that cannot be one: an existing file, or a path under a
     file. A folder that does not exist yet is fine: it is created when the first file is written."""
-    target = above = os.path.abspath(path)
-    while not os.path.exists(above):
-        above = os.path.dirname(above)
-    if not os.path.isdir(above):
+    target = os.path.abspath(path)
+    above = file_in_the_way(target)
+    if above is not None:
         reason = "is a file, not a folder" if above == target else f"{above} is a file, not a folder"
         raise UsageError(f"{flag} {path}: {reason}")
 

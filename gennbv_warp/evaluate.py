@@ -315,27 +315,14 @@ def load_curves(path: str) -> tuple[str, np.ndarray, np.ndarray | None]:
     return label, mean("coverage_curve"), mean("scan_coverage_curve")
 
 
-def plot_path(path: str) -> str:
-    """The file :func:`plot_curves` writes for ``path``: ``path + ".png"`` where its name has no suffix (matplotlib's
-    default format), else ``path``, whose suffix must be a format matplotlib writes (``ValueError`` naming it)."""
-    from matplotlib.backend_bases import FigureCanvasBase
-
-    suffix = os.path.splitext(path)[1]
-    if not suffix:
-        return path + ".png"
-    formats = FigureCanvasBase.get_supported_filetypes()
-    if suffix[1:].lower() not in formats:
-        raise ValueError(f"{path}: '{suffix}' is not an image format matplotlib can write "
-                         f"(supported: {', '.join(sorted(formats))})")
-    return path
-
-
 def plot_curves(curves: Mapping[str, np.ndarray], path: str, title: str | None = None,
                 scan_curves: Mapping[str, np.ndarray] | None = None) -> str:
     """Coverage-vs-views plot, one line per policy: ``curves`` maps a label to its mean curve [V] (fractions); the
     legend gives each line's Mean AUC and FCR. With ``scan_curves`` (same labels, scanned CR) a second panel.
-    Returns the file written (:func:`plot_path`: ``.png`` added to a name without a suffix)."""
-    path = plot_path(path)
+    Returns the file written (``cli.image_path``: ``.png`` added to a name without a suffix)."""
+    from gennbv_warp.cli import image_path
+
+    path = image_path(path)
     import matplotlib
 
     matplotlib.use("Agg")

@@ -119,11 +119,11 @@ def prepare_rrd_path(path: str) -> None:
     if os.path.isdir(path) or path.endswith(("/", os.sep)):
         raise ValueError(f"{path}: names a folder, not a recording file "
                          f"(give e.g. {os.path.join(path, 'episode.rrd')})")
+    from gennbv_warp.cli import file_in_the_way
+
     folder = os.path.dirname(os.path.abspath(path))
-    above = folder
-    while not os.path.exists(above):
-        above = os.path.dirname(above)
-    if not os.path.isdir(above):
+    above = file_in_the_way(folder)
+    if above is not None:
         raise ValueError(f"{path}: {above} is a file, not a folder")
     try:
         os.makedirs(folder, exist_ok=True)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cli import UsageError
+from ..cli import UsageError, file_in_the_way
 from .ground_truth import grid_surface_voxels
 from .export import EXPORT_FORMATS, export_scene
 from .fitting import DEFAULT_FIT
@@ -136,11 +136,9 @@ def _info(scenes: list, args) -> None:
 def _check_folder(folder: Path, option: str) -> None:
     """``UsageError`` where ``folder`` (to be made if missing) is a file, or the nearest of its parents that exists
     is."""
-    for p in (folder, *folder.parents):
-        if p.exists():
-            if not p.is_dir():
-                raise UsageError(f"{option} {folder}: {'it' if p == folder else p} is a file, not a folder")
-            return
+    above = file_in_the_way(str(folder))
+    if above is not None:
+        raise UsageError(f"{option} {folder}: {'it' if above == str(folder) else above} is a file, not a folder")
 
 
 def _check_args(args) -> None:

@@ -141,25 +141,18 @@ def sheet_path(out: str | os.PathLike) -> str:
     """The file ``contact_sheet`` writes for ``out``: an existing folder, or a path ending in a separator, gets
     ``scenes.png`` inside it; a name without a suffix gets ``.png``; any other suffix must be a format matplotlib can
     write. ``ValueError`` naming ``out`` otherwise, or where a file stands in the way of its folder."""
-    from matplotlib.backend_bases import FigureCanvasBase
+    from ..cli import file_in_the_way, image_path
 
     text = os.fspath(out)
     path = Path(text)
     if path.is_dir() or text.endswith((os.sep, "/")):
         path = path / SHEET_NAME
-    elif not path.suffix:
-        path = path.with_name(path.name + ".png")
-    formats = FigureCanvasBase.get_supported_filetypes()
-    if path.suffix[1:].lower() not in formats:
-        raise ValueError(f"{text}: '{path.suffix}' is not an image format matplotlib can write "
-                         f"(supported: {', '.join(sorted(formats))})")
+    path = Path(image_path(str(path), shown=text))  # .png added to a name without a suffix
     if path.is_dir():
         raise ValueError(f"{text}: {path} is a folder, not a file that a contact sheet can be written to")
-    for parent in path.parents:  # the nearest one that exists must be a folder
-        if parent.exists():
-            if not parent.is_dir():
-                raise ValueError(f"{text}: {parent} is a file, not a folder")
-            break
+    above = file_in_the_way(str(path.parent))  # the nearest of its folders that exists must be one
+    if above is not None:
+        raise ValueError(f"{text}: {above} is a file, not a folder")
     return os.fspath(path)
 
 
