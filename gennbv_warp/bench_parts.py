@@ -111,11 +111,10 @@ def images_copy(images: camera.Images) -> camera.Images:
 
 def cast_launch(sim, images: camera.Images, tiles: bool):
     """The step's grey cast into ``images``, its threads in 4 x 8 pixel tiles or row-major (``tiles``)."""
-    n, res, pool = sim.num_envs, sim.cfg.res, sim.pool
+    n, res = sim.num_envs, sim.cfg.res
     images.pixel_tiles = int(tiles)
-    return wp.launch(camera.cast_gray, (n, camera.cast_threads(res, res, tiles)), [
-        sim._ones, sim._cams, sim._scene_ids, pool.mesh_ids, pool.face_albedo, pool.face_normal, pool.face_offset,
-        sim._colors, float(sim.cfg.far), float(sim.cfg.ambient), images], device=sim.device, record_cmd=True).launch
+    return wp.launch(camera.cast_gray, (n, camera.cast_threads(res, res, tiles)), sim._cast_inputs(sim._ones, images),
+                     device=sim.device, record_cmd=True).launch
 
 
 # the register caps tried besides the step's (``SimCfg.cast_max_registers``, ``walk_max_registers``): sm_90 with
@@ -129,8 +128,7 @@ def register_variants(sim) -> dict:
     casts (the bare one into a scratch image) and walks at other register caps (``PART_REGISTER_CAPS``)."""
     n, res, pool, cfg = sim.num_envs, sim.cfg.res, sim.pool, sim.cfg
     dim = (n, camera.cast_threads(res, res, cfg.cast_tiles))
-    base = [sim._ones, sim._cams, sim._scene_ids, pool.mesh_ids, pool.face_albedo, pool.face_normal, pool.face_offset,
-            sim._colors, float(cfg.far), float(cfg.ambient), sim._images]
+    base = sim._cast_inputs(sim._ones, sim._images)
     marked, plain = (cast_marked.cast_gray_marked, base + [sim._hit_marks]), (camera.cast_gray, base)
     scratch = wp.zeros((n, res, res), dtype=wp.float32, device=sim.device)
     bare = (camera.cast_depth, [sim._cams, sim._scene_ids, pool.mesh_ids, float(cfg.far), int(cfg.cast_tiles),

@@ -522,8 +522,9 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
     learned = [load_learned(c, args.device, args.res) for c in args.checkpoint]  # refused before any baseline runs
     names = json_names(args.policies, [c for c, _ in learned])
     _check_out_files(args, names, learned)
-    framed = orbit_frame(args, learned) if any(n in ORBIT_FRAME_BASELINES for n in args.policies) else None
-    if any(n in ORBIT_FRAME_BASELINES for n in args.policies):
+    orbit_baselines = any(n in ORBIT_FRAME_BASELINES for n in args.policies)
+    framed = orbit_frame(args, learned) if orbit_baselines else None
+    if orbit_baselines:
         print(f"greedy_orbit moves in the action frame of {framed[0]}" if framed else
               "greedy_orbit moves in the default orbit frame (--frame_of CHECKPOINT: in a checkpoint's)")
     scenes = load_scenes(args.scenes, count=args.num_scenes, up=args.up)

@@ -251,9 +251,8 @@ class Simulator:
         cmds = [
             ("place_cameras", self._launch(camera.place_cameras, n, [
                 active, self._poses, self._placement, self._tan_half, _ASPECT, _vec3(cfg.light_pos), self._cams])),
-            ("cast", self._launch(cast, (n, camera.cast_threads(res, res, cfg.cast_tiles)), [
-                active, self._cams, self._scene_ids, pool.mesh_ids, pool.face_albedo, pool.face_normal, pool.face_offset,
-                self._colors, float(cfg.far), float(cfg.ambient), self._images] + ([self._hit_marks] if fused else []))),
+            ("cast", self._launch(cast, (n, camera.cast_threads(res, res, cfg.cast_tiles)),
+                                  self._cast_inputs(active, self._images) + ([self._hit_marks] if fused else []))),
         ]
         if not self._image_in_frames:
             image = self._rgb if self._rgb_mode else self._gray.reshape((n, 1, res, res))
@@ -271,6 +270,13 @@ class Simulator:
         cmds.append(("update_envs", self._launch(coverage.update_envs, n, [
             active, self._scene_ids, pool.fine_offset, self._counts])))
         return cmds
+
+    def _cast_inputs(self, active: wp.array, images: camera.Images) -> list:
+        """The arguments of ``camera.cast_gray`` / ``cast_rgb`` writing into ``images`` (the marked casts take
+        ``self._hit_marks`` after them)."""
+        pool, cfg = self.pool, self.cfg
+        return [active, self._cams, self._scene_ids, pool.mesh_ids, pool.face_albedo, pool.face_normal,
+                pool.face_offset, self._colors, float(cfg.far), float(cfg.ambient), images]
 
     def _collision_commands(self, rule: collision.CollisionRule, hit: wp.array | None) -> list:
         """(name, Launch) of the move's test under ``rule``: ``collide_pieces`` (a thread a piece, raising ``hit``)

@@ -240,7 +240,8 @@ def render_gray(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j:
                 mesh_ids: wp.array(dtype=wp.uint64), face_albedo: wp.array(dtype=wp.float32),
                 face_normal: wp.array(dtype=wp.vec3), face_offset: wp.array(dtype=wp.int32), far: float,
                 ambient: float):
-    """``cast_gray``'s pixel (i, j) of env n: depth and grey value into ``out``; returns (hit 0/1, depth)."""
+    """``cast_gray``'s pixel (i, j) of env n: depth and grey value into ``out``; returns the depth (``far``: a
+    miss)."""
     h = out.depth.shape[1]
     w = out.depth.shape[2]
     hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, h, w, sc, mesh_ids, face_albedo, face_normal,
@@ -252,7 +253,7 @@ def render_gray(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j:
     else:
         out.gray[n, i, j] = g
     store_hit_point(out, cams, n, i, j, z)
-    return hit, z
+    return z
 
 
 @wp.func
@@ -260,7 +261,8 @@ def render_rgb(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: 
                mesh_ids: wp.array(dtype=wp.uint64), face_albedo: wp.array(dtype=wp.float32),
                face_normal: wp.array(dtype=wp.vec3), face_offset: wp.array(dtype=wp.int32), colors: SceneColors,
                far: float, ambient: float):
-    """``cast_rgb``'s pixel (i, j) of env n: depth, grey and RGB into ``out``; returns (hit 0/1, depth)."""
+    """``cast_rgb``'s pixel (i, j) of env n: depth, grey and RGB into ``out``; returns the depth (``far``: a
+    miss)."""
     h = out.depth.shape[1]
     w = out.depth.shape[2]
     hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, h, w, sc, mesh_ids, face_albedo, face_normal,
@@ -279,7 +281,7 @@ def render_rgb(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: 
         for ch in range(3):
             out.rgb[n, ch, i, j] = c[ch]
     store_hit_point(out, cams, n, i, j, z)
-    return hit, z
+    return z
 
 
 @wp.kernel

@@ -85,8 +85,8 @@ def cast_gray_marked(
     w = out.depth.shape[2]
     i, j, inside = cast_pixel(t, h, w, out.pixel_tiles)
     if active[n] != 0 and inside:
-        _hit, z = render_gray(out, cams, n, i, j, scene_ids[n], mesh_ids, face_albedo, face_normal, face_offset, far,
-                             ambient)
+        z = render_gray(out, cams, n, i, j, scene_ids[n], mesh_ids, face_albedo, face_normal, face_offset, far,
+                        ambient)
         if z < far:  # integrate_hits' test of a hit
             mark_hit(marks, cams, n, i, j, h, w, z)
 
@@ -112,7 +112,7 @@ def cast_rgb_marked(
     w = out.depth.shape[2]
     i, j, inside = cast_pixel(t, h, w, out.pixel_tiles)
     if active[n] != 0 and inside:
-        _hit, z = render_rgb(out, cams, n, i, j, scene_ids[n], mesh_ids, face_albedo, face_normal, face_offset, colors,
-                            far, ambient)
+        z = render_rgb(out, cams, n, i, j, scene_ids[n], mesh_ids, face_albedo, face_normal, face_offset, colors,
+                       far, ambient)
         if z < far:  # integrate_hits' test of a hit
             mark_hit(marks, cams, n, i, j, h, w, z)
