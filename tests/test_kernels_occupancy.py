@@ -246,3 +246,19 @@ def test_end_on_a_cell_face_lands_on_its_plus_side():
     for (cells, is_end), (i, j, k) in zip(traced, want):
         assert is_end[-1] == 1 and cells[-1] == i + res * (j + res * k)
         assert is_end[:-1].sum() == 0
+
+
+def test_ties_step_x_then_y_then_z():
+    """Boundaries crossed at the same ray parameter are stepped x first, then y, then z (``walk_next``): a diagonal
+    ray from a cell centre crosses all three at once; with a z step twice as long, x and y tie."""
+    res = 8  # cells 2.5 x 2.5 x 1.25 m
+    o = np.array([[-8.75, -8.75, 0.625], [-8.75, -8.75, 0.625]], np.float32)  # the centre of cell (0, 0, 0)
+    d = np.array([[2.5, 2.5, 1.25], [2.5, 2.5, 0.625]], np.float32)  # per step: one cell on each axis / z half a cell
+    (cells, _), (cells_2, _) = run_trace(o, d, np.full(2, 100.0), np.zeros(2, np.int32), res)
+    ijk = np.stack([cells % res, (cells // res) % res, cells // res**2], 1)
+    moves = np.argmax(np.diff(ijk, axis=0), axis=1)
+    assert len(moves) >= 20 and np.all(moves == np.arange(len(moves)) % 3), moves
+    ijk = np.stack([cells_2 % res, (cells_2 // res) % res, cells_2 // res**2], 1)
+    moves = np.argmax(np.diff(ijk, axis=0), axis=1)
+    # x and y tie at every crossing; z crosses at odd half-cells, alone, between them
+    assert len(moves) >= 15 and np.array_equal(moves[:5], [0, 1, 2, 0, 1]), moves
