@@ -254,7 +254,7 @@ def run(args) -> dict:
         "grid_res": cfg.grid_res,
         "integrate_res": rays_res,
         "integrate_max_block": cfg.integrate_max_block,
-        "graph": bool(sim._graph is not None),
+        "graph": bool(sim._graphs is not None),
         "scenes": kind,
         "num_scenes": len(scenes),
         "mean_triangles": float(np.mean(tris)),

@@ -2,10 +2,10 @@
 atomics, the hit marking without the fine surface voxels, both in the casts' 4 x 8 tile order, the collision test
 the step does not run (one thread a move, or a thread a piece of a segment: ``SimCfg.collision_pieces``), and the
 grey cast in the other thread order (``SimCfg.cast_tiles``) and without the frame ring, the grey cast with the hits
-marked in it (``SimCfg.fuse_hit_marking``) or without, and the casts (the bare one too) and the walks compiled with
-other caps on their registers (more warps resident against spills: ``SimCfg.cast_max_registers``,
-``walk_max_registers``). Each runs over the simulator's own buffers at its current view,
-against the step's own launches of the same run (profile before changing a kernel: docs/performance.md)."""
+marked in it (``SimCfg.fuse_hit_marking``; also without the fine voxels) or without, and the casts (the bare one
+too) and the walks compiled with other caps on their registers (more warps resident against spills:
+``SimCfg.cast_max_registers``, ``walk_max_registers``). Each runs over the simulator's own buffers at its current
+view, against the step's own launches of the same run (profile before changing a kernel: docs/performance.md)."""
 
 from __future__ import annotations
 
@@ -101,14 +101,6 @@ def same_collisions(sim, run) -> float:
     return float((sim._collided.numpy() == other).mean())
 
 
-def images_copy(images: camera.Images) -> camera.Images:
-    """A new ``camera.Images`` with the same fields (a struct's fields are packed when a launch is recorded)."""
-    out = camera.Images()
-    for name in camera.Images.vars:
-        setattr(out, name, getattr(images, name))
-    return out
-
-
 def cast_launch(sim, images: camera.Images, tiles: bool):
     """The step's grey cast into ``images``, its threads in 4 x 8 pixel tiles or row-major (``tiles``)."""
     n, res = sim.num_envs, sim.cfg.res
@@ -128,7 +120,7 @@ def register_variants(sim) -> dict:
     casts (the bare one into a scratch image) and walks at other register caps (``PART_REGISTER_CAPS``)."""
     n, res, pool, cfg = sim.num_envs, sim.cfg.res, sim.pool, sim.cfg
     dim = (n, camera.cast_threads(res, res, cfg.cast_tiles))
-    base = sim._cast_inputs(sim._ones, sim._images)
+    base = sim._cast_inputs(sim._ones, sim._images[sim._ring.newest])
     marked, plain = (cast_marked.cast_gray_marked, base + [sim._hit_marks]), (camera.cast_gray, base)
     scratch = wp.zeros((n, res, res), dtype=wp.float32, device=sim.device)
     bare = (camera.cast_depth, [sim._cams, sim._scene_ids, pool.mesh_ids, float(cfg.far), int(cfg.cast_tiles),
@@ -174,12 +166,22 @@ def part_launches(sim) -> dict:
     name, parts[name] = other_collision(sim)
     if sim.cfg.color != "gray":
         return parts
-    # the grey cast in the other thread order, and writing a full-size grey image instead of shifting the frame ring
-    tiles, no_ring = sim.cfg.cast_tiles, images_copy(sim._images)
+    # the grey cast in the other thread order, writing a full-size grey image instead of into the frame ring, and
+    # the marked cast without the fine voxels
+    images = sim._images[sim._ring.newest]
+    tiles, no_ring = sim.cfg.cast_tiles, camera.images_copy(images)
     no_ring.gray = sim._gray if sim._gray is not None else wp.zeros((n, res, res), dtype=wp.float32, device=dev)
     no_ring.image_in_frames = 0
-    parts["cast: row order" if tiles else "cast: 4 x 8 tiles"] = cast_launch(sim, images_copy(sim._images), not tiles)
+    parts["cast: row order" if tiles else "cast: 4 x 8 tiles"] = cast_launch(sim, camera.images_copy(images), not tiles)
     parts["cast: no frame ring"] = cast_launch(sim, no_ring, tiles)
+    no_voxels = cast_marked.HitMarks()
+    for name in cast_marked.HitMarks.vars:
+        setattr(no_voxels, name, getattr(sim._hit_marks, name))
+    no_voxels.seen = coverage.SurfaceMarks()
+    no_voxels.seen.mark = 0
+    parts["cast + hit marking: no fine voxels"] = launch(
+        register_capped(cast_marked.cast_gray_marked, sim.cfg.cast_max_registers),
+        (n, camera.cast_threads(res, res, tiles)), sim._cast_inputs(sim._ones, images) + [no_voxels])
     if sim.device.is_cuda:  # the register caps are CUDA's (``__maxnreg__``)
         parts.update(register_variants(sim))
     return parts

@@ -17,6 +17,7 @@ import torch
 import warp as wp
 
 from .kernels import camera, cast_marked, collision, coverage, occupancy
+from .frame_ring import FrameRing
 from .kernels.grid import Grid
 from .kernels.placement import env_placement
 from .kernels.register_cap import register_capped
@@ -66,13 +67,13 @@ class Simulator:
         device: Warp device ("cpu", "cuda", "cuda:0").
 
     Attributes are zero-copy torch views on ``self.device`` (see docs/architecture.md): ``poses``, ``depth``,
-    ``gray``, ``frames`` ([N, K, H, W] grey, or with ``cfg.color = "rgb"`` [N, 3 K, H, W]: slot k is channels
-    3 k .. 3 k + 2), ``rgb`` (``cfg.color = "rgb"`` only: [N, 3, H, W]), ``log_odds``, ``occupancy_coverage``,
+    ``gray``, ``rgb`` (``cfg.color = "rgb"`` only: [N, 3, H, W]), ``log_odds``, ``occupancy_coverage``,
     ``scanned_coverage``, ``coverage`` (one of the two, per ``cfg.coverage_metric``), ``surface_coverage``,
-    ``collided``, ``scene_ids``. The optional views ``hits`` and ``occupancy_prob`` exist when asked for in the
-    config (``store_hits``, ``store_occupancy_prob``: allocated here, kept current by every ``reset``/``step``);
-    ``bind_occupancy_prob`` makes the step write the probability into a caller's buffer instead. ``gt_mask`` and
-    ``voxel_class`` are computed from the state on access.
+    ``collided``, ``scene_ids``; ``frames`` ([N, K, H, W] grey, or with ``cfg.color = "rgb"`` [N, 3 K, H, W]: slot
+    k is channels 3 k .. 3 k + 2) is put in order on access, or by ``frames_into``. The optional views ``hits`` and
+    ``occupancy_prob`` exist when asked for in the config (``store_hits``, ``store_occupancy_prob``: allocated here,
+    kept current by every ``reset``/``step``); ``bind_occupancy_prob`` makes the step write the probability into a
+    caller's buffer instead. ``gt_mask`` and ``voxel_class`` are computed from the state on access.
     """
 
     def __init__(self, scenes: Sequence[Scene] | ScenePool, num_envs: int, cfg: SimCfg | None = None,
@@ -117,7 +118,7 @@ class Simulator:
         self._env_scale = self._alloc("env_scale", (), f32)
         self._cams = self._alloc("cams", (9,), wp.vec3)  # camera frames, see kernels.camera.place_cameras
         self._depth = self._alloc("depth", (r, r), f32)
-        self._frames = self._alloc("frames", (k * ch, o, o), f32)
+        self._frames = self._alloc("frames", (k * ch, o, o), f32)  # the frame ring (frame_ring)
         gray_in_frames = self._image_in_frames and not self._rgb_mode
         self._gray = self._alloc("gray", (r, r), f32) if not gray_in_frames else None
         self._rgb = self._alloc("rgb", (3, r, r), f32) if self._rgb_mode and not self._image_in_frames else None
@@ -145,6 +146,7 @@ class Simulator:
         # flattened [N, M] views for the per-env clears and counts
         self._log_odds_2d = self._log_odds.reshape((n, gr**3))
         self._frames_2d = self._frames.reshape((n, k * ch * o * o))
+        self._ring = FrameRing(self._frames, k, ch)
         self._hits = self._alloc("hits", (r, r), wp.vec3) if cfg.store_hits else None
         self._hits_t = wp.to_torch(self._hits) if cfg.store_hits else None
         self._kernel_args()
@@ -165,11 +167,12 @@ class Simulator:
         self.env_translation = t(self._env_trans)
         self.env_scale = t(self._env_scale)
         self.depth = t(self._depth)
-        self.frames = t(self._frames)
-        self.gray = self.frames[:, 0] if gray_in_frames else t(self._gray)
-        self._rgb_t = None
+        # the newest image for each slot of the ring that may hold it (the same view for all when it has its own)
+        slots = [self._ring.slot_view(e) for e in range(k)]
+        self._gray_views = [v[:, 0] for v in slots] if gray_in_frames else [t(self._gray)] * k
+        self._rgb_views = [None] * k
         if self._rgb_mode:
-            self._rgb_t = self.frames[:, :3] if self._image_in_frames else t(self._rgb)
+            self._rgb_views = slots if self._image_in_frames else [t(self._rgb)] * k
         self.log_odds = t(self._log_odds)
         self.occupancy_coverage = t(self._occupancy_coverage)
         self.scanned_coverage = t(self._scanned_coverage)
@@ -181,7 +184,7 @@ class Simulator:
         self._all_ids = torch.arange(n, device=self.torch_device)
         self._initial_pose = torch.tensor(cfg.initial_pose, dtype=torch.float32, device=self.torch_device)
 
-        self._graph = None
+        self._graphs = None
         self._build_commands()
         self.reset()
 
@@ -192,7 +195,7 @@ class Simulator:
         self._placement = env_placement(self._scene_ids, self._env_yaw, self._env_trans, self._env_scale)
         self._collision_rule = collision.collision_rule(cfg.collision_radius, cfg.collision_substep, cfg.pose_lo,
                                                         cfg.pose_hi, cfg.collision_pieces)
-        im = self._images = camera.Images()
+        im = camera.Images()
         im.depth, im.frames = self._depth, self._frames
         im.gray = self._gray if self._gray is not None else wp.zeros((1, 1, 1), dtype=wp.float32, device=dev)
         im.rgb = self._rgb if self._rgb is not None else wp.zeros((1, 1, 1, 1), dtype=wp.float32, device=dev)
@@ -200,15 +203,19 @@ class Simulator:
         im.image_in_frames = int(self._image_in_frames)
         im.write_hits = int(self._hits is not None)
         im.pixel_tiles = int(self.cfg.cast_tiles)
+        self._images = []  # one for each slot of the ring the newest frame may go into
+        for e in range(cfg.num_frames):
+            self._images.append(camera.images_copy(im))
+            self._images[-1].frame_first = self._ring.first(e)
         self._colors = self.pool.colors if self._rgb_mode else _no_colors(dev)
         blocks = self._ray_blocks = occupancy.RayBlocks()
         blocks.rays_res, blocks.far = self._rays_res, float(cfg.far)
         blocks.integrate_misses, blocks.weight_free = int(cfg.integrate_misses), int(cfg.integrate_weight_free)
         scan = self._scan_marks = coverage.ScanMarks()
-        scan.gt_bits, scan.scan_bits, scan.scan_count = self._gt_bits, self._scan_bits, self._scan_count
+        scan.scan_bits = self._scan_bits
         seen = self._surface_marks = coverage.SurfaceMarks()
         seen.mark, seen.scene_ids, seen.fine = 1, self._scene_ids, self.pool.fine_lookup
-        seen.seen_bits, seen.seen_count = self._seen_bits, self._seen_count
+        seen.seen_bits = self._seen_bits
         marks = self._hit_marks = cast_marked.HitMarks()
         marks.grid, marks.log_odds, marks.add_occ = self._grid, self._log_odds_2d, int(self._rays_res < cfg.res)
         marks.scan, marks.seen = scan, seen
@@ -237,9 +244,9 @@ class Simulator:
     def _launch(self, kernel, dim, inputs):
         return wp.launch(kernel, dim=dim, inputs=inputs, device=self.device, record_cmd=True)
 
-    def _render_commands(self, active: wp.array) -> list:
+    def _render_commands(self, active: wp.array, images: camera.Images) -> list:
         """(name, Launch) of place_cameras, cast, downsample, integrate_hits, integrate_walks, update_cells, update_envs
-        for the envs in ``active``."""
+        for the envs in ``active``, the images into ``images`` (its ``frame_first``: the newest frame's slot)."""
         cfg, n, pool = self.cfg, self.num_envs, self.pool
         res = cfg.res
         fused = cfg.fuse_hit_marking
@@ -252,12 +259,12 @@ class Simulator:
             ("place_cameras", self._launch(camera.place_cameras, n, [
                 active, self._poses, self._placement, self._tan_half, _ASPECT, _vec3(cfg.light_pos), self._cams])),
             ("cast", self._launch(cast, (n, camera.cast_threads(res, res, cfg.cast_tiles)),
-                                  self._cast_inputs(active, self._images) + ([self._hit_marks] if fused else []))),
+                                  self._cast_inputs(active, images) + ([self._hit_marks] if fused else []))),
         ]
         if not self._image_in_frames:
             image = self._rgb if self._rgb_mode else self._gray.reshape((n, 1, res, res))
             cmds.append(("downsample", self._launch(camera.downsample, (n, cfg.obs_res, cfg.obs_res),
-                                                    [active, image, self._frames])))
+                                                    [active, image, self._frames, images.frame_first])))
         rr = self._rays_res
         grid_args = [active, self._cams, self._depth, self._ray_blocks, self._grid, self._log_odds_2d]
         marks = [self._scan_marks, self._surface_marks]
@@ -266,7 +273,8 @@ class Simulator:
         walks = register_capped(occupancy.integrate_walks, cfg.walk_max_registers)
         cmds.append(("integrate_walks", self._launch(walks, (n, rr, rr), grid_args)))
         cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
-            active, self._log_odds_2d, self._gt_bits, self._grid, self._chunks, self._occ_count, self._prob_out])))
+            active, self._log_odds_2d, self._gt_bits, self._scan_bits, self._seen_bits, self._grid, self._chunks,
+            self._counts, self._prob_out])))
         cmds.append(("update_envs", self._launch(coverage.update_envs, n, [
             active, self._scene_ids, pool.fine_offset, self._counts])))
         return cmds
@@ -293,11 +301,12 @@ class Simulator:
                     self._ones, self._target, reject, hit, self._poses, self._collided]))]
 
     def _build_commands(self) -> None:
+        """The step's and the reset's launches, one list of each for every slot of the ring the frame goes into."""
         cfg, n, pool = self.cfg, self.num_envs, self.pool
-        self._step_cmds = self._collision_commands(self._collision_rule, self._move_hit)
-        self._step_cmds += self._render_commands(self._ones)
+        moves = self._collision_commands(self._collision_rule, self._move_hit)
+        self._step_cmds_of = [moves + self._render_commands(self._ones, im) for im in self._images]
         m = self._mask
-        self._reset_cmds = [
+        clears = [
             ("clear_envs", self._launch(coverage.clear_envs, n, [m, self._counts, self._collided])),
             ("clear_grid", self._launch(occupancy.clear_grid, self._log_odds_2d.shape, [m, self._log_odds_2d])),
             ("clear_gt", self._launch(coverage.clear_bits, self._gt_bits.shape, [m, self._gt_bits])),
@@ -308,21 +317,29 @@ class Simulator:
                 m, self._placement, pool.surf_points, pool.surf_offset, self._grid, 4 * self._chunks, self._gt_bits,
                 self._gt_count])),
         ]
-        self._reset_cmds += self._render_commands(m)
-        if self._graph is not None or (self._cuda and cfg.use_graph):
+        self._reset_cmds_of = [clears + self._render_commands(m, im) for im in self._images]
+        if self._graphs is not None or (self._cuda and cfg.use_graph):
             self.capture_graph()
 
+    @property
+    def _step_cmds(self) -> list:
+        """(name, Launch) of the step, the frame into the ring's slot that is now the newest."""
+        return self._step_cmds_of[self._ring.newest]
+
     def capture_graph(self) -> None:
-        """Capture the step's launches as one graph (``wp.ScopedCapture``) replayed by ``step``. Called
-        automatically on CUDA when ``cfg.use_graph``; on CPU it is optional (Warp replays CPU graphs too)."""
-        with wp.ScopedCapture(device=self.device, force_module_load=False) as cap:
-            for _, cmd in self._step_cmds:
-                cmd.launch()
-        self._graph = cap.graph
+        """Capture the step's launches as graphs (``wp.ScopedCapture``, one for each slot the frame goes into)
+        replayed by ``step``. Called automatically on CUDA when ``cfg.use_graph``; on CPU it is optional (Warp replays
+        CPU graphs too)."""
+        self._graphs = []
+        for cmds in self._step_cmds_of:
+            with wp.ScopedCapture(device=self.device, force_module_load=False) as cap:
+                for _, cmd in cmds:
+                    cmd.launch()
+            self._graphs.append(cap.graph)
 
     def release_graph(self) -> None:
         """Go back to launching the step's kernels one by one."""
-        self._graph = None
+        self._graphs = None
 
     # ------------------------------------------------------------------ optional and derived views
     def _refresh_derived(self) -> None:
@@ -345,10 +362,30 @@ class Simulator:
     @property
     def rgb(self) -> torch.Tensor:
         """[N, 3, H, W] f32 in [0, 1]: the RGB image (surface colour x Lambert, 0 on a miss); needs
-        ``SimCfg.color = "rgb"``. At res == obs_res it is the newest frame, ``frames[:, :3]``."""
-        if self._rgb_t is None:
+        ``SimCfg.color = "rgb"``. At res == obs_res it is the newest frame, ``frames[:, :3]``: a view of the ring
+        slot the last step wrote, so read it anew after a step."""
+        rgb = self._rgb_views[self._ring.newest]
+        if rgb is None:
             raise AttributeError('Simulator.rgb is off: build the simulator with SimCfg(color="rgb")')
-        return self._rgb_t
+        return rgb
+
+    @property
+    def frames(self) -> torch.Tensor:
+        """[N, K, H, W] grey (or [N, 3 K, H, W] RGB) frames, slot 0 the newest (RGB: channels 3 k .. 3 k + 2 are
+        slot k). A new tensor: the ring writes each frame once (``frame_ring``), so the order is made here; in a
+        loop, ``frames_into`` fills a buffer of the caller's without allocating."""
+        return self._ring.frames_into(torch.empty_like(self._ring.buffer))
+
+    def frames_into(self, out: torch.Tensor) -> torch.Tensor:
+        """Copy ``frames`` into ``out`` (the same shape, on ``self.device``; e.g. the policy's observation) without
+        allocating; returns ``out``."""
+        return self._ring.frames_into(out)
+
+    @property
+    def gray(self) -> torch.Tensor:
+        """[N, H, W] f32: the grey image (albedo x Lambert, 0 on a miss); at res == obs_res in grey mode the newest
+        frame, ``frames[:, 0]``: a view of the ring slot the last step wrote, so read it anew after a step."""
+        return self._gray_views[self._ring.newest]
 
     @property
     def voxel_class(self) -> torch.Tensor:
@@ -465,7 +502,7 @@ class Simulator:
         self.poses[ids] = self._per_env_values(poses, ids, self._initial_pose, torch.float32, 5)
         self._mask_t.zero_()
         self._mask_t.index_fill_(0, ids, 1)
-        for _, cmd in self._reset_cmds:
+        for _, cmd in self._reset_cmds_of[self._ring.newest]:  # the first view into the newest slot, as it is
             cmd.launch()
 
     def step(self, poses: torch.Tensor, via: torch.Tensor | None = None) -> None:
@@ -485,10 +522,11 @@ class Simulator:
             else:
                 self.via.copy_(via)
         self._target_t.copy_(poses)
-        if self._graph is not None:
-            wp.capture_launch(self._graph)
+        entry = self._ring.advance()
+        if self._graphs is not None:
+            wp.capture_launch(self._graphs[entry])
         else:
-            for _, cmd in self._step_cmds:
+            for _, cmd in self._step_cmds_of[entry]:
                 cmd.launch()
 
     def load_state(self, src: Simulator, src_env_ids) -> None:
@@ -507,9 +545,10 @@ class Simulator:
         if self._seen_bits.shape[1] != src._seen_bits.shape[1]:
             raise ValueError("load_state needs simulators over the same scenes (share the ScenePool)")
         ids = ids.to(src.torch_device)
-        names = ["poses", "scene_ids", "env_yaw", "env_trans", "env_scale", "cams", "frames", "log_odds", "gt_bits",
-                 "seen_bits", "scan_bits", "gt_count", "seen_count", "scan_count", "occupancy_coverage",
-                 "scanned_coverage", "surface_coverage", "collided"]
+        self._ring.assign(src.frames[ids])
+        names = ["poses", "scene_ids", "env_yaw", "env_trans", "env_scale", "cams", "log_odds", "gt_bits",
+                 "seen_bits", "scan_bits", "gt_count", "occupancy_coverage", "scanned_coverage", "surface_coverage",
+                 "collided"]
         if self.cfg.res == src.cfg.res:  # the images only when they have the same size
             names += ["depth", "gray", "rgb"]
         for name in names:

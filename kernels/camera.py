@@ -176,26 +176,30 @@ def surface_rgb(colors: SceneColors, sc: int, face: int, u: float, v: float):
 class Images:
     """What ``cast_gray`` / ``cast_rgb`` write: ``depth`` [N, H, W] (metres, far on a miss); the grey value into
     ``gray`` [N, H, W]; ``cast_rgb`` also the RGB into ``rgb`` [N, 3, H, W]; with ``image_in_frames`` (res ==
-    obs_res) the frame image (grey, or RGB) goes straight into slot 0 of ``frames`` [N, K * C, H, W] (C = 1 or 3; slot
-    k is channels C k .. C k + C - 1) instead of ``gray`` / ``rgb``, except that RGB leaves the grey in ``gray``; with
-    ``write_hits`` the world point of each pixel into ``hits`` [N, H, W]. ``pixel_tiles``: the threads' pixel order
-    (``cast_pixel``, ``SimCfg.cast_tiles``). An unused array may be a 1-element stand-in."""
+    obs_res) the frame image (grey, or RGB) goes straight into the frame ring ``frames`` [N, K C, H, W] from channel
+    ``frame_first`` on (the ring's newest slot, ``gennbv_warp.frame_ring``) instead of ``gray`` / ``rgb``, except
+    that RGB leaves the grey in ``gray``; with ``write_hits`` the world point of each pixel into ``hits`` [N, H, W].
+    ``pixel_tiles``: the threads' pixel order (``cast_pixel``, ``SimCfg.cast_tiles``). An unused array may be a
+    1-element stand-in."""
 
     depth: wp.array3d(dtype=wp.float32)
     gray: wp.array3d(dtype=wp.float32)
     rgb: wp.array4d(dtype=wp.float32)
     frames: wp.array4d(dtype=wp.float32)
+    frame_first: int
     hits: wp.array3d(dtype=wp.vec3)
     image_in_frames: int
     write_hits: int
     pixel_tiles: int
 
 
-@wp.func
-def shift_ring(frames: wp.array4d(dtype=wp.float32), n: int, i: int, j: int, step: int):
-    """Frame ring of pixel (i, j): channel k <- k - step (slot s <- s - 1 for ``step`` channels a slot)."""
-    for kk in range(frames.shape[1] - 1, step - 1, -1):
-        frames[n, kk, i, j] = frames[n, kk - step, i, j]
+def images_copy(images: Images) -> Images:
+    """A new ``Images`` with the same fields, to change some (a struct's fields are packed when a launch is
+    recorded, so each launch variant needs its own)."""
+    out = Images()
+    for name in Images.vars:
+        setattr(out, name, getattr(images, name))
+    return out
 
 
 @wp.func
@@ -248,8 +252,7 @@ def render_gray(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j:
                                               face_offset, far, ambient)
     out.depth[n, i, j] = z
     if out.image_in_frames != 0:
-        shift_ring(out.frames, n, i, j, 1)
-        out.frames[n, 0, i, j] = g
+        out.frames[n, out.frame_first, i, j] = g
     else:
         out.gray[n, i, j] = g
     store_hit_point(out, cams, n, i, j, z)
@@ -274,9 +277,8 @@ def render_rgb(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: 
     out.depth[n, i, j] = z
     out.gray[n, i, j] = g
     if out.image_in_frames != 0:
-        shift_ring(out.frames, n, i, j, 3)
         for ch in range(3):
-            out.frames[n, ch, i, j] = c[ch]
+            out.frames[n, out.frame_first + ch, i, j] = c[ch]
     else:
         for ch in range(3):
             out.rgb[n, ch, i, j] = c[ch]
@@ -299,8 +301,8 @@ def cast_gray(
     out: Images,
 ):
     """One thread per (env, pixel), launched (N, ``cast_threads``; pixel order ``cast_pixel``): depth and grey value
-    (Lambert x albedo, 0 on a miss) of the pixel into ``out`` (see ``Images``; into frames[:, 0] after shifting this
-    pixel's frame ring). ``colors`` is not read: the grey kernel carries no colour code beside the BVH
+    (Lambert x albedo, 0 on a miss) of the pixel into ``out`` (see ``Images``; with ``image_in_frames`` into the
+    frame ring's newest slot). ``colors`` is not read: the grey kernel carries no colour code beside the BVH
     walk (``cast_rgb`` has the same arguments). The hits are marked by ``cast_marked.cast_gray_marked``, this
     kernel plus the marking (``SimCfg.fuse_hit_marking``, the default), or else by ``occupancy.integrate_hits``."""
     n, t = wp.tid()
@@ -361,10 +363,11 @@ def downsample(
     active: wp.array(dtype=wp.int32),
     image: wp.array4d(dtype=wp.float32),
     frames: wp.array4d(dtype=wp.float32),
+    first: int,
 ):
-    """One thread per (env, obs row, obs col): shift the frame ring (slot k <- k-1, C channels a slot) and write the
-    box average of each channel of the full-resolution image [N, C, H, W] (grey: C = 1, RGB: C = 3) over this output
-    pixel's footprint into slot 0."""
+    """One thread per (env, obs row, obs col): the box average of each channel of the full-resolution image
+    [N, C, H, W] (grey: C = 1, RGB: C = 3) over this output pixel's footprint into the frame ring's newest slot,
+    channels ``first`` .. ``first`` + C - 1 of ``frames`` [N, K C, H, W]."""
     n, i, j = wp.tid()
     if active[n] == 0:
         return
@@ -377,13 +380,12 @@ def downsample(
     r1 = wp.max(((i + 1) * h) // oh, r0 + 1)
     c0 = (j * w) // ow
     c1 = wp.max(((j + 1) * w) // ow, c0 + 1)
-    shift_ring(frames, n, i, j, nc)
     for ch in range(nc):
         acc = float(0.0)
         for r in range(r0, r1):
             for c in range(c0, c1):
                 acc += image[n, ch, r, c]
-        frames[n, ch, i, j] = acc / float((r1 - r0) * (c1 - c0))
+        frames[n, first + ch, i, j] = acc / float((r1 - r0) * (c1 - c0))
 
 
 @wp.kernel
@@ -395,7 +397,7 @@ def backproject(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.floa
 
 @wp.kernel
 def clear_frames(active: wp.array(dtype=wp.int32), frames: wp.array2d(dtype=wp.float32)):
-    """Zero the frame ring of masked envs; frames viewed as [N, K*obs*obs]."""
+    """Zero the frame ring of masked envs; frames viewed as [N, K C obs obs]."""
     n, m = wp.tid()
     if active[n] != 0:
         frames[n, m] = 0.0

@@ -4,14 +4,16 @@ the step needs no ``occupancy.integrate_hits`` and reads no depth back for it.
 A hit pixel marks what ``integrate_hits`` marks for it: its end cell scanned and, with pixel blocks, c_occ added
 to it; its fine surface voxel seen. On CUDA the threads of a warp holding the same cell (or voxel) are grouped
 (``__match_any_sync``) and one of them does the group's atomic, c_occ times the group's size: the same integer
-sums and bit sets as one atomic per pixel, with about as many atomics as ``integrate_hits``' per-block slots. On
-the CPU every pixel does its own.
+sums and bit sets as one atomic per pixel, with about as many atomics as ``integrate_hits``' per-block slots. With
+one atomic per pixel the cast takes 1.9 x as long at 400^2, where a block's 64 pixels share few cells (row 24 of
+docs/performance.md). No atomic's old value is waited for: ``coverage.update_cells`` counts the bits. On the CPU
+every pixel does its own.
 """
 
 import warp as wp
 
 from .camera import Images, SceneColors, cam_ray, cast_pixel, render_gray, render_rgb
-from .coverage import ScanMarks, SurfaceMarks, mark_scanned, set_bit
+from .coverage import ScanMarks, SurfaceMarks, mark_bit, mark_scanned
 from .fine_lookup import fine_voxel_index
 from .grid import Grid
 from .occupancy import end_cell
@@ -61,7 +63,7 @@ def mark_hit(m: HitMarks, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: in
         f = fine_voxel_index(cams[n, 4] + z * cam_ray(cams, n, 4, i, j, h, w), m.seen.scene_ids[n], m.seen.fine)
         if f >= 0:
             if lead_count(wp.int64(n) * wp.int64(m.seen.seen_bits.shape[1]) * wp.int64(32) + wp.int64(f)) > 0:
-                set_bit(m.seen.seen_bits, n, f, m.seen.seen_count)
+                mark_bit(m.seen.seen_bits, n, f)
 
 
 @wp.kernel

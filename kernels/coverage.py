@@ -1,7 +1,10 @@
 """Ground truth and coverage: ground-truth cells at reset, clamp + classify + coverage count after each update.
 
 Bit sets are int32 words: bit b of word w is element 32 w + b. Per-env counts use launches of dim (N, chunks), each
-thread looping over a strided share of its env's elements, so no counter sees more than ``chunks`` atomic adds.
+thread looping over a strided share of its env's elements, so no counter sees more than ``chunks`` atomic adds. The
+marks of a view set bits with atomics whose old value nobody waits for (``mark_bit``); ``update_cells`` counts the
+bits anew after each view (popcounts over a few hundred words an env), so the casts that mark them never stall on
+an atomic's round trip.
 """
 
 import warp as wp
@@ -15,32 +18,29 @@ wp.set_module_options({"enable_backward": False})
 
 @wp.struct
 class ScanMarks:
-    """The scanned cells (scanned coverage): per-env bit sets [N, words] of the ground-truth cells ``gt_bits`` and
-    of those some depth point has fallen in, ``scan_bits``, whose new bits ``scan_count`` [N] counts."""
+    """The scanned cells (scanned coverage): the per-env bit set [N, words] of the grid cells some depth point has
+    fallen in since the reset, ``scan_bits`` (any cell; ``update_cells`` counts those that are ground truth)."""
 
-    gt_bits: wp.array2d(dtype=wp.int32)
     scan_bits: wp.array2d(dtype=wp.int32)
-    scan_count: wp.array(dtype=wp.int32)
 
 
 @wp.struct
 class SurfaceMarks:
     """The seen fine surface voxels (surface coverage): with ``mark`` != 0, the fine voxel of each hit of env n
-    (``fine``, of scene ``scene_ids[n]``) sets its bit in ``seen_bits`` [N, words], new ones counted in
-    ``seen_count`` [N]; ``mark`` = 0 marks nothing (the benchmark's bare DDA)."""
+    (``fine``, of scene ``scene_ids[n]``) sets its bit in ``seen_bits`` [N, words]; ``mark`` = 0 marks nothing (the
+    benchmark's bare DDA)."""
 
     mark: int
     scene_ids: wp.array(dtype=wp.int32)
     fine: FineLookup
     seen_bits: wp.array2d(dtype=wp.int32)
-    seen_count: wp.array(dtype=wp.int32)
 
 
 @wp.struct
 class CoverageCounts:
-    """Per-env coverage state, all [N]: counts of ground-truth cells ``gt``, seen fine voxels ``seen``, occupied
-    ground-truth cells of the current update ``occ`` and scanned cells ``scan``; the three CRs ``occupancy``,
-    ``scanned`` and ``surface``."""
+    """Per-env coverage state, all [N]: the count of ground-truth cells ``gt``; the counts of the current update
+    (``update_cells``) of seen fine voxels ``seen``, occupied ground-truth cells ``occ`` and scanned ground-truth
+    cells ``scan``; the three CRs ``occupancy``, ``scanned`` and ``surface``."""
 
     gt: wp.array(dtype=wp.int32)
     seen: wp.array(dtype=wp.int32)
@@ -61,6 +61,24 @@ class OccupancyProb:
     prob: wp.array2d(dtype=wp.float32)
 
 
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+    return __popc((unsigned int)x);
+#else
+    return __builtin_popcount((unsigned int)x);
+#endif
+""")
+def popcount32(x: wp.int32) -> int:
+    """Set bits of the 32-bit word x."""
+    ...
+
+
+@wp.func
+def mark_bit(bits: wp.array2d(dtype=wp.int32), n: int, k: int):
+    """Set bit k of env n (the old word is not read back: ``update_cells`` counts the bits)."""
+    wp.atomic_or(bits, n, k >> 5, int(1) << (k & 31))
+
+
 @wp.func
 def set_bit(bits: wp.array2d(dtype=wp.int32), n: int, k: int, count: wp.array(dtype=wp.int32)):
     """Set bit k of env n; count it in count[n] if it was not set yet."""
@@ -74,10 +92,8 @@ def set_bit(bits: wp.array2d(dtype=wp.int32), n: int, k: int, count: wp.array(dt
 
 @wp.func
 def mark_scanned(scan: ScanMarks, n: int, k: int):
-    """A depth point fell in grid cell k of env n: if k is a ground-truth cell, set its scanned bit and count it
-    the first time."""
-    if (scan.gt_bits[n, k >> 5] & (int(1) << (k & 31))) != 0:
-        set_bit(scan.scan_bits, n, k, scan.scan_count)
+    """A depth point fell in grid cell k of env n: set its scanned bit."""
+    mark_bit(scan.scan_bits, n, k)
 
 
 @wp.func
@@ -86,7 +102,7 @@ def mark_seen(seen: SurfaceMarks, n: int, p_s: wp.vec3, prev: int):
     voxel) or none; returns the voxel to pass as ``prev`` next (p_s's, or ``prev`` when p_s has none)."""
     k = fine_voxel_index(p_s, seen.scene_ids[n], seen.fine)
     if k >= 0 and k != prev:
-        set_bit(seen.seen_bits, n, k, seen.seen_count)
+        mark_bit(seen.seen_bits, n, k)
         return k
     return prev
 
@@ -129,14 +145,17 @@ def update_cells(
     active: wp.array(dtype=wp.int32),
     log_odds: wp.array2d(dtype=wp.int32),
     gt_bits: wp.array2d(dtype=wp.int32),
+    scan_bits: wp.array2d(dtype=wp.int32),
+    seen_bits: wp.array2d(dtype=wp.int32),
     grid: Grid,
     chunks: int,
-    occ_count: wp.array(dtype=wp.int32),
+    counts: CoverageCounts,
     out: OccupancyProb,
 ):
     """dim (N, chunks), grid viewed as [N, R^3]: clamp the log-odds to [l_min, l_max]; count occupied (L > l_occ)
-    ground-truth cells into occ_count[n] (zero on entry); optionally write the occupancy probability (``out``, e.g.
-    into a channel of the caller's observation buffer)."""
+    ground-truth cells into ``counts.occ``, scanned ground-truth cells into ``counts.scan`` and seen fine voxels into
+    ``counts.seen`` (all zero on entry); optionally write the occupancy probability (``out``, e.g. into a channel of
+    the caller's observation buffer)."""
     n, c = wp.tid()
     if active[n] == 0:
         return
@@ -158,7 +177,17 @@ def update_cells(
         if write_prob != 0:
             occupancy_prob[n, m] = prob_lut[lv - l_min]
     if cnt > 0:
-        wp.atomic_add(occ_count, n, cnt)
+        wp.atomic_add(counts.occ, n, cnt)
+    scanned = int(0)
+    for w in range(c, scan_bits.shape[1], chunks):
+        scanned += popcount32(scan_bits[n, w] & gt_bits[n, w])
+    if scanned > 0:
+        wp.atomic_add(counts.scan, n, scanned)
+    seen = int(0)
+    for w in range(c, seen_bits.shape[1], chunks):
+        seen += popcount32(seen_bits[n, w])
+    if seen > 0:
+        wp.atomic_add(counts.seen, n, seen)
 
 
 @wp.kernel
@@ -170,8 +199,8 @@ def update_envs(
 ):
     """dim N: coverage = occupied ground-truth cells / ground-truth cells (the paper's CR as its text defines it);
     scanned coverage = ground-truth cells a depth point has fallen in since the reset / ground-truth cells (the CR
-    of GenNBV's released code); surface coverage = seen fine voxels / fine voxels of the scene. Zeroes the occupied
-    count for the next update."""
+    of GenNBV's released code); surface coverage = seen fine voxels / fine voxels of the scene. Zeroes the counts of
+    ``update_cells`` for the next update."""
     n = wp.tid()
     if active[n] == 0:
         return
@@ -184,12 +213,14 @@ def update_envs(
     counts.occupancy[n] = cov
     counts.scanned[n] = scov
     counts.occ[n] = 0
+    counts.scan[n] = 0
     sc = scene_ids[n]
     nf = fine_offset[sc + 1] - fine_offset[sc]
     sf = float(0.0)
     if nf > 0:
         sf = float(counts.seen[n]) / float(nf)
     counts.surface[n] = sf
+    counts.seen[n] = 0
 
 
 @wp.kernel

@@ -360,7 +360,7 @@ class NBVTask(BaseTask):
         if "grid" in obs.keys():
             obs["grid"][:, 0].copy_(self.sim.occupancy_prob)
         if "frames" in obs.keys():
-            obs["frames"].copy_(self.sim.frames)
+            self.sim.frames_into(obs["frames"])
         if "poses" in obs.keys():
             obs["poses"].copy_(self.pose_history)
 

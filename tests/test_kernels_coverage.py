@@ -6,9 +6,11 @@ import numpy as np
 import pytest
 import torch
 import trimesh
+import warp as wp
 
+from gennbv_warp.kernels import coverage
 from gennbv_warp.scenes import grid_surface_voxels, scene_from_trimesh
-from gennbv_warp.simulator import SimCfg, Simulator
+from gennbv_warp.simulator import SimCfg, Simulator, grid_struct
 
 
 def world_points(scene, yaw, t, s):
@@ -162,3 +164,34 @@ def test_scanned_coverage_metric(run):
     assert torch.any(carving.scanned_coverage > carving.occupancy_coverage), "some scanned cells should be carved"
     with pytest.raises(ValueError, match="coverage_metric"):
         SimCfg(coverage_metric="seen").validate()
+
+
+def test_update_counts_the_bits_anew_each_update():
+    """``update_cells`` counts scanned cells as scanned bits that are also ground truth (the marks set bits of any
+    cell), seen voxels as the seen bits, and ``update_envs`` zeroes the counts: repeated updates give the same CRs."""
+    rng = np.random.default_rng(3)
+    n, words, seen_words, chunks = 3, 7, 5, 4
+    gt, scan, seen = (rng.integers(-2**31, 2**31, (n, w), dtype=np.int64).astype(np.int32)
+                      for w in (words, words, seen_words))
+    seen[2] = 0
+    bits = lambda a: np.unpackbits(a.view(np.uint8), axis=1).sum(1)  # noqa: E731
+    cfg = SimCfg(grid_res=6)  # 216 cells: 7 words
+    arrays = {k: wp.array(v, dtype=wp.int32) for k, v in (("gt", gt), ("scan", scan), ("seen", seen))}
+    counts = coverage.CoverageCounts()
+    for name in ("gt", "seen", "occ", "scan"):
+        setattr(counts, name, wp.zeros(n, dtype=wp.int32))
+    for name in ("occupancy", "scanned", "surface"):
+        setattr(counts, name, wp.zeros(n, dtype=wp.float32))
+    counts.gt.assign(bits(gt).astype(np.int32))
+    prob = coverage.OccupancyProb()
+    prob.write, prob.lut, prob.prob = 0, wp.zeros(1, dtype=wp.float32), wp.zeros((1, 1), dtype=wp.float32)
+    fine_offset = wp.array(np.array([0, 100, 150], np.int32))
+    active, scene_ids = wp.ones(n, dtype=wp.int32), wp.array(np.array([0, 1, 0], np.int32))
+    log_odds = wp.zeros((n, 216), dtype=wp.int32)
+    for _ in range(2):
+        wp.launch(coverage.update_cells, (n, chunks), [active, log_odds, arrays["gt"], arrays["scan"], arrays["seen"],
+                                                       grid_struct(cfg), chunks, counts, prob])
+        wp.launch(coverage.update_envs, n, [active, scene_ids, fine_offset, counts])
+        np.testing.assert_allclose(counts.scanned.numpy(), bits(gt & scan) / bits(gt), rtol=1e-6)
+        np.testing.assert_allclose(counts.surface.numpy(), bits(seen) / np.array([100, 50, 100]), rtol=1e-6)
+        assert not counts.scan.numpy().any() and not counts.seen.numpy().any() and not counts.occ.numpy().any()

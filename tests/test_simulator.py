@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 import trimesh
+import warp as wp
 
 from gennbv_warp.pool import ScenePool
 from gennbv_warp.scenes import scene_from_trimesh
@@ -164,8 +165,8 @@ def test_buffers_views_and_memory(pool):
     assert sim.depth.shape == (2, 64, 64) and sim.gray.shape == (2, 64, 64)
     assert sim.frames.shape == (2, 2, 64, 64) and sim.log_odds.shape == (2, 20, 20, 20)
     assert sim.log_odds.dtype == torch.int32 and sim.coverage.shape == (2,)
-    # zero-copy: the views alias the warp buffers
-    assert sim.gray.data_ptr() == sim.frames.data_ptr()
+    # zero-copy: the views alias the warp buffers (gray is the ring's newest slot; frames is put in order on access)
+    assert sim.gray.data_ptr() == wp.to_torch(sim._frames)[:, sim._ring.newest].data_ptr()
     assert torch.allclose(sim.poses, torch.tensor(cfg.initial_pose).expand(2, 5))
     # memory: every exposed view lies in a counted buffer, and besides them there are the three bit sets
     # (ground-truth and scanned cells, seen fine voxels: 1 bit each) and small per-env state, nothing large
@@ -307,7 +308,7 @@ def test_integration_kernels_and_their_bench_parts(pool):
     the walks without atomics (they add nothing), the walks and the marking in the casts' 4 x 8 tile order (the same
     grid and marks; ``same_walks`` reports the walks' on the bench's device), the marking without fine voxels (the
     same scanned cells), the cast without the frame ring (the same depth, the frames untouched) and row-major (the
-    same images)."""
+    same images), and the marked cast without fine voxels (the same scanned cells and c_occ adds)."""
     from gennbv_warp import bench_parts
     from gennbv_warp.bench_parts import part_launches
 
@@ -316,7 +317,7 @@ def test_integration_kernels_and_their_bench_parts(pool):
                                     fuse_hit_marking=False))
     sim.step(torch.tensor([[6.0, 1.0, 5.0, -0.6, math.pi], [-1.0, -6.5, 4.0, -0.4, math.pi / 2],
                            [0.5, 7.0, 6.0, -0.7, -math.pi / 2]]))
-    bufs = (sim._log_odds_2d, sim._scan_bits, sim._scan_count, sim._seen_bits, sim._seen_count)
+    bufs = (sim._log_odds_2d, sim._scan_bits, sim._seen_bits)
 
     def cleared_then(*launches):
         for b in bufs:
@@ -327,9 +328,9 @@ def test_integration_kernels_and_their_bench_parts(pool):
 
     cmds = dict(sim._step_cmds)
     whole = cleared_then(cmds["integrate_hits"].launch, cmds["integrate_walks"].launch)
-    assert whole[0].min() < 0 and whole[0].max() > 0 and whole[1].any() and whole[3].any()
+    assert whole[0].min() < 0 and whole[0].max() > 0 and whole[1].any() and whole[2].any()
     hits, walks = cleared_then(cmds["integrate_hits"].launch), cleared_then(cmds["integrate_walks"].launch)
-    assert hits[0].min() >= 0 and walks[0].max() <= 0 and not walks[1].any() and not walks[3].any()
+    assert hits[0].min() >= 0 and walks[0].max() <= 0 and not walks[1].any() and not walks[2].any()
     np.testing.assert_array_equal(hits[0] + walks[0], whole[0])
     for got, want in zip(hits[1:], whole[1:]):
         np.testing.assert_array_equal(got, want)
@@ -343,7 +344,9 @@ def test_integration_kernels_and_their_bench_parts(pool):
     cmds["integrate_walks"].launch()
     assert (sim._log_odds_2d.numpy() == sim.cfg.l_min).all()
     marks = cleared_then(parts["integrate_hits: no fine voxels"])
-    assert not marks[3].any() and np.array_equal(marks[1], whole[1])  # scanned cells, no seen voxels
+    assert not marks[2].any() and np.array_equal(marks[1], whole[1])  # scanned cells, no seen voxels
+    marks = cleared_then(parts["cast + hit marking: no fine voxels"])  # the same, marked in the cast
+    assert not marks[2].any() and np.array_equal(marks[1], whole[1]) and np.array_equal(marks[0], hits[0])
     depth, frames = sim.depth.clone(), sim.frames.clone()
     parts["cast: no frame ring"]()
     np.testing.assert_array_equal(sim.depth.numpy(), depth.numpy())
