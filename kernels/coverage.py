@@ -140,6 +140,38 @@ def mark_gt(
             set_bit(gt_bits, n, ix + res * (iy + res * iz), gt_count)
 
 
+@wp.func
+def update_cell(log_odds: wp.array2d(dtype=wp.int32), gt_bits: wp.array2d(dtype=wp.int32), grid: Grid,
+                out: OccupancyProb, n: int, m: int, v: int):
+    """Cell m of env n, holding v: clamped to [l_min, l_max] (written back if it changes), its probability written
+    (``out.write``); returns 1 if it is an occupied ground-truth cell, else 0."""
+    lv = wp.clamp(v, grid.l_min, grid.l_max)
+    if lv != v:
+        log_odds[n, m] = lv
+    if out.write != 0:
+        out.prob[n, m] = out.lut[lv - grid.l_min]
+    if lv > grid.l_occ and (gt_bits[n, m >> 5] & (int(1) << (m & 31))) != 0:
+        return 1
+    return 0
+
+
+@wp.func
+def count_bits(gt_bits: wp.array2d(dtype=wp.int32), scan_bits: wp.array2d(dtype=wp.int32),
+               seen_bits: wp.array2d(dtype=wp.int32), chunks: int, counts: CoverageCounts, n: int, c: int):
+    """Thread c of env n's share of the bit counts: scanned ground-truth cells into ``counts.scan``, seen fine
+    voxels into ``counts.seen``."""
+    scanned = int(0)
+    for w in range(c, scan_bits.shape[1], chunks):
+        scanned += popcount32(scan_bits[n, w] & gt_bits[n, w])
+    if scanned > 0:
+        wp.atomic_add(counts.scan, n, scanned)
+    seen = int(0)
+    for w in range(c, seen_bits.shape[1], chunks):
+        seen += popcount32(seen_bits[n, w])
+    if seen > 0:
+        wp.atomic_add(counts.seen, n, seen)
+
+
 @wp.kernel
 def update_cells(
     active: wp.array(dtype=wp.int32),
@@ -159,35 +191,12 @@ def update_cells(
     n, c = wp.tid()
     if active[n] == 0:
         return
-    l_min = grid.l_min
-    l_max = grid.l_max
-    l_occ = grid.l_occ
-    write_prob = out.write
-    prob_lut = out.lut
-    occupancy_prob = out.prob
     cnt = int(0)
     for m in range(c, log_odds.shape[1], chunks):
-        v = log_odds[n, m]
-        lv = wp.clamp(v, l_min, l_max)
-        if lv != v:
-            log_odds[n, m] = lv
-        if lv > l_occ:
-            if (gt_bits[n, m >> 5] & (int(1) << (m & 31))) != 0:
-                cnt += 1
-        if write_prob != 0:
-            occupancy_prob[n, m] = prob_lut[lv - l_min]
+        cnt += update_cell(log_odds, gt_bits, grid, out, n, m, log_odds[n, m])
     if cnt > 0:
         wp.atomic_add(counts.occ, n, cnt)
-    scanned = int(0)
-    for w in range(c, scan_bits.shape[1], chunks):
-        scanned += popcount32(scan_bits[n, w] & gt_bits[n, w])
-    if scanned > 0:
-        wp.atomic_add(counts.scan, n, scanned)
-    seen = int(0)
-    for w in range(c, seen_bits.shape[1], chunks):
-        seen += popcount32(seen_bits[n, w])
-    if seen > 0:
-        wp.atomic_add(counts.seen, n, seen)
+    count_bits(gt_bits, scan_bits, seen_bits, chunks, counts, n, c)
 
 
 @wp.kernel

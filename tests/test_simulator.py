@@ -302,6 +302,33 @@ def test_bind_occupancy_prob(pool, cfg):
         b.bind_occupancy_prob(np.zeros((N, g, g, g), np.float32))
 
 
+def test_update_cells_with_loads_ahead_gives_the_steps_update(pool):
+    """``bench --parts``' cell update with four loads in flight a thread clamps, counts and writes the probability as
+    the step's ``update_cells``, at a grid size whose cells do not split evenly over its threads' strides."""
+    from gennbv_warp.bench_parts import part_launches
+
+    cfg = SimCfg(res=16, obs_res=16, integrate_res=8, grid_res=13, store_occupancy_prob=True)
+    sim = Simulator(pool, 3, cfg)
+    sim.step(torch.tensor([[6.0, 1.0, 5.0, -0.6, math.pi], [-1.0, -6.5, 4.0, -0.4, math.pi / 2],
+                           [0.5, 7.0, 6.0, -0.7, -math.pi / 2]]))
+    state = sim._log_odds_2d.numpy().copy()
+    state[:, ::7] = cfg.l_max + 5  # cells past both ends of the clamp
+    state[:, 3::11] = cfg.l_min - 3
+    counts = (sim._occ_count, sim._scan_count, sim._seen_count)
+
+    def update(launch):
+        sim._log_odds_2d.assign(state)
+        for c in counts:
+            c.zero_()
+        launch()
+        return [a.copy() for a in [sim._log_odds_2d.numpy(), sim.occupancy_prob.numpy()] + [c.numpy() for c in counts]]
+
+    want = update(dict(sim._step_cmds)["update_cells"].launch)
+    assert want[2].any() and want[3].any() and want[4].any() and (want[0] == cfg.l_max).any()
+    for got, ref in zip(update(part_launches(sim)["update_cells: 4 loads in flight a thread"]), want):
+        np.testing.assert_array_equal(got, ref)
+
+
 def test_integration_kernels_and_their_bench_parts(pool):
     """Without ``fuse_hit_marking`` the step integrates in two kernels: ``integrate_hits`` alone gives the scanned and seen bits and (with blocks)
     no free space, ``integrate_walks`` alone the free space; together the step's own grid. ``bench --parts`` times
