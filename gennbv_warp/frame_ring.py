@@ -46,7 +46,8 @@ class FrameRing:
             out[:, split:].copy_(self.buffer[:, :self.newest * self.channels])
         return out
 
-    def assign(self, frames: torch.Tensor) -> None:
-        """Set every env's K frames, newest first ([N, K C, H, W])."""
-        self.newest = 0
-        self.buffer.copy_(frames)
+    def load(self, src: FrameRing, ids: torch.Tensor) -> None:
+        """Every env's frames from envs ``ids`` (on ``src``'s device, one per env here) of ``src``, a ring of the same
+        K and C: its slots as they stand, and its newest slot."""
+        self.buffer.copy_(src.buffer[ids])
+        self.newest = src.newest

@@ -1,7 +1,7 @@
 """Simulator: N environments sensing and mapping at once (ray cast, log-odds grid, coverage, collision).
 
-Every buffer is allocated in ``__init__`` and a step is a fixed list of recorded Warp launches over all envs (on CUDA
-optionally replayed as one graph): collide_pieces -> apply_moves (or collide) -> place_cameras -> cast ->
+Every buffer is allocated in ``__init__`` and a step is a fixed list of recorded Warp launches over all envs (one
+list, and on CUDA optionally one graph, for each slot of the frame ring the step's frame may go into): collide_pieces -> apply_moves (or collide) -> place_cameras -> cast ->
 [downsample] -> [integrate_hits] -> integrate_walks -> update_cells -> update_envs (integrate_hits only with
 ``SimCfg.fuse_hit_marking`` off; by default the cast marks its own hits).
 Frames, units and the views are specified in docs/architecture.md.
@@ -67,7 +67,8 @@ class Simulator:
         device: Warp device ("cpu", "cuda", "cuda:0").
 
     Attributes are zero-copy torch views on ``self.device`` (see docs/architecture.md): ``poses``, ``depth``,
-    ``gray``, ``rgb`` (``cfg.color = "rgb"`` only: [N, 3, H, W]), ``log_odds``, ``occupancy_coverage``,
+    ``gray``, ``rgb`` (``cfg.color = "rgb"`` only: [N, 3, H, W]; these two are a frame-ring slot when res == obs_res,
+    so read them anew after each step), ``log_odds``, ``occupancy_coverage``,
     ``scanned_coverage``, ``coverage`` (one of the two, per ``cfg.coverage_metric``), ``surface_coverage``,
     ``collided``, ``scene_ids``; ``frames`` ([N, K, H, W] grey, or with ``cfg.color = "rgb"`` [N, 3 K, H, W]: slot
     k is channels 3 k .. 3 k + 2) is put in order on access, or by ``frames_into``. The optional views ``hits`` and
@@ -545,7 +546,7 @@ class Simulator:
         if self._seen_bits.shape[1] != src._seen_bits.shape[1]:
             raise ValueError("load_state needs simulators over the same scenes (share the ScenePool)")
         ids = ids.to(src.torch_device)
-        self._ring.assign(src.frames[ids])
+        self._ring.load(src._ring, ids)
         names = ["poses", "scene_ids", "env_yaw", "env_trans", "env_scale", "cams", "log_odds", "gt_bits",
                  "seen_bits", "scan_bits", "gt_count", "occupancy_coverage", "scanned_coverage", "surface_coverage",
                  "collided"]

@@ -30,9 +30,9 @@ def test_ring_slots_hold_the_last_k_frames(k, c):
         want = torch.tensor([max(t - a, 0) for a in range(k) for _ in range(c)], dtype=torch.float32)
         assert ring.frames_into(out) is out
         torch.testing.assert_close(out[1, :, 2, 0], want, rtol=0, atol=0)
-    frames = torch.arange(k * c, dtype=torch.float32).view(1, k * c, 1, 1).expand(n, k * c, h, h)
-    ring.assign(frames)
-    torch.testing.assert_close(ring.frames_into(out), frames, rtol=0, atol=0)
+    other = FrameRing(wp.zeros((n, k * c, h, h), dtype=wp.float32), k, c)
+    other.load(ring, torch.tensor([1, 0]))  # the frames of env 1, then env 0, wherever the ring stands
+    torch.testing.assert_close(other.frames_into(torch.empty_like(out)), out[[1, 0]], rtol=0, atol=0)
 
 
 def look_at(p, target=(0.0, 0.0, 1.5)):
