@@ -5,9 +5,9 @@ import warp as wp
 
 @wp.kernel
 def segment_clearance(
-    mesh: wp.uint64,  # the real-size mesh, metres
-    seg_a: wp.array(dtype=wp.vec3),  # [M] segment starts, metres
-    seg_b: wp.array(dtype=wp.vec3),  # [M] segment ends, metres
+    mesh: wp.uint64,  # the real-size mesh, metres around a point near it (float32 keeps cm there; RealMesh)
+    seg_a: wp.array(dtype=wp.vec3),  # [M] segment starts, metres in the mesh's frame
+    seg_b: wp.array(dtype=wp.vec3),  # [M] segment ends, metres in the mesh's frame
     step: float,  # sample spacing along a segment, metres
     max_dist: float,  # closest-point query radius; farther points report max_dist
     out: wp.array(dtype=wp.float32),  # [M] smallest distance of a sample to the mesh

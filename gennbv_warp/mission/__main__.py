@@ -13,10 +13,11 @@ rerun recording. A mission that comes closer than --min_standoff metres to the b
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 
 from .frames import UNITS
-from .run import MissionCfg, MissionError, plan_mission, write_mission
+from .run import MissionCfg, MissionError, check_cfg, plan_mission, prepare_outputs, write_mission
 
 
 def _floats(n: int, name: str):
@@ -32,6 +33,23 @@ def _floats(n: int, name: str):
     return parse
 
 
+LIST_FLAGS = ("--geo_origin", "--launch")  # the comma-list flags whose value may begin with a minus sign
+
+
+def join_negative_lists(argv: list[str]) -> list[str]:
+    """``--launch -30,-10`` as ``--launch=-30,-10`` for the comma-list flags: argparse reads a value that begins with
+    a minus sign and is not one plain number as a flag, and refuses the flag for lack of a value."""
+    out, rest = [], list(argv)
+    while rest:
+        arg = rest.pop(0)
+        if arg == "--":  # what follows is positional
+            return out + [arg] + rest
+        if arg in LIST_FLAGS and rest and re.match(r"-(\.?\d|inf|nan)", rest[0], re.I):
+            arg = f"{arg}={rest.pop(0)}"
+        out.append(arg)
+    return out
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     from gennbv_warp.policies import BASELINES, ORBIT_FRAME_BASELINES
 
@@ -44,7 +62,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                      help="a baseline (planned in the box frame)")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--geo_origin", required=True, type=_floats(3, "--geo_origin"), metavar="LAT,LON,ALT",
-                   help="WGS84 position of the mesh file's origin (degrees, metres)")
+                   help="WGS84 position of the mesh file's origin: latitude, longitude (degrees) and height above mean "
+                        "sea level (metres; not the GNSS ellipsoid height)")
     p.add_argument("--views", type=int, default=30, help="views the policy chooses after the first top-down one")
     p.add_argument("--up", choices=("auto", "y", "z"), default="auto", help="the file's up axis")
     units = p.add_mutually_exclusive_group()
@@ -67,7 +86,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--greedy_candidates", type=int, default=64, help="K candidate views per step for greedy")
     p.add_argument("--no_progress", action="store_true", help="no progress bar")
-    return p.parse_args(argv)
+    return p.parse_args(join_negative_lists(sys.argv[1:] if argv is None else argv))
 
 
 def config(args: argparse.Namespace) -> MissionCfg:
@@ -104,7 +123,10 @@ def main(argv=None) -> int:
     quiet_startup()
     try:
         check_device(args.device)
-        m = plan_mission(config(args))
+        cfg = config(args)
+        check_cfg(cfg)
+        prepare_outputs(cfg)  # an --out or --rrd that cannot be written is refused before the planning
+        m = plan_mission(cfg)
         write_mission(m)
     except (MissionError, OSError, *project_errors()) as e:  # OSError: an --out or --rrd path that cannot be written
         print(f"mission: {e}", file=sys.stderr)

@@ -303,7 +303,7 @@ def plan_mission(cfg: MissionCfg) -> Mission:
     """Plan, map, order, render and check one mission (no files written; see :func:`write_mission`)."""
     from gennbv_warp.evaluate import seed_everything
 
-    _check_cfg(cfg)
+    check_cfg(cfg)
     seed_everything(cfg.seed)
     policy, task_name, task_cfg = _policy(cfg)
     scene, frame, zmesh = planning_scene(cfg, task_name, task_cfg)
@@ -363,20 +363,52 @@ def refusal(m: Mission) -> str | None:
     return None
 
 
-def _check_cfg(cfg: MissionCfg) -> None:
+MPU_RANGE = (1e-6, 1e3)  # metres per file unit: a micrometre to a kilometre
+
+
+def check_cfg(cfg: MissionCfg) -> None:
+    """``MissionError`` for the first setting that cannot be planned (before anything is loaded or written)."""
     if bool(cfg.checkpoint) == bool(cfg.policy):
         raise MissionError("give one of --checkpoint or --policy")
     lat, lon, _ = cfg.geo_origin
     if not (-90 <= lat <= 90 and -180 <= lon <= 180) or not all(map(math.isfinite, cfg.geo_origin)):
-        raise MissionError(f"--geo_origin {cfg.geo_origin}: latitude must be in [-90, 90], longitude in [-180, 180]")
+        raise MissionError(f"--geo_origin {cfg.geo_origin}: latitude must be in [-90, 90], longitude in [-180, 180], "
+                           "the height finite")
     for name in ("views", "min_standoff", "speed", "greedy_candidates"):
         value = getattr(cfg, name)
         if not (value > 0 and math.isfinite(value)):
             raise MissionError(f"--{name} {value}: must be a finite number > 0")
-    if cfg.meters_per_unit is not None and not cfg.meters_per_unit > 0:
-        raise MissionError(f"--meters_per_unit {cfg.meters_per_unit}: must be > 0")
+    lo, hi = MPU_RANGE
+    if cfg.meters_per_unit is not None and not lo <= cfg.meters_per_unit <= hi:
+        raise MissionError(f"--meters_per_unit {cfg.meters_per_unit}: must be a number in [{lo:g}, {hi:g}] "
+                           "(metres per file unit)")
     if not (cfg.hold_s >= 0 and math.isfinite(cfg.hold_s)):
         raise MissionError(f"--hold_s {cfg.hold_s}: must be a finite number >= 0")
+    if not math.isfinite(cfg.heading_deg):
+        raise MissionError(f"--heading_deg {cfg.heading_deg}: must be a finite number (degrees)")
+    if cfg.launch is not None and not all(map(math.isfinite, cfg.launch)):
+        raise MissionError(f"--launch {','.join(map(str, cfg.launch))}: must be finite numbers (metres)")
+
+
+def prepare_outputs(cfg: MissionCfg) -> None:
+    """Make the ``--out`` folder and the one ``--rrd`` goes in, so that a path that cannot be written is refused
+    (``MissionError``) before the planning rather than after it."""
+    from gennbv_warp.cli import UsageError, check_output_folder
+    from gennbv_warp.replay.recorder import prepare_rrd_path
+
+    try:
+        check_output_folder("--out", cfg.out)
+    except UsageError as err:
+        raise MissionError(str(err)) from None
+    try:
+        Path(cfg.out).mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise MissionError(f"--out {cfg.out}: cannot create it: {err.strerror}") from None
+    if cfg.rrd:
+        try:
+            prepare_rrd_path(cfg.rrd)
+        except ValueError as err:
+            raise MissionError(f"--rrd {err}") from None
 
 
 def _rows(m: Mission) -> list[dict]:
@@ -415,7 +447,8 @@ def summary(m: Mission) -> dict:
 
 def write_mission(m: Mission, out: str | Path | None = None) -> dict[str, Path]:
     """Write views.csv, views.json, contact_sheet.png and, unless refused (or allowed anyway), mission.plan and
-    mission.kml into ``out`` (default ``cfg.out``); the rerun recording too with ``cfg.rrd``. Returns {name: path}."""
+    mission.kml into ``out`` (default ``cfg.out``; a refused mission removes those two where an earlier run left
+    them); the rerun recording too with ``cfg.rrd``. Returns {name: path}."""
     from .kml import mission_kml, write_kml
     from .plan import qgc_plan, write_plan
     from .sheet import contact_sheet
@@ -424,11 +457,13 @@ def write_mission(m: Mission, out: str | Path | None = None) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     rows = _rows(m)
     files = {"views.csv": out / "views.csv", "views.json": out / "views.json"}
+    # strict JSON (no NaN / Infinity tokens), made first: a value that is not a number stops before any file
+    text = json.dumps({**summary(m), "view_list": rows}, indent=2, allow_nan=False) + "\n"
     with files["views.csv"].open("w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
         w.writeheader()
         w.writerows(rows)
-    files["views.json"].write_text(json.dumps({**summary(m), "view_list": rows}, indent=2) + "\n")
+    files["views.json"].write_text(text)
     files["contact_sheet.png"] = contact_sheet(m.gray, m.depth, m.coverage, out / "contact_sheet.png", far=m.far,
                                                title=f"{Path(m.cfg.mesh).name}: {m.policy}, {m.order} order")
     if m.refused is None or m.cfg.allow_close:
@@ -447,6 +482,9 @@ def write_mission(m: Mission, out: str | Path | None = None) -> dict[str, Path]:
         files["mission.plan"] = write_plan(plan, out / "mission.plan")
         files["mission.kml"] = write_kml(mission_kml(Path(m.cfg.mesh).stem, path_geo, geo, heading, m.pitch,
                                                      m.coverage), out / "mission.kml")
+    else:  # refused: an earlier run's plan and KML must not stand beside this run's views
+        for name in ("mission.plan", "mission.kml"):
+            (out / name).unlink(missing_ok=True)
     if m.cfg.rrd:
         from .replay import record_mission
 

@@ -12,21 +12,29 @@ from gennbv_warp.kernels.clearance import segment_clearance
 
 
 class RealMesh:
-    """The building at its real size (metres, z-up, the file's origin) as a ``wp.Mesh`` on ``device``."""
+    """The building at its real size (metres, z-up, the file's origin) as a ``wp.Mesh`` on ``device``.
+
+    Warp works in float32, whose spacing is 0.5 m at 5e6 m: the mesh and the query points are taken relative to the
+    mesh's bounds centre (``centre``, float64) before they become float32, so a georeferenced mesh far from its
+    file's origin keeps centimetres."""
 
     def __init__(self, vertices_m: np.ndarray, faces: np.ndarray, device: str = "cpu"):
         self.device = device
         self.vertices = np.asarray(vertices_m, np.float64)
         self.faces = np.asarray(faces, np.int64)
-        self.mesh = wp.Mesh(points=wp.array(self.vertices.astype(np.float32), dtype=wp.vec3, device=device),
+        self.centre = (self.vertices.min(0) + self.vertices.max(0)) / 2.0
+        self.mesh = wp.Mesh(points=wp.array(self._local(self.vertices), dtype=wp.vec3, device=device),
                             indices=wp.array(self.faces.astype(np.int32).ravel(), dtype=wp.int32, device=device))
         self.max_dist = float(10.0 * np.ptp(self.vertices, axis=0).max() + 1e3)
+
+    def _local(self, points: np.ndarray) -> np.ndarray:
+        """[M, 3] float32 points relative to ``centre`` (the frame of ``mesh``)."""
+        return (np.asarray(points, np.float64).reshape(-1, 3) - self.centre).astype(np.float32)
 
     def clearance(self, a: np.ndarray, b: np.ndarray, step: float) -> np.ndarray:
         """[M] smallest distance (metres) from the mesh of points sampled every ``step`` metres along the segments
         ``a[m] -> b[m]`` ([M, 3] each; a == b gives the point's distance)."""
-        a = np.asarray(a, np.float32).reshape(-1, 3)
-        b = np.asarray(b, np.float32).reshape(-1, 3)
+        a, b = self._local(a), self._local(b)
         if len(a) == 0:
             return np.zeros(0, np.float64)
         out = wp.empty(len(a), dtype=wp.float32, device=self.device)
