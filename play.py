@@ -95,8 +95,8 @@ def check_output(flag: str, path: str) -> None:
 
 
 def check_outputs(args: argparse.Namespace) -> None:
-    """The output files (``--json``, ``--plot`` and the file it writes, ``--rrd``) checked before anything is
-    evaluated, and ``--record_envs`` refused where nothing is recorded."""
+    """The output files (``--json``, ``--plot`` and the file it writes, ``--rrd``) and ``--serve``'s ports checked
+    before anything is evaluated, and ``--record_envs`` refused where nothing is recorded."""
     from gennbv_warp.cli import UsageError, image_path
 
     if args.record_envs is not None and not (args.rrd or args.spawn or args.serve):
@@ -110,6 +110,13 @@ def check_outputs(args: argparse.Namespace) -> None:
         except ValueError as err:
             raise UsageError(f"--plot {err}") from None
         check_output("--plot", written)
+    if args.serve:
+        from gennbv_warp.replay.serve import ServeError, check_ports
+
+        try:
+            check_ports()
+        except ServeError as err:
+            raise UsageError(f"--serve: {err} (write FILE with --rrd FILE, without --serve)") from None
 
 
 def plot_with_compared(args: argparse.Namespace, result) -> str:

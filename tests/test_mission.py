@@ -202,11 +202,11 @@ def test_plan_follows_qgc_format_and_the_views(out):
     rows, meta = read_views(out)
     items = plan["mission"]["items"]
     cmds = [it["command"] for it in items]
-    # take-off, over the first view, (waypoint, gimbal) per view, over the last view, return
-    assert cmds == [22, 16] + [16, 1000] * len(rows) + [16, 20]
+    # take-off, speed, the first gimbal, over the first view, the first view, (gimbal, waypoint) per later view, over
+    # the last view, return
+    assert cmds == [22, 178, 1000, 16, 16] + [1000, 16] * (len(rows) - 1) + [16, 20]
     transit = meta["transit_height_m"]
-    assert [it["params"][6] for it in (items[0], items[1], items[-2])] == pytest.approx([transit] * 3, abs=0.01)
-    views = items[2:-2]
+    assert [it["params"][6] for it in (items[0], items[3], items[-2])] == pytest.approx([transit] * 3, abs=0.01)
     assert [it["doJumpId"] for it in items] == list(range(1, len(items) + 1))
     geod = Geod(ellps="WGS84")
     home = plan["mission"]["plannedHomePosition"]
@@ -214,7 +214,8 @@ def test_plan_follows_qgc_format_and_the_views(out):
     az, _, d = geod.inv(ORIGIN[1], ORIGIN[0], home[1], home[0])
     np.testing.assert_allclose([d * math.sin(math.radians(az)), d * math.cos(math.radians(az))], launch[:2], atol=0.05)
     assert home[2] == pytest.approx(ORIGIN[2] + launch[2], abs=0.01)
-    for r, wp, gim in zip(rows, views[0::2], views[1::2]):
+    wps, gims = [it for it in items[4:-2] if it["command"] == 16], [it for it in items if it["command"] == 1000]
+    for r, wp, gim in zip(rows, wps, gims, strict=True):
         assert wp["frame"] == 3 and gim["frame"] == 2
         az, _, d = geod.inv(ORIGIN[1], ORIGIN[0], wp["params"][5], wp["params"][4])
         # pyproj's geodesic on the ellipsoid against the tangent-plane east, north (within 5 cm at 100 m)
@@ -223,7 +224,7 @@ def test_plan_follows_qgc_format_and_the_views(out):
         assert wp["params"][6] == pytest.approx(r["up"] - launch[2], abs=0.01)  # relative to the launch point
         assert wp["params"][3] == pytest.approx(r["heading"]) and wp["params"][0] == HOLD
         assert gim["params"][0] == pytest.approx(r["pitch"]) and gim["params"][1] == 0
-    az, _, d = geod.inv(ORIGIN[1], ORIGIN[0], items[1]["params"][5], items[1]["params"][4])  # over the first view
+    az, _, d = geod.inv(ORIGIN[1], ORIGIN[0], items[3]["params"][5], items[3]["params"][4])  # over the first view
     np.testing.assert_allclose([d * math.sin(math.radians(az)), d * math.cos(math.radians(az))],
                                [rows[0]["east"], rows[0]["north"]], atol=0.05)
     assert plan["mission"]["cruiseSpeed"] == SPEED
@@ -285,10 +286,10 @@ def test_plan_reads_back_through_mavsdk(out):
         if it["frame"] == 3:
             assert got.x == round(it["params"][4] * 1e7) and got.y == round(it["params"][5] * 1e7)
             assert got.z == pytest.approx(it["params"][6], abs=1e-3)
-    wps = [g for g in data.mission_items[2:-2] if g.command == 16]  # the views' waypoints: their yaw
-    assert [g.param4 for g in wps] == pytest.approx([it["params"][3] for it in items[2:-2] if it["command"] == 16],
+    wps = [g for g in data.mission_items[4:-2] if g.command == 16]  # the views' waypoints: their yaw
+    assert [g.param4 for g in wps] == pytest.approx([it["params"][3] for it in items[4:-2] if it["command"] == 16],
                                                     abs=1e-4)
-    assert math.isnan(data.mission_items[1].param4)  # a transit waypoint keeps the yaw (null in the plan)
+    assert math.isnan(data.mission_items[3].param4)  # a transit waypoint keeps the yaw (null in the plan)
 
 
 def test_kml_path_and_views(out):
@@ -300,14 +301,14 @@ def test_kml_path_and_views(out):
     cams = root.findall(f".//{KML}Camera")
     assert len(cams) == len(rows)
     home_alt = plan["mission"]["plannedHomePosition"][2]
-    for cam, wp, r in zip(cams, plan["mission"]["items"][2::2], rows):
+    for cam, wp, r in zip(cams, [it for it in plan["mission"]["items"][4:-2] if it["command"] == 16], rows):
         lat, lon, alt = (float(cam.find(f"{KML}{k}").text) for k in ("latitude", "longitude", "altitude"))
         assert (lat, lon) == pytest.approx((wp["params"][4], wp["params"][5]), abs=1e-7)
         assert alt == pytest.approx(home_alt + wp["params"][6], abs=0.01)  # absolute = home + relative
         assert float(cam.find(f"{KML}tilt").text) == pytest.approx(90 + r["pitch"], abs=1e-6)
     lon, lat, _ = map(float, line[3].split(","))
-    assert (lat, lon) == pytest.approx((plan["mission"]["items"][2]["params"][4],
-                                        plan["mission"]["items"][2]["params"][5]), abs=1e-7)
+    assert (lat, lon) == pytest.approx((plan["mission"]["items"][4]["params"][4],
+                                        plan["mission"]["items"][4]["params"][5]), abs=1e-7)
 
 
 def test_rerun_replay_is_real_size(out):
@@ -330,7 +331,67 @@ def test_refused_when_the_path_comes_too_close(building, tmp_path):
     assert json.loads((tmp_path / "views.json").read_text())["refused"].startswith("path segment")
     assert not (tmp_path / "mission.plan").exists()
     assert run(building, tmp_path, "--policy", "random", "--views", "2", "--launch", inside, "--allow_close") == 0
-    assert (tmp_path / "mission.plan").exists()
+    assert (tmp_path / "mission.plan").exists() and (tmp_path / "mission.kml").exists()
+    (tmp_path / "notes.txt").write_text("mine")
+    # refused again: the allowed run's plan and KML go, they would contradict views.json; other files stay
+    assert run(building, tmp_path, "--policy", "random", "--views", "2", "--launch", inside) == 2
+    assert json.loads((tmp_path / "views.json").read_text())["refused"]
+    assert not (tmp_path / "mission.plan").exists() and not (tmp_path / "mission.kml").exists()
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+
+
+def test_negative_coordinates_are_values(building, tmp_path):
+    """A southern-hemisphere origin and a launch point south-west of it: values that begin with a minus sign."""
+    from gennbv_warp.mission.__main__ import parse_args
+
+    spaced = ["--geo_origin", "-33.8568,151.2153,5", "--launch", "-30,-10"]
+    joined = ["--geo_origin=-33.8568,151.2153,5", "--launch=-30,-10"]
+    for given in (spaced, joined):
+        args = parse_args([building, "--policy", "random", "--out", str(tmp_path), *given])
+        assert args.geo_origin == (-33.8568, 151.2153, 5.0) and args.launch == (-30.0, -10.0)
+    with pytest.raises(SystemExit):  # a flag after the list flag is not taken for its value
+        parse_args([building, "--policy", "random", "--launch", "--out", str(tmp_path), "--geo_origin", "1,2,3"])
+    assert main([building, "--units", "cm", "--policy", "random", "--views", "2", "--out", str(tmp_path),
+                 "--no_progress", *spaced]) == 0
+    meta = json.loads((tmp_path / "views.json").read_text())
+    assert meta["frame"]["geo_origin"] == [-33.8568, 151.2153, 5.0]
+    np.testing.assert_allclose(meta["launch_enu"][:2], [-30.0, -10.0], atol=1e-9)
+    home = json.loads((tmp_path / "mission.plan").read_text())["mission"]["plannedHomePosition"]
+    assert -34 < home[0] < -33.8568 and 151 < home[1] < 151.2153  # south-west of the origin
+
+
+def test_unwritable_outputs_are_refused_before_planning(building, tmp_path, monkeypatch, capsys):
+    import gennbv_warp.mission.__main__ as cmd
+
+    def planned(cfg):
+        raise AssertionError("planned before the outputs were checked")
+
+    monkeypatch.setattr(cmd, "plan_mission", planned)
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    for extra, reason in [(["--out", str(a_file)], f"--out {a_file}: is a file, not a folder"),
+                          (["--out", str(a_file / "sub")], f"--out {a_file / 'sub'}: {a_file} is a file"),
+                          (["--rrd", str(a_file / "x" / "m.rrd")], f"{a_file} is a file, not a folder"),
+                          (["--rrd", str(folder)], f"--rrd {folder}: names a folder, not a recording file")]:
+        argv = [building, "--policy", "random", "--geo_origin", "1,2,3", "--out", str(tmp_path / "out"), *extra]
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert reason in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_views_json_is_strict(building, tmp_path, monkeypatch, capsys):
+    """With the up-front checks bypassed, a NaN that reaches the files stops the run (exit 2, one line) before
+    views.csv or views.json is written, rather than writing a views.json with NaN tokens."""
+    import gennbv_warp.mission.__main__ as cmd
+    import gennbv_warp.mission.run as run_module
+
+    for module in (cmd, run_module):
+        monkeypatch.setattr(module, "check_cfg", lambda cfg: None)
+    assert run(building, tmp_path, "--policy", "random", "--views", "2", "--heading_deg", "nan") == 2
+    assert "not JSON compliant" in capsys.readouterr().err
+    assert not (tmp_path / "views.json").exists() and not (tmp_path / "views.csv").exists()
 
 
 def test_learned_policy_keeps_its_order(building, tmp_path):
@@ -385,7 +446,13 @@ def test_bad_inputs_exit_2(building, tmp_path, capsys):
     for extra, reason in [(["--checkpoint", str(not_a_checkpoint)], "notes.pt"),
                           (["--policy", "random", "--speed", "inf"], "--speed inf: must be a finite number > 0"),
                           (["--policy", "greedy", "--greedy_candidates", "0"], "--greedy_candidates 0: must be"),
-                          (["--policy", "random", "--hold_s", "nan"], "--hold_s nan: must be a finite number")]:
+                          (["--policy", "random", "--hold_s", "nan"], "--hold_s nan: must be a finite number"),
+                          (["--policy", "random", "--heading_deg", "nan"], "--heading_deg nan: must be a finite"),
+                          (["--policy", "random", "--heading_deg", "inf"], "--heading_deg inf: must be a finite"),
+                          (["--policy", "random", "--launch", "nan,0"], "--launch nan,0.0: must be finite"),
+                          (["--policy", "random", "--launch", "-inf,0"], "--launch -inf,0.0: must be finite"),
+                          (["--policy", "random", "--meters_per_unit", "inf"], "--meters_per_unit inf: must be"),
+                          (["--policy", "random", "--meters_per_unit", "1e300"], "--meters_per_unit 1e+300: must")]:
         assert main([building, *extra, "--geo_origin", "1,2,3", "--out", str(tmp_path)]) == 2
         err = capsys.readouterr().err
         assert reason in err and "Traceback" not in err
@@ -476,12 +543,13 @@ def test_a_policy_moving_along_arcs_flies_them(building, tmp_path):
     t = np.clip(((m.via[1:] - a) * (b - a)).sum(-1) / np.maximum(((b - a) ** 2).sum(-1), 1e-9), 0, 1)
     off_chord = np.linalg.norm(m.via[1:] - (a + t[..., None] * (b - a)), axis=-1).max(1)  # per move, metres
     assert (off_chord > 2.0).sum() >= 2, off_chord  # wide moves bend round; short ones stay near their chords
-    # the .plan: three pass-through waypoints (no hold, heading unchanged) before each view after the first
+    # the .plan: three pass-through waypoints (no hold, no yaw) before each view after the first, after its gimbal
     plan = json.loads((tmp_path / "out" / "mission.plan").read_text())
     items = plan["mission"]["items"]
-    assert [it["command"] for it in items] == [22, 16, 16, 1000] + [16, 16, 16, 16, 1000] * (v_count - 1) + [16, 20]
+    cmds = [it["command"] for it in items]
+    assert cmds == [22, 178, 1000, 16, 16] + [1000, 16, 16, 16, 16] * (v_count - 1) + [16, 20]
     geod, launch = Geod(ellps="WGS84"), json.loads((tmp_path / "out" / "views.json").read_text())["launch_enu"]
-    passing = [it for k, it in enumerate(items[4:-2]) if k % 5 < 3]
+    passing = [it for k, it in enumerate(items[5:-2]) if k % 5 in (1, 2, 3)]
     for it, p in zip(passing, m.frame.metric_to_enu(m.via[1:].reshape(-1, 3)), strict=True):
         assert it["params"][0] == 0 and it["params"][3] is None
         az, _, d = geod.inv(ORIGIN[1], ORIGIN[0], it["params"][5], it["params"][4])
@@ -549,3 +617,18 @@ def test_segment_clearance_against_trimesh():
         n = int(np.ceil(np.linalg.norm(b[k] - a[k]) / step))
         pts = a[k] + np.linspace(0, 1, n + 1)[:, None] * (b[k] - a[k])
         assert got[k] == pytest.approx(trimesh.proximity.closest_point(mesh, pts)[1].min(), abs=1e-3)
+
+
+def test_clearance_keeps_centimetres_far_from_the_origin():
+    """A georeferenced box 5.2e6 m from its file's origin, where float32 steps by 0.5 m: a point 2.83 m from a wall
+    must not read 3 m and pass a 3 m standoff (the mesh and the points are taken about the mesh's centre)."""
+    from gennbv_warp.mission.safety import RealMesh
+
+    far = np.array([5.2e6, 5.2e6, 0.0])
+    box = trimesh.creation.box((20, 20, 10), trimesh.transformations.translation_matrix(far + [0, 0, 5]))
+    real = RealMesh(box.vertices, box.faces)
+    gaps = np.array([2.6, 2.83, 2.9, 3.1])
+    points = far + np.column_stack([10 + gaps, np.full(4, 0.3), np.full(4, 5.0)])
+    np.testing.assert_allclose(real.clearance(points, points, 0.3), gaps, atol=1e-3)
+    a, b = points[:1] + [0, -4, 0], points[:1] + [0, 4, 0]  # a segment along the wall, 2.6 m off it
+    assert real.clearance(a, b, 0.3)[0] == pytest.approx(2.6, abs=1e-3)

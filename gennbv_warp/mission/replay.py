@@ -18,6 +18,8 @@ from pathlib import Path
 import numpy as np
 import rerun as rr
 
+from gennbv_warp.replay.recorder import square_pinhole
+
 TIMELINE = "view"
 
 
@@ -44,14 +46,13 @@ def record_mission(m, path: str | Path, fov_deg: float = 90.0) -> Path:
                                             colors=[(255, 165, 0)]), static=True)
     enu = f.metric_to_enu(m.metric).astype(np.float32)
     rec.log("mission/views", rr.Points3D(enu, radii=0.3, labels=[str(i) for i in range(len(enu))]), static=True)
-    res = m.gray.shape[-1]
+    pinhole = square_pinhole(m.gray.shape[-1], fov_deg, image_plane_distance=1.0)  # the same at every view
     to_m = 1.0 / (m.env_scale * f.box_per_meter)
     for i in range(len(enu)):
         rec.set_time(TIMELINE, sequence=i)
         rec.log("mission/camera", rr.Transform3D(translation=enu[i],
                                                  mat3x3=enu_camera_axes(m.yaw[i] - f.heading_deg, m.pitch[i])))
-        rec.log("mission/camera", rr.Pinhole(fov_y=math.radians(fov_deg), aspect_ratio=1.0, resolution=[res, res],
-                                             camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=1.0))
+        rec.log("mission/camera", pinhole)
         depth = np.where(m.depth[i] < m.far, m.depth[i] * to_m, 0.0).astype(np.float32)
         rec.log("mission/camera/depth", rr.DepthImage(depth, meter=1.0))
         rec.log("mission/camera/gray", rr.Image(m.gray[i].astype(np.float32), color_model="L"))

@@ -52,6 +52,15 @@ CURVES = {  # curve entity -> (legend, colour)
 }
 
 
+def square_pinhole(res: int, fov_deg: float, image_plane_distance: float) -> rr.Pinhole:
+    """rerun's Pinhole of the simulator's square ``res`` x ``res`` camera (vertical = horizontal FOV ``fov_deg``),
+    RDF, its image plane drawn ``image_plane_distance`` in front. Given as a focal length in pixels and the image size:
+    rerun's ``Pinhole(fov_y=, aspect_ratio=)`` would describe a 1 x 1 pixel image and ignore ``resolution``."""
+    focal = 0.5 * res / math.tan(0.5 * math.radians(fov_deg))
+    return rr.Pinhole(focal_length=focal, width=res, height=res, camera_xyz=rr.ViewCoordinates.RDF,
+                      image_plane_distance=image_plane_distance)
+
+
 def camera_axes(pose: np.ndarray) -> np.ndarray:
     """[3, 3] rotation whose columns are the camera's right, down and forward axes in the world (rerun's RDF
     convention) for a pose (x, y, z, pitch, yaw)."""
@@ -167,11 +176,7 @@ class ReplayRecorder:
         cfg = sim.cfg
         self.res, self.far = int(cfg.res), float(cfg.far)
         self.rgb = cfg.color == "rgb"
-        # focal length in pixels of the simulator's square pinhole (vertical = horizontal FOV); rerun's
-        # Pinhole(fov_y=, aspect_ratio=) would describe a 1 x 1 pixel image and ignore `resolution`
-        focal = 0.5 * self.res / math.tan(0.5 * math.radians(float(cfg.fov_deg)))
-        self.pinhole = rr.Pinhole(focal_length=focal, width=self.res, height=self.res,
-                                  camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=FRUSTUM_DEPTH)
+        self.pinhole = square_pinhole(self.res, float(cfg.fov_deg), FRUSTUM_DEPTH)
         self.grid_lo, self.grid_hi = _vec3(cfg.grid_lo), _vec3(cfg.grid_hi)
         self.grid_res = int(cfg.grid_res)
         self.cell = (self.grid_hi - self.grid_lo) / self.grid_res

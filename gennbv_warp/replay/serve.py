@@ -7,6 +7,7 @@ For machines without a display, where ``rerun FILE`` cannot open a window. rerun
 from __future__ import annotations
 
 import os
+import socket
 import subprocess
 import sys
 from urllib.parse import quote
@@ -14,6 +15,25 @@ from urllib.parse import quote
 HOST = "127.0.0.1"
 WEB_PORT = 9090  # rerun's defaults
 GRPC_PORT = 9876
+
+
+class ServeError(ValueError):
+    """rerun's server cannot serve: a port taken, or it exited with an error. A ValueError, so that a command line
+    reports it as one line (exit code 2)."""
+
+
+def check_ports(web_port: int = WEB_PORT, grpc_port: int = GRPC_PORT) -> None:
+    """``ServeError`` naming the first of the two ports that cannot be bound on 127.0.0.1 (with SO_REUSEADDR: a
+    closed connection's TIME_WAIT does not make a port taken)."""
+    for port, what in ((web_port, "the web viewer's"), (grpc_port, "the gRPC server's")):
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind((HOST, port))
+            except OSError as err:
+                raise ServeError(f"port {port} ({what}) on {HOST} is taken ({err.strerror}): stop what listens "
+                                 f"there, or serve the recording on free ports yourself: rerun --serve-web --bind "
+                                 f"{HOST} --web-viewer-port N --port M FILE") from None
 
 
 def viewer_url(web_port: int = WEB_PORT, grpc_port: int = GRPC_PORT) -> str:
@@ -28,9 +48,11 @@ def serve_command(path: str, web_port: int = WEB_PORT, grpc_port: int = GRPC_POR
 
 
 def serve_web(path: str, web_port: int = WEB_PORT, grpc_port: int = GRPC_PORT) -> None:
-    """Serve the recording at ``path`` in rerun's web viewer until Ctrl-C; prints the URL to open."""
+    """Serve the recording at ``path`` in rerun's web viewer until Ctrl-C; prints the URL to open. ``ServeError``
+    for a port that is taken, or rerun exiting with an error (it has printed why)."""
     if not os.path.isfile(path):
         raise ValueError(f"serve_web: no recording at {path}")
+    check_ports(web_port, grpc_port)
     print(f"serving {path} at {viewer_url(web_port, grpc_port)} (Ctrl-C to stop; from another machine forward both "
           f"ports: ssh -L {web_port}:{HOST}:{web_port} -L {grpc_port}:{HOST}:{grpc_port})", flush=True)
     try:
@@ -38,5 +60,4 @@ def serve_web(path: str, web_port: int = WEB_PORT, grpc_port: int = GRPC_PORT) -
     except KeyboardInterrupt:
         return
     if code not in (0, -2, 130):  # 0: a clean exit; -2, 130: stopped by Ctrl-C
-        raise RuntimeError(f"serve_web: rerun --serve-web exited with code {code} (is port {web_port} or "
-                           f"{grpc_port} taken?)")
+        raise ServeError(f"rerun --serve-web {path} exited with code {code} (its error is printed above)")
