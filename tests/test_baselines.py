@@ -317,6 +317,39 @@ def test_uniform_hemisphere_steers_clear_of_a_wide_building():
     assert collisions[True][0] == 0 and collisions[True][1] > 0
 
 
+def test_uniform_hemisphere_tries_both_ways_round_to_a_view_straight_across(monkeypatch):
+    """A scheduled view straight across the centre has two half-way meridians: the collision avoidance offers both
+    (after the view's own meridian), where it used to try one side only and keep the camera still when that side was
+    blocked."""
+    from gennbv_warp.policies import make_policy, safe_views
+    from gennbv_warp.scenes import scene_from_trimesh
+    from gennbv_warp.tasks import make_task
+
+    m = trimesh.creation.box(extents=(4, 4, 3))
+    m.apply_translation((0, 0, 1.5))
+    env = make_task("nbv_houses", actions={"mode": "box"}, num_envs=1,
+                    scenes=[scene_from_trimesh(m, "block", num_samples=2000)], eval_views=4, device="cpu",
+                    sim={"res": 16, "obs_res": 16})
+    obs = env.reset()
+    pol = make_policy("uniform_hemisphere", views=4, radius=9.0)  # azimuths 0, 180, 270, 90 degrees
+    pol.reset(env)
+    obs, _, _, _ = env.step(env.poses_to_actions(pol.act(env, obs)))  # to azimuth 0
+    seen = {}
+    real = safe_views.first_free_pose
+
+    def spy(query, poses, cand, env_ids, valid):
+        seen["cand"] = cand
+        return real(query, poses, cand, env_ids, valid)
+
+    monkeypatch.setattr(safe_views, "first_free_pose", spy)
+    pol.act(env, obs)  # towards azimuth 180: straight across
+    rel = env.sim.poses[0, :2] - pol.center[0, :2]
+    az_now = math.degrees(math.atan2(float(rel[1]), float(rel[0])))
+    az = torch.rad2deg(torch.atan2(seen["cand"][0, :, 1] - pol.center[0, 1], seen["cand"][0, :, 0] - pol.center[0, 0]))
+    offsets = {round(float((a - az_now + 180) % 360 - 180)) for a in az}
+    assert {-90, 90} <= offsets and len(offsets) == 3, offsets
+
+
 def test_info_gains_hemisphere_warns_under_the_policys_name():
     """The box cannot hold a safe hemisphere around a 17 x 17 m block: info_gain's warning names info_gain (the
     policy the user chose), not the random_hemisphere sampler inside it; random_hemisphere's names itself."""

@@ -358,7 +358,8 @@ class UniformHemispherePolicy(_Hemisphere):
     ``standoff`` of the mesh (the first move, from the top-down start, or a building the box cannot hold a safe
     hemisphere around) is replaced by the first free point, still on the hemisphere and heading at the centre, of:
     its own meridian at the nearest elevations (steps of ``avoid_step`` radians, higher first), then the meridian
-    half-way (in azimuth) from the current position to it, likewise. If none is free the camera stays. The schedule
+    half-way (in azimuth) from the current position to it the short way round, then the one half-way the long way
+    round (a view straight across has two half-ways), likewise. If none is free the camera stays. The schedule
     advances either way, so the episode keeps its V views."""
 
     name = "uniform_hemisphere"
@@ -386,7 +387,7 @@ class UniformHemispherePolicy(_Hemisphere):
             k = int(math.ceil((self._top - self.elevation_range[0]) / self.avoid_step))
             offs = [0.0] + [sgn * j * self.avoid_step for j in range(1, k + 1) for sgn in (1.0, -1.0)]
             self._offsets = torch.tensor(offs, dtype=torch.float32, device=dev)  # [C] elevation offsets, in order
-            self._env_ids = torch.arange(len(self.center), device=dev).repeat_interleave(2 * len(offs))
+            self._env_ids = torch.arange(len(self.center), device=dev).repeat_interleave(3 * len(offs))
 
     def act(self, env, obs) -> torch.Tensor:
         from .safe_views import first_free_pose
@@ -398,14 +399,16 @@ class UniformHemispherePolicy(_Hemisphere):
             return hemisphere_poses(self.center, self.env_radius, self.elevation[v].expand(n),
                                     self.azimuth[v].expand(n))
         c = len(self._offsets)
-        # candidate meridians: the scheduled azimuth, then half-way from the current azimuth (the short way round)
+        # candidate meridians: the scheduled azimuth, then half-way from the current azimuth the short way round, then
+        # the long way round
         rel = env.sim.poses[:, :2] - self.center[:, :2]
         az_now = torch.atan2(rel[:, 1], rel[:, 0])
         az_half = _wrap(az_now + 0.5 * _wrap(self.azimuth[v] - az_now))
-        az = torch.stack([self.azimuth[v].expand(n), az_half], 1)[:, :, None].expand(n, 2, c)  # [N, 2, C]
+        az = torch.stack([self.azimuth[v].expand(n), az_half, _wrap(az_half + math.pi)], 1)[:, :, None]
+        az = az.expand(n, 3, c)  # [N, 3, C]
         el = self.elevation[v] + self._offsets
-        valid = ((el >= self.elevation_range[0] - 1e-6) & (el <= self._top)).repeat(2)  # [2C]
-        el = el.clamp(self.elevation_range[0], self._top).expand(n, 2, c)
-        cand = hemisphere_poses(self.center[:, None, :], self.env_radius[:, None], el.reshape(n, 2 * c),
-                                az.reshape(n, 2 * c))
+        valid = ((el >= self.elevation_range[0] - 1e-6) & (el <= self._top)).repeat(3)  # [3C]
+        el = el.clamp(self.elevation_range[0], self._top).expand(n, 3, c)
+        cand = hemisphere_poses(self.center[:, None, :], self.env_radius[:, None], el.reshape(n, 3 * c),
+                                az.reshape(n, 3 * c))
         return first_free_pose(self.query, env.sim.poses, cand, self._env_ids, valid)
