@@ -161,9 +161,9 @@ def configure(args: argparse.Namespace, defaults: dict, rank: int, say) -> tuple
     return task_cfg, runner_cfg
 
 
-def new_log_dir(args: argparse.Namespace, experiment: str) -> str:
+def new_log_dir(args: argparse.Namespace, experiment: str, run_name: str) -> str:
     """``<log_root>/<experiment>/<date>_<run>`` (with a numeric suffix if that exists already)."""
-    stamp = datetime.datetime.now().strftime("%Y-%m-%d_%H-%M-%S") + (f"_{args.run_name}" if args.run_name else "")
+    stamp = datetime.datetime.now().strftime("%Y-%m-%d_%H-%M-%S") + (f"_{run_name}" if run_name else "")
     log_dir = base = os.path.join(args.log_root, experiment, stamp)
     suffix = 1
     while os.path.exists(log_dir):
@@ -220,7 +220,7 @@ def main(argv: list[str] | None = None) -> str | None:
         f"{f' (count {task_cfg.scenes.count})' if task_cfg.scenes.count else ''}")
     scenes = load_mixture(task_cfg.scenes.spec, count=task_cfg.scenes.count, up=args.up)
     env = make_task(args.task, device=device, cfg=task_cfg, scenes=scenes)
-    log_dir = new_log_dir(args, runner_cfg.experiment_name) if rank == 0 else None
+    log_dir = new_log_dir(args, runner_cfg.experiment_name, runner_cfg.run_name) if rank == 0 else None
     train_cfg = runner_cfg.to_rsl(env.obs_groups)
     with contextlib.redirect_stdout(io.StringIO()) as model_summary:  # rsl-rl prints both models: to model.txt
         runner = NBVOnPolicyRunner(env, train_cfg, log_dir, device=device, task_name=args.task,

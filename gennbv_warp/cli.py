@@ -159,7 +159,7 @@ def check_settings(task_cfg, runner_cfg) -> None:
     """Raise ``UsageError`` naming the first setting of ``_AT_LEAST_ONE`` / ``_POSITIVE`` that is out of range (a
     zero save interval or mini-batch count would otherwise fail deep inside rsl-rl), a teacher setting out of place,
     a name rsl-rl or torch does not know (schedule, logger, compile mode), a network the observations cannot feed
-    (``check_network``) or a negative curriculum start level."""
+    (``check_network``), a negative curriculum start level or an evaluation view budget (``env.eval_views``)."""
     from gennbv_warp.tasks.config import TEACHER_TARGETS, TEACHER_WEIGHTS
 
     for key in _AT_LEAST_ONE + _POSITIVE:
@@ -187,6 +187,9 @@ def check_settings(task_cfg, runner_cfg) -> None:
     check_network(task_cfg, runner_cfg.policy)
     if task_cfg.curriculum.max_init_level < 0:
         raise UsageError(f"curriculum.max_init_level={task_cfg.curriculum.max_init_level}: must be >= 0")
+    if task_cfg.env.eval_views:
+        raise UsageError(f"env.eval_views={task_cfg.env.eval_views}: the evaluation's view budget (play.py --views); "
+                         "in training it would turn the task into evaluation mode (no resets, no randomization)")
 
 
 def check_network(task_cfg, policy) -> None:

@@ -152,3 +152,7 @@ def check_orbit_cfg(cfg) -> None:
         raise ValueError(f"actions.aim_span must be two angles > 0 radians (pitch, yaw), got {cfg.aim_span}")
     if cfg.discrete:
         raise ValueError("actions.discrete works with actions.mode='box' only")
+    yaw_lo, yaw_hi = (float(v) for v in cfg.yaw_range)
+    if abs(yaw_hi - yaw_lo - 2 * math.pi) > 1e-6:  # the orbit frame aims the camera and wraps its yaw
+        raise ValueError(f"actions.yaw_range {tuple(cfg.yaw_range)}: the orbit frame turns the yaw all the way round "
+                         "(a span of 2 pi); a narrower range works with actions.mode='box' only")

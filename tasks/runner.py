@@ -298,7 +298,19 @@ class NBVOnPolicyRunner(OnPolicyRunner):
         if load_iteration:
             self.current_learning_iteration = int(data["iter"]) + 1
         self.seconds_before = float(infos.get("wall_seconds", 0.0))
+        self._configured_learning_rate()
         return infos
+
+    def _configured_learning_rate(self) -> None:
+        """With the fixed schedule the run's ``algorithm.learning_rate`` holds after a load: rsl-rl's load restores
+        the optimizer's saved rate, so a resumed run would ignore ``--set algorithm.learning_rate``. The adaptive
+        schedule keeps the saved rate, where its adaptation had brought it."""
+        alg_cfg = self.cfg["algorithm"]
+        if alg_cfg.get("schedule", "fixed") != "fixed":
+            return
+        self.alg.learning_rate = float(alg_cfg["learning_rate"])
+        for group in self.alg.optimizer.param_groups:
+            group["lr"] = self.alg.learning_rate
 
     def _raw_critic(self) -> torch.nn.Module:
         """PPO's critic without its torch.compile wrapper: rsl-rl 5.5's private ``PPO._raw_critic`` (whose

@@ -543,3 +543,14 @@ def test_orbit_moves_with_waypoints_fly_around_the_building(scenes):
     torch.testing.assert_close(torch.cos(torch.atan2(rel[..., 1], rel[..., 0]) - az0[:, None] - f * step[:, None]),
                                torch.ones(n, 6), atol=1e-4, rtol=0)
     torch.testing.assert_close(pts[..., 2], start[:, 2:3] + f * (target[:, 2:3] - start[:, 2:3]), atol=1e-4, rtol=0)
+
+
+def test_orbit_frame_refuses_a_narrowed_yaw_range():
+    """The orbit frame aims the camera and wraps its yaw around the circle: a narrower ``actions.yaw_range`` used to
+    be ignored (yaws far outside it, the pose feature saturated); it is refused in one line."""
+    from gennbv_warp.tasks.config import ActionsCfg
+    from gennbv_warp.tasks.orbit_actions import check_orbit_cfg
+
+    check_orbit_cfg(ActionsCfg(mode="orbit"))
+    with pytest.raises(ValueError, match=r"actions.yaw_range \(-0.5, 0.5\): the orbit frame turns the yaw"):
+        check_orbit_cfg(ActionsCfg(mode="orbit", yaw_range=(-0.5, 0.5)))

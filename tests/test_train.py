@@ -80,6 +80,17 @@ def test_resume_continues_iterations_and_optimizer(runs):
     assert find_checkpoint(os.path.dirname(os.path.dirname(first)), "nbv_houses") == os.path.join(second, "model_4.pt")
 
 
+def test_resume_takes_the_configured_learning_rate_and_set_names_the_run(runs, tmp_path):
+    """A resumed run with the fixed schedule trains at its own ``algorithm.learning_rate`` (rsl-rl's load restores
+    the saved one), and ``--set run_name=`` names the run folder as ``--run_name`` does."""
+    root, first, _ = runs
+    third = train.main([*TINY, "--log_root", root, "--set", "run_name=slower", "--resume", "--load_run",
+                        os.path.basename(first), "--set", "algorithm.learning_rate=1e-5", "--max_iterations", "1"])
+    assert third.endswith("_slower")
+    groups = torch.load(os.path.join(third, "model_3.pt"), weights_only=True)["optimizer_state_dict"]["param_groups"]
+    assert {g["lr"] for g in groups} == {1e-5}
+
+
 def test_per_iteration_line_and_cpu_defaults(tmp_path, capsys):
     log_dir = train.main([*TINY[2:], "--log_root", str(tmp_path), "--max_iterations", "1"])  # no --num_envs
     out = capsys.readouterr().out
@@ -361,6 +372,7 @@ def test_overrides_go_to_the_task_or_the_runner_and_bad_items_are_refused():
     ("logger=foo", "logger='foo': must be one of tensorboard, wandb"),
     ("torch_compile_mode=fast", "torch_compile_mode='fast'"),
     ("curriculum.max_init_level=-1", "curriculum.max_init_level=-1"),
+    ("env.eval_views=5", "env.eval_views=5: the evaluation's view budget"),
 ])
 def test_settings_the_network_or_torch_cannot_take_are_refused(item, named):
     """Each of these used to pass ``--set`` and end in a traceback while the network or the logger was built."""
