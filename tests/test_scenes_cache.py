@@ -156,3 +156,73 @@ def test_full_disk_warns_once_and_leaves_no_temporary_files(cache_dir, monkeypat
     monkeypatch.setattr(cache.os, "replace", lambda *a: (_ for _ in ()).throw(OSError(28, "No space left")))
     cache.remember_source("abc", "def")  # a failed reference write is silent and leaves nothing either
     assert not list(cache_dir.glob("*.tmp")) and not (cache_dir / "abc.ref").exists()
+
+
+@pytest.mark.parametrize("module", cache.GT_MODULES)
+def test_ground_truth_code_change_recomputes_cached_scenes(cache_dir, tmp_path, monkeypatch, module):
+    src = tmp_path / "box.ply"
+    trimesh.creation.box(extents=(5, 4, 3)).export(src)
+    load_scenes(src, num_samples=1000, progress=False)
+    house_scene(0, "houses-test", num_samples=1000)
+    _forbid(monkeypatch, (ground_truth, "sample_surface"))
+    load_scenes(src, num_samples=1000, progress=False)  # hits while the code is unchanged
+    house_scene(0, "houses-test", num_samples=1000)
+    read = cache._module_source
+    monkeypatch.setattr(cache, "_module_source", lambda m: read(m) + (b"\n# upgraded" if m == module else b""))
+    with pytest.raises(AssertionError, match="recomputed"):  # a file's scene
+        load_scenes(src, num_samples=1000, progress=False)
+    with pytest.raises(AssertionError, match="recomputed"):  # a procedural scene
+        house_scene(0, "houses-test", num_samples=1000)
+
+
+_OBJ = "mtllib house.mtl\nv 0 0 0\nv 4 0 0\nv 4 0 3\nv 0 3 0\nvt 0 0\nvt 1 0\nvt 1 1\nusemtl wall\n" \
+       "f 1/1 2/2 3/3\nf 1/1 3/3 4/1\nf 1/1 4/2 2/3\nf 2/1 4/2 3/3\n"
+
+
+@pytest.mark.parametrize("texture", ["Wood Floor.png", "textures/wood.png"])
+def test_changed_obj_texture_is_a_new_source(cache_dir, tmp_path, texture):
+    from PIL import Image
+
+    (tmp_path / "house.obj").write_text(_OBJ)
+    (tmp_path / "house.mtl").write_text(f"newmtl wall\nKd 1 1 1\nmap_Kd {texture}\n")
+    (tmp_path / texture).parent.mkdir(exist_ok=True)
+
+    def colour(rgb, size):
+        Image.new("RGB", (size, size), rgb).save(tmp_path / texture)
+        (s,) = load_scenes(tmp_path / "house.obj", num_samples=500, outer_surface=False, progress=False)
+        return s.color.textures[0].reshape(-1, 3).mean(0)
+
+    red, blue = colour((255, 0, 0), 8), colour((0, 0, 255), 16)
+    assert red[0] > red[2] and blue[2] > blue[0]
+
+
+def test_gltf_fingerprint_stamps_subfolders(tmp_path):
+    (tmp_path / "scene.gltf").write_text("{}")
+    (tmp_path / "textures").mkdir()
+    (tmp_path / "textures" / "a.png").write_bytes(b"x")
+    before = sources.file_fingerprint(tmp_path / "scene.gltf")
+    (tmp_path / "textures" / "a.png").write_bytes(b"xy")
+    assert sources.file_fingerprint(tmp_path / "scene.gltf") != before
+
+
+
+def test_a_copy_with_the_same_bytes_keeps_its_own_path_and_layout(cache_dir, tmp_path):
+    """Two files with the same bytes share a cached scene, but each scene's meta has its own path and dataset
+    layout (a Houses3K name here), not the file's that was cached first."""
+    for rel in ("a/box.obj", "cp/BAT1_SETA_HOUSE7.obj"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(_OBJ)
+    (first,) = load_scenes(tmp_path / "a" / "box.obj", num_samples=500, outer_surface=False, progress=False)
+    (copy,) = load_scenes(tmp_path / "cp" / "BAT1_SETA_HOUSE7.obj", num_samples=500, outer_surface=False,
+                          progress=False)
+    assert first.meta["path"].endswith("box.obj") and "house" not in first.meta
+    assert copy.meta["path"].endswith("BAT1_SETA_HOUSE7.obj") and copy.meta["house"] == 7
+
+
+def test_a_cache_inside_the_mesh_folder_leaves_its_fingerprint_alone(cache_dir, tmp_path):
+    """The cache folder (here inside the OBJ's folder tree) is not stamped: writing a scene into it must not make
+    the OBJ a new source."""
+    (tmp_path / "house.obj").write_text(_OBJ)
+    before = sources.file_fingerprint(tmp_path / "house.obj")
+    load_scenes(tmp_path / "house.obj", num_samples=500, outer_surface=False, progress=False)
+    assert any(cache_dir.rglob("*")) and sources.file_fingerprint(tmp_path / "house.obj") == before

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import importlib.util
 import json
 import os
 import tempfile
@@ -36,12 +37,28 @@ def cache_dir() -> Path:
     return Path(os.environ.get("GENNBV_CACHE") or Path.home() / ".cache" / "gennbv_warp" / "scenes").expanduser()
 
 
+# Modules (under gennbv_warp) whose code shapes every cached scene's ground truth: in every content and source key.
+GT_MODULES = ("scenes.ground_truth", "scenes.parts", "scenes.outer_surface", "scenes.scene", "kernels.visibility")
+
+
+def _module_source(module: str) -> bytes:
+    """Source bytes of ``module``: a name in ``gennbv_warp.scenes``, or dotted under ``gennbv_warp``."""
+    if "." not in module:
+        return (_HERE / f"{module}.py").read_bytes()
+    return Path(importlib.util.find_spec(f"gennbv_warp.{module}").origin).read_bytes()
+
+
 def code_hash(*modules: str) -> str:
-    """sha256 of the source files ``modules`` (names in this package), so code changes invalidate the cache."""
+    """sha256 of the source of ``modules`` (see ``_module_source``), so code changes invalidate the cache."""
     h = hashlib.sha256()
     for m in modules:
-        h.update((_HERE / f"{m}.py").read_bytes())
+        h.update(_module_source(m))
     return h.hexdigest()
+
+
+def scene_code(*modules: str) -> str:
+    """``code_hash`` of ``GT_MODULES`` and ``modules``: the code part of a source key."""
+    return code_hash(*GT_MODULES, *modules)
 
 
 def _digest(*items) -> str:
@@ -64,7 +81,7 @@ def content_key(vertices: np.ndarray, faces: np.ndarray, albedo: np.ndarray, gt_
     its key), ground-truth parameters, version."""
     items = [] if color is None else [k for kv in sorted(color.arrays().items()) for k in kv]
     return _digest(
-        "scene", FORMAT_VERSION, code_hash("ground_truth", "parts"),
+        "scene", FORMAT_VERSION, code_hash(*GT_MODULES),
         np.asarray(vertices, np.float32), np.asarray(faces, np.int32), np.asarray(albedo, np.float32), gt_params,
         *items,
     )
@@ -164,14 +181,16 @@ class Built(NamedTuple):
 def get_or_build(skey: str | None, build: Callable[[], Built], gt_params: dict, name: str, source: str,
                  use_cache: bool = True) -> tuple[Scene, bool]:
     """Return (Scene, hit). ``build()`` is called on a miss of the source key; ground truth is computed only when
-    the content key misses too. The Scene gets ``name`` and ``source``."""
+    the content key misses too. The Scene gets ``name``, ``source`` and, on a hit, ``build.refresh(meta)`` where
+    ``build`` has one."""
     from .ground_truth import scene_from_trimesh
 
+    refresh = getattr(build, "refresh", lambda m: m)  # a file's path-dependent meta (``sources.FileBuild``)
     if use_cache and skey is not None:
         key = lookup_source(skey)
         scene = load(key) if key else None
         if scene is not None:
-            return dataclasses.replace(scene, name=name, source=source), True
+            return dataclasses.replace(scene, name=name, source=source, meta=refresh(scene.meta)), True
     mesh, albedo, meta, reject, tag, exclude, color = build()
     meta = json.loads(json.dumps(meta))  # the same JSON types on a miss as on a hit
     params = dict(gt_params, reject=tag)
@@ -179,7 +198,7 @@ def get_or_build(skey: str | None, build: Callable[[], Built], gt_params: dict, 
     scene = load(key) if use_cache else None
     hit = scene is not None
     if hit:
-        meta = {**meta, **{k: v for k, v in scene.meta.items() if k not in meta}}
+        meta = refresh({**meta, **{k: v for k, v in scene.meta.items() if k not in meta}})
     if scene is None:
         scene = scene_from_trimesh(
             mesh, name, albedo, num_samples=gt_params["num_samples"], fine_voxel_size=gt_params["fine_voxel_size"],

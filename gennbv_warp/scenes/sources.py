@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import hashlib
-from functools import partial
+import os
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -24,32 +25,45 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
+# Files a mesh never reads from beside it (other meshes): left out of the folder stamp.
+_MESH_SUFFIXES = {".obj", ".gltf", ".glb", ".ply", ".off", ".stl", ".usd", ".usda", ".usdc", ".usdz", ".pmd"}
+MAX_STAMPED = 4096  # a folder tree with more files than this is stamped only at its top level
+
+
+def _folder_stamp(path: Path) -> list:
+    """(relative path, size, mtime) of the files that an OBJ / glTF may read: every file of its folder tree but
+    itself, other meshes and the scene cache (when it lies in the tree, its writes would change the stamp); a tree of
+    more than ``MAX_STAMPED`` files gives its top folder's files only."""
+    folder = path.parent
+    found = folder.rglob("*") if _tree_size(folder) <= MAX_STAMPED else folder.iterdir()
+    cache = Path(os.path.abspath(_cache.cache_dir()))
+    out = []
+    for f in sorted(found):
+        if f.is_file() and f != path and f.suffix.lower() not in _MESH_SUFFIXES and \
+                cache not in Path(os.path.abspath(f)).parents:
+            st = f.stat()
+            out.append((f.relative_to(folder).as_posix(), st.st_size, st.st_mtime_ns))
+    return out
+
+
+def _tree_size(folder: Path) -> int:
+    """Files under ``folder``, counted up to ``MAX_STAMPED + 1``."""
+    n = 0
+    for _, _, names in os.walk(folder):
+        n += len(names)
+        if n > MAX_STAMPED:
+            break
+    return n
+
+
 def file_fingerprint(path: Path) -> list:
-    """What a file's scene depends on: its bytes, and for OBJ its material files (bytes) and their textures (size,
-    mtime); for .gltf the size and mtime of the files beside it (buffers, images)."""
+    """What a file's scene depends on: its bytes, and for OBJ and .gltf (which read material, buffer and texture
+    files beside them) the name, size and mtime of every non-mesh file in its folder tree (``_folder_stamp``), so a
+    changed texture is a new source. Files outside the folder (absolute paths in an MTL) are not stamped."""
     try:
         items: list = [_sha256(path)]
-        suffix = path.suffix.lower()
-        if suffix == ".obj":
-            with path.open("rb") as fh:
-                head = fh.read(1 << 16)
-            for line in head.splitlines():
-                if line.startswith(b"mtllib"):
-                    mtl = path.parent / line[6:].strip().decode(errors="replace")
-                    if mtl.is_file():
-                        text = mtl.read_bytes()
-                        items.append(hashlib.sha256(text).hexdigest())
-                        for ml in text.splitlines():
-                            if ml.strip().lower().startswith(b"map_kd"):
-                                tex = path.parent / ml.strip().split()[-1].decode(errors="replace")
-                                if tex.is_file():
-                                    st = tex.stat()
-                                    items.append((tex.name, st.st_size, st.st_mtime_ns))
-        elif suffix == ".gltf":
-            for sib in sorted(path.parent.iterdir()):
-                if sib.is_file() and sib != path:
-                    st = sib.stat()
-                    items.append((sib.name, st.st_size, st.st_mtime_ns))
+        if path.suffix.lower() in (".obj", ".gltf"):
+            items.append(_folder_stamp(path))
         return items
     except OSError as e:
         raise SceneError(f"{path}: could not be read ({e.strerror or e})") from e
@@ -71,21 +85,46 @@ def build_file(path: Path, fit, up: str, outer_surface: bool = True) -> _cache.B
     v, s, t = fit_points(np.asarray(mesh.vertices, np.float64) * unit, fit)
     mesh = type(mesh)(v, np.asarray(mesh.faces), process=False)
     meta = {
-        "path": str(path), "up": info["up"], "fit": fit, "scale": float(s),
+        "up": info["up"], "fit": fit, "scale": float(s),
         "raw_size": [round(float(e), 6) for e in raw],
         "size_m": [round(float(e), 3) for e in np.ptp(mesh.vertices, axis=0)],
         "file_to_scene": {
             "up": info["up"], "meters_per_unit": float(info["meters_per_unit"]), "rotation": Z_UP[info["up"]],
             "scale": float(unit * s), "shift": [float(x) for x in t],
         },
-        **{k: v for k, v in (dataset_layout(path) or {}).items() if k != "name"},
+        **file_meta(path),
     }
     return _cache.Built(mesh, albedo, meta, color=info["color"], **outer_rejection(mesh, outer_surface))
 
 
+LAYOUT_KEYS = ("dataset", "batch", "set", "house", "wtr", "category", "index")  # what ``dataset_layout`` sets
+
+
+def file_meta(path: Path) -> dict:
+    """The meta that follows a file's path, not its bytes: ``path`` and its dataset layout's fields but the name."""
+    return {"path": str(path), **{k: v for k, v in (dataset_layout(path) or {}).items() if k != "name"}}
+
+
+@dataclass(frozen=True)
+class FileBuild:
+    """``build_file`` of one file, picklable; ``refresh`` gives a cached meta (maybe another file's with the same
+    bytes) this file's ``file_meta``."""
+
+    path: Path
+    fit: object
+    up: str
+    outer_surface: bool = True
+
+    def __call__(self) -> _cache.Built:
+        return build_file(self.path, self.fit, self.up, self.outer_surface)
+
+    def refresh(self, meta: dict) -> dict:
+        return {**{k: v for k, v in meta.items() if k not in LAYOUT_KEYS}, **file_meta(self.path)}
+
+
 def file_source(path: Path, name: str, fit, up: str, gt: dict):
     """(source key, build function, name, source string) of one mesh file; the build function is a picklable
-    ``functools.partial``."""
-    code = _cache.code_hash("sources", "readers", "fitting", "layouts", "outer_surface")
+    ``FileBuild``."""
+    code = _cache.scene_code("sources", "readers", "fitting", "layouts")
     skey = _cache.source_key("file", file_fingerprint(path), fit, up, code, gt)
-    return skey, partial(build_file, Path(path), fit, up, gt.get("outer_surface", True)), name, str(path)
+    return skey, FileBuild(Path(path), fit, up, gt.get("outer_surface", True)), name, str(path)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache, partial
+from functools import partial
 
 import numpy as np
 
@@ -66,10 +66,9 @@ def split_seeds(split: str, count: int | None = None) -> np.ndarray:
     return sp.seed_offset + np.arange(count, dtype=np.int64)
 
 
-@lru_cache(maxsize=None)
 def _generator_code(generator: str = "house") -> str:
     extra = ("structures", "structures_parts") if generator == "structure" else ()
-    return _cache.code_hash("houses", "shapes", "parts", "fitting", *extra)
+    return _cache.scene_code("houses", "shapes", "fitting", *extra)
 
 
 def build_procedural(split: str, index: int, fit=DEFAULT_FIT) -> _cache.Built:

@@ -39,7 +39,7 @@ import re
 import sys
 import zipfile
 from dataclasses import asdict, dataclass
-from functools import lru_cache, partial
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -239,9 +239,8 @@ class Selection:
         return dict(sorted(out.items(), key=lambda kv: -kv[1]))
 
 
-@lru_cache(maxsize=None)
 def _code() -> str:
-    return _cache.code_hash("pmd", "zeroad", "outer_surface")
+    return _cache.scene_code("pmd", "zeroad", "fitting")
 
 
 def _zip_stamp(path: Path) -> list:
@@ -335,10 +334,10 @@ def split_sources(split: str, count: int | None, fit, gt: dict, path: str | os.P
     names = split_names(split, zp)[: None if count is None else int(count)]
     with _open(zp) as zf:
         infos = mesh_members(zf)
-    items = []
+    items, code = [], _code()
     for name in names:
         info = infos[name]
-        skey = _cache.source_key("zeroad", info.filename, info.CRC, info.file_size, fit, _code(), gt)
+        skey = _cache.source_key("zeroad", info.filename, info.CRC, info.file_size, fit, code, gt)
         items.append((skey, partial(build_building, str(zp), info.filename, fit, gt.get("outer_surface", True)),
                       f"zeroad/{name}",
                       f"{zp}:{info.filename}"))
