@@ -73,7 +73,7 @@ class ScenePool:
         # fine ground truth: a brick map per scene (4^3 voxels a brick) for O(1) hit -> voxel lookups
         tables, masks, bases, ranked, bdims = [], [], [], [], []
         for s in scenes:
-            t, m, b, r, bd = brick_map(s.fine_voxels, s.fine_dims)
+            t, m, b, r, bd = brick_map(s.fine_voxels, s.fine_dims, name=s.name)
             tables.append(t)
             masks.append(m)
             bases.append(b)
@@ -220,14 +220,17 @@ def _stack(parts: list[np.ndarray], width: int) -> np.ndarray:
     return np.concatenate(parts).astype(np.float32) if parts else np.zeros((1, width), np.float32)
 
 
-def brick_map(keys, dims, brick: int = 4):
+def brick_map(keys, dims, brick: int = 4, name: str | None = None):
     """Brick map of the sorted fine voxel keys (``i + nx (j + ny k)``) of a lattice with ``dims``.
 
     Returns (table [nb] i32: -1 or occupied-brick ordinal, masks [B] u64, bases [B] i32, keys in index order [K]
-    i64, brick dims [3] i32). Index order is (brick linear index, bit within the brick)."""
+    i64, brick dims [3] i32). Index order is (brick linear index, bit within the brick). ``name``: the scene, for
+    the error message."""
     dims = np.asarray(dims, np.int64)
     if int(np.prod(dims)) >= 2**31:
-        raise ValueError(f"fine lattice {tuple(dims)} exceeds int32 keys")
+        who = f"scene {name!r}: " if name is not None else ""
+        raise ValueError(f"{who}fine lattice {tuple(int(d) for d in dims)} exceeds int32 keys "
+                         f"({int(np.prod(dims))} voxels; use a coarser fine voxel size)")
     keys = np.unique(np.asarray(keys, np.int64))
     i, j, k = keys % dims[0], (keys // dims[0]) % dims[1], keys // (dims[0] * dims[1])
     bd = (dims + brick - 1) // brick

@@ -7,6 +7,7 @@ import sys
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
+import trimesh
 
 from gennbv_warp.scenes import load_mesh, load_scenes
 from gennbv_warp.scenes.__main__ import main
@@ -50,6 +51,20 @@ def test_export_formats(tmp_path):
         scenes = load_scenes("houses-test", count=2, num_samples=1000, progress=False)
         mesh, _ = load_mesh(files[1])
         assert len(mesh.faces) == scenes[1].num_triangles
+
+
+def test_export_keeps_scenes_whose_names_clash_once_slashes_become_underscores(tmp_path, capsys):
+    src = tmp_path / "src"
+    (src / "sub").mkdir(parents=True)
+    trimesh.creation.box(extents=(4, 3, 2)).export(src / "sub" / "house.obj")
+    trimesh.creation.box(extents=(2, 2, 6)).export(src / "sub_house.obj")
+    out = tmp_path / "out"
+    assert main(["export", str(src), "--samples", "500", "-o", str(out), "-f", "ply"]) == 0
+    assert "wrote 2 .ply files" in capsys.readouterr().out
+    files = sorted(f.name for f in out.iterdir())
+    assert files == ["sub_house.ply", "sub_house_2.ply"]
+    heights = sorted(round(float(np.ptp(load_mesh(out / f, fit=None)[0].vertices[:, 2])), 3) for f in files)
+    assert len(set(heights)) == 2  # both scenes written, neither overwrote the other
 
 
 def test_info_table_and_json(capsys):

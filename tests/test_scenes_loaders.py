@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 from PIL import Image
-from pxr import Gf, Usd, UsdGeom, Vt
+from pxr import Gf, Sdf, Usd, UsdGeom, Vt
 
 from gennbv_warp.scenes import (
     SceneError,
@@ -181,6 +181,54 @@ def test_usd_vertex_and_facevarying_colors(tmp_path):
     np.testing.assert_allclose(albedo[~first], 0.5, atol=1e-6)
 
 
+def _z_up_stage(path):
+    stage = Usd.Stage.CreateNew(str(path))
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    return stage
+
+
+def test_usd_instance_proxies_are_read_with_their_transforms(tmp_path):
+    path = tmp_path / "instanced.usda"
+    stage = _z_up_stage(path)
+    flat = [i for q in _CUBE_QUADS for i in q]
+    proto = _usd_mesh(stage, "/Proto", _CUBE_PTS, [4] * 6, flat)
+    proto.CreateDisplayColorPrimvar(UsdGeom.Tokens.constant).Set(Vt.Vec3fArray([Gf.Vec3f(0.3, 0.3, 0.3)]))
+    stage.GetPrimAtPath("/Proto").SetSpecifier(Sdf.SpecifierClass)  # only its instances are drawn
+    for name, translate, scale in (("i0", (0, 0, 0), 1.0), ("i1", (5, 0, 0), 2.0)):
+        xf = UsdGeom.Xform.Define(stage, f"/World/{name}")
+        xf.AddTranslateOp().Set(Gf.Vec3d(*translate))
+        xf.AddScaleOp().Set(Gf.Vec3f(scale, scale, scale))
+        xf.GetPrim().GetReferences().AddInternalReference("/Proto")
+        xf.GetPrim().SetInstanceable(True)
+    stage.GetRootLayer().Save()
+    assert not [p for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]  # instance proxies only
+    mesh, albedo = load_mesh(path)
+    assert len(mesh.faces) == 24 and mesh.is_winding_consistent and mesh.volume > 0
+    world = np.concatenate([_CUBE_PTS, _CUBE_PTS * 2 + (5, 0, 0)])
+    _same_point_set(np.asarray(mesh.vertices), _expected_fit(world), tol=1e-4)
+    np.testing.assert_allclose(albedo, 0.3, atol=1e-6)
+
+
+def test_usd_time_sampled_points_and_transforms_use_the_earliest_sample(tmp_path):
+    path = tmp_path / "animated.usda"
+    stage = _z_up_stage(path)
+    flat = [i for q in _CUBE_QUADS for i in q]
+    m = _usd_mesh(stage, "/a", _CUBE_PTS, [4] * 6, flat)
+    m.GetPointsAttr().Clear()  # time samples only, no default value
+    m.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy((_CUBE_PTS * (4, 3, 2)).astype(np.float32)), 1.0)
+    m.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy((_CUBE_PTS * 9).astype(np.float32)), 2.0)
+    xf = UsdGeom.Xformable(stage.GetPrimAtPath("/a"))
+    xf.GetOrderedXformOps()[1].GetAttr().Clear()  # the scale op, time-sampled too
+    xf.GetOrderedXformOps()[1].Set(Gf.Vec3f(2, 1, 1), 1.0)
+    xf.GetOrderedXformOps()[1].Set(Gf.Vec3f(7, 7, 7), 2.0)
+    _usd_mesh(stage, "/b", _CUBE_PTS, [4] * 6, flat, translate=(20, 0, 0))  # static: default values
+    stage.GetRootLayer().Save()
+    mesh, _ = load_mesh(path, fit=None)
+    assert len(mesh.faces) == 24
+    np.testing.assert_allclose(np.ptp(mesh.vertices, axis=0), [21.0, 3.0, 2.0], rtol=1e-6)  # a: 8 x 3 x 2 at t=1
+
+
 def test_textured_obj_albedo(tmp_path):
     Image.fromarray(np.array([[[0, 0, 0], [255, 255, 255]]], np.uint8)).save(tmp_path / "tex.png")
     (tmp_path / "q.mtl").write_text("newmtl m\nKd 1 1 1\nmap_Kd tex.png\n")
@@ -244,13 +292,26 @@ def _bad_files(tmp_path):
     (tmp_path / "flat.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")  # no height
     (tmp_path / "garbage.ply").write_text("this is not a ply file\n")
     (tmp_path / "scan.xyz").write_text("0 0 0\n")
+    (tmp_path / "negative.ply").write_text(_ply_tetra("3 0 2 -1"))  # used to wrap to the last vertex
+    (tmp_path / "beyond.ply").write_text(_ply_tetra("3 0 2 99"))  # used to raise a bare IndexError
+    (tmp_path / "bytes.usda").write_bytes(b'#usda 1.0\ndef Mesh "b\xff\xfe"\n{\n  int x = \xff\n}\n')  # not UTF-8
     return {
         "empty.obj": "empty (no triangles)",
         "nan.obj": "2 of 4 vertices are NaN or inf",
         "degenerate.obj": "degenerate (all 1 triangles have zero area)",
         "flat.obj": "degenerate (flat: zero extent along z",
         "garbage.ply": "could not be read",
+        "negative.ply": "face vertex indices out of range (0..3): -1..3",
+        "beyond.ply": "face vertex indices out of range (0..3): 0..99",
+        "bytes.usda": "could not be read (ErrorException: ",
     }
+
+
+def _ply_tetra(last_face: str) -> str:
+    """An ASCII PLY tetrahedron whose last face is ``last_face``."""
+    head = "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+    head += "element face 4\nproperty list uchar int vertex_indices\nend_header\n"
+    return head + "0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 1 2 3\n" + last_face + "\n"
 
 
 def test_bad_input_errors_name_file_and_reason(tmp_path):
@@ -274,7 +335,7 @@ def test_folder_skips_bad_files_with_one_warning(tmp_path):
     cases = _bad_files(tmp_path)
     with pytest.raises(SceneError) as e:  # nothing usable: fail, listing every file
         load_scenes(tmp_path, cache=False, progress=False)
-    assert "no usable mesh files (5 skipped)" in str(e.value)
+    assert "no usable mesh files (8 skipped)" in str(e.value)
     assert all(name in str(e.value) for name in cases)
     trimesh.creation.box(extents=(4, 3, 2)).export(tmp_path / "good.stl")
     with warnings.catch_warnings(record=True) as w:
@@ -282,7 +343,7 @@ def test_folder_skips_bad_files_with_one_warning(tmp_path):
         scenes = load_scenes(tmp_path, num_samples=2000, cache=False, progress=False)
     assert [s.name for s in scenes] == ["good"]
     msgs = [str(x.message) for x in w if "skipped" in str(x.message)]
-    assert len(msgs) == 1 and "skipped 5 unusable mesh file(s)" in msgs[0]
+    assert len(msgs) == 1 and "skipped 8 unusable mesh file(s)" in msgs[0]
     assert all(f"{tmp_path / name}: {reason}" in msgs[0] for name, reason in cases.items())
     empty = tmp_path / "nothing_here"
     empty.mkdir()
@@ -385,3 +446,10 @@ def test_file_to_scene_inverts_onto_the_file_vertices(tmp_path, ref, case):
     size = np.ptp(file_v, axis=0).max()
     for a, b in ((back, file_v), (file_v, back)):  # the same point sets, to float32 precision of the scene
         assert cKDTree(b).query(a)[0].max() <= 1e-6 * size
+
+
+def test_a_fine_lattice_too_large_for_int32_keys_names_the_scene():
+    from gennbv_warp.pool import brick_map
+
+    with pytest.raises(ValueError, match=r"^scene 'huge/house': fine lattice \(2000, 2000, 2000\) exceeds int32 keys"):
+        brick_map(np.array([0]), (2000, 2000, 2000), name="huge/house")

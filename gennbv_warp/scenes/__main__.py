@@ -2,7 +2,7 @@
 
   preview  contact sheet PNG of N scenes (16 by default) from a split or a folder (what the policy trains on)
   export   write scene meshes (.obj / .ply / .glb / .usd / .usda / .usdc) with their albedo
-  info     triangles, bodies, fitted and raw sizes and ground-truth counts per scene
+  info     triangles, fitted and raw sizes, samples, voxel and ground-truth counts and kind per scene
 export and info take every scene of the split (its default count), folder or file unless --num says otherwise.
 """
 
@@ -163,6 +163,20 @@ def _check_args(args) -> None:
             raise UsageError(f"--grid-box {box}: each extent must be a positive number of metres")
 
 
+def _file_names(names: list[str]) -> list[str]:
+    """File stems for scene names, '/' made '_', unique (case-insensitively): a clash gets ``_2``, ``_3``, ..."""
+    taken, out = set(), []
+    for name in names:
+        base = stem = name.replace("/", "_")
+        k = 1
+        while stem.casefold() in taken:
+            k += 1
+            stem = f"{base}_{k}"
+        taken.add(stem.casefold())
+        out.append(stem)
+    return out
+
+
 def _run(args) -> None:
     _check_args(args)
     scenes = _load(args)
@@ -175,9 +189,12 @@ def _run(args) -> None:
         print(f"wrote {out} ({len(scenes)} scenes)")
     elif args.cmd == "export":
         folder = Path(args.out)
-        for s in scenes:
-            export_scene(s, folder / f"{s.name.replace('/', '_')}.{args.format}")
-        print(f"wrote {len(scenes)} .{args.format} files to {folder}")
+        names = _file_names([s.name for s in scenes])
+        for s, name in zip(scenes, names):
+            export_scene(s, folder / f"{name}.{args.format}")
+        renamed = sum(n != s.name.replace("/", "_") for s, n in zip(scenes, names))
+        note = f" ({renamed} renamed with a numeric suffix: their names clash once '/' becomes '_')" if renamed else ""
+        print(f"wrote {len(set(names))} .{args.format} files to {folder}{note}")
     else:
         _info(scenes, args)
 

@@ -168,6 +168,9 @@ def _read_trimesh(path: Path) -> tuple[list[tuple], str | None, float]:
         with np.errstate(invalid="ignore", over="ignore"):  # NaN / inf are reported by read_mesh
             v = v @ transform[:3, :3].T + transform[:3, 3]
         faces = np.asarray(geom.faces, np.int64)
+        if faces.size and (faces.min() < 0 or faces.max() >= len(v)):
+            raise SceneError(f"{path}: face vertex indices out of range (0..{len(v) - 1}): "
+                             f"{int(faces.min())}..{int(faces.max())}")
         color = _surface_color(geom)
         if np.linalg.det(transform[:3, :3]) < 0:
             faces = faces[:, ::-1]
@@ -186,6 +189,17 @@ def _reverse_corners(color: SurfaceColor | None) -> SurfaceColor | None:
     return SurfaceColor(color.face_rgb, flip, uv, color.face_texture, color.textures)
 
 
+def _safe_str(e: BaseException) -> str:
+    """``str(e)``, or its ``repr`` where formatting it fails (a pxr Tf error holding non-UTF-8 bytes)."""
+    try:
+        return str(e)
+    except Exception:
+        try:
+            return repr(e)
+        except Exception:
+            return "its message is not printable: the file may hold bytes that are not UTF-8"
+
+
 def _read_usd(path: Path) -> tuple[list[tuple], str | None, float]:
     """Every visible ``UsdGeom.Mesh`` with its world transform and displayColor, the stage's up axis and unit."""
     from pxr import Usd, UsdGeom
@@ -193,15 +207,15 @@ def _read_usd(path: Path) -> tuple[list[tuple], str | None, float]:
     try:
         stage = Usd.Stage.Open(str(path))
     except Exception as e:
-        raise SceneError(f"{path}: could not be read ({type(e).__name__}: {e})".replace("\n", " ")) from e
+        raise SceneError(f"{path}: could not be read ({type(e).__name__}: {_safe_str(e)})".replace("\n", " ")) from e
     if stage is None:
         raise SceneError(f"{path}: could not be read (usd-core returned no stage)")
     up = str(UsdGeom.GetStageUpAxis(stage)).lower()
     mpu = float(UsdGeom.GetStageMetersPerUnit(stage))
-    time = Usd.TimeCode.Default()
+    time = Usd.TimeCode.EarliestTime()  # the first time sample, or the default value where there are none
     xf = UsdGeom.XformCache(time)
     parts = []
-    for prim in stage.Traverse():
+    for prim in Usd.PrimRange.Stage(stage, Usd.TraverseInstanceProxies(Usd.PrimDefaultPredicate)):
         if not prim.IsA(UsdGeom.Mesh):
             continue
         img = UsdGeom.Imageable(prim)
