@@ -2,6 +2,7 @@
 errors, and the checkpoint helpers (atomic save, weights_only load, run lookup), plus LearnedPolicy."""
 
 import os
+import shutil
 import re
 import sys
 
@@ -83,8 +84,9 @@ def test_resume_continues_iterations_and_optimizer(runs):
 def test_resume_takes_the_configured_learning_rate_and_set_names_the_run(runs, tmp_path):
     """A resumed run with the fixed schedule trains at its own ``algorithm.learning_rate`` (rsl-rl's load restores
     the saved one), and ``--set run_name=`` names the run folder as ``--run_name`` does."""
-    root, first, _ = runs
-    third = train.main([*TINY, "--log_root", root, "--set", "run_name=slower", "--resume", "--load_run",
+    _, first, _ = runs
+    shutil.copytree(first, tmp_path / "nbv_houses" / os.path.basename(first))  # the fixture's root stays as it is
+    third = train.main([*TINY, "--log_root", str(tmp_path), "--set", "run_name=slower", "--resume", "--load_run",
                         os.path.basename(first), "--set", "algorithm.learning_rate=1e-5", "--max_iterations", "1"])
     assert third.endswith("_slower")
     groups = torch.load(os.path.join(third, "model_3.pt"), weights_only=True)["optimizer_state_dict"]["param_groups"]
