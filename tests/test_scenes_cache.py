@@ -226,3 +226,22 @@ def test_a_cache_inside_the_mesh_folder_leaves_its_fingerprint_alone(cache_dir, 
     before = sources.file_fingerprint(tmp_path / "house.obj")
     load_scenes(tmp_path / "house.obj", num_samples=500, outer_surface=False, progress=False)
     assert any(cache_dir.rglob("*")) and sources.file_fingerprint(tmp_path / "house.obj") == before
+
+
+def test_a_files_raw_size_is_in_metres_fitted_or_not(tmp_path):
+    """``meta["raw_size"]`` (``scenes info``' raw column, in metres) of a USD in centimetres is its size in metres
+    whether the scene is fitted or not (fitted, it used to be in the file's units)."""
+    from pxr import Usd, UsdGeom
+
+    stage = Usd.Stage.CreateNew(str(tmp_path / "cube.usda"))
+    UsdGeom.SetStageMetersPerUnit(stage, 0.01)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+    box = trimesh.creation.box(extents=(100.0, 200.0, 300.0))
+    mesh = UsdGeom.Mesh.Define(stage, "/cube")
+    mesh.CreatePointsAttr([tuple(map(float, p)) for p in box.vertices])
+    mesh.CreateFaceVertexCountsAttr([3] * len(box.faces))
+    mesh.CreateFaceVertexIndicesAttr([int(i) for i in box.faces.ravel()])
+    stage.GetRootLayer().Save()
+    for fit in ((15.0, 15.0, 8.0), None):  # the default fit box, and none
+        built = sources.build_file(tmp_path / "cube.usda", fit, "auto", outer_surface=False)
+        np.testing.assert_allclose(built.meta["raw_size"], [1.0, 2.0, 3.0], atol=1e-5)

@@ -81,7 +81,7 @@ def build_file(path: Path, fit, up: str, outer_surface: bool = True) -> _cache.B
     """
     mesh, albedo, info = read_mesh(path, up)
     unit = info["meters_per_unit"] if fit is None else 1.0
-    raw = np.ptp(mesh.vertices, axis=0) * unit
+    raw = np.ptp(mesh.vertices, axis=0) * info["meters_per_unit"]  # metres, fitted or not
     v, s, t = fit_points(np.asarray(mesh.vertices, np.float64) * unit, fit)
     mesh = type(mesh)(v, np.asarray(mesh.faces), process=False)
     meta = {
