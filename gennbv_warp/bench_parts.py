@@ -198,14 +198,13 @@ def part_launches(sim) -> dict:
     # the grey cast in the other thread order, writing a full-size grey image instead of into the frame ring, and
     # the marked cast without the fine voxels
     images = sim._images[sim._ring.newest]
-    tiles, no_ring = sim.cfg.cast_tiles, camera.images_copy(images)
+    tiles, no_ring = sim.cfg.cast_tiles, camera.struct_copy(images, camera.Images)
     no_ring.gray = sim._gray if sim._gray is not None else wp.zeros((n, res, res), dtype=wp.float32, device=dev)
     no_ring.image_in_frames = 0
-    parts["cast: row order" if tiles else "cast: 4 x 8 tiles"] = cast_launch(sim, camera.images_copy(images), not tiles)
+    other_order = camera.struct_copy(images, camera.Images)
+    parts["cast: row order" if tiles else "cast: 4 x 8 tiles"] = cast_launch(sim, other_order, not tiles)
     parts["cast: no frame ring"] = cast_launch(sim, no_ring, tiles)
-    no_voxels = cast_marked.HitMarks()
-    for name in cast_marked.HitMarks.vars:
-        setattr(no_voxels, name, getattr(sim._hit_marks, name))
+    no_voxels = camera.struct_copy(sim._hit_marks, cast_marked.HitMarks)
     no_voxels.seen = coverage.SurfaceMarks()
     no_voxels.seen.mark = 0
     parts["cast + hit marking: no fine voxels"] = launch(

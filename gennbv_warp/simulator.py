@@ -1,8 +1,9 @@
 """Simulator: N environments sensing and mapping at once (ray cast, log-odds grid, coverage, collision).
 
 Every buffer is allocated in ``__init__`` and a step is a fixed list of recorded Warp launches over all envs (one
-list, and on CUDA optionally one graph, for each slot of the frame ring the step's frame may go into): collide_pieces -> apply_moves (or collide) -> place_cameras -> cast ->
-[downsample] -> [integrate_hits] -> integrate_walks -> update_cells -> update_envs (integrate_hits only with
+list, and on CUDA optionally one graph, for each slot of the frame ring the step's frame may go into):
+collide_pieces -> apply_moves (or collide) -> place_cameras -> cast -> [downsample] -> [integrate_hits] ->
+integrate_walks -> update_cells -> update_envs (integrate_hits only with
 ``SimCfg.fuse_hit_marking`` off; by default the cast marks its own hits).
 Frames, units and the views are specified in docs/architecture.md.
 """
@@ -206,7 +207,7 @@ class Simulator:
         im.pixel_tiles = int(self.cfg.cast_tiles)
         self._images = []  # one for each slot of the ring the newest frame may go into
         for e in range(cfg.num_frames):
-            self._images.append(camera.images_copy(im))
+            self._images.append(camera.struct_copy(im, camera.Images))
             self._images[-1].frame_first = self._ring.first(e)
         self._colors = self.pool.colors if self._rgb_mode else _no_colors(dev)
         blocks = self._ray_blocks = occupancy.RayBlocks()

@@ -193,12 +193,12 @@ class Images:
     pixel_tiles: int
 
 
-def images_copy(images: Images) -> Images:
-    """A new ``Images`` with the same fields, to change some (a struct's fields are packed when a launch is
-    recorded, so each launch variant needs its own)."""
-    out = Images()
-    for name in Images.vars:
-        setattr(out, name, getattr(images, name))
+def struct_copy(value, struct):
+    """A new instance of the ``@wp.struct`` type ``struct`` with ``value``'s fields, to change some (a struct's
+    fields are packed when a launch is recorded, so each launch variant needs its own)."""
+    out = struct()
+    for name in struct.vars:
+        setattr(out, name, getattr(value, name))
     return out
 
 

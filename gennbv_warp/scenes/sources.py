@@ -35,25 +35,24 @@ def _folder_stamp(path: Path) -> list:
     itself, other meshes and the scene cache (when it lies in the tree, its writes would change the stamp); a tree of
     more than ``MAX_STAMPED`` files gives its top folder's files only."""
     folder = path.parent
-    found = folder.rglob("*") if _tree_size(folder) <= MAX_STAMPED else folder.iterdir()
     cache = Path(os.path.abspath(_cache.cache_dir()))
     out = []
-    for f in sorted(found):
-        if f.is_file() and f != path and f.suffix.lower() not in _MESH_SUFFIXES and \
-                cache not in Path(os.path.abspath(f)).parents:
+    for f in _tree_files(folder):
+        if f != path and f.suffix.lower() not in _MESH_SUFFIXES and cache not in Path(os.path.abspath(f)).parents:
             st = f.stat()
             out.append((f.relative_to(folder).as_posix(), st.st_size, st.st_mtime_ns))
     return out
 
 
-def _tree_size(folder: Path) -> int:
-    """Files under ``folder``, counted up to ``MAX_STAMPED + 1``."""
-    n = 0
-    for _, _, names in os.walk(folder):
-        n += len(names)
-        if n > MAX_STAMPED:
+def _tree_files(folder: Path) -> list[Path]:
+    """The files under ``folder`` (one walk), sorted; the top folder's alone if there are more than ``MAX_STAMPED``."""
+    found: list[Path] = []
+    for root, _, names in os.walk(folder):
+        found += [Path(root) / n for n in names]
+        if len(found) > MAX_STAMPED:
+            found = [f for f in folder.iterdir() if f.is_file()]
             break
-    return n
+    return sorted(found)
 
 
 def file_fingerprint(path: Path) -> list:
