@@ -1,6 +1,7 @@
 """Disk cache: hits return the same arrays without recomputing; keys follow content and ground-truth parameters."""
 
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -204,6 +205,35 @@ def test_gltf_fingerprint_stamps_subfolders(tmp_path):
     (tmp_path / "textures" / "a.png").write_bytes(b"xy")
     assert sources.file_fingerprint(tmp_path / "scene.gltf") != before
 
+
+
+def test_a_folder_of_objs_is_walked_once(cache_dir, tmp_path, monkeypatch):
+    """Loading a folder of N OBJs walks its tree once (each OBJ walked it: O(N^2) for a large folder)."""
+    folder = tmp_path / "objs"
+    folder.mkdir()
+    (folder / "house.mtl").write_text("newmtl wall\nKd 1 1 1\n")
+    for i in range(4):
+        (folder / f"h{i}.obj").write_text(_OBJ)
+    walk, tops = sources.os.walk, []
+    monkeypatch.setattr(sources.os, "walk", lambda top, *a, **k: (tops.append(Path(top)), walk(top, *a, **k))[1])
+    assert len(load_scenes(folder, num_samples=500, outer_surface=False, progress=False)) == 4
+    assert tops.count(folder) == 1
+
+
+@pytest.mark.parametrize("where", ["absolute", "relative"])
+def test_an_mtl_texture_outside_the_folder_is_stamped(tmp_path, where):
+    """An MTL naming its texture by an absolute path (or ../) names a file outside the folder stamp: it is stamped
+    too (trimesh 4 reads such textures; trimesh 5 refuses paths outside the OBJ's folder)."""
+    tex = tmp_path / "shared textures" / "wood.png"
+    tex.parent.mkdir()
+    tex.write_bytes(b"x")
+    (tmp_path / "obj").mkdir()
+    (tmp_path / "obj" / "house.obj").write_text(_OBJ)
+    name = tex if where == "absolute" else "../shared textures/wood.png"
+    (tmp_path / "obj" / "house.mtl").write_text(f"newmtl wall\nKd 1 1 1\nmap_Kd {name}\n")
+    before = sources.file_fingerprint(tmp_path / "obj" / "house.obj")
+    tex.write_bytes(b"xy")
+    assert sources.file_fingerprint(tmp_path / "obj" / "house.obj") != before
 
 
 def test_a_copy_with_the_same_bytes_keeps_its_own_path_and_layout(cache_dir, tmp_path):

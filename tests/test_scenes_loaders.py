@@ -117,6 +117,31 @@ def test_up_axis_y_and_z_and_guess(tmp_path):
     assert guess_up(np.asarray(box.vertices), np.asarray(box.faces)) == "z"  # no evidence: z
 
 
+def test_an_unclear_up_guess_warns_once_naming_the_file(tmp_path, monkeypatch):
+    """House 22 written y-up has almost no sloped-area evidence: ``--up auto`` still picks z (the pick is unchanged)
+    but warns once per load of the folder, naming the file, the axis and how to force one; house 2 (clear) and a
+    forced axis do not warn."""
+    monkeypatch.setenv("GENNBV_CACHE", str(tmp_path / "cache"))
+    for seed in (2, 22):
+        house, _ = make_house(seed, fit=None)
+        v = np.asarray(house.vertices)
+        trimesh.Trimesh(np.column_stack([v[:, 0], v[:, 2], -v[:, 1]]), house.faces, process=False).export(
+            tmp_path / f"y{seed}.obj")
+    for up in ("auto", "y"):
+        with warnings.catch_warnings(record=True) as w:
+            warnings.simplefilter("default")
+            for _ in range(2):  # the second load hits the cache: the same warning (shown once by the filter)
+                scenes = load_scenes(tmp_path, up=up, num_samples=500, outer_surface=False, progress=False)
+        msgs = [str(x.message) for x in w if "up axis" in str(x.message)]
+        if up == "auto":
+            assert [s.meta["up"] for s in scenes] == ["y", "z"] and len(msgs) == 1, msgs
+            assert msgs[0].startswith(f"{tmp_path}: up axis guessed, but not clear-cut")
+            assert "1 of 2 mesh(es): y22.obj as z;" in msgs[0]
+            assert "force it with --up y or --up z" in msgs[0] and "\n" not in msgs[0]
+        else:
+            assert [s.meta["up"] for s in scenes] == ["y", "y"] and msgs == []
+
+
 def _usd_mesh(stage, path, points, counts, indices, translate=(0, 0, 0), scale=1.0):
     xf = UsdGeom.Xform.Define(stage, path)
     xf.AddTranslateOp().Set(Gf.Vec3d(*translate))

@@ -1,6 +1,8 @@
 """The loader on hostile input: text encodings, random bytes, and (property-based) any vertex / face arrays written
 as a mesh file either load into a valid Scene or raise SceneError with a one-line message naming the file."""
 
+import json
+import struct
 import sys
 
 import numpy as np
@@ -32,6 +34,33 @@ def test_without_charset_normalizer_the_reason_names_the_package(tmp_path, monke
         load_mesh(path, up="z")
     assert str(e.value) == f"{path}: could not be read: trimesh needs the package 'charset-normalizer' for it " \
                            "(pip install charset-normalizer)"
+
+
+def _draco_glb() -> bytes:
+    """A GLB whose one triangle is Draco-compressed (the 4-byte blob is not real Draco data: it is never decoded)."""
+    ext = "KHR_draco_mesh_compression"
+    tree = {"asset": {"version": "2.0"}, "extensionsUsed": [ext], "extensionsRequired": [ext],
+            "buffers": [{"byteLength": 4}], "bufferViews": [{"buffer": 0, "byteLength": 4}],
+            "accessors": [{"componentType": 5126, "count": 3, "type": "VEC3"},
+                          {"componentType": 5123, "count": 3, "type": "SCALAR"}],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1,
+                                        "extensions": {ext: {"bufferView": 0, "attributes": {"POSITION": 0}}}}]}],
+            "nodes": [{"mesh": 0}], "scenes": [{"nodes": [0]}], "scene": 0}
+    js = json.dumps(tree).encode()
+    js += b" " * (-len(js) % 4)
+    body = struct.pack("<II", len(js), 0x4E4F534A) + js + struct.pack("<II", 4, 0x004E4942) + bytes(4)
+    return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
+
+
+def test_a_draco_glb_without_dracopy_names_the_package(tmp_path, monkeypatch):
+    """Without DracoPy trimesh leaves Draco geometry as zeros: the error says so, not "degenerate"."""
+    path = tmp_path / "draco.glb"
+    path.write_bytes(_draco_glb())
+    monkeypatch.setitem(sys.modules, "DracoPy", None)  # its import fails
+    with pytest.raises(SceneError) as e:
+        load_mesh(path)
+    assert str(e.value) == f"{path}: could not be read: it uses Draco mesh compression (KHR_draco_mesh_compression)" \
+                           ", which trimesh decodes with the package 'DracoPy' (pip install DracoPy)"
 
 
 @pytest.mark.parametrize("suffix", [".obj", ".stl", ".ply", ".off", ".glb"])

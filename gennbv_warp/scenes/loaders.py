@@ -14,7 +14,7 @@ import trimesh
 from .fitting import DEFAULT_FIT
 from .layouts import dataset_layout, find_mesh_files, scene_names
 from .preprocess import run_sources
-from .readers import SUPPORTED_FORMATS, SceneError
+from .readers import SUPPORTED_FORMATS, UP_CLEAR, SceneError
 from .scene import Scene
 from .sources import build_file, file_source
 
@@ -27,7 +27,22 @@ def load_mesh(path: str | os.PathLike, fit=DEFAULT_FIT, up: str = "auto") -> tup
     Returns (mesh, per-face albedo [F] float32 in [0, 1]). Raises SceneError naming the file and the reason.
     """
     built = build_file(Path(path), fit, up)  # what load_scenes builds, without the ground truth
+    _warn_unclear_up([built.meta], str(path))
     return built.mesh, built.albedo
+
+
+def _warn_unclear_up(metas: list[dict], where: str) -> None:
+    """One warning for the meshes of one load whose up axis ``--up auto`` guessed without a clear-cut margin
+    (``readers.up_guess``), naming them (the first 5) and how to force an axis."""
+    unclear = [m for m in metas if m.get("up_guess") is not None and abs(m["up_guess"]) < UP_CLEAR]
+    if not unclear:
+        return
+    named = ", ".join(f"{Path(m['path']).name} as {m['up']}" for m in unclear[:5])
+    more = f" and {len(unclear) - 5} more" if len(unclear) > 5 else ""
+    warnings.warn(f"{where}: up axis guessed, but not clear-cut (sloped-area evidence within +-{UP_CLEAR}), for "
+                  f"{len(unclear)} of {len(metas)} mesh(es): {named}{more}; check them with `python -m "
+                  "gennbv_warp.scenes preview` and, if one is wrong, force it with --up y or --up z (Python: up='y' "
+                  "or up='z')", stacklevel=3)
 
 
 def _check_fit(fit):
@@ -97,20 +112,23 @@ def load_scenes(
     if path.is_file():
         lay = dataset_layout(path)
         item = file_source(path, lay["name"] if lay else path.stem, fit_t, up, gt)
-        scenes = run_sources([item], gt, cache, progress, path.name, skip_errors=False, workers=workers)[0]
-        return scenes[: count if count is not None else 1]
+        got = run_sources([item], gt, cache, progress, path.name, skip_errors=False, workers=workers)[0]
+        got = got[: count if count is not None else 1]
+        _warn_unclear_up([s.meta for s in got], str(path))
+        return got
     files = find_mesh_files(path)
     if not files:
         raise SceneError(f"{path}: no mesh files ({', '.join(SUPPORTED_FORMATS)}) in this folder or below")
     names = scene_names(files, path)
     want = len(files) if count is None else min(int(count), len(files))
     scenes, bad, nxt = [], [], 0
+    stamps: dict = {}  # this load's folder stamps (``sources.file_fingerprint``): each folder is walked once
     while len(scenes) < want and nxt < len(files):
         take = range(nxt, min(len(files), nxt + want - len(scenes)))
         items = []
         for i in take:
             try:
-                items.append(file_source(files[i], names[i], fit_t, up, gt))
+                items.append(file_source(files[i], names[i], fit_t, up, gt, stamps))
             except SceneError as e:
                 bad.append((str(files[i]), str(e)))
         got, skipped = run_sources(items, gt, cache, progress, path.name, skip_errors=True, workers=workers)
@@ -122,4 +140,5 @@ def load_scenes(
         if not scenes:
             raise SceneError(f"{path}: no usable mesh files ({len(bad)} skipped):\n{lines}")
         warnings.warn(f"{path}: skipped {len(bad)} unusable mesh file(s):\n{lines}", stacklevel=2)
+    _warn_unclear_up([s.meta for s in scenes], str(path))
     return scenes

@@ -5,7 +5,9 @@ without one."""
 from __future__ import annotations
 
 import hashlib
+import json
 import os
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -148,9 +150,40 @@ def _usd_color(pv, time, counts, poly, faces, corner, num_points: int, num_corne
 
 
 # --------------------------------------------------------------------------------------------------------- reading
+def _gltf_json(path: Path) -> dict:
+    """The JSON of a .gltf, or the JSON chunk of a .glb; {} where it does not parse (trimesh then says why)."""
+    try:
+        with path.open("rb") as fh:
+            if path.suffix.lower() == ".gltf":
+                tree = json.loads(fh.read())
+            else:
+                magic, _, _, size, kind = struct.unpack("<4sIIII", fh.read(20))
+                tree = json.loads(fh.read(size)) if magic == b"glTF" and kind == 0x4E4F534A else {}
+    except Exception:
+        return {}
+    return tree if isinstance(tree, dict) else {}
+
+
+def _check_draco(path: Path) -> None:
+    """Raise for a glTF / GLB that requires Draco compression while DracoPy is missing: trimesh would leave its
+    geometry as zeros (a "degenerate" mesh)."""
+    if path.suffix.lower() not in (".glb", ".gltf"):
+        return
+    try:
+        import DracoPy  # noqa: F401
+        return
+    except ImportError:
+        pass
+    required = _gltf_json(path).get("extensionsRequired")
+    if isinstance(required, list) and "KHR_draco_mesh_compression" in required:
+        raise SceneError(f"{path}: could not be read: it uses Draco mesh compression (KHR_draco_mesh_compression), "
+                         "which trimesh decodes with the package 'DracoPy' (pip install DracoPy)")
+
+
 def _read_trimesh(path: Path) -> tuple[list[tuple], str | None, float]:
     """Parts (world vertices [V, 3], faces [F, 3], albedo [F], SurfaceColor or None) of a file trimesh reads, its up
     axis hint, unit."""
+    _check_draco(path)
     try:
         scene = trimesh.load_scene(str(path), process=False)
     except ImportError as e:  # an optional trimesh dependency this file needs (e.g. to decode non-UTF-8 text)
@@ -281,22 +314,32 @@ def _to_z_up(v: np.ndarray, up: str) -> np.ndarray:
     return v
 
 
-def guess_up(vertices: np.ndarray, faces: np.ndarray) -> str:
-    """Guess "y" or "z" for a file without up-axis metadata: buildings have sloped surfaces looking up (roofs,
-    open-bottom scans) and few looking down, so the axis with the larger area-weighted excess of up-tilted over
-    down-tilted faces wins; ties (boxes, flat roofs) go to z."""
+UP_CLEAR = 0.1  # a guess whose evidence (``up_guess``) lies within this of 0 is not clear-cut
+
+
+def up_guess(vertices: np.ndarray, faces: np.ndarray) -> tuple[str, float]:
+    """``guess_up``'s axis and its evidence: buildings have sloped surfaces looking up (roofs, open-bottom scans)
+    and few looking down, so per axis the area-weighted excess of up-tilted over down-tilted faces (a share of the
+    area) is scored; the evidence is y's score less z's (a negative z score counts as 0). y wins where the evidence
+    exceeds 0.05, so ties (boxes, flat roofs) go to z; within ``UP_CLEAR`` of 0 the guess is not clear-cut."""
     tri = vertices[faces]
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     area = np.linalg.norm(n, axis=1)
     total = area.sum()
     if total <= 0:
-        return "z"
+        return "z", 0.0
     n = n / np.maximum(area, 1e-300)[:, None]
     score = {}
     for name, ax in (("y", 1), ("z", 2)):
         c = n[:, ax]
         score[name] = (area[(c > 0.2) & (c < 0.985)].sum() - area[(c < -0.2) & (c > -0.985)].sum()) / total
-    return "y" if score["y"] > max(score["z"], 0.0) + 0.05 else "z"
+    axis = "y" if score["y"] > max(score["z"], 0.0) + 0.05 else "z"
+    return axis, float(score["y"] - max(score["z"], 0.0))
+
+
+def guess_up(vertices: np.ndarray, faces: np.ndarray) -> str:
+    """Guess "y" or "z" for a file without up-axis metadata (``up_guess``)."""
+    return up_guess(vertices, faces)[0]
 
 
 def _merge_close_vertices(v: np.ndarray, faces: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
@@ -318,7 +361,7 @@ def read_mesh(path: str | os.PathLike, up: str = "auto") -> tuple[trimesh.Trimes
     """Read, merge and validate a mesh file, z-up, in metres where the file says (USD metersPerUnit), unfitted.
 
     Returns (mesh, per-face albedo [F] float32, info {"up": "y"|"z", "meters_per_unit": float, "color":
-    SurfaceColor of the faces or None}).
+    SurfaceColor of the faces or None, "up_guess": ``up_guess``'s evidence where the axis was guessed, else None}).
     Raises SceneError naming the file and the reason: missing, unsupported, unreadable, empty, NaN/inf, degenerate.
     """
     path = Path(path)
@@ -354,7 +397,9 @@ def read_mesh(path: str | os.PathLike, up: str = "auto") -> tuple[trimesh.Trimes
         raise SceneError(f"{path}: degenerate (all {len(faces)} triangles have zero area)")
     faces, albedo = faces[keep], albedo[keep]
     color = None if color is None else color.subset(keep)
-    axis = up if up != "auto" else (up_hint or guess_up(unit_v, faces))
+    axis, evidence = up, None
+    if up == "auto":
+        axis, evidence = (up_hint, None) if up_hint else up_guess(unit_v, faces)
     v, faces = _merge_close_vertices(v, faces, size)
     ok = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 2] != faces[:, 0])
     mesh = trimesh.Trimesh(_to_z_up(v, axis), faces[ok], process=False)
@@ -367,4 +412,4 @@ def read_mesh(path: str | os.PathLike, up: str = "auto") -> tuple[trimesh.Trimes
     if (ext <= 1e-9 * max(ext.max(), 1e-30)).any():
         flat = "xyz"[int(np.argmin(ext))]
         raise SceneError(f"{path}: degenerate (flat: zero extent along {flat} after making it z-up)")
-    return mesh, albedo, {"up": axis, "meters_per_unit": mpu, "color": color}
+    return mesh, albedo, {"up": axis, "meters_per_unit": mpu, "color": color, "up_guess": evidence}

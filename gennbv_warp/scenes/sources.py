@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import hashlib
+import json
+import mmap
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,18 +32,23 @@ _MESH_SUFFIXES = {".obj", ".gltf", ".glb", ".ply", ".off", ".stl", ".usd", ".usd
 MAX_STAMPED = 4096  # a folder tree with more files than this is stamped only at its top level
 
 
-def _folder_stamp(path: Path) -> list:
-    """(relative path, size, mtime) of the files that an OBJ / glTF may read: every file of its folder tree but
-    itself, other meshes and the scene cache (when it lies in the tree, its writes would change the stamp); a tree of
-    more than ``MAX_STAMPED`` files gives its top folder's files only."""
-    folder = path.parent
+def _folder_stamp(folder: Path, stamps: dict | None = None) -> str:
+    """Digest of (relative path, size, mtime) of the files that an OBJ / glTF in ``folder`` may read: every file of
+    its folder tree but meshes and the scene cache (when it lies in the tree, its writes would change the stamp); a
+    tree of more than ``MAX_STAMPED`` files gives its top folder's files only. ``stamps`` (one load's dict) keeps it
+    per folder, so that a folder of N OBJs is walked once."""
+    if stamps is not None and folder in stamps:
+        return stamps[folder]
     cache = Path(os.path.abspath(_cache.cache_dir()))
     out = []
     for f in _tree_files(folder):
-        if f != path and f.suffix.lower() not in _MESH_SUFFIXES and cache not in Path(os.path.abspath(f)).parents:
+        if f.suffix.lower() not in _MESH_SUFFIXES and cache not in Path(os.path.abspath(f)).parents:
             st = f.stat()
             out.append((f.relative_to(folder).as_posix(), st.st_size, st.st_mtime_ns))
-    return out
+    digest = hashlib.sha256(json.dumps(out).encode()).hexdigest()
+    if stamps is not None:
+        stamps[folder] = digest
+    return digest
 
 
 def _tree_files(folder: Path) -> list[Path]:
@@ -55,14 +62,60 @@ def _tree_files(folder: Path) -> list[Path]:
     return sorted(found)
 
 
-def file_fingerprint(path: Path) -> list:
+def _mtllib(path: Path) -> str | None:
+    """The MTL an OBJ names as trimesh reads it: the rest of the line after the file's first "mtllib"."""
+    if path.stat().st_size == 0:
+        return None
+    with path.open("rb") as fh, mmap.mmap(fh.fileno(), 0, access=mmap.ACCESS_READ) as mm:
+        at = mm.find(b"mtllib")
+        if at < 0:
+            return None
+        end = mm.find(b"\n", at)
+        return mm[at + 6 : end if end >= 0 else len(mm)].decode("utf-8", "replace").strip() or None
+
+
+_MTL_MAPS = ("map_", "bump", "disp", "decal", "norm", "refl")  # MTL statements naming an image (rest of the line)
+
+
+def _stat(folder: Path, name: str) -> list:
+    """(name as written, size, mtime) of the file ``name`` relative to ``folder`` (or absolute)."""
+    try:
+        st = (folder / name).stat()
+        return [name, st.st_size, st.st_mtime_ns]
+    except (OSError, ValueError):  # ValueError: a NUL byte in the name
+        return [name, None, None]  # missing: one made later changes the stamp
+
+
+def _mtl_stamp(path: Path) -> list:
+    """``_stat`` of an OBJ's MTL and of the images it names, wherever they lie (an absolute path or ``../`` is
+    outside the folder stamp)."""
+    name = _mtllib(path)
+    if name is None:
+        return []
+    mtl = path.parent / name
+    out = [_stat(path.parent, name)]
+    try:
+        lines = mtl.read_text("utf-8", "replace").splitlines()
+    except (OSError, ValueError):
+        return out
+    for line in lines:
+        key, _, rest = line.strip().partition(" ")
+        if key.lower().startswith(_MTL_MAPS) and rest.strip():
+            out.append(_stat(mtl.parent, rest.strip()))
+    return out
+
+
+def file_fingerprint(path: Path, stamps: dict | None = None) -> list:
     """What a file's scene depends on: its bytes, and for OBJ and .gltf (which read material, buffer and texture
-    files beside them) the name, size and mtime of every non-mesh file in its folder tree (``_folder_stamp``), so a
-    changed texture is a new source. Files outside the folder (absolute paths in an MTL) are not stamped."""
+    files beside them) the name, size and mtime of every non-mesh file in its folder tree (``_folder_stamp``;
+    ``stamps``: one load's dict of them), so a changed texture is a new source; for OBJ also its MTL and the images
+    the MTL names, wherever they lie (``_mtl_stamp``)."""
     try:
         items: list = [_sha256(path)]
         if path.suffix.lower() in (".obj", ".gltf"):
-            items.append(_folder_stamp(path))
+            items.append(_folder_stamp(path.parent, stamps))
+        if path.suffix.lower() == ".obj":
+            items.append(_mtl_stamp(path))
         return items
     except OSError as e:
         raise SceneError(f"{path}: could not be read ({e.strerror or e})") from e
@@ -84,7 +137,8 @@ def build_file(path: Path, fit, up: str, outer_surface: bool = True) -> _cache.B
     v, s, t = fit_points(np.asarray(mesh.vertices, np.float64) * unit, fit)
     mesh = type(mesh)(v, np.asarray(mesh.faces), process=False)
     meta = {
-        "up": info["up"], "fit": fit, "scale": float(s),
+        "up": info["up"], "up_guess": None if info["up_guess"] is None else round(info["up_guess"], 4),
+        "fit": fit, "scale": float(s),
         "raw_size": [round(float(e), 6) for e in raw],
         "size_m": [round(float(e), 3) for e in np.ptp(mesh.vertices, axis=0)],
         "file_to_scene": {
@@ -121,9 +175,9 @@ class FileBuild:
         return {**{k: v for k, v in meta.items() if k not in LAYOUT_KEYS}, **file_meta(self.path)}
 
 
-def file_source(path: Path, name: str, fit, up: str, gt: dict):
+def file_source(path: Path, name: str, fit, up: str, gt: dict, stamps: dict | None = None):
     """(source key, build function, name, source string) of one mesh file; the build function is a picklable
-    ``FileBuild``."""
+    ``FileBuild``. ``stamps``: a dict one load passes to all its files (``file_fingerprint``)."""
     code = _cache.scene_code("sources", "readers", "fitting", "layouts")
-    skey = _cache.source_key("file", file_fingerprint(path), fit, up, code, gt)
+    skey = _cache.source_key("file", file_fingerprint(path, stamps), fit, up, code, gt)
     return skey, FileBuild(Path(path), fit, up, gt.get("outer_surface", True)), name, str(path)
