@@ -160,11 +160,12 @@ def main(argv=None) -> dict:
     check_task(args.task)
     check_outputs(args)
 
-    from gennbv_warp.evaluate import build_eval_task, evaluate, format_table, planner_frame, seed_everything, write_json
+    from gennbv_warp.evaluate import build_eval_task, evaluate, format_table, planner_frame, write_json
+    from gennbv_warp.tasks import set_seed
     from gennbv_warp.policies import cli_policy
     from gennbv_warp.scenes import load_scenes
 
-    seed_everything(args.seed)
+    set_seed(args.seed)
     task_cfg, task = None, args.task
     if args.checkpoint:
         from gennbv_warp.evaluate import load_learned

@@ -25,11 +25,9 @@ import contextlib
 import datetime
 import io
 import os
-import random
 import sys
 import time
 
-import numpy as np
 import torch
 import yaml
 
@@ -38,7 +36,7 @@ from gennbv_warp.cli import (HelpFormatter, UsageError, add_up_arg, check_device
                              require_at_least, run_cli)
 from gennbv_warp.policies.model import export_policy
 from gennbv_warp.tasks.mixture import load_mixture
-from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, task_names
+from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, set_seed, task_names
 from gennbv_warp.tasks.config import apply_overrides, cfg_to_dict
 from gennbv_warp.tasks.runner import NBVOnPolicyRunner
 
@@ -144,12 +142,13 @@ def configure(args: argparse.Namespace, defaults: dict, rank: int, say) -> tuple
         task_cfg.scenes.count = args.num_scenes
     elif task_cfg.scenes.count is None and defaults["num_scenes"]:  # per entry of a mixture
         task_cfg.scenes.count = defaults["num_scenes"]
-    task_cfg.env.seed = args.seed + rank
+    task_cfg.env.seed = args.seed
     for item in (*defaults["settings"], *args.overrides):
         try:
             apply_overrides(task_cfg, runner_cfg, [item])
         except (KeyError, TypeError, ValueError) as err:
             raise UsageError(f"--set {item}: {err.args[0] if isinstance(err, KeyError) else err}") from err
+    task_cfg.env.seed += rank  # --seed or --set env.seed: each rank its own
     check_settings(task_cfg, runner_cfg)
     if task_cfg.scenes.spec is None:
         raise UsageError(f"Task '{args.task}' needs --scenes DIR (a folder of meshes).")
@@ -203,9 +202,7 @@ def main(argv: list[str] | None = None) -> str | None:
         torch.backends.cudnn.benchmark = True  # fixed shapes: cuDNN picks its fastest convolution algorithms once
     task_cfg, runner_cfg = configure(args, CPU_DEFAULTS if device == "cpu" else CUDA_DEFAULTS, rank, say)
 
-    random.seed(args.seed + rank)
-    np.random.seed(args.seed + rank)
-    torch.manual_seed(args.seed + rank)
+    set_seed(task_cfg.env.seed)  # the one seed: the task's generator and the global ones (policy init, PPO)
 
     resume_path = None
     if args.resume:
@@ -244,7 +241,8 @@ def main(argv: list[str] | None = None) -> str | None:
 
     if args.max_minutes is not None:
         runner.logger.deadline = started + 60.0 * args.max_minutes
-    runner.learn(num_learning_iterations=runner_cfg.max_iterations, init_at_random_ep_len=resume_path is None)
+    # a resumed run too: its envs start at step 0 like a fresh run's, so random first lengths keep resets staggered
+    runner.learn(num_learning_iterations=runner_cfg.max_iterations, init_at_random_ep_len=True)
     if log_dir is not None and runner.last_saved is not None:
         done = runner.current_learning_iteration + 1
         say(f"Model after iteration {done}: {runner.last_saved}\n"

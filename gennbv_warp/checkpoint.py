@@ -1,8 +1,8 @@
 """Checkpoints: atomic writes, safe loads (``weights_only=True``), run/checkpoint lookup and clear mismatch errors.
 
 A checkpoint is rsl-rl's dict (``actor_state_dict``, ``critic_state_dict``, ``optimizer_state_dict``, ``iter``,
-``infos``) where ``infos`` is written by the training runner and holds only plain data, so that it loads with
-``torch.load(weights_only=True)``:
+``infos``; with the scene curriculum also ``curriculum_state_dict``, the envs' levels) where ``infos`` is written by
+the training runner and holds only plain data, so that it loads with ``torch.load(weights_only=True)``:
 
     {"format": 1, "task": str, "task_cfg": dict, "train_cfg": dict, "obs_shapes": {group: [dims]},
      "obs_dtypes": {group: str}, "num_actions": int, "version": str}

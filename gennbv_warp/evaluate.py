@@ -364,15 +364,6 @@ def plot_curves(curves: Mapping[str, np.ndarray], path: str, title: str | None =
 # Building the evaluation (shared by play.py and the multi-policy command line)
 
 
-def seed_everything(seed: int) -> None:
-    """Seed python, numpy and torch (policies seed their own generators from ``--seed`` too)."""
-    import random
-
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
-
-
 PLANNER_ACTIONS = {"mode": "box"}  # planners choose absolute poses: the task must read actions as GenNBV's box
 
 
@@ -518,7 +509,9 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
         p.error("nothing to evaluate: give --policies NAME ... and/or --checkpoint FILE ...")
     _check_args(args)
     quiet_startup()
-    seed_everything(args.seed)
+    from gennbv_warp.tasks import set_seed
+
+    set_seed(args.seed)
     learned = [load_learned(c, args.device, args.res) for c in args.checkpoint]  # refused before any baseline runs
     names = json_names(args.policies, [c for c, _ in learned])
     _check_out_files(args, names, learned)

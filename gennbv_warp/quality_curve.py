@@ -170,7 +170,7 @@ def load_compared(items: Sequence[str]) -> dict[str, dict]:
 
 def main(argv: Sequence[str] | None = None) -> dict:
     from gennbv_warp.cli import HelpFormatter, UsageError, check_device, quiet_startup, require_at_least
-    from gennbv_warp.evaluate import seed_everything
+    from gennbv_warp.tasks import set_seed
     from gennbv_warp.scenes import load_scenes
 
     p = argparse.ArgumentParser(prog="python -m gennbv_warp.quality_curve", description=__doc__.split("\n\n")[0],
@@ -206,7 +206,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     weights = dict(validation_mixture(args.scenes))
     tests = [name for name, _ in validation_mixture(args.test)] if args.test else []  # names checked before scoring
     quiet_startup()
-    seed_everything(args.seed)
+    set_seed(args.seed)
     snapshots = [(it, path) for it, path in run_snapshots(args.run_dir) if it >= args.from_iteration]
     if not snapshots:
         raise UsageError(f"--from_iteration {args.from_iteration}: no snapshot of {args.run_dir} from there on")

@@ -18,19 +18,17 @@ import contextlib
 import io
 import json
 import os
-import random
 import sys
 import tempfile
 import time
 
-import numpy as np
 import torch
 
 from gennbv_warp.cli import UsageError, check_device, check_settings, project_errors, quiet_startup, require_at_least
 from gennbv_warp.evaluate import build_eval_task, evaluate
 from gennbv_warp.policies.learned import LearnedPolicy
 from gennbv_warp.scenes import load_scenes
-from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task
+from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, set_seed
 from gennbv_warp.tasks.config import apply_overrides
 from gennbv_warp.tasks.runner import NBVOnPolicyRunner
 
@@ -98,9 +96,7 @@ def main(argv: list[str] | None = None) -> int:
             raise UsageError(f"--set {item}: {err.args[0] if isinstance(err, KeyError) else err}") from err
     check_settings(cfg, runner_cfg)
 
-    random.seed(args.seed)
-    np.random.seed(args.seed)
-    torch.manual_seed(args.seed)
+    set_seed(cfg.env.seed)  # as train.py: the task's seed (--seed, or --set env.seed) seeds torch too
     start = time.time()
     scenes = load_scenes("houses-train", count=args.scenes)
 

@@ -23,7 +23,7 @@ from .config import (
 # dataclasses (``gennbv_warp.tasks.config``) stays light
 _LAZY = {"BaseTask": "base_task", "SceneCurriculum": "curriculum", "scene_complexity": "curriculum",
          "NBVTask": "nbv_houses", "TASKS": "registry", "get_task_cfg": "registry", "make_task": "registry",
-         "register_task": "registry", "task_names": "registry"}
+         "register_task": "registry", "set_seed": "registry", "task_names": "registry"}
 
 
 def __getattr__(name):
@@ -38,5 +38,5 @@ __all__ = [
     "TASKS", "ActionsCfg", "AlgorithmCfg", "BaseTask", "CurriculumCfg", "DomainRandCfg", "EnvCfg", "NBVTask",
     "NBVTaskCfg", "ObservationsCfg", "PolicyCfg", "RewardScales", "RewardsCfg", "RunnerCfg", "SceneCurriculum",
     "ScenesCfg", "cfg_from_dict", "cfg_to_dict", "get_task_cfg", "make_task", "register_task", "scene_complexity",
-    "set_by_path", "task_names", "update_cfg",
+    "set_by_path", "set_seed", "task_names", "update_cfg",
 ]

@@ -33,7 +33,9 @@ class EnvCfg:
     # (-0.05 / (1 - gamma) = -5 at step 100), which made one collision (an early end) look cheaper than flying on.
     send_timeouts: bool = False
     eval_views: int | None = None  # set by make_task(eval_views=V): evaluation mode (see NBVTask)
-    seed: int = 0  # seed of the task's own generator (scene choice, domain randomization)
+    # seed of the task's own generator (scene choice, domain randomization); train.py seeds python, numpy and torch
+    # (the policy's init, PPO's sampling, the first episode lengths) with it too, + the rank
+    seed: int = 0
 
 
 @dataclass

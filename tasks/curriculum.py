@@ -102,3 +102,16 @@ class SceneCurriculum:
 
     def mean_level(self) -> torch.Tensor:
         return self.levels.float().mean()
+
+    def state_dict(self) -> dict:
+        """What a training checkpoint keeps: the envs' levels."""
+        return {"levels": self.levels.cpu().clone()}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore ``state_dict()``'s levels (clamped to this pool's levels); for another env count each env takes
+        the level of a random saved env."""
+        levels = torch.as_tensor(state["levels"]).long().to(self.levels.device).clamp(0, self.num_levels - 1)
+        if len(levels) != len(self.levels):
+            pick = torch.randint(0, len(levels), self.levels.shape, generator=self.generator, device=levels.device)
+            levels = levels[pick]
+        self.levels.copy_(levels)

@@ -11,7 +11,7 @@ What it changes, and why (nothing in rsl-rl is patched):
   whose observations or model differ from the current ones raises ``CheckpointMismatchError`` listing the
   differences. It loads the actor, critic and optimizer (and the adaptive
   learning rate) and continues the iteration count at the saved iteration + 1 (rsl-rl's own ``load`` would repeat
-  the saved iteration number).
+  the saved iteration number). The scene curriculum's levels are saved and restored too.
 - ``load_actor`` + ``set_critic_warmup``: fine-tuning from an actor alone (``train.py --init_from``); during the
   warm-up the runner calls PPO's own update with the actor's parameters set to ``requires_grad=False``.
 - ``_configure_multi_gpu``: on CUDA it is rsl-rl's (NCCL, ``device == cuda:<LOCAL_RANK>``). rsl-rl hard-codes NCCL and
@@ -54,6 +54,8 @@ from gennbv_warp.checkpoint import (
 )
 
 from .config import cfg_to_dict
+
+CURRICULUM_KEY = "curriculum_state_dict"  # a training checkpoint's curriculum levels (``SceneCurriculum.state_dict``)
 
 
 class TimeBudgetReached(Exception):
@@ -234,6 +236,8 @@ class NBVOnPolicyRunner(OnPolicyRunner):
         saved = self.alg.save()
         saved["iter"] = self.current_learning_iteration
         saved["infos"] = {**self.checkpoint_infos(), **self._progress(), **(infos or {})}
+        if getattr(self.env, "curriculum", None) is not None:
+            saved[CURRICULUM_KEY] = self.env.curriculum.state_dict()
         save_checkpoint(path, saved)
         self.last_saved = path
         self.logger.save_model(path, self.current_learning_iteration)
@@ -299,7 +303,20 @@ class NBVOnPolicyRunner(OnPolicyRunner):
             self.current_learning_iteration = int(data["iter"]) + 1
         self.seconds_before = float(infos.get("wall_seconds", 0.0))
         self._configured_learning_rate()
+        self._load_curriculum(data)
         return infos
+
+    def _load_curriculum(self, data: dict) -> None:
+        """Restore the saved curriculum levels and redraw every env's scene from its level. A checkpoint without
+        them (older, or trained without the curriculum) leaves the start levels."""
+        curriculum = getattr(self.env, "curriculum", None)
+        if curriculum is None or CURRICULUM_KEY not in data:
+            return
+        try:
+            curriculum.load_state_dict(data[CURRICULUM_KEY])
+        except (KeyError, TypeError, ValueError, RuntimeError) as err:
+            raise CheckpointError(f"Could not restore the curriculum levels from the checkpoint: {err}") from err
+        self.env.reset()
 
     def _configured_learning_rate(self) -> None:
         """With the fixed schedule the run's ``algorithm.learning_rate`` holds after a load: rsl-rl's load restores

@@ -10,8 +10,10 @@ import torch
 import trimesh
 from scipy.stats import chisquare
 
+from gennbv_warp.checkpoint import save_checkpoint
 from gennbv_warp.scenes import scene_from_trimesh
-from gennbv_warp.tasks import CurriculumCfg, SceneCurriculum, make_task, scene_complexity
+from gennbv_warp.tasks import CurriculumCfg, RunnerCfg, SceneCurriculum, make_task, scene_complexity
+from gennbv_warp.tasks.runner import NBVOnPolicyRunner
 
 #            scene:   0    1    2    3    4    5    6
 COMPLEXITY = [50.0, 10.0, 70.0, 20.0, 40.0, 60.0, 30.0]
@@ -93,12 +95,18 @@ def test_promotion_demotion_and_passing_the_top():
     assert cur.levels.tolist() == before.tolist()[:1] + [before[1].item() - 1] + before.tolist()[2:]
 
 
-def test_the_task_resets_envs_into_their_levels():
+def cubes():
+    """Three cubes, complexity growing with the size: with 3 levels, cube i is level i."""
     scenes = []
-    for i, size in enumerate([2.0, 4.0, 6.0]):  # cubes: complexity grows with the size
+    for i, size in enumerate([2.0, 4.0, 6.0]):
         m = trimesh.creation.box(extents=(size, size, size))
         m.apply_translation((0.0, 0.0, size / 2))
         scenes.append(scene_from_trimesh(m, f"cube{i}", num_samples=40_000))
+    return scenes
+
+
+def test_the_task_resets_envs_into_their_levels():
+    scenes = cubes()
     areas = [scene_complexity(s) for s in scenes]
     for s, area in zip(scenes, areas):  # fine voxels x face area ~ the surface area (a voxel layer 1-2 thick)
         side = float(s.bounds[1, 0] - s.bounds[0, 0])
@@ -121,3 +129,47 @@ def test_the_task_resets_envs_into_their_levels():
     eval_env = make_task("nbv_houses", actions={"mode": "box"}, scenes=scenes, eval_views=2,
                          sim={"res": 16, "obs_res": 16, "grid_res": 8}, curriculum={"enabled": True})
     assert eval_env.curriculum is None  # evaluation keeps env i on scene i
+
+
+def test_the_levels_round_trip_through_a_state_dict():
+    cur = make(num_envs=6)
+    cur.levels.copy_(torch.tensor([0, 2, 1, 2, 0, 1]))
+    same = make(num_envs=6, max_init_level=0)
+    same.load_state_dict(cur.state_dict())
+    assert same.levels.tolist() == [0, 2, 1, 2, 0, 1]
+    more = make(num_envs=50, max_init_level=0)  # another env count: each env a saved env's level
+    more.load_state_dict({"levels": torch.tensor([2, 1])})
+    assert set(more.levels.tolist()) == {1, 2}
+    fewer_levels = make(num_levels=2)  # levels past this pool's top clamp to it
+    fewer_levels.load_state_dict(cur.state_dict())
+    assert fewer_levels.levels.tolist() == [0, 1, 1, 1, 0, 1]
+
+
+def test_a_resumed_run_restores_the_levels_and_an_older_checkpoint_keeps_the_start_levels(tmp_path):
+    """The training checkpoint holds the envs' levels; loading it restores them and redraws each env's scene from its
+    level. A checkpoint without them (written before they were saved) loads with the start levels."""
+    scenes = cubes()
+
+    def runner():
+        env = make_task("nbv_houses", actions={"mode": "box"}, num_envs=8, scenes=scenes,
+                        sim={"res": 16, "obs_res": 16, "grid_res": 8}, env={"max_episode_length": 2},
+                        curriculum={"enabled": True, "num_levels": 3, "max_init_level": 0})
+        cfg = RunnerCfg()
+        cfg.policy.hidden_dims, cfg.policy.embed_dim = (32, 32), 32
+        return NBVOnPolicyRunner(env, cfg.to_rsl(env.obs_groups), str(tmp_path), device="cpu")
+
+    levels = [0, 1, 2, 2, 1, 0, 2, 1]
+    first = runner()
+    first.env.curriculum.levels.copy_(torch.tensor(levels))
+    path = str(tmp_path / "model_1.pt")
+    first.save(path)
+    resumed = runner()
+    assert resumed.env.curriculum.levels.tolist() == [0] * 8
+    resumed.load(path)
+    assert resumed.env.curriculum.levels.tolist() == levels and resumed.env.sim.scene_ids.tolist() == levels
+    data = torch.load(path, weights_only=True)
+    del data["curriculum_state_dict"]
+    save_checkpoint(str(tmp_path / "old.pt"), data)
+    old = runner()
+    old.load(str(tmp_path / "old.pt"))
+    assert old.env.curriculum.levels.tolist() == [0] * 8 and old.env.sim.scene_ids.tolist() == [0] * 8

@@ -497,7 +497,8 @@ def test_a_policy_moving_along_arcs_flies_them(building, tmp_path):
     the same views."""
     from pyproj import Geod
 
-    from gennbv_warp.evaluate import evaluate, seed_everything
+    from gennbv_warp.evaluate import evaluate
+    from gennbv_warp.tasks import set_seed
     from gennbv_warp.mission.run import MissionCfg, plan_mission, planning_scene, planning_task, write_mission
     from gennbv_warp.policies.learned import LearnedPolicy
 
@@ -525,7 +526,7 @@ def test_a_policy_moving_along_arcs_flies_them(building, tmp_path):
         def close(self):
             pass
 
-    seed_everything(cfg.seed)
+    set_seed(cfg.seed)
     policy = LearnedPolicy.from_checkpoint(ckpt)
     scene, frame, _ = planning_scene(cfg, policy.task_name, policy.task_cfg)
     env = planning_task(scene, frame, cfg, policy.task_name, policy.task_cfg)

@@ -280,7 +280,8 @@ def test_frame_of_moves_greedy_orbit_in_a_checkpoints_frame(mesh_dir):
     """--frame_of CHECKPOINT: greedy_orbit moves in the shipped checkpoint's frame (90° steps along 4 arc points), as
     in a task built from that checkpoint's config, and not as in the default frame (45° straight steps)."""
     from gennbv_warp.cli import UsageError
-    from gennbv_warp.evaluate import build_eval_task, evaluate, load_learned, seed_everything
+    from gennbv_warp.evaluate import build_eval_task, evaluate, load_learned
+    from gennbv_warp.tasks import set_seed
     from gennbv_warp.policies import make_policy
     from gennbv_warp.scenes import load_scenes
 
@@ -289,7 +290,7 @@ def test_frame_of_moves_greedy_orbit_in_a_checkpoints_frame(mesh_dir):
     framed = play.main([*args, "--frame_of", ckpt])
     assert framed.pop("frame_of") == ckpt
     check_schema(framed, "greedy_orbit", 3, 2)
-    seed_everything(0)
+    set_seed(0)
     _, ref = load_learned(ckpt, "cpu")
     assert ref.task_cfg["actions"]["orbit_step"] == pytest.approx(math.pi / 2)
     assert ref.task_cfg["sim"]["move_waypoints"] == 4

@@ -111,14 +111,32 @@ def test_per_iteration_line_and_cpu_defaults(tmp_path, capsys):
                                      f"Evaluate it with: python play.py --checkpoint {model}"]
 
 
-def test_a_resumed_runs_first_lines_say_no_episode_ended_instead_of_nan(runs, tmp_path, capsys):
-    """A resumed run starts every env at step 0 (no random episode lengths), so its first iteration (4 steps of
-    8-step episodes) ends no episode: the line says so rather than printing NaN for every episode statistic."""
+def test_a_first_iteration_that_ends_no_episode_says_so_instead_of_nan(tmp_path, capsys):
+    """1000-step episodes without early ends: the first iteration (4 steps) ends no episode, and the line says so
+    rather than printing NaN for every episode statistic."""
+    train.main([*TINY, "--log_root", str(tmp_path), "--max_iterations", "1", "--set", "env.max_episode_length=1000",
+                "--set", "observations.pose_history=9", "--set", "rewards.terminate_on_collision=false",
+                "--set", "rewards.terminate_on_completion=false"])
+    line = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("[it ")][0]
+    assert "no episode ended yet" in line and "nan" not in line
+
+
+def test_a_resumed_run_randomises_its_first_episode_lengths_as_a_fresh_run_does(runs, tmp_path, capsys):
+    """A resumed run's envs start at step 0, as a fresh run's: with random first lengths (rsl-rl's
+    ``init_at_random_ep_len``) some of its 8-step episodes end in the first iteration (4 steps), not all at once."""
     _, first, _ = runs
     train.main([*TINY, "--log_root", str(tmp_path), "--resume", "--load_run", first])  # the shared root untouched
     lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("[it ")]
-    assert "no episode ended yet" in lines[0] and "nan" not in lines[0]
-    assert "coverage" in lines[1] and "nan" not in lines[1]
+    assert "coverage" in lines[0] and "nan" not in lines[0]
+
+
+def test_env_seed_seeds_torch_too(runs, tmp_path):
+    """``--set env.seed=3`` is ``--seed 3``: the policy's init and PPO's sampling follow it, not ``--seed``."""
+    _, first, _ = runs
+    other = train.main([*TINY, "--log_root", str(tmp_path), "--seed", "9", "--set", "env.seed=3"])
+    a, b = (torch.load(os.path.join(d, "model_2.pt"), weights_only=True) for d in (first, other))
+    assert b["infos"]["task_cfg"]["env"]["seed"] == 3
+    assert all(torch.equal(a["actor_state_dict"][k], v) for k, v in b["actor_state_dict"].items())
 
 
 def test_load_run_and_checkpoint_need_resume(tmp_path):

@@ -301,10 +301,10 @@ def choose_order(cfg: MissionCfg, policy_name: str) -> str:
 
 def plan_mission(cfg: MissionCfg) -> Mission:
     """Plan, map, order, render and check one mission (no files written; see :func:`write_mission`)."""
-    from gennbv_warp.evaluate import seed_everything
+    from gennbv_warp.tasks import set_seed
 
     check_cfg(cfg)
-    seed_everything(cfg.seed)
+    set_seed(cfg.seed)
     policy, task_name, task_cfg = _policy(cfg)
     scene, frame, zmesh = planning_scene(cfg, task_name, task_cfg)
     order = choose_order(cfg, policy.name)
