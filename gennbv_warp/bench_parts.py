@@ -1,6 +1,5 @@
 """The step's kernels taken apart for ``python -m gennbv_warp.bench --parts``: the free-space walks without their
-atomics, the hit marking without the fine surface voxels, both in the casts' 4 x 8 tile order, the cell update with
-four loads in flight a thread, the collision test the step does not run (one thread a move, or a thread a piece of
+atomics, the hit marking without the fine surface voxels, both in the casts' 4 x 8 tile order, the collision test the step does not run (one thread a move, or a thread a piece of
 a segment: ``SimCfg.collision_pieces``), and the grey cast in the other thread order (``SimCfg.cast_tiles``) and
 without the frame ring, the grey cast with the hits marked in it (``SimCfg.fuse_hit_marking``; also without the fine
 voxels) or without, and the casts (the bare one too) and the walks compiled with other caps on their registers (more
@@ -62,31 +61,6 @@ def hits_tiled(active: wp.array(dtype=wp.int32), cams: wp.array2d(dtype=wp.vec3)
         h = depth.shape[1]
         r0, r1, q0, q1 = occ.block_rows_cols(h, depth.shape[2], rr, a, b)
         occ.block_hits(cams, depth, n, r0, r1, q0, q1, blocks.far, rr < h, grid, log_odds, scan, seen)
-
-
-@wp.kernel
-def update_cells_ahead(active: wp.array(dtype=wp.int32), log_odds: wp.array2d(dtype=wp.int32),
-                       gt_bits: wp.array2d(dtype=wp.int32), scan_bits: wp.array2d(dtype=wp.int32),
-                       seen_bits: wp.array2d(dtype=wp.int32), grid: Grid, chunks: int,
-                       counts: coverage.CoverageCounts, out: coverage.OccupancyProb):
-    """``coverage.update_cells`` with four of a thread's cells read before it updates any (m, m + chunks, ...: each
-    read still coalesced over the warp), so four loads are in flight a thread instead of one (the same state)."""
-    n, c = wp.tid()
-    if active[n] == 0:
-        return
-    cells = log_odds.shape[1]
-    cnt = int(0)
-    for m in range(c, cells, 4 * chunks):
-        v = wp.vec4i()
-        for u in range(4):
-            if m + u * chunks < cells:
-                v[u] = log_odds[n, m + u * chunks]
-        for u in range(4):
-            if m + u * chunks < cells:
-                cnt += coverage.update_cell(log_odds, gt_bits, grid, out, n, m + u * chunks, v[u])
-    if cnt > 0:
-        wp.atomic_add(counts.occ, n, cnt)
-    coverage.count_bits(gt_bits, scan_bits, seen_bits, chunks, counts, n, c)
 
 
 def collision_threads(pieces: int) -> str:
@@ -189,9 +163,6 @@ def part_launches(sim) -> dict:
         "integrate_walks: 4 x 8 tiles": launch(walks_tiled, (n, camera.cast_threads(rr, rr, True)),
                                                grid_args + [sim._log_odds_2d]),
     }
-    parts["update_cells: 4 loads in flight a thread"] = launch(update_cells_ahead, (n, sim._chunks), [
-        sim._ones, sim._log_odds_2d, sim._gt_bits, sim._scan_bits, sim._seen_bits, sim._grid, sim._chunks,
-        sim._counts, sim._prob_out])
     name, parts[name] = other_collision(sim)
     if sim.cfg.color != "gray":
         return parts

@@ -302,11 +302,10 @@ def test_bind_occupancy_prob(pool, cfg):
         b.bind_occupancy_prob(np.zeros((N, g, g, g), np.float32))
 
 
-def test_update_cells_with_loads_ahead_gives_the_steps_update(pool):
-    """``bench --parts``' cell update with four loads in flight a thread clamps, counts and writes the probability as
-    the step's ``update_cells``, at a grid size whose cells do not split evenly over its threads' strides."""
-    from gennbv_warp.bench_parts import part_launches
-
+def test_update_cells_matches_numpy(pool):
+    """The step's ``update_cells`` clamps every cell, writes its probability 1 / (1 + exp(-L unit)) and counts the
+    occupied ground-truth cells, the scanned ground-truth cells (scanned bits on other cells left out) and the seen
+    fine voxels as numpy does, at a grid size whose cells do not split evenly over its threads' strides."""
     cfg = SimCfg(res=16, obs_res=16, integrate_res=8, grid_res=13, store_occupancy_prob=True)
     sim = Simulator(pool, 3, cfg)
     sim.step(torch.tensor([[6.0, 1.0, 5.0, -0.6, math.pi], [-1.0, -6.5, 4.0, -0.4, math.pi / 2],
@@ -314,19 +313,30 @@ def test_update_cells_with_loads_ahead_gives_the_steps_update(pool):
     state = sim._log_odds_2d.numpy().copy()
     state[:, ::7] = cfg.l_max + 5  # cells past both ends of the clamp
     state[:, 3::11] = cfg.l_min - 3
-    counts = (sim._occ_count, sim._scan_count, sim._seen_count)
+    sim._log_odds_2d.assign(state)
+    scan_bits = sim._scan_bits.numpy().copy()
+    scan_bits[:, ::3] |= np.int32(0x01010101)  # scanned bits on cells that are not ground truth too
+    sim._scan_bits.assign(scan_bits)
+    for c in (sim._occ_count, sim._scan_count, sim._seen_count):
+        c.zero_()
+    dict(sim._step_cmds)["update_cells"].launch()
 
-    def update(launch):
-        sim._log_odds_2d.assign(state)
-        for c in counts:
-            c.zero_()
-        launch()
-        return [a.copy() for a in [sim._log_odds_2d.numpy(), sim.occupancy_prob.numpy()] + [c.numpy() for c in counts]]
-
-    want = update(dict(sim._step_cmds)["update_cells"].launch)
-    assert want[2].any() and want[3].any() and want[4].any() and (want[0] == cfg.l_max).any()
-    for got, ref in zip(update(part_launches(sim)["update_cells: 4 loads in flight a thread"]), want):
-        np.testing.assert_array_equal(got, ref)
+    bits = lambda a: np.unpackbits(a.view(np.uint8), axis=1, bitorder="little")  # noqa: E731
+    cells = 13 ** 3
+    gt = bits(sim._gt_bits.numpy().copy())[:, :cells].astype(bool)
+    want = np.clip(state, cfg.l_min, cfg.l_max)
+    np.testing.assert_array_equal(sim._log_odds_2d.numpy(), want)
+    prob = 1.0 / (1.0 + np.exp(-want.astype(np.float64) * cfg.logodds_unit))
+    np.testing.assert_allclose(sim.occupancy_prob.numpy().reshape(3, -1), prob, rtol=1e-6)
+    occ = ((want > sim._l_occ) & gt).sum(1)
+    scanned = bits(scan_bits)[:, :cells].astype(bool)
+    assert (scanned & ~gt).any()
+    scan = (scanned & gt).sum(1)
+    seen = bits(sim._seen_bits.numpy().copy()).sum(1)
+    assert occ.all() and scan.all() and seen.all() and (want == cfg.l_max).any()
+    np.testing.assert_array_equal(sim._occ_count.numpy(), occ)
+    np.testing.assert_array_equal(sim._scan_count.numpy(), scan)
+    np.testing.assert_array_equal(sim._seen_count.numpy(), seen)
 
 
 def test_integration_kernels_and_their_bench_parts(pool):
