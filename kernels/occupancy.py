@@ -188,11 +188,10 @@ def last_cell_value(w: Walk, s: Dda, c_free: int, c_end: int):
 
 @wp.func
 def add_cell(log_odds: wp.array2d(dtype=wp.int32), n: int, cell: int, v: int, floor: int):
-    """log_odds[n, cell] += v, skipped when v < 0 and the cell already holds <= ``floor`` (see ``walk``)."""
-    if v < 0:
-        if log_odds[n, cell] <= floor:
-            return
-    wp.atomic_add(log_odds, n, cell, v)
+    """log_odds[n, cell] += v unless the cell already holds <= ``floor`` (``walk`` passes NO_FLOOR, below any value
+    a cell holds, with its positive adds). One read and one atomic at one address."""
+    if log_odds[n, cell] > floor:
+        wp.atomic_add(log_odds, n, cell, v)
 
 
 @wp.func
@@ -203,16 +202,17 @@ def walk(s: Dda, res: int, n: int, c_free: int, c_end: int, floor: int, log_odds
     blocks, whose hits were added before), the cell ends at or below l_min either way, which ``update_cells`` clamps
     to l_min, so the step's grid is the same while most free-space atomics, those to cells already free, are saved.
     With positive end-cell adds among the walks (every pixel) the caller passes NO_FLOOR: nothing is skipped."""
+    free_floor = wp.where(c_free < 0, floor, NO_FLOOR)
     w = walk_start(s, res)
     for _it in range(3 * res + 3):
         w, passed = walk_next(w, s)
         if passed >= 0:
-            add_cell(log_odds, n, passed, c_free, floor)
+            add_cell(log_odds, n, passed, c_free, free_floor)
         if w.state != WALKING:
             break
     v = last_cell_value(w, s, c_free, c_end)
     if v != 0:
-        add_cell(log_odds, n, w.lin, v, floor)
+        add_cell(log_odds, n, w.lin, v, wp.where(v < 0, floor, NO_FLOOR))
 
 
 @wp.func
