@@ -1,11 +1,11 @@
 """The step's kernels taken apart for ``python -m gennbv_warp.bench --parts``: the free-space walks without their
-atomics, the hit marking without the fine surface voxels, both in the casts' 4 x 8 tile order, the collision test the step does not run (one thread a move, or a thread a piece of
-a segment: ``SimCfg.collision_pieces``), and the grey cast in the other thread order (``SimCfg.cast_tiles``) and
-without the frame ring, the grey cast with the hits marked in it (``SimCfg.fuse_hit_marking``; also without the fine
-voxels) or without, and the casts (the bare one too) and the walks compiled with other caps on their registers (more
-warps resident against spills: ``SimCfg.cast_max_registers``, ``walk_max_registers``). Each runs over the
-simulator's own buffers at its current view, against the step's own launches of the same run (profile before
-changing a kernel: docs/performance.md)."""
+atomics, the hit marking without the fine surface voxels, both in the casts' 4 x 8 tile order, the collision test
+the step does not run (one thread a move, or a thread a piece of a segment: ``SimCfg.collision_pieces``), and the
+grey cast in the other thread order (``SimCfg.cast_tiles``) and without the frame ring, the grey cast with the hits
+marked in it (``SimCfg.fuse_hit_marking``; also without the fine voxels) or without, and the casts (the bare one
+too) and the walks compiled with other caps on their registers (more warps resident against spills:
+``SimCfg.cast_max_registers``, ``walk_max_registers``). Each runs over the simulator's own buffers at its current
+view, against the step's own launches of the same run (profile before changing a kernel: docs/performance.md)."""
 
 from __future__ import annotations
 

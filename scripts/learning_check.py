@@ -114,11 +114,11 @@ def main(argv: list[str] | None = None) -> int:
 
     policy = LearnedPolicy.from_checkpoint(checkpoint, device=args.device)
     ppo = check(task, policy.task_cfg, scenes, args.views, 1, policy, args.device)
-    torch.manual_seed(args.seed + 2)
+    torch.manual_seed(cfg.env.seed + 2)
     sampled = check(task, policy.task_cfg, scenes, args.views, args.episodes,
                     ActionPolicy("sampled", lambda e, o: policy.model(o, stochastic_output=True).to(e.device)),
                     args.device)
-    gen = torch.Generator(device=args.device).manual_seed(args.seed + 1)
+    gen = torch.Generator(device=args.device).manual_seed(cfg.env.seed + 1)
     rnd = check(task, policy.task_cfg, scenes, args.views, args.episodes,
                 ActionPolicy("random", lambda e, o: torch.rand(e.num_envs, 5, generator=gen, device=e.device) * 2 - 1),
                 args.device)
@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
 
     result = {
         "scenes": len(scenes), "views": args.views, "iterations": args.iterations, "num_envs": args.num_envs,
-        "env_steps": args.iterations * args.num_envs * runner_cfg.num_steps_per_env, "seed": args.seed,
+        "env_steps": args.iterations * args.num_envs * runner_cfg.num_steps_per_env, "seed": cfg.env.seed,
         "train_seconds": round(train_s, 1), "total_seconds": round(total_s, 1),
         "ppo": ppo, "ppo_sampled": sampled, "random": rnd,
         "ppo_beats_random": ppo["final_coverage"] > rnd["final_coverage"],

@@ -23,7 +23,7 @@ from .config import (
 # dataclasses (``gennbv_warp.tasks.config``) stays light
 _LAZY = {"BaseTask": "base_task", "SceneCurriculum": "curriculum", "scene_complexity": "curriculum",
          "NBVTask": "nbv_houses", "TASKS": "registry", "get_task_cfg": "registry", "make_task": "registry",
-         "register_task": "registry", "set_seed": "registry", "task_names": "registry"}
+         "register_task": "registry", "set_seed": "seed", "task_names": "registry"}
 
 
 def __getattr__(name):

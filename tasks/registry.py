@@ -4,12 +4,8 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import random
 from dataclasses import dataclass
 from typing import Callable
-
-import numpy as np
-import torch
 
 from .config import NBVTaskCfg, update_cfg
 from .nbv_houses import NBVTask
@@ -48,16 +44,6 @@ def get_task_cfg(name: str, cfg=None, **overrides):
         else:
             raise TypeError(f"cfg must be a task cfg dataclass or a dict, got {type(cfg).__name__}")
     return update_cfg(base, overrides)
-
-
-def set_seed(seed: int) -> None:
-    """Seed python's, numpy's and torch's global generators (every device), as legged_gym's ``set_seed``: train.py
-    calls it with ``cfg.env.seed`` before building the task and the policy, the evaluation, play.py and the missions
-    with their ``--seed``. ``make_task`` leaves the global generators alone; the task draws from its own generator,
-    seeded from ``cfg.env.seed``."""
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
 
 
 def make_task(name: str, num_envs: int | None = None, device: str = "cpu", scenes=None, eval_views: int | None = None,

@@ -236,6 +236,18 @@ def test_an_mtl_texture_outside_the_folder_is_stamped(tmp_path, where):
     assert sources.file_fingerprint(tmp_path / "obj" / "house.obj") != before
 
 
+def test_an_mtl_in_a_subfolder_names_its_images_from_the_objs_folder(tmp_path):
+    """trimesh finds an MTL's images from the OBJ's folder, wherever the MTL lies, and splits its lines on any
+    whitespace: the stamp records that file (a tab-separated map_Kd of an MTL in a subfolder here)."""
+    (tmp_path / "mtl").mkdir()
+    (tmp_path / "house.obj").write_text(_OBJ.replace("mtllib house.mtl", "mtllib mtl/house.mtl"))
+    (tmp_path / "mtl" / "house.mtl").write_text("newmtl wall\nKd 1 1 1\nmap_Kd\twood.png\n")
+    (tmp_path / "wood.png").write_bytes(b"xyz")
+    stamp = sources._mtl_stamp(tmp_path / "house.obj")
+    assert stamp[0][0] == "mtl/house.mtl" and stamp[0][1] is not None
+    assert stamp[1] == ["wood.png", 3, (tmp_path / "wood.png").stat().st_mtime_ns]
+
+
 def test_a_copy_with_the_same_bytes_keeps_its_own_path_and_layout(cache_dir, tmp_path):
     """Two files with the same bytes share a cached scene, but each scene's meta has its own path and dataset
     layout (a Houses3K name here), not the file's that was cached first."""

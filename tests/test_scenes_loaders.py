@@ -117,7 +117,7 @@ def test_up_axis_y_and_z_and_guess(tmp_path):
     assert guess_up(np.asarray(box.vertices), np.asarray(box.faces)) == "z"  # no evidence: z
 
 
-def test_an_unclear_up_guess_warns_once_naming_the_file(tmp_path, monkeypatch):
+def test_an_unclear_up_guess_warns_once_a_load_naming_the_file(tmp_path, monkeypatch):
     """House 22 written y-up has almost no sloped-area evidence: ``--up auto`` still picks z (the pick is unchanged)
     but warns once per load of the folder, naming the file, the axis and how to force one; house 2 (clear) and a
     forced axis do not warn."""
@@ -129,12 +129,12 @@ def test_an_unclear_up_guess_warns_once_naming_the_file(tmp_path, monkeypatch):
             tmp_path / f"y{seed}.obj")
     for up in ("auto", "y"):
         with warnings.catch_warnings(record=True) as w:
-            warnings.simplefilter("default")
-            for _ in range(2):  # the second load hits the cache: the same warning (shown once by the filter)
+            warnings.simplefilter("always")
+            for _ in range(2):  # the second load hits the cache, whose meta keeps the evidence: warned again
                 scenes = load_scenes(tmp_path, up=up, num_samples=500, outer_surface=False, progress=False)
         msgs = [str(x.message) for x in w if "up axis" in str(x.message)]
         if up == "auto":
-            assert [s.meta["up"] for s in scenes] == ["y", "z"] and len(msgs) == 1, msgs
+            assert [s.meta["up"] for s in scenes] == ["y", "z"] and len(msgs) == 2 and msgs[0] == msgs[1], msgs
             assert msgs[0].startswith(f"{tmp_path}: up axis guessed, but not clear-cut")
             assert "1 of 2 mesh(es): y22.obj as z;" in msgs[0]
             assert "force it with --up y or --up z" in msgs[0] and "\n" not in msgs[0]

@@ -98,10 +98,10 @@ def _mtl_stamp(path: Path) -> list:
         lines = mtl.read_text("utf-8", "replace").splitlines()
     except (OSError, ValueError):
         return out
-    for line in lines:
-        key, _, rest = line.strip().partition(" ")
-        if key.lower().startswith(_MTL_MAPS) and rest.strip():
-            out.append(_stat(mtl.parent, rest.strip()))
+    for line in lines:  # trimesh finds the images from the OBJ's folder, as the MTL
+        key, *rest = line.split(None, 1) or [""]
+        if key.lower().startswith(_MTL_MAPS) and rest and rest[0].strip():
+            out.append(_stat(path.parent, rest[0].strip()))
     return out
 
 
