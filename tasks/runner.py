@@ -11,7 +11,8 @@ What it changes, and why (nothing in rsl-rl is patched):
   whose observations or model differ from the current ones raises ``CheckpointMismatchError`` listing the
   differences. It loads the actor, critic and optimizer (and the adaptive
   learning rate) and continues the iteration count at the saved iteration + 1 (rsl-rl's own ``load`` would repeat
-  the saved iteration number). The scene curriculum's levels are saved and restored too.
+  the saved iteration number). The scene curriculum's levels are saved and restored too (rank 0's, which every
+  rank of a multi-GPU run restores).
 - ``load_actor`` + ``set_critic_warmup``: fine-tuning from an actor alone (``train.py --init_from``); during the
   warm-up the runner calls PPO's own update with the actor's parameters set to ``requires_grad=False``.
 - ``_configure_multi_gpu``: on CUDA it is rsl-rl's (NCCL, ``device == cuda:<LOCAL_RANK>``). rsl-rl hard-codes NCCL and
