@@ -123,9 +123,11 @@ def test_a_first_iteration_that_ends_no_episode_says_so_instead_of_nan(tmp_path,
 
 def test_a_resumed_run_randomises_its_first_episode_lengths_as_a_fresh_run_does(runs, tmp_path, capsys):
     """A resumed run's envs start at step 0, as a fresh run's: with random first lengths (rsl-rl's
-    ``init_at_random_ep_len``) some of its 8-step episodes end in the first iteration (4 steps), not all at once."""
+    ``init_at_random_ep_len``) some of its 8-step episodes end in the first iteration (4 steps), not all at once:
+    with 16 envs, none ends there with chance 2^-16 (each start is uniform over the 8 steps)."""
     _, first, _ = runs
-    train.main([*TINY, "--log_root", str(tmp_path), "--resume", "--load_run", first])  # the shared root untouched
+    train.main([*TINY, "--num_envs", "16", "--log_root", str(tmp_path), "--resume",  # the shared root untouched
+                "--load_run", first])
     lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("[it ")]
     assert "coverage" in lines[0] and "nan" not in lines[0]
 
