@@ -178,6 +178,21 @@ class Built(NamedTuple):
     color: SurfaceColor | None = None
 
 
+def _refresh(build) -> Callable[[dict], dict]:
+    """``build.refresh`` (a file's path-bound meta: ``sources.FileBuild``), or the identity."""
+    return getattr(build, "refresh", lambda meta: meta)
+
+
+def cached_source(skey: str | None, build, name: str, source: str) -> Scene | None:
+    """The cached Scene of source key ``skey`` with ``name``, ``source`` and ``build``'s refreshed meta (whichever
+    file with these bytes was cached first), or None on a miss."""
+    key = lookup_source(skey) if skey is not None else None
+    scene = load(key) if key else None
+    if scene is None:
+        return None
+    return dataclasses.replace(scene, name=name, source=source, meta=_refresh(build)(scene.meta))
+
+
 def get_or_build(skey: str | None, build: Callable[[], Built], gt_params: dict, name: str, source: str,
                  use_cache: bool = True) -> tuple[Scene, bool]:
     """Return (Scene, hit). ``build()`` is called on a miss of the source key; ground truth is computed only when
@@ -185,12 +200,9 @@ def get_or_build(skey: str | None, build: Callable[[], Built], gt_params: dict, 
     ``build`` has one."""
     from .ground_truth import scene_from_trimesh
 
-    refresh = getattr(build, "refresh", lambda m: m)  # a file's path-dependent meta (``sources.FileBuild``)
-    if use_cache and skey is not None:
-        key = lookup_source(skey)
-        scene = load(key) if key else None
-        if scene is not None:
-            return dataclasses.replace(scene, name=name, source=source, meta=refresh(scene.meta)), True
+    scene = cached_source(skey, build, name, source) if use_cache else None
+    if scene is not None:
+        return scene, True
     mesh, albedo, meta, reject, tag, exclude, color = build()
     meta = json.loads(json.dumps(meta))  # the same JSON types on a miss as on a hit
     params = dict(gt_params, reject=tag)
@@ -198,7 +210,7 @@ def get_or_build(skey: str | None, build: Callable[[], Built], gt_params: dict, 
     scene = load(key) if use_cache else None
     hit = scene is not None
     if hit:
-        meta = refresh({**meta, **{k: v for k, v in scene.meta.items() if k not in meta}})
+        meta = _refresh(build)({**meta, **{k: v for k, v in scene.meta.items() if k not in meta}})
     if scene is None:
         scene = scene_from_trimesh(
             mesh, name, albedo, num_samples=gt_params["num_samples"], fine_voxel_size=gt_params["fine_voxel_size"],

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import warnings
 
@@ -71,11 +70,9 @@ def run_sources(items, gt: dict, use_cache: bool, progress: bool, label: str, sk
     out: list[Scene | None] = [None] * len(items)
     misses = []
     for i, (skey, build, name, source) in enumerate(items):
-        key = _cache.lookup_source(skey) if use_cache else None
-        scene = _cache.load(key) if key else None
-        if scene is not None:  # a file's path-bound meta is its own, whichever file with these bytes was cached
-            meta = build.refresh(scene.meta) if hasattr(build, "refresh") else scene.meta
-            out[i] = dataclasses.replace(scene, name=name, source=source, meta=meta)
+        scene = _cache.cached_source(skey, build, name, source) if use_cache else None
+        if scene is not None:
+            out[i] = scene
         else:
             misses.append(i)
     n = num_workers(workers, len(misses))
