@@ -224,12 +224,12 @@ def test_a_folder_of_objs_is_walked_once(cache_dir, tmp_path, monkeypatch):
 def test_an_mtl_texture_outside_the_folder_is_stamped(tmp_path, where):
     """An MTL naming its texture by an absolute path (or ../) names a file outside the folder stamp: it is stamped
     too (trimesh 4 reads such textures; trimesh 5 refuses paths outside the OBJ's folder)."""
-    tex = tmp_path / "shared textures" / "wood.png"
+    tex = tmp_path / "common textures" / "wood.png"
     tex.parent.mkdir()
     tex.write_bytes(b"x")
     (tmp_path / "obj").mkdir()
     (tmp_path / "obj" / "house.obj").write_text(_OBJ)
-    name = tex if where == "absolute" else "../shared textures/wood.png"
+    name = tex if where == "absolute" else "../common textures/wood.png"
     (tmp_path / "obj" / "house.mtl").write_text(f"newmtl wall\nKd 1 1 1\nmap_Kd {name}\n")
     before = sources.file_fingerprint(tmp_path / "obj" / "house.obj")
     tex.write_bytes(b"xy")
