@@ -58,6 +58,17 @@ def _no_colors(device) -> camera.SceneColors:
     return c
 
 
+def _groups_of_4_fit(a: wp.array) -> bool:
+    """Whether the rows of the 2D 4-byte array ``a`` can be read as 16-byte groups of 4 elements."""
+    return a.shape[1] % 4 == 0 and a.strides[1] == 4 and a.strides[0] % 16 == 0 and a.ptr % 16 == 0
+
+
+def _groups_of_4(a: wp.array, dtype) -> wp.array:
+    """The [N, M] array ``a`` viewed as [N, M / 4] of the 4-vector ``dtype`` (no copy; ``_groups_of_4_fit``)."""
+    return wp.array(ptr=a.ptr, dtype=dtype, shape=(a.shape[0], a.shape[1] // 4), strides=(a.strides[0], 16),
+                    device=a.device)
+
+
 class Simulator:
     """N environments, each a placed scene of the pool with its own camera, frames, grid and coverage.
 
@@ -274,12 +285,24 @@ class Simulator:
             cmds.append(("integrate_hits", self._launch(occupancy.integrate_hits, (n, rr, rr), grid_args + marks)))
         walks = register_capped(occupancy.integrate_walks, cfg.walk_max_registers)
         cmds.append(("integrate_walks", self._launch(walks, (n, rr, rr), grid_args)))
-        cmds.append(("update_cells", self._launch(coverage.update_cells, (n, self._chunks), [
-            active, self._log_odds_2d, self._gt_bits, self._scan_bits, self._seen_bits, self._grid, self._chunks,
-            self._counts, self._prob_out])))
+        cmds.append(("update_cells", self._update_cells_launch(active)))
         cmds.append(("update_envs", self._launch(coverage.update_envs, n, [
             active, self._scene_ids, pool.fine_offset, self._counts])))
         return cmds
+
+    def _update_cells_launch(self, active: wp.array):
+        """``coverage.update_cells_x4`` (16-byte groups of 4 cells) when R^3 is a multiple of 4 and the probability
+        buffer's rows are 16-byte aligned, else ``update_cells``: the same clamp, probabilities and counts."""
+        n, prob = self.num_envs, self._prob_out
+        counts = [self._gt_bits, self._scan_bits, self._seen_bits, self._grid, self._chunks, self._counts]
+        if not _groups_of_4_fit(self._log_odds_2d) or (prob.write and not _groups_of_4_fit(prob.prob)):
+            return self._launch(coverage.update_cells, (n, self._chunks), [active, self._log_odds_2d, *counts, prob])
+        out4 = coverage.OccupancyProb4()
+        out4.write, out4.lut = prob.write, prob.lut
+        out4.prob = _groups_of_4(prob.prob, wp.vec4) if prob.write else wp.zeros((1, 1), wp.vec4, device=self.device)
+        self._groups_of_4_views = (_groups_of_4(self._log_odds_2d, wp.vec4i), out4.prob)  # kept with the launch
+        return self._launch(coverage.update_cells_x4, (n, self._chunks), [
+            active, self._groups_of_4_views[0], *counts, out4])
 
     def _cast_inputs(self, active: wp.array, images: camera.Images) -> list:
         """The arguments of ``camera.cast_gray`` / ``cast_rgb`` writing into ``images`` (the marked casts take

@@ -199,6 +199,58 @@ def update_cells(
     count_bits(gt_bits, scan_bits, seen_bits, chunks, counts, n, c)
 
 
+@wp.struct
+class OccupancyProb4:
+    """``OccupancyProb`` for ``update_cells_x4``: ``prob`` viewed as [N, R^3 / 4] groups of 4 cells."""
+
+    write: int
+    lut: wp.array(dtype=wp.float32)
+    prob: wp.array2d(dtype=wp.vec4)
+
+
+@wp.func
+def occupied_gt(lv: int, gt: int, grid: Grid):
+    """1 if a cell holding lv (clamped) whose ground-truth bit is ``gt`` (0 or 1) is an occupied ground-truth cell."""
+    return wp.where(lv > grid.l_occ and gt != 0, 1, 0)
+
+
+@wp.kernel
+def update_cells_x4(
+    active: wp.array(dtype=wp.int32),
+    log_odds4: wp.array2d(dtype=wp.vec4i),
+    gt_bits: wp.array2d(dtype=wp.int32),
+    scan_bits: wp.array2d(dtype=wp.int32),
+    seen_bits: wp.array2d(dtype=wp.int32),
+    grid: Grid,
+    chunks: int,
+    counts: CoverageCounts,
+    out: OccupancyProb4,
+):
+    """``update_cells`` over groups of 4 cells, the grid viewed as [N, R^3 / 4] (R^3 a multiple of 4, rows 16-byte
+    aligned): one 16-byte load, and one store of the probabilities, a group; the same clamp, probabilities and
+    counts. Group q's ground-truth bits are bits 4 (q % 8) .. + 3 of word q / 8."""
+    n, c = wp.tid()
+    if active[n] == 0:
+        return
+    lo = grid.l_min
+    hi = grid.l_max
+    cnt = int(0)
+    for q in range(c, log_odds4.shape[1], chunks):
+        v = log_odds4[n, q]
+        lv = wp.vec4i(wp.clamp(v[0], lo, hi), wp.clamp(v[1], lo, hi), wp.clamp(v[2], lo, hi), wp.clamp(v[3], lo, hi))
+        if lv[0] != v[0] or lv[1] != v[1] or lv[2] != v[2] or lv[3] != v[3]:
+            log_odds4[n, q] = lv
+        if out.write != 0:
+            lut = out.lut
+            out.prob[n, q] = wp.vec4(lut[lv[0] - lo], lut[lv[1] - lo], lut[lv[2] - lo], lut[lv[3] - lo])
+        g = gt_bits[n, q >> 3] >> ((q & 7) * 4)
+        cnt += occupied_gt(lv[0], g & 1, grid) + occupied_gt(lv[1], g & 2, grid)
+        cnt += occupied_gt(lv[2], g & 4, grid) + occupied_gt(lv[3], g & 8, grid)
+    if cnt > 0:
+        wp.atomic_add(counts.occ, n, cnt)
+    count_bits(gt_bits, scan_bits, seen_bits, chunks, counts, n, c)
+
+
 @wp.kernel
 def update_envs(
     active: wp.array(dtype=wp.int32),

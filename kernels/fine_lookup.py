@@ -6,12 +6,16 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})
 
 
-@wp.func
-def popcount64(x: wp.uint64):
-    a = x - ((x >> wp.uint64(1)) & wp.uint64(0x5555555555555555))
-    b = (a & wp.uint64(0x3333333333333333)) + ((a >> wp.uint64(2)) & wp.uint64(0x3333333333333333))
-    c = (b + (b >> wp.uint64(4))) & wp.uint64(0x0F0F0F0F0F0F0F0F)
-    return int((c * wp.uint64(0x0101010101010101)) >> wp.uint64(56))
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+    return __popcll((unsigned long long)x);
+#else
+    return __builtin_popcountll((unsigned long long)x);
+#endif
+""")
+def popcount64(x: wp.uint64) -> int:
+    """Set bits of the 64-bit word x."""
+    ...
 
 
 @wp.struct
@@ -39,10 +43,10 @@ def brick_find(c: wp.vec3i, scene: int, fl: FineLookup):
     if c[0] < 0 or c[1] < 0 or c[2] < 0 or c[0] >= dims[0] or c[1] >= dims[1] or c[2] >= dims[2]:
         return -1
     bd = fl.brick_dims[scene]
-    b = fl.brick_table[fl.brick_table_offset[scene] + c[0] // 4 + bd[0] * (c[1] // 4 + bd[1] * (c[2] // 4))]
+    b = fl.brick_table[fl.brick_table_offset[scene] + (c[0] >> 2) + bd[0] * ((c[1] >> 2) + bd[1] * (c[2] >> 2))]
     if b < 0:
         return -1
-    bit = wp.uint64((c[0] % 4) + 4 * ((c[1] % 4) + 4 * (c[2] % 4)))
+    bit = wp.uint64((c[0] & 3) + 4 * ((c[1] & 3) + 4 * (c[2] & 3)))  # c >= 0 here
     m = fl.brick_mask[fl.brick_offset[scene] + b]
     if ((m >> bit) & wp.uint64(1)) == wp.uint64(0):
         return -1

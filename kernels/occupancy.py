@@ -45,7 +45,9 @@ def dda_axis_cell(g: float, dcomp: float, res: int):
 
 @wp.func
 def dda_begin(o: wp.vec3, d: wp.vec3, t_end: float, is_hit: int, grid: Grid):
-    """Start a traversal of the segment o + t d, t in [0, t_end], through the grid [lo, lo + res * cell]."""
+    """Start a traversal of the segment o + t d, t in [0, t_end], through the grid [lo, lo + res * cell]. Each axis
+    divides once, by its direction component (``inv``), and multiplies after: the walks' setup was a dozen IEEE
+    divisions a ray, each with its slow-path check (docs/performance.md, row 27)."""
     lo = grid.lo
     cs = grid.cell
     res = grid.res
@@ -55,13 +57,15 @@ def dda_begin(o: wp.vec3, d: wp.vec3, t_end: float, is_hit: int, grid: Grid):
     t0 = float(0.0)
     t1 = t_end
     hi = lo + float(res) * cs
+    inv = wp.vec3(0.0, 0.0, 0.0)
     for a in range(3):
         if wp.abs(d[a]) < 1.0e-12:
             if o[a] < lo[a] or o[a] > hi[a]:
                 t1 = -1.0
         else:
-            ta = (lo[a] - o[a]) / d[a]
-            tb = (hi[a] - o[a]) / d[a]
+            inv[a] = 1.0 / d[a]
+            ta = (lo[a] - o[a]) * inv[a]
+            tb = (hi[a] - o[a]) * inv[a]
             t0 = wp.max(t0, wp.min(ta, tb))
             t1 = wp.min(t1, wp.max(ta, tb))
     if t0 >= t1:
@@ -80,12 +84,12 @@ def dda_begin(o: wp.vec3, d: wp.vec3, t_end: float, is_hit: int, grid: Grid):
         cell[a] = ca
         if d[a] > 1.0e-12:
             step[a] = 1
-            t_max[a] = (lo[a] + float(ca + 1) * cs[a] - o[a]) / d[a]
-            t_delta[a] = cs[a] / d[a]
+            t_max[a] = (lo[a] + float(ca + 1) * cs[a] - o[a]) * inv[a]
+            t_delta[a] = cs[a] * inv[a]
         elif d[a] < -1.0e-12:
             step[a] = -1
-            t_max[a] = (lo[a] + float(ca) * cs[a] - o[a]) / d[a]
-            t_delta[a] = -cs[a] / d[a]
+            t_max[a] = (lo[a] + float(ca) * cs[a] - o[a]) * inv[a]
+            t_delta[a] = -cs[a] * inv[a]
     t_last = wp.vec3(t1, t1, t1)
     if s.has_end != 0:
         for a in range(3):

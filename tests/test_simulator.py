@@ -302,12 +302,15 @@ def test_bind_occupancy_prob(pool, cfg):
         b.bind_occupancy_prob(np.zeros((N, g, g, g), np.float32))
 
 
-def test_update_cells_matches_numpy(pool):
+@pytest.mark.parametrize("grid_res, kernel", [(13, "update_cells"), (14, "update_cells_x4")])
+def test_update_cells_matches_numpy(pool, grid_res, kernel):
     """The step's ``update_cells`` clamps every cell, writes its probability 1 / (1 + exp(-L unit)) and counts the
     occupied ground-truth cells, the scanned ground-truth cells (scanned bits on other cells left out) and the seen
-    fine voxels as numpy does, at a grid size whose cells do not split evenly over its threads' strides."""
-    cfg = SimCfg(res=16, obs_res=16, integrate_res=8, grid_res=13, store_occupancy_prob=True)
+    fine voxels as numpy does, at grid sizes whose cells do not split evenly over its threads' strides: 13^3 cells
+    one by one, 14^3 in groups of 4 (``update_cells_x4``)."""
+    cfg = SimCfg(res=16, obs_res=16, integrate_res=8, grid_res=grid_res, store_occupancy_prob=True)
     sim = Simulator(pool, 3, cfg)
+    assert dict(sim._step_cmds)["update_cells"].kernel.key == kernel
     sim.step(torch.tensor([[6.0, 1.0, 5.0, -0.6, math.pi], [-1.0, -6.5, 4.0, -0.4, math.pi / 2],
                            [0.5, 7.0, 6.0, -0.7, -math.pi / 2]]))
     state = sim._log_odds_2d.numpy().copy()
@@ -322,7 +325,7 @@ def test_update_cells_matches_numpy(pool):
     dict(sim._step_cmds)["update_cells"].launch()
 
     bits = lambda a: np.unpackbits(a.view(np.uint8), axis=1, bitorder="little")  # noqa: E731
-    cells = 13 ** 3
+    cells = grid_res ** 3
     gt = bits(sim._gt_bits.numpy().copy())[:, :cells].astype(bool)
     want = np.clip(state, cfg.l_min, cfg.l_max)
     np.testing.assert_array_equal(sim._log_odds_2d.numpy(), want)
