@@ -254,14 +254,23 @@ def test_usd_time_sampled_points_and_transforms_use_the_earliest_sample(tmp_path
     np.testing.assert_allclose(np.ptp(mesh.vertices, axis=0), [21.0, 3.0, 2.0], rtol=1e-6)  # a: 8 x 3 x 2 at t=1
 
 
-def test_textured_obj_albedo(tmp_path):
-    Image.fromarray(np.array([[[0, 0, 0], [255, 255, 255]]], np.uint8)).save(tmp_path / "tex.png")
-    (tmp_path / "q.mtl").write_text("newmtl m\nKd 1 1 1\nmap_Kd tex.png\n")
-    (tmp_path / "q.obj").write_text(
+@pytest.mark.parametrize("where", ["beside", "up", "absolute"])
+def test_textured_obj_albedo(tmp_path, where):
+    """An OBJ's texture is read wherever its MTL names it: beside the OBJ, ``../`` or an absolute path (trimesh 5's
+    default resolver reads only the OBJ's folder and drops the others silently)."""
+    obj_dir = tmp_path / "house"
+    tex = {"beside": obj_dir / "tex.png", "up": tmp_path / "textures" / "tex.png",
+           "absolute": tmp_path / "textures" / "tex.png"}[where]
+    name = {"beside": "tex.png", "up": "../textures/tex.png", "absolute": str(tex)}[where]
+    tex.parent.mkdir(parents=True, exist_ok=True)
+    obj_dir.mkdir(exist_ok=True)
+    Image.fromarray(np.array([[[0, 0, 0], [255, 255, 255]]], np.uint8)).save(tex)
+    (obj_dir / "q.mtl").write_text(f"newmtl m\nKd 1 1 1\nmap_Kd {name}\n")
+    (obj_dir / "q.obj").write_text(
         "mtllib q.mtl\nv 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\n"
         "vt 0.25 0.5\nvt 0.75 0.5\nusemtl m\nf 1/1 2/1 5/1\nf 2/2 3/2 5/2\nf 3/1 4/1 5/1\nf 4/2 1/2 5/2\n"
     )
-    mesh, albedo = load_mesh(tmp_path / "q.obj", fit=None, up="z")  # an open pyramid (no bottom): fine
+    mesh, albedo = load_mesh(obj_dir / "q.obj", fit=None, up="z")  # an open pyramid (no bottom): fine
     assert not mesh.is_watertight
     c = mesh.triangles_center - mesh.bounds[0]  # undo the recentring
     dark = np.isclose(c[:, 0], 1 / 3)  # faces 1 and 3 (centres at x = 1/3) map to the black texel

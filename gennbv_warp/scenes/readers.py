@@ -185,7 +185,10 @@ def _read_trimesh(path: Path) -> tuple[list[tuple], str | None, float]:
     axis hint, unit."""
     _check_draco(path)
     try:
-        scene = trimesh.load_scene(str(path), process=False)
+        # textures and MTLs wherever the file names them, as the cache's stamp finds them (trimesh 5's default
+        # resolver reads only the file's folder and drops the others silently)
+        resolver = trimesh.resolvers.FilePathResolver(str(path), allow_anywhere=True)
+        scene = trimesh.load_scene(str(path), process=False, resolver=resolver)
     except ImportError as e:  # an optional trimesh dependency this file needs (e.g. to decode non-UTF-8 text)
         pkg = (e.name or str(e)).replace("_", "-")
         raise SceneError(f"{path}: could not be read: trimesh needs the package '{pkg}' for it (pip install {pkg})")
