@@ -238,6 +238,7 @@ class Simulator:
         lut = np.arange(cfg.l_min, cfg.l_max + 1, dtype=np.float64) * cfg.logodds_unit
         prob = self._prob_out = coverage.OccupancyProb()
         prob.write, prob.prob = 0, wp.zeros((1, 1), dtype=wp.float32, device=dev)
+        self._no_prob4 = wp.zeros((1, 1), dtype=wp.vec4, device=dev)  # update_cells_x4's when none is written
         prob.lut = wp.array((1.0 / (1.0 + np.exp(-lut))).astype(np.float32), device=dev)
 
     def _alloc(self, name: str, shape: tuple, dtype) -> wp.array:
@@ -297,12 +298,11 @@ class Simulator:
         counts = [self._gt_bits, self._scan_bits, self._seen_bits, self._grid, self._chunks, self._counts]
         if not _groups_of_4_fit(self._log_odds_2d) or (prob.write and not _groups_of_4_fit(prob.prob)):
             return self._launch(coverage.update_cells, (n, self._chunks), [active, self._log_odds_2d, *counts, prob])
-        out4 = coverage.OccupancyProb4()
+        out4 = coverage.OccupancyProb4()  # views into buffers the simulator (or the bound tensor) owns
         out4.write, out4.lut = prob.write, prob.lut
-        out4.prob = _groups_of_4(prob.prob, wp.vec4) if prob.write else wp.zeros((1, 1), wp.vec4, device=self.device)
-        self._groups_of_4_views = (_groups_of_4(self._log_odds_2d, wp.vec4i), out4.prob)  # kept with the launch
+        out4.prob = _groups_of_4(prob.prob, wp.vec4) if prob.write else self._no_prob4
         return self._launch(coverage.update_cells_x4, (n, self._chunks), [
-            active, self._groups_of_4_views[0], *counts, out4])
+            active, _groups_of_4(self._log_odds_2d, wp.vec4i), *counts, out4])
 
     def _cast_inputs(self, active: wp.array, images: camera.Images) -> list:
         """The arguments of ``camera.cast_gray`` / ``cast_rgb`` writing into ``images`` (the marked casts take

@@ -207,6 +207,31 @@ def test_gltf_fingerprint_stamps_subfolders(tmp_path):
 
 
 
+def test_gltf_buffers_outside_its_folder_are_read_and_stamped(cache_dir, tmp_path):
+    """A .gltf's buffers named by URI outside its folder (``../``) are read, and a change to them is a new source
+    (the folder stamp does not see them)."""
+    import json
+
+    (tmp_path / "scene").mkdir()
+    (tmp_path / "buffers").mkdir()
+
+    def export(extents):
+        files = trimesh.creation.box(extents=extents).export(file_type="gltf")
+        tree = json.loads(files.pop("model.gltf"))
+        for buf in tree["buffers"]:
+            (tmp_path / "buffers" / buf["uri"]).write_bytes(files[buf["uri"]])
+            buf["uri"] = "../buffers/" + buf["uri"]
+        gltf = tmp_path / "scene" / "box.gltf"
+        if not gltf.exists():  # written once: the second box changes only the buffers
+            gltf.write_text(json.dumps(tree))
+        (s,) = load_scenes(tmp_path / "scene" / "box.gltf", fit=None, num_samples=500, outer_surface=False,
+                           progress=False)
+        return np.ptp(s.vertices, axis=0)
+
+    np.testing.assert_allclose(export((4, 3, 2)), [4, 2, 3], rtol=1e-6)  # glTF is y-up: (x, y, z) -> (x, -z, y)
+    np.testing.assert_allclose(export((6, 3, 2)), [6, 2, 3], rtol=1e-6)
+
+
 def test_a_folder_of_objs_is_walked_once(cache_dir, tmp_path, monkeypatch):
     """Loading a folder of N OBJs walks its tree once (each OBJ walked it: O(N^2) for a large folder)."""
     folder = tmp_path / "objs"

@@ -150,7 +150,7 @@ def _usd_color(pv, time, counts, poly, faces, corner, num_points: int, num_corne
 
 
 # --------------------------------------------------------------------------------------------------------- reading
-def _gltf_json(path: Path) -> dict:
+def gltf_json(path: Path) -> dict:
     """The JSON of a .gltf, or the JSON chunk of a .glb; {} where it does not parse (trimesh then says why)."""
     try:
         with path.open("rb") as fh:
@@ -174,7 +174,7 @@ def _check_draco(path: Path) -> None:
         return
     except ImportError:
         pass
-    required = _gltf_json(path).get("extensionsRequired")
+    required = gltf_json(path).get("extensionsRequired")
     if isinstance(required, list) and "KHR_draco_mesh_compression" in required:
         raise SceneError(f"{path}: could not be read: it uses Draco mesh compression (KHR_draco_mesh_compression), "
                          "which trimesh decodes with the package 'DracoPy' (pip install DracoPy)")

@@ -8,6 +8,7 @@ import mmap
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from urllib.parse import unquote
 
 import numpy as np
 
@@ -15,7 +16,7 @@ from . import cache as _cache
 from .fitting import fit_points
 from .layouts import dataset_layout
 from .outer_surface import outer_rejection
-from .readers import Z_UP, SceneError, read_mesh
+from .readers import Z_UP, SceneError, gltf_json, read_mesh
 
 
 def _sha256(path: Path) -> str:
@@ -105,17 +106,27 @@ def _mtl_stamp(path: Path) -> list:
     return out
 
 
+def _gltf_stamp(path: Path) -> list:
+    """``_stat`` of the buffers and images a .gltf names by URI, wherever they lie (``../`` or absolute ones are
+    outside the folder stamp); embedded ``data:`` URIs are in the file's own bytes."""
+    tree = gltf_json(path)
+    uris = [item.get("uri") for key in ("buffers", "images") for item in tree.get(key) or [] if isinstance(item, dict)]
+    return [_stat(path.parent, unquote(u)) for u in uris if isinstance(u, str) and not u.startswith("data:")]
+
+
 def file_fingerprint(path: Path, stamps: dict | None = None) -> list:
     """What a file's scene depends on: its bytes, and for OBJ and .gltf (which read material, buffer and texture
     files beside them) the name, size and mtime of every non-mesh file in its folder tree (``_folder_stamp``;
     ``stamps``: one load's dict of them), so a changed texture is a new source; for OBJ also its MTL and the images
-    the MTL names, wherever they lie (``_mtl_stamp``)."""
+    the MTL names, for .gltf the buffers and images it names, wherever they lie (``_mtl_stamp``, ``_gltf_stamp``)."""
     try:
         items: list = [_sha256(path)]
         if path.suffix.lower() in (".obj", ".gltf"):
             items.append(_folder_stamp(path.parent, stamps))
         if path.suffix.lower() == ".obj":
             items.append(_mtl_stamp(path))
+        if path.suffix.lower() == ".gltf":
+            items.append(_gltf_stamp(path))
         return items
     except OSError as e:
         raise SceneError(f"{path}: could not be read ({e.strerror or e})") from e
