@@ -27,12 +27,21 @@ def project_errors() -> tuple[type[BaseException], ...]:
 
 
 def run_cli(main: Callable, prog: str, argv: list[str] | None = None) -> int:
-    """``main(argv)``; a project error is printed as ``<prog>: error: <message>`` on stderr and gives exit code 2."""
+    """``main(argv)``; a project error is printed as ``<prog>: error: <message>`` on stderr and gives exit code 2, a
+    file that cannot be read or written (``OSError``) as ``<prog>: error: <path>: <reason>`` with code 2, and Ctrl-C
+    as ``<prog>: interrupted`` with code 130 (no traceback)."""
     try:
         main(argv)
     except project_errors() as err:
         print(f"{prog}: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"{prog}: error: {where}{err.strerror or err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
     return 0
 
 
@@ -124,6 +133,40 @@ def check_output_folder(flag: str, path: str) -> None:
     if above is not None:
         reason = "is a file, not a folder" if above == target else f"{above} is a file, not a folder"
         raise UsageError(f"{flag} {path}: {reason}")
+
+
+def check_output_file(flag: str, path: str | None) -> None:
+    """``UsageError`` naming ``flag`` for an output file that cannot be written, checked before the work: a folder,
+    a path under a file, or a folder that exists but is not writable (a folder that does not exist yet is created)."""
+    if path is None:
+        return
+    target = os.path.abspath(path)
+    if os.path.isdir(target):
+        raise UsageError(f"{flag} {path}: is a folder, not a file")
+    above = file_in_the_way(os.path.dirname(target))
+    if above is not None:
+        raise UsageError(f"{flag} {path}: {above} is a file, not a folder")
+    folder = os.path.dirname(target)
+    while not os.path.exists(folder):
+        folder = os.path.dirname(folder)
+    try:  # a probe file: permissions alone miss read-only and special file systems (and root passes them all)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as err:
+        raise UsageError(f"{flag} {path}: cannot write in {folder} ({err.strerror or err})") from None
+
+
+def check_distinct_outputs(**outputs: str | None) -> None:
+    """``UsageError`` where two output flags (keyword: flag name without dashes, value: path or None) name the same
+    file: the second would overwrite the first."""
+    seen: dict[str, str] = {}
+    for flag, path in outputs.items():
+        if path is None:
+            continue
+        key = os.path.realpath(path)
+        if key in seen:
+            raise UsageError(f"--{seen[key]} and --{flag} both write {path}: give each its own file")
+        seen[key] = flag
 
 
 def warning_line(message, category, filename, lineno, line=None) -> str:
