@@ -48,7 +48,7 @@ else:
     wp.config.quiet = True
 
 from .bench_parts import collision_threads, part_launches, same_collisions, same_walks  # noqa: E402
-from .cli import UsageError, check_device, require_at_least, run_cli  # noqa: E402
+from .cli import UsageError, check_device, check_output_file, require_at_least, run_cli  # noqa: E402
 from .kernels import camera, occupancy  # noqa: E402
 from .kernels.register_cap import register_capped  # noqa: E402
 from .scenes import Scene, scene_from_trimesh  # noqa: E402
@@ -345,11 +345,12 @@ def targets(out: dict) -> list[tuple[str, bool]]:
 
 def check_args(args: argparse.Namespace) -> None:
     """``UsageError`` for a count or size out of range, a device this machine lacks, or a ``--json`` path whose
-    folder does not exist, before any scene is built (the simulator's own settings are checked by ``SimCfg``)."""
+    folder does not exist or that cannot be written, before any scene is built (the simulator's own settings are checked by ``SimCfg``)."""
     check_device(args.device)
     require_at_least(args, 1, "num_envs", "res", "grid_res", "iters", "scenes", "coverage_envs", "collision_pieces")
     require_at_least(args, 0, "integrate_res", "integrate_max_block", "move_waypoints", "cast_max_registers",
                      "walk_max_registers")
+    check_output_file("--json", args.json)  # a folder, a path under a file, a folder that cannot be written in
     folder = os.path.dirname(os.path.abspath(args.json)) if args.json else None
     if folder is not None and not os.path.isdir(folder):
         raise UsageError(f"--json {args.json}: the folder {folder} does not exist")

@@ -32,12 +32,15 @@ import argparse
 import contextlib
 import io
 import json
+import math
+import os
 import sys
 import time
 
 import torch
 from tensordict import TensorDict
 
+from gennbv_warp.cli import UsageError, check_device, check_output_file, require_at_least, run_cli
 from gennbv_warp.tasks.config import RunnerCfg, set_by_path
 
 # every variant states each setting it times (the defaults of RunnerCfg may change)
@@ -190,6 +193,28 @@ def report(rows: list[dict], num_envs: int, steps: int, device: str, sim_step_ms
     return "\n".join(lines)
 
 
+def check_args(args: argparse.Namespace) -> list[str]:
+    """The variants to time, after ``UsageError`` for a count out of range, a device this machine lacks, a variant
+    (of ``--variants`` or ``--profile``) that is not in ``VARIANTS``, no variant at all, or a ``--json`` file that
+    cannot be written: before any model is built."""
+    check_device(args.device)
+    require_at_least(args, 1, "num_envs", "steps", "iters")
+    if args.sim_step_ms is not None and not (math.isfinite(args.sim_step_ms) and args.sim_step_ms >= 0):
+        raise UsageError(f"--sim_step_ms {args.sim_step_ms}: must be a finite number >= 0")
+    names = [v for v in args.variants.split(",") if v.strip()]
+    for flag, given in (("--variants", names), ("--profile", [args.profile] if args.profile else [])):
+        unknown = [v for v in given if v not in VARIANTS]
+        if unknown:
+            raise UsageError(f"{flag} {','.join(unknown)}: no such variant; choose from {', '.join(VARIANTS)}")
+    if not names:
+        raise UsageError(f"--variants {args.variants!r}: names no variant; choose from {', '.join(VARIANTS)}")
+    check_output_file("--json", args.json)
+    folder = os.path.dirname(os.path.abspath(args.json)) if args.json else None
+    if folder is not None and not os.path.isdir(folder):
+        raise UsageError(f"--json {args.json}: the folder {folder} does not exist")
+    return names
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m gennbv_warp.bench_update", description=__doc__.split("\n\n")[0])
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
@@ -203,12 +228,8 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", default=None, metavar="VARIANT", help="also profile one update of VARIANT")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
-    cuda = args.device.startswith("cuda")
-    num_envs = args.num_envs or (4096 if cuda else 32)
-    names = [v for v in args.variants.split(",") if v]
-    unknown = [v for v in names + ([args.profile] if args.profile else []) if v not in VARIANTS]
-    if unknown:
-        raise SystemExit(f"Unknown variants {unknown}; choose from {list(VARIANTS)}")
+    names = check_args(args)
+    num_envs = args.num_envs or (4096 if args.device.startswith("cuda") else 32)
     rows = []
     for name in names:
         print(f"[bench_update] {name} ...", flush=True)
@@ -226,4 +247,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_cli(main, "python -m gennbv_warp.bench_update"))

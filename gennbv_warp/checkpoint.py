@@ -129,7 +129,19 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device | 
             from err
     if not isinstance(data, dict) or "actor_state_dict" not in data:
         raise CheckpointError(f"{path} is not an rsl-rl checkpoint (no 'actor_state_dict').")
+    _check_state_dicts(data, path)
     return data
+
+
+def _check_state_dicts(data: dict, path: str) -> None:
+    """``CheckpointError`` naming ``path`` and the field where a model state dict is not a dict of tensors."""
+    for key in ("actor_state_dict", "critic_state_dict"):
+        value = data.get(key, {})
+        if not isinstance(value, dict):
+            raise CheckpointError(f"{path}: damaged checkpoint: '{key}' is of type {type(value).__name__}, not a "
+                                  "dict of tensors")
+        if not all(isinstance(v, torch.Tensor) for v in value.values()):
+            raise CheckpointError(f"{path}: damaged checkpoint: '{key}' holds values that are not tensors")
 
 
 def _looks_like_torch_file(path: str) -> bool:
@@ -204,8 +216,12 @@ def _state_dict_differences(a: dict, b: dict, names: tuple[str, str]) -> list[st
 def check_destination(dst: str | os.PathLike, srcs) -> None:
     """``CheckpointError`` where writing ``dst`` would destroy an input: ``dst`` is one of ``srcs`` (the same file by
     any path or link, existing or not), or it is a training checkpoint (its critic and optimizer are what
-    ``--resume`` needs, and ``policy`` / ``soup`` write policy-only files)."""
+    ``--resume`` needs, and ``policy`` / ``soup`` write policy-only files). ``UsageError`` where ``dst`` cannot be
+    written (``cli.check_output_file``)."""
+    from gennbv_warp.cli import check_output_file
+
     dst = os.fspath(dst)
+    check_output_file("destination", dst)  # a folder, a path under a file, a folder that cannot be written in
     for src in map(os.fspath, srcs):
         same = os.path.samefile(dst, src) if os.path.exists(dst) and os.path.exists(src) else \
             os.path.realpath(dst) == os.path.realpath(src)
@@ -241,6 +257,7 @@ def checkpoint_infos(data: dict, path: str = "") -> dict:
             f"Checkpoint {path} has no gennbv-warp infos (task, task_cfg, obs_shapes); it was not written by "
             "train.py of this package."
         )
+    _check_infos(infos, path)
     task_cfg = {k: dict(v) if isinstance(v, dict) else v for k, v in infos["task_cfg"].items()}
     for (section, key), value in LEGACY_TASK_DEFAULTS.items():
         if isinstance(task_cfg.get(section), dict):
@@ -249,6 +266,19 @@ def checkpoint_infos(data: dict, path: str = "") -> dict:
         if isinstance(task_cfg.get(section), dict):
             task_cfg[section].pop(key, None)
     return {**infos, "task_cfg": task_cfg}
+
+
+def _check_infos(infos: dict, path: str) -> None:
+    """``CheckpointError`` naming ``path`` and the field for infos this package cannot read: a format version other
+    than ``FORMAT``, or a task / train cfg that is not a dict (a file without ``format`` / ``train_cfg`` passes)."""
+    version = infos.get("format", FORMAT)
+    if isinstance(version, bool) or version != FORMAT:
+        raise CheckpointError(f"{path}: infos.format={version!r} is not a checkpoint format this version reads "
+                              f"(format {FORMAT})")
+    for key in ("task_cfg", "train_cfg"):
+        if key in infos and not isinstance(infos[key], dict):
+            raise CheckpointError(f"{path}: damaged checkpoint: infos.{key} is of type {type(infos[key]).__name__}, "
+                                  "not a dict")
 
 
 def _allowed_classes() -> dict[str, type]:

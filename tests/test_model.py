@@ -16,6 +16,7 @@ from rsl_rl.models.mlp_model import _TorchMLPModel
 from rsl_rl.utils import resolve_class
 from tensordict import TensorDict
 
+from gennbv_warp.cli import UsageError
 from gennbv_warp.policies.model import (_ONNX_REGISTRY_LOGGER, MODEL_CLASS, ExportablePolicy, MultiSourceModel,
                                         export_policy)
 
@@ -245,7 +246,7 @@ def test_bench_update_times_rollout_inference_and_the_ppo_update(tmp_path):
         assert r["inference_s"] > 0 and r["update_s"] > 0
         assert set(r["losses"]) >= {"value", "surrogate", "entropy"}
         assert all(math.isfinite(v) for v in r["losses"].values())
-    with pytest.raises(SystemExit):
+    with pytest.raises(UsageError, match="--variants nope: no such variant"):
         bench_update.main(["--device", "cpu", "--variants", "nope"])
 
 

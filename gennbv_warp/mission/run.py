@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -386,18 +387,40 @@ def check_cfg(cfg: MissionCfg) -> None:
         raise MissionError(f"--hold_s {cfg.hold_s}: must be a finite number >= 0")
     if not math.isfinite(cfg.heading_deg):
         raise MissionError(f"--heading_deg {cfg.heading_deg}: must be a finite number (degrees)")
-    if cfg.launch is not None and not all(map(math.isfinite, cfg.launch)):
-        raise MissionError(f"--launch {','.join(map(str, cfg.launch))}: must be finite numbers (metres)")
+    check_launch(cfg.launch)
+    mesh = Path(cfg.mesh)
+    if not mesh.is_file():
+        raise MissionError(f"{cfg.mesh}: {'is a folder, not' if mesh.is_dir() else 'no such file; give'} a mesh file "
+                           "(OBJ, PLY, STL, OFF, GLB, GLTF, USD)")
+
+
+LAUNCH_RANGE_M = 10_000.0  # a launch point farther from --geo_origin is out of a drone's range: a mistaken value
+
+
+def check_launch(launch: tuple[float, float] | None) -> None:
+    """``MissionError`` for a ``--launch`` (east, north metres from ``--geo_origin``, not degrees) that is not finite
+    or lies farther than ``LAUNCH_RANGE_M`` from the origin."""
+    if launch is None:
+        return
+    shown = ",".join(map(str, launch))
+    if not all(map(math.isfinite, launch)):
+        raise MissionError(f"--launch {shown}: must be finite numbers (metres)")
+    if math.hypot(*launch) > LAUNCH_RANGE_M:
+        raise MissionError(f"--launch {shown}: {math.hypot(*launch) / 1e3:.3g} km from --geo_origin, farther than "
+                           f"{LAUNCH_RANGE_M / 1e3:g} km (it is EAST,NORTH in metres from --geo_origin, not "
+                           "latitude,longitude)")
 
 
 def prepare_outputs(cfg: MissionCfg) -> None:
     """Make the ``--out`` folder and the one ``--rrd`` goes in, so that a path that cannot be written is refused
     (``MissionError``) before the planning rather than after it."""
-    from gennbv_warp.cli import UsageError, check_output_folder
+    from gennbv_warp.cli import UsageError, check_output_file, check_output_folder
     from gennbv_warp.replay.recorder import prepare_rrd_path
 
     try:
         check_output_folder("--out", cfg.out)
+        if cfg.rrd and not os.path.isdir(cfg.rrd):  # a folder: prepare_rrd_path says "names a folder"
+            check_output_file("--rrd", cfg.rrd)
     except UsageError as err:
         raise MissionError(str(err)) from None
     try:

@@ -25,6 +25,7 @@ from .splits import SPLITS
 
 
 PROG = "python -m gennbv_warp.scenes"
+DEFAULT_SPLIT = "houses-train"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -37,8 +38,9 @@ def _parser() -> argparse.ArgumentParser:
 
     def common(sp: argparse.ArgumentParser, num: int | None) -> None:
         sp.add_argument("spec", nargs="?", help="split name, folder or mesh file (default: --split)")
-        sp.add_argument("--split", default="houses-train",
-                        help="split name, folder or mesh file (default: %(default)s)")
+        sp.add_argument("--split", default=None,
+                        help=f"split name, folder or mesh file (default: {DEFAULT_SPLIT}); or give it as the "
+                             "positional, not both")
         sp.add_argument("--num", "-n", type=int, default=num,
                         help=f"number of scenes (default: {num or 'the whole split, folder or file'})")
         sp.add_argument("--fit", type=float, nargs=3, default=list(DEFAULT_FIT), metavar=("X", "Y", "Z"),
@@ -141,14 +143,35 @@ def _check_folder(folder: Path, option: str) -> None:
         raise UsageError(f"{option} {folder}: {'it' if above == str(folder) else above} is a file, not a folder")
 
 
+def _check_common(args) -> None:
+    """``UsageError`` naming the flag for the options every command shares (the loader's own errors would name its
+    parameters), and for scenes given twice (the positional and another ``--split``); ``args.spec`` gets what is
+    loaded."""
+    if args.spec is not None and args.split is not None and args.spec != args.split:
+        raise UsageError(f"{args.spec} and --split {args.split}: give the scenes once (the positional or --split)")
+    args.spec = args.spec or args.split or DEFAULT_SPLIT
+    for flag, value, low in (("--num", args.num, 1), ("--samples", args.samples, 1), ("--workers", args.workers, 1)):
+        if value is not None and value < low:
+            raise UsageError(f"{flag} {value}: must be >= {low}")
+    if not (np.isfinite(args.fine_voxel) and 0 < args.fine_voxel <= 0.25):
+        raise UsageError(f"--fine-voxel {args.fine_voxel:g}: must be in (0, 0.25] metres")
+    if not args.no_fit and not all(np.isfinite(e) and e > 0 for e in args.fit):
+        raise UsageError(f"--fit {' '.join(f'{e:g}' for e in args.fit)}: each extent must be a positive number of "
+                         "metres (or --no-fit)")
+
+
 def _check_args(args) -> None:
     """Refuse, before any scene is loaded, what would fail after the slow work or print nonsense; give preview's
     ``--out`` the path it will be written to."""
+    _check_common(args)
     if args.cmd == "preview":
         from .preview import sheet_path
 
         if args.cols is not None and args.cols < 1:
             raise UsageError(f"--cols {args.cols}: must be >= 1")
+        for flag, angle in (("--elev", args.elev), ("--azim", args.azim)):
+            if not np.isfinite(angle):
+                raise UsageError(f"{flag} {angle}: must be a finite number of degrees")
         try:
             args.out = sheet_path(args.out)
         except ValueError as e:

@@ -355,7 +355,7 @@ def main(argv=None) -> int:
     try:
         sel = select(args.zip)
     except SceneError as e:
-        print(f"error: {e}", file=sys.stderr)
+        print(f"{p.prog}: error: {e}", file=sys.stderr)
         return 2
     total = len(sel.kept) + len(sel.dropped)
     print(f"{total} meshes under {MESH_DIR}: {len(sel.kept)} kept, {len(sel.dropped)} dropped")
