@@ -32,8 +32,8 @@ import torch
 import yaml
 
 from gennbv_warp.checkpoint import find_checkpoint, remove_partial_saves
-from gennbv_warp.cli import (HelpFormatter, UsageError, add_up_arg, check_device, check_settings, quiet_startup,
-                             require_at_least, run_cli)
+from gennbv_warp.cli import (HelpFormatter, UsageError, add_up_arg, check_device, check_output_file,
+                             check_output_folder, check_settings, quiet_startup, require_at_least, run_cli)
 from gennbv_warp.policies.model import export_policy
 from gennbv_warp.tasks.mixture import load_mixture
 from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, set_seed, task_names
@@ -118,6 +118,28 @@ def check_args(args: argparse.Namespace) -> None:
         raise UsageError("--load_run and --checkpoint choose what --resume continues: give --resume too.")
     if args.init_from and not os.path.isfile(args.init_from):
         raise UsageError(f"--init_from {args.init_from}: no such file.")
+    if args.scenes is not None and not args.scenes.strip():
+        raise UsageError(f"--scenes {args.scenes!r}: give a split name, a mesh folder or a mixture (or leave it out)")
+    check_log_root(args.log_root)
+
+
+def check_log_root(path: str) -> None:
+    """``UsageError`` for a ``--log_root`` that is a file, lies under one, or cannot be written (a probe file in
+    its nearest existing folder: permissions alone miss read-only and special file systems)."""
+    check_output_folder("--log_root", path)
+    probe = os.path.join(path, "probe")
+    try:
+        check_output_file("--log_root", probe)
+    except UsageError as err:
+        raise UsageError(str(err).replace(probe, path, 1)) from None
+
+
+def check_run_names(runner_cfg) -> None:
+    """``UsageError`` for an experiment or run name that would put the run outside ``--log_root``."""
+    for flag, name in (("--experiment_name", runner_cfg.experiment_name), ("--run_name", runner_cfg.run_name)):
+        if name in (".", "..") or any(sep and sep in name for sep in ("/", os.sep, os.altsep)):
+            raise UsageError(f"{flag} {name} (or --set {flag[2:]}): must be a plain folder name (no path "
+                             "separators, not '.' or '..'): the run goes in <log_root>/<experiment>/<date>_<run>")
 
 
 def configure(args: argparse.Namespace, defaults: dict, rank: int, say) -> tuple:
@@ -150,6 +172,7 @@ def configure(args: argparse.Namespace, defaults: dict, rank: int, say) -> tuple
             raise UsageError(f"--set {item}: {err.args[0] if isinstance(err, KeyError) else err}") from err
     task_cfg.env.seed += rank  # --seed or --set env.seed: each rank its own
     check_settings(task_cfg, runner_cfg)
+    check_run_names(runner_cfg)
     if task_cfg.scenes.spec is None:
         raise UsageError(f"Task '{args.task}' needs --scenes DIR (a folder of meshes).")
     if runner_cfg.logger == "wandb":

@@ -4,6 +4,8 @@ line and exit code 2, up-front checks of numeric arguments and ``--set`` values,
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import math
 import os
 import sys
 import tempfile
@@ -196,12 +198,25 @@ _POSITIVE = (
     "runner.algorithm.learning_rate", "runner.algorithm.clip_param", "runner.algorithm.max_grad_norm",
     "runner.policy.init_std",
 )
+# --set keys with other bounds: (key, the rule as shown, the test); None passes (desired_kl: rsl-rl's
+# "no KL schedule").
+_IN_RANGE = (
+    ("sim.c_free", "< 0", lambda v: v < 0),
+    ("sim.c_occ", "> 0", lambda v: v > 0),
+    ("runner.algorithm.gamma", "in (0, 1]", lambda v: 0 < v <= 1),
+    ("runner.algorithm.lam", "in [0, 1]", lambda v: 0 <= v <= 1),
+    ("runner.algorithm.value_loss_coef", ">= 0", lambda v: v >= 0),
+    ("runner.algorithm.desired_kl", "> 0", lambda v: v > 0),
+    ("domain_rand.yaw_range", "[low, high] with low <= high", lambda v: v[0] <= v[1]),
+    ("domain_rand.scale_range", "[low, high] with 0 < low <= high", lambda v: 0 < v[0] <= v[1]),
+)
 
 
 def check_settings(task_cfg, runner_cfg) -> None:
-    """Raise ``UsageError`` naming the first setting of ``_AT_LEAST_ONE`` / ``_POSITIVE`` that is out of range (a
-    zero save interval or mini-batch count would otherwise fail deep inside rsl-rl), a teacher setting out of place,
-    a name rsl-rl or torch does not know (schedule, logger, compile mode), a network the observations cannot feed
+    """Raise ``UsageError`` naming the first setting of ``_AT_LEAST_ONE`` / ``_POSITIVE`` / ``_IN_RANGE`` that is out
+    of range (a zero save interval or mini-batch count would otherwise fail deep inside rsl-rl), a reward scale or
+    rollout size rsl-rl cannot use (``check_rewards_and_rollout``), a teacher setting out of place, a name rsl-rl
+    or torch does not know (schedule, logger, compile mode), a network the observations cannot feed
     (``check_network``), a negative curriculum start level or an evaluation view budget (``env.eval_views``)."""
     from gennbv_warp.tasks.config import TEACHER_TARGETS, TEACHER_WEIGHTS
 
@@ -213,6 +228,11 @@ def check_settings(task_cfg, runner_cfg) -> None:
         if not low_ok:
             shown = key.removeprefix("runner.")
             raise UsageError(f"{shown}={value}: must be {'>= 1' if key in _AT_LEAST_ONE else '> 0'}")
+    for key, rule, test in _IN_RANGE:
+        value = _get(task_cfg, runner_cfg, key)
+        if value is not None and not test(value):
+            raise UsageError(f"{key.removeprefix('runner.')}={_shown(value)}: must be {rule}")
+    check_rewards_and_rollout(task_cfg, runner_cfg)
     alg = runner_cfg.algorithm
     if alg.teacher_coef < 0:
         raise UsageError(f"algorithm.teacher_coef={alg.teacher_coef}: must be >= 0")
@@ -223,6 +243,9 @@ def check_settings(task_cfg, runner_cfg) -> None:
                                 ("torch_compile_mode", runner_cfg.torch_compile_mode, COMPILE_MODES)):
         if value not in choices:
             raise UsageError(f"{key}={value!r}: must be one of {', '.join(map(str, choices))}")
+    if task_cfg.teacher.envs > task_cfg.env.num_envs:
+        raise UsageError(f"teacher.envs={task_cfg.teacher.envs}: must be <= env.num_envs ({task_cfg.env.num_envs}; "
+                         "--num_envs)")
     if (alg.teacher_coef > 0) != (task_cfg.teacher.envs > 0):
         raise UsageError(f"algorithm.teacher_coef={alg.teacher_coef} and "
                          f"teacher.envs={task_cfg.teacher.envs}: the teacher's labels and their loss go together "
@@ -235,16 +258,37 @@ def check_settings(task_cfg, runner_cfg) -> None:
                          "in training it would turn the task into evaluation mode (no resets, no randomization)")
 
 
+def check_rewards_and_rollout(task_cfg, runner_cfg) -> None:
+    """``UsageError`` for a reward scale that is not finite, or more mini-batches than the rollout has samples
+    (rsl-rl would refuse it only after the envs are built, without the numbers)."""
+    for field in dataclasses.fields(task_cfg.rewards.scales):
+        scale = getattr(task_cfg.rewards.scales, field.name)
+        if not math.isfinite(scale):
+            raise UsageError(f"rewards.scales.{field.name}={scale}: must be a finite number")
+    samples = task_cfg.env.num_envs * runner_cfg.num_steps_per_env
+    batches = runner_cfg.algorithm.num_mini_batches
+    if batches > samples:
+        raise UsageError(f"algorithm.num_mini_batches={batches}: more than the rollout's {samples} samples "
+                         f"(num_envs {task_cfg.env.num_envs} x num_steps_per_env {runner_cfg.num_steps_per_env})")
+
+
+def _shown(value):
+    """A setting as ``--set`` takes it: tuples as lists."""
+    return list(value) if isinstance(value, tuple) else value
+
+
 def check_network(task_cfg, policy) -> None:
     """``UsageError`` for a network the observations cannot feed: conv kernels that leave nothing of
-    ``sim.grid_res`` / ``sim.obs_res`` (or pad negatively), a layer of no units, or a std cap of 0 or below."""
-    from gennbv_warp.policies.model import FrameEncoder, GridEncoder, conv_problem
+    ``sim.grid_res`` / ``sim.obs_res`` (or pad negatively) or are wider than their layer's input, a layer of no
+    units, or a std cap of 0 or below."""
+    from gennbv_warp.policies.model import FrameEncoder, GridEncoder, conv_problem, oversized_kernel
 
     obs, sim = task_cfg.observations, task_cfg.sim
     convs = (("grid_kernels", "sim.grid_res", sim.grid_res, GridEncoder.strides, obs.use_grid),
              ("frame_kernels", "sim.obs_res", sim.obs_res, FrameEncoder.strides, obs.use_frames and sim.obs_res >= 8))
     for key, size_key, size, strides, used in convs:  # frames under 8 px go to an MLP (``model.make_encoder``)
-        problem = conv_problem(size, getattr(policy, key), strides) if used else None
+        kernels = getattr(policy, key)
+        problem = (conv_problem(size, kernels, strides) or oversized_kernel(size, kernels, strides)) if used else None
         if problem is not None:
             raise UsageError(f"policy.{key}={list(getattr(policy, key))} with {size_key}={size}: {problem}")
     for key in ("hidden_dims", "pose_hidden_dims", "grid_channels", "frame_channels"):

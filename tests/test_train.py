@@ -148,6 +148,30 @@ def test_load_run_and_checkpoint_need_resume(tmp_path):
     assert not os.listdir(tmp_path)  # refused before a run folder exists
 
 
+@pytest.mark.parametrize("extra, named", [
+    (["--log_root", "{file}"], "--log_root {file}: is a file, not a folder"),
+    (["--log_root", "{file}/sub"], "--log_root {file}/sub: {file} is a file, not a folder"),
+    (["--log_root", "/proc/nope"], "--log_root /proc/nope: cannot write in /proc"),
+    (["--experiment_name", "../../escaped"], "--experiment_name ../../escaped (or --set experiment_name): must be a "
+                                             "plain folder name"),
+    (["--run_name", ".."], "--run_name .. (or --set run_name): must be a plain folder name"),
+    (["--set", "run_name=a/b"], "--run_name a/b"),
+    (["--scenes", ""], "--scenes '': give a split name"),
+    (["--set", "algorithm.num_mini_batches=17"], "algorithm.num_mini_batches=17: more than the rollout's 16 samples "
+                                                 "(num_envs 4 x num_steps_per_env 4)"),
+    (["--seed", "-1"], "seed -1 (--seed or --set env.seed): must be between 0 and 2**32 - 1"),
+])
+def test_bad_outputs_names_and_sizes_are_refused_before_the_scenes_load(tmp_path, monkeypatch, extra, named):
+    """Each of these used to fail after the envs were built (or escape --log_root, or train on the default split)."""
+    monkeypatch.setattr(train, "load_mixture", lambda *a, **k: pytest.fail("loaded the scenes before the check"))
+    file = tmp_path / "afile"
+    file.write_text("")
+    logs = ["--log_root", str(tmp_path / "logs")]
+    with pytest.raises(UsageError, match=re.escape(named.format(file=file))):
+        train.main([*TINY, *logs, *(e.format(file=file) for e in extra)])
+    assert sorted(os.listdir(tmp_path)) == ["afile"]  # nothing written
+
+
 def test_a_first_ctrl_c_finishes_the_iteration_and_a_second_stops_at_once():
     import signal
 

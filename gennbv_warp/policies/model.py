@@ -52,10 +52,25 @@ def conv_problem(size: int, kernels, strides) -> str | None:
     for layer, (k, st) in enumerate(zip(kernels, strides), 1):
         if k < max(1, st - 1):
             return f"kernel {k} of conv layer {layer} must be >= {max(1, st - 1)} (its stride is {st})"
-        size = (size + 2 * ((k - st + 1) // 2) - k) // st + 1
+        size = _conv_out(size, k, st)
         if size < 1:
             return f"conv layer {layer} (kernel {k}, stride {st}) leaves nothing of the input"
     return None
+
+
+def oversized_kernel(size: int, kernels, strides) -> str | None:
+    """Why a kernel of ``_conv_stack`` is wider than its layer's input (padding keeps such a layer's output, but
+    its weights and compute grow as k^d: a 100^3 kernel takes GBs), or None. Assumes ``conv_problem`` passed."""
+    for layer, (k, st) in enumerate(zip(kernels, strides), 1):
+        if k > size:
+            return f"kernel {k} of conv layer {layer} is larger than its input ({size} wide)"
+        size = _conv_out(size, k, st)
+    return None
+
+
+def _conv_out(size: int, k: int, stride: int) -> int:
+    """The output width of a ``_conv_stack`` layer on an input ``size`` wide."""
+    return (size + 2 * ((k - stride + 1) // 2) - k) // stride + 1
 
 
 def _conv_stack(conv, in_channels: int, channels, kernels, strides, activation: str) -> nn.Sequential:
