@@ -51,8 +51,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--record_envs", type=int, nargs="+", default=None,
                    help="envs logged to rerun, with --rrd, --spawn or --serve (default: 0)")
     p.add_argument("--plot", default=None, metavar="FILE.png", help="write the coverage-vs-views curve there")
-    p.add_argument("--compare", nargs="*", default=[], metavar="JSON",
-                   help="earlier --json outputs whose curves join this one in --plot")
+    p.add_argument("--compare", nargs="+", default=[], metavar="JSON",
+                   help="earlier --json outputs whose curves join this one in --plot (needs --plot)")
     p.add_argument("--greedy_candidates", type=int, default=64,
                    help="K candidate views per step for --policy greedy and info_gain")
     p.add_argument("--frame_of", default=None, metavar="CHECKPOINT",
@@ -84,23 +84,24 @@ def checkpoint_frame(path: str, policy, device: str) -> tuple[dict, str]:
 
 def check_output(flag: str, path: str) -> None:
     """``UsageError`` naming ``flag`` for an output file that cannot be written: an existing folder (or a path ending
-    in a separator), or one under a file. A missing folder is fine: it is created when the file is written."""
-    from gennbv_warp.cli import UsageError, file_in_the_way
+    in a separator), one under a file, or one in a place where no file can be made (``/proc``, a read-only folder:
+    ``cli.check_output_file``'s probe). A missing folder is fine: it is created when the file is written."""
+    from gennbv_warp.cli import UsageError, check_output_file
 
     if os.path.isdir(path) or path.endswith(("/", os.sep)):
         raise UsageError(f"{flag} {path}: names a folder, not a file to write")
-    above = file_in_the_way(os.path.dirname(os.path.abspath(path)))
-    if above is not None:
-        raise UsageError(f"{flag} {path}: {above} is a file, not a folder")
+    check_output_file(flag, path)
 
 
 def check_outputs(args: argparse.Namespace) -> None:
     """The output files (``--json``, ``--plot`` and the file it writes, ``--rrd``) and ``--serve``'s ports checked
     before anything is evaluated, and ``--record_envs`` refused where nothing is recorded."""
-    from gennbv_warp.cli import UsageError, image_path
+    from gennbv_warp.cli import UsageError, check_distinct_outputs, image_path
 
     if args.record_envs is not None and not (args.rrd or args.spawn or args.serve):
         raise UsageError("--record_envs goes with --rrd, --spawn or --serve: without one nothing is recorded")
+    if args.compare and not args.plot:
+        raise UsageError("--compare goes with --plot FILE.png: the compared curves are drawn there, beside this run's")
     for flag in ("json", "plot", "rrd"):
         if getattr(args, flag):
             check_output(f"--{flag}", getattr(args, flag))
@@ -110,6 +111,9 @@ def check_outputs(args: argparse.Namespace) -> None:
         except ValueError as err:
             raise UsageError(f"--plot {err}") from None
         check_output("--plot", written)
+        check_distinct_outputs(json=args.json, rrd=args.rrd, plot=written)
+    else:
+        check_distinct_outputs(json=args.json, rrd=args.rrd)
     if args.serve:
         from gennbv_warp.replay.serve import ServeError, check_ports
 
@@ -119,12 +123,24 @@ def check_outputs(args: argparse.Namespace) -> None:
             raise UsageError(f"--serve: {err} (write FILE with --rrd FILE, without --serve)") from None
 
 
-def plot_with_compared(args: argparse.Namespace, result) -> str:
-    """``--plot``: this run's curves and those of the ``--compare`` JSONs, one line each; curves that share a label
-    (two ``random`` runs, say) get distinct ones (``random #2``), with one warning line saying which is which."""
-    from gennbv_warp.evaluate import distinct, load_curves, plot_curves, result_label
+def load_compared(paths: list[str]) -> list[tuple]:
+    """(label, curve, scanned curve) of each ``--compare`` JSON, read before anything is evaluated: ``UsageError``
+    naming the file for one that is missing, unreadable, not JSON or not a ``--json`` record."""
+    from gennbv_warp.cli import UsageError
+    from gennbv_warp.evaluate import curves_of, read_result_json
 
-    loaded = [load_curves(p) for p in args.compare]
+    missing = [p for p in paths if not os.path.isfile(p)]
+    if missing:
+        raise UsageError(f"--compare {missing[0]}: no such file")
+    return [curves_of(read_result_json(p, "--compare")) for p in paths]
+
+
+def plot_with_compared(args: argparse.Namespace, result, loaded: list[tuple]) -> str:
+    """``--plot``: this run's curves and those of the ``--compare`` JSONs (``loaded``: :func:`load_compared`), one
+    line each; curves that share a label (two ``random`` runs, say) get distinct ones (``random #2``), with one
+    warning line saying which is which."""
+    from gennbv_warp.evaluate import distinct, plot_curves, result_label
+
     labels = [name for name, _, _ in loaded] + [result_label(result)]
     shown = distinct(labels)
     if shown != labels:
@@ -145,9 +161,7 @@ def main(argv=None) -> dict:
     require_at_least(args, 1, "views", "episodes", "num_scenes", "greedy_candidates", "res")
     if args.serve and args.spawn:
         raise UsageError("--serve and --spawn exclude each other")
-    missing = [p for p in args.compare if not os.path.isfile(p)]
-    if missing:
-        raise UsageError(f"--compare {missing[0]}: no such file")
+    compared = load_compared(args.compare)
     if not args.accuracy_voxel > 0:
         raise UsageError(f"--accuracy_voxel {args.accuracy_voxel}: must be > 0")
     if args.frame_of and args.checkpoint:
@@ -211,7 +225,7 @@ def main(argv=None) -> dict:
         write_json(result, args.json)
         print(f"wrote {args.json}")
     if args.plot:
-        written = plot_with_compared(args, result)
+        written = plot_with_compared(args, result, compared)
         print(f"wrote {written}")
     if args.rrd:
         print(f"wrote {args.rrd} (open with: rerun {args.rrd}; without a display: rerun --serve-web {args.rrd})")

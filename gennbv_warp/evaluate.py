@@ -140,7 +140,7 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
         policy: an :class:`~gennbv_warp.policies.base.NBVPolicy`.
         views: the view budget V (default: the task's ``cfg.env.eval_views``).
         recorder: an optional :class:`~gennbv_warp.replay.ReplayRecorder` (logs view 0 = reset, then each view).
-        progress: show a tqdm bar over the views.
+        progress: show a tqdm bar over the views, then one over the accuracy step (an ETA for both).
         accuracy_voxel: voxel edge (metres) of the scanned cloud for the accuracy.
     """
     sim = env.sim
@@ -164,8 +164,6 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
     scan_curves = torch.zeros(n, views, dtype=torch.float32)
     collisions = torch.zeros(n, dtype=torch.int64)
     nonfinite = torch.zeros(n, dtype=torch.int64, device=env.device)
-    # updated by hand, not iterated: an iterated bar closes when the views end, and the accuracy step after them
-    # (a KD-tree query per env, up to half the time) would run with no sign of life
     bar = tqdm(total=views, desc=f"{policy.name} ({n} envs)", unit="view", disable=not progress, leave=True)
     act_seconds = 0.0
     for v in range(views):
@@ -185,11 +183,9 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
             recorder.log_view(v + 1)
         bar.set_postfix(coverage=f"{float(curves[:, v].mean()):.3f}", refresh=False)
         bar.update(1)
-    env_scene = sim.scene_ids.detach().cpu().numpy().astype(np.int64)
-    bar.set_postfix_str(f"coverage={float(curves[:, -1].mean()):.3f}, accuracy of {n} envs (KD-tree queries) ...")
-    accuracy = scan.accuracy_cm([sc.surface_points for sc in scenes], env_scene)
-    bar.set_postfix(coverage=f"{float(curves[:, -1].mean()):.3f}", accuracy="done")
     bar.close()
+    env_scene = sim.scene_ids.detach().cpu().numpy().astype(np.int64)
+    accuracy = _accuracy(scan, scenes, env_scene, progress)
     seconds = time.perf_counter() - start
     return EvalResult(
         policy=policy.name, checkpoint=checkpoint, views=views, scene_names=[sc.name for sc in scenes],
@@ -200,6 +196,15 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
         nonfinite_actions=nonfinite.cpu().numpy().astype(np.float64), seconds=seconds,
         ms_per_step=1000.0 * act_seconds / max(views, 1),
     )
+
+
+def _accuracy(scan: metrics.ScanAccumulator, scenes, env_scene: np.ndarray, progress: bool) -> np.ndarray:
+    """[N] accuracy (cm) of every env, on a bar of its own with an ETA: a KD-tree query per env, up to half of the
+    evaluation's time (a minute for 500 envs)."""
+    n = len(env_scene)
+    with tqdm(total=n, desc=f"accuracy of {n} envs (KD-tree queries)", unit="env", disable=not progress,
+              leave=True) as bar:
+        return scan.accuracy_cm([sc.surface_points for sc in scenes], env_scene, on_env=lambda: bar.update(1))
 
 
 def _pct(x: float) -> str:
@@ -302,17 +307,40 @@ def write_json(result: EvalResult, path: str) -> None:
         json.dump(result.to_json(), f, indent=2)
 
 
-def load_curves(path: str) -> tuple[str, np.ndarray, np.ndarray | None]:
-    """(label, mean occupancy curve [V], mean scanned curve [V]) of a JSON written by :func:`write_json`; the scanned
-    curve is None in a JSON from before the scanned CR."""
-    with open(path) as f:
-        d = json.load(f)
+def read_result_json(path: str, flag: str = "--compare") -> dict:
+    """The record of a JSON written by :func:`write_json`, checked before any work: ``UsageError`` naming ``flag`` and
+    ``path`` for a file that cannot be read, is not JSON, or is not such a record (a policy, scenes with coverage
+    curves of one length)."""
+    from gennbv_warp.cli import UsageError
 
+    try:
+        with open(path, encoding="utf-8") as f:
+            d = json.load(f)
+    except (OSError, ValueError) as err:  # a missing file, not UTF-8, not JSON
+        reason = err.strerror if isinstance(err, OSError) and err.strerror else err
+        raise UsageError(f"{flag} {path}: cannot read it as JSON ({reason})") from None
+    scenes = d.get("scenes") if isinstance(d, dict) else None
+    curves = [s.get("coverage_curve") if isinstance(s, dict) else None for s in scenes or [None]]
+    if (not isinstance(d, dict) or not isinstance(d.get("policy"), str) or not scenes
+            or not all(isinstance(c, list) and c and len(c) == len(curves[0]) for c in curves)):
+        raise UsageError(f"{flag} {path}: not a play.py --json record (it needs a policy, and scenes with coverage "
+                         "curves of one length)")
+    return d
+
+
+def curves_of(d: dict) -> tuple[str, np.ndarray, np.ndarray | None]:
+    """(label, mean occupancy curve [V], mean scanned curve [V]) of a :func:`write_json` record; the scanned curve is
+    None in a JSON from before the scanned CR."""
     def mean(key):
         return np.mean([s[key] for s in d["scenes"]], axis=0) if all(key in s for s in d["scenes"]) else None
 
     label = policy_label(d["policy"], d.get("checkpoint"), d.get("frame_of"))
     return label, mean("coverage_curve"), mean("scan_coverage_curve")
+
+
+def load_curves(path: str) -> tuple[str, np.ndarray, np.ndarray | None]:
+    """:func:`curves_of` the JSON at ``path`` (:func:`read_result_json`)."""
+    return curves_of(read_result_json(path))
 
 
 def plot_curves(curves: Mapping[str, np.ndarray], path: str, title: str | None = None,
@@ -426,7 +454,7 @@ def _parser() -> argparse.ArgumentParser:
                                 formatter_class=HelpFormatter)
     p.add_argument("--policies", nargs="*", default=list(BASELINES), choices=list(BASELINES),
                    help="baselines to evaluate (default: all; `--policies` alone: none, only --checkpoint)")
-    p.add_argument("--checkpoint", nargs="*", default=[],
+    p.add_argument("--checkpoint", nargs="+", default=[],
                    help="learned checkpoints (files, or run folders: their newest model) to evaluate too")
     p.add_argument("--task", default=None, help="task registry key (default nbv_houses)")
     p.add_argument("--scenes", default="houses-test", help="a split name or a folder of meshes")
@@ -461,8 +489,26 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--frame_of {args.frame_of}: goes with --policies {' '.join(ORBIT_FRAME_BASELINES)}, the "
                          "baselines that move in a checkpoint's action frame")
     check_output_folder("--out", args.out)
+    _check_out_writable(args.out)
     check_device(args.device)
     check_task(args.task)
+
+
+def _check_out_writable(out: str) -> None:
+    """``UsageError`` for an ``--out`` folder in which no file can be made (``/proc``, a read-only or unwritable
+    place), found by a probe file in it or in its nearest existing parent, before anything is evaluated."""
+    import tempfile
+
+    from gennbv_warp.cli import UsageError
+
+    folder = os.path.abspath(out)
+    while not os.path.exists(folder):
+        folder = os.path.dirname(folder)
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as err:
+        raise UsageError(f"--out {out}: cannot write in {folder} ({err.strerror or err})") from None
 
 
 def _check_out_files(args: argparse.Namespace, names: Sequence[str], learned: Sequence[tuple]) -> None:

@@ -145,12 +145,13 @@ class ScanAccumulator:
         env = self._keys >> (3 * _AXIS_BITS)
         return np.bincount(env, minlength=self.num_envs).astype(np.int64)
 
-    def accuracy_cm(self, surface_points, env_scenes) -> np.ndarray:
+    def accuracy_cm(self, surface_points, env_scenes, on_env=None) -> np.ndarray:
         """[N] float64 chamfer accuracy (cm, world units) of every env against its scene's ground truth.
 
         Args:
             surface_points: a sequence of [Q, 3] arrays, one per scene (``Scene.surface_points``, scene frame).
             env_scenes: [N] scene index of each env.
+            on_env: called (no arguments) after each env's query, e.g. to advance a progress bar.
         """
         env_scenes = np.asarray(env_scenes).reshape(-1)
         trees: dict[int, cKDTree] = {}
@@ -160,4 +161,6 @@ class ScanAccumulator:
             if sid not in trees:
                 trees[sid] = cKDTree(np.asarray(surface_points[sid], np.float64))
             out[n] = chamfer_accuracy_cm(self.points(n), trees[sid].data, trees[sid]) * float(self.scale[n])
+            if on_env is not None:
+                on_env()
         return out

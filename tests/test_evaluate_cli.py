@@ -3,6 +3,7 @@ accuracy step on the progress bar, greedy_orbit in the checkpoint's frame, one-l
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -85,9 +86,21 @@ def test_the_bar_says_when_the_accuracy_is_computed(mesh_dir, capsys):
 
     env = evaluate.build_eval_task(load_scenes(mesh_dir), views=2)
     r = evaluate.evaluate(env, make_policy("random", seed=0), progress=True)
-    err = capsys.readouterr().err
-    assert "accuracy of 2 envs" in err and "accuracy=done" in err
+    shown = re.split(r"[\r\n]", capsys.readouterr().err)
+    accuracy = [s for s in shown if s.startswith("accuracy of 2 envs")]  # a bar of its own, counting envs, with ETA
+    assert any(re.search(r"\| 2/2 \[\d\d:\d\d<\d\d:\d\d, .*env/s\]", s) for s in accuracy), shown
     assert r.accuracy_cm.shape == (2,)
+
+
+def test_out_where_no_file_can_be_made_is_refused_before_anything_is_loaded():
+    with pytest.raises(UsageError, match="^--out /proc/evout: cannot write in /proc"):
+        evaluate.main(["--policies", "random", "--scenes", "no_such_split", "--out", "/proc/evout"])
+
+
+def test_checkpoint_without_a_value_is_refused(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        evaluate.main(["--policies", "random", "--scenes", "no_such_split", "--checkpoint", "--out", "ev"])
+    assert exit_.value.code == 2 and "--checkpoint: expected at least one argument" in capsys.readouterr().err
 
 
 def test_greedy_orbit_beside_a_checkpoint_moves_in_its_frame(mesh_dir, tmp_path, capsys):

@@ -340,3 +340,45 @@ def test_compared_curves_that_share_a_label_are_drawn_apart_with_one_warning_lin
     warned = [line for line in capsys.readouterr().err.splitlines() if "share a label" in line]
     assert warned == [f"warning: --plot: curves share a label; drawn as {runs[0]} as 'random', {runs[1]} as "
                       "'random #2', this run as 'random #3'"]
+
+
+@pytest.mark.parametrize("extra, reason", [
+    (["--json", "/proc/x.json"], "--json /proc/x.json: cannot write in /proc"),
+    (["--json", "/sys/x.json"], "--json /sys/x.json: cannot write in /sys"),
+    (["--plot", "/proc/x.png"], "--plot /proc/x.png: cannot write in /proc"),
+    (["--rrd", "/proc/x.rrd"], "--rrd /proc/x.rrd: cannot write in /proc"),
+    (["--json", "X.rrd", "--rrd", "X.rrd"], "--json and --rrd both write X.rrd"),
+    (["--json", "same.png", "--plot", "same.png"], "--json and --plot both write same.png"),
+    (["--json", "same.png", "--plot", "same"], "--json and --plot both write same.png"),  # .png added to --plot
+])
+def test_outputs_that_cannot_be_written_or_meet_are_refused_before_any_scene_is_loaded(extra, reason):
+    """A place where no file can be made (a probe file, not the permissions: root passes those) and two outputs on one
+    file are refused in one line up front (no such split here), not with a traceback after the evaluation."""
+    from gennbv_warp.cli import UsageError
+
+    with pytest.raises(UsageError, match="^" + re.escape(reason)):
+        play.main(["--policy", "random", "--scenes", "no-such-split", *extra])
+
+
+def test_compare_files_are_checked_before_any_scene_is_loaded(tmp_path, capsys):
+    """A --compare file that is not UTF-8 JSON, a JSON without a policy, a JSON list, and --compare without --plot:
+    one line naming the file (or the flags) before the evaluation, exit code 2."""
+    from gennbv_warp.cli import UsageError, run_cli
+
+    (tmp_path / "bin.json").write_bytes(b"\x89PNG\xa6\x00\x01")
+    (tmp_path / "nopolicy.json").write_text(json.dumps({"scenes": [{"coverage_curve": [0.1]}]}))
+    (tmp_path / "list.json").write_text("[1, 2]")
+    plot = ["--plot", str(tmp_path / "c.png")]
+    for name, reason in [("bin.json", "cannot read it as JSON"), ("nopolicy.json", "not a play.py --json record"),
+                         ("list.json", "not a play.py --json record")]:
+        path = str(tmp_path / name)
+        with pytest.raises(UsageError, match="^" + re.escape(f"--compare {path}: {reason}")):
+            play.main(["--policy", "random", "--scenes", "no-such-split", *plot, "--compare", path])
+    capsys.readouterr()
+    args = ["--policy", "random", "--scenes", "no-such-split", *plot, "--compare", str(tmp_path / "list.json")]
+    assert run_cli(play.main, "play.py", args) == 2
+    assert capsys.readouterr().err.count("\n") == 1
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps({"policy": "random", "scenes": [{"coverage_curve": [0.1, 0.2]}]}))
+    with pytest.raises(UsageError, match="^--compare goes with --plot"):
+        play.main(["--policy", "random", "--scenes", "no-such-split", "--compare", str(good)])

@@ -371,3 +371,61 @@ def test_serve_binds_localhost_only(tmp_path):
     assert viewer_url(9090, 9876) == "http://127.0.0.1:9090/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A9876%2Fproxy"
     with pytest.raises(ValueError, match="no recording at"):
         serve_web(str(tmp_path / "missing.rrd"))
+
+
+# A stand-in for ``python -m rerun``: a wrapper that starts the "server" as its own child (as rerun_cli starts the
+# rerun binary) and writes that child's pid; the server ignores SIGINT, so only the group's SIGKILL stops it.
+_FAKE_RERUN = """
+import signal, subprocess, sys
+server = subprocess.Popen([sys.executable, "-c", "import signal, sys, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+                           "open(sys.argv[1], 'w').write('ready'); time.sleep(120)", sys.argv[1]])
+open(sys.argv[1] + ".pid", "w").write(str(server.pid))
+try:
+    sys.exit(server.wait())
+except KeyboardInterrupt:
+    sys.exit(130)
+"""
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"  # a zombie has ended
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM", "SIGHUP"])
+def test_a_signal_to_the_serving_process_alone_stops_rerun_and_the_server_it_started(tmp_path, sig):
+    """play.py --serve got a signal sent to its pid only (not its process group): the server that ``python -m rerun``
+    had started was left running, holding the ports. ``run_server`` stops the whole group however it is ended."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    fake, ready = tmp_path / "fake_rerun.py", tmp_path / "ready"
+    fake.write_text(_FAKE_RERUN)
+    code = (f"import sys; from gennbv_warp.replay.serve import run_server; "
+            f"sys.exit(run_server([sys.executable, {str(fake)!r}, {str(ready)!r}], grace=0.5))")
+    serving = subprocess.Popen([sys.executable, "-c", code], cwd=os.path.dirname(os.path.dirname(__file__)))
+    try:
+        deadline = time.monotonic() + 60
+        while not (ready.exists() and ready.with_suffix(".pid").exists()) and time.monotonic() < deadline:
+            assert serving.poll() is None, "the serving process ended early"
+            time.sleep(0.05)
+        server = int(ready.with_suffix(".pid").read_text())
+        assert _alive(server)
+        os.kill(serving.pid, getattr(signal, sig))
+        assert serving.wait(timeout=30) == (130 if sig == "SIGINT" else 128 + getattr(signal, sig))
+        deadline = time.monotonic() + 10
+        while _alive(server) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not _alive(server), f"the server {server} outlived the process serving it"
+    finally:
+        if serving.poll() is None:
+            serving.kill()
+        pids = ready.with_suffix(".pid")
+        if pids.exists() and _alive(int(pids.read_text())):
+            os.kill(int(pids.read_text()), signal.SIGKILL)  # an orphan of a failed run: not left behind
