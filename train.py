@@ -32,8 +32,8 @@ import torch
 import yaml
 
 from gennbv_warp.checkpoint import find_checkpoint, remove_partial_saves
-from gennbv_warp.cli import (HelpFormatter, UsageError, add_up_arg, check_device, check_output_file,
-                             check_output_folder, check_settings, quiet_startup, require_at_least, run_cli)
+from gennbv_warp.cli import (HelpFormatter, UsageError, add_up_arg, check_device, check_output_folder,
+                             check_settings, quiet_startup, require_at_least, run_cli)
 from gennbv_warp.policies.model import export_policy
 from gennbv_warp.tasks.mixture import load_mixture
 from gennbv_warp.tasks import RunnerCfg, get_task_cfg, make_task, set_seed, task_names
@@ -120,18 +120,7 @@ def check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--init_from {args.init_from}: no such file.")
     if args.scenes is not None and not args.scenes.strip():
         raise UsageError(f"--scenes {args.scenes!r}: give a split name, a mesh folder or a mixture (or leave it out)")
-    check_log_root(args.log_root)
-
-
-def check_log_root(path: str) -> None:
-    """``UsageError`` for a ``--log_root`` that is a file, lies under one, or cannot be written (a probe file in
-    its nearest existing folder: permissions alone miss read-only and special file systems)."""
-    check_output_folder("--log_root", path)
-    probe = os.path.join(path, "probe")
-    try:
-        check_output_file("--log_root", probe)
-    except UsageError as err:
-        raise UsageError(str(err).replace(probe, path, 1)) from None
+    check_output_folder("--log_root", args.log_root)
 
 
 def check_run_names(runner_cfg) -> None:

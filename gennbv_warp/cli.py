@@ -128,18 +128,33 @@ def image_path(path: str, shown: str | None = None) -> str:
 
 
 def check_output_folder(flag: str, path: str) -> None:
-    """``UsageError`` naming ``flag`` for an output folder that cannot be one: an existing file, or a path under a
-    file. A folder that does not exist yet is fine: it is created when the first file is written."""
+    """``UsageError`` naming ``flag`` for an output folder that cannot be one: an existing file, a path under a file,
+    or a place where no file can be made (``_check_writable``). A folder that does not exist yet is fine: it is
+    created when the first file is written."""
     target = os.path.abspath(path)
     above = file_in_the_way(target)
     if above is not None:
         reason = "is a file, not a folder" if above == target else f"{above} is a file, not a folder"
         raise UsageError(f"{flag} {path}: {reason}")
+    _check_writable(flag, path, target)
+
+
+def _check_writable(flag: str, path: str, folder: str) -> None:
+    """``UsageError`` naming ``flag`` and ``path`` where no file can be made in ``folder`` or, while it does not
+    exist, its nearest existing parent: a probe file, since permissions alone miss read-only and special file
+    systems (and root passes them all)."""
+    while not os.path.exists(folder):
+        folder = os.path.dirname(folder)
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as err:
+        raise UsageError(f"{flag} {path}: cannot write in {folder} ({err.strerror or err})") from None
 
 
 def check_output_file(flag: str, path: str | None) -> None:
     """``UsageError`` naming ``flag`` for an output file that cannot be written, checked before the work: a folder,
-    a path under a file, or a folder that exists but is not writable (a folder that does not exist yet is created)."""
+    a path under a file, or a place where no file can be made (a folder that does not exist yet is created)."""
     if path is None:
         return
     target = os.path.abspath(path)
@@ -148,14 +163,7 @@ def check_output_file(flag: str, path: str | None) -> None:
     above = file_in_the_way(os.path.dirname(target))
     if above is not None:
         raise UsageError(f"{flag} {path}: {above} is a file, not a folder")
-    folder = os.path.dirname(target)
-    while not os.path.exists(folder):
-        folder = os.path.dirname(folder)
-    try:  # a probe file: permissions alone miss read-only and special file systems (and root passes them all)
-        with tempfile.TemporaryFile(dir=folder):
-            pass
-    except OSError as err:
-        raise UsageError(f"{flag} {path}: cannot write in {folder} ({err.strerror or err})") from None
+    _check_writable(flag, path, os.path.dirname(target))
 
 
 def check_distinct_outputs(**outputs: str | None) -> None:

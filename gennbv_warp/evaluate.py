@@ -489,26 +489,8 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--frame_of {args.frame_of}: goes with --policies {' '.join(ORBIT_FRAME_BASELINES)}, the "
                          "baselines that move in a checkpoint's action frame")
     check_output_folder("--out", args.out)
-    _check_out_writable(args.out)
     check_device(args.device)
     check_task(args.task)
-
-
-def _check_out_writable(out: str) -> None:
-    """``UsageError`` for an ``--out`` folder in which no file can be made (``/proc``, a read-only or unwritable
-    place), found by a probe file in it or in its nearest existing parent, before anything is evaluated."""
-    import tempfile
-
-    from gennbv_warp.cli import UsageError
-
-    folder = os.path.abspath(out)
-    while not os.path.exists(folder):
-        folder = os.path.dirname(folder)
-    try:
-        with tempfile.TemporaryFile(dir=folder):
-            pass
-    except OSError as err:
-        raise UsageError(f"--out {out}: cannot write in {folder} ({err.strerror or err})") from None
 
 
 def _check_out_files(args: argparse.Namespace, names: Sequence[str], learned: Sequence[tuple]) -> None:

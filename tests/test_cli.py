@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-from gennbv_warp.cli import UsageError, check_distinct_outputs, check_output_file, run_cli
+from gennbv_warp.cli import UsageError, check_distinct_outputs, check_output_file, check_output_folder, run_cli
 
 
 def _raise(exc):
@@ -50,6 +50,16 @@ def test_output_file_checks(tmp_path):
                 check_output_file("--plot", str(locked / "x.png"))
     finally:
         os.chmod(locked, 0o700)
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="needs Linux's /proc, where no file can be made")
+def test_output_folder_checks(tmp_path):
+    (tmp_path / "afile").write_text("x")
+    check_output_folder("--out", str(tmp_path / "new" / "run"))
+    with pytest.raises(UsageError, match="--out .*afile: is a file, not a folder"):
+        check_output_folder("--out", str(tmp_path / "afile"))
+    with pytest.raises(UsageError, match="--log_root /proc/runs: cannot write in /proc"):
+        check_output_folder("--log_root", "/proc/runs")
 
 
 def test_distinct_outputs(tmp_path):
