@@ -345,7 +345,7 @@ def targets(out: dict) -> list[tuple[str, bool]]:
 
 def check_args(args: argparse.Namespace) -> None:
     """``UsageError`` for a count or size out of range, a device this machine lacks, or a ``--json`` path whose
-    folder does not exist or that cannot be written, before any scene is built (the simulator's own settings are checked by ``SimCfg``)."""
+    folder does not exist or that cannot be written, before any scene is built (``SimCfg`` checks its own)."""
     check_device(args.device)
     require_at_least(args, 1, "num_envs", "res", "grid_res", "iters", "scenes", "coverage_envs", "collision_pieces")
     require_at_least(args, 0, "integrate_res", "integrate_max_block", "move_waypoints", "cast_max_registers",
