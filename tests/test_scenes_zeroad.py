@@ -199,6 +199,21 @@ def test_a_missing_zip_says_what_to_install(tmp_path, monkeypatch, capsys):
         select(not_a_zip)
 
 
+def test_a_zip_without_buildings_of_the_split_says_so(tmp_path, monkeypatch, capsys):
+    """A public.zip whose meshes the selection rule drops (here a prop and an unreadable file) names the split and
+    the zip in one line, where the task used to say only that it needs a scene."""
+    path = tmp_path / "public.zip"
+    with zipfile.ZipFile(path, "w") as zf:
+        zf.writestr(f"{zeroad.MESH_DIR}tst_house_props.pmd", game_bytes(house(0)))
+        zf.writestr(f"{zeroad.MESH_DIR}tst_house_broken.pmd", b"PSMD not a mesh")
+    monkeypatch.setenv("GENNBV_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv(zeroad.ZIP_ENV, str(path))
+    with pytest.raises(SceneError, match=rf"^zeroad-test: {path} holds no building of this split"):
+        load_scenes("zeroad-test")
+    assert run_cli(play.main, "play.py", ["--policy", "random", "--scenes", "zeroad-test"]) == 2
+    assert "holds no building of this split" in capsys.readouterr().err
+
+
 def test_cli_prints_the_counts(fake_zip, capsys):
     assert zeroad.main(["--list"]) == 0
     out = capsys.readouterr().out

@@ -332,6 +332,9 @@ def split_sources(split: str, count: int | None, fit, gt: dict, path: str | os.P
     cached scene loads without reading the mesh."""
     zp = zip_path(path)
     names = split_names(split, zp)[: None if count is None else int(count)]
+    if not names and count != 0:
+        raise SceneError(f"{split}: {zp} holds no building of this split (the selection rule keeps none of its "
+                         f"meshes; `python -m gennbv_warp.scenes.zeroad --zip {zp} --list` says why)")
     with _open(zp) as zf:
         infos = mesh_members(zf)
     items, code = [], _code()
