@@ -33,7 +33,6 @@ import argparse
 import dataclasses
 import json
 import math
-import os
 import sys
 import time
 
@@ -350,10 +349,7 @@ def check_args(args: argparse.Namespace) -> None:
     require_at_least(args, 1, "num_envs", "res", "grid_res", "iters", "scenes", "coverage_envs", "collision_pieces")
     require_at_least(args, 0, "integrate_res", "integrate_max_block", "move_waypoints", "cast_max_registers",
                      "walk_max_registers")
-    check_output_file("--json", args.json)  # a folder, a path under a file, a folder that cannot be written in
-    folder = os.path.dirname(os.path.abspath(args.json)) if args.json else None
-    if folder is not None and not os.path.isdir(folder):
-        raise UsageError(f"--json {args.json}: the folder {folder} does not exist")
+    check_output_file("--json", args.json, new_folders=False)  # the JSON is written into an existing folder
 
 
 def main(argv=None) -> int:

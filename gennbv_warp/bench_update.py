@@ -33,7 +33,6 @@ import contextlib
 import io
 import json
 import math
-import os
 import sys
 import time
 
@@ -208,10 +207,7 @@ def check_args(args: argparse.Namespace) -> list[str]:
             raise UsageError(f"{flag} {','.join(unknown)}: no such variant; choose from {', '.join(VARIANTS)}")
     if not names:
         raise UsageError(f"--variants {args.variants!r}: names no variant; choose from {', '.join(VARIANTS)}")
-    check_output_file("--json", args.json)
-    folder = os.path.dirname(os.path.abspath(args.json)) if args.json else None
-    if folder is not None and not os.path.isdir(folder):
-        raise UsageError(f"--json {args.json}: the folder {folder} does not exist")
+    check_output_file("--json", args.json, new_folders=False)  # the JSON is written into an existing folder
     return names
 
 

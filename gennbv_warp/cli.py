@@ -152,9 +152,10 @@ def _check_writable(flag: str, path: str, folder: str) -> None:
         raise UsageError(f"{flag} {path}: cannot write in {folder} ({err.strerror or err})") from None
 
 
-def check_output_file(flag: str, path: str | None) -> None:
+def check_output_file(flag: str, path: str | None, new_folders: bool = True) -> None:
     """``UsageError`` naming ``flag`` for an output file that cannot be written, checked before the work: a folder,
-    a path under a file, or a place where no file can be made (a folder that does not exist yet is created)."""
+    a path under a file, or a place where no file can be made; a folder that does not exist yet is created by the
+    writer, or with ``new_folders=False`` (a writer that makes none) refused."""
     if path is None:
         return
     target = os.path.abspath(path)
@@ -163,7 +164,10 @@ def check_output_file(flag: str, path: str | None) -> None:
     above = file_in_the_way(os.path.dirname(target))
     if above is not None:
         raise UsageError(f"{flag} {path}: {above} is a file, not a folder")
-    _check_writable(flag, path, os.path.dirname(target))
+    folder = os.path.dirname(target)
+    _check_writable(flag, path, folder)
+    if not new_folders and not os.path.isdir(folder):
+        raise UsageError(f"{flag} {path}: the folder {folder} does not exist")
 
 
 def check_distinct_outputs(**outputs: str | None) -> None:
