@@ -141,6 +141,13 @@ def mark_gt(
 
 
 @wp.func
+def occupied_gt(lv: int, gt: int, grid: Grid):
+    """1 if a cell holding lv (clamped) is an occupied ground-truth cell; ``gt``: its ground-truth bit as masked out
+    of its word (nonzero: set)."""
+    return wp.where(lv > grid.l_occ and gt != 0, 1, 0)
+
+
+@wp.func
 def update_cell(log_odds: wp.array2d(dtype=wp.int32), gt_bits: wp.array2d(dtype=wp.int32), grid: Grid,
                 out: OccupancyProb, n: int, m: int, v: int):
     """Cell m of env n, holding v: clamped to [l_min, l_max] (written back if it changes), its probability written
@@ -150,9 +157,7 @@ def update_cell(log_odds: wp.array2d(dtype=wp.int32), gt_bits: wp.array2d(dtype=
         log_odds[n, m] = lv
     if out.write != 0:
         out.prob[n, m] = out.lut[lv - grid.l_min]
-    if lv > grid.l_occ and (gt_bits[n, m >> 5] & (int(1) << (m & 31))) != 0:
-        return 1
-    return 0
+    return occupied_gt(lv, gt_bits[n, m >> 5] & (int(1) << (m & 31)), grid)
 
 
 @wp.func
@@ -206,12 +211,6 @@ class OccupancyProb4:
     write: int
     lut: wp.array(dtype=wp.float32)
     prob: wp.array2d(dtype=wp.vec4)
-
-
-@wp.func
-def occupied_gt(lv: int, gt: int, grid: Grid):
-    """1 if a cell holding lv (clamped) whose ground-truth bit is ``gt`` (0 or 1) is an occupied ground-truth cell."""
-    return wp.where(lv > grid.l_occ and gt != 0, 1, 0)
 
 
 @wp.kernel

@@ -199,6 +199,12 @@ def add_cell(log_odds: wp.array2d(dtype=wp.int32), n: int, cell: int, v: int, fl
 
 
 @wp.func
+def floor_of(v: int, floor: int):
+    """The floor ``add_cell`` gets for an add of v: ``floor`` for a negative add, NO_FLOOR (skip nothing) else."""
+    return wp.where(v < 0, floor, NO_FLOOR)
+
+
+@wp.func
 def walk(s: Dda, res: int, n: int, c_free: int, c_end: int, floor: int, log_odds: wp.array2d(dtype=wp.int32)):
     """Run the traversal s of env n: c_free on every cell before the last, then ``last_cell_value`` on the last
     (nothing when c_end == 0 and the segment ends in the grid). A negative add to a cell already at or below
@@ -206,7 +212,7 @@ def walk(s: Dda, res: int, n: int, c_free: int, c_end: int, floor: int, log_odds
     blocks, whose hits were added before), the cell ends at or below l_min either way, which ``update_cells`` clamps
     to l_min, so the step's grid is the same while most free-space atomics, those to cells already free, are saved.
     With positive end-cell adds among the walks (every pixel) the caller passes NO_FLOOR: nothing is skipped."""
-    free_floor = wp.where(c_free < 0, floor, NO_FLOOR)
+    free_floor = floor_of(c_free, floor)
     w = walk_start(s, res)
     for _it in range(3 * res + 3):
         w, passed = walk_next(w, s)
@@ -216,7 +222,7 @@ def walk(s: Dda, res: int, n: int, c_free: int, c_end: int, floor: int, log_odds
             break
     v = last_cell_value(w, s, c_free, c_end)
     if v != 0:
-        add_cell(log_odds, n, w.lin, v, wp.where(v < 0, floor, NO_FLOOR))
+        add_cell(log_odds, n, w.lin, v, floor_of(v, floor))
 
 
 @wp.func
