@@ -207,7 +207,7 @@ def test_mission_refuses_bad_outputs_and_launch_points_before_planning(extra, me
                                                                        capsys, monkeypatch):
     argv = [building, "--policy", "random", "--geo_origin", "1,2,3", "--out", str(tmp_path / "out"), *extra]
     assert mission(argv, monkeypatch) == 2
-    one_line(capsys, message)
+    assert one_line(capsys, message).startswith("python -m gennbv_warp.mission: error: ")
 
 
 def test_mission_says_a_missing_mesh_file_does_not_exist(tmp_path, capsys, monkeypatch):
@@ -216,6 +216,15 @@ def test_mission_says_a_missing_mesh_file_does_not_exist(tmp_path, capsys, monke
         assert mission(argv, monkeypatch) == 2
         err = one_line(capsys, f"{mesh}: {reason}")
         assert "split" not in err
+
+
+def test_mission_ctrl_c_is_one_line_and_exit_130(building, tmp_path, capsys, monkeypatch):
+    import gennbv_warp.mission.__main__ as cmd
+
+    monkeypatch.setattr(cmd, "plan_mission", interrupt)
+    argv = [building, "--policy", "random", "--geo_origin", "1,2,3", "--out", str(tmp_path / "out")]
+    assert cmd.main(argv) == 130
+    one_line(capsys, "python -m gennbv_warp.mission: interrupted")
 
 
 # --- scenes ----------------------------------------------------------------------------------------------------

@@ -116,30 +116,36 @@ def report(m) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    from gennbv_warp.cli import check_device, project_errors, quiet_startup
+PROG = "python -m gennbv_warp.mission"
+
+
+def _main(argv) -> None:
+    from gennbv_warp.cli import check_device, quiet_startup
 
     args = parse_args(argv)
     quiet_startup()
-    try:
-        check_device(args.device)
-        cfg = config(args)
-        check_cfg(cfg)
-        prepare_outputs(cfg)  # an --out or --rrd that cannot be written is refused before the planning
-        m = plan_mission(cfg)
-        write_mission(m)
-    except (MissionError, OSError, *project_errors()) as e:  # OSError: an --out or --rrd path that cannot be written
-        print(f"mission: {e}", file=sys.stderr)
-        return 2
+    check_device(args.device)
+    cfg = config(args)
+    check_cfg(cfg)
+    prepare_outputs(cfg)  # an --out or --rrd that cannot be written is refused before the planning
+    m = plan_mission(cfg)
+    write_mission(m)
     print(report(m))
     if 2 * m.dropped > m.cfg.views:
-        print(f"mission: warning: {m.dropped} of the policy's {m.cfg.views} views were rejected (their moves came "
+        print(f"{PROG}: warning: {m.dropped} of the policy's {m.cfg.views} views were rejected (their moves came "
               f"within --min_standoff {m.cfg.min_standoff:g} m of the building) and are not flown", file=sys.stderr)
+    if m.refused is not None and not m.cfg.allow_close:
+        raise MissionError(f"refused: {m.refused}; no mission.plan written (--allow_close writes it)")
     if m.refused is not None:
-        print(f"mission: refused: {m.refused}; no mission.plan written (--allow_close writes it)"
-              if not m.cfg.allow_close else f"mission: warning: {m.refused} (--allow_close)", file=sys.stderr)
-        return 0 if m.cfg.allow_close else 2
-    return 0
+        print(f"{PROG}: warning: {m.refused} (--allow_close)", file=sys.stderr)
+
+
+def main(argv=None) -> int:
+    """The command: 0 when the mission is written, 2 for a mistaken input or a refused mission (one line on stderr),
+    130 on Ctrl-C."""
+    from gennbv_warp.cli import run_cli
+
+    return run_cli(_main, PROG, argv)
 
 
 if __name__ == "__main__":
