@@ -318,6 +318,17 @@ def test_single_file_spec(tmp_path):
     assert np.isclose(np.ptp(s.vertices, axis=0).max() / 15.0, 1.0)
 
 
+def test_asking_for_more_scenes_than_there_are_warns_once(tmp_path):
+    trimesh.creation.box(extents=(4, 3, 2)).export(tmp_path / "shed.off")
+    for spec in (tmp_path, tmp_path / "shed.off"):
+        with warnings.catch_warnings(record=True) as w:
+            warnings.simplefilter("always")
+            scenes = load_scenes(spec, count=5, num_samples=500, up="z", cache=False, progress=False)
+            assert len(scenes) == 1 and len(load_scenes(spec, count=1, num_samples=500, up="z", cache=False,
+                                                        progress=False)) == 1
+        assert [str(x.message) for x in w] == [f"{spec}: 5 scenes asked for, 1 usable; loaded 1"]
+
+
 # ----------------------------------------------------------------------------------------------------- bad input
 def _bad_files(tmp_path):
     (tmp_path / "empty.obj").write_text("# no geometry\n")

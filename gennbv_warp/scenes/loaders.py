@@ -74,7 +74,8 @@ def load_scenes(
             zeroad-val, zeroad-test, see ``zeroad``), a folder (searched recursively for
             every supported format; Houses3K and OmniObject3D layouts get their dataset names) or one mesh file.
         count: how many scenes (split default: 512 / 50 / 20; folder: all usable files). A folder yields the first
-            ``count`` usable files in natural path order.
+            ``count`` usable files in natural path order; a folder, file or file split holding fewer gives what
+            it has, with one warning.
         fit: target box (x, y, z) in metres, each scene scaled uniformly into it; None keeps the size.
         num_samples: ground-truth surface samples per scene. fine_voxel_size: fine ground-truth voxel edge
             (<= 0.25 m). seed: seed of the surface sampling.
@@ -105,7 +106,8 @@ def load_scenes(
         return run_sources(items, gt, cache, progress, spec, skip_errors=False, workers=workers)[0]
     if isinstance(spec, str) and spec in FILE_SPLITS:  # e.g. zeroad-test: meshes outside the repo
         items = file_split_sources(spec, count, fit_t, gt)
-        return run_sources(items, gt, cache, progress, spec, skip_errors=False, workers=workers)[0]
+        return _warn_fewer(spec, count, run_sources(items, gt, cache, progress, spec, skip_errors=False,
+                                                    workers=workers)[0])
     path = Path(spec).expanduser()
     if not path.exists():
         raise SceneError(f"{spec}: not a split name ({', '.join([*SPLITS, *FILE_SPLITS])}) and no such file or folder")
@@ -115,7 +117,7 @@ def load_scenes(
         got = run_sources([item], gt, cache, progress, path.name, skip_errors=False, workers=workers)[0]
         got = got[: count if count is not None else 1]
         _warn_unclear_up([s.meta for s in got], str(path))
-        return got
+        return _warn_fewer(spec, count, got)
     files = find_mesh_files(path)
     if not files:
         raise SceneError(f"{path}: no mesh files ({', '.join(SUPPORTED_FORMATS)}) in this folder or below")
@@ -141,4 +143,12 @@ def load_scenes(
             raise SceneError(f"{path}: no usable mesh files ({len(bad)} skipped):\n{lines}")
         warnings.warn(f"{path}: skipped {len(bad)} unusable mesh file(s):\n{lines}", stacklevel=2)
     _warn_unclear_up([s.meta for s in scenes], str(path))
+    return _warn_fewer(spec, count, scenes)
+
+
+def _warn_fewer(spec, count: int | None, scenes: list) -> list:
+    """``scenes``, with one warning where ``count`` asked for more than ``spec`` holds."""
+    if count is not None and len(scenes) < int(count):
+        warnings.warn(f"{spec}: {int(count)} scenes asked for, {len(scenes)} usable; loaded {len(scenes)}",
+                      stacklevel=3)
     return scenes
