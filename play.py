@@ -82,21 +82,10 @@ def checkpoint_frame(path: str, policy, device: str) -> tuple[dict, str]:
     return ref.task_cfg, ref.task_name
 
 
-def check_output(flag: str, path: str) -> None:
-    """``UsageError`` naming ``flag`` for an output file that cannot be written: an existing folder (or a path ending
-    in a separator), one under a file, or one in a place where no file can be made (``/proc``, a read-only folder:
-    ``cli.check_output_file``'s probe). A missing folder is fine: it is created when the file is written."""
-    from gennbv_warp.cli import UsageError, check_output_file
-
-    if os.path.isdir(path) or path.endswith(("/", os.sep)):
-        raise UsageError(f"{flag} {path}: names a folder, not a file to write")
-    check_output_file(flag, path)
-
-
 def check_outputs(args: argparse.Namespace) -> None:
     """The output files (``--json``, ``--plot`` and the file it writes, ``--rrd``) and ``--serve``'s ports checked
     before anything is evaluated, and ``--record_envs`` refused where nothing is recorded."""
-    from gennbv_warp.cli import UsageError, check_distinct_outputs, image_path
+    from gennbv_warp.cli import UsageError, check_distinct_outputs, check_output_file, image_path
 
     if args.record_envs is not None and not (args.rrd or args.spawn or args.serve):
         raise UsageError("--record_envs goes with --rrd, --spawn or --serve: without one nothing is recorded")
@@ -104,13 +93,13 @@ def check_outputs(args: argparse.Namespace) -> None:
         raise UsageError("--compare goes with --plot FILE.png: the compared curves are drawn there, beside this run's")
     for flag in ("json", "plot", "rrd"):
         if getattr(args, flag):
-            check_output(f"--{flag}", getattr(args, flag))
+            check_output_file(f"--{flag}", getattr(args, flag))
     if args.plot:
         try:
             written = image_path(args.plot)
         except ValueError as err:
             raise UsageError(f"--plot {err}") from None
-        check_output("--plot", written)
+        check_output_file("--plot", written)
         check_distinct_outputs(json=args.json, rrd=args.rrd, plot=written)
     else:
         check_distinct_outputs(json=args.json, rrd=args.rrd)

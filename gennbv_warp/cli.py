@@ -153,14 +153,14 @@ def _check_writable(flag: str, path: str, folder: str) -> None:
 
 
 def check_output_file(flag: str, path: str | None, new_folders: bool = True) -> None:
-    """``UsageError`` naming ``flag`` for an output file that cannot be written, checked before the work: a folder,
-    a path under a file, or a place where no file can be made; a folder that does not exist yet is created by the
+    """``UsageError`` naming ``flag`` for an output file that cannot be written, checked before the work: a folder
+    (or a path ending in a separator), a path under a file, or a place where no file can be made; a folder that does not exist yet is created by the
     writer, or with ``new_folders=False`` (a writer that makes none) refused."""
     if path is None:
         return
     target = os.path.abspath(path)
-    if os.path.isdir(target):
-        raise UsageError(f"{flag} {path}: is a folder, not a file")
+    if os.path.isdir(target) or path.endswith(("/", os.sep)):
+        raise UsageError(f"{flag} {path}: names a folder, not a file to write")
     above = file_in_the_way(os.path.dirname(target))
     if above is not None:
         raise UsageError(f"{flag} {path}: {above} is a file, not a folder")

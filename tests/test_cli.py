@@ -34,8 +34,10 @@ def test_output_file_checks(tmp_path):
     (tmp_path / "afile").write_text("x")
     check_output_file("--json", str(tmp_path / "new" / "deeper" / "out.json"))  # created when written
     check_output_file("--json", None)
-    with pytest.raises(UsageError, match="--json .*: is a folder, not a file"):
+    with pytest.raises(UsageError, match="--json .*: names a folder, not a file to write"):
         check_output_file("--json", str(tmp_path))
+    with pytest.raises(UsageError, match="--json .*/new/: names a folder, not a file to write"):
+        check_output_file("--json", f"{tmp_path}/new/")
     with pytest.raises(UsageError, match="afile is a file, not a folder"):
         check_output_file("--rrd", str(tmp_path / "afile" / "x.rrd"))
     locked = tmp_path / "locked"
