@@ -36,31 +36,46 @@ def test_without_charset_normalizer_the_reason_names_the_package(tmp_path, monke
                            "(pip install charset-normalizer)"
 
 
-def _draco_glb() -> bytes:
-    """A GLB whose one triangle is Draco-compressed (the 4-byte blob is not real Draco data: it is never decoded)."""
+def _draco_tree(required: bool = True) -> dict:
+    """A glTF whose one triangle is Draco-compressed, its POSITION accessor with no uncompressed fallback."""
     ext = "KHR_draco_mesh_compression"
-    tree = {"asset": {"version": "2.0"}, "extensionsUsed": [ext], "extensionsRequired": [ext],
+    return {"asset": {"version": "2.0"}, "extensionsUsed": [ext], **({"extensionsRequired": [ext]} if required else {}),
             "buffers": [{"byteLength": 4}], "bufferViews": [{"buffer": 0, "byteLength": 4}],
             "accessors": [{"componentType": 5126, "count": 3, "type": "VEC3"},
                           {"componentType": 5123, "count": 3, "type": "SCALAR"}],
             "meshes": [{"primitives": [{"attributes": {"POSITION": 0}, "indices": 1,
                                         "extensions": {ext: {"bufferView": 0, "attributes": {"POSITION": 0}}}}]}],
             "nodes": [{"mesh": 0}], "scenes": [{"nodes": [0]}], "scene": 0}
-    js = json.dumps(tree).encode()
+
+
+def _draco_glb(required: bool = True) -> bytes:
+    """``_draco_tree`` as a GLB (the 4-byte blob is not real Draco data: it is never decoded)."""
+    js = json.dumps(_draco_tree(required)).encode()
     js += b" " * (-len(js) % 4)
     body = struct.pack("<II", len(js), 0x4E4F534A) + js + struct.pack("<II", 4, 0x004E4942) + bytes(4)
     return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
 
 
-def test_a_draco_glb_without_dracopy_names_the_package(tmp_path, monkeypatch):
-    """Without DracoPy trimesh leaves Draco geometry as zeros: the error says so, not "degenerate"."""
+@pytest.mark.parametrize("required", [True, False])
+def test_a_draco_glb_without_dracopy_names_the_package(tmp_path, monkeypatch, required):
+    """Without DracoPy trimesh leaves Draco geometry as zeros: the error says so, not "degenerate", also where the
+    file lists the extension as used alone but has no uncompressed fallback."""
     path = tmp_path / "draco.glb"
-    path.write_bytes(_draco_glb())
+    path.write_bytes(_draco_glb(required))
     monkeypatch.setitem(sys.modules, "DracoPy", None)  # its import fails
     with pytest.raises(SceneError) as e:
         load_mesh(path)
     assert str(e.value) == f"{path}: could not be read: it uses Draco mesh compression (KHR_draco_mesh_compression)" \
                            ", which trimesh decodes with the package 'DracoPy' (pip install DracoPy)"
+
+
+def test_a_draco_primitive_with_an_uncompressed_fallback_needs_no_dracopy():
+    from gennbv_warp.scenes.readers import needs_draco
+
+    tree = _draco_tree(required=False)
+    tree["accessors"][0]["bufferView"] = 0  # the fallback a reader without Draco uses
+    assert not needs_draco(tree) and needs_draco(_draco_tree(required=False))
+    assert not needs_draco({"meshes": [{"primitives": "not a list"}]})  # malformed: trimesh says why
 
 
 @pytest.mark.parametrize("suffix", [".obj", ".stl", ".ply", ".off", ".glb"])

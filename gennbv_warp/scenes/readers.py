@@ -164,9 +164,32 @@ def gltf_json(path: Path) -> dict:
     return tree if isinstance(tree, dict) else {}
 
 
+DRACO = "KHR_draco_mesh_compression"
+
+
+def needs_draco(tree: dict) -> bool:
+    """Whether a glTF JSON tree can only be read by decoding Draco: the extension is required, or a Draco-compressed
+    primitive's POSITION has no uncompressed fallback (an accessor without a bufferView; exporters that list the
+    extension as used alone, against the spec, write such files)."""
+    required = tree.get("extensionsRequired")
+    if isinstance(required, list) and DRACO in required:
+        return True
+    try:
+        accessors = tree.get("accessors", [])
+        for mesh in tree.get("meshes", []):
+            for prim in mesh.get("primitives", []):
+                if DRACO in prim.get("extensions", {}):
+                    position = prim.get("attributes", {}).get("POSITION")
+                    if position is None or "bufferView" not in accessors[position]:
+                        return True
+    except (AttributeError, TypeError, IndexError, KeyError):  # a malformed tree: trimesh then says why
+        return False
+    return False
+
+
 def _check_draco(path: Path) -> None:
-    """Raise for a glTF / GLB that requires Draco compression while DracoPy is missing: trimesh would leave its
-    geometry as zeros (a "degenerate" mesh)."""
+    """Raise for a glTF / GLB that needs Draco decoding (``needs_draco``) while DracoPy is missing: trimesh would
+    leave its geometry as zeros (a "degenerate" mesh)."""
     if path.suffix.lower() not in (".glb", ".gltf"):
         return
     try:
@@ -174,9 +197,8 @@ def _check_draco(path: Path) -> None:
         return
     except ImportError:
         pass
-    required = gltf_json(path).get("extensionsRequired")
-    if isinstance(required, list) and "KHR_draco_mesh_compression" in required:
-        raise SceneError(f"{path}: could not be read: it uses Draco mesh compression (KHR_draco_mesh_compression), "
+    if needs_draco(gltf_json(path)):
+        raise SceneError(f"{path}: could not be read: it uses Draco mesh compression ({DRACO}), "
                          "which trimesh decodes with the package 'DracoPy' (pip install DracoPy)")
 
 
