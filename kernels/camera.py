@@ -220,16 +220,18 @@ def shaded_hit(cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, h: int, 
                face_normal: wp.array(dtype=wp.vec3), face_offset: wp.array(dtype=wp.int32), far: float,
                ambient: float):
     """Pixel (i, j)'s ray in scene sc's frame: (hit 0/1, depth, face, barycentric u, v, Lambert shade, grey value =
-    shade x the face's albedo); a miss has depth ``far``, shade 0 and grey 0. The face's normal comes from the
-    pool's table (``pool.face_normals``), not from the query, which would load the face's three vertices."""
+    shade x the face's albedo, the scene-frame hit point); a miss has depth ``far``, shade 0, grey 0 and the point
+    at the origin. The face's normal comes from the pool's table (``pool.face_normals``), not from the query, which
+    would load the face's three vertices."""
     o_s = cams[n, 4]
     d_s = cam_ray(cams, n, 4, i, j, h, w)
     q = wp.mesh_query_ray(mesh_ids[sc], o_s, d_s, far)
     if q.result:
         f = face_offset[sc] + q.face
-        shade, g = lambert_gray(face_normal[f], d_s, o_s + q.t * d_s, cams[n, 8], face_albedo[f], ambient)
-        return 1, q.t, int(q.face), q.u, q.v, shade, g
-    return 0, far, -1, 0.0, 0.0, 0.0, 0.0
+        p_s = o_s + q.t * d_s
+        shade, g = lambert_gray(face_normal[f], d_s, p_s, cams[n, 8], face_albedo[f], ambient)
+        return 1, q.t, int(q.face), q.u, q.v, shade, g, p_s
+    return 0, far, -1, 0.0, 0.0, 0.0, 0.0, wp.vec3(0.0)
 
 
 @wp.func
@@ -245,10 +247,10 @@ def render_gray(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j:
                 face_normal: wp.array(dtype=wp.vec3), face_offset: wp.array(dtype=wp.int32), far: float,
                 ambient: float):
     """``cast_gray``'s pixel (i, j) of env n: depth and grey value into ``out``; returns the depth (``far``: a
-    miss)."""
+    miss) and the scene-frame hit point."""
     h = out.depth.shape[1]
     w = out.depth.shape[2]
-    hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, h, w, sc, mesh_ids, face_albedo, face_normal,
+    hit, z, face, u, v, shade, g, p_s = shaded_hit(cams, n, i, j, h, w, sc, mesh_ids, face_albedo, face_normal,
                                               face_offset, far, ambient)
     out.depth[n, i, j] = z
     if out.image_in_frames != 0:
@@ -256,7 +258,7 @@ def render_gray(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j:
     else:
         out.gray[n, i, j] = g
     store_hit_point(out, cams, n, i, j, z)
-    return z
+    return z, p_s
 
 
 @wp.func
@@ -265,10 +267,10 @@ def render_rgb(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: 
                face_normal: wp.array(dtype=wp.vec3), face_offset: wp.array(dtype=wp.int32), colors: SceneColors,
                far: float, ambient: float):
     """``cast_rgb``'s pixel (i, j) of env n: depth, grey and RGB into ``out``; returns the depth (``far``: a
-    miss)."""
+    miss) and the scene-frame hit point."""
     h = out.depth.shape[1]
     w = out.depth.shape[2]
-    hit, z, face, u, v, shade, g = shaded_hit(cams, n, i, j, h, w, sc, mesh_ids, face_albedo, face_normal,
+    hit, z, face, u, v, shade, g, p_s = shaded_hit(cams, n, i, j, h, w, sc, mesh_ids, face_albedo, face_normal,
                                               face_offset, far, ambient)
     c = wp.vec3(0.0)
     if hit != 0:
@@ -283,7 +285,7 @@ def render_rgb(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: 
         for ch in range(3):
             out.rgb[n, ch, i, j] = c[ch]
     store_hit_point(out, cams, n, i, j, z)
-    return z
+    return z, p_s
 
 
 @wp.kernel

@@ -12,7 +12,7 @@ every pixel does its own.
 
 import warp as wp
 
-from .camera import Images, SceneColors, cam_ray, cast_pixel, render_gray, render_rgb
+from .camera import Images, SceneColors, cast_pixel, render_gray, render_rgb
 from .coverage import ScanMarks, SurfaceMarks, mark_bit, mark_scanned
 from .fine_lookup import fine_voxel_index
 from .grid import Grid
@@ -48,9 +48,10 @@ class HitMarks:
 
 
 @wp.func
-def mark_hit(m: HitMarks, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, h: int, w: int, z: float):
-    """The marks of hit pixel (i, j) of env n at depth z, one atomic per group of the warp's threads with the same
-    end cell (or fine voxel): ``lead_count``."""
+def mark_hit(m: HitMarks, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, h: int, w: int, z: float,
+             p_s: wp.vec3):
+    """The marks of hit pixel (i, j) of env n at depth z, scene-frame point p_s (the cast's), one atomic per group of
+    the warp's threads with the same end cell (or fine voxel): ``lead_count``."""
     res = m.grid.res
     c = end_cell(cams, n, i, j, h, w, z, m.grid)
     if c >= 0:
@@ -60,7 +61,7 @@ def mark_hit(m: HitMarks, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: in
             if m.add_occ != 0:
                 wp.atomic_add(m.log_odds, n, c, m.grid.c_occ * k)
     if m.seen.mark != 0:
-        f = fine_voxel_index(cams[n, 4] + z * cam_ray(cams, n, 4, i, j, h, w), m.seen.scene_ids[n], m.seen.fine)
+        f = fine_voxel_index(p_s, m.seen.scene_ids[n], m.seen.fine)
         if f >= 0:
             if lead_count(wp.int64(n) * wp.int64(m.seen.seen_bits.shape[1]) * wp.int64(32) + wp.int64(f)) > 0:
                 mark_bit(m.seen.seen_bits, n, f)
@@ -87,10 +88,10 @@ def cast_gray_marked(
     w = out.depth.shape[2]
     i, j, inside = cast_pixel(t, h, w, out.pixel_tiles)
     if active[n] != 0 and inside:
-        z = render_gray(out, cams, n, i, j, scene_ids[n], mesh_ids, face_albedo, face_normal, face_offset, far,
-                        ambient)
+        z, p_s = render_gray(out, cams, n, i, j, scene_ids[n], mesh_ids, face_albedo, face_normal, face_offset, far,
+                             ambient)
         if z < far:  # integrate_hits' test of a hit
-            mark_hit(marks, cams, n, i, j, h, w, z)
+            mark_hit(marks, cams, n, i, j, h, w, z, p_s)
 
 
 @wp.kernel
@@ -114,7 +115,7 @@ def cast_rgb_marked(
     w = out.depth.shape[2]
     i, j, inside = cast_pixel(t, h, w, out.pixel_tiles)
     if active[n] != 0 and inside:
-        z = render_rgb(out, cams, n, i, j, scene_ids[n], mesh_ids, face_albedo, face_normal, face_offset, colors,
-                       far, ambient)
+        z, p_s = render_rgb(out, cams, n, i, j, scene_ids[n], mesh_ids, face_albedo, face_normal, face_offset,
+                            colors, far, ambient)
         if z < far:  # integrate_hits' test of a hit
-            mark_hit(marks, cams, n, i, j, h, w, z)
+            mark_hit(marks, cams, n, i, j, h, w, z, p_s)
