@@ -47,7 +47,7 @@ else:
     wp.config.quiet = True
 
 from .bench_parts import collision_threads, part_launches, same_collisions, same_walks  # noqa: E402
-from .cli import UsageError, check_device, check_output_file, require_at_least, run_cli  # noqa: E402
+from .cli import UsageError, check_device, check_output_file, quiet_startup, require_at_least, run_cli  # noqa: E402
 from .kernels import camera, occupancy  # noqa: E402
 from .kernels.register_cap import register_capped  # noqa: E402
 from .scenes import Scene, scene_from_trimesh  # noqa: E402
@@ -354,7 +354,8 @@ def check_args(args: argparse.Namespace) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m gennbv_warp.bench", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--device", default="cuda" if wp.is_cuda_available() else "cpu")
+    ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu",
+                    help="cuda, cuda:<i> or cpu (default: cuda where there is one)")
     ap.add_argument("--num_envs", type=int, default=None, help="default: 4096 on CUDA, 64 on CPU")
     ap.add_argument("--res", type=int, default=64)
     ap.add_argument("--integrate_res", type=int, default=None,
@@ -397,7 +398,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, help="write the results to this file")
     args = ap.parse_args(argv)
     check_args(args)
-    wp.init()
+    quiet_startup()
     cuda = wp.get_device(args.device).is_cuda
     if args.num_envs is None:
         args.num_envs = 4096 if cuda else 64
