@@ -81,7 +81,13 @@ class BaseTask(VecEnv):
 
     # --- the step ----------------------------------------------------------------------------------------------------
     def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
-        """Apply ``actions`` [N, num_actions]; returns (obs, rewards [N], dones [N] bool, extras)."""
+        """Apply ``actions`` [N, num_actions] (a tensor, or an array converted with ``torch.as_tensor``); returns
+        (obs, rewards [N], dones [N] bool, extras). A wrong shape is refused before any buffer is touched."""
+        if not isinstance(actions, torch.Tensor):
+            actions = torch.as_tensor(actions)
+        if actions.shape != (self.num_envs, self.num_actions):  # no broadcasting: [1, A] would drive every env
+            raise ValueError(f"actions must be [N, num_actions] = [{self.num_envs}, {self.num_actions}], got "
+                             f"{list(actions.shape)}")
         self.extras["log"] = {}
         self.pre_physics_step(actions)
         self.physics_step()
@@ -93,10 +99,8 @@ class BaseTask(VecEnv):
         self.check_termination()
         self.compute_reward()
         self.post_reward_step()
-        if self.auto_reset:
-            env_ids = self.reset_buf.nonzero(as_tuple=False).flatten()
-            if len(env_ids) > 0:
-                self.reset_idx(env_ids)
+        if self.auto_reset:  # the dones as a mask: in range by construction, so no range check reads the device
+            self.reset_idx(self.reset_buf)
         self.compute_observations()
         self.extras["time_outs"] = self.time_out_buf
 
@@ -105,6 +109,26 @@ class BaseTask(VecEnv):
         self.reset_idx(torch.arange(self.num_envs, device=self.device), log=False)
         self.compute_observations()
         return self.get_observations()
+
+    def env_ids_of(self, env_ids) -> torch.Tensor:
+        """``env_ids`` as long ids [M] on ``device``: a bool mask [N] (its True envs, e.g. the dones) or integer ids
+        in [0, N) (a tensor, array, list or range; empty: none). Raises ValueError naming the problem."""
+        ids = env_ids if isinstance(env_ids, torch.Tensor) else torch.as_tensor(env_ids)
+        n = self.num_envs
+        if ids.dtype == torch.bool:
+            if ids.shape != (n,):
+                raise ValueError(f"env_ids as a bool mask must be [num_envs] = [{n}], got {list(ids.shape)}")
+            return ids.to(self.device).nonzero().flatten()
+        if ids.ndim != 1:
+            raise ValueError(f"env_ids must be 1-D (ids or a bool mask [{n}]), got shape {list(ids.shape)}")
+        if ids.numel() == 0:  # [] is a float tensor: nothing to reset whatever its dtype
+            return ids.to(device=self.device, dtype=torch.long)
+        if ids.dtype.is_floating_point or ids.dtype.is_complex:
+            raise ValueError(f"env_ids must be integer ids or a bool mask, got dtype {ids.dtype}")
+        ids = ids.to(device=self.device, dtype=torch.long)
+        if bool(((ids < 0) | (ids >= n)).any()):  # a host read (not on the auto-reset's path, which passes a mask)
+            raise ValueError(f"env_ids must be in [0, {n}), got ids from {int(ids.min())} to {int(ids.max())}")
+        return ids
 
     # --- to implement (abstract: VecEnv is an ABC, so a task missing one of these cannot be instantiated) ------------
     @abstractmethod
@@ -124,7 +148,8 @@ class BaseTask(VecEnv):
 
     @abstractmethod
     def reset_idx(self, env_ids: torch.Tensor, log: bool = True) -> None:
-        """Reset the envs ``env_ids`` (long tensor), the per-term episode sums included."""
+        """Reset the envs ``env_ids`` (any form ``env_ids_of`` takes: the auto-reset passes the dones mask), the
+        per-term episode sums included."""
 
     @abstractmethod
     def compute_observations(self) -> None:

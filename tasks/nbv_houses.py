@@ -24,7 +24,9 @@ ending the episode.
 
 from __future__ import annotations
 
+import copy
 import math
+import os
 
 import numpy as np
 import torch
@@ -46,22 +48,33 @@ from .teacher import TEACHER_COLUMNS, TEACHER_GROUP, OneStepTeacher
 ACTION_EXCESS_MAX = 3.0  # the action-bound penalty counts |a_i| - 1 up to this (|a_i| = 4): at most 5 x 9 per step
 
 
+def _set_eval_mode(cfg: NBVTaskCfg) -> None:
+    """Evaluation mode's settings in ``cfg`` (the task's own copy): colliding moves rejected and counted, no early
+    ends, no domain randomization."""
+    if int(cfg.env.eval_views) < 1:
+        raise ValueError(f"eval_views must be >= 1, got {cfg.env.eval_views}")
+    cfg.sim.reject_colliding = True
+    cfg.rewards.terminate_on_collision = False
+    cfg.rewards.terminate_on_completion = False
+    cfg.domain_rand.randomize_scene = False
+    cfg.domain_rand.randomize_yaw = False
+    cfg.domain_rand.randomize_scale = False
+
+
 class NBVTask(BaseTask):
     """The NBV task over a list of ``Scene`` (rsl-rl ``VecEnv``). ``env.sim`` is the ``Simulator``."""
 
     def __init__(self, cfg: NBVTaskCfg, scenes, device: str = "cpu") -> None:
+        if isinstance(scenes, (str, os.PathLike)):
+            raise TypeError(f"scenes must be a list of Scene or a SceneMixture, got the spec {os.fspath(scenes)!r} "
+                            "(make_task(scenes=SPEC) loads one)")
         if not scenes:
             raise ValueError("NBVTask needs at least one scene.")
+        cfg = copy.deepcopy(cfg)  # edited below (eval mode, sim flags): the caller's cfg stays as it was given
+        device = str(device)  # a torch.device too: Warp takes "cpu" / "cuda:0" strings
         self.eval_mode = cfg.env.eval_views is not None
         if self.eval_mode:
-            if int(cfg.env.eval_views) < 1:
-                raise ValueError(f"eval_views must be >= 1, got {cfg.env.eval_views}")
-            cfg.sim.reject_colliding = True
-            cfg.rewards.terminate_on_collision = False
-            cfg.rewards.terminate_on_completion = False
-            cfg.domain_rand.randomize_scene = False
-            cfg.domain_rand.randomize_yaw = False
-            cfg.domain_rand.randomize_scale = False
+            _set_eval_mode(cfg)
         if not 0.0 < cfg.rewards.remaining_floor <= 1.0:
             raise ValueError(f"rewards.remaining_floor must be in (0, 1], got {cfg.rewards.remaining_floor}")
         self.auto_reset = not self.eval_mode
@@ -193,7 +206,7 @@ class NBVTask(BaseTask):
         camera stays on that axis where its pose lies in the action frame; the fixed first view above the action box
         does not, so from it a NaN entry moves to the frame's nearest value), +-inf and out-of-range entries are
         clamped to +-1. Counted in the step's log."""
-        actions = actions.to(device=self.device, dtype=torch.float32)
+        actions = actions.detach().to(device=self.device, dtype=torch.float32)  # out= below refuses grad inputs
         nan = torch.isnan(actions)
         finite = torch.isfinite(actions)
         log = self.extras["log"]
@@ -305,11 +318,12 @@ class NBVTask(BaseTask):
 
     # --- reset -------------------------------------------------------------------------------------------------------
     def reset_idx(self, env_ids: torch.Tensor, log: bool = True) -> None:
-        """Start new episodes for ``env_ids``: log the finished ones, draw scene / yaw / scale, reset the simulator
-        (which renders and integrates the fixed first view, top-down above the centre) and clear the histories."""
+        """Start new episodes for ``env_ids`` (a bool mask [N] or ids, see ``env_ids_of``): log the finished ones,
+        draw scene / yaw / scale, reset the simulator (which renders and integrates the fixed first view, top-down
+        above the centre) and clear the histories."""
+        env_ids = self.env_ids_of(env_ids)  # a mask (the dones), ids; checked
         if len(env_ids) == 0:
             return
-        env_ids = env_ids.to(device=self.device, dtype=torch.long)
         if log:
             self._log_episodes(env_ids)
         m, dr, g = len(env_ids), self.cfg.domain_rand, self.generator

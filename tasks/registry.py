@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import os
 from dataclasses import dataclass
 from typing import Callable
 
@@ -53,7 +54,9 @@ def make_task(name: str, num_envs: int | None = None, device: str = "cpu", scene
     Args:
         num_envs: None: ``cfg.env.num_envs`` in training, ``len(scenes)`` in evaluation mode.
         scenes: a list of ``Scene`` or a ``SceneMixture``; None loads ``cfg.scenes.spec``, a split, a folder or a
-            weighted mixture ``name:w,name:w`` (``tasks/mixture.py``; ``count = cfg.scenes.count`` per entry).
+            weighted mixture ``name:w,name:w`` (``tasks/mixture.py``; ``count = cfg.scenes.count`` per entry); a
+            str or path is such a spec (it replaces ``cfg.scenes.spec``).
+        device: "cpu", "cuda", "cuda:0" or a ``torch.device``.
         eval_views: V makes an evaluation task (episodes of exactly V views, no auto-reset, no randomization,
             colliding moves rejected and counted, env i on scene i % len(scenes)).
         cfg: a cfg object or nested dict applied over the task's defaults (e.g. a checkpoint's task cfg).
@@ -62,10 +65,15 @@ def make_task(name: str, num_envs: int | None = None, device: str = "cpu", scene
     cfg = get_task_cfg(name, cfg, **overrides)
     if eval_views is not None:
         cfg.env.eval_views = int(eval_views)
+    if isinstance(scenes, (str, os.PathLike)):  # a spec, loaded (and recorded in the cfg) as cfg.scenes.spec is
+        cfg.scenes.spec, scenes = os.fspath(scenes), None
+    if isinstance(scenes, dict):
+        raise TypeError(f"make_task: scenes must be a list of Scene, a SceneMixture or a spec string, got a dict; "
+                        f"scene settings go in cfg={{'scenes': {scenes!r}}}")
     if scenes is None:
         if cfg.scenes.spec is None:
-            raise ValueError(f"Task '{name}' needs scenes: pass scenes=[...], scenes={{'spec': DIR}} as an override, "
-                             "or --scenes DIR on the command line.")
+            raise ValueError(f"Task '{name}' needs scenes: pass scenes=[...] (Scene objects) or scenes=SPEC (a split, "
+                             "folder, file or mixture), or --scenes SPEC on the command line.")
         from .mixture import load_mixture
 
         scenes = load_mixture(cfg.scenes.spec, count=cfg.scenes.count)

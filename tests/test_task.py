@@ -4,8 +4,10 @@ References are computed independently: hand-written box maps, a brute-force near
 the grid definition, and the simulator's own coverage / collision values read around each step.
 """
 
+import copy
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -13,7 +15,7 @@ import torch
 import trimesh
 
 from gennbv_warp.scenes import scene_from_trimesh
-from gennbv_warp.tasks import NBVTask, RunnerCfg, get_task_cfg, make_task, set_by_path
+from gennbv_warp.tasks import NBVTask, RunnerCfg, cfg_to_dict, get_task_cfg, make_task, set_by_path
 
 # GenNBV's absolute box frame unless a test says otherwise (the task's default is the orbit frame)
 SMALL = {"sim": {"res": 16, "obs_res": 16, "grid_res": 8}, "env": {"max_episode_length": 6}, "actions": {"mode": "box"}}
@@ -223,6 +225,85 @@ def test_a_step_with_resets_waits_on_the_device_once(scenes, monkeypatch):
     for waits in ("aten::lift_fresh", "aten::item", "aten::_local_scalar_dense"):
         assert counts.get(waits, 0) == 0, waits
     assert len(asserts) == steps and all(bool(c) for c in asserts)  # one scene check per reset, each passed
+
+
+def test_reset_idx_takes_a_bool_mask_or_ids_and_refuses_anything_else(scenes):
+    env = task(scenes, num_envs=3)
+    env.reset()
+    for _ in range(2):
+        env.step(high_actions(3))
+    env.reset_idx(torch.tensor([False, False, True]))  # a mask (the dones): env 2, not the indices 0 / 1
+    assert env.episode_steps.tolist() == [2, 2, 0]
+    env.reset_idx([0])
+    env.reset_idx(range(1, 2))
+    env.reset_idx([])
+    assert env.episode_steps.tolist() == [0, 0, 0]
+    env.step(high_actions(3))
+    env.reset_idx(np.array([True, False, True]))
+    env.reset_idx(np.array([1], dtype=np.int32))
+    assert env.episode_steps.tolist() == [0, 0, 0]
+    env.step(high_actions(3))
+    for bad, why in [(torch.tensor([True, False]), r"as a bool mask must be \[num_envs\] = \[3\], got \[2\]"),
+                     (torch.tensor([1.0]), "must be integer ids or a bool mask, got dtype torch.float32"),
+                     ([3], r"must be in \[0, 3\), got ids from 3 to 3"),
+                     ([-1, 0], r"must be in \[0, 3\), got ids from -1 to 0"),
+                     (torch.tensor([[0, 1]]), r"must be 1-D .*got shape \[1, 2\]"),
+                     (1, r"must be 1-D .*got shape \[\]")]:
+        with pytest.raises(ValueError, match="^env_ids " + why):
+            env.reset_idx(bad)
+    assert env.episode_steps.tolist() == [1, 1, 1]  # nothing was reset by a refused call
+
+
+def test_step_detaches_actions_that_require_grad(scenes):
+    env = task(scenes)
+    env.reset()
+    a = high_actions(4).requires_grad_()
+    _, rew, _, _ = env.step(a * 1.0)
+    assert not rew.requires_grad and not env.actions.requires_grad
+    torch.testing.assert_close(env.actions, a.detach())
+
+
+def test_step_refuses_a_wrong_action_shape_before_touching_anything(scenes):
+    env = task(scenes, rewards={"scales": {"action_bound": -0.1}})
+    env.reset()
+    env.step(high_actions(4))
+    log, poses, length = env.extras["log"], env.sim.poses.clone(), env.episode_length_buf.clone()
+    for shape in [(1, 5), (4, 4), (4, 6), (3, 5), (5,), (4, 5, 1)]:
+        with pytest.raises(ValueError, match=rf"^actions must be \[N, num_actions\] = \[4, 5\], got "
+                                             rf"{re.escape(str(list(shape)))}$"):
+            env.step(torch.zeros(shape))
+    assert env.extras["log"] is log and env.action_excess.shape == (4,)  # [1, 5] used to resize it to [1]
+    assert torch.equal(env.sim.poses, poses) and torch.equal(env.episode_length_buf, length)
+    _, rew, _, _ = env.step(high_actions(4).double().numpy())  # an array is taken as torch.as_tensor takes it
+    assert rew.shape == (4,) and torch.equal(env.actions, high_actions(4))
+
+
+def test_a_task_leaves_the_callers_cfg_as_it_was(scenes):
+    cfg = get_task_cfg("nbv_houses", **SMALL)
+    cfg.env.num_envs, cfg.env.eval_views = 3, 3
+    given = copy.deepcopy(cfg)
+    evaluation = NBVTask(cfg, scenes)
+    assert cfg == given and evaluation.cfg is not cfg
+    assert evaluation.cfg.sim.reject_colliding and evaluation.cfg.sim.store_hits  # the task's own copy has them
+    assert cfg_to_dict(evaluation.cfg)["domain_rand"]["randomize_scene"] is False  # what a checkpoint records
+    cfg.env.eval_views = None
+    training = NBVTask(cfg, scenes)  # the same cfg object: none of evaluation mode's settings carried over
+    assert not training.eval_mode and not training.sim.cfg.reject_colliding and not training.cfg.sim.store_hits
+    assert training.cfg.rewards.terminate_on_collision and training.cfg.domain_rand.randomize_scene
+
+
+def test_make_task_takes_a_torch_device_and_a_scene_spec(scenes):
+    env = make_task("nbv_houses", num_envs=2, scenes=scenes, device=torch.device("cpu"), **SMALL)
+    assert env.device == "cpu" and env.sim.poses.device == torch.device("cpu")
+    assert env.step(high_actions(2))[1].shape == (2,)
+    env = make_task("nbv_houses", num_envs=2, scenes="houses-test", cfg={"scenes": {"count": 1}}, **SMALL)
+    assert len(env.scenes) == 1 and env.cfg.scenes.spec == "houses-test"  # loaded as cfg.scenes.spec is
+    with pytest.raises(TypeError, match="^scenes must be a list of Scene or a SceneMixture, got the spec 'x'"):
+        NBVTask(env.cfg, "x")
+    with pytest.raises(TypeError, match=r"got a dict; scene settings go in cfg=\{'scenes': \{'spec': 'd'\}\}"):
+        make_task("nbv_mesh_folder", num_envs=1, scenes={"spec": "d"})
+    with pytest.raises(ValueError, match=r"needs scenes: pass scenes=\[...\] \(Scene objects\) or scenes=SPEC"):
+        make_task("nbv_mesh_folder", num_envs=1)
 
 
 def test_simulator_reset_checks_scene_ids_in_one_line(scenes):
