@@ -197,24 +197,22 @@ LR_SCHEDULES = ("fixed", "adaptive")  # rsl-rl's PPO learning-rate schedules (an
 LOGGERS = ("tensorboard", "wandb")  # RunnerCfg.logger
 COMPILE_MODES = (None, "default", "reduce-overhead", "max-autotune", "max-autotune-no-cudagraphs")  # torch.compile's
 
-# --set keys that must be >= 1 (a count, a size or an interval), and those that must be > 0.
+# --set keys that must be >= 1 (a count, a size or an interval), and those that must be > 0. The sim.* keys are
+# ``SimCfg.validate``'s (``check_settings``).
 _AT_LEAST_ONE = (
-    "env.num_envs", "env.max_episode_length", "sim.res", "sim.obs_res", "sim.grid_res", "sim.num_frames",
+    "env.num_envs", "env.max_episode_length",
     "observations.pose_history", "curriculum.num_levels", "scenes.count",
     "runner.num_steps_per_env", "runner.max_iterations", "runner.save_interval",
     "runner.algorithm.num_learning_epochs", "runner.algorithm.num_mini_batches",
     "runner.policy.embed_dim",
 )
 _POSITIVE = (
-    "sim.fov_deg", "sim.far", "sim.collision_radius", "sim.logodds_unit",
     "runner.algorithm.learning_rate", "runner.algorithm.clip_param", "runner.algorithm.max_grad_norm",
     "runner.policy.init_std",
 )
 # --set keys with other bounds: (key, the rule as shown, the test); None passes (desired_kl: rsl-rl's
 # "no KL schedule").
 _IN_RANGE = (
-    ("sim.c_free", "< 0", lambda v: v < 0),
-    ("sim.c_occ", "> 0", lambda v: v > 0),
     ("runner.algorithm.gamma", "in (0, 1]", lambda v: 0 < v <= 1),
     ("runner.algorithm.lam", "in [0, 1]", lambda v: 0 <= v <= 1),
     ("runner.algorithm.value_loss_coef", ">= 0", lambda v: v >= 0),
@@ -225,13 +223,19 @@ _IN_RANGE = (
 
 
 def check_settings(task_cfg, runner_cfg) -> None:
-    """Raise ``UsageError`` naming the first setting of ``_AT_LEAST_ONE`` / ``_POSITIVE`` / ``_IN_RANGE`` that is out
-    of range (a zero save interval or mini-batch count would otherwise fail deep inside rsl-rl), a reward scale or
-    rollout size rsl-rl cannot use (``check_rewards_and_rollout``), a teacher setting out of place, a name rsl-rl
-    or torch does not know (schedule, logger, compile mode), a network the observations cannot feed
-    (``check_network``), a negative curriculum start level or an evaluation view budget (``env.eval_views``)."""
+    """Raise ``UsageError`` naming the first ``sim`` setting ``SimCfg.validate`` refuses, or setting of
+    ``_AT_LEAST_ONE`` / ``_POSITIVE`` / ``_IN_RANGE`` that is out of range (a zero save interval or mini-batch count
+    would otherwise fail deep inside rsl-rl), a reward scale or rollout size rsl-rl cannot use
+    (``check_rewards_and_rollout``), a teacher setting out of place, a name rsl-rl or torch does not know (schedule,
+    logger, compile mode), a network the observations cannot feed (``check_network``), a negative curriculum start
+    level or an evaluation view budget (``env.eval_views``)."""
+    from gennbv_warp.sim_config import SimCfgError
     from gennbv_warp.tasks.config import TEACHER_TARGETS, TEACHER_WEIGHTS
 
+    try:
+        task_cfg.sim.validate()  # the simulator's own rules, named as --set takes them
+    except SimCfgError as err:
+        raise UsageError(f"sim.{err.field}={_shown(err.value)}: must be {err.rule}") from None
     for key in _AT_LEAST_ONE + _POSITIVE:
         value = _get(task_cfg, runner_cfg, key)
         if value is None or isinstance(value, bool):

@@ -36,12 +36,14 @@ class ScenePool:
             struct, uploaded on first access (only RGB simulators use it).
     """
 
-    def __init__(self, scenes: Sequence[Scene], device: str = "cpu", bvh_constructor: str | None = None,
+    def __init__(self, scenes: Sequence[Scene], device="cpu", bvh_constructor: str | None = None,
                  bvh_leaf_size: int | None = None):
         scenes = list(scenes)
         if not scenes:
             raise ValueError("ScenePool needs at least one scene")
         self.scenes = scenes
+        if device is not None and not isinstance(device, (str, wp.Device)):  # a torch.device: by its name
+            device = str(device)
         self.device = wp.get_device(device)
         bvh_constructor = resolve_bvh_constructor(bvh_constructor, self.device)
         self.bvh = (bvh_constructor, bvh_leaf_size)  # ``SimCfg.bvh_constructor``, ``SimCfg.bvh_leaf_size``

@@ -8,12 +8,57 @@ A config module: it imports the standard library only, so that task configs and 
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 
 COVERAGE_METRICS = ("occupancy", "scanned")
 COLORS = ("gray", "rgb")
 BVH_CONSTRUCTORS = ("sah", "median", "lbvh", "cubql")
+
+
+class SimCfgError(ValueError):
+    """A ``SimCfg`` field the simulator cannot use: ``field``, its ``value`` and the ``rule`` it breaks (the command
+    lines show it as ``sim.<field>=<value>: must be <rule>``)."""
+
+    def __init__(self, field: str, value, rule: str):
+        super().__init__(f"SimCfg.{field} must be {rule}, got {value!r}")
+        self.field, self.value, self.rule = field, value, rule
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, numbers.Integral) and not isinstance(v, bool)
+
+
+def _is_finite(v) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _finite_vector(size: int):
+    return lambda v: (not isinstance(v, (str, bytes)) and hasattr(v, "__len__") and len(v) == size
+                      and all(_is_finite(x) for x in v))
+
+
+# Each kind of field: (the rule as shown, its test); the fields of each kind (the choices' are checked as ranges).
+_TYPE_RULES = {
+    "int": ("an int", _is_int),
+    "int or None": ("an int or None", lambda v: v is None or _is_int(v)),
+    "number": ("a finite number", _is_finite),
+    "bool": ("True or False", lambda v: isinstance(v, bool)),
+    "vec3": ("3 finite numbers", _finite_vector(3)),
+    "vec5": ("5 finite numbers", _finite_vector(5)),
+}
+_TYPES = (
+    (("res", "obs_res", "num_frames", "grid_res", "c_free", "c_occ", "l_min", "l_max", "move_waypoints"), "int"),
+    (("integrate_res", "integrate_max_block", "bvh_leaf_size", "cast_max_registers", "walk_max_registers"),
+     "int or None"),
+    (("fov_deg", "far", "logodds_unit", "occ_threshold", "collision_radius", "collision_substep", "ambient"),
+     "number"),
+    (("integrate_misses", "integrate_weight_free", "reject_colliding", "use_graph", "cast_tiles", "fuse_hit_marking",
+      "store_hits", "store_occupancy_prob"), "bool"),
+    (("grid_lo", "grid_hi", "pose_lo", "pose_hi", "light_pos"), "vec3"),
+    (("initial_pose",), "vec5"),
+)
 
 
 @dataclass
@@ -96,39 +141,57 @@ class SimCfg:
     store_occupancy_prob: bool = False
 
     def validate(self) -> None:
-        if self.res < 1 or self.obs_res < 1 or self.grid_res < 1 or self.num_frames < 1:
-            raise ValueError("res, obs_res, grid_res and num_frames must be >= 1")
-        if not 0.0 < self.fov_deg < 180.0:
-            raise ValueError(f"fov_deg must be in (0, 180), got {self.fov_deg}")
-        if type(self.collision_pieces) is not int or self.collision_pieces < 1:
-            raise ValueError(f"collision_pieces must be an int >= 1 (threads a segment of a move), got "
-                             f"{self.collision_pieces!r}")
-        for name in ("cast_max_registers", "walk_max_registers"):
-            cap = getattr(self, name)
-            if cap is not None and (type(cap) is not int or not 16 <= cap <= 255):
-                raise ValueError(f"{name} must be None or an int in [16, 255] (CUDA's registers a thread), got {cap!r}")
-        if self.move_waypoints < 0:
-            raise ValueError(f"move_waypoints must be >= 0, got {self.move_waypoints}")
-        if self.integrate_res is not None and self.integrate_res < 1:
-            raise ValueError(f"integrate_res must be >= 1 or None, got {self.integrate_res}")
-        if self.integrate_max_block is not None and self.integrate_max_block < 1:
-            raise ValueError(f"integrate_max_block must be >= 1 or None, got {self.integrate_max_block}")
-        if not 0.0 < self.occ_threshold < 1.0:
-            raise ValueError(f"occ_threshold must be in (0, 1), got {self.occ_threshold}")
-        if self.coverage_metric not in COVERAGE_METRICS:
-            raise ValueError(f"coverage_metric must be one of {COVERAGE_METRICS}, got {self.coverage_metric!r}")
-        if self.color not in COLORS:
-            raise ValueError(f"color must be one of {COLORS}, got {self.color!r}")
-        if self.bvh_constructor is not None and self.bvh_constructor not in BVH_CONSTRUCTORS:
-            raise ValueError(f"bvh_constructor must be None or one of {BVH_CONSTRUCTORS}, got {self.bvh_constructor!r}")
-        if self.bvh_leaf_size is not None and self.bvh_leaf_size < 1:
-            raise ValueError(f"bvh_leaf_size must be >= 1 or None, got {self.bvh_leaf_size}")
-        if self.l_min > 0 or self.l_max < 0:
-            raise ValueError("need l_min <= 0 <= l_max")
-        if any(h <= l for l, h in zip(self.grid_lo, self.grid_hi)):
-            raise ValueError(f"grid_hi {self.grid_hi} must exceed grid_lo {self.grid_lo}")
-        if self.collision_radius <= 0.0 or not 0.0 < self.collision_substep <= 1.0:
-            raise ValueError("collision_radius must be > 0 and collision_substep in (0, 1]")
+        """Raise ``SimCfgError`` (a ValueError naming the field, its value and the rule) for the first field of the
+        wrong type (``_TYPES``) or out of range (``_ranges``): each would otherwise be taken silently (no coverage,
+        every move colliding) or fail deep in Warp."""
+        for names, kind in _TYPES:
+            rule, ok = _TYPE_RULES[kind]
+            for name in names:
+                if not ok(getattr(self, name)):
+                    raise SimCfgError(name, getattr(self, name), rule)
+        for name, rule, ok in self._ranges():
+            if not ok(getattr(self, name)):
+                raise SimCfgError(name, getattr(self, name), rule)
+
+    def _ranges(self):
+        """(field, rule as shown, test of its value), in order, for fields of the right type (``_TYPES``): a
+        generator, so that a rule built from other fields (l_max's level, pose_hi's z) comes after their checks. NaN
+        fails every test (each is written ``x > 0``, not ``not x <= 0``)."""
+        lo, plo = list(self.grid_lo), list(self.pose_lo)
+        regs = "None or an int in [16, 255] (CUDA's registers a thread)"
+        yield from ((name, ">= 1", lambda v: v >= 1) for name in ("res", "obs_res", "grid_res", "num_frames"))
+        yield "fov_deg", "in (0, 180)", lambda v: 0.0 < v < 180.0
+        yield "far", "> 0", lambda v: v > 0.0
+        yield "logodds_unit", "> 0", lambda v: v > 0.0
+        yield "c_free", "< 0 (or 0: rays carve no free space)", lambda v: v <= 0
+        yield "c_occ", "> 0", lambda v: v > 0
+        yield "occ_threshold", "in (0, 1)", lambda v: 0.0 < v < 1.0
+        yield "l_min", "<= 0", lambda v: v <= 0
+        level = self.occupied_level()
+        yield "l_max", f"> floor(logit(occ_threshold) / logodds_unit) = {level} (else no cell is ever occupied)", \
+            lambda v: v > level
+        yield "grid_hi", f"> grid_lo {lo} in each axis", lambda v: all(h > l for l, h in zip(lo, v))
+        yield "pose_hi", f">= pose_lo {plo} in each axis", lambda v: all(h >= l for l, h in zip(plo, v))
+        yield "collision_radius", "> 0", lambda v: v > 0.0
+        yield "pose_hi", f"at z >= collision_radius {self.collision_radius} (else every move ends below it)", \
+            lambda v: v[2] >= self.collision_radius
+        yield "collision_substep", "in (0, 1]", lambda v: 0.0 < v <= 1.0
+        yield "collision_pieces", "an int >= 1 (threads a segment of a move)", lambda v: _is_int(v) and v >= 1
+        yield "move_waypoints", ">= 0", lambda v: v >= 0
+        yield "ambient", "in [0, 1]", lambda v: 0.0 <= v <= 1.0
+        yield from ((name, ">= 1 or None", lambda v: v is None or v >= 1)
+                    for name in ("integrate_res", "integrate_max_block", "bvh_leaf_size"))
+        yield from ((name, regs, lambda v: v is None or 16 <= v <= 255)
+                    for name in ("cast_max_registers", "walk_max_registers"))
+        yield "coverage_metric", f"one of {COVERAGE_METRICS}", lambda v: v in COVERAGE_METRICS
+        yield "color", f"one of {COLORS}", lambda v: v in COLORS
+        yield "bvh_constructor", f"None or one of {BVH_CONSTRUCTORS}", lambda v: v is None or v in BVH_CONSTRUCTORS
+
+    def occupied_level(self) -> int:
+        """The log-odds level (in units) a cell must exceed to be occupied: floor(logit(occ_threshold) /
+        logodds_unit) (+ 1e-9: a quotient a rounding error below a whole level counts as that level)."""
+        p = self.occ_threshold
+        return int(math.floor(math.log(p / (1.0 - p)) / self.logodds_unit + 1e-9))
 
     def rays_res(self) -> int:
         """Rays traversed per image axis by the integration (``res`` = every pixel), see ``integrate_res``."""

@@ -10,6 +10,7 @@ Frames, units and the views are specified in docs/architecture.md.
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Sequence
 
@@ -76,7 +77,7 @@ class Simulator:
         scenes: the scenes (uploaded once), or a ``ScenePool`` to share with another simulator.
         num_envs: N.
         cfg: ``SimCfg``.
-        device: Warp device ("cpu", "cuda", "cuda:0").
+        device: Warp device ("cpu", "cuda", "cuda:0"), or a ``torch.device``.
 
     Attributes are zero-copy torch views on ``self.device`` (see docs/architecture.md): ``poses``, ``depth``,
     ``gray``, ``rgb`` (``cfg.color = "rgb"`` only: [N, 3, H, W]; these two are a frame-ring slot when res == obs_res,
@@ -91,11 +92,12 @@ class Simulator:
 
     def __init__(self, scenes: Sequence[Scene] | ScenePool, num_envs: int, cfg: SimCfg | None = None,
                  device: str = "cpu"):
-        self.cfg = cfg = SimCfg() if cfg is None else cfg
+        # a copy: the buffers are sized from it, so a later change to the caller's cfg must not show here
+        self.cfg = cfg = SimCfg() if cfg is None else copy.deepcopy(cfg)
         cfg.validate()
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
-        self.device = wp.get_device(device)
+        self.device = wp.get_device(str(device) if isinstance(device, torch.device) else device)
         if isinstance(scenes, ScenePool):
             if scenes.device != self.device:
                 raise ValueError(f"ScenePool is on {scenes.device}, simulator on {self.device}")
@@ -117,8 +119,7 @@ class Simulator:
         ch = 3 if self._rgb_mode else 1  # channels of a frame
         self._tan_half = math.tan(math.radians(cfg.fov_deg) / 2.0)
         self._rays_res = cfg.rays_res()
-        p = cfg.occ_threshold
-        self._l_occ = int(math.floor(math.log(p / (1.0 - p)) / cfg.logodds_unit + 1e-9))
+        self._l_occ = cfg.occupied_level()
         self._grid = grid_struct(cfg, self._l_occ)
 
         self._per_env: dict[str, wp.array] = {}
@@ -483,48 +484,75 @@ class Simulator:
         return np.sort(keys[k[k < len(keys)]])
 
     # ------------------------------------------------------------------ reset / step
-    def _ids(self, env_ids) -> torch.Tensor:
+    def _ids(self, env_ids, num_envs: int | None = None, name: str = "env_ids") -> torch.Tensor:
+        """``env_ids`` as 1-D long indices on the device: None = all, integer indices or a bool mask of ``num_envs``
+        (default N) envs; ValueError naming ``name`` for other dtypes, shapes or (given on the host) indices out of
+        range. Indices in a tensor on the device are left to the indexing that uses them (no wait for the device)."""
+        n = self.num_envs if num_envs is None else num_envs
         if env_ids is None:
             return self._all_ids
-        ids = torch.as_tensor(env_ids, device=self.torch_device)
+        on_device = isinstance(env_ids, torch.Tensor) and env_ids.device == self.torch_device
+        ids = torch.as_tensor(env_ids)
+        if ids.numel() == 0:
+            return ids.to(self.torch_device, torch.long).reshape(0)
+        if ids.dim() > 1:
+            raise ValueError(f"{name} must be 1-D (indices or a bool mask of {n}), got shape {list(ids.shape)}")
         if ids.dtype == torch.bool:
-            ids = ids.nonzero().flatten()
-        return ids.long().flatten()
+            if ids.shape != (n,):
+                raise ValueError(f"{name} as a bool mask must have {n} entries (one per env), got {list(ids.shape)}")
+            return ids.to(self.torch_device).nonzero().flatten()
+        if ids.dtype.is_floating_point or ids.dtype.is_complex:
+            raise ValueError(f"{name} must be integer env indices or a bool mask, got dtype {ids.dtype}")
+        if not on_device and (int(ids.min()) < 0 or int(ids.max()) >= n):
+            raise ValueError(f"{name} must be in [0, {n}), got {int(ids.min())}..{int(ids.max())}")
+        return ids.to(self.torch_device, torch.long).reshape(-1)
 
-    def _per_env_values(self, value, ids, default, dtype, width=None) -> torch.Tensor:
-        """``value`` (or ``default``: a scalar or a device tensor) broadcast to [len(ids)] or [len(ids), width]."""
+    def _per_env_values(self, value, ids, default, dtype, width=None, name="value") -> torch.Tensor:
+        """``value`` (or ``default``: a scalar or a device tensor) broadcast to [len(ids)] or [len(ids), width];
+        ValueError naming ``name`` where it does not broadcast."""
         shape = (len(ids),) if width is None else (len(ids), width)
         if value is None and not isinstance(default, torch.Tensor):  # a fill: no host-to-device copy
             return torch.full(shape, default, dtype=dtype, device=self.torch_device)
         v = torch.as_tensor(default if value is None else value, dtype=dtype, device=self.torch_device)
-        return v.expand(shape) if v.shape != shape else v
+        try:
+            return v.expand(shape) if v.shape != shape else v
+        except RuntimeError:
+            raise ValueError(f"reset: {name} of shape {list(v.shape)} does not broadcast to {list(shape)} "
+                             f"({len(ids)} envs)") from None
 
     def _scene_id_values(self, scene_ids, ids) -> torch.Tensor:
-        """The scene indices for ``ids``, checked: a tensor on the simulator's device by an assert there (no wait for
-        the device: a RuntimeError on the CPU, a device-side assert on CUDA), anything else on the host (ValueError)."""
+        """The scene indices for ``ids``, checked: integers (ValueError), in range in a tensor on the simulator's
+        device by an assert there (no wait for the device: a RuntimeError on the CPU, a device-side assert on CUDA),
+        anything else on the host (ValueError)."""
         on_device = isinstance(scene_ids, torch.Tensor) and scene_ids.device == self.torch_device
         host = scene_ids if on_device else torch.as_tensor(scene_ids)
+        if host.dtype == torch.bool or host.dtype.is_floating_point or host.dtype.is_complex:
+            raise ValueError(f"scene_ids must be integer scene indices, got dtype {host.dtype}")
         if not on_device and host.numel() and (int(host.min()) < 0 or int(host.max()) >= len(self.pool)):
             raise ValueError(f"scene_ids must be in [0, {len(self.pool)})")
-        sid = self._per_env_values(host, ids, 0, torch.int32)
+        sid = self._per_env_values(host, ids, 0, torch.int32, name="scene_ids")
         if on_device:
             torch._assert_async(((sid >= 0) & (sid < len(self.pool))).all(), "scene_ids out of range")
         return sid
 
     def reset(self, env_ids=None, scene_ids=None, yaw=None, scale=None, poses=None, translation=None) -> None:
-        """Start new episodes in ``env_ids`` (long tensor, None = all): clear grid, frames, seen flags and coverage;
-        set the scene index (default: keep), yaw [rad] (default 0), scale (default 1), translation [3] (default 0),
-        compute the ground-truth cells, set the pose [5] (default ``cfg.initial_pose``) and render + integrate the
-        first view. Values broadcast over the envs."""
+        """Start new episodes in ``env_ids`` (long indices or a bool mask of N, None = all): clear grid, frames, seen
+        flags and coverage; set the scene index (default: keep), yaw [rad] (default 0), scale (default 1),
+        translation [3] (default 0), compute the ground-truth cells, set the pose [5] (default ``cfg.initial_pose``)
+        and render + integrate the first view. Values broadcast over the envs; all are checked before any is set,
+        so a refused reset (ValueError) leaves every env as it was."""
         ids = self._ids(env_ids)
         if ids.numel() == 0:
             return
-        if scene_ids is not None:
-            self.scene_ids[ids] = self._scene_id_values(scene_ids, ids)
-        self.env_yaw[ids] = self._per_env_values(yaw, ids, 0.0, torch.float32)
-        self.env_scale[ids] = self._per_env_values(scale, ids, 1.0, torch.float32)
-        self.env_translation[ids] = self._per_env_values(translation, ids, 0.0, torch.float32, 3)
-        self.poses[ids] = self._per_env_values(poses, ids, self._initial_pose, torch.float32, 5)
+        sid = None if scene_ids is None else self._scene_id_values(scene_ids, ids)
+        values = ((self.env_yaw, self._per_env_values(yaw, ids, 0.0, torch.float32, name="yaw")),
+                  (self.env_scale, self._per_env_values(scale, ids, 1.0, torch.float32, name="scale")),
+                  (self.env_translation, self._per_env_values(translation, ids, 0.0, torch.float32, 3, "translation")),
+                  (self.poses, self._per_env_values(poses, ids, self._initial_pose, torch.float32, 5, "poses")))
+        if sid is not None:
+            self.scene_ids[ids] = sid
+        for dst, value in values:
+            dst[ids] = value
         self._mask_t.zero_()
         self._mask_t.index_fill_(0, ids, 1)
         for _, cmd in self._reset_cmds_of[self._ring.newest]:  # the first view into the newest slot, as it is
@@ -559,7 +587,7 @@ class Simulator:
         frames; depth, gray and rgb too when both have the same ``res``) of ``src``'s envs ``src_env_ids`` (len ==
         self.num_envs) into this simulator's envs. Both must hold the same scenes and equal obs_res, num_frames,
         color and grid config."""
-        ids = self._ids(src_env_ids)
+        ids = self._ids(src_env_ids, src.num_envs, "src_env_ids")
         if ids.numel() != self.num_envs:
             raise ValueError(f"need {self.num_envs} source env ids, got {ids.numel()}")
         if src.pool is not self.pool and [s.name for s in src.pool.scenes] != [s.name for s in self.pool.scenes]:

@@ -145,12 +145,33 @@ def target_finite(target: wp.array2d(dtype=wp.float32), n: int):
 
 
 @wp.func
+def point_finite(p: wp.vec3):
+    """1 if every component of p is finite."""
+    return wp.where(wp.isfinite(p[0]) and wp.isfinite(p[1]) and wp.isfinite(p[2]), 1, 0)
+
+
+@wp.func
+def via_finite(via: wp.array2d(dtype=wp.vec3), num_via: int, n: int):
+    """1 if every one of env n's ``num_via`` waypoints is finite."""
+    for s in range(num_via):
+        if point_finite(via[n, s]) == 0:
+            return 0
+    return 1
+
+
+# A move's hit code above 1 (collide, collide_pieces -> apply_moves): a non-finite waypoint. It collides and, as a
+# non-finite target, is never stored whatever ``reject``: the sweep of a NaN segment finds nothing, so it is no test.
+NOT_FINITE = wp.constant(2)
+
+
+@wp.func
 def store_move(target: wp.array2d(dtype=wp.float32), n: int, hit: int, reject: int,
                poses: wp.array2d(dtype=wp.float32), collided: wp.array(dtype=wp.int32)):
-    """collided[n] = hit; poses[n] = target[n], unless the move hit and ``reject`` != 0 (the camera stays). A target
-    with a NaN or infinite component collides and is never stored, whatever ``reject``."""
-    finite = target_finite(target, n)
-    collided[n] = wp.max(hit, 1 - finite)
+    """collided[n] = hit (0 or 1); poses[n] = target[n], unless the move hit and ``reject`` != 0 (the camera stays).
+    A target with a NaN or infinite component, or a hit of ``NOT_FINITE`` (a waypoint), collides and is never
+    stored, whatever ``reject``."""
+    finite = wp.where(hit >= NOT_FINITE, 0, target_finite(target, n))
+    collided[n] = wp.max(wp.min(hit, 1), 1 - finite)
     if finite != 0 and (hit == 0 or reject == 0):
         for k in range(5):
             poses[n, k] = target[n, k]
@@ -172,11 +193,12 @@ def collide(
     """dim N, one thread a move: collided[n] = 1 if the move poses[n] -> via[n, 0 .. num_via - 1] -> target[n]
     collides (each point in the pose box, the sphere swept along each segment's pieces); then poses[n] = target[n],
     unless it collided and reject != 0 (the camera stays). A target with a NaN or infinite component is never
-    stored: it counts as a collision and the camera stays, whatever ``reject``."""
+    stored: it counts as a collision and the camera stays, whatever ``reject``; so does a non-finite waypoint."""
     n = wp.tid()
     if active[n] == 0:
         return
-    hit = 1 - target_finite(target, n)  # a non-finite target is not swept
+    hit = NOT_FINITE * (1 - via_finite(via, num_via, n))
+    hit = wp.max(hit, 1 - target_finite(target, n))  # a non-finite target or waypoint is not swept
     for s in range(num_via + 1):
         if hit == 0:
             a, b = move_segment(poses, target, via, num_via, n, s)
@@ -190,13 +212,17 @@ def collide_pieces(active: wp.array(dtype=wp.int32), target: wp.array2d(dtype=wp
                    num_via: int, poses: wp.array2d(dtype=wp.float32), hit: wp.array(dtype=wp.int32)):
     """dim (N, (num_via + 1) rule.pieces): ``collide``'s test a thread a piece. Thread (n, m) sweeps the sphere along
     piece m % pieces of segment m // pieces of env n's move (the last piece also tests the segment's end against the
-    pose box and the ground); a collision raises hit[n], which ``apply_moves`` reads and clears."""
+    pose box and the ground); a collision raises hit[n], which ``apply_moves`` reads and clears. A segment with a
+    non-finite waypoint at either end raises it to ``NOT_FINITE`` unswept (as ``collide``, the start pose aside)."""
     n, m = wp.tid()
     if active[n] == 0 or target_finite(target, n) == 0:
         return
     s = m // rule.pieces
     k = m - s * rule.pieces
     a, b = move_segment(poses, target, via, num_via, n, s)
+    if point_finite(b) == 0 or (s > 0 and point_finite(a) == 0):  # b: a waypoint (the target is finite); a too
+        wp.atomic_max(hit, n, NOT_FINITE)
+        return
     c = int(0)
     if k == rule.pieces - 1:
         c = outside_rule_box(b, rule)
@@ -211,7 +237,7 @@ def apply_moves(active: wp.array(dtype=wp.int32), target: wp.array2d(dtype=wp.fl
                 hit: wp.array(dtype=wp.int32), poses: wp.array2d(dtype=wp.float32),
                 collided: wp.array(dtype=wp.int32)):
     """dim N, after ``collide_pieces``: collided[n] = hit[n] (hit cleared for the next step) and the move applied as
-    ``collide`` does (a non-finite target collides and is never stored)."""
+    ``collide`` does (a non-finite target or waypoint collides and is never stored)."""
     n = wp.tid()
     if active[n] == 0:
         return
