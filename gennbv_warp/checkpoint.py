@@ -112,6 +112,7 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device | 
         raise CheckpointError(f"Checkpoint not found: {path}")
     if not _looks_like_torch_file(path):
         raise CheckpointError(f"{path} is not a checkpoint (not a file written by torch.save).")
+    _check_map_location(path, map_location)
     try:
         data = torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as err:
@@ -131,6 +132,25 @@ def load_checkpoint(path: str | os.PathLike, map_location: str | torch.device | 
         raise CheckpointError(f"{path} is not an rsl-rl checkpoint (no 'actor_state_dict').")
     _check_state_dicts(data, path)
     return data
+
+
+def _check_map_location(path: str, map_location) -> None:
+    """``CheckpointError`` where ``map_location`` names a CUDA device this machine does not have (torch's own error
+    would blame the file)."""
+    if not isinstance(map_location, (str, torch.device)):
+        return  # None, a dict or a function: torch's own mapping
+    try:
+        device = torch.device(map_location)
+    except RuntimeError as err:
+        raise CheckpointError(f"{path}: cannot load onto device {str(map_location)!r} ({_first_line(err)})") from err
+    if device.type != "cuda":
+        return
+    if not torch.cuda.is_available():
+        raise CheckpointError(f"{path}: cannot load onto device {str(map_location)!r}: CUDA is not available here; "
+                              "use device='cpu'")
+    if device.index is not None and device.index >= torch.cuda.device_count():
+        raise CheckpointError(f"{path}: cannot load onto device {str(map_location)!r}: this machine has "
+                              f"{torch.cuda.device_count()} CUDA device(s)")
 
 
 def _check_state_dicts(data: dict, path: str) -> None:
@@ -270,7 +290,8 @@ def checkpoint_infos(data: dict, path: str = "") -> dict:
 
 def _check_infos(infos: dict, path: str) -> None:
     """``CheckpointError`` naming ``path`` and the field for infos this package cannot read: a format version other
-    than ``FORMAT``, or a task / train cfg that is not a dict (a file without ``format`` / ``train_cfg`` passes)."""
+    than ``FORMAT``, a task / train cfg that is not a dict (a file without ``format`` / ``train_cfg`` passes), or
+    ``obs_dtypes`` naming a dtype outside ``OBS_DTYPES``."""
     version = infos.get("format", FORMAT)
     if isinstance(version, bool) or version != FORMAT:
         raise CheckpointError(f"{path}: infos.format={version!r} is not a checkpoint format this version reads "
@@ -279,6 +300,11 @@ def _check_infos(infos: dict, path: str) -> None:
         if key in infos and not isinstance(infos[key], dict):
             raise CheckpointError(f"{path}: damaged checkpoint: infos.{key} is of type {type(infos[key]).__name__}, "
                                   "not a dict")
+    dtypes = infos.get("obs_dtypes", {})
+    unknown = {g: d for g, d in dtypes.items() if d not in OBS_DTYPES} if isinstance(dtypes, dict) else dtypes
+    if unknown:  # the actor would be built for float32 inputs it was not trained on
+        raise CheckpointError(f"{path}: infos.obs_dtypes {unknown!r} is not an observation dtype this version reads "
+                              f"({', '.join(OBS_DTYPES)})")
 
 
 def _allowed_classes() -> dict[str, type]:

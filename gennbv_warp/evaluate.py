@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import numbers
 import os
 import re
 import time
@@ -142,7 +143,12 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
         recorder: an optional :class:`~gennbv_warp.replay.ReplayRecorder` (logs view 0 = reset, then each view).
         progress: show a tqdm bar over the views, then one over the accuracy step (an ETA for both).
         accuracy_voxel: voxel edge (metres) of the scanned cloud for the accuracy.
+
+    A policy with ``reseed()`` (the seeded baselines) is re-seeded first, so that evaluating one policy object twice
+    gives the same numbers. ``ValueError`` for a training task, ``views`` < 1 or an ``accuracy_voxel`` that is not a
+    finite length > 0 (``_check_inputs``).
     """
+    _check_inputs(env, views, accuracy_voxel)
     sim = env.sim
     frame = planner_frame(policy)
     if frame is not None and getattr(env, "orbit", False) != (frame == "orbit"):
@@ -153,6 +159,8 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
     n = sim.num_envs
     start = time.perf_counter()
     obs = env.reset()
+    if callable(getattr(policy, "reseed", None)):  # a seeded baseline draws the same numbers in every evaluation
+        policy.reseed()
     policy.reset(env)
     t, yaw, scale = _env_transforms(sim)
     scan = metrics.ScanAccumulator(t, yaw, scale, voxel=accuracy_voxel)
@@ -196,6 +204,19 @@ def evaluate(env, policy, views: int | None = None, recorder=None, progress: boo
         nonfinite_actions=nonfinite.cpu().numpy().astype(np.float64), seconds=seconds,
         ms_per_step=1000.0 * act_seconds / max(views, 1),
     )
+
+
+def _check_inputs(env, views, accuracy_voxel) -> None:
+    """One-line ``ValueError`` naming the argument of ``evaluate`` that cannot give an evaluation: a training task
+    (it auto-resets and randomises), a view budget below 1, an accuracy voxel that is not a finite length > 0."""
+    if not getattr(env, "eval_mode", False):
+        raise ValueError("evaluate: env is a training task (no eval_views: it auto-resets and randomises); build an "
+                         "evaluation task with make_task(..., eval_views=V) or build_eval_task")
+    if views is not None and (isinstance(views, bool) or not isinstance(views, numbers.Integral) or views < 1):
+        raise ValueError(f"evaluate: views must be an integer >= 1 (or None: the task's eval_views), got {views!r}")
+    if isinstance(accuracy_voxel, bool) or not isinstance(accuracy_voxel, numbers.Real) \
+            or not math.isfinite(accuracy_voxel) or accuracy_voxel <= 0:
+        raise ValueError(f"evaluate: accuracy_voxel must be a finite number of metres > 0, got {accuracy_voxel!r}")
 
 
 def _accuracy(scan: metrics.ScanAccumulator, scenes, env_scene: np.ndarray, progress: bool) -> np.ndarray:

@@ -28,6 +28,7 @@ simulator rejects none.
 from __future__ import annotations
 
 import math
+import numbers
 
 import torch
 import warp as wp
@@ -231,10 +232,34 @@ def scene_centers(sim) -> torch.Tensor:
 # Policies
 
 
+def check_option(policy: str, option: str, value, low: float = 0.0, strict: bool = True, integer: bool = False,
+                 allow_none: bool = False):
+    """``value`` (a float; an int where ``integer``) if it is a finite number above ``low`` (``strict``) or at least
+    ``low``, or None where ``allow_none``; else a one-line ``ValueError`` naming the policy and the option."""
+    if value is None and allow_none:
+        return None
+    number = float(value) if isinstance(value, numbers.Real) and not isinstance(value, bool) else math.nan
+    ok = math.isfinite(number) and (number > low if strict else number >= low)
+    if ok and integer and number != int(number):
+        ok = False
+    if not ok:
+        kind = "an integer" if integer else "a finite number"
+        raise ValueError(f"{policy}: {option} must be {kind} {'>' if strict else '>='} {low:g}"
+                         f"{' (or None)' if allow_none else ''}, got {value!r}")
+    return int(number) if integer else number
+
+
 class _Seeded:
+    """A policy drawing from its own generator, seeded with ``seed`` when first used and again by ``reseed``
+    (``evaluate`` calls it once at its start, so each evaluation of one policy object draws the same numbers)."""
+
     def __init__(self, seed: int = 0):
         self.seed = int(seed)
         self.generator: torch.Generator | None = None
+
+    def reseed(self) -> None:
+        """Start the draws again from ``seed``: the next ``reset`` makes a fresh generator."""
+        self.generator = None
 
     def _gen(self, device) -> torch.Generator:
         device = torch.device(device)
@@ -251,7 +276,7 @@ class RandomPolicy(_Seeded):
 
     def __init__(self, seed: int = 0, retries: int = 32):
         super().__init__(seed)
-        self.retries = retries
+        self.retries = check_option(self.name, "retries", retries, low=1, strict=False, integer=True)
         self.query: CollisionQuery | None = None
 
     def reset(self, env) -> None:
@@ -283,12 +308,11 @@ class _Hemisphere:
     owner: str | None = None  # the policy this hemisphere samples for (info_gain's candidates): its warning names it
 
     def __init__(self, radius: float | None, standoff: float, elevation_range):
-        if radius is not None and radius <= 0.0:
-            raise ValueError(f"{self.name}: radius must be > 0 metres (or None for the safe radius), got {radius}")
-        self.radius = None if radius is None else float(radius)
+        # metres; None: the safe radius. NaN or infinity would leave the cameras standing still
+        self.radius = check_option(self.name, "radius", radius, allow_none=True)
         if radius is not None:
             self.name = f"{type(self).name} (r = {radius:g} m)"
-        self.standoff = float(standoff)
+        self.standoff = check_option(self.name, "standoff", standoff, strict=False)
         self.elevation_range = elevation_range
         self.unsafe = None
 
@@ -322,7 +346,7 @@ class RandomHemispherePolicy(_Seeded, _Hemisphere):
                  elevation_range=ELEVATION_RANGE, retries: int = 32):
         _Seeded.__init__(self, seed)
         _Hemisphere.__init__(self, radius, standoff, elevation_range)
-        self.retries = retries
+        self.retries = check_option(self.name, "retries", retries, low=1, strict=False, integer=True)
 
     def reset(self, env) -> None:
         self._reset_hemisphere(env, *_band_views(self.elevation_range), chords=False)
@@ -368,10 +392,10 @@ class UniformHemispherePolicy(_Hemisphere):
                  elevation_range=ELEVATION_RANGE, top_first: bool = False, avoid_collisions: bool = True,
                  avoid_step: float = math.radians(5.0)):
         super().__init__(radius, standoff, elevation_range)
-        self.views = views
+        self.views = check_option(self.name, "views", views, low=1, strict=False, integer=True, allow_none=True)
         self.top_first = top_first
         self.avoid_collisions = avoid_collisions
-        self.avoid_step = float(avoid_step)
+        self.avoid_step = check_option(self.name, "avoid_step", avoid_step)
         self._top = math.radians(88.0)
 
     def reset(self, env) -> None:

@@ -18,7 +18,7 @@ import dataclasses
 
 import torch
 
-from .baselines import CollisionQuery, _Seeded, pose_box, resample_colliding, sample_free_poses
+from .baselines import CollisionQuery, _Seeded, check_option, pose_box, resample_colliding, sample_free_poses
 
 
 class GreedyPolicy(_Seeded):
@@ -34,9 +34,9 @@ class GreedyPolicy(_Seeded):
 
     def __init__(self, candidates: int = 64, res: int | None = 32, seed: int = 0, retries: int = 32):
         super().__init__(seed)
-        self.candidates = int(candidates)
-        self.res = res
-        self.retries = retries
+        self.candidates = check_option(self.name, "candidates", candidates, low=1, strict=False, integer=True)
+        self.res = check_option(self.name, "res", res, low=1, strict=False, integer=True, allow_none=True)
+        self.retries = check_option(self.name, "retries", retries, low=1, strict=False, integer=True)
         self.scorer = None
         self._scorer_for = None  # (main simulator, K) the scorer was built for
 

@@ -21,7 +21,7 @@ import warp as wp
 from gennbv_warp.kernels import info_gain as K
 from gennbv_warp.simulator import grid_struct
 
-from .baselines import RandomHemispherePolicy, _Seeded, pose_box, scene_centers, look_at
+from .baselines import RandomHemispherePolicy, _Seeded, check_option, look_at, pose_box, scene_centers
 from .safe_views import DEFAULT_STANDOFF, clearance_query, scene_extents
 
 GAINS = {"unobserved": K.GAIN_UNOBSERVED, "rear_side": K.GAIN_REAR_SIDE, "occlusion_aware": K.GAIN_OCCLUSION_AWARE}
@@ -91,14 +91,20 @@ class InfoGainPolicy(_Seeded):
         super().__init__(seed)
         if gain not in GAINS:
             raise ValueError(f"info_gain: unknown gain {gain!r}; choose one of {', '.join(GAINS)}")
-        if candidates < 2:
-            raise ValueError(f"info_gain: candidates must be >= 2, got {candidates}")
-        self.gain, self.candidates, self.rays = gain, int(candidates), int(rays)
+        self.gain = gain
+        self.candidates = check_option("info_gain", "candidates", candidates, low=2, strict=False, integer=True)
+        self.rays = check_option("info_gain", "rays", rays, low=1, strict=False, integer=True)
+        self.travel_cost = check_option("info_gain", "travel_cost", travel_cost, strict=False)
+        self.standoff = check_option("info_gain", "standoff", standoff, strict=False)
         if gain != "occlusion_aware":
             self.name = f"info_gain ({gain})"
-        self.travel_cost, self.standoff = float(travel_cost), float(standoff)
         self.hemisphere = RandomHemispherePolicy(seed=seed + 1, standoff=standoff)
         self.hemisphere.owner = self.name  # its "cannot hold a hemisphere" warning names the policy the user chose
+
+    def reseed(self) -> None:
+        """Start the draws of the box candidates and of the hemisphere sampler again from their seeds."""
+        super().reseed()
+        self.hemisphere.reseed()
 
     def reset(self, env) -> None:
         sim = env.sim

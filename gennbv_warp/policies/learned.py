@@ -23,6 +23,16 @@ from gennbv_warp.checkpoint import (
     resolve_model_cfg,
 )
 
+# The task settings that give the actor's actions and observations their meaning (section -> keys): a task that
+# differs on one has the same shapes but moves in another action frame or sees through another camera. Not
+# actions.orbit_gap / orbit_clearance: a mission grows them with its collision sphere (mission.run.orbit_margins).
+MEANING_FIELDS = {
+    "actions": ("mode", "orbit_step", "orbit_height", "aim_span", "aim_height", "pos_lo", "pos_hi", "margin",
+                "pitch_range", "yaw_range", "discrete", "bins_per_dim"),
+    "sim": ("res", "obs_res", "fov_deg", "move_waypoints"),
+}
+
+
 class LearnedPolicy:
     """``NBVPolicy`` over a trained actor: ``act`` returns ``env.actions_to_poses(mean action)``.
 
@@ -65,6 +75,10 @@ class LearnedPolicy:
              for g, shape in infos["obs_shapes"].items()},
             batch_size=[1],
         )
+        missing = [k for k in ("train_cfg", "num_actions") if k not in infos]
+        if missing:  # _check_infos lets them pass: resuming and soups read neither
+            raise CheckpointError(f"Checkpoint {path}: its infos have no {' and no '.join(missing)}, which building "
+                                  "the actor needs; it was not written by train.py of this package")
         train_cfg = infos["train_cfg"]
         model_class, model_cfg = resolve_model_cfg(train_cfg["actor"], path)
         try:
@@ -81,7 +95,9 @@ class LearnedPolicy:
         return cls(model, infos, device, path)
 
     def reset(self, env) -> None:
-        """Check that ``env``'s observations are the ones the actor was trained on."""
+        """Check that ``env`` acts and observes as the actor's training task did: the settings of
+        ``MEANING_FIELDS`` (one-line ``CheckpointMismatchError``), then the observation shapes and action count."""
+        self._check_task_cfg(env)
         current = {"obs_shapes": {k: list(v.shape[1:]) for k, v in env.get_observations().items()},
                    "num_actions": env.num_actions}
         saved = {"obs_shapes": self.obs_shapes, "num_actions": int(self.infos["num_actions"])}
@@ -90,6 +106,27 @@ class LearnedPolicy:
             raise CheckpointMismatchError(
                 f"The task does not give the observations policy {self.path} was trained on:\n  - "
                 + "\n  - ".join(problems) + "\nBuild the task with cfg=policy.task_cfg.")
+
+    def _check_task_cfg(self, env) -> None:
+        """One-line ``CheckpointMismatchError`` naming each setting of ``MEANING_FIELDS`` where ``env.cfg`` differs
+        from the training task cfg (defaults filled in as ``make_task`` fills them); an env without a dataclass
+        cfg (a stand-in) is checked by its shapes only."""
+        import dataclasses
+
+        from gennbv_warp.tasks import get_task_cfg
+        from gennbv_warp.tasks.config import cfg_to_dict
+
+        if not dataclasses.is_dataclass(getattr(env, "cfg", None)):
+            return
+        now, trained = cfg_to_dict(env.cfg), cfg_to_dict(get_task_cfg(self.task_name, self.task_cfg))
+        diffs = [f"{s}.{k}: trained with {trained[s].get(k)!r}, the task has {now[s].get(k)!r}"
+                 for s, keys in MEANING_FIELDS.items() if s in now and s in trained for k in keys
+                 if now[s].get(k) != trained[s].get(k)]
+        if diffs:
+            raise CheckpointMismatchError(
+                f"Policy {self.path or self.task_name}: the task does not act or observe as its training task did "
+                f"({'; '.join(diffs)}); build the matching task with make_task(policy.task_name, scenes=..., "
+                "eval_views=V, cfg=policy.task_cfg)")
 
     @torch.inference_mode()
     def act(self, env, obs: TensorDict) -> torch.Tensor:

@@ -21,7 +21,7 @@ import warnings
 
 import torch
 
-from .baselines import look_at, pose_box, scene_centers
+from .baselines import check_option, look_at, pose_box, scene_centers
 from .safe_views import DEFAULT_STANDOFF, clearance_query, first_free_pose, scene_extents
 
 
@@ -43,8 +43,10 @@ class OrbitPolicy:
 
     def __init__(self, views: int | None = None, rings: int | None = None, standoff: float = DEFAULT_STANDOFF,
                  climb_step: float = 0.5):
-        self.views, self.rings = views, rings
-        self.standoff, self.climb_step = float(standoff), float(climb_step)
+        self.views = check_option(self.name, "views", views, low=1, strict=False, integer=True, allow_none=True)
+        self.rings = check_option(self.name, "rings", rings, low=1, strict=False, integer=True, allow_none=True)
+        self.standoff = check_option(self.name, "standoff", standoff, strict=False)
+        self.climb_step = check_option(self.name, "climb_step", climb_step)
         self.unsafe = None
 
     def reset(self, env) -> None:

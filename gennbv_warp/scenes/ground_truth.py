@@ -107,10 +107,20 @@ def scene_from_trimesh(
     """
     if num_samples <= 0 or not fine_voxel_size > 0:
         raise ValueError(f"{name}: num_samples and fine_voxel_size must be > 0 (got {num_samples}, {fine_voxel_size})")
+    from .readers import SceneError
+
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    if not np.isfinite(vertices).all():  # the simulator's brick map would index with them
+        raise SceneError(f"{name}: {int((~np.isfinite(vertices)).any(1).sum())} of {len(vertices)} vertices are NaN "
+                         "or infinite")
     faces = np.asarray(mesh.faces, dtype=np.int32)
     albedo = np.full(len(faces), 0.7, np.float32) if face_albedo is None else np.asarray(face_albedo, np.float32)
     if albedo.shape != (len(faces),):
-        raise ValueError(f"{name}: face_albedo has shape {albedo.shape}, expected ({len(faces)},)")
+        raise SceneError(f"{name}: face_albedo has shape {albedo.shape}, expected ({len(faces)},)")
+    bad = ~((albedo >= 0.0) & (albedo <= 1.0))  # a reflectance is a fraction; NaN fails both tests
+    if bad.any():
+        raise SceneError(f"{name}: face_albedo must be in [0, 1]; {int(bad.sum())} faces are not (e.g. "
+                         f"{albedo[bad][0]:g})")
     points = sample_surface(mesh, num_samples, seed, drop_base=drop_base, reject=reject, exclude_faces=exclude_faces)
     origin, dims, keys = fine_lattice(points, fine_voxel_size)
     return Scene(
