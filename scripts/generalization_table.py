@@ -25,6 +25,8 @@ POLICIES = {  # JSON stem -> label; the learned policy and the oracles last
     "random": "random",
     "random_hemisphere": "random hemisphere (safe radius)",
     "uniform_hemisphere": "uniform hemisphere (safe radius)",
+    "random_hemisphere_r9": "random hemisphere (r = 9 m, the paper's)",
+    "uniform_hemisphere_r9": "uniform hemisphere (r = 9 m, the paper's)",
     "orbit": "orbit",
     "info_gain": "info gain, occlusion-aware",
     "info_gain_unobserved": "info gain, unobserved",
