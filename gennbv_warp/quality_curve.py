@@ -179,7 +179,8 @@ def main(argv: Sequence[str] | None = None) -> dict:
     p.add_argument("--scenes", default="houses-val",
                    help="the split (or mesh folder) every snapshot is scored on, or a validation mixture of them "
                         "(a,b,c or a:w,b:w: picked by the weighted mean)")
-    p.add_argument("--num_scenes", type=int, default=None, help="the first N scenes of each split (default: all)")
+    p.add_argument("--num_scenes", type=int, default=None,
+                   help="the first N scenes of each validation split (default: all; --test splits are scored whole)")
     p.add_argument("--views", type=int, default=30)
     p.add_argument("--from_iteration", type=int, default=0, metavar="I", help="score only snapshots from I on")
     p.add_argument("--test", default=None, help="test splits to score the best snapshot on, once each (a,b,c)")
