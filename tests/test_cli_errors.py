@@ -171,13 +171,26 @@ def test_checkpoint_with_bad_values_is_a_checkpoint_error_naming_file_and_field(
     one_line(capsys, path, message)
 
 
-def test_learned_policy_refuses_a_damaged_checkpoint(shipped, tmp_path):
-    """play, evaluate, quality_curve and mission load checkpoints through LearnedPolicy."""
+def test_learned_policy_refuses_a_damaged_checkpoint(shipped, tmp_path, capsys, monkeypatch):
+    """play, evaluate, quality_curve and mission load checkpoints through LearnedPolicy; play, evaluate and the
+    mission end in one line with exit code 2 before any scene is loaded."""
+    import play
+    import gennbv_warp.mission.__main__ as mission
+    from gennbv_warp import evaluate
     from gennbv_warp.evaluate import load_learned
 
     path = damaged(shipped, tmp_path, "infos.train_cfg", None)
     with pytest.raises(CheckpointError, match="infos.train_cfg"):
         load_learned(path, "cpu")
+    monkeypatch.setattr("gennbv_warp.scenes.load_scenes", lambda *a, **k: pytest.fail("loaded scenes"))
+    assert run_cli(play.main, "play.py", ["--checkpoint", path, "--num_scenes", "1"]) == 2
+    one_line(capsys, "play.py: error: ", path, "infos.train_cfg")
+    assert run_cli(evaluate.main, "evaluate", ["--checkpoint", path, "--num_scenes", "1"]) == 2
+    one_line(capsys, "evaluate: error: ", path, "infos.train_cfg")
+    mesh = tmp_path / "box.obj"
+    mesh.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    assert mission.main([str(mesh), "--checkpoint", path, "--geo_origin", "1,2,3", "--out", str(tmp_path / "o")]) == 2
+    one_line(capsys, "python -m gennbv_warp.mission: error: ", path, "infos.train_cfg")
 
 
 # --- mission ---------------------------------------------------------------------------------------------------
