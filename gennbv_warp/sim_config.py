@@ -165,7 +165,8 @@ class SimCfg:
         yield "logodds_unit", "> 0", lambda v: v > 0.0
         yield "c_free", "< 0 (or 0: rays carve no free space)", lambda v: v <= 0
         yield "c_occ", "> 0", lambda v: v > 0
-        yield "occ_threshold", "in (0, 1)", lambda v: 0.0 < v < 1.0
+        yield "occ_threshold", "in [0.5, 1) (below 0.5 an unseen cell would count as occupied)", \
+            lambda v: 0.5 <= v < 1.0
         yield "l_min", "<= 0", lambda v: v <= 0
         level = self.occupied_level()
         yield "l_max", f"> floor(logit(occ_threshold) / logodds_unit) = {level} (else no cell is ever occupied)", \
