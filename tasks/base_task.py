@@ -112,7 +112,7 @@ class BaseTask(VecEnv):
 
     def env_ids_of(self, env_ids) -> torch.Tensor:
         """``env_ids`` as long ids [M] on ``device``: a bool mask [N] (its True envs, e.g. the dones) or integer ids
-        in [0, N) (a tensor, array, list or range; empty: none). Raises ValueError naming the problem."""
+        in [0, N), none twice (a tensor, array, list or range; empty: none). Raises ValueError naming the problem."""
         ids = env_ids if isinstance(env_ids, torch.Tensor) else torch.as_tensor(env_ids)
         n = self.num_envs
         if ids.dtype == torch.bool:
@@ -128,6 +128,8 @@ class BaseTask(VecEnv):
         ids = ids.to(device=self.device, dtype=torch.long)
         if bool(((ids < 0) | (ids >= n)).any()):  # a host read (not on the auto-reset's path, which passes a mask)
             raise ValueError(f"env_ids must be in [0, {n}), got ids from {int(ids.min())} to {int(ids.max())}")
+        if len(torch.unique(ids)) != len(ids):  # an env reset twice would log its episode twice
+            raise ValueError(f"env_ids must not repeat an env, got {len(ids)} ids of {len(torch.unique(ids))} envs")
         return ids
 
     # --- to implement (abstract: VecEnv is an ABC, so a task missing one of these cannot be instantiated) ------------

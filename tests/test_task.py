@@ -248,7 +248,8 @@ def test_reset_idx_takes_a_bool_mask_or_ids_and_refuses_anything_else(scenes):
                      ([3], r"must be in \[0, 3\), got ids from 3 to 3"),
                      ([-1, 0], r"must be in \[0, 3\), got ids from -1 to 0"),
                      (torch.tensor([[0, 1]]), r"must be 1-D .*got shape \[1, 2\]"),
-                     (1, r"must be 1-D .*got shape \[\]")]:
+                     (1, r"must be 1-D .*got shape \[\]"),
+                     ([1, 1], "must not repeat an env, got 2 ids of 1 envs")]:
         with pytest.raises(ValueError, match="^env_ids " + why):
             env.reset_idx(bad)
     assert env.episode_steps.tolist() == [1, 1, 1]  # nothing was reset by a refused call
