@@ -11,8 +11,9 @@ What it changes, and why (nothing in rsl-rl is patched):
   whose observations or model differ from the current ones raises ``CheckpointMismatchError`` listing the
   differences. It loads the actor, critic and optimizer (and the adaptive
   learning rate) and continues the iteration count at the saved iteration + 1 (rsl-rl's own ``load`` would repeat
-  the saved iteration number). The scene curriculum's levels are saved and restored too (rank 0's, which every
-  rank of a multi-GPU run restores).
+  the saved iteration number). The scene curriculum's levels are saved and restored too: in a multi-GPU run every
+  rank's, gathered each iteration (``_gather_levels``), and each rank of a resume with the same world size takes
+  its own back (``rank_levels``).
 - ``load_actor`` + ``set_critic_warmup``: fine-tuning from an actor alone (``train.py --init_from``); during the
   warm-up the runner calls PPO's own update with the actor's parameters set to ``requires_grad=False``.
 - ``_configure_multi_gpu``: on CUDA it is rsl-rl's (NCCL, ``device == cuda:<LOCAL_RANK>``). rsl-rl hard-codes NCCL and
@@ -62,6 +63,16 @@ CURRICULUM_KEY = "curriculum_state_dict"  # a training checkpoint's curriculum l
 class TimeBudgetReached(Exception):
     """Raised after the iteration during which the wall-clock budget (``train.py --max_minutes``) ran out, or during
     which Ctrl-C was pressed (``NBVLogger.interrupted``); the runner saves that iteration and stops."""
+
+
+def rank_levels(state: dict, rank: int, world_size: int, num_envs: int) -> dict:
+    """The curriculum state for ``rank``: its own slice of levels saved by a run of the same world size and env
+    count (``NBVOnPolicyRunner._curriculum_state``); otherwise the state as saved (``SceneCurriculum.load_state_dict``
+    then gives each env the level of a random saved env)."""
+    levels = state["levels"]
+    if int(state.get("world_size", 1)) == world_size > 1 and len(levels) == world_size * num_envs:
+        return {**state, "levels": levels[rank * num_envs:(rank + 1) * num_envs]}
+    return state
 
 
 class NBVLogger(Logger):
@@ -204,8 +215,26 @@ class NBVOnPolicyRunner(OnPolicyRunner):
 
     def _snapshot(self, it: int) -> None:
         """After iteration ``it`` (0-based): a snapshot when ``save_interval`` divides the iterations done."""
+        self._gather_levels()
         if self.logger.writer is not None and (it + 1) % self.save_every == 0:
             self.save(os.path.join(self.logger.log_dir, f"model_{it + 1}.pt"))
+
+    def _gather_levels(self) -> None:
+        """Every rank's curriculum levels, in rank order, for rank 0's saves: a collective, so every rank calls it
+        after every iteration (before the budget check, so the last iteration's levels are the ones saved)."""
+        curriculum = getattr(self.env, "curriculum", None)
+        if curriculum is None or self.gpu_world_size <= 1:
+            return
+        parts = [torch.empty_like(curriculum.levels) for _ in range(self.gpu_world_size)]
+        torch.distributed.all_gather(parts, curriculum.levels)
+        self._all_levels = torch.cat(parts)
+
+    def _curriculum_state(self) -> dict:
+        """What a checkpoint keeps of the curriculum: this process's levels, or every rank's (``world_size``)."""
+        gathered = getattr(self, "_all_levels", None)
+        if gathered is None:
+            return self.env.curriculum.state_dict()
+        return {"levels": gathered.cpu(), "world_size": self.gpu_world_size}
 
     # --- checkpoints -------------------------------------------------------------------------------------------------
     def checkpoint_infos(self) -> dict:
@@ -238,7 +267,7 @@ class NBVOnPolicyRunner(OnPolicyRunner):
         saved["iter"] = self.current_learning_iteration
         saved["infos"] = {**self.checkpoint_infos(), **self._progress(), **(infos or {})}
         if getattr(self.env, "curriculum", None) is not None:
-            saved[CURRICULUM_KEY] = self.env.curriculum.state_dict()
+            saved[CURRICULUM_KEY] = self._curriculum_state()
         save_checkpoint(path, saved)
         self.last_saved = path
         self.logger.save_model(path, self.current_learning_iteration)
@@ -314,7 +343,8 @@ class NBVOnPolicyRunner(OnPolicyRunner):
         if curriculum is None or CURRICULUM_KEY not in data:
             return
         try:
-            curriculum.load_state_dict(data[CURRICULUM_KEY])
+            curriculum.load_state_dict(rank_levels(data[CURRICULUM_KEY], self.gpu_global_rank, self.gpu_world_size,
+                                                   len(curriculum.levels)))
         except (KeyError, TypeError, ValueError, RuntimeError) as err:
             raise CheckpointError(f"Could not restore the curriculum levels from the checkpoint: {err}") from err
         self.env.reset()

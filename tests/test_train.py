@@ -379,7 +379,8 @@ def test_torchrun_two_cpu_ranks_over_gloo(tmp_path):
     repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ, PYTHONPATH=repo + os.pathsep + os.environ.get("PYTHONPATH", ""), OMP_NUM_THREADS="1")
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29517",
-           os.path.join(repo, "train.py"), *TINY, "--log_root", str(tmp_path), "--run_name", "ddp"]
+           os.path.join(repo, "train.py"), *TINY, "--set", "curriculum.enabled=true", "--log_root", str(tmp_path),
+           "--run_name", "ddp"]
     out = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     assert "4 envs per rank x 2 ranks" in out.stdout
@@ -387,6 +388,19 @@ def test_torchrun_two_cpu_ranks_over_gloo(tmp_path):
     assert len(runs) == 1 and runs[0].endswith("_ddp")
     saved = torch.load(os.path.join(tmp_path, "nbv_houses", runs[0], "model_2.pt"), weights_only=True)
     assert saved["iter"] == 1 and saved["infos"]["train_cfg"]["multi_gpu"]["world_size"] == 2
+    levels = saved["curriculum_state_dict"]  # both ranks' envs, rank 0's first
+    assert levels["world_size"] == 2 and levels["levels"].shape == (8,)
+
+
+def test_each_rank_resumes_its_own_curriculum_levels():
+    from gennbv_warp.tasks.runner import rank_levels
+
+    state = {"levels": torch.arange(8), "world_size": 2}
+    assert rank_levels(state, 1, 2, 4)["levels"].tolist() == [4, 5, 6, 7]
+    assert rank_levels(state, 0, 2, 4)["levels"].tolist() == [0, 1, 2, 3]
+    assert rank_levels(state, 0, 4, 2) is state and rank_levels(state, 0, 1, 8) is state  # another layout: as saved
+    single = {"levels": torch.arange(4)}  # a one-process run's: every rank draws from it
+    assert rank_levels(single, 1, 2, 4) is single
 
 
 def test_overrides_go_to_the_task_or_the_runner_and_bad_items_are_refused():
