@@ -142,6 +142,15 @@ def test_an_unclear_up_guess_warns_once_a_load_naming_the_file(tmp_path, monkeyp
             assert [s.meta["up"] for s in scenes] == ["y", "y"] and msgs == []
 
 
+def test_an_up_guess_is_unclear_near_where_its_answer_flips():
+    from gennbv_warp.scenes.readers import UP_CLEAR, Y_WINS, up_guess_unclear
+
+    assert up_guess_unclear(Y_WINS) and up_guess_unclear(Y_WINS + 0.9 * UP_CLEAR)  # y by a hair
+    assert up_guess_unclear(Y_WINS - 0.9 * UP_CLEAR)  # z by a hair
+    assert not up_guess_unclear(Y_WINS + 1.1 * UP_CLEAR) and not up_guess_unclear(Y_WINS - 1.1 * UP_CLEAR)
+    assert not up_guess_unclear(-0.08)  # z by 0.13: clear, though within 0.1 of 0 (the old band's centre)
+
+
 def _usd_mesh(stage, path, points, counts, indices, translate=(0, 0, 0), scale=1.0):
     xf = UsdGeom.Xform.Define(stage, path)
     xf.AddTranslateOp().Set(Gf.Vec3d(*translate))

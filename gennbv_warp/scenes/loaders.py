@@ -14,7 +14,7 @@ import trimesh
 from .fitting import DEFAULT_FIT
 from .layouts import dataset_layout, find_mesh_files, scene_names
 from .preprocess import run_sources
-from .readers import SUPPORTED_FORMATS, UP_CLEAR, SceneError
+from .readers import SUPPORTED_FORMATS, UP_CLEAR, Y_WINS, SceneError, up_guess_unclear
 from .scene import Scene
 from .sources import build_file, file_source
 
@@ -34,15 +34,15 @@ def load_mesh(path: str | os.PathLike, fit=DEFAULT_FIT, up: str = "auto") -> tup
 def _warn_unclear_up(metas: list[dict], where: str) -> None:
     """One warning for the meshes of one load whose up axis ``--up auto`` guessed without a clear-cut margin
     (``readers.up_guess``), naming them (the first 5) and how to force an axis."""
-    unclear = [m for m in metas if m.get("up_guess") is not None and abs(m["up_guess"]) < UP_CLEAR]
+    unclear = [m for m in metas if m.get("up_guess") is not None and up_guess_unclear(m["up_guess"])]
     if not unclear:
         return
     named = ", ".join(f"{Path(m['path']).name} as {m['up']}" for m in unclear[:5])
     more = f" and {len(unclear) - 5} more" if len(unclear) > 5 else ""
-    warnings.warn(f"{where}: up axis guessed, but not clear-cut (sloped-area evidence within +-{UP_CLEAR}), for "
-                  f"{len(unclear)} of {len(metas)} mesh(es): {named}{more}; check them with `python -m "
-                  "gennbv_warp.scenes preview` and, if one is wrong, force it with --up y or --up z (Python: up='y' "
-                  "or up='z')", stacklevel=3)
+    warnings.warn(f"{where}: up axis guessed, but not clear-cut (sloped-area evidence within +-{UP_CLEAR} of the "
+                  f"{Y_WINS} where y wins), for {len(unclear)} of {len(metas)} mesh(es): {named}{more}; check them "
+                  "with `python -m gennbv_warp.scenes preview` and, if one is wrong, force it with --up y or --up z "
+                  "(Python: up='y' or up='z')", stacklevel=3)
 
 
 def _check_fit(fit):

@@ -339,14 +339,22 @@ def _to_z_up(v: np.ndarray, up: str) -> np.ndarray:
     return v
 
 
-UP_CLEAR = 0.1  # a guess whose evidence (``up_guess``) lies within this of 0 is not clear-cut
+Y_WINS = 0.05  # ``up_guess``: y is the up axis where its evidence exceeds this (ties, boxes and flat roofs, go to z)
+UP_CLEAR = 0.1  # a guess whose evidence lies within this of ``Y_WINS`` is not clear-cut
+
+
+def up_guess_unclear(evidence: float) -> bool:
+    """Whether ``up_guess``'s evidence lies so near the point where its answer flips that the guess is not
+    clear-cut."""
+    return abs(evidence - Y_WINS) < UP_CLEAR
 
 
 def up_guess(vertices: np.ndarray, faces: np.ndarray) -> tuple[str, float]:
     """``guess_up``'s axis and its evidence: buildings have sloped surfaces looking up (roofs, open-bottom scans)
     and few looking down, so per axis the area-weighted excess of up-tilted over down-tilted faces (a share of the
     area) is scored; the evidence is y's score less z's (a negative z score counts as 0). y wins where the evidence
-    exceeds 0.05, so ties (boxes, flat roofs) go to z; within ``UP_CLEAR`` of 0 the guess is not clear-cut."""
+    exceeds ``Y_WINS``, so ties (boxes, flat roofs) go to z; within ``UP_CLEAR`` of it the guess is not clear-cut
+    (``up_guess_unclear``)."""
     tri = vertices[faces]
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     area = np.linalg.norm(n, axis=1)
@@ -358,8 +366,8 @@ def up_guess(vertices: np.ndarray, faces: np.ndarray) -> tuple[str, float]:
     for name, ax in (("y", 1), ("z", 2)):
         c = n[:, ax]
         score[name] = (area[(c > 0.2) & (c < 0.985)].sum() - area[(c < -0.2) & (c > -0.985)].sum()) / total
-    axis = "y" if score["y"] > max(score["z"], 0.0) + 0.05 else "z"
-    return axis, float(score["y"] - max(score["z"], 0.0))
+    evidence = float(score["y"] - max(score["z"], 0.0))
+    return ("y" if evidence > Y_WINS else "z"), evidence
 
 
 def guess_up(vertices: np.ndarray, faces: np.ndarray) -> str:
