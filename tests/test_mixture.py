@@ -72,6 +72,12 @@ def test_sampler_frequencies_follow_the_weights():
     assert chisquare(per_scene, np.full(10, 4_000.0)).pvalue < 1e-6  # ... and a uniform draw over the pool
 
 
+def test_one_source_draws_every_scene_uniformly():
+    draws = MixtureSampler(_fake_mixture([0] * 6, [1.0]), "cpu")(12_000, torch.Generator().manual_seed(0)).numpy()
+    per_scene = np.bincount(draws, minlength=7)
+    assert per_scene[6] == 0 and chisquare(per_scene[:6], np.full(6, 2_000.0)).pvalue > 1e-3  # the last one too
+
+
 def _cube(size, name):
     m = trimesh.creation.box(extents=(size, size, size))
     m.apply_translation((0.0, 0.0, size / 2))
