@@ -10,26 +10,9 @@ import torch
 import trimesh
 
 from gennbv_warp.scenes import scene_from_trimesh
-from gennbv_warp.tasks import CurriculumCfg, SceneCurriculum, make_task
+from gennbv_warp.tasks import CurriculumCfg, SceneCurriculum
 
-SMALL = {"sim": {"res": 16, "obs_res": 16, "grid_res": 8}, "env": {"max_episode_length": 6}, "actions": {"mode": "box"}}
-
-
-@pytest.fixture(scope="module")
-def scenes():
-    out = []
-    for i, (sx, sy, sz) in enumerate([(6.0, 5.0, 4.0), (4.0, 7.0, 5.0), (8.0, 3.0, 3.0)]):
-        m = trimesh.creation.box(extents=(sx, sy, sz))
-        m.apply_translation((0.0, 0.0, sz / 2))
-        out.append(scene_from_trimesh(m, f"box{i}", num_samples=4000))
-    return out
-
-
-def task(scenes, num_envs=4, eval_views=None, **overrides):
-    merged = {k: dict(v) for k, v in SMALL.items()}
-    for k, v in overrides.items():
-        merged.setdefault(k, {}).update(v)
-    return make_task("nbv_houses", num_envs=num_envs, scenes=scenes, eval_views=eval_views, **merged)
+from test_task import scenes, task  # noqa: F401  (scenes: the module's fixture of three boxes)
 
 
 def _wrap_np(a):
