@@ -154,8 +154,8 @@ def _check_writable(flag: str, path: str, folder: str) -> None:
 
 def check_output_file(flag: str, path: str | None, new_folders: bool = True) -> None:
     """``UsageError`` naming ``flag`` for an output file that cannot be written, checked before the work: a folder
-    (or a path ending in a separator), a path under a file, or a place where no file can be made; a folder that does not exist yet is created by the
-    writer, or with ``new_folders=False`` (a writer that makes none) refused."""
+    (or a path ending in a separator), a path under a file, or a place where no file can be made; a folder that
+    does not exist yet is created by the writer, or with ``new_folders=False`` (a writer that makes none) refused."""
     if path is None:
         return
     target = os.path.abspath(path)

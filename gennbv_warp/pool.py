@@ -14,6 +14,13 @@ from .scenes import Scene
 from .scenes.scene import COLOR_MODES
 
 
+def warp_device(device) -> wp.Device:
+    """The Warp device of a name ("cpu", "cuda", "cuda:0"), a ``wp.Device`` or a ``torch.device`` (by its name)."""
+    if device is not None and not isinstance(device, (str, wp.Device)):
+        device = str(device)
+    return wp.get_device(device)
+
+
 class ScenePool:
     """All scenes of a simulator on one device. Built once; several simulators may share one pool.
 
@@ -42,9 +49,7 @@ class ScenePool:
         if not scenes:
             raise ValueError("ScenePool needs at least one scene")
         self.scenes = scenes
-        if device is not None and not isinstance(device, (str, wp.Device)):  # a torch.device: by its name
-            device = str(device)
-        self.device = wp.get_device(device)
+        self.device = warp_device(device)
         bvh_constructor = resolve_bvh_constructor(bvh_constructor, self.device)
         self.bvh = (bvh_constructor, bvh_leaf_size)  # ``SimCfg.bvh_constructor``, ``SimCfg.bvh_leaf_size``
         mesh_args = _mesh_bvh_args(bvh_constructor, bvh_leaf_size)

@@ -23,7 +23,7 @@ from .frame_ring import FrameRing
 from .kernels.grid import Grid
 from .kernels.placement import env_placement
 from .kernels.register_cap import register_capped
-from .pool import ScenePool, resolve_bvh_constructor
+from .pool import ScenePool, resolve_bvh_constructor, warp_device
 from .scenes import Scene
 from .sim_config import COVERAGE_METRICS, SimCfg  # noqa: F401  (re-exported)
 
@@ -97,7 +97,7 @@ class Simulator:
         cfg.validate()
         if num_envs < 1:
             raise ValueError(f"num_envs must be >= 1, got {num_envs}")
-        self.device = wp.get_device(str(device) if isinstance(device, torch.device) else device)
+        self.device = warp_device(device)
         if isinstance(scenes, ScenePool):
             if scenes.device != self.device:
                 raise ValueError(f"ScenePool is on {scenes.device}, simulator on {self.device}")
