@@ -302,7 +302,8 @@ class Simulator:
         out4 = coverage.OccupancyProb4()  # views into buffers the simulator (or the bound tensor) owns
         out4.write, out4.lut = prob.write, prob.lut
         out4.prob = _groups_of_4(prob.prob, wp.vec4) if prob.write else self._no_prob4
-        return self._launch(coverage.update_cells_x4, (n, self._chunks), [
+        update = register_capped(coverage.update_cells_x4, coverage.UPDATE_CELLS_MAX_REGISTERS)
+        return self._launch(update, (n, self._chunks), [
             active, _groups_of_4(self._log_odds_2d, wp.vec4i), *counts, out4])
 
     def _cast_inputs(self, active: wp.array, images: camera.Images) -> list:

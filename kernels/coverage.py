@@ -12,8 +12,13 @@ import warp as wp
 from .fine_lookup import FineLookup, fine_voxel_index
 from .grid import Grid, grid_coords
 from .placement import EnvPlacement
+from .rows import load_group, row_at, store_group, store_group_f, table_at
 
 wp.set_module_options({"enable_backward": False})
+
+# update_cells_x4 at 4096 envs x 64 threads is one wave of an H100 only at <= 32 registers a thread (full occupancy;
+# docs/performance.md, row 32)
+UPDATE_CELLS_MAX_REGISTERS = 32
 
 
 @wp.struct
@@ -167,12 +172,12 @@ def count_bits(gt_bits: wp.array2d(dtype=wp.int32), scan_bits: wp.array2d(dtype=
     voxels into ``counts.seen``."""
     scanned = int(0)
     for w in range(c, scan_bits.shape[1], chunks):
-        scanned += popcount32(scan_bits[n, w] & gt_bits[n, w])
+        scanned += popcount32(row_at(scan_bits, n, w) & row_at(gt_bits, n, w))
     if scanned > 0:
         wp.atomic_add(counts.scan, n, scanned)
     seen = int(0)
     for w in range(c, seen_bits.shape[1], chunks):
-        seen += popcount32(seen_bits[n, w])
+        seen += popcount32(row_at(seen_bits, n, w))
     if seen > 0:
         wp.atomic_add(counts.seen, n, seen)
 
@@ -235,14 +240,15 @@ def update_cells_x4(
     hi = grid.l_max
     cnt = int(0)
     for q in range(c, log_odds4.shape[1], chunks):
-        v = log_odds4[n, q]
+        v = load_group(log_odds4, n, q)
         lv = wp.vec4i(wp.clamp(v[0], lo, hi), wp.clamp(v[1], lo, hi), wp.clamp(v[2], lo, hi), wp.clamp(v[3], lo, hi))
         if lv[0] != v[0] or lv[1] != v[1] or lv[2] != v[2] or lv[3] != v[3]:
-            log_odds4[n, q] = lv
+            store_group(log_odds4, n, q, lv)
         if out.write != 0:
             lut = out.lut
-            out.prob[n, q] = wp.vec4(lut[lv[0] - lo], lut[lv[1] - lo], lut[lv[2] - lo], lut[lv[3] - lo])
-        g = gt_bits[n, q >> 3] >> ((q & 7) * 4)
+            store_group_f(out.prob, n, q, wp.vec4(table_at(lut, lv[0] - lo), table_at(lut, lv[1] - lo),
+                                                  table_at(lut, lv[2] - lo), table_at(lut, lv[3] - lo)))
+        g = row_at(gt_bits, n, q >> 3) >> ((q & 7) * 4)
         cnt += occupied_gt(lv[0], g & 1, grid) + occupied_gt(lv[1], g & 2, grid)
         cnt += occupied_gt(lv[2], g & 4, grid) + occupied_gt(lv[3], g & 8, grid)
     if cnt > 0:

@@ -310,7 +310,7 @@ def test_update_cells_matches_numpy(pool, grid_res, kernel):
     one by one, 14^3 in groups of 4 (``update_cells_x4``)."""
     cfg = SimCfg(res=16, obs_res=16, integrate_res=8, grid_res=grid_res, store_occupancy_prob=True)
     sim = Simulator(pool, 3, cfg)
-    assert dict(sim._step_cmds)["update_cells"].kernel.key == kernel
+    assert dict(sim._step_cmds)["update_cells"].kernel.func.__name__ == kernel
     sim.step(torch.tensor([[6.0, 1.0, 5.0, -0.6, math.pi], [-1.0, -6.5, 4.0, -0.4, math.pi / 2],
                            [0.5, 7.0, 6.0, -0.7, -math.pi / 2]]))
     state = sim._log_odds_2d.numpy().copy()
