@@ -180,6 +180,7 @@ def run(args) -> dict:
     per_ray = occupancy.RayBlocks()  # every pixel's ray traversed
     per_ray.rays_res, per_ray.far = r, float(cfg.far)
     per_ray.integrate_misses, per_ray.weight_free = int(cfg.integrate_misses), 0
+    per_ray.rays = occupancy.block_rays(r, r, r, device)
     for cams in (cams_b, cams_a):
         depth = wp.zeros((n, r, r), dtype=wp.float32, device=device)
         bare_cast = register_capped(camera.cast_depth, cfg.cast_max_registers)  # the step's casts' budget
@@ -188,7 +189,7 @@ def run(args) -> dict:
             record_cmd=True))
         casts[-1].launch()
         bare_dda = register_capped(occupancy.integrate_walks, cfg.walk_max_registers)
-        ddas.append(wp.launch(bare_dda, (n, r, r), [sim._ones, cams, depth, per_ray, sim._grid, grid],
+        ddas.append(wp.launch(bare_dda, n * r * r, [sim._ones, cams, depth, per_ray, sim._grid, grid],
                               device=device, record_cmd=True))
 
     def two(cmds):
@@ -216,7 +217,8 @@ def run(args) -> dict:
     kernels = {k: max(ms - restore_ms, 0.0) for k, ms in kernels.items()}
     for _, c in moves:  # the whole test once: apply_moves clears the flags collide_pieces raised
         c.launch()
-    wp.copy(sim._poses, pa_wp)
+    wp.copy(sim._poses, pa_wp)  # and the cameras of pose set a again (apply_moves placed them at the moves' ends)
+    wp.launch(camera.place_cameras, n, [sim._ones, sim._poses, *sim._rig()], device=device)
     kernels.update(timed({k: c.launch for k, c in sim._step_cmds if k not in COLLISION_LAUNCHES}, device, args.iters))
     del casts, ddas, grid
     parts, same, same_moves = {}, {}, {}

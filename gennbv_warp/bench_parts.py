@@ -23,18 +23,18 @@ wp.set_module_options({"enable_backward": False})
 
 @wp.kernel
 def walks_no_atomics(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float32), blocks: occ.RayBlocks,
-                     grid: Grid, sink: wp.array3d(dtype=wp.int32)):
+                     grid: Grid, sink: wp.array2d(dtype=wp.int32)):
     """The same walks adding nothing: the cells they pass summed in a register, one store a thread."""
-    n, a, b = wp.tid()
-    s, cf, c_end = occ.block_traversal(cams, depth, blocks, grid, n, a, b)
+    n, k = occ.env_block(wp.tid(), blocks)
+    s, cf, c_end = occ.block_traversal(cams, depth, blocks, grid, n, k)
     acc = int(0)
     w = occ.walk_start(s, grid.res)
-    for _it in range(3 * grid.res + 3):
-        w, passed = occ.walk_next(w, s)
-        acc += passed
-        if w.state != occ.WALKING:
-            break
-    sink[n, a, b] = acc + w.lin
+    while w.state == occ.WALKING:
+        passed = w.lin
+        w = occ.walk_next(w, s)
+        if w.state != occ.AT_LAST:
+            acc += passed
+    sink[n, k] = acc + w.lin
 
 
 @wp.kernel
@@ -44,9 +44,10 @@ def walks_tiled(active: wp.array(dtype=wp.int32), cams: wp.array2d(dtype=wp.vec3
     are a 4 x 8 tile of blocks (``camera.tile_pixel``) rather than 32 blocks of one row, so their lengths and cells
     are more alike (the same sums)."""
     n, t = wp.tid()
-    a, b = camera.tile_pixel(t, blocks.rays_res)
-    if active[n] != 0:
-        occ.walk_block(cams, depth, blocks, grid, n, a, b, log_odds)
+    rr = blocks.rays_res
+    a, b, inside = camera.cast_pixel(t, rr, rr, 1)
+    if active[n] != 0 and inside:
+        occ.walk_block(cams, depth, blocks, grid, n, a * rr + b, log_odds)
 
 
 @wp.kernel
@@ -136,7 +137,7 @@ def register_variants(sim) -> dict:
         for cap in dict.fromkeys(PART_REGISTER_CAPS[name] + (() if in_step else (step_cap,))):
             if in_step and cap == step_cap:
                 continue
-            launch = wp.launch(register_capped(kernel, cap), (n, rr, rr) if name == "integrate_walks" else dim,
+            launch = wp.launch(register_capped(kernel, cap), n * rr * rr if name == "integrate_walks" else dim,
                                inputs, device=sim.device, record_cmd=True).launch
             out[f"{name}: {'any number of' if cap is None else f'<= {cap}'} registers"] = launch
     return out
@@ -149,7 +150,7 @@ def part_launches(sim) -> dict:
     grid_args = [sim._ones, sim._cams, sim._depth, sim._ray_blocks, sim._grid]
     no_seen = coverage.SurfaceMarks()
     no_seen.mark = 0
-    sink = wp.zeros((n, rr, rr), dtype=wp.int32, device=dev)
+    sink = wp.zeros((n, rr * rr), dtype=wp.int32, device=dev)
 
     def launch(kernel, dim, inputs):
         return wp.launch(kernel, dim=dim, inputs=inputs, device=dev, record_cmd=True).launch
@@ -157,7 +158,7 @@ def part_launches(sim) -> dict:
     parts = {
         "integrate_hits: no fine voxels": launch(occ.integrate_hits, (n, rr, rr), grid_args + [
             sim._log_odds_2d, sim._scan_marks, no_seen]),
-        "integrate_walks: no atomics": launch(walks_no_atomics, (n, rr, rr), grid_args[1:] + [sink]),
+        "integrate_walks: no atomics": launch(walks_no_atomics, n * rr * rr, grid_args[1:] + [sink]),
         "integrate_hits: 4 x 8 tiles": launch(hits_tiled, (n, camera.cast_threads(rr, rr, True)), grid_args + [
             sim._log_odds_2d, sim._scan_marks, sim._surface_marks]),
         "integrate_walks: 4 x 8 tiles": launch(walks_tiled, (n, camera.cast_threads(rr, rr, True)),

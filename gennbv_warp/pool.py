@@ -10,6 +10,7 @@ import warp as wp
 
 from .kernels.camera import SceneColors
 from .kernels.fine_lookup import FineLookup
+from .kernels.grid import exact_reciprocal
 from .scenes import Scene
 from .scenes.scene import COLOR_MODES
 
@@ -95,6 +96,7 @@ class ScenePool:
             np.stack([np.asarray(s.fine_origin, np.float32) for s in scenes]), dtype=wp.vec3, device=self.device
         )
         fl.size = self._f32(np.array([s.fine_voxel_size for s in scenes], np.float32))
+        fl.inv_size = self._f32(np.array([exact_reciprocal(s.fine_voxel_size) for s in scenes], np.float32))
         fl.dims = wp.array(
             np.stack([np.asarray(s.fine_dims, np.int32) for s in scenes]), dtype=wp.vec3i, device=self.device
         )

@@ -160,6 +160,7 @@ class SimCfg:
         lo, plo = list(self.grid_lo), list(self.pose_lo)
         regs = "None or an int in [16, 255] (CUDA's registers a thread)"
         yield from ((name, ">= 1", lambda v: v >= 1) for name in ("res", "obs_res", "grid_res", "num_frames"))
+        yield "grid_res", "<= 1024 (a walk counts its cells left in 10 bits an axis)", lambda v: v <= 1024
         yield "fov_deg", "in (0, 180)", lambda v: 0.0 < v < 180.0
         yield "far", "> 0", lambda v: v > 0.0
         yield "logodds_unit", "> 0", lambda v: v > 0.0

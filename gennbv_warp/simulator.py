@@ -2,8 +2,8 @@
 
 Every buffer is allocated in ``__init__`` and a step is a fixed list of recorded Warp launches over all envs (one
 list, and on CUDA optionally one graph, for each slot of the frame ring the step's frame may go into):
-collide_pieces -> apply_moves (or collide) -> place_cameras -> cast -> [downsample] -> [integrate_hits] ->
-integrate_walks -> update_cells -> update_envs (integrate_hits only with
+collide_pieces -> apply_moves (which also places the cameras; or collide -> place_cameras) -> cast -> [downsample]
+-> [integrate_hits] -> integrate_walks -> update_cells -> update_envs (integrate_hits only with
 ``SimCfg.fuse_hit_marking`` off; by default the cast marks its own hits).
 Frames, units and the views are specified in docs/architecture.md.
 """
@@ -20,7 +20,7 @@ import warp as wp
 
 from .kernels import camera, cast_marked, collision, coverage, occupancy
 from .frame_ring import FrameRing
-from .kernels.grid import Grid
+from .kernels.grid import Grid, exact_reciprocal
 from .kernels.placement import env_placement
 from .kernels.register_cap import register_capped
 from .pool import ScenePool, resolve_bvh_constructor, warp_device
@@ -29,7 +29,7 @@ from .sim_config import COVERAGE_METRICS, SimCfg  # noqa: F401  (re-exported)
 
 
 _ASPECT = 1.0  # image width / height: the images are res x res
-COLLISION_LAUNCHES = ("collide", "collide_pieces", "apply_moves")  # the step's launches before place_cameras
+COLLISION_LAUNCHES = ("collide", "collide_pieces", "apply_moves")  # the step's launches before the cast
 
 
 def _vec3(t) -> wp.vec3:
@@ -42,6 +42,7 @@ def grid_struct(cfg: SimCfg, l_occ: int = 0) -> Grid:
     g = Grid()
     g.lo = _vec3(cfg.grid_lo)
     g.cell = _vec3((np.asarray(cfg.grid_hi, np.float64) - np.asarray(cfg.grid_lo, np.float64)) / cfg.grid_res)
+    g.inv_cell = _vec3([exact_reciprocal(c) for c in g.cell])
     g.res, g.c_free, g.c_occ = int(cfg.grid_res), int(cfg.c_free), int(cfg.c_occ)
     g.l_min, g.l_max, g.l_occ = int(cfg.l_min), int(cfg.l_max), int(l_occ)
     return g
@@ -225,6 +226,7 @@ class Simulator:
         blocks = self._ray_blocks = occupancy.RayBlocks()
         blocks.rays_res, blocks.far = self._rays_res, float(cfg.far)
         blocks.integrate_misses, blocks.weight_free = int(cfg.integrate_misses), int(cfg.integrate_weight_free)
+        blocks.rays = occupancy.block_rays(cfg.res, cfg.res, self._rays_res, dev)
         scan = self._scan_marks = coverage.ScanMarks()
         scan.scan_bits = self._scan_bits
         seen = self._surface_marks = coverage.SurfaceMarks()
@@ -259,9 +261,10 @@ class Simulator:
     def _launch(self, kernel, dim, inputs):
         return wp.launch(kernel, dim=dim, inputs=inputs, device=self.device, record_cmd=True)
 
-    def _render_commands(self, active: wp.array, images: camera.Images) -> list:
-        """(name, Launch) of place_cameras, cast, downsample, integrate_hits, integrate_walks, update_cells, update_envs
-        for the envs in ``active``, the images into ``images`` (its ``frame_first``: the newest frame's slot)."""
+    def _render_commands(self, active: wp.array, images: camera.Images, place: bool = True) -> list:
+        """(name, Launch) of place_cameras (with ``place``; ``apply_moves`` places them in the step), cast,
+        downsample, integrate_hits, integrate_walks, update_cells, update_envs for the envs in ``active``, the images
+        into ``images`` (its ``frame_first``: the newest frame's slot)."""
         cfg, n, pool = self.cfg, self.num_envs, self.pool
         res = cfg.res
         fused = cfg.fuse_hit_marking
@@ -270,12 +273,10 @@ class Simulator:
         else:
             cast = camera.cast_rgb if self._rgb_mode else camera.cast_gray
         cast = register_capped(cast, cfg.cast_max_registers)
-        cmds = [
-            ("place_cameras", self._launch(camera.place_cameras, n, [
-                active, self._poses, self._placement, self._tan_half, _ASPECT, _vec3(cfg.light_pos), self._cams])),
-            ("cast", self._launch(cast, (n, camera.cast_threads(res, res, cfg.cast_tiles)),
-                                  self._cast_inputs(active, images) + ([self._hit_marks] if fused else []))),
-        ]
+        place_cams = self._launch(camera.place_cameras, n, [active, self._poses, *self._rig()])
+        cmds = [("place_cameras", place_cams)] if place else []
+        cmds.append(("cast", self._launch(cast, (n, camera.cast_threads(res, res, cfg.cast_tiles)),
+                                          self._cast_inputs(active, images) + ([self._hit_marks] if fused else []))))
         if not self._image_in_frames:
             image = self._rgb if self._rgb_mode else self._gray.reshape((n, 1, res, res))
             cmds.append(("downsample", self._launch(camera.downsample, (n, cfg.obs_res, cfg.obs_res),
@@ -286,7 +287,7 @@ class Simulator:
         if not fused:
             cmds.append(("integrate_hits", self._launch(occupancy.integrate_hits, (n, rr, rr), grid_args + marks)))
         walks = register_capped(occupancy.integrate_walks, cfg.walk_max_registers)
-        cmds.append(("integrate_walks", self._launch(walks, (n, rr, rr), grid_args)))
+        cmds.append(("integrate_walks", self._launch(walks, n * rr * rr, grid_args)))
         cmds.append(("update_cells", self._update_cells_launch(active)))
         cmds.append(("update_envs", self._launch(coverage.update_envs, n, [
             active, self._scene_ids, pool.fine_offset, self._counts])))
@@ -325,13 +326,18 @@ class Simulator:
         return [("collide_pieces", self._launch(collision.collide_pieces, (n, (kv + 1) * rule.pieces), [
                     self._ones, self._target, self._placement, pool.mesh_ids, rule, self._via, kv, self._poses, hit])),
                 ("apply_moves", self._launch(collision.apply_moves, n, [
-                    self._ones, self._target, reject, hit, self._poses, self._collided]))]
+                    self._ones, self._target, reject, hit, self._poses, self._collided, *self._rig()]))]
+
+    def _rig(self) -> list:
+        """The arguments after the poses of ``camera.place_camera``: how a pose becomes a camera frame."""
+        return [self._placement, self._tan_half, _ASPECT, _vec3(self.cfg.light_pos), self._cams]
 
     def _build_commands(self) -> None:
         """The step's and the reset's launches, one list of each for every slot of the ring the frame goes into."""
         cfg, n, pool = self.cfg, self.num_envs, self.pool
         moves = self._collision_commands(self._collision_rule, self._move_hit)
-        self._step_cmds_of = [moves + self._render_commands(self._ones, im) for im in self._images]
+        placed = self._move_hit is not None  # apply_moves places the cameras; collide does not
+        self._step_cmds_of = [moves + self._render_commands(self._ones, im, not placed) for im in self._images]
         m = self._mask
         clears = [
             ("clear_envs", self._launch(coverage.clear_envs, n, [m, self._counts, self._collided])),

@@ -28,22 +28,12 @@ def camera_forward(pitch: float, yaw: float):
     return wp.vec3(cp * wp.cos(yaw), cp * wp.sin(yaw), wp.sin(pitch))
 
 
-@wp.kernel
-def place_cameras(
-    active: wp.array(dtype=wp.int32),
-    poses: wp.array2d(dtype=wp.float32),
-    placement: EnvPlacement,
-    tan_half: float,
-    aspect: float,
-    light_pos: wp.vec3,
-    cams: wp.array2d(dtype=wp.vec3),
-):
-    """dim N: the camera frame of each env, cams[n] = (o, f, r', u') in the world (rows 0-3), the same in the env's
-    scene frame (rows 4-7, directions divided by the scale) and the light in the scene frame (row 8); r' and u' are
+@wp.func
+def place_camera(poses: wp.array2d(dtype=wp.float32), n: int, placement: EnvPlacement, tan_half: float,
+                 aspect: float, light_pos: wp.vec3, cams: wp.array2d(dtype=wp.vec3)):
+    """The camera frame of env n, cams[n] = (o, f, r', u') in the world (rows 0-3), the same in the env's scene
+    frame (rows 4-7, directions divided by the scale) and the light in the scene frame (row 8); r' and u' are
     r * tan_half * aspect and u * tan_half, so a pixel ray is f + a r' + b u' (see ``cam_ray``)."""
-    n = wp.tid()
-    if active[n] == 0:
-        return
     o = camera_position(poses, n)
     yaw = poses[n, 4]
     f = camera_forward(poses[n, 3], yaw)
@@ -64,12 +54,36 @@ def place_cameras(
     cams[n, 8] = to_scene_point(light_pos, ey, et, es)
 
 
+@wp.kernel
+def place_cameras(
+    active: wp.array(dtype=wp.int32),
+    poses: wp.array2d(dtype=wp.float32),
+    placement: EnvPlacement,
+    tan_half: float,
+    aspect: float,
+    light_pos: wp.vec3,
+    cams: wp.array2d(dtype=wp.vec3),
+):
+    """dim N: ``place_camera`` for each active env."""
+    n = wp.tid()
+    if active[n] != 0:
+        place_camera(poses, n, placement, tan_half, aspect, light_pos, cams)
+
+
+@wp.func
+def ray_through(cams: wp.array2d(dtype=wp.vec3), n: int, base: int, a: float, b: float):
+    """Direction through image-plane point (a, b) in [-1, 1]^2 (a right, b up), d . f = 1; base 0: world frame, 4:
+    scene frame."""
+    return cams[n, base + 1] + a * cams[n, base + 2] + b * cams[n, base + 3]
+
+
 @wp.func
 def cam_ray(cams: wp.array2d(dtype=wp.vec3), n: int, base: int, i: int, j: int, h: int, w: int):
-    """Direction of pixel (row i, col j) of an h x w image, d . f = 1; base 0: world frame, 4: scene frame."""
+    """Direction of pixel (row i, col j) of an h x w image (``ray_through`` its centre; ``pixel_coords`` on the
+    host gives the same coordinates)."""
     a = (float(j) + 0.5) / float(w) * 2.0 - 1.0
     b = 1.0 - (float(i) + 0.5) / float(h) * 2.0
-    return cams[n, base + 1] + a * cams[n, base + 2] + b * cams[n, base + 3]
+    return ray_through(cams, n, base, a, b)
 
 
 def cast_threads(h: int, w: int, tiles: bool = False) -> int:

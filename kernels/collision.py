@@ -17,6 +17,7 @@ one piece (``policies/baselines.py``).
 
 import warp as wp
 
+from .camera import place_camera
 from .placement import EnvPlacement, env_to_scene_point
 
 wp.set_module_options({"enable_backward": False})
@@ -235,12 +236,15 @@ def collide_pieces(active: wp.array(dtype=wp.int32), target: wp.array2d(dtype=wp
 @wp.kernel
 def apply_moves(active: wp.array(dtype=wp.int32), target: wp.array2d(dtype=wp.float32), reject: int,
                 hit: wp.array(dtype=wp.int32), poses: wp.array2d(dtype=wp.float32),
-                collided: wp.array(dtype=wp.int32)):
-    """dim N, after ``collide_pieces``: collided[n] = hit[n] (hit cleared for the next step) and the move applied as
-    ``collide`` does (a non-finite target or waypoint collides and is never stored)."""
+                collided: wp.array(dtype=wp.int32), placement: EnvPlacement, tan_half: float, aspect: float,
+                light_pos: wp.vec3, cams: wp.array2d(dtype=wp.vec3)):
+    """dim N, after ``collide_pieces``: collided[n] = hit[n] (hit cleared for the next step), the move applied as
+    ``collide`` does (a non-finite target or waypoint collides and is never stored), then the camera placed at the
+    env's pose (``camera.place_camera``): one launch of the step's graph where two cost a node each (row 34)."""
     n = wp.tid()
     if active[n] == 0:
         return
     c = hit[n]
     hit[n] = 0
     store_move(target, n, c, reject, poses, collided)
+    place_camera(poses, n, placement, tan_half, aspect, light_pos, cams)

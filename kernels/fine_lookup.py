@@ -3,6 +3,8 @@ built by ``gennbv_warp.pool.ScenePool``), O(1) per hit. A voxel's index is its s
 
 import warp as wp
 
+from .grid import divide
+
 wp.set_module_options({"enable_backward": False})
 
 
@@ -27,6 +29,7 @@ class FineLookup:
 
     origin: wp.array(dtype=wp.vec3)
     size: wp.array(dtype=wp.float32)
+    inv_size: wp.array(dtype=wp.float32)  # ``grid.exact_reciprocal(size)``
     dims: wp.array(dtype=wp.vec3i)
     brick_dims: wp.array(dtype=wp.vec3i)
     brick_table: wp.array(dtype=wp.int32)
@@ -58,7 +61,10 @@ def fine_voxel_index(p: wp.vec3, scene: int, fl: FineLookup):
     """Index of the fine ground-truth voxel holding scene point p, or -1. A point within 1e-3 voxel of a voxel
     face also finds the voxel across it (axis-aligned faces of the mesh lie on voxel faces, where float rounding
     decides the side): the voxel itself first, then across each near face, then across all of them."""
-    g = (p - fl.origin[scene]) / fl.size[scene]
+    rel = p - fl.origin[scene]
+    size = fl.size[scene]
+    inv = fl.inv_size[scene]
+    g = wp.vec3(divide(rel[0], size, inv), divide(rel[1], size, inv), divide(rel[2], size, inv))
     c = wp.vec3i(int(wp.floor(g[0])), int(wp.floor(g[1])), int(wp.floor(g[2])))
     f = brick_find(c, scene, fl)
     if f >= 0:

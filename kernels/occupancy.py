@@ -9,11 +9,12 @@ surface point on that face (floor), whichever side the ray comes from. Log-odds 
 the walks skip the free-space adds to cells already at l_min, which leaves the clamped grid the same (``walk``).
 """
 
+import numpy as np
 import warp as wp
 
-from .camera import cam_ray
+from .camera import cam_ray, ray_through
 from .coverage import ScanMarks, SurfaceMarks, mark_scanned, mark_seen
-from .grid import Grid, grid_coords
+from .grid import Grid, divide, grid_coords
 
 wp.set_module_options({"enable_backward": False})
 
@@ -79,7 +80,7 @@ def dda_begin(o: wp.vec3, d: wp.vec3, t_end: float, is_hit: int, grid: Grid):
     t_max = wp.vec3(BIG, BIG, BIG)
     t_delta = wp.vec3(BIG, BIG, BIG)
     for a in range(3):
-        g = (p[a] - lo[a]) / cs[a]
+        g = divide(p[a] - lo[a], cs[a], grid.inv_cell[a])
         ca = dda_axis_cell(g, d[a], res)
         cell[a] = ca
         if d[a] > 1.0e-12:
@@ -103,16 +104,19 @@ def dda_begin(o: wp.vec3, d: wp.vec3, t_end: float, is_hit: int, grid: Grid):
     return s
 
 
+LEFT_BITS = wp.constant(10)  # Walk.left's bits an axis: grids of up to 2^10 cells a side
+LEFT_MASK = wp.constant(1023)
 WALKING, AT_LAST, LEFT = 1, 2, 0  # Walk.state: stepping on; stopped before t_last (``lin`` is the last cell); left
 
 
 @wp.struct
 class Walk:
     """Where a traversal ``Dda`` stands: the next boundary per axis, the cells left before the grid's edge per
-    axis, the linear cell ``lin`` (i + R (j + R k)) and its ``jump`` per axis step, and its ``state``."""
+    axis (``left``: LEFT_BITS bits an axis, x lowest), the linear cell ``lin`` (i + R (j + R k)) and its ``jump``
+    per axis step, and its ``state``."""
 
     t_next: wp.vec3
-    left: wp.vec3i
+    left: int
     jump: wp.vec3i
     lin: int
     state: int
@@ -123,9 +127,9 @@ def walk_start(s: Dda, res: int):
     """The walk of traversal s at its first cell (LEFT when s is not alive)."""
     w = Walk()
     w.t_next = s.t_max
-    w.left = wp.vec3i(wp.where(s.step[0] > 0, res - 1 - s.cell[0], s.cell[0]),
-                      wp.where(s.step[1] > 0, res - 1 - s.cell[1], s.cell[1]),
-                      wp.where(s.step[2] > 0, res - 1 - s.cell[2], s.cell[2]))
+    w.left = (wp.where(s.step[0] > 0, res - 1 - s.cell[0], s.cell[0])
+              | (wp.where(s.step[1] > 0, res - 1 - s.cell[1], s.cell[1]) << LEFT_BITS)
+              | (wp.where(s.step[2] > 0, res - 1 - s.cell[2], s.cell[2]) << (2 * LEFT_BITS)))
     w.jump = wp.vec3i(s.step[0], s.step[1] * res, s.step[2] * res * res)
     w.lin = s.cell[0] + res * (s.cell[1] + res * s.cell[2])
     w.state = wp.where(s.alive != 0, WALKING, LEFT)
@@ -135,48 +139,27 @@ def walk_start(s: Dda, res: int):
 @wp.func
 def walk_next(w: Walk, s: Dda):
     """One step of a WALKING walk along the axis of the nearest boundary (ties: x, then y), unless that boundary
-    lies at or after t_last (then AT_LAST). Returns (w, the cell passed, which gets c_free; -1 if none)."""
-    passed = int(-1)
-    if w.state != WALKING:
-        return w, passed
+    lies at or after t_last (then AT_LAST, and ``lin`` is the last cell); else the cell ``lin`` was is passed (it
+    gets c_free) and ``lin`` moves on (LEFT when it left the grid). The axis is applied by selects, not branches: a
+    warp's rays step along different axes, and branches would run each axis' code in turn (docs/performance.md,
+    row 30)."""
     t = w.t_next
-    a = int(2)
-    if t[0] <= t[1] and t[0] <= t[2]:
-        a = 0
-    elif t[1] <= t[2]:
-        a = 1
-    # the axis is picked by branches so that the vectors are indexed statically (registers, not local memory)
-    if a == 0:
-        if t[0] >= s.t_last[0]:
-            w.state = AT_LAST
-            return w, passed
-        w.t_next = wp.vec3(t[0] + s.t_delta[0], t[1], t[2])
-        w.left = wp.vec3i(w.left[0] - 1, w.left[1], w.left[2])
-        passed = w.lin
-        w.lin = w.lin + w.jump[0]
-        if w.left[0] < 0:
-            w.state = LEFT
-    elif a == 1:
-        if t[1] >= s.t_last[1]:
-            w.state = AT_LAST
-            return w, passed
-        w.t_next = wp.vec3(t[0], t[1] + s.t_delta[1], t[2])
-        w.left = wp.vec3i(w.left[0], w.left[1] - 1, w.left[2])
-        passed = w.lin
-        w.lin = w.lin + w.jump[1]
-        if w.left[1] < 0:
-            w.state = LEFT
-    else:
-        if t[2] >= s.t_last[2]:
-            w.state = AT_LAST
-            return w, passed
-        w.t_next = wp.vec3(t[0], t[1], t[2] + s.t_delta[2])
-        w.left = wp.vec3i(w.left[0], w.left[1], w.left[2] - 1)
-        passed = w.lin
-        w.lin = w.lin + w.jump[2]
-        if w.left[2] < 0:
-            w.state = LEFT
-    return w, passed
+    on_x = t[0] <= t[1] and t[0] <= t[2]
+    on_y = not on_x and t[1] <= t[2]
+    on_z = not on_x and not on_y
+    t_a = wp.where(on_x, t[0], wp.where(on_y, t[1], t[2]))
+    if t_a >= wp.where(on_x, s.t_last[0], wp.where(on_y, s.t_last[1], s.t_last[2])):
+        w.state = AT_LAST
+        return w
+    d = s.t_delta
+    w.t_next = wp.vec3(wp.where(on_x, t[0] + d[0], t[0]), wp.where(on_y, t[1] + d[1], t[1]),
+                       wp.where(on_z, t[2] + d[2], t[2]))
+    one = wp.where(on_x, 1, wp.where(on_y, 1 << LEFT_BITS, 1 << (2 * LEFT_BITS)))  # a cell of the axis in ``left``
+    if (w.left & (one * LEFT_MASK)) == 0:  # no cell left along the axis: the step leaves the grid
+        w.state = LEFT
+    w.left = w.left - one
+    w.lin = w.lin + wp.where(on_x, w.jump[0], wp.where(on_y, w.jump[1], w.jump[2]))
+    return w
 
 
 @wp.func
@@ -190,18 +173,33 @@ def last_cell_value(w: Walk, s: Dda, c_free: int, c_end: int):
     return c_free
 
 
-@wp.func
+@wp.func_native("""
+    int32_t* cell_value = (int32_t*)((char*)log_odds.data + (size_t)n * log_odds.strides[0]) + cell;
+    if (*cell_value > floor)
+        wp::atomic_add(cell_value, v);
+""")
 def add_cell(log_odds: wp.array2d(dtype=wp.int32), n: int, cell: int, v: int, floor: int):
     """log_odds[n, cell] += v unless the cell already holds <= ``floor`` (``walk`` passes NO_FLOOR, below any value
-    a cell holds, with its positive adds). One read and one atomic at one address."""
-    if log_odds[n, cell] > floor:
-        wp.atomic_add(log_odds, n, cell, v)
+    a cell holds, with its positive adds). One read and one atomic at one address; a row's cells are contiguous."""
+    ...
 
 
 @wp.func
 def floor_of(v: int, floor: int):
     """The floor ``add_cell`` gets for an add of v: ``floor`` for a negative add, NO_FLOOR (skip nothing) else."""
     return wp.where(v < 0, floor, NO_FLOOR)
+
+
+@wp.func
+def walk_free(w: Walk, s: Dda, n: int, c_free: int, free_floor: int, log_odds: wp.array2d(dtype=wp.int32)):
+    """Step the walk w of traversal s to its end, c_free on every cell it passes (``add_cell`` under
+    ``free_floor``); returns the walk at its end."""
+    while w.state == WALKING:  # each step takes a cell off one axis' ``left``: at most 3 R steps
+        passed = w.lin
+        w = walk_next(w, s)
+        if w.state != AT_LAST:
+            add_cell(log_odds, n, passed, c_free, free_floor)
+    return w
 
 
 @wp.func
@@ -212,14 +210,11 @@ def walk(s: Dda, res: int, n: int, c_free: int, c_end: int, floor: int, log_odds
     blocks, whose hits were added before), the cell ends at or below l_min either way, which ``update_cells`` clamps
     to l_min, so the step's grid is the same while most free-space atomics, those to cells already free, are saved.
     With positive end-cell adds among the walks (every pixel) the caller passes NO_FLOOR: nothing is skipped."""
-    free_floor = floor_of(c_free, floor)
     w = walk_start(s, res)
-    for _it in range(3 * res + 3):
-        w, passed = walk_next(w, s)
-        if passed >= 0:
-            add_cell(log_odds, n, passed, c_free, free_floor)
-        if w.state != WALKING:
-            break
+    if c_free < 0:  # either way the floor is one value for all threads, kept out of the loop's registers (row 34)
+        w = walk_free(w, s, n, c_free, floor, log_odds)
+    else:
+        w = walk_free(w, s, n, c_free, NO_FLOOR, log_odds)
     v = last_cell_value(w, s, c_free, c_end)
     if v != 0:
         add_cell(log_odds, n, w.lin, v, floor_of(v, floor))
@@ -279,6 +274,37 @@ def add_end(log_odds: wp.array2d(dtype=wp.int32), n: int, cells: vec_slots, coun
 
 
 @wp.struct
+class BlockRay:
+    """Pixel block k = a rays_res + b of the ``RayBlocks`` split: its traversed ray's pixel (``row``, ``col``), that
+    pixel's image-plane coordinates (``camera.cam_ray``'s (a, b): ``right``, ``up``) and the block's ``pixels``. The
+    walks look these up rather than divide for them (docs/performance.md, rows 31, 34)."""
+
+    row: int
+    col: int
+    right: float
+    up: float
+    pixels: int
+
+
+def block_rays(h: int, w: int, rays_res: int, device) -> wp.array:
+    """[rays_res^2] ``BlockRay``s of an h x w image split as ``block_rows_cols`` splits it, the coordinates in the
+    float32 steps of ``camera.cam_ray`` (the same bits)."""
+    k = np.arange(rays_res)
+    rows, cols = ((2 * k + 1) * h) // (2 * rays_res), ((2 * k + 1) * w) // (2 * rays_res)
+    up = np.float32(1.0) - (rows.astype(np.float32) + np.float32(0.5)) / np.float32(h) * np.float32(2.0)
+    right = (cols.astype(np.float32) + np.float32(0.5)) / np.float32(w) * np.float32(2.0) - np.float32(1.0)
+    edges = np.arange(rays_res + 1)
+    heights, widths = np.diff(edges * h // rays_res), np.diff(edges * w // rays_res)
+    host = np.zeros((rays_res, rays_res), dtype=BlockRay.numpy_dtype())
+    host["row"], host["up"] = rows[:, None], up[:, None]
+    host["col"], host["right"] = cols[None, :], right[None, :]
+    host["pixels"] = heights[:, None] * widths[None, :]
+    out = wp.empty(rays_res * rays_res, dtype=BlockRay, device=device)
+    out.assign(host.reshape(-1))
+    return out
+
+
+@wp.struct
 class RayBlocks:
     """How the integration splits the depth image: ``rays_res`` x ``rays_res`` pixel blocks (single pixels when
     rays_res == H), one traversed ray each. A depth >= ``far`` is a miss; with ``integrate_misses`` a miss adds
@@ -289,6 +315,7 @@ class RayBlocks:
     far: float
     integrate_misses: int
     weight_free: int
+    rays: wp.array(dtype=BlockRay)  # [rays_res^2]: the blocks' rays (``block_rays``)
 
 
 @wp.func
@@ -338,39 +365,41 @@ def block_rows_cols(h: int, w: int, rays_res: int, a: int, b: int):
 
 @wp.func
 def block_traversal(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float32), blocks: RayBlocks,
-                    grid: Grid, n: int, a: int, b: int):
-    """The traversal of block (a, b)'s centre ray of env n (not alive when there is nothing to carve, or the block
-    lies outside the image) and the (c_free, c_end) it adds (``integrate_walks``)."""
-    h = depth.shape[1]
-    w = depth.shape[2]
-    rays_res = blocks.rays_res
+                    grid: Grid, n: int, k: int):
+    """The traversal of block k's centre ray of env n (not alive when there is nothing to carve) and the (c_free,
+    c_end) it adds (``integrate_walks``)."""
     none = Dda()
     none.alive = 0
     c_end = grid.c_occ
     cf = grid.c_free
-    if a >= rays_res or b >= rays_res:
-        return none, cf, c_end
-    if rays_res < h:
+    ray = blocks.rays[k]
+    if blocks.rays_res < depth.shape[1]:
         c_end = 0
         if blocks.weight_free != 0:
-            r0, r1, q0, q1 = block_rows_cols(h, w, rays_res, a, b)
-            cf = grid.c_free * (r1 - r0) * (q1 - q0)
-    i = ((2 * a + 1) * h) // (2 * rays_res)
-    j = ((2 * b + 1) * w) // (2 * rays_res)
-    z = depth[n, i, j]
+            cf = grid.c_free * ray.pixels
+    z = depth[n, ray.row, ray.col]
     is_hit = int(0)
     if z < blocks.far:
         is_hit = 1
     elif blocks.integrate_misses == 0:
         return none, cf, c_end
-    return dda_begin(cams[n, 0], cam_ray(cams, n, 0, i, j, h, w), z, is_hit, grid), cf, c_end
+    return dda_begin(cams[n, 0], ray_through(cams, n, 0, ray.right, ray.up), z, is_hit, grid), cf, c_end
+
+
+@wp.func
+def env_block(t: int, blocks: RayBlocks):
+    """(env, block) of thread t of a walk launch over N x rays_res^2 threads: one 32-bit division, where a 3D
+    launch's thread index costs three 64-bit ones (docs/performance.md, row 34)."""
+    per_env = blocks.rays_res * blocks.rays_res
+    n = t // per_env
+    return n, t - n * per_env
 
 
 @wp.func
 def walk_block(cams: wp.array2d(dtype=wp.vec3), depth: wp.array3d(dtype=wp.float32), blocks: RayBlocks, grid: Grid,
-               n: int, a: int, b: int, log_odds: wp.array2d(dtype=wp.int32)):
-    """Block (a, b) of env n: its centre ray walked through the grid with what it adds (``block_traversal``)."""
-    s, cf, c_end = block_traversal(cams, depth, blocks, grid, n, a, b)
+               n: int, k: int, log_odds: wp.array2d(dtype=wp.int32)):
+    """Block k of env n: its centre ray walked through the grid with what it adds (``block_traversal``)."""
+    s, cf, c_end = block_traversal(cams, depth, blocks, grid, n, k)
     if s.alive != 0:  # c_end is the walks' one positive add (every pixel; 0 with blocks): ``walk``'s floor rule
         walk(s, grid.res, n, cf, c_end, wp.where(c_end <= 0, grid.l_min, NO_FLOOR), log_odds)
 
@@ -406,13 +435,14 @@ def integrate_walks(
     grid: Grid,
     log_odds: wp.array2d(dtype=wp.int32),
 ):
-    """The second kernel, after ``integrate_hits``: each block's centre ray walked from the camera
-    (``block_traversal``, ``walk``), adding c_free (times the block's pixel count with ``weight_free``) to the cells
-    before its end; every pixel (rays_res == H): c_free before the end cell and c_occ to it. Two kernels rather than
-    one: a walk's thread then holds no end-cell slots, and more of them run at once (docs/performance.md, row 13)."""
-    n, a, b = wp.tid()
+    """The second kernel, after ``integrate_hits``, dim N x rays_res^2 (``env_block``): each block's centre ray
+    walked from the camera (``block_traversal``, ``walk``), adding c_free (times the block's pixel count with
+    ``weight_free``) to the cells before its end; every pixel (rays_res == H): c_free before the end cell and c_occ
+    to it. Two kernels rather than one: a walk's thread then holds no end-cell slots, and more of them run at once
+    (docs/performance.md, row 13)."""
+    n, k = env_block(wp.tid(), blocks)
     if active[n] != 0:
-        walk_block(cams, depth, blocks, grid, n, a, b, log_odds)
+        walk_block(cams, depth, blocks, grid, n, k, log_odds)
 
 
 @wp.kernel
@@ -435,11 +465,10 @@ def trace(
     s = dda_begin(origins[r], dirs[r], t_end[r], is_hit[r], grid)
     w = walk_start(s, res)
     m = int(0)
-    for _it in range(3 * res + 3):
-        if w.state != WALKING or m >= cells.shape[1] - 1:
-            break
-        w, passed = walk_next(w, s)
-        if passed >= 0:
+    while w.state == WALKING and m < cells.shape[1] - 1:
+        passed = w.lin
+        w = walk_next(w, s)
+        if w.state != AT_LAST:
             cells[r, m] = passed
             m += 1
     if w.state != LEFT:  # the walk stopped at t_last (or inside the grid): lin is the last cell

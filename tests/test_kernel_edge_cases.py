@@ -211,11 +211,14 @@ def _fine_lookup_kernel(points: wp.array(dtype=wp.vec3), scene: int, fl: FineLoo
     out[t] = fine_voxel_index(points[t], scene, fl)
 
 
-def test_fine_voxel_lookup_matches_the_face_rule_in_python():
+@pytest.mark.parametrize("by_reciprocal", [True, False])
+def test_fine_voxel_lookup_matches_the_face_rule_in_python(by_reciprocal):
     """``fine_voxel_index`` on a hand-made two-scene brick map (``pool.brick_map``'s layout; the second scene's
     lattice is not a multiple of the bricks and its brick grid not a cube): points in and around the lattice, many
     within 1e-3 voxel of a face, an edge or a corner, against the rule in Python: the voxel holding the point, else
-    the one across each near face, else the one across all of them; -1 outside the lattice or without a voxel."""
+    the one across each near face, else the one across all of them; -1 outside the lattice or without a voxel. The
+    voxel sizes are powers of two: the lookup multiplies by their reciprocals, or divides (``inv_size`` 0)."""
+    from gennbv_warp.kernels.grid import exact_reciprocal
     from gennbv_warp.pool import brick_map
 
     rng = np.random.default_rng(5)
@@ -232,6 +235,8 @@ def test_fine_voxel_lookup_matches_the_face_rule_in_python():
     cpu = "cpu"
     fl.origin = wp.array(np.stack([o for o, _, _ in lattices]).astype(np.float32), dtype=wp.vec3, device=cpu)
     fl.size = wp.array(np.array([s for _, s, _ in lattices], np.float32), device=cpu)
+    fl.inv_size = wp.array(np.array([exact_reciprocal(s) if by_reciprocal else 0.0 for _, s, _ in lattices],
+                                    np.float32), device=cpu)
     fl.dims = wp.array(np.stack([d for _, _, d in lattices]).astype(np.int32), dtype=wp.vec3i, device=cpu)
     fl.brick_dims = wp.array(np.stack(bdims).astype(np.int32), dtype=wp.vec3i, device=cpu)
     fl.brick_table = wp.array(np.concatenate(tables).astype(np.int32), device=cpu)

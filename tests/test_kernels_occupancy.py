@@ -10,7 +10,7 @@ import trimesh
 import warp as wp
 
 from gennbv_warp.kernels import camera, occupancy
-from gennbv_warp.kernels.grid import Grid
+from gennbv_warp.kernels.grid import Grid, divide, exact_reciprocal
 from gennbv_warp.scenes import scene_from_trimesh
 from gennbv_warp.simulator import SimCfg, Simulator
 
@@ -262,3 +262,77 @@ def test_ties_step_x_then_y_then_z():
     moves = np.argmax(np.diff(ijk, axis=0), axis=1)
     # x and y tie at every crossing; z crosses at odd half-cells, alone, between them
     assert len(moves) >= 15 and np.array_equal(moves[:5], [0, 1, 2, 0, 1]), moves
+
+
+@wp.kernel
+def pixel_coords(h: int, cols: wp.array(dtype=wp.float32), rows: wp.array(dtype=wp.float32)):
+    """``camera.cam_ray``'s image-plane coordinates of pixel column / row i of an h-pixel axis, as the kernels compute
+    them (the ray through them is ``ray_through``'s)."""
+    i = wp.tid()
+    cols[i] = (float(i) + 0.5) / float(h) * 2.0 - 1.0
+    rows[i] = 1.0 - (float(i) + 0.5) / float(h) * 2.0
+
+
+@pytest.mark.parametrize("pixels", [1, 7, 22, 64, 100, 333, 400])
+def test_block_rays_are_the_split_and_the_kernels_own_coordinates(pixels):
+    """``occupancy.block_rays``: block k = a r + b of an h x w image (w = h + 3) covers rows [a h // r, (a + 1) h // r)
+    and the like for columns, its ray's pixel is ((2 a + 1) h // (2 r), (2 b + 1) w // (2 r)), and that pixel's
+    coordinates have the bits the kernels compute (a table that rounds differently would walk other rays than the
+    cast's)."""
+    h, w = pixels, pixels + 3
+    cols, rows = wp.zeros(w, dtype=wp.float32), wp.zeros(w, dtype=wp.float32)
+    wp.launch(pixel_coords, w, [w, cols, wp.zeros(w, dtype=wp.float32)])
+    wp.launch(pixel_coords, h, [h, wp.zeros(h, dtype=wp.float32), rows])
+    for rr in sorted({1, 2, 3, max(1, pixels // 8), max(1, pixels // 2), pixels}):
+        k = np.arange(rr)
+        r = occupancy.block_rays(h, w, rr, "cpu").numpy().reshape(rr, rr)
+        np.testing.assert_array_equal(r["row"], np.repeat(((2 * k + 1) * h // (2 * rr))[:, None], rr, 1))
+        np.testing.assert_array_equal(r["col"], np.repeat(((2 * k + 1) * w // (2 * rr))[None, :], rr, 0))
+        np.testing.assert_array_equal(r["pixels"], np.outer(np.diff(np.arange(rr + 1) * h // rr),
+                                                            np.diff(np.arange(rr + 1) * w // rr)))
+        np.testing.assert_array_equal(r["up"].view(np.uint32), rows.numpy()[r["row"]].view(np.uint32))
+        np.testing.assert_array_equal(r["right"].view(np.uint32), cols.numpy()[r["col"]].view(np.uint32))
+
+
+@wp.kernel
+def _divided(x: wp.array(dtype=wp.float32), d: float, inv: float, out: wp.array2d(dtype=wp.float32)):
+    t = wp.tid()
+    out[t, 0] = x[t] / d
+    out[t, 1] = divide(x[t], d, inv)
+
+
+@pytest.mark.parametrize("d", [0.25, 0.5, 1.0, 2.0, 1.0 / 1024.0, 0.3, 1.25, 20.0 / 7.0])
+def test_divide_by_an_exact_reciprocal_has_the_bits_of_a_division(d):
+    """``grid.divide`` multiplies by ``exact_reciprocal(d)`` only when d is a power of two, and then gives x / d bit
+    for bit (negative, tiny and large x included); any other d divides (reciprocal 0)."""
+    inv = exact_reciprocal(d)
+    assert (inv != 0.0) == (math.frexp(d)[0] == 0.5)
+    rng = np.random.default_rng(3)
+    x = np.concatenate([rng.uniform(-30.0, 30.0, 5000), rng.normal(0.0, 1e-30, 500), [0.0, -0.0, 1e30, -3e-38]])
+    x = wp.array(x.astype(np.float32))
+    out = wp.zeros((len(x), 2), dtype=wp.float32)
+    wp.launch(_divided, len(x), [x, float(np.float32(d)), float(inv), out])
+    got = out.numpy().view(np.uint32)
+    np.testing.assert_array_equal(got[:, 1], got[:, 0])
+
+
+def test_walks_cross_the_largest_grid_to_its_far_face():
+    """At grid_res 1024, ``Walk.left``'s 10 bits an axis hold 1023 cells to go: a ray through a row of cell centres
+    along each axis, both ways, from outside to outside, passes all 1024 cells of its row and stops at the grid's
+    far face (a field too narrow, or one borrowing from its neighbour, stops it early or lets it walk on)."""
+    res = 1024
+    lo, hi = np.zeros(3), np.full(3, float(res))  # 1 m cells: every coordinate below is exact in float32
+    origins, dirs, want = [], [], []
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            o = np.array([300.5, 700.5, 511.5])
+            o[axis] = -5.0 if sign > 0 else res + 5.0
+            d = np.zeros(3)
+            d[axis] = sign * (res + 10.0)
+            cells = np.tile(np.floor(o).astype(np.int64), (res, 1))
+            cells[:, axis] = np.arange(res) if sign > 0 else np.arange(res)[::-1]
+            origins.append(o), dirs.append(d), want.append(cells[:, 0] + res * (cells[:, 1] + res * cells[:, 2]))
+    traced = run_trace(origins, dirs, np.ones(6), np.zeros(6), res, lo, hi)
+    for (cells, is_end), w in zip(traced, want):
+        np.testing.assert_array_equal(cells, w)
+        assert not is_end.any()

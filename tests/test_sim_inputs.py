@@ -46,7 +46,7 @@ REFUSED = [
     ("grid_lo", (-10.0, -10.0), "3 finite numbers"), ("pose_hi", (10.0, 10.0), "3 finite numbers"),
     ("initial_pose", (0.0, 0.0, 5.0), "5 finite numbers"), ("fov_deg", NAN, "a finite number"),
     ("ambient", 2.0, "in [0, 1]"), ("integrate_res", 8.5, "an int or None"),
-    ("occ_threshold", 0.3, "in [0.5, 1)"),
+    ("occ_threshold", 0.3, "in [0.5, 1)"), ("grid_res", 1025, "<= 1024"),
 ]
 
 
