@@ -74,7 +74,7 @@ class SimCfg:
     # are RGB [N, 3 K, obs, obs] (slot k is channels 3 k .. 3 k + 2).
     color: str = "gray"
     num_frames: int = 2  # K frames kept, slot 0 the newest
-    grid_res: int = 20  # R cells per axis
+    grid_res: int = 20  # R cells per axis, <= 1024 (a walk keeps its cells left in 10 bits an axis)
     grid_lo: tuple = (-10.0, -10.0, 0.0)
     grid_hi: tuple = (10.0, 10.0, 10.0)
     logodds_unit: float = 0.05  # nats per int32 log-odds unit
