@@ -20,6 +20,7 @@ import zipfile
 
 import torch
 
+from gennbv_warp.devices import cuda_missing
 from gennbv_warp.tasks.config import plain
 
 FORMAT = 1
@@ -143,14 +144,9 @@ def _check_map_location(path: str, map_location) -> None:
         device = torch.device(map_location)
     except RuntimeError as err:
         raise CheckpointError(f"{path}: cannot load onto device {str(map_location)!r} ({_first_line(err)})") from err
-    if device.type != "cuda":
-        return
-    if not torch.cuda.is_available():
-        raise CheckpointError(f"{path}: cannot load onto device {str(map_location)!r}: CUDA is not available here; "
-                              "use device='cpu'")
-    if device.index is not None and device.index >= torch.cuda.device_count():
-        raise CheckpointError(f"{path}: cannot load onto device {str(map_location)!r}: this machine has "
-                              f"{torch.cuda.device_count()} CUDA device(s)")
+    missing = cuda_missing(device)
+    if missing:
+        raise CheckpointError(f"{path}: cannot load onto device {str(map_location)!r}: {missing}; use device='cpu'")
 
 
 def _check_state_dicts(data: dict, path: str) -> None:
@@ -400,13 +396,12 @@ def compatibility_problems(saved: dict, current: dict, names: tuple[str, str] = 
 
 
 def check_compatible(saved: dict, current: dict, path: str = "") -> None:
-    """Raise ``CheckpointMismatchError`` listing every difference found by ``compatibility_problems``."""
+    """Raise ``CheckpointMismatchError`` listing every difference found by ``compatibility_problems``, in one line."""
     problems = compatibility_problems(saved, current)
     if problems:
         raise CheckpointMismatchError(
-            f"Checkpoint {path} does not match the current configuration:\n  - " + "\n  - ".join(problems)
-            + "\nUse the settings the checkpoint was trained with (its run folder has config.yaml), or start a new run."
-        )
+            f"Checkpoint {path} does not match the current configuration: {'; '.join(problems)}. Use the settings the "
+            "checkpoint was trained with (its run folder has config.yaml), or start a new run.")
 
 
 def check_state_dict(module: torch.nn.Module, state_dict: dict, what: str, path: str = "") -> None:

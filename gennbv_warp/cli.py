@@ -79,16 +79,17 @@ def require_at_least(args: argparse.Namespace, minimum: float, *names: str) -> N
 
 
 def check_device(device: str) -> None:
-    """``UsageError`` for a ``--device`` this machine cannot run: CUDA where there is none, or not cpu / cuda /
-    cuda:<i>."""
-    import torch
+    """``UsageError`` for a ``--device`` this machine cannot run: CUDA where there is none, a CUDA index it does not
+    have, or not cpu / cuda / cuda:<i>."""
+    from gennbv_warp.devices import cuda_missing
 
     if device == "cpu":
         return
     if not (device == "cuda" or (device.startswith("cuda:") and device[5:].isdigit())):
         raise UsageError(f"--device {device}: expected cuda, cuda:<i> or cpu")
-    if not torch.cuda.is_available():
-        raise UsageError(f"--device {device}: CUDA is not available here; use --device cpu.")
+    missing = cuda_missing(device)
+    if missing:
+        raise UsageError(f"--device {device}: {missing}; use --device cpu.")
 
 
 def check_task(name: str | None) -> None:
