@@ -69,6 +69,24 @@ def test_a_checkpoint_refuses_a_task_that_acts_or_observes_otherwise(scenes, pol
     assert "cfg=policy.task_cfg" in one_line(err) and "trained with" in one_line(err)
 
 
+def test_a_task_with_other_observation_shapes_is_refused_in_one_line(policy):
+    """An env without a task cfg (a stand-in) is checked by its observation shapes and action count: each
+    difference named, in one line."""
+    from gennbv_warp.checkpoint import CheckpointMismatchError
+
+    class StandIn:
+        num_actions = 4
+
+        def get_observations(self):
+            shapes = {g: [1, *s] for g, s in policy.obs_shapes.items()}
+            shapes["grid"][-1] += 1
+            return {g: torch.zeros(s) for g, s in shapes.items()}
+
+    with pytest.raises(CheckpointMismatchError, match=r"observation 'grid' shape: .*num_actions: .* 5 vs .* 4") as err:
+        policy.reset(StandIn())
+    assert "cfg=policy.task_cfg" in one_line(err)
+
+
 def test_a_box_frame_eval_task_is_refused_and_the_checkpoints_own_task_runs(scenes, policy):
     from gennbv_warp.checkpoint import CheckpointMismatchError
     from gennbv_warp.evaluate import build_eval_task, evaluate

@@ -217,6 +217,7 @@ def test_mismatched_config_gives_a_clear_error(runs):
         train.main([*TINY, "--log_root", root, "--resume", "--load_run", first, "--set", "sim.grid_res=10"])
     msg = str(err.value)
     assert "grid" in msg and "[4, 8, 8, 8]" in msg and "[4, 10, 10, 10]" in msg and "sim.grid_res" in msg
+    assert "\n" not in msg and "start a new run" in msg
     with pytest.raises(CheckpointMismatchError, match="actor.embed_dim"):
         train.main([*TINY, "--log_root", root, "--resume", "--load_run", first, "--set", "policy.embed_dim=32"])
     with pytest.raises(CheckpointMismatchError, match=r"actor.grid_kernels: checkpoint \[2, 2\] vs now \[3, 3\]"):

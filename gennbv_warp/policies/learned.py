@@ -96,16 +96,15 @@ class LearnedPolicy:
 
     def reset(self, env) -> None:
         """Check that ``env`` acts and observes as the actor's training task did: the settings of
-        ``MEANING_FIELDS`` (one-line ``CheckpointMismatchError``), then the observation shapes and action count."""
+        ``MEANING_FIELDS``, then the observation shapes and action count (one-line ``CheckpointMismatchError``s)."""
         self._check_task_cfg(env)
         current = {"obs_shapes": {k: list(v.shape[1:]) for k, v in env.get_observations().items()},
                    "num_actions": env.num_actions}
         saved = {"obs_shapes": self.obs_shapes, "num_actions": int(self.infos["num_actions"])}
         problems = compatibility_problems(saved, current)
         if problems:
-            raise CheckpointMismatchError(
-                f"The task does not give the observations policy {self.path} was trained on:\n  - "
-                + "\n  - ".join(problems) + "\nBuild the task with cfg=policy.task_cfg.")
+            raise CheckpointMismatchError(f"The task does not give the observations policy {self.path} was trained "
+                                          f"on: {'; '.join(problems)}. Build the task with cfg=policy.task_cfg.")
 
     def _check_task_cfg(self, env) -> None:
         """One-line ``CheckpointMismatchError`` naming each setting of ``MEANING_FIELDS`` where ``env.cfg`` differs
