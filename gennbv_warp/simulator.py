@@ -494,7 +494,8 @@ class Simulator:
     def _ids(self, env_ids, num_envs: int | None = None, name: str = "env_ids") -> torch.Tensor:
         """``env_ids`` as 1-D long indices on the device: None = all, integer indices or a bool mask of ``num_envs``
         (default N) envs; ValueError naming ``name`` for other dtypes, shapes or (given on the host) indices out of
-        range. Indices in a tensor on the device are left to the indexing that uses them (no wait for the device)."""
+        range. Indices in a tensor on the device are checked by an assert there (no wait for the device: a
+        RuntimeError on the CPU, a device-side assert on CUDA), since indexing would wrap a negative one."""
         n = self.num_envs if num_envs is None else num_envs
         if env_ids is None:
             return self._all_ids
@@ -512,6 +513,8 @@ class Simulator:
             raise ValueError(f"{name} must be integer env indices or a bool mask, got dtype {ids.dtype}")
         if not on_device and (int(ids.min()) < 0 or int(ids.max()) >= n):
             raise ValueError(f"{name} must be in [0, {n}), got {int(ids.min())}..{int(ids.max())}")
+        if on_device:
+            torch._assert_async(((ids >= 0) & (ids < n)).all(), f"{name} out of [0, {n})")
         return ids.to(self.torch_device, torch.long).reshape(-1)
 
     def _per_env_values(self, value, ids, default, dtype, width=None, name="value") -> torch.Tensor:

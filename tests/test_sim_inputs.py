@@ -131,12 +131,25 @@ def four(pool):
     ((torch.tensor([True, False]),), "env_ids as a bool mask must have 4 entries"),
     (([1.7],), "env_ids must be integer env indices or a bool mask, got dtype torch.float32"),
     ((torch.tensor([[0, 1]]),), "env_ids must be 1-D"),
-    (([4],), "env_ids must be in [0, 4), got 4..4"),  # host values; a device tensor is left to the indexing
+    (([4],), "env_ids must be in [0, 4), got 4..4"),  # host values; a device tensor: the assert below
     ((np.array([-1, 2]),), "env_ids must be in [0, 4), got -1..2"),
 ])
 def test_reset_refuses_bad_env_ids(four, args, named):
     with pytest.raises(ValueError, match=re.escape(named)):
         four.reset(*args)
+
+
+def test_device_env_ids_out_of_range_stop_at_an_assert_on_the_device(four):
+    """env ids in a tensor on the simulator's device are checked there, without a wait (an assert, a RuntimeError on
+    the CPU): -1 would otherwise index env 3 and reset it silently."""
+    four.reset(scene_ids=[0, 1, 0, 1])
+    before = four.scene_ids.clone()
+    for bad in ([-1], [0, 4]):
+        with pytest.raises(RuntimeError):
+            four.reset(torch.tensor(bad), scene_ids=0)
+    assert torch.equal(four.scene_ids, before)
+    four.reset(torch.tensor([3]), scene_ids=0)
+    assert four.scene_ids.tolist() == [0, 1, 0, 0]
 
 
 def test_reset_refuses_fractional_scene_ids(four):
