@@ -79,8 +79,8 @@ def ray_through(cams: wp.array2d(dtype=wp.vec3), n: int, base: int, a: float, b:
 
 @wp.func
 def cam_ray(cams: wp.array2d(dtype=wp.vec3), n: int, base: int, i: int, j: int, h: int, w: int):
-    """Direction of pixel (row i, col j) of an h x w image (``ray_through`` its centre; ``pixel_coords`` on the
-    host gives the same coordinates)."""
+    """Direction of pixel (row i, col j) of an h x w image: ``ray_through`` its centre (``occupancy.block_rays``
+    computes the same coordinates on the host)."""
     a = (float(j) + 0.5) / float(w) * 2.0 - 1.0
     b = 1.0 - (float(i) + 0.5) / float(h) * 2.0
     return ray_through(cams, n, base, a, b)
