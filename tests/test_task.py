@@ -205,9 +205,9 @@ def test_collision_penalty_ends_the_episode_and_resets(scenes):
 def test_a_step_with_resets_waits_on_the_device_once(scenes, monkeypatch):
     """On CUDA a tensor made from host values (``aten::lift_fresh``: ``x[ids] = 0``, ``torch.tensor([...])``) or read
     back to it (``aten::item``) makes the host wait for the device; a training step may do so once, in the
-    ``nonzero`` that finds the finished envs. Counted on the CPU, where the profiler sees the same calls. The scene
-    check of ``Simulator.reset`` goes through ``torch._assert_async`` (no wait on CUDA); here a recorder stands in
-    for it, as the CPU's own reads the value back."""
+    ``nonzero`` that finds the finished envs. Counted on the CPU, where the profiler sees the same calls. The env id
+    and scene checks of ``Simulator.reset`` go through ``torch._assert_async`` (no wait on CUDA); here a recorder
+    stands in for it, as the CPU's own reads the value back."""
     from torch.profiler import ProfilerActivity, profile
 
     asserts = []
@@ -224,7 +224,7 @@ def test_a_step_with_resets_waits_on_the_device_once(scenes, monkeypatch):
     assert counts.get("aten::nonzero", 0) == steps
     for waits in ("aten::lift_fresh", "aten::item", "aten::_local_scalar_dense"):
         assert counts.get(waits, 0) == 0, waits
-    assert len(asserts) == steps and all(bool(c) for c in asserts)  # one scene check per reset, each passed
+    assert len(asserts) == 2 * steps and all(bool(c) for c in asserts)  # ids and scenes, per reset, each passed
 
 
 def test_reset_idx_takes_a_bool_mask_or_ids_and_refuses_anything_else(scenes):
