@@ -273,8 +273,9 @@ class Simulator:
         else:
             cast = camera.cast_rgb if self._rgb_mode else camera.cast_gray
         cast = register_capped(cast, cfg.cast_max_registers)
-        place_cams = self._launch(camera.place_cameras, n, [active, self._poses, *self._rig()])
-        cmds = [("place_cameras", place_cams)] if place else []
+        cmds = []
+        if place:
+            cmds.append(("place_cameras", self._launch(camera.place_cameras, n, [active, self._poses, *self._rig()])))
         cmds.append(("cast", self._launch(cast, (n, camera.cast_threads(res, res, cfg.cast_tiles)),
                                           self._cast_inputs(active, images) + ([self._hit_marks] if fused else []))))
         if not self._image_in_frames:
