@@ -12,9 +12,9 @@ from gennbv_warp.kernels import coverage, occupancy
 from gennbv_warp.kernels.fine_lookup import FineLookup, fine_voxel_index
 from gennbv_warp.kernels.grid import Grid
 
-LO = np.array([-10.0, -10.0, 0.0])
-HI = np.array([10.0, 10.0, 10.0])
-RES = 8  # cells 2.5 x 2.5 x 1.25 m: every coordinate below is exact in float32
+from test_kernels_occupancy import HI, LO, TOL, brute_force, run_trace
+
+RES = 8  # cells 2.5 x 2.5 x 1.25 m over test_kernels_occupancy's grid box: every coordinate below is exact in float32
 
 
 def grid_of(res=RES, lo=LO, hi=HI, **rule):
@@ -25,35 +25,9 @@ def grid_of(res=RES, lo=LO, hi=HI, **rule):
     return g
 
 
-def trace(o, d, t_end, is_hit, res=RES):
-    """``occupancy.trace``: per segment (cells, is_end) in visiting order."""
-    m = len(o)
-    cells = wp.zeros((m, 4 * res), dtype=wp.int32, device="cpu")
-    ends = wp.zeros((m, 4 * res), dtype=wp.int32, device="cpu")
-    count = wp.zeros(m, dtype=wp.int32, device="cpu")
-    wp.launch(occupancy.trace, m, [wp.array(np.asarray(o, np.float32), dtype=wp.vec3, device="cpu"),
-                                   wp.array(np.asarray(d, np.float32), dtype=wp.vec3, device="cpu"),
-                                   wp.array(np.asarray(t_end, np.float32), device="cpu"),
-                                   wp.array(np.asarray(is_hit, np.int32), device="cpu"), grid_of(res), cells, ends,
-                                   count], device="cpu")
-    c, e, k = cells.numpy(), ends.numpy(), count.numpy()
-    return [(c[r, :k[r]], e[r, :k[r]]) for r in range(m)]
-
-
-def overlap_cells(o, d, t1, res=RES, tol=1e-4):
-    """Brute force: the cells (closed boxes) the segment o + t d, t in [0, t1], overlaps by more than ``tol`` metres."""
-    o, d = np.asarray(o, np.float64), np.asarray(d, np.float64)
-    cs = (HI - LO) / res
-    idx = np.stack(np.meshgrid(*[np.arange(res)] * 3, indexing="ij"), -1).reshape(-1, 3)
-    bmin, bmax = LO + idx * cs, LO + (idx + 1) * cs
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ta, tb = (bmin - o) / d, (bmax - o) / d
-    inside = (o >= bmin) & (o <= bmax)
-    t_lo = np.where(d == 0, np.where(inside, -np.inf, np.inf), np.minimum(ta, tb)).max(1)
-    t_hi = np.where(d == 0, np.where(inside, np.inf, -np.inf), np.maximum(ta, tb)).min(1)
-    length = (np.minimum(t_hi, t1) - np.maximum(t_lo, 0.0)) * np.linalg.norm(d)
-    lin = idx[:, 0] + res * (idx[:, 1] + res * idx[:, 2])
-    return set(lin[length > tol].tolist())
+def overlap_cells(o, d, t1, res=RES):
+    """Brute force: the cells the segment o + t d, t in [0, t1], overlaps by more than ``TOL`` metres."""
+    return {c for c, length in brute_force(o, d, t1, res).items() if length > TOL}
 
 
 def test_a_ray_starting_on_a_cell_face_skips_the_cell_behind_it():
@@ -71,7 +45,7 @@ def test_a_ray_starting_on_a_cell_face_skips_the_cell_behind_it():
                 o.append(p)
                 d.append(v)
     o, d = np.asarray(o, np.float32), np.asarray(d, np.float32)
-    for r, (cells, _) in enumerate(trace(o, d, np.ones(len(o)), np.zeros(len(o)))):
+    for r, (cells, _) in enumerate(run_trace(o, d, np.ones(len(o)), np.zeros(len(o)), RES)):
         assert set(cells.tolist()) == overlap_cells(o[r], d[r], 1.0), f"ray {r}: o {o[r]}, d {d[r]}"
         assert len(set(cells.tolist())) == len(cells)
 
@@ -81,7 +55,7 @@ def test_a_ray_lying_in_the_grids_top_or_far_side_face_stays_in_the_grid():
     component to pick a side) walks the last layer of cells: the cell index is clamped to res - 1."""
     o = np.array([[-9.0, -3.3, 10.0], [-9.0, 10.0, 4.1], [10.0, -9.0, 4.1], [0.3, -8.0, 10.0]], np.float32)
     d = np.array([[18.0, 2.0, 0.0], [18.0, 0.0, 1.0], [0.0, 18.0, 1.0], [0.0, 16.0, 0.0]], np.float32)
-    traced = trace(o, d, np.ones(4), np.zeros(4))
+    traced = run_trace(o, d, np.ones(4), np.zeros(4), RES)
     for r, (cells, _) in enumerate(traced):
         assert len(cells) >= RES and np.all((cells >= 0) & (cells < RES**3)), (r, cells)
         assert set(cells.tolist()) == overlap_cells(o[r], d[r], 1.0), f"ray {r}"
@@ -94,7 +68,7 @@ def test_a_segment_ending_exactly_on_a_cell_face_does_not_enter_the_next_cell():
     d = np.array([[2.0, 0.25, 0.125], [0.25, 2.0, 0.125], [0.25, 0.125, 2.0], [-2.0, -0.25, -0.125]], np.float32)
     # x = -7.5 / y = -7.5 / z = 1.25 / x = 7.5 are cell faces, reached at t = 0.75, 0.75, 0.5, 0.75
     t_end = np.array([0.75, 0.75, 0.5, 0.75], np.float32)
-    for r, (cells, is_end) in enumerate(trace(o, d, t_end, np.zeros(4))):
+    for r, (cells, is_end) in enumerate(run_trace(o, d, t_end, np.zeros(4), RES)):
         assert set(cells.tolist()) == overlap_cells(o[r], d[r], float(t_end[r])), f"segment {r}: {cells}"
         assert not is_end.any()
 
