@@ -19,6 +19,7 @@ import torch
 import warp as wp
 
 from .kernels import camera, cast_marked, collision, coverage, occupancy
+from .env_ids import env_indices
 from .frame_ring import FrameRing
 from .kernels.grid import Grid, exact_reciprocal
 from .kernels.placement import env_placement
@@ -493,30 +494,11 @@ class Simulator:
 
     # ------------------------------------------------------------------ reset / step
     def _ids(self, env_ids, num_envs: int | None = None, name: str = "env_ids") -> torch.Tensor:
-        """``env_ids`` as 1-D long indices on the device: None = all, integer indices or a bool mask of ``num_envs``
-        (default N) envs; ValueError naming ``name`` for other dtypes, shapes or (given on the host) indices out of
-        range. Indices in a tensor on the device are checked by an assert there (no wait for the device: a
-        RuntimeError on the CPU, a device-side assert on CUDA), since indexing would wrap a negative one."""
-        n = self.num_envs if num_envs is None else num_envs
+        """``env_ids`` as 1-D long indices on the device (None = all; ``env_ids.env_indices``: integer indices or a
+        bool mask of ``num_envs``, default N; indices in a tensor on the device checked there by an assert)."""
         if env_ids is None:
             return self._all_ids
-        on_device = isinstance(env_ids, torch.Tensor) and env_ids.device == self.torch_device
-        ids = torch.as_tensor(env_ids)
-        if ids.numel() == 0:
-            return ids.to(self.torch_device, torch.long).reshape(0)
-        if ids.dim() > 1:
-            raise ValueError(f"{name} must be 1-D (indices or a bool mask of {n}), got shape {list(ids.shape)}")
-        if ids.dtype == torch.bool:
-            if ids.shape != (n,):
-                raise ValueError(f"{name} as a bool mask must have {n} entries (one per env), got {list(ids.shape)}")
-            return ids.to(self.torch_device).nonzero().flatten()
-        if ids.dtype.is_floating_point or ids.dtype.is_complex:
-            raise ValueError(f"{name} must be integer env indices or a bool mask, got dtype {ids.dtype}")
-        if not on_device and (int(ids.min()) < 0 or int(ids.max()) >= n):
-            raise ValueError(f"{name} must be in [0, {n}), got {int(ids.min())}..{int(ids.max())}")
-        if on_device:
-            torch._assert_async(((ids >= 0) & (ids < n)).all(), f"{name} out of [0, {n})")
-        return ids.to(self.torch_device, torch.long).reshape(-1)
+        return env_indices(env_ids, self.num_envs if num_envs is None else num_envs, self.torch_device, name)
 
     def _per_env_values(self, value, ids, default, dtype, width=None, name="value") -> torch.Tensor:
         """``value`` (or ``default``: a scalar or a device tensor) broadcast to [len(ids)] or [len(ids), width];

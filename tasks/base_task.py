@@ -20,6 +20,8 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
+from gennbv_warp.env_ids import env_indices
+
 
 class BaseTask(VecEnv):
     """Generic buffers, auto-reset and reward-term bookkeeping of a batched task.
@@ -112,22 +114,9 @@ class BaseTask(VecEnv):
 
     def env_ids_of(self, env_ids) -> torch.Tensor:
         """``env_ids`` as long ids [M] on ``device``: a bool mask [N] (its True envs, e.g. the dones) or integer ids
-        in [0, N), none twice (a tensor, array, list or range; empty: none). Raises ValueError naming the problem."""
-        ids = env_ids if isinstance(env_ids, torch.Tensor) else torch.as_tensor(env_ids)
-        n = self.num_envs
-        if ids.dtype == torch.bool:
-            if ids.shape != (n,):
-                raise ValueError(f"env_ids as a bool mask must be [num_envs] = [{n}], got {list(ids.shape)}")
-            return ids.to(self.device).nonzero().flatten()
-        if ids.ndim != 1:
-            raise ValueError(f"env_ids must be 1-D (ids or a bool mask [{n}]), got shape {list(ids.shape)}")
-        if ids.numel() == 0:  # [] is a float tensor: nothing to reset whatever its dtype
-            return ids.to(device=self.device, dtype=torch.long)
-        if ids.dtype.is_floating_point or ids.dtype.is_complex:
-            raise ValueError(f"env_ids must be integer ids or a bool mask, got dtype {ids.dtype}")
-        ids = ids.to(device=self.device, dtype=torch.long)
-        if bool(((ids < 0) | (ids >= n)).any()):  # a host read (not on the auto-reset's path, which passes a mask)
-            raise ValueError(f"env_ids must be in [0, {n}), got ids from {int(ids.min())} to {int(ids.max())}")
+        in [0, N), none twice (a tensor, array, list or range; empty: none; ``env_ids.env_indices``, the range read
+        on the host). Raises ValueError naming the problem."""
+        ids = env_indices(env_ids, self.num_envs, self.device, assert_on_device=False)
         if len(torch.unique(ids)) != len(ids):  # an env reset twice would log its episode twice
             raise ValueError(f"env_ids must not repeat an env, got {len(ids)} ids of {len(torch.unique(ids))} envs")
         return ids

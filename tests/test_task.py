@@ -243,10 +243,10 @@ def test_reset_idx_takes_a_bool_mask_or_ids_and_refuses_anything_else(scenes):
     env.reset_idx(np.array([1], dtype=np.int32))
     assert env.episode_steps.tolist() == [0, 0, 0]
     env.step(high_actions(3))
-    for bad, why in [(torch.tensor([True, False]), r"as a bool mask must be \[num_envs\] = \[3\], got \[2\]"),
-                     (torch.tensor([1.0]), "must be integer ids or a bool mask, got dtype torch.float32"),
-                     ([3], r"must be in \[0, 3\), got ids from 3 to 3"),
-                     ([-1, 0], r"must be in \[0, 3\), got ids from -1 to 0"),
+    for bad, why in [(torch.tensor([True, False]), r"as a bool mask must have 3 entries \(one per env\), got \[2\]"),
+                     (torch.tensor([1.0]), "must be integer env indices or a bool mask, got dtype torch.float32"),
+                     ([3], r"must be in \[0, 3\), got 3\.\.3"),
+                     ([-1, 0], r"must be in \[0, 3\), got -1\.\.0"),
                      (torch.tensor([[0, 1]]), r"must be 1-D .*got shape \[1, 2\]"),
                      (1, r"must be 1-D .*got shape \[\]"),
                      ([1, 1], "must not repeat an env, got 2 ids of 1 envs")]:
