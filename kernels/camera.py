@@ -13,6 +13,7 @@ interpolated at the hit's barycentric coordinates, or a bilinear texel) under th
 import warp as wp
 
 from .placement import EnvPlacement, to_scene_dir, to_scene_point
+from .rows import int_at, store_channel_pixel, store_pixel, table_at, vec3_at, vec3_of
 
 wp.set_module_options({"enable_backward": False})
 
@@ -74,7 +75,7 @@ def place_cameras(
 def ray_through(cams: wp.array2d(dtype=wp.vec3), n: int, base: int, a: float, b: float):
     """Direction through image-plane point (a, b) in [-1, 1]^2 (a right, b up), d . f = 1; base 0: world frame, 4:
     scene frame."""
-    return cams[n, base + 1] + a * cams[n, base + 2] + b * cams[n, base + 3]
+    return vec3_at(cams, n, base + 1) + a * vec3_at(cams, n, base + 2) + b * vec3_at(cams, n, base + 3)
 
 
 @wp.func
@@ -237,13 +238,14 @@ def shaded_hit(cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, h: int, 
     shade x the face's albedo, the scene-frame hit point); a miss has depth ``far``, shade 0, grey 0 and the point
     at the origin. The face's normal comes from the pool's table (``pool.face_normals``), not from the query, which
     would load the face's three vertices."""
-    o_s = cams[n, 4]
+    o_s = vec3_at(cams, n, 4)
     d_s = cam_ray(cams, n, 4, i, j, h, w)
     q = wp.mesh_query_ray(mesh_ids[sc], o_s, d_s, far)
     if q.result:
-        f = face_offset[sc] + q.face
+        f = int_at(face_offset, sc) + q.face
         p_s = o_s + q.t * d_s
-        shade, g = lambert_gray(face_normal[f], d_s, p_s, cams[n, 8], face_albedo[f], ambient)
+        shade, g = lambert_gray(vec3_of(face_normal, f), d_s, p_s, vec3_at(cams, n, 8), table_at(face_albedo, f),
+                                ambient)
         return 1, q.t, int(q.face), q.u, q.v, shade, g, p_s
     return 0, far, -1, 0.0, 0.0, 0.0, 0.0, wp.vec3(0.0)
 
@@ -266,11 +268,12 @@ def render_gray(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j:
     w = out.depth.shape[2]
     hit, z, face, u, v, shade, g, p_s = shaded_hit(cams, n, i, j, h, w, sc, mesh_ids, face_albedo, face_normal,
                                               face_offset, far, ambient)
-    out.depth[n, i, j] = z
+    p = i * w + j
+    store_pixel(out.depth, n, p, z)
     if out.image_in_frames != 0:
-        out.frames[n, out.frame_first, i, j] = g
+        store_channel_pixel(out.frames, n, out.frame_first * h * w + p, g)
     else:
-        out.gray[n, i, j] = g
+        store_pixel(out.gray, n, p, g)
     store_hit_point(out, cams, n, i, j, z)
     return z, p_s
 
@@ -290,14 +293,15 @@ def render_rgb(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: 
     if hit != 0:
         c = surface_rgb(colors, sc, face, u, v) * shade
         c = wp.vec3(wp.clamp(c[0], 0.0, 1.0), wp.clamp(c[1], 0.0, 1.0), wp.clamp(c[2], 0.0, 1.0))
-    out.depth[n, i, j] = z
-    out.gray[n, i, j] = g
+    p = i * w + j
+    store_pixel(out.depth, n, p, z)
+    store_pixel(out.gray, n, p, g)
     if out.image_in_frames != 0:
         for ch in range(3):
-            out.frames[n, out.frame_first + ch, i, j] = c[ch]
+            store_channel_pixel(out.frames, n, (out.frame_first + ch) * h * w + p, c[ch])
     else:
         for ch in range(3):
-            out.rgb[n, ch, i, j] = c[ch]
+            store_channel_pixel(out.rgb, n, ch * h * w + p, c[ch])
     store_hit_point(out, cams, n, i, j, z)
     return z, p_s
 
@@ -367,11 +371,11 @@ def cast_depth(
     i, j, inside = cast_pixel(t, h, w, tiles)
     if not inside:
         return
-    q = wp.mesh_query_ray(mesh_ids[scene_ids[n]], cams[n, 4], cam_ray(cams, n, 4, i, j, h, w), far)
+    q = wp.mesh_query_ray(mesh_ids[scene_ids[n]], vec3_at(cams, n, 4), cam_ray(cams, n, 4, i, j, h, w), far)
     z = far
     if q.result:
         z = q.t
-    depth[n, i, j] = z
+    store_pixel(depth, n, i * w + j, z)
 
 
 @wp.kernel
