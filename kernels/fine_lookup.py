@@ -47,14 +47,16 @@ def brick_find(c: wp.vec3i, scene: int, fl: FineLookup):
     if c[0] < 0 or c[1] < 0 or c[2] < 0 or c[0] >= dims[0] or c[1] >= dims[1] or c[2] >= dims[2]:
         return -1
     bd = vec3i_of(fl.brick_dims, scene)
-    b = int_at(fl.brick_table, int_at(fl.brick_table_offset, scene) + (c[0] >> 2) + bd[0] * ((c[1] >> 2) + bd[1] * (c[2] >> 2)))
+    brick = (c[0] >> 2) + bd[0] * ((c[1] >> 2) + bd[1] * (c[2] >> 2))
+    b = int_at(fl.brick_table, int_at(fl.brick_table_offset, scene) + brick)
     if b < 0:
         return -1
     bit = wp.uint64((c[0] & 3) + 4 * ((c[1] & 3) + 4 * (c[2] & 3)))  # c >= 0 here
-    m = uint64_at(fl.brick_mask, int_at(fl.brick_offset, scene) + b)
+    k = int_at(fl.brick_offset, scene) + b  # the occupied brick's mask and base
+    m = uint64_at(fl.brick_mask, k)
     if ((m >> bit) & wp.uint64(1)) == wp.uint64(0):
         return -1
-    return int_at(fl.brick_base, int_at(fl.brick_offset, scene) + b) + popcount64(m & ((wp.uint64(1) << bit) - wp.uint64(1)))
+    return int_at(fl.brick_base, k) + popcount64(m & ((wp.uint64(1) << bit) - wp.uint64(1)))
 
 
 @wp.func

@@ -6,7 +6,7 @@ Warp's own indexing wraps a negative index and multiplies each index by the arra
 a 16-byte vector load or store first tests the address's alignment at run time: over a grid update that is most of
 the instructions (docs/performance.md, row 32), and in a cast's shading and marking a seventh of them (row 35). On
 CUDA the 16-byte groups load and store as one ``int4`` / ``float4`` access; the caller guarantees 16-byte aligned
-rows of groups (``simulator._groups_of_4_fit``). Warp's native functions take one type each, hence one a type.
+rows of groups (``simulator._groups_of_4_fit``). Warp's native functions take one type each, so each type has its own.
 """
 
 import warp as wp
@@ -129,4 +129,3 @@ def vec3_of(a: wp.array(dtype=wp.vec3), i: int) -> wp.vec3:
 def vec3i_of(a: wp.array(dtype=wp.vec3i), i: int) -> wp.vec3i:
     """a[i] of a contiguous vec3i table (``table_at``'s)."""
     ...
-
