@@ -77,6 +77,18 @@ def reference_rgb(cfg, mesh, albedo, color, yaw, t, s, pose):
     return gray, rgb, hit
 
 
+def placed_envs(rng, n):
+    """(yaw, scale, translation, poses) of n envs, each camera looking at its placed scene from 4.5-6.5 m."""
+    yaw, scale = rng.uniform(-math.pi, math.pi, n), rng.uniform(0.6, 1.6, n)
+    trans = np.c_[rng.uniform(-2, 2, (n, 2)), np.zeros(n)]
+    poses = []
+    for e in range(n):
+        ang, dist = rng.uniform(-math.pi, math.pi), rng.uniform(4.5, 6.5)
+        cam = np.array([trans[e, 0] + dist * math.cos(ang), trans[e, 1] + dist * math.sin(ang), rng.uniform(1, 8)])
+        poses.append(look_at(cam, trans[e] + np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), 1.5])))
+    return yaw, scale, trans, np.stack(poses)
+
+
 @pytest.fixture(scope="module")
 def rgb_setup():
     rng = np.random.default_rng(1)
@@ -87,14 +99,7 @@ def rgb_setup():
     scenes = [dataclasses.replace(scene_from_trimesh(m, f"m{i}", face_albedo=albedo[i], num_samples=2000),
                                   color=colors[i]) for i, m in enumerate(meshes)]
     n = 8
-    yaw, scale = rng.uniform(-math.pi, math.pi, n), rng.uniform(0.6, 1.6, n)
-    trans = np.c_[rng.uniform(-2, 2, (n, 2)), np.zeros(n)]
-    poses = []
-    for e in range(n):
-        ang, dist = rng.uniform(-math.pi, math.pi), rng.uniform(4.5, 6.5)
-        cam = np.array([trans[e, 0] + dist * math.cos(ang), trans[e, 1] + dist * math.sin(ang), rng.uniform(1, 8)])
-        poses.append(look_at(cam, trans[e] + np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), 1.5])))
-    poses = np.stack(poses)
+    yaw, scale, trans, poses = placed_envs(rng, n)
     scene_ids = np.arange(n) % len(scenes)
     sim = Simulator(scenes, n, SimCfg(res=RES, obs_res=RES, far=30.0, color="rgb"))
     sim.reset(scene_ids=scene_ids, yaw=yaw, scale=scale, translation=trans, poses=poses)

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 import torch
 import warp as wp
-from test_kernels_camera import RES, look_at, make_meshes, reference
-from test_rgb import colors_for, reference_rgb
+from test_kernels_camera import RES, make_meshes, reference
+from test_rgb import colors_for, placed_envs, reference_rgb
 from test_task import scenes, task  # noqa: F401 (scenes: the task's fixture)
 
 from gennbv_warp.env_ids import env_indices
@@ -25,18 +25,6 @@ from gennbv_warp.scenes import scene_from_trimesh
 from gennbv_warp.simulator import SimCfg, Simulator
 
 CPU = "cpu"
-
-
-def _placed_envs(rng, n):
-    """(yaw, scale, translation, poses) of n envs, each camera looking at its placed scene from 4.5-6.5 m."""
-    yaw, scale = rng.uniform(-math.pi, math.pi, n), rng.uniform(0.6, 1.6, n)
-    trans = np.c_[rng.uniform(-2, 2, (n, 2)), np.zeros(n)]
-    poses = []
-    for e in range(n):
-        ang, dist = rng.uniform(-math.pi, math.pi), rng.uniform(4.5, 6.5)
-        cam = np.array([trans[e, 0] + dist * math.cos(ang), trans[e, 1] + dist * math.sin(ang), rng.uniform(1, 8)])
-        poses.append(look_at(cam, trans[e] + np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), 1.5])))
-    return yaw, scale, trans, np.stack(poses)
 
 
 @wp.kernel
@@ -104,7 +92,7 @@ def test_bare_depth_cast_matches_trimesh(tiles):
     n = 3
     sim = Simulator([scene_from_trimesh(m, f"m{i}", num_samples=500) for i, m in enumerate(meshes)], n,
                     SimCfg(res=RES, obs_res=RES, far=30.0, cast_tiles=bool(tiles)))
-    yaw, scale, trans, poses = _placed_envs(rng, n)
+    yaw, scale, trans, poses = placed_envs(rng, n)
     scene_ids = np.arange(n) % len(meshes)
     sim.reset(scene_ids=scene_ids, yaw=yaw, scale=scale, translation=trans, poses=poses)
     depth = wp.full((n, RES, RES), -1.0, dtype=wp.float32, device=CPU)
@@ -132,7 +120,7 @@ def test_rgb_image_outside_the_frame_ring_matches_trimesh():
                                   color=colors[i]) for i, m in enumerate(meshes)]
     n = 2
     sim = Simulator(scenes, n, SimCfg(res=RES, obs_res=RES // 2, far=30.0, color="rgb"))
-    yaw, scale, trans, poses = _placed_envs(rng, n)
+    yaw, scale, trans, poses = placed_envs(rng, n)
     scene_ids = np.arange(n)
     sim.reset(scene_ids=scene_ids, yaw=yaw, scale=scale, translation=trans, poses=poses)
     assert tuple(sim.rgb.shape) == (n, 3, RES, RES)
