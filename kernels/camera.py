@@ -13,7 +13,7 @@ interpolated at the hit's barycentric coordinates, or a bilinear texel) under th
 import warp as wp
 
 from .placement import EnvPlacement, to_scene_dir, to_scene_point
-from .rows import int_at, store_channel_pixel, store_pixel, table_at, vec3_at, vec3_of
+from .rows import row_at, store_pixel, table_at
 
 wp.set_module_options({"enable_backward": False})
 
@@ -75,7 +75,7 @@ def place_cameras(
 def ray_through(cams: wp.array2d(dtype=wp.vec3), n: int, base: int, a: float, b: float):
     """Direction through image-plane point (a, b) in [-1, 1]^2 (a right, b up), d . f = 1; base 0: world frame, 4:
     scene frame."""
-    return vec3_at(cams, n, base + 1) + a * vec3_at(cams, n, base + 2) + b * vec3_at(cams, n, base + 3)
+    return row_at(cams, n, base + 1) + a * row_at(cams, n, base + 2) + b * row_at(cams, n, base + 3)
 
 
 @wp.func
@@ -238,13 +238,13 @@ def shaded_hit(cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, h: int, 
     shade x the face's albedo, the scene-frame hit point); a miss has depth ``far``, shade 0, grey 0 and the point
     at the origin. The face's normal comes from the pool's table (``pool.face_normals``), not from the query, which
     would load the face's three vertices."""
-    o_s = vec3_at(cams, n, 4)
+    o_s = row_at(cams, n, 4)
     d_s = cam_ray(cams, n, 4, i, j, h, w)
     q = wp.mesh_query_ray(mesh_ids[sc], o_s, d_s, far)
     if q.result:
-        f = int_at(face_offset, sc) + q.face
+        f = table_at(face_offset, sc) + q.face
         p_s = o_s + q.t * d_s
-        shade, g = lambert_gray(vec3_of(face_normal, f), d_s, p_s, vec3_at(cams, n, 8), table_at(face_albedo, f),
+        shade, g = lambert_gray(table_at(face_normal, f), d_s, p_s, row_at(cams, n, 8), table_at(face_albedo, f),
                                 ambient)
         return 1, q.t, int(q.face), q.u, q.v, shade, g, p_s
     return 0, far, -1, 0.0, 0.0, 0.0, 0.0, wp.vec3(0.0)
@@ -271,7 +271,7 @@ def render_gray(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j:
     p = i * w + j
     store_pixel(out.depth, n, p, z)
     if out.image_in_frames != 0:
-        store_channel_pixel(out.frames, n, out.frame_first * h * w + p, g)
+        store_pixel(out.frames, n, out.frame_first * h * w + p, g)
     else:
         store_pixel(out.gray, n, p, g)
     store_hit_point(out, cams, n, i, j, z)
@@ -298,10 +298,10 @@ def render_rgb(out: Images, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: 
     store_pixel(out.gray, n, p, g)
     if out.image_in_frames != 0:
         for ch in range(3):
-            store_channel_pixel(out.frames, n, (out.frame_first + ch) * h * w + p, c[ch])
+            store_pixel(out.frames, n, (out.frame_first + ch) * h * w + p, c[ch])
     else:
         for ch in range(3):
-            store_channel_pixel(out.rgb, n, ch * h * w + p, c[ch])
+            store_pixel(out.rgb, n, ch * h * w + p, c[ch])
     store_hit_point(out, cams, n, i, j, z)
     return z, p_s
 
@@ -371,7 +371,7 @@ def cast_depth(
     i, j, inside = cast_pixel(t, h, w, tiles)
     if not inside:
         return
-    q = wp.mesh_query_ray(mesh_ids[scene_ids[n]], vec3_at(cams, n, 4), cam_ray(cams, n, 4, i, j, h, w), far)
+    q = wp.mesh_query_ray(mesh_ids[scene_ids[n]], row_at(cams, n, 4), cam_ray(cams, n, 4, i, j, h, w), far)
     z = far
     if q.result:
         z = q.t

@@ -17,7 +17,7 @@ from .coverage import ScanMarks, SurfaceMarks, mark_bit, mark_scanned
 from .fine_lookup import fine_voxel_index
 from .grid import Grid
 from .occupancy import end_cell
-from .rows import int_at
+from .rows import table_at
 
 wp.set_module_options({"enable_backward": False})
 
@@ -62,7 +62,7 @@ def mark_hit(m: HitMarks, cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: in
             if m.add_occ != 0:
                 wp.atomic_add(m.log_odds, n, c, m.grid.c_occ * k)
     if m.seen.mark != 0:
-        f = fine_voxel_index(p_s, int_at(m.seen.scene_ids, n), m.seen.fine)
+        f = fine_voxel_index(p_s, table_at(m.seen.scene_ids, n), m.seen.fine)
         if f >= 0:
             if lead_count(wp.int64(n) * wp.int64(m.seen.seen_bits.shape[1]) * wp.int64(32) + wp.int64(f)) > 0:
                 mark_bit(m.seen.seen_bits, n, f)

@@ -12,7 +12,7 @@ import warp as wp
 from .fine_lookup import FineLookup, fine_voxel_index
 from .grid import Grid, grid_coords
 from .placement import EnvPlacement
-from .rows import load_group, row_at, store_group, store_group_f, table_at
+from .rows import load_group, row_at, store_group, table_at
 
 wp.set_module_options({"enable_backward": False})
 
@@ -246,8 +246,8 @@ def update_cells_x4(
             store_group(log_odds4, n, q, lv)
         if out.write != 0:
             lut = out.lut
-            store_group_f(out.prob, n, q, wp.vec4(table_at(lut, lv[0] - lo), table_at(lut, lv[1] - lo),
-                                                  table_at(lut, lv[2] - lo), table_at(lut, lv[3] - lo)))
+            store_group(out.prob, n, q, wp.vec4(table_at(lut, lv[0] - lo), table_at(lut, lv[1] - lo),
+                                                table_at(lut, lv[2] - lo), table_at(lut, lv[3] - lo)))
         g = row_at(gt_bits, n, q >> 3) >> ((q & 7) * 4)
         cnt += occupied_gt(lv[0], g & 1, grid) + occupied_gt(lv[1], g & 2, grid)
         cnt += occupied_gt(lv[2], g & 4, grid) + occupied_gt(lv[3], g & 8, grid)

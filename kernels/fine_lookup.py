@@ -4,7 +4,7 @@ built by ``gennbv_warp.pool.ScenePool``), O(1) per hit. A voxel's index is its s
 import warp as wp
 
 from .grid import divide
-from .rows import int_at, table_at, uint64_at, vec3_of, vec3i_of
+from .rows import table_at
 
 wp.set_module_options({"enable_backward": False})
 
@@ -43,20 +43,20 @@ class FineLookup:
 @wp.func
 def brick_find(c: wp.vec3i, scene: int, fl: FineLookup):
     """Index of the fine ground-truth voxel c (lattice coordinates) of the scene, or -1 (see ScenePool)."""
-    dims = vec3i_of(fl.dims, scene)
+    dims = table_at(fl.dims, scene)
     if c[0] < 0 or c[1] < 0 or c[2] < 0 or c[0] >= dims[0] or c[1] >= dims[1] or c[2] >= dims[2]:
         return -1
-    bd = vec3i_of(fl.brick_dims, scene)
+    bd = table_at(fl.brick_dims, scene)
     brick = (c[0] >> 2) + bd[0] * ((c[1] >> 2) + bd[1] * (c[2] >> 2))
-    b = int_at(fl.brick_table, int_at(fl.brick_table_offset, scene) + brick)
+    b = table_at(fl.brick_table, table_at(fl.brick_table_offset, scene) + brick)
     if b < 0:
         return -1
     bit = wp.uint64((c[0] & 3) + 4 * ((c[1] & 3) + 4 * (c[2] & 3)))  # c >= 0 here
-    k = int_at(fl.brick_offset, scene) + b  # the occupied brick's mask and base
-    m = uint64_at(fl.brick_mask, k)
+    k = table_at(fl.brick_offset, scene) + b  # the occupied brick's mask and base
+    m = table_at(fl.brick_mask, k)
     if ((m >> bit) & wp.uint64(1)) == wp.uint64(0):
         return -1
-    return int_at(fl.brick_base, k) + popcount64(m & ((wp.uint64(1) << bit) - wp.uint64(1)))
+    return table_at(fl.brick_base, k) + popcount64(m & ((wp.uint64(1) << bit) - wp.uint64(1)))
 
 
 @wp.func
@@ -64,7 +64,7 @@ def fine_voxel_index(p: wp.vec3, scene: int, fl: FineLookup):
     """Index of the fine ground-truth voxel holding scene point p, or -1. A point within 1e-3 voxel of a voxel
     face also finds the voxel across it (axis-aligned faces of the mesh lie on voxel faces, where float rounding
     decides the side): the voxel itself first, then across each near face, then across all of them."""
-    rel = p - vec3_of(fl.origin, scene)
+    rel = p - table_at(fl.origin, scene)
     size = table_at(fl.size, scene)
     inv = table_at(fl.inv_size, scene)
     g = wp.vec3(divide(rel[0], size, inv), divide(rel[1], size, inv), divide(rel[2], size, inv))

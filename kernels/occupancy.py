@@ -15,7 +15,7 @@ import warp as wp
 from .camera import cam_ray, ray_through
 from .coverage import ScanMarks, SurfaceMarks, mark_scanned, mark_seen
 from .grid import Grid, divide, grid_coords
-from .rows import vec3_at
+from .rows import row_at
 
 wp.set_module_options({"enable_backward": False})
 
@@ -225,7 +225,7 @@ def walk(s: Dda, res: int, n: int, c_free: int, c_end: int, floor: int, log_odds
 def end_cell(cams: wp.array2d(dtype=wp.vec3), n: int, i: int, j: int, h: int, w: int, z: float, grid: Grid):
     """Linear grid cell of the hit of pixel (i, j) at depth z (nudged by END_BIAS towards +), or -1 outside."""
     res = grid.res
-    g = grid_coords(grid, vec3_at(cams, n, 0) + z * cam_ray(cams, n, 0, i, j, h, w))
+    g = grid_coords(grid, row_at(cams, n, 0) + z * cam_ray(cams, n, 0, i, j, h, w))
     ix = int(wp.floor(g[0] + END_BIAS))
     iy = int(wp.floor(g[1] + END_BIAS))
     iz = int(wp.floor(g[2] + END_BIAS))
