@@ -116,10 +116,8 @@ class BaseTask(VecEnv):
         """``env_ids`` as long ids [M] on ``device``: a bool mask [N] (its True envs, e.g. the dones) or integer ids
         in [0, N), none twice (a tensor, array, list or range; empty: none; ``env_ids.env_indices``, the range read
         on the host). Raises ValueError naming the problem."""
-        ids = env_indices(env_ids, self.num_envs, self.device, assert_on_device=False)
-        if len(torch.unique(ids)) != len(ids):  # an env reset twice would log its episode twice
-            raise ValueError(f"env_ids must not repeat an env, got {len(ids)} ids of {len(torch.unique(ids))} envs")
-        return ids
+        # an env reset twice would log its episode twice; the auto-reset's mask is not read (no wait on CUDA)
+        return env_indices(env_ids, self.num_envs, self.device, assert_on_device=False, distinct=True)
 
     # --- to implement (abstract: VecEnv is an ABC, so a task missing one of these cannot be instantiated) ------------
     @abstractmethod

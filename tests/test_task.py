@@ -222,7 +222,7 @@ def test_a_step_with_resets_waits_on_the_device_once(scenes, monkeypatch):
             env.step(actions)
     counts = {e.key: e.count for e in prof.key_averages()}
     assert counts.get("aten::nonzero", 0) == steps
-    for waits in ("aten::lift_fresh", "aten::item", "aten::_local_scalar_dense"):
+    for waits in ("aten::lift_fresh", "aten::item", "aten::_local_scalar_dense", "aten::_unique2"):
         assert counts.get(waits, 0) == 0, waits
     assert len(asserts) == 2 * steps and all(bool(c) for c in asserts)  # ids and scenes, per reset, each passed
 
