@@ -361,7 +361,7 @@ _MODEL_DEFAULTS = {"grid_kernels": [3, 3], "frame_kernels": [8, 4], "bounded_mea
 
 # Which task cfg fields make each observation group's shape, for the hints of a mismatch error.
 _SHAPE_HINTS = {
-    "grid": "sim.grid_res, observations.use_grid",
+    "grid": "sim.grid_res, observations.use_grid / grid_states",
     "frames": "sim.num_frames, sim.obs_res, observations.use_frames",
     "poses": "observations.pose_history (default env.max_episode_length + 1), observations.use_poses",
 }
@@ -418,6 +418,32 @@ def check_state_dict(module: torch.nn.Module, state_dict: dict, what: str, path:
         ) + shapes[:8]
         raise CheckpointMismatchError(f"The {what} weights in {path} do not fit the model:\n  - "
                                       + "\n  - ".join(lines))
+
+
+GRID_STATE_CHANNELS = 3  # the grid channels observations.grid_states adds (unknown / free / occupied)
+_GRID_CONV = "cnns.grid.conv.0.weight"  # the first grid conv of MultiSourceModel: [out, C, k, k, k]
+
+
+def with_grid_states(data: dict, current: dict) -> dict:
+    """``data``, a checkpoint whose actor was trained without ``observations.grid_states``, as the actor of a run
+    that observes them (``current``: that run's infos): its first grid conv gets zero weights for the three state
+    channels, so it acts exactly as it did (a fine-tune's start, ``train.py --init_from``). Any other checkpoint is
+    returned as it is."""
+    infos = data.get("infos") or {}
+    saved, now = (i.get("obs_shapes", {}).get("grid") for i in (infos, current))
+    weight = (data.get("actor_state_dict") or {}).get(_GRID_CONV)
+    if saved is None or now is None or weight is None or weight.shape[1] != saved[0]:
+        return data
+    if list(now) != [saved[0] + GRID_STATE_CHANNELS, *saved[1:]]:
+        return data
+    infos = {**infos, "obs_shapes": {**infos["obs_shapes"], "grid": list(now)}}
+    if isinstance(infos.get("task_cfg"), dict):
+        task_cfg = infos["task_cfg"]
+        infos["task_cfg"] = {**task_cfg, "observations": {**task_cfg.get("observations", {}), "grid_states": True}}
+    actor = dict(data["actor_state_dict"])
+    actor[_GRID_CONV] = torch.cat([weight, weight.new_zeros(weight.shape[0], GRID_STATE_CHANNELS,
+                                                            *weight.shape[2:])], dim=1)
+    return {**data, "actor_state_dict": actor, "infos": infos}
 
 
 MODEL_FILE_RE = re.compile(r"^model_(\d+)\.pt$")

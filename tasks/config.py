@@ -75,6 +75,10 @@ class ActionsCfg:
 @dataclass
 class ObservationsCfg:
     use_grid: bool = True  # grid [N, 4, R, R, R]: occupancy probability + voxel-centre xyz in [-1, 1]
+    # grid channels 4-6 (grid [N, 7, R, R, R]): the cell's state one-hot, unknown / free / occupied (the paper's three
+    # states). The probability alone hardly tells unknown from free where few rays passed: one ray's pass moves it
+    # from 0.5 to 0.4875. train.py --init_from a checkpoint without them gives their weights zeros (it acts as it did).
+    grid_states: bool = False
     use_frames: bool = True  # frames [N, K, 64, 64]: the last K grey frames ([N, 3 K, 64, 64] with frames="rgb")
     # "gray" | "rgb": the frames' colour; "rgb" renders with sim.color = "rgb" (the scenes' face / vertex / texture
     # colours), e.g. the paper's "Scan-RL's representation" row: use_grid=False, use_poses=False, frames="rgb"

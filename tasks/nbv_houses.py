@@ -6,7 +6,9 @@ pose box -> ``Simulator.step`` -> terminations, named rewards, episode statistic
 
 Observations (a ``TensorDict`` with batch size [N]; each source can be switched off in ``cfg.observations``):
     grid   [N, 4, R, R, R]  channel 0 the occupancy probability (``sim.occupancy_prob``), 1-3 the voxel-centre
-                            x, y, z normalised to [-1, 1] (constant); indexed [n, c, k, j, i] (z, y, x).
+                            x, y, z normalised to [-1, 1] (constant); indexed [n, c, k, j, i] (z, y, x). With
+                            ``observations.grid_states`` [N, 7, R, R, R]: channels 4-6 the cell's state one-hot,
+                            unknown / free / occupied (``sim.voxel_class`` 0 / 1 / 2).
     frames [N, K, 64, 64]   the last K grey frames (``sim.frames``), slot 0 the newest; [N, 3 K, 64, 64] RGB with
                             ``observations.frames = "rgb"`` (slot k is channels 3 k .. 3 k + 2).
     poses  [N, T, 6]        the poses of the episode so far in action units ([-1, 1], ``poses_to_actions``) plus a
@@ -45,6 +47,7 @@ from .teacher import TEACHER_COLUMNS, TEACHER_GROUP, OneStepTeacher
 
 
 
+GRID_CHANNELS = 4  # the grid observation's channels without observations.grid_states: probability, x, y, z
 ACTION_EXCESS_MAX = 3.0  # the action-bound penalty counts |a_i| - 1 up to this (|a_i| = 4): at most 5 x 9 per step
 
 
@@ -248,8 +251,9 @@ class NBVTask(BaseTask):
         for _ in range(2):
             groups = {}
             if o.use_grid:
-                grid = torch.zeros(n, 4, r, r, r, dtype=OBS_DTYPES[o.grid_dtype], device=dev)
-                grid[:, 1:] = xyz
+                grid = torch.zeros(n, GRID_CHANNELS + 3 * o.grid_states, r, r, r, dtype=OBS_DTYPES[o.grid_dtype],
+                                   device=dev)
+                grid[:, 1:GRID_CHANNELS] = xyz
                 groups["grid"] = grid
             if o.use_frames:
                 groups["frames"] = torch.zeros_like(self.sim.frames)
@@ -257,6 +261,8 @@ class NBVTask(BaseTask):
                 groups["poses"] = torch.zeros_like(self.pose_history)
             self._obs_bufs.append(TensorDict(groups, batch_size=[n], device=dev))
         self._obs_index = 0
+        self._cell_state = torch.zeros(n, r, r, r, dtype=torch.bool, device=dev) if o.grid_states else None
+        self._occupied_level = self.sim.cfg.occupied_level()
         self.obs_groups = list(self._obs_bufs[0].keys())  # the models' inputs
         if int(self.cfg.teacher.envs) > 0 and not self.eval_mode:  # labels stored beside their states, no input
             for obs in self._obs_bufs:
@@ -373,10 +379,21 @@ class NBVTask(BaseTask):
         obs = self._obs_bufs[self._obs_index]
         if "grid" in obs.keys():
             obs["grid"][:, 0].copy_(self.sim.occupancy_prob)
+            if self._cell_state is not None:
+                self._grid_states_into(obs["grid"])
         if "frames" in obs.keys():
             self.sim.frames_into(obs["frames"])
         if "poses" in obs.keys():
             obs["poses"].copy_(self.pose_history)
+
+    def _grid_states_into(self, grid: torch.Tensor) -> None:
+        """Channels 4-6 of ``grid`` [N, 7, R, R, R]: each cell's state one-hot, unknown (log-odds 0: no ray has
+        reached it) / free / occupied (log-odds above ``sim``'s occupied level), as ``sim.voxel_class``; in place."""
+        log_odds, state = self.sim.log_odds, self._cell_state
+        unknown, free, occupied = grid[:, GRID_CHANNELS], grid[:, GRID_CHANNELS + 1], grid[:, GRID_CHANNELS + 2]
+        unknown.copy_(torch.eq(log_odds, 0, out=state))
+        occupied.copy_(torch.gt(log_odds, self._occupied_level, out=state))
+        free.fill_(1.0).sub_(unknown).sub_(occupied)
 
     def get_observations(self) -> TensorDict:
         return self._obs_bufs[self._obs_index]

@@ -53,6 +53,7 @@ from gennbv_warp.checkpoint import (
     load_checkpoint,
     plain,
     save_checkpoint,
+    with_grid_states,
 )
 
 from .config import cfg_to_dict
@@ -282,8 +283,10 @@ class NBVOnPolicyRunner(OnPolicyRunner):
     def load_actor(self, path: str) -> dict:
         """Start from the actor weights of ``path`` (a training or a policy-only checkpoint), for fine-tuning: the
         critic, the optimizer and the iteration count stay fresh. Raises ``CheckpointMismatchError`` if the
-        observations or the model differ. Returns the checkpoint's infos."""
-        data, infos = self._read_compatible(path, self.device)
+        observations or the model differ, except an actor without ``observations.grid_states``, which starts a run with
+        them acting as it did (``checkpoint.with_grid_states``). Returns the checkpoint's infos."""
+        data = with_grid_states(load_checkpoint(path, map_location=self.device), self.checkpoint_infos())
+        data, infos = self._read_compatible(path, data=data)
         self.alg.get_policy().load_state_dict(data["actor_state_dict"])
         return infos
 
