@@ -34,7 +34,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from gennbv_warp.checkpoint import OBS_DTYPES
+from gennbv_warp.checkpoint import GRID_STATE_CHANNELS, OBS_DTYPES
 from gennbv_warp.policies.safe_views import footprint_centers
 from gennbv_warp.simulator import Simulator
 
@@ -251,8 +251,8 @@ class NBVTask(BaseTask):
         for _ in range(2):
             groups = {}
             if o.use_grid:
-                grid = torch.zeros(n, GRID_CHANNELS + 3 * o.grid_states, r, r, r, dtype=OBS_DTYPES[o.grid_dtype],
-                                   device=dev)
+                channels = GRID_CHANNELS + GRID_STATE_CHANNELS * o.grid_states
+                grid = torch.zeros(n, channels, r, r, r, dtype=OBS_DTYPES[o.grid_dtype], device=dev)
                 grid[:, 1:GRID_CHANNELS] = xyz
                 groups["grid"] = grid
             if o.use_frames:

@@ -5,6 +5,7 @@ import os
 
 import pytest
 import torch
+from tensordict import TensorDict
 
 from gennbv_warp.checkpoint import CheckpointMismatchError, with_grid_states
 from gennbv_warp.policies.learned import LearnedPolicy
@@ -53,8 +54,6 @@ def test_an_actor_without_states_starts_a_run_with_them_acting_as_it_did(runs, t
     obs = {k: torch.rand(5, *v, generator=g) for k, v in new.obs_shapes.items()}
     states = torch.randint(0, 3, (5, 8, 8, 8), generator=g)
     obs["grid"][:, 4:] = torch.stack([states == k for k in range(3)], dim=1).float()
-    from tensordict import TensorDict
-
     with torch.no_grad():
         a_new = new.model(TensorDict(obs, batch_size=[5]))
         a_old = old.model(TensorDict({**obs, "grid": obs["grid"][:, :4]}, batch_size=[5]))
