@@ -429,6 +429,16 @@ class Simulator:
         lo = self.log_odds
         return torch.where(lo > self._l_occ, 2, (lo != 0).to(torch.int32)).to(torch.int32)
 
+    def voxel_states_into(self, out: torch.Tensor) -> torch.Tensor:
+        """``voxel_class`` one-hot into ``out`` [N, 3, R, R, R] (any float dtype and strides, e.g. channels of an
+        observation buffer): channel 0 unknown, 1 free, 2 occupied; in place, no allocation. Returns ``out``."""
+        lo = self.log_odds
+        unknown, free, occupied = out.unbind(1)
+        torch.eq(lo, 0, out=unknown)
+        torch.gt(lo, self._l_occ, out=occupied)
+        free.fill_(1.0).sub_(unknown).sub_(occupied)
+        return out
+
     @property
     def occupancy_prob(self) -> torch.Tensor:
         """[N, R, R, R] f32: sigmoid(log_odds * logodds_unit), written by every step into the simulator's own buffer

@@ -261,8 +261,6 @@ class NBVTask(BaseTask):
                 groups["poses"] = torch.zeros_like(self.pose_history)
             self._obs_bufs.append(TensorDict(groups, batch_size=[n], device=dev))
         self._obs_index = 0
-        self._cell_state = torch.zeros(n, r, r, r, dtype=torch.bool, device=dev) if o.grid_states else None
-        self._occupied_level = self.sim.cfg.occupied_level()
         self.obs_groups = list(self._obs_bufs[0].keys())  # the models' inputs
         if int(self.cfg.teacher.envs) > 0 and not self.eval_mode:  # labels stored beside their states, no input
             for obs in self._obs_bufs:
@@ -379,21 +377,12 @@ class NBVTask(BaseTask):
         obs = self._obs_bufs[self._obs_index]
         if "grid" in obs.keys():
             obs["grid"][:, 0].copy_(self.sim.occupancy_prob)
-            if self._cell_state is not None:
-                self._grid_states_into(obs["grid"])
+            if self.cfg.observations.grid_states:
+                self.sim.voxel_states_into(obs["grid"][:, GRID_CHANNELS:])
         if "frames" in obs.keys():
             self.sim.frames_into(obs["frames"])
         if "poses" in obs.keys():
             obs["poses"].copy_(self.pose_history)
-
-    def _grid_states_into(self, grid: torch.Tensor) -> None:
-        """Channels 4-6 of ``grid`` [N, 7, R, R, R]: each cell's state one-hot, unknown (log-odds 0: no ray has
-        reached it) / free / occupied (log-odds above ``sim``'s occupied level), as ``sim.voxel_class``; in place."""
-        log_odds, state = self.sim.log_odds, self._cell_state
-        unknown, free, occupied = grid[:, GRID_CHANNELS], grid[:, GRID_CHANNELS + 1], grid[:, GRID_CHANNELS + 2]
-        unknown.copy_(torch.eq(log_odds, 0, out=state))
-        occupied.copy_(torch.gt(log_odds, self._occupied_level, out=state))
-        free.fill_(1.0).sub_(unknown).sub_(occupied)
 
     def get_observations(self) -> TensorDict:
         return self._obs_bufs[self._obs_index]
