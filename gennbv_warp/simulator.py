@@ -18,7 +18,7 @@ import numpy as np
 import torch
 import warp as wp
 
-from .kernels import camera, cast_marked, collision, coverage, occupancy
+from .kernels import camera, cast_marked, collision, coverage, occupancy, orbit_grid
 from .env_ids import env_indices
 from .frame_ring import FrameRing
 from .kernels.grid import Grid, exact_reciprocal
@@ -438,6 +438,14 @@ class Simulator:
         torch.gt(lo, self._l_occ, out=occupied)
         free.fill_(1.0).sub_(unknown).sub_(occupied)
         return out
+
+    def grid_view(self) -> orbit_grid.GridView:
+        """The world grid as ``kernels.orbit_grid`` reads it: its geometry, log-odds, probability table and the
+        camera poses (views of this simulator's own buffers: build it once, it stays current)."""
+        view = orbit_grid.GridView()
+        view.grid, view.log_odds, view.prob_lut, view.poses = self._grid, self._log_odds_2d, self._prob_out.lut, \
+            self._poses
+        return view
 
     @property
     def occupancy_prob(self) -> torch.Tensor:

@@ -79,6 +79,10 @@ class ObservationsCfg:
     # states). The probability alone hardly tells unknown from free where few rays passed: one ray's pass moves it
     # from 0.5 to 0.4875. train.py --init_from a checkpoint without them gives their weights zeros (it acts as it did).
     grid_states: bool = False
+    # the grid and the pose history in the orbit frame of the current view (actions.mode "orbit"): about the aim
+    # point, the camera on the +u axis, so that an unseen region's place reads as the azimuth step towards it
+    # (tasks/orbit_observations.py); off: the world frame, at the scene's random yaw
+    orbit_frame: bool = False
     use_frames: bool = True  # frames [N, K, 64, 64]: the last K grey frames ([N, 3 K, 64, 64] with frames="rgb")
     # "gray" | "rgb": the frames' colour; "rgb" renders with sim.color = "rgb" (the scenes' face / vertex / texture
     # colours), e.g. the paper's "Scan-RL's representation" row: use_grid=False, use_poses=False, frames="rgb"

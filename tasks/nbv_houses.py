@@ -43,6 +43,7 @@ from .config import NBVTaskCfg
 from .curriculum import SceneCurriculum, scene_complexity
 from .mixture import MixtureSampler, as_mixture
 from .orbit_actions import check_orbit_cfg, orbit_actions, orbit_poses, orbit_waypoints
+from .orbit_observations import OrbitFrameObservations
 from .teacher import TEACHER_COLUMNS, TEACHER_GROUP, OneStepTeacher
 
 
@@ -262,6 +263,14 @@ class NBVTask(BaseTask):
             self._obs_bufs.append(TensorDict(groups, batch_size=[n], device=dev))
         self._obs_index = 0
         self.obs_groups = list(self._obs_bufs[0].keys())  # the models' inputs
+        self.orbit_obs = None
+        if o.orbit_frame:
+            if not self.orbit:
+                raise ValueError("observations.orbit_frame needs actions.mode 'orbit' (its frame is the moves' own), "
+                                 f"got {self.cfg.actions.mode!r}")
+            self.pose_world = torch.zeros(n, self.pose_history_length, 5, dtype=torch.float32, device=dev)
+            grids = [b["grid"] for b in self._obs_bufs] if o.use_grid else []
+            self.orbit_obs = OrbitFrameObservations(self, grids, GRID_CHANNELS if o.grid_states else 0)
         if int(self.cfg.teacher.envs) > 0 and not self.eval_mode:  # labels stored beside their states, no input
             for obs in self._obs_bufs:
                 obs[TEACHER_GROUP] = torch.zeros(n, TEACHER_COLUMNS, dtype=torch.float32, device=dev)
@@ -314,6 +323,8 @@ class NBVTask(BaseTask):
         self.prev_coverage.copy_(cov)
         slot = self.episode_steps.clamp(max=self.pose_history_length - 1)
         self.pose_history[self.env_index, slot] = self._pose_features(self.sim.poses)
+        if self.orbit_obs is not None:
+            self.pose_world[self.env_index, slot] = self.sim.poses
         self.extras["log"]["Coverage/step_mean"] = cov.mean()
 
     def _pose_features(self, poses: torch.Tensor) -> torch.Tensor:
@@ -356,6 +367,9 @@ class NBVTask(BaseTask):
             buf.index_fill_(0, env_ids, 0)
         self.prev_coverage[env_ids] = self.sim.coverage[env_ids]
         self.pose_history[env_ids, 0] = self._pose_features(self.sim.poses[env_ids])
+        if self.orbit_obs is not None:
+            self.pose_world.index_fill_(0, env_ids, 0)
+            self.pose_world[env_ids, 0] = self.sim.poses[env_ids]
 
     def _log_episodes(self, env_ids: torch.Tensor) -> None:
         """Per finished episode: final coverage (the task's CR, ``sim.coverage_metric``) and scanned coverage, AUC
@@ -376,13 +390,19 @@ class NBVTask(BaseTask):
         self._obs_index ^= 1
         obs = self._obs_bufs[self._obs_index]
         if "grid" in obs.keys():
-            obs["grid"][:, 0].copy_(self.sim.occupancy_prob)
-            if self.cfg.observations.grid_states:
-                self.sim.voxel_states_into(obs["grid"][:, GRID_CHANNELS:])
+            if self.orbit_obs is not None:
+                self.orbit_obs.grid_into(obs["grid"])
+            else:
+                obs["grid"][:, 0].copy_(self.sim.occupancy_prob)
+                if self.cfg.observations.grid_states:
+                    self.sim.voxel_states_into(obs["grid"][:, GRID_CHANNELS:])
         if "frames" in obs.keys():
             self.sim.frames_into(obs["frames"])
         if "poses" in obs.keys():
-            obs["poses"].copy_(self.pose_history)
+            if self.orbit_obs is not None:
+                self.orbit_obs.poses_into(obs["poses"], self.pose_world, self.pose_history[..., 5])
+            else:
+                obs["poses"].copy_(self.pose_history)
 
     def get_observations(self) -> TensorDict:
         return self._obs_bufs[self._obs_index]

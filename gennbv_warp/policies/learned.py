@@ -30,6 +30,7 @@ MEANING_FIELDS = {
     "actions": ("mode", "orbit_step", "orbit_height", "aim_span", "aim_height", "pos_lo", "pos_hi", "margin",
                 "pitch_range", "yaw_range", "discrete", "bins_per_dim"),
     "sim": ("res", "obs_res", "fov_deg", "move_waypoints"),
+    "observations": ("orbit_frame",),
 }
 
 
