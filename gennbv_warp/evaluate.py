@@ -458,10 +458,12 @@ def load_learned(path: str, device: str, res: int | None = None) -> tuple:
     return path, policy
 
 
-def json_names(policies: Sequence[str], checkpoints: Sequence[str]) -> list[str]:
-    """The ``--out`` file of each baseline (``<policy>.json``) then each checkpoint (``<file stem>.json``), distinct:
-    a shared stem becomes ``<run folder>_<stem>``, one still taken gets ``_2``, ``_3``."""
-    stems = [os.path.splitext(os.path.basename(c))[0] for c in checkpoints]
+def json_names(policies: Sequence[str], checkpoints: Sequence[str], blank: Sequence[str] = ()) -> list[str]:
+    """The ``--out`` file of each baseline (``<policy>.json``) then each checkpoint (``<file stem>.json``, with
+    ``blank``: ``<file stem>_blank-<sources>.json``), distinct: a shared stem becomes ``<run folder>_<stem>``, one
+    still taken gets ``_2``, ``_3``."""
+    tag = f"_blank-{'-'.join(blank)}" if blank else ""
+    stems = [os.path.splitext(os.path.basename(c))[0] + tag for c in checkpoints]
     folders = [os.path.basename(os.path.dirname(os.path.abspath(c))) for c in checkpoints]
     return [f"{n}.json" for n in distinct([*policies, *stems], [*policies, *(f"{d}_{n}" for d, n in
                                                                           zip(folders, stems))], "_{}")]
@@ -489,6 +491,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--frame_of", default=None, metavar="CHECKPOINT",
                    help="greedy_orbit moves in this checkpoint's action frame (default: the --checkpoint's, where "
                         "exactly one in the orbit frame is given; else the default orbit frame)")
+    p.add_argument("--blank", nargs="+", default=[], choices=["grid", "frames", "poses"], metavar="SOURCE",
+                   help="an input ablation: evaluate each --checkpoint with these observation sources blanked (grid, "
+                        "frames, poses: the grid all unknown, black frames, the newest pose alone); its JSON is "
+                        "<file stem>_blank-<sources>.json")
     add_res_arg(p)
     add_policy_args(p)
     p.add_argument("--out", default="eval_out", help="folder for <policy>.json and curves.png")
@@ -506,6 +512,8 @@ def _check_args(args: argparse.Namespace) -> None:
     twice = sorted({n for n in args.policies if args.policies.count(n) > 1})
     if twice:
         raise UsageError(f"--policies {' '.join(args.policies)}: {', '.join(twice)} given twice (each runs once)")
+    if args.blank and not args.checkpoint:
+        raise UsageError(f"--blank {' '.join(args.blank)}: blanks the inputs of a learned policy; give --checkpoint")
     if args.frame_of and not any(n in ORBIT_FRAME_BASELINES for n in args.policies):
         raise UsageError(f"--frame_of {args.frame_of}: goes with --policies {' '.join(ORBIT_FRAME_BASELINES)}, the "
                          "baselines that move in a checkpoint's action frame")
@@ -562,7 +570,8 @@ def main(argv: Sequence[str] | None = None) -> list[EvalResult]:
 
     set_seed(args.seed)
     learned = [load_learned(c, args.device, args.res) for c in args.checkpoint]  # refused before any baseline runs
-    names = json_names(args.policies, [c for c, _ in learned])
+    learned = [(c, policy.blanking(args.blank)) for c, policy in learned]
+    names = json_names(args.policies, [c for c, _ in learned], args.blank)
     _check_out_files(args, names, learned)
     orbit_baselines = any(n in ORBIT_FRAME_BASELINES for n in args.policies)
     framed = orbit_frame(args, learned) if orbit_baselines else None

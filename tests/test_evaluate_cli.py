@@ -141,3 +141,15 @@ def test_the_plot_ticks_whole_views(tmp_path, monkeypatch):
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", spy)
     evaluate.plot_curves({"a": [0.1, 0.2, 0.3]}, str(tmp_path / "c.png"))
     assert ticks and all(float(t).is_integer() for t in ticks), ticks
+
+
+def test_blank_evaluates_the_checkpoint_without_those_inputs(mesh_dir, tmp_path, capsys):
+    out = tmp_path / "ev"
+    results = evaluate.main(["--policies", "--checkpoint", SHIPPED, "--blank", "grid", "frames", "--scenes", mesh_dir,
+                             *SMALL, "--out", str(out)])
+    assert results[0].policy == "learned, grid and frames blanked"
+    with open(out / "nbv_houses_blank-grid-frames.json") as f:
+        assert json.load(f)["policy"] == "learned, grid and frames blanked"
+    assert "learned, grid and frames blanked (nbv_houses.pt)" in capsys.readouterr().out
+    with pytest.raises(UsageError, match="^--blank grid: blanks the inputs of a learned policy; give --checkpoint$"):
+        evaluate.main(["--policies", "random", "--blank", "grid", "--scenes", mesh_dir, "--out", str(out)])

@@ -34,6 +34,31 @@ MEANING_FIELDS = {
 }
 
 
+BLANKABLE = ("grid", "frames", "poses")  # the observation sources an input ablation can blank (``blank_observations``)
+
+
+def blank_observations(obs: TensorDict, sources) -> TensorDict:
+    """A copy of ``obs`` with ``sources`` blanked, as if the policy had no such input: the grid all unknown (probability
+    0.5, the state channels' unknown one-hot; the cell centres kept), the frames black (misses), the pose history the
+    newest pose alone (in slot 0). ``obs`` itself is not changed."""
+    obs = obs.clone()
+    if "grid" in sources and "grid" in obs.keys():
+        grid = obs["grid"]
+        grid[:, 0] = 0.5
+        if grid.shape[1] > 4:  # observations.grid_states: channels 4-6 unknown / free / occupied
+            grid[:, 4] = 1.0
+            grid[:, 5:] = 0.0
+    if "frames" in sources and "frames" in obs.keys():
+        obs["frames"].zero_()
+    if "poses" in sources and "poses" in obs.keys():
+        poses = obs["poses"]
+        newest = (poses[..., 5].sum(dim=1).long() - 1).clamp(min=0)
+        current = poses[torch.arange(len(poses), device=poses.device), newest].clone()
+        poses.zero_()
+        poses[:, 0] = current
+    return obs
+
+
 class LearnedPolicy:
     """``NBVPolicy`` over a trained actor: ``act`` returns ``env.actions_to_poses(mean action)``.
 
@@ -56,6 +81,18 @@ class LearnedPolicy:
         self.obs_shapes = {k: list(v) for k, v in infos["obs_shapes"].items()}
         self.device = device
         self.path = path
+        self.blank: tuple[str, ...] = ()
+
+    def blanking(self, sources) -> LearnedPolicy:
+        """Act with the observation ``sources`` (of ``BLANKABLE``) blanked from now on (``blank_observations``: an
+        input ablation, telling how much the actor uses each); its name says which. Returns the policy."""
+        sources = tuple(dict.fromkeys(sources))
+        unknown = [s for s in sources if s not in BLANKABLE]
+        if unknown:
+            raise ValueError(f"blank: {', '.join(unknown)} is not an observation source; choose from {BLANKABLE}")
+        self.blank = sources
+        self.name = f"learned, {' and '.join(sources)} blanked" if sources else type(self).name
+        return self
 
     @classmethod
     def from_checkpoint(cls, path: str, device: str = "cpu") -> LearnedPolicy:
@@ -133,6 +170,8 @@ class LearnedPolicy:
         """Poses [N, 5] (world; metres, radians) from the actor's mean action, or where the env's last move was
         rejected from a sample of its distribution (torch's global generator; module docstring)."""
         obs = obs.to(self.device)
+        if self.blank:
+            obs = blank_observations(obs, self.blank)
         actions = self.model(obs)
         rejected = env.sim.collided.to(self.device).bool()[:, None]
         if bool(rejected.any()):
