@@ -21,8 +21,7 @@ from gennbv_warp.kernels.orbit_grid import grid_in_orbit_frame
 
 class OrbitFrameObservations:
     """Writes a task's grid and pose observations in the orbit frame. ``grids``: the task's grid observation buffers
-    [N, C, R, R, R] (written in place; a float32 stand-in is copied into a float16 / bfloat16 one);
-    ``state_channel``: the first cell-state channel (0: none)."""
+    [N, C, R, R, R], written in place; ``state_channel``: the first cell-state channel (0: none)."""
 
     def __init__(self, task, grids: list[torch.Tensor], state_channel: int) -> None:
         self.task = task
@@ -33,11 +32,12 @@ class OrbitFrameObservations:
         n, r = task.num_envs, int(sim.cfg.grid_res)
         self.dim = (n, r**3)
         self.device = sim.device
-        f32 = [g for g in grids if g.dtype == torch.float32]
-        self.scratch = None if len(f32) == len(grids) else torch.zeros(n, grids[0].shape[1], r**3,
-                                                                        dtype=torch.float32, device=grids[0].device)
-        self.targets = {g.data_ptr(): wp.from_torch(g.view(n, g.shape[1], -1) if g.dtype == torch.float32 else self.scratch)
-                        for g in grids}
+        flat = [g.view(n, g.shape[1], -1) for g in grids]
+        self.scratch = None  # Warp has no bfloat16: a half-precision grid is written in float32 here, then copied
+        if any(g.dtype != torch.float32 for g in grids):
+            self.scratch = flat[0].float()  # the constant cell-centre channels with it
+        self.targets = {g.data_ptr(): wp.from_torch(f if f.dtype == torch.float32 else self.scratch)
+                        for g, f in zip(grids, flat)}
         self.half_extent = 0.5 * (task.action_hi[:2] - task.action_lo[:2])
 
     def grid_into(self, grid: torch.Tensor) -> None:
@@ -45,10 +45,7 @@ class OrbitFrameObservations:
         wp.launch(grid_in_orbit_frame, dim=self.dim, inputs=[self.view, self.centres, self.state_channel],
                   outputs=[self.targets[grid.data_ptr()]], device=self.device)
         if grid.dtype != torch.float32:
-            grid.view(self.dim[0], grid.shape[1], -1)[:, :1].copy_(self.scratch[:, :1])
-            if self.state_channel:
-                grid.view(self.dim[0], grid.shape[1], -1)[:, self.state_channel:].copy_(
-                    self.scratch[:, self.state_channel:])
+            grid.view(self.scratch.shape).copy_(self.scratch)
 
     def azimuths(self) -> torch.Tensor:
         """[N]: each camera's azimuth about its aim point (the orbit frame's +u axis), radians."""
