@@ -471,7 +471,7 @@ def json_names(policies: Sequence[str], checkpoints: Sequence[str], blank: Seque
 
 def _parser() -> argparse.ArgumentParser:
     from gennbv_warp.cli import HelpFormatter, add_res_arg, add_up_arg
-    from gennbv_warp.policies import BASELINES, add_policy_args
+    from gennbv_warp.policies import BASELINES, BLANKABLE, add_policy_args
 
     p = argparse.ArgumentParser(prog="python -m gennbv_warp.evaluate", description=__doc__.split("\n\n")[0],
                                 formatter_class=HelpFormatter)
@@ -491,7 +491,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--frame_of", default=None, metavar="CHECKPOINT",
                    help="greedy_orbit moves in this checkpoint's action frame (default: the --checkpoint's, where "
                         "exactly one in the orbit frame is given; else the default orbit frame)")
-    p.add_argument("--blank", nargs="+", default=[], choices=["grid", "frames", "poses"], metavar="SOURCE",
+    p.add_argument("--blank", nargs="+", default=[], choices=list(BLANKABLE), metavar="SOURCE",
                    help="an input ablation: evaluate each --checkpoint with these observation sources blanked (grid, "
                         "frames, poses: the grid all unknown, black frames, the newest pose alone); its JSON is "
                         "<file stem>_blank-<sources>.json")

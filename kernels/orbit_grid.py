@@ -11,7 +11,7 @@ and no state is set (the three channels are 0).
 
 import warp as wp
 
-from .grid import Grid
+from .grid import Grid, grid_coords
 
 wp.set_module_options({"enable_backward": False})
 
@@ -46,9 +46,8 @@ def world_coords(view: GridView, n: int, centre: wp.vec3, i: int, j: int):
     azimuth = wp.atan2(view.poses[n, 1] - centre[1], view.poses[n, 0] - centre[0])
     c = wp.cos(azimuth)
     s = wp.sin(azimuth)
-    x = centre[0] + c * u - s * v
-    y = centre[1] + s * u + c * v
-    return wp.vec2((x - g.lo[0]) / g.cell[0] - 0.5, (y - g.lo[1]) / g.cell[1] - 0.5)
+    q = grid_coords(g, wp.vec3(centre[0] + c * u - s * v, centre[1] + s * u + c * v, g.lo[2]))
+    return wp.vec2(q[0] - 0.5, q[1] - 0.5)
 
 
 @wp.kernel

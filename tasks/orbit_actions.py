@@ -44,7 +44,8 @@ def _aim(pos: torch.Tensor, aim: torch.Tensor) -> tuple[torch.Tensor, torch.Tens
     return torch.atan2(d[:, 2], torch.linalg.norm(d[:, :2], dim=-1)), torch.atan2(d[:, 1], d[:, 0])
 
 
-def _azimuth(pos: torch.Tensor, aim: torch.Tensor) -> torch.Tensor:
+def azimuth_about(pos: torch.Tensor, aim: torch.Tensor) -> torch.Tensor:
+    """[N]: the azimuth of each position [N, >= 2] about its aim point [N, >= 2], radians."""
     return torch.atan2(pos[:, 1] - aim[:, 1], pos[:, 0] - aim[:, 0])
 
 
@@ -55,7 +56,7 @@ def orbit_poses(actions: torch.Tensor, current: torch.Tensor, aim: torch.Tensor,
     yaw ranges); ``cfg`` is the ``ActionsCfg``."""
     u = (actions + 1.0) * 0.5
     (g_lo, g_hi), (h_lo, h_hi) = _ranges(cfg)
-    azimuth = _azimuth(current, aim) + actions[:, 0] * float(cfg.orbit_step)
+    azimuth = azimuth_about(current, aim) + actions[:, 0] * float(cfg.orbit_step)
     distance = size[:, 0] + g_lo + u[:, 1] * (g_hi - g_lo)
     x = (aim[:, 0] + distance * torch.cos(azimuth)).clamp(lo[0], hi[0])
     y = (aim[:, 1] + distance * torch.sin(azimuth)).clamp(lo[1], hi[1])
@@ -76,8 +77,8 @@ def orbit_waypoints(current: torch.Tensor, target: torch.Tensor, aim: torch.Tens
     into the action box ``lo`` / ``hi``. A wide step then circles the building instead of cutting across its footprint
     (the straight chord of a 90° step passes 0.71 x its distance from the centre)."""
     f = torch.arange(1, count + 1, dtype=target.dtype, device=target.device)[None, :] / (count + 1)
-    az0 = _azimuth(current, aim)
-    azimuth = az0[:, None] + f * _wrap(_azimuth(target, aim) - az0)[:, None]
+    az0 = azimuth_about(current, aim)
+    azimuth = az0[:, None] + f * _wrap(azimuth_about(target, aim) - az0)[:, None]
     d0 = torch.linalg.norm(current[:, :2] - aim[:, :2], dim=-1)[:, None]
     distance = d0 + f * (torch.linalg.norm(target[:, :2] - aim[:, :2], dim=-1)[:, None] - d0)
     z = current[:, 2:3] + f * (target[:, 2:3] - current[:, 2:3])
@@ -92,7 +93,7 @@ def orbit_actions(poses: torch.Tensor, current: torch.Tensor, aim: torch.Tensor,
     [N, 5] (clamped where a pose is out of the frame's reach: a larger azimuth step, distance, height or aim
     offset)."""
     (g_lo, g_hi), (h_lo, h_hi) = _ranges(cfg)
-    step = _wrap(_azimuth(poses, aim) - _azimuth(current, aim)) / float(cfg.orbit_step)
+    step = _wrap(azimuth_about(poses, aim) - azimuth_about(current, aim)) / float(cfg.orbit_step)
     gap = torch.linalg.norm(poses[:, :2] - aim[:, :2], dim=-1) - size[:, 0]
     pitch0, yaw0 = _aim(poses[:, :3], aim)
     z_lo, z_hi = _height_range(size, h_lo, h_hi)

@@ -18,6 +18,8 @@ import warp as wp
 
 from gennbv_warp.kernels.orbit_grid import grid_in_orbit_frame
 
+from .orbit_actions import azimuth_about
+
 
 class OrbitFrameObservations:
     """Writes a task's grid and pose observations in the orbit frame. ``grids``: the task's grid observation buffers
@@ -47,17 +49,12 @@ class OrbitFrameObservations:
         if grid.dtype != torch.float32:
             grid.view(self.scratch.shape).copy_(self.scratch)
 
-    def azimuths(self) -> torch.Tensor:
-        """[N]: each camera's azimuth about its aim point (the orbit frame's +u axis), radians."""
-        cam, aim = self.task.sim.poses, self.task.aim_points
-        return torch.atan2(cam[:, 1] - aim[:, 1], cam[:, 0] - aim[:, 0])
-
     def poses_into(self, out: torch.Tensor, world: torch.Tensor, valid: torch.Tensor) -> None:
         """``out`` [N, T, 6]: the poses ``world`` [N, T, 5] (metres, radians) in the orbit frame, then ``valid``
         [N, T] (1 for a visited pose); rows with valid 0 are zeros."""
         task = self.task
-        az = self.azimuths()[:, None]
         aim = task.aim_points
+        az = azimuth_about(task.sim.poses, aim)[:, None]  # the orbit frame's +u axis
         dx, dy = world[..., 0] - aim[:, None, 0], world[..., 1] - aim[:, None, 1]
         cos, sin = torch.cos(az), torch.sin(az)
         rel = torch.cat([world[..., :4], (world[..., 4] - az).unsqueeze(-1)], dim=-1)

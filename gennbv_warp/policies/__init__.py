@@ -11,6 +11,7 @@ from .base import NBVPolicy
 
 BASELINES = ("random", "random_hemisphere", "uniform_hemisphere", "orbit", "info_gain", "greedy", "greedy_orbit")
 ORBIT_FRAME_BASELINES = ("greedy_orbit",)  # their poses are moves of the orbit action frame (evaluated in it)
+BLANKABLE = ("grid", "frames", "poses")  # the observation sources an input ablation blanks (learned.blank_observations)
 
 # the command-line options each baseline takes (keyword names of its constructor)
 CLI_OPTIONS = {

@@ -22,6 +22,7 @@ from gennbv_warp.checkpoint import (
     load_checkpoint,
     resolve_model_cfg,
 )
+from gennbv_warp.policies import BLANKABLE
 
 # The task settings that give the actor's actions and observations their meaning (section -> keys): a task that
 # differs on one has the same shapes but moves in another action frame or sees through another camera. Not
@@ -32,9 +33,6 @@ MEANING_FIELDS = {
     "sim": ("res", "obs_res", "fov_deg", "move_waypoints"),
     "observations": ("orbit_frame",),
 }
-
-
-BLANKABLE = ("grid", "frames", "poses")  # the observation sources an input ablation can blank (``blank_observations``)
 
 
 def blank_observations(obs: TensorDict, sources) -> TensorDict:
