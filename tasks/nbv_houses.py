@@ -93,8 +93,10 @@ class NBVTask(BaseTask):
             raise ValueError("observations.frames is 'gray' but sim.color is 'rgb' (RGB frames): set "
                              "observations.frames=rgb")
         cfg.sim.color = "rgb" if frames == "rgb" else cfg.sim.color
-        # the grid observation copies the occupancy probability; evaluation gathers the scanned points (hits)
-        cfg.sim.store_occupancy_prob = cfg.sim.store_occupancy_prob or cfg.observations.use_grid
+        # the world-frame grid observation copies the occupancy probability (the orbit frame's resamples the
+        # log-odds); evaluation gathers the scanned points (hits)
+        o = cfg.observations
+        cfg.sim.store_occupancy_prob = cfg.sim.store_occupancy_prob or (o.use_grid and not o.orbit_frame)
         cfg.sim.store_hits = cfg.sim.store_hits or self.eval_mode
         self.sim = Simulator(self.scenes, num_envs, cfg.sim, device=device)
         super().__init__(cfg, num_envs, 5, max_len, device)
