@@ -230,7 +230,7 @@ def main(argv: list[str] | None = None) -> str | None:
     scenes = load_mixture(task_cfg.scenes.spec, count=task_cfg.scenes.count, up=args.up)
     env = make_task(args.task, device=device, cfg=task_cfg, scenes=scenes)
     log_dir = new_log_dir(args, runner_cfg.experiment_name, runner_cfg.run_name) if rank == 0 else None
-    train_cfg = runner_cfg.to_rsl(env.obs_groups)
+    train_cfg = runner_cfg.to_rsl(env.obs_groups, env.critic_groups)
     with contextlib.redirect_stdout(io.StringIO()) as model_summary:  # rsl-rl prints both models: to model.txt
         runner = NBVOnPolicyRunner(env, train_cfg, log_dir, device=device, task_name=args.task,
                                    verbose_log=args.verbose_log)

@@ -167,6 +167,7 @@ class Simulator:
         self._hits_t = wp.to_torch(self._hits) if cfg.store_hits else None
         self._kernel_args()
         self._occupancy_prob_t = None
+        self._uncovered_views = {}  # uncovered_into: the Warp view of each output buffer, by its data pointer
         if cfg.store_occupancy_prob:
             self._set_occupancy_prob(wp.to_torch(self._alloc("occupancy_prob", (gr, gr, gr), f32)))
 
@@ -437,6 +438,23 @@ class Simulator:
         torch.eq(lo, 0, out=unknown)
         torch.gt(lo, self._l_occ, out=occupied)
         free.fill_(1.0).sub_(unknown).sub_(occupied)
+        return out
+
+    def uncovered_into(self, out: torch.Tensor) -> torch.Tensor:
+        """The ground truth's cells still to cover into ``out`` [N, 2, R, R, R] uint8 (contiguous, e.g. a critic's
+        privileged observation): channel 0 the ground-truth cells the task's coverage has not counted yet, 1 every
+        ground-truth cell (``kernels.coverage.uncovered_cells``). In place; the Warp view of each ``out`` is made once.
+        Returns ``out``."""
+        view = self._uncovered_views.get(out.data_ptr())
+        if view is None:
+            if out.dtype != torch.uint8 or not out.is_contiguous() or out.shape[1] != 2:
+                raise ValueError(f"uncovered_into needs a contiguous uint8 [N, 2, R, R, R] buffer, got "
+                                 f"{out.dtype} {list(out.shape)}")
+            view = self._uncovered_views[out.data_ptr()] = wp.from_torch(out.view(out.shape[0], 2, -1))
+        n, r = self.num_envs, int(self.cfg.grid_res)
+        wp.launch(coverage.uncovered_cells, dim=(n, r**3), device=self.device,
+                  inputs=[self._gt_bits, self._scan_bits, self._log_odds_2d, self._l_occ,
+                          int(self.cfg.coverage_metric == "scanned")], outputs=[view])
         return out
 
     def grid_view(self) -> orbit_grid.GridView:

@@ -90,6 +90,10 @@ class ObservationsCfg:
     use_poses: bool = True  # poses [N, T, 6]: normalised pose history + valid flag, zero-padded
     pose_history: int | None = None  # T; None: env.max_episode_length + 1 (every pose of a training episode)
     grid_dtype: str = "float32"  # "float16" / "bfloat16" halve the grid's rollout memory
+    # the critic alone also sees the ground truth (training only; legged_gym's privileged observations): group
+    # "privileged" [N, 2, R, R, R] uint8, the ground-truth cells still to cover and all ground-truth cells
+    # (``Simulator.uncovered_into``). The actor's inputs and a checkpoint's policy are unchanged.
+    privileged_critic: bool = False
 
 
 @dataclass
@@ -251,8 +255,9 @@ class RunnerCfg:
     algorithm: AlgorithmCfg = field(default_factory=AlgorithmCfg)
     policy: PolicyCfg = field(default_factory=PolicyCfg)
 
-    def to_rsl(self, obs_groups: list[str]) -> dict:
-        """The ``train_cfg`` dict of rsl-rl's ``OnPolicyRunner``: actor and critic see the same groups."""
+    def to_rsl(self, obs_groups: list[str], critic_only: tuple[str, ...] | list[str] = ()) -> dict:
+        """The ``train_cfg`` dict of rsl-rl's ``OnPolicyRunner``: actor and critic see ``obs_groups``, the critic
+        ``critic_only`` as well (after them: it borrows the actor's encoders of the shared groups)."""
         model = cfg_to_dict(self.policy)
         kind, init_std, std_type = model.pop("distribution"), model.pop("init_std"), model.pop("std_type")
         bounded_mean, std_max = model.pop("bounded_mean"), model.pop("std_max")
@@ -276,7 +281,7 @@ class RunnerCfg:
             "run_name": self.run_name,
             "logger": logger,
             "check_for_nan": self.check_for_nan,
-            "obs_groups": {"actor": list(obs_groups), "critic": list(obs_groups)},
+            "obs_groups": {"actor": list(obs_groups), "critic": [*obs_groups, *critic_only]},
             "torch_compile_mode": self.torch_compile_mode,
             "algorithm": self._algorithm_dict(),
             "actor": actor,

@@ -48,6 +48,7 @@ from .teacher import TEACHER_COLUMNS, TEACHER_GROUP, OneStepTeacher
 
 
 
+PRIVILEGED_GROUP = "privileged"  # the critic's ground-truth grid (observations.privileged_critic)
 GRID_CHANNELS = 4  # the grid observation's channels without observations.grid_states: probability, x, y, z
 ACTION_EXCESS_MAX = 3.0  # the action-bound penalty counts |a_i| - 1 up to this (|a_i| = 4): at most 5 x 9 per step
 
@@ -273,6 +274,12 @@ class NBVTask(BaseTask):
             self.pose_world = torch.zeros(n, self.pose_history_length, 5, dtype=torch.float32, device=dev)
             grids = [b["grid"] for b in self._obs_bufs] if o.use_grid else []
             self.orbit_obs = OrbitFrameObservations(self, grids, GRID_CHANNELS if o.grid_states else 0)
+        self.critic_groups = []  # the critic's groups beyond obs_groups (RunnerCfg.to_rsl's critic_only)
+        if o.privileged_critic and not self.eval_mode:
+            r = int(self.cfg.sim.grid_res)
+            for obs in self._obs_bufs:
+                obs[PRIVILEGED_GROUP] = torch.zeros(n, 2, r, r, r, dtype=torch.uint8, device=dev)
+            self.critic_groups = [PRIVILEGED_GROUP]
         if int(self.cfg.teacher.envs) > 0 and not self.eval_mode:  # labels stored beside their states, no input
             for obs in self._obs_bufs:
                 obs[TEACHER_GROUP] = torch.zeros(n, TEACHER_COLUMNS, dtype=torch.float32, device=dev)
@@ -400,6 +407,8 @@ class NBVTask(BaseTask):
                     self.sim.voxel_states_into(obs["grid"][:, GRID_CHANNELS:])
         if "frames" in obs.keys():
             self.sim.frames_into(obs["frames"])
+        if PRIVILEGED_GROUP in obs.keys():
+            self.sim.uncovered_into(obs[PRIVILEGED_GROUP])
         if "poses" in obs.keys():
             if self.orbit_obs is not None:
                 self.orbit_obs.poses_into(obs["poses"], self.pose_world, self.pose_history[..., 5])

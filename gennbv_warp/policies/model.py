@@ -172,7 +172,9 @@ class MultiSourceModel(MLPModel):
     critic's parameters) see each shared weight once; its ``state_dict`` keeps them. The owner (the actor) hands its
     last source embeddings to the borrower: a critic call on the very same observation object, in the same grad
     mode, right after the actor's reuses them instead of encoding again (PPO's ``act`` and ``update`` call the actor
-    and then the critic on one batch), so sharing also halves the encoder compute. The handoff is used once.
+    and then the critic on one batch), so sharing also halves the encoder compute. The handoff is used once. A
+    borrower's groups beyond the shared ones (a critic's privileged ground truth, ``observations.privileged_critic``)
+    get encoders of its own, after the shared ones.
     """
 
     def __init__(
@@ -200,21 +202,18 @@ class MultiSourceModel(MLPModel):
         self.embed_dim = int(embed_dim)
         super().__init__(obs, obs_groups, obs_set, output_dim, hidden_dims, activation, False, distribution_cfg)
         self.borrows_encoders = cnns is not None
+        self.shared_groups = list(cnns.keys()) if cnns is not None else []
+        own = [g for g in self.obs_groups if g not in self.shared_groups]
         if cnns is not None:
-            if set(cnns.keys()) != set(self.obs_groups):
-                raise ValueError(f"Shared encoders {sorted(cnns.keys())} do not match groups {self.obs_groups}.")
-            self.cnns = cnns
-            if list(cnns.keys()) == self.obs_groups:  # same embedding order: the owner's embeddings can be reused
-                cnns.handoff = EmbeddingHandoff()
-        else:
-            self.cnns = nn.ModuleDict(
-                {
-                    g: make_encoder(self.obs_shapes[g], self.embed_dim, activation, tuple(grid_channels),
+            if not set(cnns.keys()) <= set(self.obs_groups) or self.obs_groups[:len(cnns)] != self.shared_groups:
+                raise ValueError(f"Shared encoders {list(cnns.keys())} are not the first of groups {self.obs_groups}.")
+            cnns.handoff = EmbeddingHandoff()  # the owner's embeddings of the shared groups can be reused
+        encoders = {g: make_encoder(self.obs_shapes[g], self.embed_dim, activation, tuple(grid_channels),
                                     tuple(frame_channels), tuple(pose_hidden_dims), tuple(grid_kernels),
-                                    tuple(frame_kernels), channels_last)
-                    for g in self.obs_groups
-                }
-            )
+                                    tuple(frame_kernels), channels_last) for g in own}
+        # a borrower's own groups (a critic's privileged ones) get their own encoders after the shared ones
+        self.cnns = cnns if not own else nn.ModuleDict({**(cnns or {}), **encoders})
+        self._handoff = getattr(cnns, "handoff", None) if cnns is not None else None
         self.fuse = nn.Sequential(
             nn.Linear(len(self.obs_groups) * self.embed_dim, self.embed_dim), resolve_nn_activation(activation)
         )
@@ -236,12 +235,16 @@ class MultiSourceModel(MLPModel):
 
     def get_latent(self, obs: TensorDict, masks=None, hidden_state=None) -> torch.Tensor:
         """The fused state embedding s_t [B, embed_dim]."""
+        if self.borrows_encoders:
+            shared = self._handoff.take(obs)
+            if shared is None:
+                shared = torch.cat([self.cnns[g](obs[g]) for g in self.shared_groups], dim=-1)
+            own = [self.cnns[g](obs[g]) for g in self.obs_groups[len(self.shared_groups):]]
+            return self.fuse(torch.cat([shared, *own], dim=-1) if own else shared)
+        embeddings = torch.cat([self.cnns[g](obs[g]) for g in self.obs_groups], dim=-1)
         handoff = getattr(self.cnns, "handoff", None)
-        embeddings = handoff.take(obs) if handoff is not None and self.borrows_encoders else None
-        if embeddings is None:
-            embeddings = torch.cat([self.cnns[g](obs[g]) for g in self.obs_groups], dim=-1)
-            if handoff is not None and not self.borrows_encoders:
-                handoff.put(obs, embeddings)
+        if handoff is not None:
+            handoff.put(obs, embeddings)
         return self.fuse(embeddings)
 
     def parameters(self, recurse: bool = True):
@@ -249,7 +252,7 @@ class MultiSourceModel(MLPModel):
         if not self.borrows_encoders:
             yield from super().parameters(recurse)
             return
-        shared = {id(p) for p in self.cnns.parameters()}
+        shared = {id(p) for g in self.shared_groups for p in self.cnns[g].parameters()}
         for p in super().parameters(recurse):
             if id(p) not in shared:
                 yield p
