@@ -445,13 +445,13 @@ class Simulator:
         privileged observation): channel 0 the ground-truth cells the task's coverage has not counted yet, 1 every
         ground-truth cell (``kernels.coverage.uncovered_cells``). In place; the Warp view of each ``out`` is made once.
         Returns ``out``."""
+        n, r = self.num_envs, int(self.cfg.grid_res)
         view = self._uncovered_views.get(out.data_ptr())
         if view is None:
-            if out.dtype != torch.uint8 or not out.is_contiguous() or out.shape[1] != 2:
-                raise ValueError(f"uncovered_into needs a contiguous uint8 [N, 2, R, R, R] buffer, got "
+            if out.dtype != torch.uint8 or not out.is_contiguous() or tuple(out.shape) != (n, 2, r, r, r):
+                raise ValueError(f"uncovered_into needs a contiguous uint8 buffer of shape {[n, 2, r, r, r]}, got "
                                  f"{out.dtype} {list(out.shape)}")
-            view = self._uncovered_views[out.data_ptr()] = wp.from_torch(out.view(out.shape[0], 2, -1))
-        n, r = self.num_envs, int(self.cfg.grid_res)
+            view = self._uncovered_views[out.data_ptr()] = wp.from_torch(out.view(n, 2, -1))
         wp.launch(coverage.uncovered_cells, dim=(n, r**3), device=self.device,
                   inputs=[self._gt_bits, self._scan_bits, self._log_odds_2d, self._l_occ,
                           int(self.cfg.coverage_metric == "scanned")], outputs=[view])

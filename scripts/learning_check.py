@@ -103,8 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     env = make_task(task, device=args.device, scenes=scenes, cfg=cfg)
     log_dir = args.log_dir or tempfile.mkdtemp(prefix="gennbv_learning_check_")
     with contextlib.redirect_stdout(io.StringIO()) as model_summary:  # rsl-rl prints both models: to model.txt
-        runner = NBVOnPolicyRunner(env, runner_cfg.to_rsl(env.obs_groups, env.critic_groups), log_dir, device=args.device,
-                                   task_name=task)
+        runner = NBVOnPolicyRunner(env, runner_cfg.to_rsl(env.obs_groups, env.critic_groups), log_dir,
+                                   device=args.device, task_name=task)
     os.makedirs(log_dir, exist_ok=True)
     with open(os.path.join(log_dir, "model.txt"), "w") as f:
         f.write(model_summary.getvalue())

@@ -81,6 +81,15 @@ def test_with_the_occupancy_metric_the_cells_to_cover_are_those_not_yet_occupied
     assert torch.allclose(1.0 - left, task.sim.occupancy_coverage, atol=1e-6)
 
 
+def test_uncovered_into_refuses_a_buffer_it_cannot_write_in_one_line():
+    task = _task()
+    r = task.sim.cfg.grid_res
+    for bad in (torch.zeros(3, 2, r, r, r), torch.zeros(2, 2, r, r, r, dtype=torch.uint8),
+                torch.zeros(3, 2, r, r, 2 * r, dtype=torch.uint8)[..., ::2]):
+        with pytest.raises(ValueError, match="contiguous uint8 buffer of shape"):
+            task.sim.uncovered_into(bad)
+
+
 def test_an_evaluation_task_has_no_privileged_group():
     cfg = {"observations": {"privileged_critic": True}, "scenes": {"count": 2}, "sim": {"res": 24, "obs_res": 24}}
     task = make_task("nbv_houses", scenes="houses-train", num_envs=2, device="cpu", cfg=cfg, eval_views=3)

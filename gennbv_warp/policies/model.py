@@ -213,7 +213,7 @@ class MultiSourceModel(MLPModel):
                                     tuple(frame_kernels), channels_last) for g in own}
         # a borrower's own groups (a critic's privileged ones) get their own encoders after the shared ones
         self.cnns = cnns if not own else nn.ModuleDict({**(cnns or {}), **encoders})
-        self._handoff = getattr(cnns, "handoff", None) if cnns is not None else None
+        self._handoff = cnns.handoff if cnns is not None else None
         self.fuse = nn.Sequential(
             nn.Linear(len(self.obs_groups) * self.embed_dim, self.embed_dim), resolve_nn_activation(activation)
         )
