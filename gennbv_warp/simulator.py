@@ -453,7 +453,7 @@ class Simulator:
                                  f"{out.dtype} {list(out.shape)}")
             view = self._uncovered_views[out.data_ptr()] = wp.from_torch(out.view(n, 2, -1))
         wp.launch(coverage.uncovered_cells, dim=(n, r**3), device=self.device,
-                  inputs=[self._gt_bits, self._scan_bits, self._log_odds_2d, self._l_occ,
+                  inputs=[self._gt_bits, self._scan_bits, self._log_odds_2d, self._grid,
                           int(self.cfg.coverage_metric == "scanned")], outputs=[view])
         return out
 

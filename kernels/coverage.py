@@ -321,17 +321,17 @@ def uncovered_cells(
     gt_bits: wp.array2d(dtype=wp.int32),
     scan_bits: wp.array2d(dtype=wp.int32),
     log_odds: wp.array2d(dtype=wp.int32),
-    l_occ: int,
+    grid: Grid,
     scanned: int,
     out: wp.array3d(dtype=wp.uint8),
 ):
     """dim (N, R^3), a privileged view of the ground truth: ``out[n, 0, m]`` = 1 for a ground-truth cell m of env n
-    that the coverage has not counted yet (no depth point in it with ``scanned`` != 0, else not occupied: L <=
-    l_occ), ``out[n, 1, m]`` = 1 for a ground-truth cell."""
+    that the coverage has not counted yet (no depth point in it with ``scanned`` != 0, else not occupied:
+    ``occupied_gt``), ``out[n, 1, m]`` = 1 for a ground-truth cell."""
     n, m = wp.tid()
     bit = int(1) << (m & 31)
     gt = gt_bits[n, m >> 5] & bit
-    covered = log_odds[n, m] > l_occ
+    covered = occupied_gt(log_odds[n, m], gt, grid) != 0
     if scanned != 0:
         covered = (scan_bits[n, m >> 5] & bit) != 0
     out[n, 0, m] = wp.uint8(wp.where(gt != 0 and not covered, 1, 0))

@@ -276,7 +276,6 @@ class NBVTask(BaseTask):
             self.orbit_obs = OrbitFrameObservations(self, grids, GRID_CHANNELS if o.grid_states else 0)
         self.critic_groups = []  # the critic's groups beyond obs_groups (RunnerCfg.to_rsl's critic_only)
         if o.privileged_critic and not self.eval_mode:
-            r = int(self.cfg.sim.grid_res)
             for obs in self._obs_bufs:
                 obs[PRIVILEGED_GROUP] = torch.zeros(n, 2, r, r, r, dtype=torch.uint8, device=dev)
             self.critic_groups = [PRIVILEGED_GROUP]

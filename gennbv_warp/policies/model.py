@@ -205,7 +205,7 @@ class MultiSourceModel(MLPModel):
         self.shared_groups = list(cnns.keys()) if cnns is not None else []
         own = [g for g in self.obs_groups if g not in self.shared_groups]
         if cnns is not None:
-            if not set(cnns.keys()) <= set(self.obs_groups) or self.obs_groups[:len(cnns)] != self.shared_groups:
+            if self.obs_groups[:len(cnns)] != self.shared_groups:
                 raise ValueError(f"Shared encoders {list(cnns.keys())} are not the first of groups {self.obs_groups}.")
             cnns.handoff = EmbeddingHandoff()  # the owner's embeddings of the shared groups can be reused
         encoders = {g: make_encoder(self.obs_shapes[g], self.embed_dim, activation, tuple(grid_channels),
