@@ -340,15 +340,19 @@ class NBVTask(BaseTask):
         return torch.cat([self.box_actions(poses), torch.ones_like(poses[:, :1])], dim=-1)
 
     # --- reset -------------------------------------------------------------------------------------------------------
-    def reset_idx(self, env_ids: torch.Tensor, log: bool = True) -> None:
+    def reset_idx(self, env_ids: torch.Tensor, log: bool = True, placement=None) -> None:
         """Start new episodes for ``env_ids`` (a bool mask [N] or ids, see ``env_ids_of``): log the finished ones,
         draw scene / yaw / scale, reset the simulator (which renders and integrates the fixed first view, top-down
-        above the centre) and clear the histories."""
+        above the centre) and clear the histories. ``placement``: (scene ids, yaws, scales), each [M], given
+        instead of drawn (``head_es`` puts every perturbation of the policy on the same buildings)."""
         env_ids = self.env_ids_of(env_ids)  # a mask (the dones), ids; checked
         if len(env_ids) == 0:
             return
         if log:
             self._log_episodes(env_ids)
+        if placement is not None:
+            self._reset_envs(env_ids, *placement)
+            return
         m, dr, g = len(env_ids), self.cfg.domain_rand, self.generator
         if self.curriculum is not None:
             if log:  # finished episodes move their envs' levels (not the initial reset)
@@ -366,6 +370,14 @@ class NBVTask(BaseTask):
         if dr.randomize_scale:
             scale = dr.scale_range[0] + torch.rand(m, generator=g, device=self.device) * (
                 dr.scale_range[1] - dr.scale_range[0])
+        self._reset_envs(env_ids, scene_ids, yaw, scale)
+
+    def _reset_envs(self, env_ids: torch.Tensor, scene_ids: torch.Tensor, yaw: torch.Tensor,
+                    scale: torch.Tensor) -> None:
+        """``reset_idx``'s reset of the simulator and the histories, with the scenes, yaws and scales [M] given."""
+        if not (len(scene_ids) == len(yaw) == len(scale) == len(env_ids)):
+            raise ValueError(f"reset placement: {len(env_ids)} envs but {len(scene_ids)} scene ids, {len(yaw)} yaws "
+                             f"and {len(scale)} scales")
         self.sim.reset(env_ids, scene_ids=scene_ids.to(torch.int32), yaw=yaw, scale=scale)
         if self.orbit:
             self._update_orbit_frame(env_ids)
