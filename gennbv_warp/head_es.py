@@ -8,8 +8,8 @@ antithetic evolution strategies (Salimans et al. 2017) on a few layers of the he
 - each generation draws ``slots`` training buildings (with their yaws and scales) and ``pairs`` directions eps;
 - the policy with its layers at theta + sigma eps and theta - sigma eps, the current theta and the start each fly a
   30-view evaluation episode on every one of those buildings, all in one batched task of (2 pairs + 2) x slots envs;
-- the step follows the pairs' differences of scanned Mean AUC (normalised, so sigma and the scale of the score drop
-  out) through Adam.
+- the step follows the pairs' differences of scanned Mean AUC (``--score``: the occupancy CR's, or the mean of both;
+  normalised, so sigma and the scale of the score drop out) through Adam.
 Each pair sees the same buildings, so building-to-building spread cancels, and "vs start" is the paired gain of the
 current theta over the start on that generation's buildings (a running check, not a validation score: pick the
 snapshot with ``python -m gennbv_warp.quality_curve OUT --scenes houses-val,structures-val,zeroad-val``).
@@ -41,7 +41,20 @@ class HeadESCfg:
     lr: float = 1e-3  # Adam's step
     layers: tuple[int, ...] = (4,)  # indices of the head MLP's Linear layers perturbed (4: the output layer)
     views: int = 30
+    score: str = "scanned"  # the CR whose Mean AUC is scored: "scanned", "occupancy" or "both" (their mean)
     seed: int = 0
+
+
+SCORES = ("scanned", "occupancy", "both")
+
+
+def coverage_of(sim, score: str) -> torch.Tensor:
+    """[N] the coverage that ``score`` names (``HeadESCfg.score``) after the current view."""
+    if score == "scanned":
+        return sim.scanned_coverage.float()
+    if score == "occupancy":
+        return sim.occupancy_coverage.float()
+    return 0.5 * (sim.scanned_coverage.float() + sim.occupancy_coverage.float())
 
 
 class HeadPopulation:
@@ -91,9 +104,10 @@ class HeadPopulation:
 
 
 @torch.inference_mode()
-def episode_scores(env, population: HeadPopulation, thetas: torch.Tensor, placement, views: int) -> torch.Tensor:
-    """Scanned Mean AUC [P, slots] of each theta's mean-action policy over ``views`` views, env e placed at
-    ``placement``'s (scene id, yaw, scale) of its slot e % slots."""
+def episode_scores(env, population: HeadPopulation, thetas: torch.Tensor, placement, views: int,
+                   score: str = "scanned") -> torch.Tensor:
+    """Mean AUC [P, slots] (of the CR ``score`` names, ``coverage_of``) of each theta's mean-action policy over
+    ``views`` views, env e placed at ``placement``'s (scene id, yaw, scale) of its slot e % slots."""
     env.reset_idx(torch.arange(env.num_envs, device=env.device), log=False, placement=placement)
     env.compute_observations()
     obs = env.get_observations()
@@ -101,7 +115,7 @@ def episode_scores(env, population: HeadPopulation, thetas: torch.Tensor, placem
     for _ in range(views):
         poses = env.actions_to_poses(population.actions(obs, thetas))
         obs, _, _, _ = env.step(env.poses_to_actions(poses))
-        total += env.sim.scanned_coverage.float()
+        total += coverage_of(env.sim, score)
     return (total / views).reshape(len(thetas), -1)
 
 
@@ -176,7 +190,7 @@ def run(args: argparse.Namespace) -> torch.Tensor:
     at the end, one line a generation in ``OUT/head_es.csv``. Returns the last theta."""
     from tqdm import tqdm
 
-    cfg = HeadESCfg(args.pairs, args.slots, args.sigma, args.lr, tuple(args.layers), args.views, args.seed)
+    cfg = HeadESCfg(args.pairs, args.slots, args.sigma, args.lr, tuple(args.layers), args.views, args.score, args.seed)
     policy, env, population = build(args.checkpoint, args.scenes, args.num_scenes, cfg, args.device)
     gen_rng = torch.Generator(device=env.device).manual_seed(cfg.seed)
     theta0 = population.theta0.to(env.device)
@@ -194,7 +208,7 @@ def run(args: argparse.Namespace) -> torch.Tensor:
         placement = draw_placement(env, cfg.slots, domain_rand, gen_rng, 2 * cfg.pairs + 2)
         eps = torch.randn(cfg.pairs, theta.numel(), generator=gen_rng, device=env.device)
         thetas = torch.cat([theta + cfg.sigma * eps, theta - cfg.sigma * eps, theta[None], theta0[None]])
-        scores = episode_scores(env, population, thetas, placement, cfg.views).mean(dim=1)
+        scores = episode_scores(env, population, thetas, placement, cfg.views, cfg.score).mean(dim=1)
         theta = adam.step(theta, ascent_direction(eps, scores[:cfg.pairs], scores[cfg.pairs:-2], cfg.sigma))
         gains.append(float(scores[-2] - scores[-1]))
         log.write(f"{gen},{float(scores[-2]):.5f},{gains[-1]:.5f},{float((theta - theta0).norm()):.5f},"
@@ -212,7 +226,7 @@ def run(args: argparse.Namespace) -> torch.Tensor:
     bar.close()
     log.close()
     print(f"wrote {args.out}/model_<generation>.pt and head_es.csv; vs start over the last 20 generations: "
-          f"{100 * sum(gains[-20:]) / len(gains[-20:]):+.2f} points of scanned Mean AUC (training buildings)")
+          f"{100 * sum(gains[-20:]) / len(gains[-20:]):+.2f} points of {cfg.score} Mean AUC (training buildings)")
     return theta
 
 
@@ -239,6 +253,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--lr", type=float, default=d.lr, help="Adam step size")
     p.add_argument("--layers", type=_layers, default=list(d.layers), help="head Linear layers tuned (4: the output)")
     p.add_argument("--views", type=int, default=d.views, help="views an episode")
+    p.add_argument("--score", choices=SCORES, default=d.score, help="the CR whose Mean AUC is raised (both: the mean)")
     p.add_argument("--generations", type=int, default=300)
     p.add_argument("--max_minutes", type=float, default=None, help="stop after this wall time (a snapshot first)")
     p.add_argument("--save_interval", type=int, default=50, help="generations between snapshots")

@@ -73,6 +73,11 @@ def test_the_start_row_scores_what_evaluate_scores_on_the_same_buildings(policy)
     assert torch.allclose(scores[2], expected, atol=1e-5) and torch.allclose(scores[3], expected, atol=1e-5)
     assert not torch.allclose(scores[0], expected, atol=1e-4)  # a perturbed head flies elsewhere
     assert torch.equal(env.sim.scene_ids.cpu(), placement[0].to(env.sim.scene_ids.dtype))
+    occupancy = head_es.episode_scores(env, population, thetas, placement, views, "occupancy")
+    both = head_es.episode_scores(env, population, thetas, placement, views, "both")
+    expected_occ = torch.as_tensor(reference.curves.mean(axis=1), dtype=torch.float32)
+    assert torch.allclose(occupancy[2], expected_occ, atol=1e-5)
+    assert torch.allclose(both[3], 0.5 * (expected + expected_occ), atol=1e-5)
 
 
 def test_a_placement_of_the_wrong_length_is_refused(policy):
