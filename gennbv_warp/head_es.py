@@ -185,6 +185,19 @@ def save_snapshot(path: str, checkpoint: str, population: HeadPopulation, theta:
                            "iter": int(data.get("iter", 0)), "infos": out_infos})
 
 
+def generation(env, population: HeadPopulation, theta: torch.Tensor, adam: Adam, cfg: HeadESCfg, domain_rand: dict,
+               rng: torch.Generator) -> tuple[torch.Tensor, float, float]:
+    """One generation from ``theta``: (the next theta, theta's score, theta's paired gain over the start) on a new
+    draw of ``cfg.slots`` buildings."""
+    placement = draw_placement(env, cfg.slots, domain_rand, rng, 2 * cfg.pairs + 2)
+    eps = torch.randn(cfg.pairs, theta.numel(), generator=rng, device=env.device)
+    start = population.theta0.to(env.device)
+    thetas = torch.cat([theta + cfg.sigma * eps, theta - cfg.sigma * eps, theta[None], start[None]])
+    scores = episode_scores(env, population, thetas, placement, cfg.views, cfg.score).mean(dim=1)
+    step = adam.step(theta, ascent_direction(eps, scores[:cfg.pairs], scores[cfg.pairs:-2], cfg.sigma))
+    return step, float(scores[-2]), float(scores[-2] - scores[-1])
+
+
 def run(args: argparse.Namespace) -> torch.Tensor:
     """The fine-tune of ``main``: snapshots ``OUT/model_<generation>.pt`` every ``--save_interval`` generations and
     at the end, one line a generation in ``OUT/head_es.csv``. Returns the last theta."""
@@ -192,39 +205,34 @@ def run(args: argparse.Namespace) -> torch.Tensor:
 
     cfg = HeadESCfg(args.pairs, args.slots, args.sigma, args.lr, tuple(args.layers), args.views, args.score, args.seed)
     policy, env, population = build(args.checkpoint, args.scenes, args.num_scenes, cfg, args.device)
-    gen_rng = torch.Generator(device=env.device).manual_seed(cfg.seed)
+    rng = torch.Generator(device=env.device).manual_seed(cfg.seed)
     theta0 = population.theta0.to(env.device)
-    theta, adam = theta0.clone(), Adam(theta0, cfg.lr)
+    theta, adam, gains = theta0.clone(), Adam(theta0, cfg.lr), []
     domain_rand = policy.task_cfg.get("domain_rand") or {}
-    infos = {"from": os.path.basename(args.checkpoint), **asdict(cfg), "layers": list(cfg.layers),
-             "scenes": args.scenes}
+    mixture = ",".join(f"{n}:{w:g}" for n, w in zip(env.mixture.names, env.mixture.weights))
+    infos = {"from": os.path.basename(args.checkpoint), **asdict(cfg), "layers": list(cfg.layers), "scenes": mixture}
     os.makedirs(args.out, exist_ok=True)
-    log = open(os.path.join(args.out, "head_es.csv"), "w")
-    log.write("generation,score,vs_start,step_norm,seconds\n")
-    start, bar = time.perf_counter(), tqdm(total=args.generations, desc="head ES", unit="gen")
-    gains = []
-    for gen in range(1, args.generations + 1):
-        t0 = time.perf_counter()
-        placement = draw_placement(env, cfg.slots, domain_rand, gen_rng, 2 * cfg.pairs + 2)
-        eps = torch.randn(cfg.pairs, theta.numel(), generator=gen_rng, device=env.device)
-        thetas = torch.cat([theta + cfg.sigma * eps, theta - cfg.sigma * eps, theta[None], theta0[None]])
-        scores = episode_scores(env, population, thetas, placement, cfg.views, cfg.score).mean(dim=1)
-        theta = adam.step(theta, ascent_direction(eps, scores[:cfg.pairs], scores[cfg.pairs:-2], cfg.sigma))
-        gains.append(float(scores[-2] - scores[-1]))
-        log.write(f"{gen},{float(scores[-2]):.5f},{gains[-1]:.5f},{float((theta - theta0).norm()):.5f},"
-                  f"{time.perf_counter() - t0:.2f}\n")
-        log.flush()
-        bar.update(1)
-        bar.set_postfix(score=f"{100 * float(scores[-2]):.2f}",
-                        vs_start=f"{100 * sum(gains[-20:]) / len(gains[-20:]):+.2f}", refresh=False)
-        done = gen == args.generations or (args.max_minutes and time.perf_counter() - start > 60 * args.max_minutes)
-        if gen % args.save_interval == 0 or done:
-            save_snapshot(os.path.join(args.out, f"model_{gen}.pt"), args.checkpoint, population, theta,
-                          {**infos, "generations": gen})
-        if done:
-            break
-    bar.close()
-    log.close()
+    start = time.perf_counter()
+    with open(os.path.join(args.out, "head_es.csv"), "w") as log, \
+            tqdm(total=args.generations, desc="head ES", unit="gen") as bar:
+        log.write("generation,score,vs_start,step_norm,seconds\n")
+        for gen in range(1, args.generations + 1):
+            t0 = time.perf_counter()
+            theta, score, gain = generation(env, population, theta, adam, cfg, domain_rand, rng)
+            gains.append(gain)
+            log.write(f"{gen},{score:.5f},{gain:.5f},{float((theta - theta0).norm()):.5f},"
+                      f"{time.perf_counter() - t0:.2f}\n")
+            log.flush()
+            bar.update(1)
+            bar.set_postfix(score=f"{100 * score:.2f}", vs_start=f"{100 * sum(gains[-20:]) / len(gains[-20:]):+.2f}",
+                            refresh=False)
+            done = gen == args.generations or bool(args.max_minutes
+                                                   and time.perf_counter() - start > 60 * args.max_minutes)
+            if gen % args.save_interval == 0 or done:
+                save_snapshot(os.path.join(args.out, f"model_{gen}.pt"), args.checkpoint, population, theta,
+                              {**infos, "generations": gen})
+            if done:
+                break
     print(f"wrote {args.out}/model_<generation>.pt and head_es.csv; vs start over the last 20 generations: "
           f"{100 * sum(gains[-20:]) / len(gains[-20:]):+.2f} points of {cfg.score} Mean AUC (training buildings)")
     return theta
