@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
 # GPU evidence in one go: the README's benchmark configs and train.py runs, then a table (scripts/gpu_summary.py).
 # Run on a CUDA machine where warp-lang imports (README, "Running on a CUDA machine"). Usage:
-#   bash scripts/gpu_session.sh OUT_DIR bench|train|ablate|rgb|mix|mixwide|mixremain|mixteacher|main|ttq [ITERATIONS]
-#     [train.py args...]
+#   bash scripts/gpu_session.sh OUT_DIR bench|train|ablate|rgb|mix|mixwide|mixremain|mixteacher|heades|main|ttq
+#     [ITERATIONS]
+#     [train.py args, or python -m gennbv_warp.head_es args for heades...]
 # bench: the README's configs, grey and RGB; ablate: one observation source each; rgb: RGB frames only (Scan-RL's
 # representation); mix: from scratch on the mixture of the three training families (the shipped policy's run);
 # mixwide: the same with 90-degree orbit steps flown along their arcs; mixremain: mixwide paid by the remaining-coverage
 # reward on the scanned CR; mixteacher: mixremain with the ground-truth teacher's labels and loss (TEACHER_ENVS, 1024;
 # TEACHER_COEF, 1; TEACHER_TARGET, label; TEACHER_WEIGHT, flag);
-# ttq: quality against wall-clock minutes (python -m gennbv_warp.quality_curve).
+# heades: ITERATIONS generations of evolution strategies on the shipped policy's head (python -m gennbv_warp.head_es,
+# snapshots in OUT_DIR/head_es); ttq: quality against wall-clock minutes (python -m gennbv_warp.quality_curve).
 # Training runs keep their last checkpoint and up to KEEP (4) earlier 50-iteration snapshots (SNAPSHOTS="150 300":
 # exactly those iterations instead) as OUT_DIR/snapshots_<name>/model_<it>.pt (policy only, ~8.5 MB each), a folder
 # quality_curve scores and picks from: python -m gennbv_warp.quality_curve OUT_DIR/snapshots_<name>
@@ -82,6 +84,9 @@ case $what in
       --set teacher.envs=${TEACHER_ENVS:-1024} --set algorithm.teacher_coef=${TEACHER_COEF:-1} \
       --set algorithm.teacher_target=${TEACHER_TARGET:-label} \
       --set algorithm.teacher_weight=${TEACHER_WEIGHT:-flag} "$@" ;;
+  heades)  # docs/training.md, "Twenty-third session"; score the snapshots with quality_curve OUT_DIR/head_es
+    python -m gennbv_warp.head_es --checkpoint checkpoints/nbv_houses.pt --out "$out/head_es" --generations "$iters" \
+      --device cuda "$@" 2>&1 | tail -n 2 ;;
   main) train main "$@" ;;
   ttq)  # time to quality: the defaults with a snapshot every 25 iterations, each scored on houses-val
     train ttq --set save_interval=25 "$@"
