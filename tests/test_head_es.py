@@ -130,3 +130,7 @@ def test_the_command_line_writes_snapshots_that_play_loads(tmp_path, capsys):
     assert head_es.main(["--checkpoint", SHIPPED, "--out", str(out), "--layers", "1", "--device", "cpu"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("python -m gennbv_warp.head_es: error: --layers 1")
+    for flags in (["--sigma", "0"], ["--lr", "nan"], ["--device", "foo"], ["--out", str(out / "head_es.csv")]):
+        assert head_es.main(["--checkpoint", "no_such.pt", "--out", str(out), *flags]) == 2  # before the checkpoint
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and flags[0] in err[0], err
