@@ -185,6 +185,12 @@ def policy_checkpoint(src: str | os.PathLike, dst: str | os.PathLike) -> int:
     return os.path.getsize(dst)
 
 
+def derived_infos(infos: dict) -> dict:
+    """The infos of a policy made from a trained one (a soup, a ``head_es`` fine-tune): the source's, less the
+    counters of its training run (``env_steps``, ``wall_seconds``), which do not describe the new policy."""
+    return {k: v for k, v in infos.items() if k not in ("env_steps", "wall_seconds")}
+
+
 def soup_checkpoint(srcs, dst: str | os.PathLike) -> int:
     """Write to ``dst`` the policy whose actor weights are the mean of the actors in ``srcs`` (a uniform "model soup",
     Wortsman et al. 2022): for fine-tunes of one policy, which share its architecture and observations. The first
@@ -208,7 +214,7 @@ def soup_checkpoint(srcs, dst: str | os.PathLike) -> int:
         weights = [d["actor_state_dict"][key] for d in datas]
         soup[key] = torch.stack([w.float() for w in weights]).mean(0).to(ref.dtype) if ref.is_floating_point() \
             else ref
-    out_infos = {k: v for k, v in infos[0].items() if k not in ("env_steps", "wall_seconds")}
+    out_infos = derived_infos(infos[0])
     out_infos["soup"] = [{"file": os.path.basename(p), "iter": int(d.get("iter", 0))} for p, d in zip(paths, datas)]
     save_checkpoint(dst, {"actor_state_dict": soup, "iter": int(datas[0].get("iter", 0)), "infos": out_infos})
     return os.path.getsize(dst)

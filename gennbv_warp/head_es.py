@@ -143,16 +143,11 @@ class Adam:
         return theta + self.lr * m_hat / (v_hat.sqrt() + self.eps)
 
 
-def draw_placement(env, slots: int, domain_rand: dict, generator: torch.Generator, n_groups: int):
+def draw_placement(env, slots: int, domain_rand, generator: torch.Generator, n_groups: int):
     """(scene ids, yaws, scales) [n_groups * slots]: ``slots`` draws of the task's mixture and of the training
-    task's yaw and scale randomization (``domain_rand``, its cfg section), repeated for every group."""
-    dev = env.device
+    task's yaw and scale randomization (``domain_rand``, its ``DomainRandCfg``), repeated for every group."""
     scenes = env.scene_sampler(slots, generator)
-    u = torch.rand(2, slots, generator=generator, device=dev)
-    yaw_lo, yaw_hi = domain_rand.get("yaw_range", (-math.pi, math.pi))
-    s_lo, s_hi = domain_rand.get("scale_range", (1.0, 1.0))
-    yaw = yaw_lo + u[0] * (yaw_hi - yaw_lo) if domain_rand.get("randomize_yaw", True) else torch.zeros_like(u[0])
-    scale = s_lo + u[1] * (s_hi - s_lo) if domain_rand.get("randomize_scale", True) else torch.ones_like(u[1])
+    yaw, scale = env.draw_yaw_scale(slots, domain_rand, generator)
     return tuple(t.repeat(n_groups) for t in (scenes, yaw, scale))
 
 
@@ -176,16 +171,16 @@ def build(checkpoint: str, scenes: str | None, num_scenes: int | None, cfg: Head
 def save_snapshot(path: str, checkpoint: str, population: HeadPopulation, theta: torch.Tensor, infos: dict) -> None:
     """A policy checkpoint (``play.py --checkpoint``, ``quality_curve``) of ``checkpoint`` with the head's layers
     set from ``theta``; its infos say how it was tuned (``head_es``)."""
-    from gennbv_warp.checkpoint import load_checkpoint, save_checkpoint
+    from gennbv_warp.checkpoint import derived_infos, load_checkpoint, save_checkpoint
 
     data = load_checkpoint(checkpoint)
-    out_infos = {k: v for k, v in data["infos"].items() if k not in ("env_steps", "wall_seconds")}
+    out_infos = derived_infos(data["infos"])
     out_infos["head_es"] = infos
     save_checkpoint(path, {"actor_state_dict": population.state_dict_with(data["actor_state_dict"], theta),
                            "iter": int(data.get("iter", 0)), "infos": out_infos})
 
 
-def generation(env, population: HeadPopulation, theta: torch.Tensor, adam: Adam, cfg: HeadESCfg, domain_rand: dict,
+def generation(env, population: HeadPopulation, theta: torch.Tensor, adam: Adam, cfg: HeadESCfg, domain_rand,
                rng: torch.Generator) -> tuple[torch.Tensor, float, float]:
     """One generation from ``theta``: (the next theta, theta's score, theta's paired gain over the start) on a new
     draw of ``cfg.slots`` buildings."""
@@ -203,12 +198,14 @@ def run(args: argparse.Namespace) -> torch.Tensor:
     at the end, one line a generation in ``OUT/head_es.csv``. Returns the last theta."""
     from tqdm import tqdm
 
+    from gennbv_warp.tasks import get_task_cfg
+
     cfg = HeadESCfg(args.pairs, args.slots, args.sigma, args.lr, tuple(args.layers), args.views, args.score, args.seed)
     policy, env, population = build(args.checkpoint, args.scenes, args.num_scenes, cfg, args.device)
     rng = torch.Generator(device=env.device).manual_seed(cfg.seed)
     theta0 = population.theta0.to(env.device)
     theta, adam, gains = theta0.clone(), Adam(theta0, cfg.lr), []
-    domain_rand = policy.task_cfg.get("domain_rand") or {}
+    domain_rand = get_task_cfg(policy.task_name, policy.task_cfg).domain_rand  # the training task's, not eval's
     mixture = ",".join(f"{n}:{w:g}" for n, w in zip(env.mixture.names, env.mixture.weights))
     infos = {"from": os.path.basename(args.checkpoint), **asdict(cfg), "layers": list(cfg.layers), "scenes": mixture}
     os.makedirs(args.out, exist_ok=True)

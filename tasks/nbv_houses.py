@@ -363,14 +363,19 @@ class NBVTask(BaseTask):
             scene_ids = self.scene_sampler(m, g)
         else:
             scene_ids = env_ids % len(self.scenes)
+        self._reset_envs(env_ids, scene_ids, *self.draw_yaw_scale(m, dr, g))
+
+    def draw_yaw_scale(self, m: int, dr, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        """(yaws, scales) [m] drawn as the ``DomainRandCfg`` ``dr`` says (0 and 1 where it does not randomize)."""
         yaw = torch.zeros(m, device=self.device)
         if dr.randomize_yaw:
-            yaw = dr.yaw_range[0] + torch.rand(m, generator=g, device=self.device) * (dr.yaw_range[1] - dr.yaw_range[0])
+            yaw = dr.yaw_range[0] + torch.rand(m, generator=generator, device=self.device) * (
+                dr.yaw_range[1] - dr.yaw_range[0])
         scale = torch.ones(m, device=self.device)
         if dr.randomize_scale:
-            scale = dr.scale_range[0] + torch.rand(m, generator=g, device=self.device) * (
+            scale = dr.scale_range[0] + torch.rand(m, generator=generator, device=self.device) * (
                 dr.scale_range[1] - dr.scale_range[0])
-        self._reset_envs(env_ids, scene_ids, yaw, scale)
+        return yaw, scale
 
     def _reset_envs(self, env_ids: torch.Tensor, scene_ids: torch.Tensor, yaw: torch.Tensor,
                     scale: torch.Tensor) -> None:
