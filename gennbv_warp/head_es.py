@@ -9,7 +9,8 @@ antithetic evolution strategies (Salimans et al. 2017) on a few layers of the he
 - the policy with its layers at theta + sigma eps and theta - sigma eps, the current theta and the start each fly a
   30-view evaluation episode on every one of those buildings, all in one batched task of (2 pairs + 2) x slots envs;
 - the step follows the pairs' differences of scanned Mean AUC (``--score``: the occupancy CR's, or the mean of both;
-  normalised, so sigma and the scale of the score drop out) through Adam.
+  normalised, so sigma and the scale of the score drop out) through Adam; ``--score_views 20,30`` scores the mean of
+  the Mean AUCs over the first 20 and the first 30 views, so that shorter budgets (the objects' 20 views) count too.
 Each pair sees the same buildings, so building-to-building spread cancels, and "vs start" is the paired gain of the
 current theta over the start on that generation's buildings (a running check, not a validation score: pick the
 snapshot with ``python -m gennbv_warp.quality_curve OUT --scenes houses-val,structures-val,zeroad-val``).
@@ -43,6 +44,7 @@ class HeadESCfg:
     views: int = 30
     score: str = "scanned"  # the CR whose Mean AUC is scored: "scanned", "occupancy" or "both" (their mean)
     seed: int = 0
+    score_views: tuple[int, ...] = ()  # view budgets V <= views scored, the mean of each first-V Mean AUC (): views
 
 
 SCORES = ("scanned", "occupancy", "both")
@@ -105,18 +107,24 @@ class HeadPopulation:
 
 @torch.inference_mode()
 def episode_scores(env, population: HeadPopulation, thetas: torch.Tensor, placement, views: int,
-                   score: str = "scanned") -> torch.Tensor:
+                   score: str = "scanned", score_views: Sequence[int] = ()) -> torch.Tensor:
     """Mean AUC [P, slots] (of the CR ``score`` names, ``coverage_of``) of each theta's mean-action policy over
-    ``views`` views, env e placed at ``placement``'s (scene id, yaw, scale) of its slot e % slots."""
+    ``views`` views, env e placed at ``placement``'s (scene id, yaw, scale) of its slot e % slots. With
+    ``score_views`` (budgets V <= views), the mean over V of the Mean AUC over the first V views: the policy does not
+    observe the budget, so that is the Mean AUC of a V-view episode."""
+    budgets = set(score_views or (views,))
     env.reset_idx(torch.arange(env.num_envs, device=env.device), log=False, placement=placement)
     env.compute_observations()
     obs = env.get_observations()
     total = torch.zeros(env.num_envs, device=env.device)
-    for _ in range(views):
+    scores = torch.zeros(env.num_envs, device=env.device)
+    for view in range(1, views + 1):
         poses = env.actions_to_poses(population.actions(obs, thetas))
         obs, _, _, _ = env.step(env.poses_to_actions(poses))
         total += coverage_of(env.sim, score)
-    return (total / views).reshape(len(thetas), -1)
+        if view in budgets:
+            scores += total / view
+    return (scores / len(budgets)).reshape(len(thetas), -1)
 
 
 def ascent_direction(eps: torch.Tensor, plus: torch.Tensor, minus: torch.Tensor, sigma: float) -> torch.Tensor:
@@ -188,7 +196,7 @@ def generation(env, population: HeadPopulation, theta: torch.Tensor, adam: Adam,
     eps = torch.randn(cfg.pairs, theta.numel(), generator=rng, device=env.device)
     start = population.theta0.to(env.device)
     thetas = torch.cat([theta + cfg.sigma * eps, theta - cfg.sigma * eps, theta[None], start[None]])
-    scores = episode_scores(env, population, thetas, placement, cfg.views, cfg.score).mean(dim=1)
+    scores = episode_scores(env, population, thetas, placement, cfg.views, cfg.score, cfg.score_views).mean(dim=1)
     step = adam.step(theta, ascent_direction(eps, scores[:cfg.pairs], scores[cfg.pairs:-2], cfg.sigma))
     return step, float(scores[-2]), float(scores[-2] - scores[-1])
 
@@ -200,7 +208,8 @@ def run(args: argparse.Namespace) -> torch.Tensor:
 
     from gennbv_warp.tasks import get_task_cfg
 
-    cfg = HeadESCfg(args.pairs, args.slots, args.sigma, args.lr, tuple(args.layers), args.views, args.score, args.seed)
+    cfg = HeadESCfg(args.pairs, args.slots, args.sigma, args.lr, tuple(args.layers), args.views, args.score, args.seed,
+                    tuple(args.score_views))
     policy, env, population = build(args.checkpoint, args.scenes, args.num_scenes, cfg, args.device)
     rng = torch.Generator(device=env.device).manual_seed(cfg.seed)
     theta0 = population.theta0.to(env.device)
@@ -235,7 +244,7 @@ def run(args: argparse.Namespace) -> torch.Tensor:
     return theta
 
 
-def _layers(text: str) -> list[int]:
+def _int_list(text: str) -> list[int]:
     try:
         return [int(t) for t in text.split(",") if t.strip()]
     except ValueError:
@@ -256,8 +265,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--slots", type=int, default=d.slots, help="buildings a generation")
     p.add_argument("--sigma", type=float, default=d.sigma, help="perturbation std (weight units)")
     p.add_argument("--lr", type=float, default=d.lr, help="Adam step size")
-    p.add_argument("--layers", type=_layers, default=list(d.layers), help="head Linear layers tuned (4: the output)")
+    p.add_argument("--layers", type=_int_list, default=list(d.layers), help="head Linear layers tuned (4: the output)")
     p.add_argument("--views", type=int, default=d.views, help="views an episode")
+    p.add_argument("--score_views", type=_int_list, default=[],
+                   help="view budgets scored, e.g. 20,30: the mean of their Mean AUCs (default: --views alone)")
     p.add_argument("--score", choices=SCORES, default=d.score, help="the CR whose Mean AUC is raised (both: the mean)")
     p.add_argument("--generations", type=int, default=300)
     p.add_argument("--max_minutes", type=float, default=None, help="stop after this wall time (a snapshot first)")
@@ -278,6 +289,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             value = getattr(args, name)
             if not (math.isfinite(value) and value > 0):
                 raise UsageError(f"--{name} {value}: must be a finite number > 0")
+        bad = [v for v in args.score_views if not 1 <= v <= args.views]
+        if bad:
+            raise UsageError(f"--score_views {','.join(map(str, bad))}: each must be in [1, --views {args.views}]")
         check_device(args.device)
         check_output_folder("--out", args.out)
         run(args)

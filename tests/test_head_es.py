@@ -78,6 +78,9 @@ def test_the_start_row_scores_what_evaluate_scores_on_the_same_buildings(policy)
     expected_occ = torch.as_tensor(reference.curves.mean(axis=1), dtype=torch.float32)
     assert torch.allclose(occupancy[2], expected_occ, atol=1e-5)
     assert torch.allclose(both[3], 0.5 * (expected + expected_occ), atol=1e-5)
+    budgets = head_es.episode_scores(env, population, thetas, placement, views, score_views=(1, 3))
+    curve = torch.as_tensor(reference.scan_curves, dtype=torch.float32)  # [slots, views]: first-V Mean AUCs
+    assert torch.allclose(budgets[2], 0.5 * (curve[:, 0] + curve[:, :3].mean(dim=1)), atol=1e-5)
 
 
 def test_a_placement_of_the_wrong_length_is_refused(policy):
@@ -130,7 +133,8 @@ def test_the_command_line_writes_snapshots_that_play_loads(tmp_path, capsys):
     assert head_es.main(["--checkpoint", SHIPPED, "--out", str(out), "--layers", "1", "--device", "cpu"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("python -m gennbv_warp.head_es: error: --layers 1")
-    for flags in (["--sigma", "0"], ["--lr", "nan"], ["--device", "foo"], ["--out", str(out / "head_es.csv")]):
+    for flags in (["--sigma", "0"], ["--lr", "nan"], ["--score_views", "20,31"], ["--device", "foo"],
+                  ["--out", str(out / "head_es.csv")]):
         assert head_es.main(["--checkpoint", "no_such.pt", "--out", str(out), *flags]) == 2  # before the checkpoint
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and flags[0] in err[0], err
