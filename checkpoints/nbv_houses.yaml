@@ -1,9 +1,15 @@
-# Config of checkpoints/nbv_houses.pt: a model soup (`python -m gennbv_warp.checkpoint soup`), the mean of the actor
-# weights of four policies from one start and with one config (below): the policy shipped before it, the mixture
+# Config of checkpoints/nbv_houses.pt: a model soup (`python -m gennbv_warp.checkpoint soup`) of six fine-tunes of the
+# policy shipped before it by evolution strategies on its output layer (`python -m gennbv_warp.head_es`, 64 pairs x 32
+# buildings a generation, sigma 0.01, lr 1e-3, 319-333 generations each; four with `--score both --score_views 20,30`,
+# one of them `--score_views 10,20,30`, and two with `--score scanned --score_views 20,30`; docs/training.md,
+# "Twenty-fourth session"). Its infos["soup"] names the six and infos["head_es"] the first one's settings. Only
+# mlp.4 (the head's output layer) differs from the policy shipped before (the rest within float rounding), itself
+# a soup: the mean of the actor weights of four policies from one start and with one config (below): the policy
+# shipped before that, the mixture
 # fine-tuned with the reward on the scanned CR's gain over the share still uncovered (docs/training.md, "Eighth
 # session"; 300 iterations, 120.0 M env-steps since the mixture's start), and three fine-tunes of that policy with the
 # ground-truth teacher (docs/training.md, "Tenth session" and "Eleventh session"), 133.5 M env-steps in all. The
-# checkpoint's infos["soup"] names the sources. The start's fine-tune:
+# start's fine-tune:
 #   python train.py --task nbv_houses --num_envs 4096 --headless --max_minutes 3 --set save_interval=25 \
 #     --scenes houses-train:0.4,structures-train:0.3,zeroad-train:0.3 --num_scenes 256 \
 #     --set actions.orbit_step=1.5707963267948966 --set sim.move_waypoints=4 --init_from checkpoints/nbv_houses.pt \

@@ -30,17 +30,18 @@ POLICIES = {  # JSON stem -> label; the learned policy and the oracles last
     "orbit": "orbit",
     "info_gain": "info gain, occlusion-aware",
     "info_gain_unobserved": "info gain, unobserved",
-    "houses_only": "learned on houses only (runs 6 + 7, shipped four before)",
-    "mixture_45": "learned, 45° steps (shipped three before)",
-    "arcs_90": "learned, 90° arcs, coverage reward (shipped two before)",
-    "remaining": "learned, remaining-coverage reward (shipped before)",
-    "nbv_houses": "learned (`checkpoints/nbv_houses.pt`, a soup of remaining-coverage fine-tunes)",
+    "houses_only": "learned on houses only (runs 6 + 7, shipped five before)",
+    "mixture_45": "learned, 45° steps (shipped four before)",
+    "arcs_90": "learned, 90° arcs, coverage reward (shipped three before)",
+    "remaining": "learned, remaining-coverage reward (shipped two before)",
+    "soup": "learned, a soup of remaining-coverage fine-tunes (shipped before)",
+    "nbv_houses": "learned (`checkpoints/nbv_houses.pt`, the soup's output layer tuned by evolution strategies)",
     "greedy": "greedy (oracle: uses the ground truth)",
     "greedy_orbit": "greedy over the shipped policy's moves (oracle: its 90° arcs)",
 }
 LEARNED, ORACLE, ORACLE_OWN_MOVES = "nbv_houses", "greedy", "greedy_orbit"
 # learned policies that are not the shipped one: never a "non-learned" planner
-OTHER_LEARNED = ("houses_only", "mixture_45", "arcs_90", "remaining")
+OTHER_LEARNED = ("houses_only", "mixture_45", "arcs_90", "remaining", "soup")
 
 
 def load(family: str) -> dict[str, dict]:
