@@ -216,7 +216,8 @@ def run(args: argparse.Namespace) -> torch.Tensor:
     theta, adam, gains = theta0.clone(), Adam(theta0, cfg.lr), []
     domain_rand = get_task_cfg(policy.task_name, policy.task_cfg).domain_rand  # the training task's, not eval's
     mixture = ",".join(f"{n}:{w:g}" for n, w in zip(env.mixture.names, env.mixture.weights))
-    infos = {"from": os.path.basename(args.checkpoint), **asdict(cfg), "layers": list(cfg.layers), "scenes": mixture}
+    infos = {"from": os.path.basename(args.checkpoint), **asdict(cfg), "layers": list(cfg.layers),
+             "score_views": list(cfg.score_views), "scenes": mixture}
     os.makedirs(args.out, exist_ok=True)
     start = time.perf_counter()
     with open(os.path.join(args.out, "head_es.csv"), "w") as log, \

@@ -118,14 +118,15 @@ def test_the_antithetic_estimate_points_up_a_known_gradient_whatever_the_score_s
 def test_the_command_line_writes_snapshots_that_play_loads(tmp_path, capsys):
     out = tmp_path / "es"
     code = head_es.main(["--checkpoint", SHIPPED, "--out", str(out), "--scenes", "houses-train", "--num_scenes", "2",
-                         "--pairs", "1", "--slots", "2", "--views", "2", "--generations", "2", "--save_interval",
-                         "1", "--device", "cpu"])
+                         "--pairs", "1", "--slots", "2", "--views", "2", "--score_views", "1,2", "--generations", "2",
+                         "--save_interval", "1", "--device", "cpu"])
     assert code == 0
     rows = (out / "head_es.csv").read_text().strip().splitlines()
     assert rows[0].startswith("generation,score,vs_start") and len(rows) == 3
     assert float(rows[1].split(",")[2]) == 0.0  # the first generation's theta is the start
     snap = LearnedPolicy.from_checkpoint(str(out / "model_2.pt"))
     assert snap.infos["head_es"]["generations"] == 2 and snap.infos["head_es"]["layers"] == [4]
+    assert snap.infos["head_es"]["score_views"] == [1, 2]
     start = torch.load(SHIPPED, map_location="cpu", weights_only=True)["actor_state_dict"]
     changed = {k for k, v in snap.model.state_dict().items() if not torch.equal(v, start[k])}
     assert changed == {"mlp.4.weight", "mlp.4.bias"}
