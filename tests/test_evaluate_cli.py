@@ -31,9 +31,7 @@ def mesh_dir(tmp_path_factory):
     return str(d)
 
 
-@pytest.fixture(autouse=True)
-def _cache(tmp_path_factory, monkeypatch):
-    monkeypatch.setenv("GENNBV_CACHE", str(tmp_path_factory.getbasetemp() / "scene_cache"))
+pytestmark = pytest.mark.usefixtures("shared_scene_cache")
 
 
 def test_labels_of_two_runs_model_files_and_of_repeated_names_are_distinct():

@@ -48,9 +48,7 @@ def building(tmp_path_factory) -> str:
     return str(path)
 
 
-@pytest.fixture(autouse=True)
-def _cache(tmp_path_factory, monkeypatch):
-    monkeypatch.setenv("GENNBV_CACHE", str(tmp_path_factory.getbasetemp() / "scene_cache"))
+pytestmark = pytest.mark.usefixtures("shared_scene_cache")
 
 
 def run(building, out, *extra) -> int:
@@ -60,10 +58,10 @@ def run(building, out, *extra) -> int:
 
 
 @pytest.fixture(scope="module")
-def out(building, tmp_path_factory):
+def out(building, tmp_path_factory, shared_cache_path):
     d = tmp_path_factory.mktemp("out")
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("GENNBV_CACHE", str(tmp_path_factory.getbasetemp() / "scene_cache"))
+        mp.setenv("GENNBV_CACHE", str(shared_cache_path))
         assert run(building, d, "--policy", "uniform_hemisphere", "--views", str(VIEWS), "--rrd", str(d / "m.rrd")) == 0
     return d
 

@@ -15,17 +15,19 @@ import rerun as rr
 import trimesh
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from tests.test_mission import HOLD, SPEED, _cache, building, read_views, run  # noqa: E402, F401
+from tests.test_mission import HOLD, SPEED, building, read_views, run  # noqa: E402, F401
+
+pytestmark = pytest.mark.usefixtures("shared_scene_cache")
 
 VIEWS = 8  # distinct views (at 4, uniform_hemisphere repeats its last)
 TAKEOFF, WAYPOINT, RTL, CHANGE_SPEED, GIMBAL = 22, 16, 20, 178, 1000
 
 
 @pytest.fixture(scope="module")
-def out(building, tmp_path_factory):  # noqa: F811
+def out(building, tmp_path_factory, shared_cache_path):  # noqa: F811
     d = tmp_path_factory.mktemp("out")
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("GENNBV_CACHE", str(tmp_path_factory.getbasetemp() / "scene_cache"))
+        mp.setenv("GENNBV_CACHE", str(shared_cache_path))
         assert run(building, d, "--policy", "uniform_hemisphere", "--views", str(VIEWS), "--rrd", str(d / "m.rrd")) == 0
     return d
 

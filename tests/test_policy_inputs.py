@@ -15,9 +15,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CKPT = os.path.join(ROOT, "checkpoints", "nbv_houses.pt")
 
 
-@pytest.fixture(autouse=True)
-def _cache(tmp_path_factory, monkeypatch):
-    monkeypatch.setenv("GENNBV_CACHE", str(tmp_path_factory.getbasetemp() / "scene_cache"))
+pytestmark = pytest.mark.usefixtures("shared_scene_cache")
 
 
 @pytest.fixture(scope="module")
