@@ -113,6 +113,8 @@ def episode_scores(env, population: HeadPopulation, thetas: torch.Tensor, placem
     ``score_views`` (budgets V <= views), the mean over V of the Mean AUC over the first V views: the policy does not
     observe the budget, so that is the Mean AUC of a V-view episode."""
     budgets = set(score_views or (views,))
+    if not all(1 <= int(v) <= views for v in budgets):
+        raise ValueError(f"score_views {sorted(budgets)}: every budget must lie in 1..views ({views})")
     env.reset_idx(torch.arange(env.num_envs, device=env.device), log=False, placement=placement)
     env.compute_observations()
     obs = env.get_observations()

@@ -79,6 +79,9 @@ def test_the_start_row_scores_what_evaluate_scores_on_the_same_buildings(policy)
     budgets = head_es.episode_scores(env, population, thetas, placement, views, score_views=(1, 3))
     curve = torch.as_tensor(reference.scan_curves, dtype=torch.float32)  # [slots, views]: first-V Mean AUCs
     assert torch.allclose(budgets[2], 0.5 * (curve[:, 0] + curve[:, :3].mean(dim=1)), atol=1e-5)
+    for wrong in ((views + 1,), (0, views)):  # a budget past the episode would be counted without being scored
+        with pytest.raises(ValueError, match="every budget must lie in 1..views"):
+            head_es.episode_scores(env, population, thetas, placement, views, score_views=wrong)
 
 
 def test_a_placement_of_the_wrong_length_is_refused(policy):
