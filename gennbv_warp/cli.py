@@ -298,13 +298,17 @@ def check_network(task_cfg, policy) -> None:
     """``UsageError`` for a network the observations cannot feed: conv kernels that leave nothing of
     ``sim.grid_res`` / ``sim.obs_res`` (or pad negatively) or are wider than their layer's input, a layer of no
     units, or a std cap of 0 or below."""
-    from gennbv_warp.policies.model import FrameEncoder, GridEncoder, conv_problem, oversized_kernel
+    from gennbv_warp.policies.model import FrameEncoder, GridEncoder, conv_problem, layers_problem, oversized_kernel
 
     obs, sim = task_cfg.observations, task_cfg.sim
     convs = (("grid_kernels", "sim.grid_res", sim.grid_res, GridEncoder.strides, obs.use_grid),
              ("frame_kernels", "sim.obs_res", sim.obs_res, FrameEncoder.strides, obs.use_frames and sim.obs_res >= 8))
     for key, size_key, size, strides, used in convs:  # frames under 8 px go to an MLP (``model.make_encoder``)
-        kernels = getattr(policy, key)
+        kernels, channels_key = getattr(policy, key), key.replace("kernels", "channels")
+        problem = layers_problem(getattr(policy, channels_key), kernels, strides) if used else None
+        if problem is not None:
+            raise UsageError(f"policy.{channels_key}={list(getattr(policy, channels_key))} and policy.{key}="
+                             f"{list(kernels)}: {problem}")
         problem = (conv_problem(size, kernels, strides) or oversized_kernel(size, kernels, strides)) if used else None
         if problem is not None:
             raise UsageError(f"policy.{key}={list(getattr(policy, key))} with {size_key}={size}: {problem}")

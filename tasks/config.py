@@ -223,13 +223,14 @@ class PolicyCfg:
     hidden_dims: tuple[int, ...] = (256, 256)  # head MLP: 3 linear layers
     activation: str = "elu"
     embed_dim: int = 256
-    grid_channels: tuple[int, int] = (16, 32)
-    frame_channels: tuple[int, int] = (16, 32)
+    grid_channels: tuple[int, ...] = (16, 32)
+    frame_channels: tuple[int, ...] = (16, 32)
     pose_hidden_dims: tuple[int, ...] = (256,)
-    # Conv3d / Conv2d kernels (strides 2, 2 / 4, 2). Kernel = stride: patch embeddings, the fastest on the GPU;
-    # MultiSourceModel's own defaults are (3, 3) / (8, 4).
-    grid_kernels: tuple[int, int] = (2, 2)
-    frame_kernels: tuple[int, int] = (4, 2)
+    # Conv3d / Conv2d kernels (strides 2, 2 / 4, 2), one a layer as the channels. Kernel = stride: patch
+    # embeddings, the fastest on the GPU; MultiSourceModel's own defaults are (3, 3) / (8, 4). Three grid layers
+    # (grid_channels (16, 32, 32), grid_kernels (2, 2, 2)) bring a grid_res 40 grid to the default one's Linear.
+    grid_kernels: tuple[int, ...] = (2, 2)
+    frame_kernels: tuple[int, ...] = (4, 2)
     channels_last: bool = True  # convolutions in the channels-last layout (same values; faster with cuDNN)
     # "gaussian": rsl-rl's GaussianDistribution; "beta": its BetaDistribution on [-1, 1].
     distribution: str = "gaussian"

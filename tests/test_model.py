@@ -232,6 +232,24 @@ def test_channels_last_and_patch_kernels_keep_the_encoder_function():
         torch.testing.assert_close(torch.jit.script(fast)(x), plain(x))
 
 
+def test_a_third_grid_layer_brings_a_finer_grid_to_the_default_linear():
+    import torch.nn.functional as F
+
+    from gennbv_warp.policies.model import GridEncoder
+
+    enc = GridEncoder((4, 40, 40, 40), channels=(16, 32, 32), kernels=(2, 2, 2))
+    convs = [m for m in enc.conv if isinstance(m, torch.nn.Conv3d)]
+    assert [c.stride[0] for c in convs] == [2, 2, 2] and [c.out_channels for c in convs] == [16, 32, 32]
+    assert enc.linear[0].in_features == 32 * 5 ** 3  # the default encoder's on a 20^3 grid
+    x = torch.rand(2, 4, 40, 40, 40)
+    h = x
+    for c in convs:  # the reference: each layer by hand, ELU between
+        h = F.elu(F.conv3d(h, c.weight, c.bias, stride=2))
+    torch.testing.assert_close(enc(x), F.elu(enc.linear[0](h.flatten(1))))
+    with pytest.raises(ValueError, match="2 channel counts and 3 kernels: needs one of each a conv layer, 1 to 3"):
+        GridEncoder((4, 40, 40, 40), channels=(16, 32), kernels=(2, 2, 2))
+
+
 def test_bench_update_times_rollout_inference_and_the_ppo_update(tmp_path):
     import json
 

@@ -21,6 +21,10 @@ def settings(*items):
     (["policy.grid_kernels=[100,100]"], "policy.grid_kernels=[100, 100] with sim.grid_res=20: kernel 100 of conv "
                                         "layer 1 is larger than its input (20 wide)"),
     (["policy.grid_kernels=[2,11]"], "kernel 11 of conv layer 2 is larger than its input (10 wide)"),
+    (["policy.grid_channels=[16,32,32]"], "policy.grid_channels=[16, 32, 32] and policy.grid_kernels=[2, 2]: 3 "
+                                          "channel counts and 2 kernels: needs one of each a conv layer, 1 to 3"),
+    (["policy.frame_channels=[8,16,32]", "policy.frame_kernels=[4,2,2]"], "policy.frame_channels=[8, 16, 32] and "
+     "policy.frame_kernels=[4, 2, 2]: 3 channel counts and 3 kernels: needs one of each a conv layer, 1 to 2 layers"),
     (["policy.frame_kernels=[4,40]"], "policy.frame_kernels=[4, 40] with sim.obs_res=64: kernel 40 of conv layer 2"),
     (["sim.c_free=5"], "sim.c_free=5: must be < 0"),
     (["sim.c_occ=-1"], "sim.c_occ=-1: must be > 0"),
@@ -49,6 +53,7 @@ def test_out_of_range_settings_are_refused_naming_the_key(items, named):
     ["teacher.envs=2", "algorithm.teacher_coef=0.5"],
     ["num_steps_per_env=2", "algorithm.num_mini_batches=4"],
     ["sim.grid_res=8", "policy.grid_kernels=[3,3]"],  # layer 2's input: 4 cells
+    ["sim.grid_res=40", "policy.grid_channels=[16,32,32]", "policy.grid_kernels=[2,2,2]"],  # a third grid layer
 ])
 def test_settings_at_their_bounds_pass(items):
     check_settings(*settings(*items))

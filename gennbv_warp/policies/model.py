@@ -58,6 +58,15 @@ def conv_problem(size: int, kernels, strides) -> str | None:
     return None
 
 
+def layers_problem(channels, kernels, strides) -> str | None:
+    """Why ``channels`` and ``kernels`` do not give the layers of a ``_conv_stack`` with up to len(``strides``)
+    layers (one entry each, a layer), or None."""
+    if not 1 <= len(kernels) <= len(strides) or len(channels) != len(kernels):
+        return (f"{len(channels)} channel counts and {len(kernels)} kernels: needs one of each a conv layer, 1 to "
+                f"{len(strides)} layers")
+    return None
+
+
 def oversized_kernel(size: int, kernels, strides) -> str | None:
     """Why a kernel of ``_conv_stack`` is wider than its layer's input (padding keeps such a layer's output, but
     its weights and compute grow as k^d: a 100^3 kernel takes GBs), or None. Assumes ``conv_problem`` passed."""
@@ -94,6 +103,9 @@ class _ConvEncoder(nn.Module):
     def __init__(self, shape: tuple[int, ...], channels, embed_dim: int, activation: str, kernels,
                  channels_last: bool = False):
         super().__init__()
+        problem = layers_problem(channels, kernels, self.strides)
+        if problem is not None:
+            raise ValueError(f"{type(self).__name__}: {problem}")
         problem = conv_problem(min(shape[1:]), kernels, self.strides)
         if problem is not None:
             raise ValueError(f"{type(self).__name__}: an input of {list(shape)}: {problem}")
@@ -109,10 +121,12 @@ class _ConvEncoder(nn.Module):
 
 
 class GridEncoder(_ConvEncoder):
-    """f^G: Conv3d(k, s2) x2 -> Flatten -> Linear -> embed. Input [B, C, R, R, R] (any float dtype)."""
+    """f^G: Conv3d(k, s2) x2 -> Flatten -> Linear -> embed. Input [B, C, R, R, R] (any float dtype). Three channel
+    counts and kernels give a third stride-2 layer, so that a grid twice as fine (``sim.grid_res`` 40) reaches the
+    Linear at the size of the default one."""
 
     conv_class = nn.Conv3d
-    strides = (2, 2)
+    strides = (2, 2, 2)  # the first len(channels) of them
 
     def __init__(self, shape: tuple[int, ...], channels=(16, 32), embed_dim: int = 256, activation: str = "elu",
                  kernels=(3, 3), channels_last: bool = False):
@@ -160,8 +174,9 @@ class MultiSourceModel(MLPModel):
 
     Args (besides rsl-rl's ``obs, obs_groups, obs_set, output_dim, hidden_dims, activation, distribution_cfg``):
         embed_dim: size of each source embedding and of the fused state embedding (256, as in the paper).
-        grid_channels / frame_channels: channels of the two conv layers of f^G / f^S.
-        grid_kernels / frame_kernels: their kernel sizes (strides 2, 2 / 4, 2); kernel = stride is a patch embedding.
+        grid_channels / frame_channels: channels of the conv layers of f^G (two or three) / f^S (two).
+        grid_kernels / frame_kernels: their kernel sizes (strides 2, 2, 2 / 4, 2); kernel = stride is a patch
+            embedding.
         channels_last: run the convolutions in the channels-last layout (same results, faster with cuDNN).
         pose_hidden_dims: hidden layers of the pose-history MLP.
         cnns: encoders to share (rsl-rl's ``share_cnn_encoders`` passes the actor's ``cnns`` to the critic).
