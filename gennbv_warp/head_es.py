@@ -106,6 +106,11 @@ class HeadPopulation:
 
 
 @torch.inference_mode()
+def budgets_outside(score_views: Sequence[int], views: int) -> list[int]:
+    """The view budgets of ``score_views`` that a ``views``-view episode cannot score (outside 1..views)."""
+    return [v for v in score_views if not 1 <= int(v) <= views]
+
+
 def episode_scores(env, population: HeadPopulation, thetas: torch.Tensor, placement, views: int,
                    score: str = "scanned", score_views: Sequence[int] = ()) -> torch.Tensor:
     """Mean AUC [P, slots] (of the CR ``score`` names, ``coverage_of``) of each theta's mean-action policy over
@@ -113,7 +118,7 @@ def episode_scores(env, population: HeadPopulation, thetas: torch.Tensor, placem
     ``score_views`` (budgets V <= views), the mean over V of the Mean AUC over the first V views: the policy does not
     observe the budget, so that is the Mean AUC of a V-view episode."""
     budgets = set(score_views or (views,))
-    if not all(1 <= int(v) <= views for v in budgets):
+    if budgets_outside(budgets, views):
         raise ValueError(f"score_views {sorted(budgets)}: every budget must lie in 1..views ({views})")
     env.reset_idx(torch.arange(env.num_envs, device=env.device), log=False, placement=placement)
     env.compute_observations()
@@ -292,7 +297,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             value = getattr(args, name)
             if not (math.isfinite(value) and value > 0):
                 raise UsageError(f"--{name} {value}: must be a finite number > 0")
-        bad = [v for v in args.score_views if not 1 <= v <= args.views]
+        bad = budgets_outside(args.score_views, args.views)
         if bad:
             raise UsageError(f"--score_views {','.join(map(str, bad))}: each must be in [1, --views {args.views}]")
         check_device(args.device)
