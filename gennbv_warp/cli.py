@@ -304,14 +304,16 @@ def check_network(task_cfg, policy) -> None:
     convs = (("grid_kernels", "sim.grid_res", sim.grid_res, GridEncoder.strides, obs.use_grid),
              ("frame_kernels", "sim.obs_res", sim.obs_res, FrameEncoder.strides, obs.use_frames and sim.obs_res >= 8))
     for key, size_key, size, strides, used in convs:  # frames under 8 px go to an MLP (``model.make_encoder``)
-        kernels, channels_key = getattr(policy, key), key.replace("kernels", "channels")
-        problem = layers_problem(getattr(policy, channels_key), kernels, strides) if used else None
+        if not used:
+            continue
+        channels_key = key.replace("kernels", "channels")
+        kernels, channels = list(getattr(policy, key)), list(getattr(policy, channels_key))
+        problem = layers_problem(channels, kernels, strides)
         if problem is not None:
-            raise UsageError(f"policy.{channels_key}={list(getattr(policy, channels_key))} and policy.{key}="
-                             f"{list(kernels)}: {problem}")
-        problem = (conv_problem(size, kernels, strides) or oversized_kernel(size, kernels, strides)) if used else None
+            raise UsageError(f"policy.{channels_key}={channels} and policy.{key}={kernels}: {problem}")
+        problem = conv_problem(size, kernels, strides) or oversized_kernel(size, kernels, strides)
         if problem is not None:
-            raise UsageError(f"policy.{key}={list(getattr(policy, key))} with {size_key}={size}: {problem}")
+            raise UsageError(f"policy.{key}={kernels} with {size_key}={size}: {problem}")
     for key in ("hidden_dims", "pose_hidden_dims", "grid_channels", "frame_channels"):
         units = list(getattr(policy, key))
         if not units or min(units) < 1:
